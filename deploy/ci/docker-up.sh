@@ -1,0 +1,114 @@
+#!/usr/bin/env bash
+# Idempotent Docker set-up for machines without a running engine or a registry
+# (see shared/guides/docker-on-these-machines.md):
+#   1. install docker.io, docker-compose (v1.29) and debootstrap from Debian if missing;
+#   2. start a private dockerd (vfs, no iptables, no default bridge) unless one answers;
+#   3. make the base image skyhold-base:bookworm by debootstrap, caching the rootfs
+#      tarball under /var/cache/skyhold so later runs only `docker import` it.
+#
+# usage: deploy/ci/docker-up.sh [up|down|env]
+#   up   (default) do all of the above; prints `export DOCKER_HOST=...` last
+#   down stop the private daemon (by the PID in its pidfile)
+#   env  print the `export DOCKER_HOST=...` line
+# Environment: SKYHOLD_DOCKER_DIR (default /tmp/skyhold-docker),
+#              SKYHOLD_CACHE_DIR (default /var/cache/skyhold),
+#              SKYHOLD_BASE_IMAGE (default skyhold-base:bookworm),
+#              SKYHOLD_DEBIAN_MIRROR (default http://deb.debian.org/debian).
+set -euo pipefail
+
+DIR="${SKYHOLD_DOCKER_DIR:-/tmp/skyhold-docker}"
+CACHE="${SKYHOLD_CACHE_DIR:-/var/cache/skyhold}"
+BASE="${SKYHOLD_BASE_IMAGE:-skyhold-base:bookworm}"
+MIRROR="${SKYHOLD_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
+SOCK="$DIR/docker.sock"
+PIDFILE="$DIR/pid"
+TARBALL="$CACHE/skyhold-base-bookworm.tar"
+export DOCKER_HOST="unix://$SOCK"
+
+log() { echo "docker-up: $*" >&2; }
+
+need_root() {
+    if [ "$(id -u)" -ne 0 ]; then log "must run as root"; exit 1; fi
+}
+
+install_packages() {
+    local missing=()
+    command -v dockerd >/dev/null || missing+=(docker.io)
+    command -v docker-compose >/dev/null || missing+=(docker-compose)
+    command -v debootstrap >/dev/null || missing+=(debootstrap)
+    if [ "${#missing[@]}" -gt 0 ]; then
+        log "installing ${missing[*]}"
+        apt-get update -q >&2
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${missing[@]}" >&2
+    fi
+}
+
+daemon_up() { docker info >/dev/null 2>&1; }
+
+start_daemon() {
+    if daemon_up; then log "dockerd already answers on $SOCK"; return; fi
+    mkdir -p "$DIR/data"
+    if [ -f "$PIDFILE" ] && kill -0 "$(cat "$PIDFILE")" 2>/dev/null; then
+        log "dockerd pid $(cat "$PIDFILE") is running but not answering yet"
+    else
+        rm -f "$PIDFILE" "$SOCK"
+        log "starting dockerd (data $DIR/data, log $DIR/dockerd.log)"
+        setsid dockerd --data-root "$DIR/data" --storage-driver=vfs \
+            --iptables=false --ip6tables=false --bridge=none \
+            --exec-root "$DIR/exec" --pidfile "$PIDFILE" \
+            --host "unix://$SOCK" >"$DIR/dockerd.log" 2>&1 </dev/null &
+    fi
+    for _ in $(seq 1 120); do
+        if daemon_up; then log "dockerd is up"; return; fi
+        sleep 0.5
+    done
+    log "dockerd did not answer within 60 s; last log lines:"
+    tail -n 20 "$DIR/dockerd.log" >&2 || true
+    exit 1
+}
+
+make_base_image() {
+    if docker image inspect "$BASE" >/dev/null 2>&1; then
+        log "base image $BASE present"; return
+    fi
+    mkdir -p "$CACHE"
+    if [ ! -s "$TARBALL" ]; then
+        local root="$DIR/rootfs"
+        rm -rf "$root"
+        log "debootstrap bookworm into $root (about a minute)"
+        debootstrap --variant=minbase --include=python3,python3-venv,ca-certificates \
+            bookworm "$root" "$MIRROR" >"$DIR/debootstrap.log" 2>&1 || {
+            tail -n 20 "$DIR/debootstrap.log" >&2; exit 1; }
+        # Downloads here pass through certificates the host trusts: give them to the image.
+        cp /etc/ssl/certs/ca-certificates.crt "$root/etc/ssl/certs/ca-certificates.crt"
+        rm -rf "$root"/var/cache/apt/archives/*.deb "$root"/var/lib/apt/lists/*
+        tar -C "$root" -cf "$TARBALL.partial" .
+        mv "$TARBALL.partial" "$TARBALL"
+        rm -rf "$root"
+    else
+        log "using cached $TARBALL"
+    fi
+    docker import "$TARBALL" "$BASE" >/dev/null
+    log "imported $BASE"
+}
+
+stop_daemon() {
+    if [ -f "$PIDFILE" ]; then
+        local pid; pid="$(cat "$PIDFILE")"
+        if kill -0 "$pid" 2>/dev/null; then
+            log "stopping dockerd pid $pid"
+            kill "$pid"
+            for _ in $(seq 1 60); do kill -0 "$pid" 2>/dev/null || break; sleep 0.5; done
+            kill -0 "$pid" 2>/dev/null && kill -9 "$pid"
+        fi
+        rm -f "$PIDFILE"
+    fi
+}
+
+case "${1:-up}" in
+    up) need_root; install_packages; start_daemon; make_base_image
+        echo "export DOCKER_HOST=$DOCKER_HOST" ;;
+    down) stop_daemon ;;
+    env) echo "export DOCKER_HOST=$DOCKER_HOST" ;;
+    *) echo "usage: $0 [up|down|env]" >&2; exit 2 ;;
+esac
