@@ -1,0 +1,1 @@
+"""Shared contracts: bus messages, key expressions, the serial protocol and its codec."""

@@ -1,0 +1,1 @@
+"""skyhold.mcu_bridge service."""

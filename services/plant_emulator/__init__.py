@@ -1,0 +1,1 @@
+"""skyhold.plant_emulator service."""

@@ -1,0 +1,1 @@
+"""skyhold.supervisor service."""

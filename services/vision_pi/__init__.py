@@ -1,0 +1,1 @@
+"""skyhold.vision_pi service."""

@@ -1,0 +1,5 @@
+"""`python -m skyhold` is the `skyhold` command."""
+
+from skyhold.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,479 @@
+"""Bus plumbing shared by every service: uniform Zenoh flags, typed publish and subscribe.
+
+Every program takes the same flags (as the zenoh-python examples do)::
+
+    --mode peer|client|router  --connect ENDPOINT  --listen ENDPOINT
+    --config FILE.json5  --cfg KEY:VALUE  --unit NAME
+
+Environment variables give the defaults, so a systemd EnvironmentFile or a compose file can
+set them: ``SKYHOLD_UNIT``, ``SKYHOLD_MODE``, ``SKYHOLD_CONNECT`` and ``SKYHOLD_LISTEN``
+(comma-separated endpoints), ``SKYHOLD_ZENOH_CONFIG`` (a file).
+
+The embedded default needs no router: with no endpoint given, every service is a peer that
+tries to listen on ``tcp/127.0.0.1:7447`` (the first one gets it; the others go on without
+it), also listens on an ephemeral loopback port, and connects to ``tcp/127.0.0.1:7447``.
+Gossip then joins all peers on the machine directly. Multicast scouting is off unless a
+config file turns it on.
+
+Messages travel as JSON with the Zenoh encoding ``application/json;<schema name>``. A
+received payload that is not valid JSON for its topic's schema, or that carries another
+schema name, is logged and counted in :attr:`Bus.invalid`, never passed on and never fatal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import os
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import msgspec
+import zenoh
+
+from skyhold.schemas import keys, messages
+
+log = logging.getLogger("skyhold.bus")
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+JSON = "application/json"
+
+M = TypeVar("M")
+
+
+@dataclass
+class BusOptions:
+    """The uniform bus settings of a service (see the module docstring)."""
+
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    config: str | None = None
+    cfg: list[str] = field(default_factory=list)
+    unit: str = keys.DEFAULT_UNIT
+
+
+def _env_list(name: str) -> list[str]:
+    return [item.strip() for item in os.environ.get(name, "").split(",") if item.strip()]
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the uniform bus flags to ``parser``."""
+    group = parser.add_argument_group(
+        "bus (Zenoh)",
+        "With no endpoint, services on one machine find each other on "
+        f"{DEFAULT_ENDPOINT} (no router needed).",
+    )
+    group.add_argument(
+        "--mode",
+        choices=("peer", "client", "router"),
+        default=os.environ.get("SKYHOLD_MODE", "peer"),
+        help="Zenoh session mode (default: %(default)s; env SKYHOLD_MODE)",
+    )
+    group.add_argument(
+        "-e",
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable; env SKYHOLD_CONNECT)",
+    )
+    group.add_argument(
+        "-l",
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable; env SKYHOLD_LISTEN)",
+    )
+    group.add_argument(
+        "-c",
+        "--config",
+        default=os.environ.get("SKYHOLD_ZENOH_CONFIG"),
+        metavar="FILE",
+        help="Zenoh JSON5 config file (env SKYHOLD_ZENOH_CONFIG); flags override it",
+    )
+    group.add_argument(
+        "--cfg",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="set one Zenoh config key to a JSON5 value, e.g. 'scouting/multicast/enabled:true'",
+    )
+    group.add_argument(
+        "--unit",
+        default=os.environ.get("SKYHOLD_UNIT", keys.DEFAULT_UNIT),
+        help="platform unit name in the key expressions (default: %(default)s; env SKYHOLD_UNIT)",
+    )
+
+
+def options_from_args(args: argparse.Namespace) -> BusOptions:
+    """The :class:`BusOptions` of parsed flags (environment variables fill the gaps)."""
+    return BusOptions(
+        mode=args.mode,
+        connect=list(args.connect) if args.connect else _env_list("SKYHOLD_CONNECT"),
+        listen=list(args.listen) if args.listen else _env_list("SKYHOLD_LISTEN"),
+        config=args.config,
+        cfg=list(args.cfg),
+        unit=keys.check_unit(args.unit),
+    )
+
+
+def zenoh_config(options: BusOptions) -> zenoh.Config:
+    """Build the Zenoh config: file, then mode and endpoints, then ``--cfg`` overrides."""
+    if options.config:
+        try:
+            conf = zenoh.Config.from_file(options.config)
+        except Exception as exc:  # zenoh raises its own error type
+            raise ValueError(f"cannot read Zenoh config {options.config!r}: {exc}") from exc
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("mode", json.dumps(options.mode))
+    embedded = not options.config and not options.connect and not options.listen
+    if embedded:
+        conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_ENDPOINT, "tcp/127.0.0.1:0"]))
+        conf.insert_json5("listen/exit_on_failure", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([DEFAULT_ENDPOINT]))
+        conf.insert_json5("connect/exit_on_failure", "false")
+        conf.insert_json5("connect/timeout_ms", "0")
+    if options.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(options.connect))
+        # Keep retrying in the background instead of failing when a peer is not up yet.
+        conf.insert_json5("connect/exit_on_failure", "false")
+        conf.insert_json5("connect/timeout_ms", "0")
+    if options.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(options.listen))
+    for item in options.cfg:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise ValueError(f"--cfg expects KEY:VALUE, got {item!r}")
+        try:
+            conf.insert_json5(key, value)
+        except Exception as exc:
+            raise ValueError(f"invalid --cfg {item!r}: {exc}") from exc
+    return conf
+
+
+def encoding_for(schema: str) -> zenoh.Encoding:
+    """``application/json;<schema>``."""
+    return zenoh.Encoding.APPLICATION_JSON.with_schema(schema)
+
+
+def schema_of(encoding: zenoh.Encoding) -> str | None:
+    """The schema name carried by an encoding, or None."""
+    text = str(encoding)
+    mime, sep, schema = text.partition(";")
+    return schema if sep and mime == JSON else None
+
+
+@dataclass(frozen=True)
+class RawSample:
+    """A received sample as bytes, for the recorder: key, payload, schema name, receive time."""
+
+    key: str
+    payload: bytes
+    schema: str | None
+    receive_ns: int
+
+
+class InvalidMessage(ValueError):
+    """A payload that does not decode as its topic's schema."""
+
+
+class Codec(Generic[M]):
+    """JSON encoding and validating decoding of one message type."""
+
+    def __init__(self, message_type: Any, schema: str) -> None:
+        self.schema = schema
+        self._decoder: msgspec.json.Decoder[M] = msgspec.json.Decoder(message_type)
+        self._encoder = msgspec.json.Encoder()
+
+    def encode(self, message: M) -> bytes:
+        """The JSON bytes of ``message``."""
+        return self._encoder.encode(message)
+
+    def decode(self, payload: bytes, schema: str | None = None) -> M:
+        """Decode and validate; raises :class:`InvalidMessage` with the reason."""
+        if schema is not None and schema != self.schema:
+            raise InvalidMessage(f"schema {schema!r} where {self.schema!r} was expected")
+        try:
+            return self._decoder.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+            raise InvalidMessage(str(exc)) from exc
+
+
+def codec_for(topic: keys.Topic, reply: bool = False) -> Codec[Any]:
+    """The codec of a topic's payload (or its query reply)."""
+    schema = topic.reply_schema if reply and topic.reply_schema else topic.schema
+    return Codec(messages.MESSAGE_TYPES[schema], schema)
+
+
+class Publisher(Generic[M]):
+    """Publishes typed messages on one topic."""
+
+    def __init__(self, publisher: zenoh.Publisher, codec: Codec[M]) -> None:
+        self._publisher = publisher
+        self._codec = codec
+
+    def put(self, message: M) -> None:
+        """Publish one message."""
+        self._publisher.put(self._codec.encode(message))
+
+    def undeclare(self) -> None:
+        """Stop publishing."""
+        self._publisher.undeclare()
+
+
+class Bus:
+    """A Zenoh session bound to a unit and to the role of the service that opened it."""
+
+    def __init__(self, session: zenoh.Session, role: keys.Role, unit: str) -> None:
+        self.session = session
+        self.role = role
+        self.unit = keys.check_unit(unit)
+        self.invalid: Counter[str] = Counter()
+        self._lock = threading.Lock()
+        self._last_warning: dict[str, float] = {}
+        self._handles: list[Any] = []
+
+    @classmethod
+    def open(cls, options: BusOptions, role: keys.Role) -> Bus:
+        """Open a session from :class:`BusOptions` for a service's :class:`~keys.Role`."""
+        zenoh.init_log_from_env_or("error")
+        return cls(zenoh.open(zenoh_config(options)), role, options.unit)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session."""
+        for handle in reversed(self._handles):
+            with contextlib.suppress(Exception):  # already gone with the session
+                handle.undeclare()
+        self._handles.clear()
+        self.session.close()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def key(self, topic: keys.Topic) -> str:
+        """The key expression of ``topic`` on this bus's unit."""
+        return topic.key(self.unit)
+
+    def _check(self, topic: keys.Topic, allowed: Sequence[keys.Topic], what: str) -> None:
+        if topic not in allowed:
+            raise ValueError(
+                f"service {self.role.service!r} does not {what} {topic.path!r}: "
+                "add it to its Role and to schemas/topology.toml"
+            )
+
+    def count_invalid(self, key: str, reason: str) -> None:
+        """Count and log (at most once a second per key) a rejected message."""
+        with self._lock:
+            self.invalid[key] += 1
+            count = self.invalid[key]
+            now = time.monotonic()
+            if now - self._last_warning.get(key, -1e9) < 1.0:
+                return
+            self._last_warning[key] = now
+        log.warning("rejected message on %s (%d so far): %s", key, count, reason)
+
+    def publisher(self, topic: keys.Topic, *, reliable_block: bool = False) -> Publisher[Any]:
+        """A typed publisher for one of the role's topics.
+
+        ``reliable_block`` uses congestion control BLOCK (never drop on a local link) instead
+        of the default DROP, for streams a recorder must not lose.
+        """
+        self._check(topic, self.role.publishes, "publish")
+        congestion = (
+            zenoh.CongestionControl.BLOCK if reliable_block else zenoh.CongestionControl.DROP
+        )
+        pub = self.session.declare_publisher(
+            self.key(topic), encoding=encoding_for(topic.schema), congestion_control=congestion
+        )
+        self._handles.append(pub)
+        return Publisher(pub, codec_for(topic))
+
+    def subscribe(
+        self,
+        topic: keys.Topic,
+        callback: Callable[[Any], None],
+        *,
+        unit: str | None = None,
+    ) -> None:
+        """Call ``callback(message)`` for every valid message on ``topic`` (background thread).
+
+        Invalid messages are counted in :attr:`invalid` and logged; the callback must not
+        block for long.
+        """
+        self._check(topic, self.role.subscribes, "subscribe to")
+        codec = codec_for(topic)
+        key = topic.key(unit or self.unit)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                message = codec.decode(sample.payload.to_bytes(), schema_of(sample.encoding))
+            except InvalidMessage as exc:
+                self.count_invalid(str(sample.key_expr), str(exc))
+                return
+            try:
+                callback(message)
+            except Exception:
+                log.exception("subscriber callback for %s failed", key)
+
+        self._handles.append(self.session.declare_subscriber(key, on_sample))
+
+    def subscribe_latest(self, topic: keys.Topic) -> Callable[[], Any | None]:
+        """Subscribe keeping only the newest valid message; returns a function that takes it.
+
+        The returned function gives the newest message not yet taken, or None.
+        """
+        slot: list[Any] = []
+        lock = threading.Lock()
+
+        def keep(message: Any) -> None:
+            with lock:
+                slot[:] = [message]
+
+        def take() -> Any | None:
+            with lock:
+                return slot.pop() if slot else None
+
+        self.subscribe(topic, keep)
+        return take
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[RawSample], None]) -> None:
+        """Every sample matching ``key_expr`` as bytes (for the recorder; wildcard roles only)."""
+        if not self.role.wildcards:
+            raise ValueError(f"service {self.role.service!r} has no wildcard subscriptions")
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            raw = RawSample(
+                key=str(sample.key_expr),
+                payload=sample.payload.to_bytes(),
+                schema=schema_of(sample.encoding),
+                receive_ns=time.time_ns(),
+            )
+            try:
+                callback(raw)
+            except Exception:
+                log.exception("raw subscriber callback for %s failed", key_expr)
+
+        self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def put_raw(self, key: str, payload: bytes, schema: str | None) -> None:
+        """Publish recorded bytes under their original key (replay roles only)."""
+        if not self.role.replays:
+            raise ValueError(f"service {self.role.service!r} may not replay recordings")
+        encoding = encoding_for(schema) if schema else zenoh.Encoding.APPLICATION_JSON
+        self.session.put(key, payload, encoding=encoding)
+
+    def serve(self, topic: keys.Topic, handler: Callable[[Any], Any]) -> None:
+        """Answer queries on ``topic``: ``handler(request) -> reply message``.
+
+        An invalid request is answered with ``handler``'s caller-visible error: the handler
+        receives an :class:`InvalidMessage` instance instead of a message and must return a
+        reply for it (the bridge answers with a reject).
+        """
+        self._check(topic, self.role.serves, "serve")
+        request_codec = codec_for(topic)
+        reply_codec = codec_for(topic, reply=True)
+        key = self.key(topic)
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            request: Any
+            try:
+                request = request_codec.decode(payload)
+            except InvalidMessage as exc:
+                self.count_invalid(key, str(exc))
+                request = exc
+            try:
+                reply = handler(request)
+                query.reply(
+                    key, reply_codec.encode(reply), encoding=encoding_for(reply_codec.schema)
+                )
+            except Exception as exc:
+                log.exception("query handler for %s failed", key)
+                query.reply_err(f"internal error: {exc}")
+
+        self._handles.append(self.session.declare_queryable(key, on_query))
+
+    def query(
+        self, topic: keys.Topic, request: Any, *, timeout_s: float, unit: str | None = None
+    ) -> Any | None:
+        """Send ``request`` to the queryable of ``topic``; the first valid reply, or None.
+
+        None means no reply arrived within ``timeout_s`` (no such unit or service).
+        """
+        self._check(topic, self.role.queries, "query")
+        request_codec = codec_for(topic)
+        reply_codec = codec_for(topic, reply=True)
+        key = topic.key(unit or self.unit)
+        replies = self.session.get(
+            key,
+            payload=request_codec.encode(request),
+            encoding=encoding_for(topic.schema),
+            timeout=timeout_s,
+        )
+        for reply in replies:
+            if reply.ok is None:
+                err = reply.err
+                log.warning("error reply on %s: %s", key, err.payload.to_string() if err else "")
+                continue
+            sample = reply.ok
+            try:
+                return reply_codec.decode(sample.payload.to_bytes(), schema_of(sample.encoding))
+            except InvalidMessage as exc:
+                self.count_invalid(key, str(exc))
+        return None
+
+    def declare_alive(self) -> Any:
+        """Declare this service's liveliness token; returns it (undeclared on close)."""
+        token = self.session.liveliness().declare_token(
+            keys.liveliness_key(self.role.service, self.unit)
+        )
+        self._handles.append(token)
+        return token
+
+    def others_alive(self, service: str, timeout_s: float = 1.0) -> int:
+        """How many *other* sessions currently hold ``service``'s liveliness token."""
+        replies = self.session.liveliness().get(
+            keys.liveliness_key(service, self.unit), timeout=timeout_s
+        )
+        return sum(1 for reply in replies if reply.ok is not None)
+
+
+def heartbeat(
+    role: keys.Role,
+    unit: str,
+    seq: int,
+    started_monotonic: float,
+    state: str = "ok",
+    detail: str = "",
+) -> messages.Heartbeat:
+    """A service heartbeat message."""
+    import socket
+
+    from skyhold import __version__
+
+    return messages.Heartbeat(
+        stamp_ns=time.time_ns(),
+        seq=seq,
+        service=role.service,
+        unit=unit,
+        host=socket.gethostname(),
+        pid=os.getpid(),
+        uptime_s=max(0.0, time.monotonic() - started_monotonic),
+        state=state,  # type: ignore[arg-type]
+        detail=detail,
+        version=__version__,
+    )

@@ -1,0 +1,52 @@
+"""The `skyhold` command: one subcommand per service, each also `python -m skyhold.<service>`."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+
+from skyhold import __version__
+
+#: subcommand -> (module with a ``main(argv) -> int``, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("skyhold.supervisor.demo", "run the whole stack on the emulator and summarise it"),
+    "emulator": ("skyhold.plant_emulator.cli", "digital twin of the gimbal and its STM32 firmware"),
+    "sim": ("skyhold.plant_emulator.sim_cli", "batch experiments on the emulator (no bus)"),
+    "bridge": ("skyhold.mcu_bridge.cli", "serial frames <-> bus, for the STM32 or the emulator"),
+    "vision": ("skyhold.vision_pi.cli", "camera -> sub-pixel Moon centre on the bus"),
+    "supervisor": ("skyhold.supervisor.cli", "commands, MCAP recording, live status, analysis"),
+    "router": ("skyhold.router", "a Zenoh router in-process, for hosts without zenohd"),
+}
+
+USAGE = "usage: skyhold [--version] [--help] COMMAND [ARGS...]"
+
+
+def _help() -> str:
+    width = max(len(name) for name in SUBCOMMANDS)
+    lines = [USAGE, "", "commands:"]
+    lines += [f"  {name:<{width}}  {text}" for name, (_, text) in SUBCOMMANDS.items()]
+    lines += ["", "Run `skyhold COMMAND --help` for the options of one command."]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch to the subcommand's ``main``; returns the process exit code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(_help())
+        return 0 if args else 2
+    if args[0] == "--version":
+        print(f"skyhold {__version__}")
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in SUBCOMMANDS:
+        print(f"skyhold: unknown command {name!r}\n\n{_help()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    entry: Callable[[list[str]], int] = module.main
+    return int(entry(rest) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
