@@ -1,0 +1,176 @@
+"""``skyhold vision``: run the vision service, or ``skyhold vision detect`` offline."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+import threading
+from typing import Any
+
+from skyhold.camera_model import SENSOR_MODES, CameraModel
+from skyhold.vision_pi.cameras import CameraError, UnreadableFrame, read_image
+from skyhold.vision_pi.detector import DetectorConfig, Reason, detect
+
+log = logging.getLogger("skyhold.vision")
+
+
+def _hsv(text: str) -> tuple[int, int, int]:
+    parts = [int(x) for x in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("expected H,S,V, e.g. 35,80,80")
+    return parts[0], parts[1], parts[2]
+
+
+def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("detector")
+    g.add_argument("--target", choices=("moon", "colour"), default="moon",
+                   help="moon: bright disc on a dark sky; colour: largest blob of an HSV "
+                        "range, for laboratory targets (default: %(default)s)")
+    g.add_argument("--method", choices=("auto", "limb", "moments"), default="auto",
+                   help="Moon centre: moments for a full disc, limb circle fit otherwise "
+                        "(default: %(default)s)")
+    g.add_argument("--hsv-low", type=_hsv, default=(35, 80, 80), metavar="H,S,V",
+                   help="colour mode lower bound, OpenCV HSV (default: 35,80,80 green)")
+    g.add_argument("--hsv-high", type=_hsv, default=(85, 255, 255), metavar="H,S,V",
+                   help="colour mode upper bound (default: 85,255,255)")
+    g.add_argument("--detect-sigma", type=float, default=6.0,
+                   help="threshold above the sky in noise sigmas (default: %(default)s)")
+    g.add_argument("--min-radius", type=float, default=3.0,
+                   help="smallest accepted radius, px (default: %(default)s)")
+
+
+def _config(args: argparse.Namespace) -> DetectorConfig:
+    return DetectorConfig(mode=args.target, method=args.method, hsv_low=args.hsv_low,
+                          hsv_high=args.hsv_high, detect_sigma=args.detect_sigma,
+                          min_radius_px=args.min_radius)
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def detect_main(argv: list[str]) -> int:
+    """``skyhold vision detect``: one JSON line per image; non-zero if any unreadable."""
+    p = argparse.ArgumentParser(
+        prog="skyhold vision detect",
+        description="Find the target in image files; with --json print one JSON object per "
+                    "image: path, found, u, v (px; centre of the top-left pixel is (0, 0), "
+                    "u right, v down), radius (px), reason. Unreadable images are reported "
+                    "(reason 'unreadable', message on stderr) and the exit code is 1.",
+    )
+    p.add_argument("images", nargs="+", metavar="IMAGE")
+    p.add_argument("--json", action="store_true", help="JSON lines (default: a text table)")
+    _add_detector_arguments(p)
+    args = p.parse_args(argv)
+    config = _config(args)
+    bad = 0
+    for path in args.images:
+        try:
+            image = read_image(path)
+        except UnreadableFrame as exc:
+            bad += 1
+            print(f"skyhold vision detect: {exc}", file=sys.stderr)
+            row: dict[str, Any] = {"path": path, "found": False, "u": None, "v": None,
+                                   "radius": None, "reason": str(Reason.UNREADABLE)}
+        else:
+            det = detect(image, config)
+            row = {"path": path, "found": det.found, "u": _num(det.u), "v": _num(det.v),
+                   "radius": _num(det.radius), "reason": str(det.reason)}
+        if args.json:
+            print(json.dumps(row), flush=True)
+        else:
+            pos = (f"u={row['u']:.3f} v={row['v']:.3f} r={row['radius']:.2f}"
+                   if row["found"] else "-")
+            print(f"{path}\t{row['reason']}\t{pos}", flush=True)
+    return 1 if bad else 0
+
+
+def run_main(argv: list[str]) -> int:
+    """``skyhold vision [run]``: the service on the bus."""
+    from skyhold import bus
+    from skyhold.schemas import keys
+    from skyhold.vision_pi.cameras import open_camera_spec, yaw_pitch_direction
+    from skyhold.vision_pi.service import ROLE, VisionService
+    from skyhold.vision_pi.synthetic_sky import SkyScene
+    from skyhold.vision_pi.tracker import Tracker
+
+    p = argparse.ArgumentParser(
+        prog="skyhold vision",
+        description="Camera -> sub-pixel target centre on the bus (vision/target, preview, "
+                    "status, heartbeat). `skyhold vision detect --help` for offline use.",
+    )
+    p.add_argument("--camera", default="synthetic",
+                   help="synthetic | picamera2[:MODE] | opencv:N | video:PATH | folder:DIR "
+                        "(default: %(default)s)")
+    p.add_argument("--mode-size", dest="sensor_mode", choices=tuple(SENSOR_MODES),
+                   default="2592x1944", help="OV5647 sensor mode (default: %(default)s)")
+    p.add_argument("--focal-length-mm", type=float, default=25.0,
+                   help="lens focal length, mm (default: %(default)s)")
+    p.add_argument("--fps", type=float, default=30.0,
+                   help="camera frame rate, Hz (default: %(default)s)")
+    p.add_argument("--loop", action="store_true", help="loop video files and folders")
+    p.add_argument("--no-roi", action="store_true", help="always search the whole frame")
+    p.add_argument("--preview-hz", type=float, default=1.0,
+                   help="JPEG preview rate, Hz (default: %(default)s; 0 = off)")
+    p.add_argument("--phase-deg", type=float, default=0.0,
+                   help="synthetic Moon phase angle, deg (0 full, 90 half)")
+    p.add_argument("--static-yaw-mrad", type=float, default=0.0,
+                   help="synthetic Moon's yaw offset while no ground truth arrives, mrad")
+    p.add_argument("--static-pitch-mrad", type=float, default=0.0,
+                   help="synthetic Moon's pitch offset while no ground truth arrives, mrad")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after N observations")
+    p.add_argument("--log-level", default="INFO")
+    _add_detector_arguments(p)
+    bus.add_bus_arguments(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(),
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    model = CameraModel.for_mode(args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3,
+                                 frame_rate_hz=args.fps)
+    with bus.Bus.open(bus.options_from_args(args), ROLE) as b:
+        latest = b.subscribe_latest(keys.EMULATOR_TRUTH)
+        truth: list[Any] = []
+        static = yaw_pitch_direction(args.static_yaw_mrad * 1e-3, args.static_pitch_mrad * 1e-3)
+
+        def target() -> tuple[float, float, float] | None:
+            msg = latest()
+            if msg is not None:
+                truth[:] = [msg]
+            return tuple(truth[0].target_p) if truth else static
+
+        try:
+            camera = open_camera_spec(
+                args.camera, model=model, target=target, loop=args.loop,
+                scene=SkyScene(phase_angle=math.radians(args.phase_deg)),
+            )
+        except (ValueError, CameraError) as exc:
+            print(f"skyhold vision: {exc}", file=sys.stderr)
+            return 2
+        publishers = {t.path: b.publisher(t) for t in ROLE.publishes}
+        service = VisionService(
+            camera, Tracker(_config(args), use_roi=not args.no_roi),
+            lambda topic, msg: publishers[topic.path].put(msg),
+            unit=b.unit, preview_hz=args.preview_hz,
+        )
+        b.declare_alive()
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        log.info("vision: camera %s, %dx%d, %.1f urad/px", camera.name, model.width,
+                 model.height, model.rad_per_px * 1e6)
+        service.run(stop, args.max_frames)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``skyhold vision``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "detect":
+        return detect_main(args[1:])
+    if args and args[0] == "run":
+        args = args[1:]
+    return run_main(args)
