@@ -1,0 +1,35 @@
+"""Command shell: one command as a Zenoh query to the bridge, the MCU's ack as an Outcome."""
+
+from __future__ import annotations
+
+import time
+
+from skyhold import bus
+from skyhold.schemas import keys
+from skyhold.schemas import messages as m
+from skyhold.supervisor import commands
+from skyhold.supervisor.roles import ROLE
+
+#: pause between attempts while the session is still finding its peers (s)
+RETRY_PAUSE_S = 0.05
+
+
+def send(options: bus.BusOptions, command: m.BusMessage, timeout_s: float) -> commands.Outcome:
+    """Send ``command`` to ``options.unit``'s bridge and wait up to ``timeout_s`` for the ack.
+
+    A freshly opened session may not have reached its peers yet, so a query that ends with
+    no reply long before the deadline (no route to a queryable) is sent again; a query is
+    only repeated when no bridge answered it, so a command is never acknowledged twice.
+    """
+    deadline = time.monotonic() + timeout_s
+    with bus.Bus.open(options, ROLE) as session:
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            ack = session.query(keys.BRIDGE_COMMAND, command, timeout_s=remaining)
+            if ack is not None:
+                return commands.from_ack(options.unit, command, ack)
+            time.sleep(min(RETRY_PAUSE_S, max(0.0, deadline - time.monotonic())))
+    key = keys.BRIDGE_COMMAND.key(options.unit)
+    return commands.from_timeout(options.unit, command, key, timeout_s)

@@ -1,0 +1,47 @@
+"""Real Zenoh sessions on explicit loopback ports (no multicast scouting)."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+
+import pytest
+
+from skyhold import bus
+from skyhold.schemas import keys
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+def open_bus(
+    role: keys.Role, *, listen: str | None = None, connect: str | None = None, unit: str = "t1"
+) -> bus.Bus:
+    options = bus.BusOptions(
+        listen=[listen] if listen else [], connect=[connect] if connect else [], unit=unit
+    )
+    return bus.Bus.open(options, role)
+
+
+@pytest.fixture
+def bus_factory() -> Iterator[type]:
+    opened: list[bus.Bus] = []
+
+    class Factory:
+        @staticmethod
+        def open(role: keys.Role, **kw: str) -> bus.Bus:
+            b = open_bus(role, **kw)
+            opened.append(b)
+            return b
+
+    yield Factory
+    for b in opened:
+        b.close()

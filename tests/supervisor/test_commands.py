@@ -1,0 +1,89 @@
+"""Commands through a real Zenoh query to a stand-in bridge queryable."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import Any
+
+import pytest
+
+from skyhold.schemas import keys
+from skyhold.schemas import messages as m
+from skyhold.supervisor import cli, commands
+
+BRIDGE = keys.Role(service="bridge", serves=(keys.BRIDGE_COMMAND,))
+
+
+def _ack(cmd: Any, accepted: bool = True, reason: str = "ok", **kw: Any) -> m.CommandAck:
+    return m.CommandAck(
+        stamp_ns=m.now_ns(),
+        command=type(cmd).__struct_config__.tag,
+        accepted=accepted,
+        reason=reason,  # type: ignore[arg-type]
+        reason_code=m.ACK_REASON_CODES[reason],
+        message=kw.pop("message", ""),
+        **kw,
+    )
+
+
+def _bridge(bus_factory: Any, endpoint: str, handler: Any) -> list[Any]:
+    seen: list[Any] = []
+
+    def on_command(req: Any) -> m.CommandAck:
+        seen.append(req)
+        return handler(req)  # type: ignore[no-any-return]
+
+    b = bus_factory.open(BRIDGE, listen=endpoint)
+    b.serve(keys.BRIDGE_COMMAND, on_command)
+    return seen
+
+
+def test_mode_command_accepted(bus_factory: Any, endpoint: str, capsys: Any) -> None:
+    seen = _bridge(bus_factory, endpoint, _ack)
+    rc = cli.main(["track", "--unit", "t1", "--connect", endpoint, "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out == {**out, "unit": "t1", "command": "set_mode", "accepted": True}
+    assert isinstance(seen[0], m.SetMode) and seen[0].mode == "track"
+
+
+def test_position_in_degrees_and_reject_reason(
+    bus_factory: Any, endpoint: str, capsys: Any
+) -> None:
+    seen = _bridge(
+        bus_factory, endpoint, lambda c: _ack(c, False, "bad_state", message="motors off")
+    )
+    rc = cli.main(["position", "-45", "45", "--deg", "--unit", "t1", "--connect", endpoint])
+    assert rc == commands.EXIT_REJECTED
+    err = capsys.readouterr().err
+    assert "rejected" in err and "bad_state" in err and "motors off" in err
+    assert seen[0].yaw == pytest.approx(-math.pi / 4) and seen[0].pitch == pytest.approx(
+        math.pi / 4
+    )
+
+
+def test_param_list_prints_values(bus_factory: Any, endpoint: str, capsys: Any) -> None:
+    p = m.ParamInfo(name="rate_kp_yaw", value=0.8, minimum=0.0, maximum=5.0, unit="V/(rad/s)")
+    _bridge(bus_factory, endpoint, lambda c: _ack(c, params=[p]))
+    rc = cli.main(["param", "list", "--unit", "t1", "--connect", endpoint])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "rate_kp_yaw" in out and "0.8" in out
+
+
+def test_unknown_unit_times_out_naming_it(bus_factory: Any, endpoint: str, capsys: Any) -> None:
+    _bridge(bus_factory, endpoint, _ack)  # a bridge exists, but for unit t1
+    t0 = time.monotonic()
+    rc = cli.main(["idle", "--unit", "ghost", "--connect", endpoint, "--timeout", "0.7"])
+    elapsed = time.monotonic() - t0
+    assert rc == commands.EXIT_TIMEOUT
+    assert "'ghost'" in capsys.readouterr().err
+    assert 0.6 < elapsed < 3.0
+
+
+def test_out_of_range_setpoint_is_a_usage_error(capsys: Any) -> None:
+    rc = cli.main(["rate", "10", "0", "--unit", "t1", "--connect", "tcp/127.0.0.1:9"])
+    assert rc == commands.EXIT_USAGE
+    assert "skyhold supervisor" in capsys.readouterr().err
