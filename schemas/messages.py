@@ -23,8 +23,10 @@ SCHEMA_VERSION = 1
 NAMESPACE = "skyhold"
 
 
-Version = Annotated[int, Meta(description="Schema version of this message type", ge=1)]
-StampNs = Annotated[int, Meta(description="Time the message describes, ns since the Unix epoch")]
+Version = Annotated[int, Meta(description="Schema version of this message type (count)", ge=1)]
+StampNs = Annotated[
+    int, Meta(description="Time the message describes, since the Unix epoch (ns)", ge=0)
+]
 Seq = Annotated[int, Meta(description="Per-publisher message counter (count), starts at 0", ge=0)]
 Vec3 = Annotated[
     tuple[float, float, float], Meta(description="x, y, z components (unit given per field)")
@@ -236,7 +238,7 @@ class ParamSetCommand(BusMessage, frozen=True, kw_only=True, tag="param_set", ta
     """Write one firmware parameter; the MCU checks its bounds."""
 
     name: Annotated[str, Meta(description="Parameter name (see schemas/params.toml)")]
-    value: Annotated[float, Meta(description="New value, in the parameter's unit")]
+    value: Annotated[float, Meta(description="New value (in the unit of the parameter)")]
 
 
 class ParamListCommand(
@@ -269,9 +271,9 @@ class ParamInfo(Struct, kw_only=True, frozen=True, forbid_unknown_fields=True):
     """A parameter's value and bounds as the MCU reported them."""
 
     name: Annotated[str, Meta(description="Parameter name")]
-    value: Annotated[float, Meta(description="Value, in the parameter's unit")]
-    minimum: Annotated[float, Meta(description="Lower bound, in the parameter's unit")]
-    maximum: Annotated[float, Meta(description="Upper bound, in the parameter's unit")]
+    value: Annotated[float, Meta(description="Value (in the unit of the parameter)")]
+    minimum: Annotated[float, Meta(description="Lower bound (in the unit of the parameter)")]
+    maximum: Annotated[float, Meta(description="Upper bound (in the unit of the parameter)")]
     unit: Annotated[str, Meta(description="Unit of the parameter")]
 
 
@@ -282,7 +284,10 @@ class CommandAck(BusMessage, frozen=True, kw_only=True):
     accepted: Annotated[bool, Meta(description="True if the MCU accepted the command")]
     reason: Annotated[AckReason, Meta(description="'ok' or why it was rejected")]
     reason_code: Annotated[
-        int, Meta(description="0-7 the MCU's result code; 100 invalid, 101 timeout, 102 link down")
+        int,
+        Meta(
+            description="Result code (code): 0-7 the MCU result, 100 invalid, 101 timeout, 102 link down"
+        ),
     ]
     message: Annotated[str, Meta(description="Human-readable explanation")]
     params: Annotated[list[ParamInfo], Meta(description="Parameter values (param commands)")] = []
@@ -397,6 +402,11 @@ def schema_name(message_type: Any) -> str:
 def json_schema(name: str) -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a message type, as written to schemas/json/."""
     schema: dict[str, Any] = msgspec.json.schema(MESSAGE_TYPES[name])
+    ref = schema.get("$ref", "")
+    if ref.startswith("#/$defs/"):  # inline the root type so simple readers need no $ref
+        defs = schema.pop("$defs")
+        root = defs.pop(ref.removeprefix("#/$defs/"))
+        schema = {**root, **({"$defs": defs} if defs else {})}
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["$id"] = f"https://skyhold.dev/schemas/{name}.schema.json"
     schema["title"] = name

@@ -11,7 +11,8 @@ set them: ``SKYHOLD_UNIT``, ``SKYHOLD_MODE``, ``SKYHOLD_CONNECT`` and ``SKYHOLD_
 
 The embedded default needs no router: with no endpoint given, every service is a peer that
 tries to listen on ``tcp/127.0.0.1:7447`` (the first one gets it; the others go on without
-it), also listens on an ephemeral loopback port, and connects to ``tcp/127.0.0.1:7447``.
+it), also listens on an ephemeral loopback port, and connects to ``tcp/127.0.0.1:7447``
+(``SKYHOLD_BUS_PORT`` changes the port).
 Gossip then joins all peers on the machine directly. Multicast scouting is off unless a
 config file turns it on.
 
@@ -43,6 +44,16 @@ log = logging.getLogger("skyhold.bus")
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+
+
+def default_endpoint() -> str:
+    """The embedded default endpoint; ``SKYHOLD_BUS_PORT`` moves it off 7447."""
+    port = os.environ.get("SKYHOLD_BUS_PORT", str(DEFAULT_PORT))
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"SKYHOLD_BUS_PORT must be a TCP port number, got {port!r}")
+    return f"tcp/127.0.0.1:{port}"
+
+
 JSON = "application/json"
 
 M = TypeVar("M")
@@ -139,9 +150,10 @@ def zenoh_config(options: BusOptions) -> zenoh.Config:
     conf.insert_json5("mode", json.dumps(options.mode))
     embedded = not options.config and not options.connect and not options.listen
     if embedded:
-        conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_ENDPOINT, "tcp/127.0.0.1:0"]))
+        endpoint = default_endpoint()
+        conf.insert_json5("listen/endpoints", json.dumps([endpoint, "tcp/127.0.0.1:0"]))
         conf.insert_json5("listen/exit_on_failure", "false")
-        conf.insert_json5("connect/endpoints", json.dumps([DEFAULT_ENDPOINT]))
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
         conf.insert_json5("connect/exit_on_failure", "false")
         conf.insert_json5("connect/timeout_ms", "0")
     if options.connect:
