@@ -286,7 +286,9 @@ class CommandAck(BusMessage, frozen=True, kw_only=True):
     reason_code: Annotated[
         int,
         Meta(
-            description="Result code (code): 0-7 the MCU result, 100 invalid, 101 timeout, 102 link down"
+            description=(
+                "Result code (code): 0-7 the MCU result, 100 invalid, 101 timeout, 102 link down"
+            )
         ),
     ]
     message: Annotated[str, Meta(description="Human-readable explanation")]
