@@ -1,0 +1,263 @@
+"""Analysis core: the messages of a run -> the paper's figures (Table I) as a dict.
+
+Input is an iterable of :class:`~skyhold.supervisor.mcap_read.McapMessage`; only
+``skyhold.McuTelemetry``, ``skyhold.GroundTruth`` and ``skyhold.TargetObservation`` are
+used. Times come from each message's own ``stamp_ns``.
+
+* BMI (paper eq. 4): the disturbed base axis is the base gyro axis with the largest
+  rate RMS; the platform's pitch (``rate_py``, about y_p) and yaw (``rate_pz``, about
+  z_p) rates are compared with it over the stabilise/track samples
+  (:func:`skyhold.metrics.bmi_by_axis`). ``aligned`` names the platform axis parallel to
+  the disturbed base axis at zero gimbal angles (y_b -> pitch, z_b -> yaw).
+* Jitter: platform pitch and yaw rates integrated over the same samples.
+* Tracking error: the camera error from telemetry in track mode, and the emulator's true
+  LOS error when ``emulator/truth`` was recorded.
+* Steps: every jump of a position command by more than :data:`STEP_MIN_RAD`; the gimbal
+  angle's response until the next jump (at most :data:`STEP_WINDOW_S`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+import numpy as np
+from numpy.typing import NDArray
+
+from skyhold import metrics
+from skyhold.schemas import messages as m
+from skyhold.supervisor.mcap_read import McapMessage
+
+Array = NDArray[np.float64]
+
+BASE_MIN_RATE = 0.01  #: base rate RMS below which there is no disturbance to isolate (rad/s)
+STEP_MIN_RAD = 0.005  #: smallest position-command jump treated as a step (rad)
+STEP_WINDOW_S = 5.0  #: longest step response window (s)
+ACTIVE_MODES = ("stabilise", "track")
+
+_TELEMETRY_FIELDS = (
+    "psi", "theta", "rate_px", "rate_py", "rate_pz", "rate_bx", "rate_by", "rate_bz",
+    "pos_cmd_yaw", "pos_cmd_pitch", "track_err_yaw", "track_err_pitch",
+)  # fmt: skip
+_MODE_CODE = {name: i for i, name in enumerate(("idle", "manual", "stabilise", "track", "safe"))}
+
+
+@dataclass
+class RunData:
+    """Column arrays of one run (times in s from the first message)."""
+
+    t0_ns: int = 0
+    telemetry: dict[str, Array] = field(default_factory=dict)  #: incl. "t" and "mode"
+    truth: dict[str, Array] = field(default_factory=dict)  #: "t", error and rate columns
+    target: dict[str, Array] = field(default_factory=dict)  #: "t", "found"
+    counts: dict[str, int] = field(default_factory=dict)  #: messages per topic
+    skipped: int = 0  #: messages of a known type that failed to decode
+
+
+class _Collector:
+    def __init__(self) -> None:
+        self.tel: dict[str, list[float]] = {k: [] for k in ("t", "mode", *_TELEMETRY_FIELDS)}
+        self.truth: dict[str, list[float]] = {
+            k: [] for k in ("t", "err_yaw", "err_pitch", "wb_x", "wb_y", "wb_z",
+                            "wp_x", "wp_y", "wp_z")
+        }  # fmt: skip
+        self.target: dict[str, list[float]] = {"t": [], "found": []}
+        self.counts: dict[str, int] = {}
+        self.skipped = 0
+        self.dec_tel = msgspec.json.Decoder(m.McuTelemetry)
+        self.dec_truth = msgspec.json.Decoder(m.GroundTruth)
+        self.dec_target = msgspec.json.Decoder(m.TargetObservation)
+
+    def add(self, msg: McapMessage) -> None:
+        self.counts[msg.topic] = self.counts.get(msg.topic, 0) + 1
+        try:
+            if msg.schema == "skyhold.McuTelemetry":
+                tm = self.dec_tel.decode(msg.data)
+                self.tel["t"].append(tm.stamp_ns)
+                self.tel["mode"].append(_MODE_CODE[tm.mode])
+                for k in _TELEMETRY_FIELDS:
+                    self.tel[k].append(getattr(tm, k))
+            elif msg.schema == "skyhold.GroundTruth":
+                gt = self.dec_truth.decode(msg.data)
+                row = (gt.stamp_ns, gt.los_error_yaw, gt.los_error_pitch,
+                       *gt.base_rate_b, *gt.platform_rate_p)  # fmt: skip
+                for k, v in zip(self.truth, row, strict=True):
+                    self.truth[k].append(v)
+            elif msg.schema == "skyhold.TargetObservation":
+                ob = self.dec_target.decode(msg.data)
+                self.target["t"].append(ob.stamp_ns)
+                self.target["found"].append(1.0 if ob.found else 0.0)
+        except (msgspec.DecodeError, KeyError):
+            self.skipped += 1
+
+
+def _columns(cols: dict[str, list[float]], t0_ns: int) -> dict[str, Array]:
+    if not cols["t"]:
+        return {}
+    t_ns = np.asarray(cols["t"], dtype=np.int64)
+    order = np.argsort(t_ns, kind="stable")
+    out = {k: np.asarray(v, dtype=np.float64)[order] for k, v in cols.items() if k != "t"}
+    out["t"] = (t_ns[order] - t0_ns).astype(np.float64) / 1e9
+    return out
+
+
+def collect(messages: Iterable[McapMessage]) -> RunData:
+    """Gather the columns the analysis needs from a stream of recorded messages."""
+    c = _Collector()
+    for msg in messages:
+        c.add(msg)
+    starts = [int(min(v["t"])) for v in (c.tel, c.truth, c.target) if v["t"]]
+    t0 = min(starts) if starts else 0
+    return RunData(
+        t0_ns=t0,
+        telemetry=_columns(c.tel, t0),
+        truth=_columns(c.truth, t0),
+        target=_columns(c.target, t0),
+        counts=c.counts,
+        skipped=c.skipped,
+    )
+
+
+def _unique_time(t: Array, *cols: Array) -> tuple[Array, ...]:
+    """Drop samples whose time does not increase (duplicates after a resync)."""
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    return (t[keep], *(c[keep] for c in cols))
+
+
+def _bmi(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
+    if np.count_nonzero(active) < 10:
+        return {"available": False, "reason": "no stabilise/track samples"}
+    t = tel["t"][active]
+    base = {ax: tel[f"rate_b{ax}"][active] for ax in "xyz"}
+    rms = {ax: float(np.std(v)) for ax, v in base.items()}
+    axis = max(rms, key=lambda a: rms[a])
+    if rms[axis] < BASE_MIN_RATE:
+        return {"available": False, "reason": f"no base motion (max RMS {rms[axis]:.4f} rad/s)"}
+    t, wb, wpy, wpz = _unique_time(t, base[axis], tel["rate_py"][active], tel["rate_pz"][active])
+    try:
+        res = metrics.bmi_by_axis(t, wb, {"pitch": wpy, "yaw": wpz})
+    except ValueError as exc:
+        return {"available": False, "reason": str(exc)}
+    aligned = {"y": "pitch", "z": "yaw"}.get(axis)
+    return {
+        "available": True,
+        "base_axis": f"{axis}_b",
+        "base_rms_rad_s": rms[axis],
+        "aligned_axis": aligned,
+        "axes": {name: r.to_dict() for name, r in res.items()},
+    }
+
+
+def _jitter(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
+    if np.count_nonzero(active) < 10:
+        return {"available": False, "reason": "no stabilise/track samples"}
+    t, wpy, wpz = _unique_time(tel["t"][active], tel["rate_py"][active], tel["rate_pz"][active])
+    return {
+        "available": True,
+        "pitch": metrics.jitter(t, wpy).to_dict(),
+        "yaw": metrics.jitter(t, wpz).to_dict(),
+    }
+
+
+def _tracking(yaw: Array, pitch: Array) -> dict[str, Any]:
+    if yaw.shape[0] == 0:
+        return {"available": False, "reason": "no samples"}
+    return {
+        "available": True,
+        "yaw": metrics.tracking_error(yaw).to_dict(),
+        "pitch": metrics.tracking_error(pitch).to_dict(),
+        "radial": metrics.tracking_error(np.column_stack([yaw, pitch])).to_dict(),
+    }
+
+
+def _steps(tel: dict[str, Array]) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    t = tel["t"]
+    for axis, cmd_key, angle_key in (("yaw", "pos_cmd_yaw", "psi"), ("pitch", "pos_cmd_pitch",
+                                                                     "theta")):  # fmt: skip
+        cmd, angle = tel[cmd_key], tel[angle_key]
+        jumps = np.flatnonzero(np.abs(np.diff(cmd)) > STEP_MIN_RAD) + 1
+        for n, i in enumerate(jumps):
+            end_t = t[i] + STEP_WINDOW_S
+            if n + 1 < jumps.shape[0]:
+                end_t = min(end_t, t[jumps[n + 1]])
+            sel = (t >= t[i - 1]) & (t < end_t)
+            ts, ys = _unique_time(t[sel], angle[sel])
+            if ts.shape[0] < 10:
+                continue
+            try:
+                r = metrics.step_response(
+                    ts, ys, t_step=float(t[i]), initial=float(angle[i - 1]), final=float(cmd[i])
+                )
+            except ValueError:
+                continue
+            size = float(cmd[i] - cmd[i - 1])
+            d = r.to_dict()
+            d.update(
+                axis=axis,
+                t_s=float(t[i]),
+                step_rad=size,
+                overshoot_mrad=r.overshoot_pct / 100.0 * abs(r.final - r.initial) * 1e3,
+            )
+            out.append(d)
+    return out
+
+
+def analyse(run: RunData) -> dict[str, Any]:
+    """All figures of a run (see the module docstring). Missing inputs give
+    ``{"available": false, "reason": ...}`` rather than an exception."""
+    tel = run.telemetry
+    result: dict[str, Any] = {
+        "messages": dict(sorted(run.counts.items())),
+        "undecodable": run.skipped,
+    }
+    if not tel:
+        reason = {"available": False, "reason": "no telemetry recorded"}
+        result.update(duration_s=0.0, bmi=reason, jitter=reason, steps=[])
+    else:
+        mode = tel["mode"]
+        active = np.isin(mode, [_MODE_CODE[x] for x in ACTIVE_MODES])
+        result["duration_s"] = float(tel["t"][-1] - tel["t"][0])
+        result["bmi"] = _bmi(tel, active)
+        result["jitter"] = _jitter(tel, active)
+        result["steps"] = _steps(tel)
+    track = {}
+    if tel:
+        in_track = tel["mode"] == _MODE_CODE["track"]
+        track["camera"] = _tracking(
+            tel["track_err_yaw"][in_track], tel["track_err_pitch"][in_track]
+        )
+    if run.truth:
+        tr = run.truth
+        if tel:  # score the truth over the telemetry's track-mode intervals
+            idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
+            sel = tel["mode"][idx] == _MODE_CODE["track"]
+        else:
+            sel = np.ones(tr["t"].shape[0], dtype=bool)
+        track["truth"] = _tracking(tr["err_yaw"][sel], tr["err_pitch"][sel])
+    result["tracking_error"] = track
+    if run.target:
+        found = run.target["found"]
+        tt = run.target["t"]
+        dur = float(tt[-1] - tt[0]) if tt.shape[0] > 1 else 0.0
+        result["vision"] = {
+            "observations": int(found.shape[0]),
+            "found_ratio": float(np.mean(found)),
+            "rate_hz": (found.shape[0] - 1) / dur if dur > 0 else 0.0,
+        }
+    cleaned: dict[str, Any] = _finite(result)
+    return cleaned
+
+
+def _finite(x: Any) -> Any:
+    """Replace NaN/inf by None so the result is strict JSON."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return x

@@ -1,0 +1,101 @@
+"""``skyhold supervisor analyze RUN.mcap``: read (tolerantly), analyse, print, write JSON/plots."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from skyhold.supervisor.analyze import analyse, collect
+from skyhold.supervisor.mcap_read import TolerantReader
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr, redrawn at most 10 times a second."""
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self._label = label
+        self._enabled = enabled
+        self._last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if not self._enabled or (now - self._last < 0.1 and done < total):
+            return
+        self._last = now
+        frac = done / total if total else 1.0
+        bar = "#" * int(30 * frac)
+        print(f"\r{self._label} [{bar:<30}] {frac * 100:5.1f} %", end="", file=sys.stderr)
+        if done >= total:
+            print(file=sys.stderr)
+
+
+def _summary_lines(result: dict[str, object]) -> list[str]:
+    lines = [f"duration {result.get('duration_s', 0.0):.1f} s"]
+    bmi = result.get("bmi")
+    if isinstance(bmi, dict) and bmi.get("available"):
+        for name, r in bmi["axes"].items():
+            tag = "aligned" if name == bmi["aligned_axis"] else "cross-coupled"
+            lines.append(
+                f"BMI {name:<5} {r['bmi_db']:7.1f} dB ({tag}; base {bmi['base_axis']} "
+                f"{r['base_amplitude']:.3f} rad/s at {r['frequency_hz']:.2f} Hz, "
+                f"{r['cycles']} cycles)"
+            )
+    elif isinstance(bmi, dict):
+        lines.append(f"BMI: not available ({bmi.get('reason')})")
+    jit = result.get("jitter")
+    if isinstance(jit, dict) and jit.get("available"):
+        lines.append(
+            f"jitter pitch max {jit['pitch']['max_mrad']:.3f} mrad "
+            f"rms {jit['pitch']['rms_mrad']:.3f}"
+            f", yaw max {jit['yaw']['max_mrad']:.3f} rms {jit['yaw']['rms_mrad']:.3f} mrad"
+        )
+    track = result.get("tracking_error")
+    if isinstance(track, dict):
+        for src, r in track.items():
+            if r.get("available"):
+                lines.append(
+                    f"tracking error ({src}) rms {r['radial']['rms_mrad']:.3f} mrad, "
+                    f"max {r['radial']['max_mrad']:.3f} mrad"
+                )
+    steps = result.get("steps")
+    if isinstance(steps, list):
+        for st in steps:
+            settle = st["settling_time_s"]
+            lines.append(
+                f"step {st['axis']} {st['step_rad'] * 1e3:.1f} mrad at {st['t_s']:.2f} s: "
+                f"overshoot {st['overshoot_pct']:.1f} % ({st['overshoot_mrad']:.2f} mrad), "
+                f"settling {'-' if settle is None else f'{settle:.2f} s'}"
+            )
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    """Analyse ``args.mcap``; 0 on success (also for a truncated file), 1 if unreadable."""
+    path: Path = args.mcap
+    if not path.is_file():
+        print(f"skyhold supervisor analyze: no such file {path}", file=sys.stderr)
+        return 1
+    progress = ProgressBar(f"reading {path.name}", enabled=not args.no_progress and
+                           path.stat().st_size > 5_000_000)  # fmt: skip
+    reader = TolerantReader(path, progress=progress)
+    run_data = collect(reader)
+    result = analyse(run_data)
+    result["file"] = str(path)
+    result["damage"] = reader.damage
+    if reader.damage:
+        print(
+            f"warning: {path} is damaged or unfinished ({reader.damage}); "
+            "analysed the messages before that point",
+            file=sys.stderr,
+        )
+    if args.plots:
+        from skyhold.supervisor.plots import write_plots
+
+        result["plots"] = write_plots(run_data, result, args.plots)
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    print("\n".join(_summary_lines(result)))
+    return 0

@@ -1,0 +1,73 @@
+"""``skyhold supervisor replay RUN.mcap``: put recorded samples back on the bus.
+
+Samples keep their original keys and schema names; pacing follows their receive times
+(``log_time``) divided by ``--speed``. The ``/_invalid`` channel is not replayed. Replay
+onto a bus where the real unit is running would mix two sources: use another ``--unit``
+only if the recording was made under that unit name (keys are replayed unchanged).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+
+from skyhold import bus
+from skyhold.supervisor.mcap_read import McapMessage, TolerantReader
+from skyhold.supervisor.recorder import INVALID_TOPIC
+from skyhold.supervisor.roles import ROLE
+
+
+def pace(
+    messages: Iterable[McapMessage],
+    speed: float,
+    put: Callable[[McapMessage], None],
+    stop: threading.Event,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], object] = time.sleep,
+) -> int:
+    """Call ``put`` for each message at its recorded time / ``speed``; returns how many."""
+    if speed <= 0:
+        raise ValueError("speed must be positive")
+    start_wall: float | None = None
+    start_log = 0
+    n = 0
+    for msg in messages:
+        if stop.is_set():
+            break
+        if msg.topic == INVALID_TOPIC:
+            continue
+        if start_wall is None:
+            start_wall, start_log = clock(), msg.log_time_ns
+        due = start_wall + (msg.log_time_ns - start_log) / 1e9 / speed
+        delay = due - clock()
+        if delay > 0:
+            sleep(delay)
+        put(msg)
+        n += 1
+    return n
+
+
+def run(args: argparse.Namespace, options: bus.BusOptions) -> int:
+    from skyhold.supervisor.record_service import install_stop_signals
+
+    if not args.mcap.is_file():
+        print(f"skyhold supervisor replay: no such file {args.mcap}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+    install_stop_signals(stop)
+    reader = TolerantReader(args.mcap)
+    with bus.Bus.open(options, ROLE) as session:
+        time.sleep(0.5)  # let the session reach its peers before the first sample
+        n = pace(
+            reader,
+            args.speed,
+            lambda msg: session.put_raw(msg.topic, msg.data, msg.schema or None),
+            stop,
+        )
+    if reader.damage:
+        print(f"warning: {args.mcap}: {reader.damage}; replayed up to there", file=sys.stderr)
+    print(f"replayed {n} messages from {args.mcap} at {args.speed:g}x")
+    return 0
