@@ -130,7 +130,7 @@ class DetectorConfig:
     roi_factor: float = 2.0
     method: Literal["auto", "limb", "moments"] = "auto"
     full_disc_agreement_px: float = 0.3
-    limb_half_arc_deg: float = 80.0
+    limb_half_arc_deg: float = 50.0
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -275,10 +275,12 @@ def subpixel_edges(
     reach: float = 6.0,
     step: float = 0.5,
     min_inner_fraction: float = 0.6,
+    half_window: float = 3.0,
 ) -> FloatArray:
     """Sub-pixel edge points: along the ray from ``centre`` through each contour point
-    (sampled every ``step`` px within ``reach`` px), where the profile falls fastest
-    (parabolic peak of the difference; for a blurred step this is the true edge).
+    (sampled every ``step`` px within ``reach`` px), where the profile falls: the first
+    moment of its fall within ``half_window`` px of the steepest point (for a blurred
+    step, the true edge).
 
     Points whose fastest fall is at the end of the ray are dropped, and so are points
     whose inside level (brightest inner sample) is below ``min_inner_fraction`` of the
@@ -306,12 +308,16 @@ def subpixel_edges(
     if ok.any():
         ok &= inner >= min_inner_fraction * float(np.percentile(inner[ok], 90))
     rows = np.nonzero(ok)[0]
-    k = k[rows]
-    g0, g1, g2 = fall[rows, k - 1], fall[rows, k], fall[rows, k + 1]
-    den = g0 - 2.0 * g1 + g2
-    shift = np.where(np.abs(den) > 1e-12, 0.5 * (g0 - g2) / np.where(den == 0, 1, den), 0.0)
-    shift = np.clip(shift, -0.5, 0.5)
-    t = offsets[k] + step * (0.5 + shift)  # fall[k] sits between samples k and k+1
+    # edge = first moment of the fall (the line spread function) within +-half_window
+    # of its peak: unbiased for a symmetric PSF, and insensitive to the bilinear
+    # interpolation's kinks, unlike a parabolic peak
+    half = max(1, round(half_window / step))
+    idx = k[rows, None] + np.arange(-half, half + 1)[None, :]
+    valid = (idx >= 0) & (idx < n)
+    f = np.where(valid, fall[rows[:, None], np.clip(idx, 0, n - 1)], 0.0)
+    f = np.clip(f, 0.0, None)
+    mid = offsets[np.clip(idx, 0, n - 1)] + 0.5 * step  # fall[j] is between samples j, j+1
+    t = (f * mid).sum(axis=1) / np.maximum(f.sum(axis=1), 1e-12)
     pts = contour[rows] + unit[rows] * t[:, None]
     return np.asarray(pts, dtype=np.float64)
 

@@ -1,0 +1,126 @@
+"""Detector accuracy on rendered frames with known centres, and the not-found reasons."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skyhold.camera_model import CameraModel
+from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect, fit_circle
+from skyhold.vision_pi.synthetic_sky import SkyScene, render
+
+
+def _errors(mode: str, phase: float, n: int, seed: int) -> tuple[np.ndarray, set[str]]:
+    cam = CameraModel.for_mode(mode)
+    rng = np.random.default_rng(seed)
+    errs, methods = [], set()
+    for _ in range(n):
+        r = cam.moon_radius_px
+        u = rng.uniform(3 * r, cam.width - 3 * r)
+        v = rng.uniform(3 * r, cam.height - 3 * r)
+        scene = SkyScene(u=u, v=v, phase_angle=phase, blur_sigma=rng.uniform(0.7, 1.5),
+                         bright_limb_angle=rng.uniform(0, 2 * math.pi)).with_camera(cam)
+        scene = SkyScene(**{**scene.__dict__, "u": u, "v": v})
+        det = detect(render(scene, rng))
+        assert det.found, det
+        assert abs(det.radius - r) < 0.05 * r
+        errs.append(math.hypot(det.u - u, det.v - v))
+        methods.add(det.method)
+    return np.asarray(errs), methods
+
+
+@pytest.mark.parametrize("mode,n", [("640x480", 12), ("2592x1944", 2)])
+def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
+    errs, methods = _errors(mode, 0.0, n, seed=1)
+    assert float(np.sqrt(np.mean(errs**2))) < 0.1
+    assert methods == {"moments"}
+
+
+def test_half_moon_centre_within_0p5_px_rms_at_640x480() -> None:
+    # R = 20 px: single frames reach ~0.8 px (see docs/vision.md); the RMS meets 0.5 px
+    errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
+    assert float(np.sqrt(np.mean(errs**2))) < 0.5
+    assert methods == {"limb"}
+
+
+def test_half_moon_centre_within_0p5_px_at_full_resolution() -> None:
+    errs, methods = _errors("2592x1944", math.pi / 2, 2, seed=2)
+    assert float(errs.max()) < 0.5
+    assert methods == {"limb"}
+
+
+@pytest.mark.parametrize("phase_deg", [20.0, 60.0, 115.0])
+def test_other_phases_give_the_disc_not_the_lit_part(phase_deg: float) -> None:
+    errs, _ = _errors("1296x972", math.radians(phase_deg), 3, seed=3)
+    # the lit-part centroid would be off by a large fraction of the radius (~40 px)
+    assert float(errs.max()) < 0.5
+
+
+def test_lit_part_centroid_of_a_half_moon_is_far_off() -> None:
+    """Why the limb fit exists: moments of a half Moon are ~0.4 R from the centre."""
+    scene = SkyScene(radius=40.0, phase_angle=math.pi / 2)
+    det = detect(render(scene, np.random.default_rng(0)), DetectorConfig(method="moments"))
+    assert det.found
+    assert math.hypot(det.u - scene.u, det.v - scene.v) > 0.3 * scene.radius
+
+
+def test_fit_circle_exact_on_an_arc() -> None:
+    t = np.linspace(-1.2, 1.2, 50)
+    pts = np.column_stack([10.0 + 7.0 * np.cos(t), -3.0 + 7.0 * np.sin(t)])
+    assert fit_circle(pts) == pytest.approx((10.0, -3.0, 7.0), abs=1e-9)
+
+
+def test_roi_window_result_matches_full_frame() -> None:
+    scene = SkyScene(u=200.3, v=300.8, radius=20.0, width=640, height=480)
+    img = render(scene, np.random.default_rng(5))
+    full = detect(img)
+    roi = detect(img, window=Window.around(205, 296, 40, 640, 480))
+    assert roi.found and roi.used_roi and not full.used_roi
+    assert math.hypot(roi.u - full.u, roi.v - full.v) < 0.05
+
+
+def _reason(img: np.ndarray, **kw: object) -> Reason:
+    return detect(img, **kw).reason  # type: ignore[arg-type]
+
+
+def test_reasons() -> None:
+    rng = np.random.default_rng(7)
+    assert _reason(render(SkyScene(radius=0.0), rng)) is Reason.NO_CANDIDATE
+    faint = SkyScene(moon_level=0.05, sky_level=0.04, blur_sigma=0.0, read_noise_dn=0.6)
+    assert _reason(render(faint, rng), config=DetectorConfig(min_snr=20.0)) is Reason.TOO_FAINT
+    assert _reason(render(SkyScene(radius=1.2, blur_sigma=0.3), rng)) is Reason.TOO_SMALL
+    assert _reason(render(SkyScene(u=5.0, v=200.0), rng)) is Reason.TOUCHING_EDGE
+    assert _reason(render(SkyScene(moon_level=3.0), rng)) is Reason.SATURATED
+    img = render(SkyScene(radius=20.0), rng)
+    assert _reason(img, expected_radius=30.0) is Reason.SIZE_JUMP
+    assert _reason(img, expected_radius=20.5) is Reason.OK
+
+
+def test_bad_frames_are_reported_not_raised() -> None:
+    assert detect(np.zeros((4, 4), np.uint8)).reason is Reason.CAMERA_ERROR
+    assert detect(np.zeros((50, 50), np.float64)).reason is Reason.CAMERA_ERROR  # type: ignore[arg-type]
+    assert detect("not an image").reason is Reason.CAMERA_ERROR  # type: ignore[arg-type]
+
+
+def test_colour_mode_finds_the_largest_green_blob() -> None:
+    img = np.zeros((240, 320, 3), np.uint8)
+    yy, xx = np.mgrid[0:240, 0:320]
+    img[(xx - 100.0) ** 2 + (yy - 120.0) ** 2 < 20**2] = (40, 200, 40)  # green, BGR
+    img[(xx - 250.0) ** 2 + (yy - 60.0) ** 2 < 8**2] = (40, 200, 40)  # smaller green
+    img[(xx - 250.0) ** 2 + (yy - 180.0) ** 2 < 30**2] = (200, 40, 40)  # larger blue
+    det = detect(img, DetectorConfig(mode="colour"))
+    assert det.found and det.method == "colour"
+    assert (det.u, det.v) == pytest.approx((100.0, 120.0), abs=0.05)
+    assert det.radius == pytest.approx(20.0, rel=0.05)
+    gray = detect(img[:, :, 0], DetectorConfig(mode="colour"))
+    assert gray.reason is Reason.CAMERA_ERROR
+
+
+def test_ten_bit_frames() -> None:
+    scene = SkyScene(bit_depth=10, read_noise_dn=8.0, u=300.25, v=200.5)
+    img = render(scene, np.random.default_rng(3))
+    assert img.dtype == np.uint16 and int(img.max()) <= 1023
+    det = detect(img)
+    assert det.found and math.hypot(det.u - 300.25, det.v - 200.5) < 0.1
