@@ -15,11 +15,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from skyhold import bus  # noqa: E402
-from skyhold.schemas import keys  # noqa: E402
-from skyhold.schemas import serial_protocol as sp  # noqa: E402
-from tests.schemas.test_serial_protocol import SAMPLES  # noqa: E402
-from tests.test_bus import EXAMPLES  # noqa: E402
+from skyhold import bus
+from skyhold.schemas import keys
+from skyhold.schemas import serial_protocol as sp
+from tests.schemas.test_serial_protocol import SAMPLES
+from tests.test_bus import EXAMPLES
 
 
 def per_call_us(fn: Callable[[], Any], n: int) -> float:
