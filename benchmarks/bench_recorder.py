@@ -1,0 +1,115 @@
+"""Recorder benchmark: sustained msgs/s with zstd, and CPU share at the nominal load.
+
+1. Core throughput: McapRecorder.write (validation + MCAP + zstd) of nominal-mix
+   messages as fast as one thread allows (no bus).
+2. End to end: the ``skyhold supervisor record`` process on a real Zenoh session
+   (loopback TCP) while this process publishes 1 kHz telemetry + 30 Hz vision + 1 Hz link
+   status; reports the recorder process's CPU share (user+sys / wall, one core = 100 %)
+   and checks no message was lost.
+
+    .venv/bin/python benchmarks/bench_recorder.py [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import msgspec
+
+from skyhold import bus
+from skyhold.supervisor import loadgen
+from skyhold.supervisor.catalog import MessageCatalog
+from skyhold.supervisor.recorder import McapRecorder, RawSample
+
+T0 = 1_700_000_000_000_000_000
+
+
+def core_throughput(n: int, folder: Path) -> tuple[float, float]:
+    """(messages per second, compression ratio) of the recorder core with zstd."""
+    key_t, key_v = "skyhold/b/bridge/telemetry", "skyhold/b/vision/target"
+    samples = []
+    for i in range(n):
+        stamp = T0 + i * 1_000_000
+        if i % 33 == 0:
+            samples.append(RawSample(key_v, msgspec.json.encode(loadgen.target(i // 33, stamp)),
+                                     "skyhold.TargetObservation", stamp))  # fmt: skip
+        samples.append(RawSample(key_t, msgspec.json.encode(loadgen.telemetry(i, stamp)),
+                                 "skyhold.McuTelemetry", stamp))  # fmt: skip
+    payload = sum(len(s.payload) for s in samples)
+    rec = McapRecorder(folder, "core", MessageCatalog())
+    t = time.perf_counter()
+    for s in samples:
+        rec.write(s)
+    rec.close()
+    dt = time.perf_counter() - t
+    return len(samples) / dt, payload / (folder / "core.mcap").stat().st_size
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    ticks = int(fields[11]) + int(fields[12])  # utime + stime
+    return ticks / 100.0
+
+
+def end_to_end(seconds: float, folder: Path) -> dict[str, float]:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ep = f"tcp/127.0.0.1:{port}"
+    summary = folder / "summary.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "skyhold", "supervisor", "record", "--out", str(folder),
+         "--name", "e2e", "--unit", "bench", "--connect", ep, "--summary-json", str(summary)],
+        stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    session = bus.Bus.open(bus.BusOptions(listen=[ep], unit="bench"), loadgen.ROLE)
+    try:
+        time.sleep(2.0)  # recorder start-up and route set-up
+        cpu0, wall0 = _cpu_s(proc.pid), time.monotonic()
+        sent = loadgen.publish_nominal(session, seconds)
+        cpu1, wall1 = _cpu_s(proc.pid), time.monotonic()
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    finally:
+        session.close()
+        proc.kill()
+    rec = json.loads(summary.read_text())
+    recorded = sum(t["messages"] for k, t in rec["topics"].items() if k in sent.sent)
+    return {
+        "sent": sent.total,
+        "recorded": recorded,
+        "lost": sent.total - recorded,
+        "rate_msgs_s": sent.total / (wall1 - wall0),
+        "cpu_share_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0, help="end-to-end duration")
+    ap.add_argument("--core-messages", type=int, default=100_000)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        rate, ratio = core_throughput(args.core_messages, Path(tmp))
+        print(f"core: {rate:,.0f} msg/s sustained (validate + MCAP + zstd), "
+              f"compression {ratio:.1f}x")  # fmt: skip
+        e = end_to_end(args.seconds, Path(tmp))
+        print(
+            f"end to end at nominal load ({e['rate_msgs_s']:.0f} msg/s for {args.seconds:g} s): "
+            f"sent {e['sent']:.0f}, recorded {e['recorded']:.0f}, lost {e['lost']:.0f}; "
+            f"recorder CPU {e['cpu_share_pct']:.1f} % of one core"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
