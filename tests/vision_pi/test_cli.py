@@ -1,0 +1,46 @@
+"""`skyhold vision detect --json` as a real subprocess on real PNG files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from skyhold.vision_pi.synthetic_sky import SkyScene, render
+
+
+def test_detect_json_on_png_files_including_an_unreadable_one(tmp_path: Path) -> None:
+    rng = np.random.default_rng(9)
+    moon = tmp_path / "moon.png"
+    cv2.imwrite(str(moon), render(SkyScene(u=123.25, v=234.75, radius=20.0), rng))
+    empty = tmp_path / "empty.png"
+    cv2.imwrite(str(empty), render(SkyScene(radius=0.0), rng))
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"\x89PNG truncated")
+    proc = subprocess.run(
+        [sys.executable, "-m", "skyhold", "vision", "detect", "--json",
+         str(moon), str(broken), str(empty)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert proc.returncode == 1
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert [r["path"] for r in rows] == [str(moon), str(broken), str(empty)]
+    assert rows[0]["found"] and rows[0]["reason"] == "ok"
+    assert abs(rows[0]["u"] - 123.25) < 0.1 and abs(rows[0]["v"] - 234.75) < 0.1
+    assert abs(rows[0]["radius"] - 20.0) < 0.5
+    assert rows[1] == {"path": str(broken), "found": False, "u": None, "v": None,
+                       "radius": None, "reason": "unreadable"}
+    assert rows[2]["found"] is False and rows[2]["reason"] == "no_candidate"
+    assert "broken.png" in proc.stderr
+
+
+def test_detect_all_readable_exits_zero(tmp_path: Path) -> None:
+    path = tmp_path / "m.png"
+    cv2.imwrite(str(path), render(SkyScene(), np.random.default_rng(1)))
+    proc = subprocess.run([sys.executable, "-m", "skyhold.vision_pi", "detect", str(path)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "\tok\t" in proc.stdout

@@ -1,0 +1,32 @@
+"""ROI tracking: uses the window when locked, falls back to the full frame when lost."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyhold.vision_pi.detector import Reason
+from skyhold.vision_pi.synthetic_sky import SkyScene, render
+from skyhold.vision_pi.tracker import Tracker
+
+
+def test_tracks_in_window_and_recovers_after_a_jump() -> None:
+    rng = np.random.default_rng(4)
+    tr = Tracker()
+    a = tr.process(render(SkyScene(u=200.0, v=200.0), rng))
+    assert a.found and not a.used_roi
+    b = tr.process(render(SkyScene(u=205.0, v=198.0), rng))
+    assert b.found and b.used_roi and abs(b.u - 205.0) < 0.1
+    c = tr.process(render(SkyScene(u=500.0, v=100.0), rng))  # far outside the window
+    assert c.found and not c.used_roi and abs(c.u - 500.0) < 0.1
+    empty = tr.process(render(SkyScene(radius=0.0), rng))
+    assert empty.reason is Reason.NO_CANDIDATE and not empty.found
+
+
+def test_size_jump_is_rejected_then_accepted_after_lost_after_misses() -> None:
+    rng = np.random.default_rng(5)
+    tr = Tracker(lost_after=2)
+    assert tr.process(render(SkyScene(radius=20.0), rng)).found
+    big = SkyScene(radius=35.0)
+    assert tr.process(render(big, rng)).reason is Reason.SIZE_JUMP
+    assert tr.process(render(big, rng)).reason is Reason.SIZE_JUMP
+    assert tr.process(render(big, rng)).found  # the tracker forgot the old size
