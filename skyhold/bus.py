@@ -12,7 +12,9 @@ set them: ``SKYHOLD_UNIT``, ``SKYHOLD_MODE``, ``SKYHOLD_CONNECT`` and ``SKYHOLD_
 The embedded default needs no router: with no endpoint given, every service is a peer that
 tries to listen on ``tcp/127.0.0.1:7447`` (the first one gets it; the others go on without
 it), also listens on an ephemeral loopback port, and connects to ``tcp/127.0.0.1:7447``
-(``SKYHOLD_BUS_PORT`` changes the port).
+(``SKYHOLD_BUS_PORT`` changes the port). A peer given ``--connect`` but no ``--listen``
+listens on an ephemeral loopback port only, so gossip can join it to other local peers
+without it opening a port on every interface.
 Gossip then joins all peers on the machine directly. Multicast scouting is off unless a
 config file turns it on.
 
@@ -163,6 +165,9 @@ def zenoh_config(options: BusOptions) -> zenoh.Config:
         conf.insert_json5("connect/timeout_ms", "0")
     if options.listen:
         conf.insert_json5("listen/endpoints", json.dumps(options.listen))
+    elif options.connect and options.mode == "peer" and not options.config:
+        # Zenoh's peer default listens on every interface; stay on loopback unless told.
+        conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     for item in options.cfg:
         key, sep, value = item.partition(":")
         if not sep or not key:
