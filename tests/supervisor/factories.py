@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import msgspec
+
 from skyhold.schemas import messages as m
 from skyhold.supervisor.recorder import RawSample
 

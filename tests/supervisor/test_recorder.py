@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.mcap_read import TolerantReader
 from skyhold.supervisor.recorder import (
