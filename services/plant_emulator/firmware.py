@@ -46,6 +46,14 @@ FIRMWARE_VERSION = (1 << 8) | 0
 #: Gyro LSB -> rad/s at +-250 deg/s full scale (MPU-9150 datasheet: 131 LSB/(deg/s)).
 GYRO_RAD_PER_LSB = math.radians(1.0 / 131.0)
 _ACTIVE = (Mode.MANUAL, Mode.STABILISE, Mode.TRACK)
+# fault bits as plain ints (IntFlag arithmetic is slow in a 1 kHz Python loop)
+_WATCHDOG = int(Fault.WATCHDOG)
+_CAL = int(Fault.GYRO_CALIBRATING)
+_GYRO_SAT = int(Fault.GYRO_SATURATED)
+_MOTOR_SAT = int(Fault.MOTOR_SATURATED)
+_LOST = int(Fault.TARGET_LOST)
+_LIMIT = int(Fault.ANGLE_LIMIT)
+_OVERRUN = int(Fault.LOOP_OVERRUN)
 
 
 class Firmware:
@@ -70,7 +78,7 @@ class Firmware:
         self.period_s = 1.0 / self.rate_hz
         self._tick = 0
         self.mode = Mode.IDLE
-        self.faults = Fault.NONE
+        self._faults = 0
         self.rx_good = 0
         self.rx_bad = 0
         self.loop_overruns = 0
@@ -93,6 +101,11 @@ class Firmware:
         self.psi = 0.0
         self.theta = 0.0
         self._build_controllers()
+
+    @property
+    def faults(self) -> Fault:
+        """Current fault and state flags."""
+        return Fault(self._faults)
 
     # ----------------------------------------------------------------- parameters
     def param(self, name: str) -> float:
@@ -126,7 +139,7 @@ class Firmware:
         self._cal_left = max(1, round(self._p["gyro_cal_ms"] * 1e-3 * self._p["loop_rate_hz"]))
         self._cal_n = 0
         self._cal_sum = [0.0] * 6
-        self.faults |= Fault.GYRO_CALIBRATING
+        self._faults |= _CAL
 
     def _calibrate(self, s: SensorFrame) -> None:
         acc = self._cal_sum
@@ -143,7 +156,7 @@ class Firmware:
             n = self._cal_n
             self._bias_p = [acc[i] / n for i in range(3)]
             self._bias_b = [acc[i + 3] / n for i in range(3)]
-            self.faults &= ~Fault.GYRO_CALIBRATING
+            self._faults &= ~_CAL
 
     # ----------------------------------------------------------------- control tick
     def step(self, s: SensorFrame) -> Drive:
@@ -151,34 +164,34 @@ class Firmware:
         self._tick += 1
         now = self.time_us
         p = self._p
-        calibrating = bool(self.faults & Fault.GYRO_CALIBRATING)
+        calibrating = bool(self._faults & _CAL)
         if calibrating:
             self._calibrate(s)
-        faults = self.faults
+        faults = self._faults
         g, gb, bp, bb, k = s.gyro_p, s.gyro_b, self._bias_p, self._bias_b, GYRO_RAD_PER_LSB
         wpx, wpy, wpz = (g[0] - bp[0]) * k, (g[1] - bp[1]) * k, (g[2] - bp[2]) * k
         self._rates_p = (wpx, wpy, wpz)
         self._rates_b = ((gb[0] - bb[0]) * k, (gb[1] - bb[1]) * k, (gb[2] - bb[2]) * k)
         sat = 32767
         if max(abs(g[0]), abs(g[1]), abs(g[2]), abs(gb[0]), abs(gb[1]), abs(gb[2])) >= sat:
-            faults |= Fault.GYRO_SATURATED
+            faults |= _GYRO_SAT
         else:
-            faults &= ~Fault.GYRO_SATURATED
+            faults &= ~_GYRO_SAT
         ps = self._pot_scale
         self.psi = psi = (s.pot_yaw - p["pot_yaw_zero_counts"]) * ps
         self.theta = theta = (s.pot_pitch - p["pot_pitch_zero_counts"]) * ps
 
         # link watchdog
         if now - self._last_host_us > p["watchdog_ms"] * 1000.0:
-            faults |= Fault.WATCHDOG
+            faults |= _WATCHDOG
             if self.mode in _ACTIVE:
                 self.mode = Mode.SAFE
         else:
-            faults &= ~Fault.WATCHDOG
+            faults &= ~_WATCHDOG
 
         mode = self.mode
         if mode == Mode.IDLE or calibrating:
-            self.faults = faults & ~(Fault.MOTOR_SATURATED | Fault.TARGET_LOST)
+            self._faults = faults & ~(_MOTOR_SAT | _LOST)
             self._rate_ctl[0].reset()
             self._rate_ctl[1].reset()
             self.rate_cmd = [0.0, 0.0]
@@ -191,34 +204,34 @@ class Firmware:
             kp_pos, vmax = p["pos_kp"], p["pos_rate_max"]
             ry = _clamp(kp_pos * (self.pos_cmd[0] - psi), vmax)
             rp = _clamp(kp_pos * (self.pos_cmd[1] - theta), vmax)
-            faults &= ~Fault.TARGET_LOST
+            faults &= ~_LOST
         elif mode == Mode.STABILISE:
             ry, rp = self.rate_sp
-            faults &= ~Fault.TARGET_LOST
+            faults &= ~_LOST
         elif mode == Mode.TRACK:
             fresh = now - self._target_us <= p["target_timeout_ms"] * 1000.0
             if self._target_valid and fresh:
                 ry = self._track_ctl[0].step(self.track_err[0])
                 rp = self._track_ctl[1].step(self.track_err[1])
-                faults &= ~Fault.TARGET_LOST
+                faults &= ~_LOST
             else:  # no target: hold the inertial LOS
                 self._track_ctl[0].reset()
                 self._track_ctl[1].reset()
                 ry = rp = 0.0
-                faults |= Fault.TARGET_LOST
+                faults |= _LOST
         else:  # SAFE: hold the inertial LOS on the gyros
             ry = rp = 0.0
-            faults &= ~Fault.TARGET_LOST
+            faults &= ~_LOST
 
         # travel limits: never drive further out
-        faults &= ~Fault.ANGLE_LIMIT
+        faults &= ~_LIMIT
         tlim, plim = p["theta_limit_rad"], p["psi_limit_rad"]
         if (theta >= tlim and rp > 0.0) or (theta <= -tlim and rp < 0.0):
             rp = 0.0
-            faults |= Fault.ANGLE_LIMIT
+            faults |= _LIMIT
         if (psi >= plim and ry > 0.0) or (psi <= -plim and ry < 0.0):
             ry = 0.0
-            faults |= Fault.ANGLE_LIMIT
+            faults |= _LIMIT
         ry = _clamp(ry, rmax)
         rp = _clamp(rp, rmax)
         self.rate_cmd = [ry, rp]
@@ -231,10 +244,10 @@ class Firmware:
             uy = _clamp(uy / c, p["duty_max"])
         dmax = p["duty_max"]
         if abs(uy) >= dmax or abs(up) >= dmax:
-            faults |= Fault.MOTOR_SATURATED
+            faults |= _MOTOR_SAT
         else:
-            faults &= ~Fault.MOTOR_SATURATED
-        self.faults = faults
+            faults &= ~_MOTOR_SAT
+        self._faults = faults
         self.duty = [uy, up]
         return Drive(uy, up)
 
@@ -246,7 +259,7 @@ class Firmware:
     def note_overrun(self) -> None:
         """Count a control tick that missed its deadline (set by the real-time shell)."""
         self.loop_overruns += 1
-        self.faults |= Fault.LOOP_OVERRUN
+        self._faults |= _OVERRUN
 
     def receive(self, msg: Message) -> list[Message]:
         """Handle one decoded host->MCU message; returns the replies (possibly none)."""
@@ -311,7 +324,7 @@ class Firmware:
                 mode = Mode(int(cmd.mode))
             except ValueError:
                 return AckResult.OUT_OF_RANGE
-            if mode != Mode.IDLE and self.faults & Fault.GYRO_CALIBRATING:
+            if mode != Mode.IDLE and self._faults & _CAL:
                 return AckResult.BUSY
             if mode != self.mode:
                 self._enter(mode)

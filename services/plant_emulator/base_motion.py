@@ -1,0 +1,169 @@
+"""Base angular-rate profiles (base axes x_b, y_b, z_b; rad/s), seeded and vectorised.
+
+Every profile gives ``rates(t) -> (w, dw)``: arrays of shape (N, 3) of the base rate and
+its time derivative at the times ``t`` (s, from the start of the motion; zero before).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+class BaseMotion(Protocol):
+    """A base-rate profile."""
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        """(rate, derivative), each (N, 3), at times ``t`` (s)."""
+        ...
+
+
+def _ramp(t: Array, ramp_s: float) -> tuple[Array, Array]:
+    """Smooth start: raised-cosine envelope over ``ramp_s`` and its derivative."""
+    if ramp_s <= 0:
+        return np.where(t >= 0, 1.0, 0.0), np.zeros_like(t)
+    x = np.clip(t / ramp_s, 0.0, 1.0)
+    env = 0.5 - 0.5 * np.cos(np.pi * x)
+    denv = np.where((t > 0) & (t < ramp_s), 0.5 * np.pi / ramp_s * np.sin(np.pi * x), 0.0)
+    return env, denv
+
+
+@dataclass(frozen=True)
+class Still:
+    """No base motion."""
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        z = np.zeros((t.shape[0], 3))
+        return z, z.copy()
+
+
+@dataclass(frozen=True)
+class MultiSine:
+    """Sum of sines ``amp sin(2 pi f t + phase)`` about base axes; raised-cosine start."""
+
+    components: Sequence[tuple[str, float, float, float]]  # (axis, amp rad/s, Hz, phase rad)
+    ramp_s: float = 0.5
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        w = np.zeros((t.shape[0], 3))
+        dw = np.zeros_like(w)
+        env, denv = _ramp(t, self.ramp_s)
+        for axis, amp, f, ph in self.components:
+            if axis not in AXES:
+                raise ValueError(f"unknown base axis {axis!r}; use x, y or z")
+            wt = 2 * math.pi * f * t + ph
+            k = AXES[axis]
+            w[:, k] += amp * np.sin(wt) * env
+            dw[:, k] += amp * (2 * math.pi * f * np.cos(wt) * env + np.sin(wt) * denv)
+        return w, dw
+
+
+def sine(axis: str, amp: float, freq_hz: float, ramp_s: float = 0.5) -> MultiSine:
+    """A single sine about one base axis (rad/s, Hz)."""
+    return MultiSine([(axis, amp, freq_hz, 0.0)], ramp_s)
+
+
+@dataclass(frozen=True)
+class RandomVehicle:
+    """Band-limited random vehicle motion: many random-phase sines with a spectrum falling
+    above ``corner_hz`` and cut at ``cutoff_hz`` (dominant content below 5 Hz), scaled so
+    that each axis peaks at ``peak`` rad/s over ``duration_s`` (paper Sec. IV: < 0.05)."""
+
+    peak: float = 0.05
+    corner_hz: float = 1.5
+    cutoff_hz: float = 5.0
+    duration_s: float = 60.0
+    seed: int = 0
+    n: int = 200
+    _comps: list[tuple[str, float, float, float]] = field(default_factory=list, repr=False)
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        rng = np.random.default_rng(self.seed)
+        comps: list[tuple[str, float, float, float]] = []
+        grid = np.linspace(0, self.duration_s, 20001)
+        for axis in "xyz":
+            f = rng.uniform(0.05, self.cutoff_hz, self.n)
+            a = 1.0 / (1.0 + (f / self.corner_hz) ** 2) * rng.rayleigh(1.0, self.n)
+            ph = rng.uniform(0, 2 * math.pi, self.n)
+            trial = MultiSine([(axis, float(ai), float(fi), float(p)) for ai, fi, p in zip(a, f, ph, strict=True)], 0.0)  # fmt: skip
+            peak = float(np.max(np.abs(trial.rates(grid)[0][:, AXES[axis]])))
+            comps += [(axis, float(ai) * self.peak / peak, float(fi), float(p)) for ai, fi, p in zip(a, f, ph, strict=True)]  # fmt: skip
+        return MultiSine(comps, 0.5).rates(t)
+
+
+@dataclass(frozen=True)
+class Ship:
+    """Ship-like motion: roll and pitch oscillations (periods of seconds) with slowly
+    varying amplitude, plus a little yaw. Amplitudes are angles (rad)."""
+
+    roll_rad: float = math.radians(5.0)
+    roll_period_s: float = 8.0
+    pitch_rad: float = math.radians(2.0)
+    pitch_period_s: float = 5.5
+    yaw_rad: float = math.radians(0.5)
+    yaw_period_s: float = 12.0
+    seed: int = 0
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        rng = np.random.default_rng(self.seed)
+        comps: list[tuple[str, float, float, float]] = []
+        for axis, ang, period in (("x", self.roll_rad, self.roll_period_s), ("y", self.pitch_rad, self.pitch_period_s), ("z", self.yaw_rad, self.yaw_period_s)):  # fmt: skip
+            for dfrac in (-0.04, 0.0, 0.05):  # three close lines -> a beating envelope
+                f = (1.0 + dfrac) / period
+                amp = ang * 2 * math.pi * f / 3.0 * 2.0
+                comps.append((axis, amp, f, float(rng.uniform(0, 2 * math.pi))))
+        return MultiSine(comps, 1.0).rates(t)
+
+
+@dataclass(frozen=True)
+class CsvReplay:
+    """Replay of a recorded base-rate CSV: header ``t,wx,wy,wz`` (s, rad/s), increasing t.
+    Linearly interpolated; zero outside the recording. Malformed -> ValueError naming the
+    line."""
+
+    t: Array
+    w: Array
+
+    @classmethod
+    def load(cls, path: str | Path) -> CsvReplay:
+        """Read and validate a CSV file."""
+        rows: list[list[float]] = []
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if header is None or [h.strip() for h in header] != ["t", "wx", "wy", "wz"]:
+                raise ValueError(f"{path}:1: expected the header 't,wx,wy,wz', got {header!r}")
+            for row in reader:
+                line = reader.line_num
+                if not row or all(not c.strip() for c in row):
+                    continue
+                if len(row) != 4:
+                    raise ValueError(f"{path}:{line}: expected 4 columns, got {len(row)}")
+                try:
+                    vals = [float(c) for c in row]
+                except ValueError:
+                    raise ValueError(f"{path}:{line}: not a number in {row!r}") from None
+                if not all(math.isfinite(v) for v in vals):
+                    raise ValueError(f"{path}:{line}: non-finite value in {row!r}")
+                if rows and vals[0] <= rows[-1][0]:
+                    raise ValueError(f"{path}:{line}: time {vals[0]} does not increase")
+                rows.append(vals)
+        if len(rows) < 2:
+            raise ValueError(f"{path}: needs at least two samples")
+        arr = np.asarray(rows)
+        return cls(arr[:, 0] - arr[0, 0], arr[:, 1:4])
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        w = np.column_stack([np.interp(t, self.t, self.w[:, k], 0.0, 0.0) for k in range(3)])
+        dw = np.gradient(w, t, axis=0) if t.shape[0] > 1 else np.zeros_like(w)
+        return w, dw

@@ -1,0 +1,194 @@
+"""Batch runner: plant + sensors + firmware + camera, as fast as the CPU allows (no bus).
+
+Per control tick: sample the sensors, run one firmware step, then advance the plant by
+``substeps`` fixed steps (the first ones still with the previous duties: MCU latency).
+The camera is sampled at its frame rate and its Target reaches the firmware after the
+processing latency; the simulated host sends heartbeats at 10 Hz. Seeded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from skyhold.plant_emulator.base_motion import BaseMotion, Still
+from skyhold.plant_emulator.camera_sim import BatchCamera
+from skyhold.plant_emulator.firmware import Firmware
+from skyhold.plant_emulator.io_types import SensorFrame
+from skyhold.plant_emulator.plant import PSI, THETA, Plant, advance, kinematics
+from skyhold.plant_emulator.plant_params import PlantParams, load_preset
+from skyhold.plant_emulator.sensors import Sensors
+from skyhold.schemas.serial_protocol import Command, CommandCode, Heartbeat, Mode, Target
+
+Array = NDArray[np.float64]
+# recorded columns
+REC = ("wpx", "wpy", "wpz", "wbx", "wby", "wbz", "psi", "theta", "duty_yaw", "duty_pitch", "err_yaw", "err_pitch")  # fmt: skip
+N_REC = len(REC)
+
+
+@njit(cache=True)
+def base_attitude(wb: Array, dt: float) -> Array:
+    """Quaternions (w, x, y, z) of base -> inertial, integrated from base-axis rates."""
+    n = wb.shape[0]
+    q = np.empty((n, 4))
+    q0, q1, q2, q3 = 1.0, 0.0, 0.0, 0.0
+    for k in range(n):
+        q[k, 0], q[k, 1], q[k, 2], q[k, 3] = q0, q1, q2, q3
+        hx, hy, hz = 0.5 * dt * wb[k, 0], 0.5 * dt * wb[k, 1], 0.5 * dt * wb[k, 2]
+        a0 = q0 - hx * q1 - hy * q2 - hz * q3
+        a1 = q1 + hx * q0 + hz * q2 - hy * q3
+        a2 = q2 + hy * q0 - hz * q1 + hx * q3
+        a3 = q3 + hz * q0 + hy * q1 - hx * q2
+        nrm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
+        q0, q1, q2, q3 = a0 / nrm, a1 / nrm, a2 / nrm, a3 / nrm
+    return q
+
+
+@njit(cache=True)
+def target_in_platform(q: Array, psi: float, theta: float, d_i: Array) -> Array:
+    """Direction ``d_i`` (inertial) in platform axes for base attitude ``q``."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    # R_ib^T d_i  (rotate inertial vector into base axes)
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    bx = r00 * d_i[0] + r10 * d_i[1] + r20 * d_i[2]
+    by = r01 * d_i[0] + r11 * d_i[1] + r21 * d_i[2]
+    bz = r02 * d_i[0] + r12 * d_i[1] + r22 * d_i[2]
+    cp, sp, ct, st = math.cos(psi), math.sin(psi), math.cos(theta), math.sin(theta)
+    gx, gy, gz = cp * bx + sp * by, -sp * bx + cp * by, bz  # Rz^T
+    out = np.empty(3)
+    out[0], out[1], out[2] = ct * gx - st * gz, gy, st * gx + ct * gz  # Ry^T
+    return out
+
+
+@njit(cache=True)
+def record(x: Array, wb: Array, q: Array, d_i: Array, dy: float, dp: float, rec: Array, k: int) -> None:  # fmt: skip
+    """Write the truth of tick ``k`` into ``rec`` (columns :data:`REC`)."""
+    r = np.empty(6)
+    kinematics(x, wb, r)
+    rec[k, 0], rec[k, 1], rec[k, 2] = r[3], r[4], r[5]
+    rec[k, 3], rec[k, 4], rec[k, 5] = wb[0], wb[1], wb[2]
+    rec[k, 6], rec[k, 7], rec[k, 8], rec[k, 9] = x[PSI], x[THETA], dy, dp
+    d = target_in_platform(q, x[PSI], x[THETA], d_i)
+    rec[k, 10] = math.atan2(d[1], d[0])
+    rec[k, 11] = math.atan2(-d[2], math.hypot(d[0], d[1]))
+
+
+@dataclass
+class RunConfig:
+    """One batch experiment. Times in s, angles in rad."""
+
+    duration_s: float = 10.0
+    mode: Mode = Mode.TRACK
+    psi0: float = 0.0
+    theta0: float = 0.0
+    base: BaseMotion = field(default_factory=Still)
+    motion_start_s: float = 2.0  # base motion starts here (after calibration + lock-on)
+    target_yaw: float = 0.0  # initial target offset from the LOS (rad)
+    target_pitch: float = 0.0
+    step_time_s: float | None = None  # a jump of the target direction at this time
+    step_yaw: float = 0.0
+    step_pitch: float = 0.0
+    rate_hz: float = 1000.0
+    substeps: int = 2
+    seed: int = 0
+    plant: PlantParams | None = None
+    firmware_params: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class RunResult:
+    """Recorded truth at the control rate: ``t`` (s) and columns :data:`REC`."""
+
+    t: Array
+    data: Array
+    config: RunConfig
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def col(self, name: str) -> Array:
+        """One recorded column."""
+        return self.data[:, REC.index(name)]
+
+    def window(self, start_s: float) -> slice:
+        """Index slice from ``start_s`` to the end."""
+        return slice(int(np.searchsorted(self.t, start_s)), None)
+
+
+def _direction(yaw: float, pitch: float) -> Array:
+    return np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)])  # fmt: skip
+
+
+def _rot_zy(psi: float, theta: float, d: Array) -> Array:
+    """R_z(psi) R_y(theta) d: a platform-axes vector in base (= inertial at t=0) axes."""
+    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    gx, gy, gz = ct * d[0] + st * d[2], d[1], -st * d[0] + ct * d[2]
+    return np.array([cp * gx - sp * gy, sp * gx + cp * gy, gz])
+
+
+def run(cfg: RunConfig) -> RunResult:
+    """Run one experiment and return the recorded truth."""
+    p = cfg.plant or load_preset()
+    plant = Plant(p, cfg.psi0, cfg.theta0)
+    sensors = Sensors(p, cfg.rate_hz, cfg.seed)
+    fw_params = {"pot_counts_per_rad": sensors.pot_counts_per_rad, **cfg.firmware_params}
+    fw = Firmware(fw_params, cfg.rate_hz)
+    cam = BatchCamera(p, cfg.seed)
+    n = int(round(cfg.duration_s * cfg.rate_hz))
+    ns = cfg.substeps
+    dt = 1.0 / (cfg.rate_hz * ns)
+    n_old = min(ns, int(round(p.latency_s / dt)))
+    ts = np.arange(n * ns) * dt
+    wb, dwb = cfg.base.rates(ts - cfg.motion_start_s)
+    wb[ts < cfg.motion_start_s] = 0.0
+    dwb[ts < cfg.motion_start_s] = 0.0
+    q = base_attitude(wb, dt)
+    d_i = _rot_zy(cfg.psi0, cfg.theta0, _direction(cfg.target_yaw, cfg.target_pitch))
+    d_i_step = _rot_zy(cfg.psi0, cfg.theta0, _direction(cfg.target_yaw + cfg.step_yaw, cfg.target_pitch + cfg.step_pitch))  # fmt: skip
+    rec = np.zeros((n, N_REC))
+    x, v = plant.x, plant.v
+    wp = np.zeros(6)
+    cal_ticks = int(fw.param("gyro_cal_ms") * 1e-3 * cfg.rate_hz) + 5
+    step_tick = n + 1 if cfg.step_time_s is None else int(cfg.step_time_s * cfg.rate_hz)
+    hb_every = max(1, int(cfg.rate_hz / 10))
+    frame_every = cfg.rate_hz / p.cam_fps
+    next_frame = 0.0
+    pending: deque[tuple[int, Target]] = deque()
+    lat_ticks = int(round(cam.latency_s * cfg.rate_hz))
+    seq = 0
+    req = 0
+    duty_y = duty_p = 0.0
+    target = d_i
+    for k in range(n):
+        j = k * ns
+        kinematics(x, wb[j], wp)
+        c = sensors.sample_counts(wp[3:6], wb[j], x[PSI], x[THETA])
+        if k % hb_every == 0:
+            fw.receive(Heartbeat(uptime_ms=k, state=0))
+        if k == cal_ticks and cfg.mode != Mode.IDLE:
+            req += 1
+            fw.receive(Command(req, CommandCode.SET_MODE, cfg.mode, 0.0, 0.0))
+        if k == step_tick:
+            target = d_i_step
+        if k >= next_frame:
+            next_frame += frame_every
+            d = target_in_platform(q[j], x[PSI], x[THETA], target)
+            px = cam.observe((float(d[0]), float(d[1]), float(d[2])))
+            seq = (seq + 1) & 0xFFFF
+            u, vv = px if px is not None else (math.nan, math.nan)
+            msg = Target(seq, u, vv, cam.model.width, cam.model.height, px is not None, int(cam.latency_s * 1e6))  # fmt: skip
+            pending.append((k + lat_ticks, msg))
+        while pending and pending[0][0] <= k:
+            fw.receive(pending.popleft()[1])
+        drive = fw.step(SensorFrame((int(c[0]), int(c[1]), int(c[2])), (int(c[3]), int(c[4]), int(c[5])), int(c[6]), int(c[7])))  # fmt: skip
+        record(x, wb[j], q[j], target, drive.duty_yaw, drive.duty_pitch, rec, k)
+        advance(x, v, wb, dwb, j, ns, n_old, duty_y, duty_p, drive.duty_yaw, drive.duty_pitch, dt)  # fmt: skip
+        duty_y, duty_p = drive.duty_yaw, drive.duty_pitch
+    t = np.arange(n) / cfg.rate_hz
+    return RunResult(t, rec, cfg, {"faults": int(fw.faults), "mode": int(fw.mode)})

@@ -1,0 +1,49 @@
+"""`skyhold emulator`: the digital twin's commands.
+
+* ``design``: compute the rate- and tracking-loop gains from the plant preset (Bode
+  technique), discretise them and print crossover, phase margin and resonance peak.
+* ``serve``: the real-time emulator on a serial port / TCP socket (``realtime.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="skyhold emulator", description="Digital twin of the gimbal and its STM32 firmware."
+    )
+    sub = ap.add_subparsers(dest="command", required=True)
+    d = sub.add_parser(
+        "design",
+        help="controller design by the Bode technique (firmware defaults)",
+        description="Design the PI+lag rate loops and P+lag tracking loops from a plant "
+        "preset and bandwidth targets; print crossover, phase margin, resonance peak and "
+        "the Tustin difference equations; --toml prints params.toml values.",
+    )
+    from skyhold.plant_emulator import design
+
+    design.add_arguments(d)
+    sub.add_parser(
+        "serve",
+        help="real-time emulator on a serial port or TCP socket",
+        add_help=False,
+        description="Real-time emulator (see realtime.py); remaining arguments are passed on.",
+    )
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "serve":
+        realtime = importlib.import_module("skyhold.plant_emulator.realtime")
+        return int(realtime.main(args[1:]) or 0)
+    ns = _parser().parse_args(args)
+    from skyhold.plant_emulator import design
+
+    return design.run(ns)

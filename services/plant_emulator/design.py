@@ -1,0 +1,239 @@
+"""Controller design by the Bode technique (paper Sec. IV): rate and tracking loops.
+
+Rate loop (per axis): plant duty -> LOS rate ``G(s) = Vs kt / ((L s + R)(J s + b) + kt ke)``
+seen through the gyro DLPF (first order) and a pure delay (gyro group delay beyond the
+DLPF pole + MCU sampling-to-PWM latency + half a sample for the PWM hold). Controller
+``C(s) = Kp (1 + wi/s) wl/(s + wl)`` with the lag pole ``wl`` fixed (above 150 Hz). For a
+trial crossover ``wc`` the PI zero ``wi`` takes the phase left over above the margin
+target and ``Kp`` sets |L(j wc)| = 1; ``wc`` is bisected until the closed loop's -3 dB
+bandwidth equals the target (38 Hz).
+Tracking loop: angle error -> rate command ``K wl/(s + wl)``, plant = closed rate loop / s
+seen through the camera delay (latency + half a frame period); ``K`` bisected for the
+closed-loop bandwidth target (1 Hz).
+All loops are then discretised by Tustin at the firmware rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skyhold.plant_emulator.plant_params import PRESETS, PlantParams, load_preset
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+FREQS = np.logspace(-2, np.log10(2000.0), 6000)  # Hz
+
+
+@dataclass(frozen=True)
+class LoopDesign:
+    """One designed loop. Gains in firmware units; frequencies in Hz; margins in deg."""
+
+    axis: str
+    kp: float  # duty/(rad/s) (rate) or 1/s (tracking)
+    wi: float  # rad/s PI zero (0 for tracking)
+    wlag: float  # rad/s lag pole
+    crossover_hz: float
+    phase_margin_deg: float
+    bandwidth_hz: float  # closed-loop -3 dB
+    resonance_db: float  # max |T| in dB (0 if none)
+    discrete: tuple[tuple[float, ...], tuple[float, ...]]  # Tustin (num, den) in z^-1
+
+
+def rate_plant(p: PlantParams, axis: str, w: Array) -> CArray:
+    """Duty -> LOS rate frequency response (rad/s per unit duty) at ``w`` rad/s."""
+    j = _axis_inertia(p, axis)
+    s = 1j * w
+    b = p.fric_v[0 if axis == "yaw" else 1] + p.cable_c[0 if axis == "yaw" else 1]
+    return p.supply_v * p.motor_kt / ((p.motor_l * s + p.motor_r) * (j * s + b) + p.motor_kt * p.motor_ke)  # type: ignore[no-any-return]
+
+
+def _axis_inertia(p: PlantParams, axis: str) -> float:
+    ip = p.inertia_p
+    if axis == "yaw":
+        return p.inertia_g[2] + ip[2][2] + p.motor_j  # theta = 0
+    return ip[1][1] + p.motor_j
+
+
+def sensor_delay_s(p: PlantParams, rate_hz: float) -> float:
+    """Pure delay of the rate loop: gyro delay beyond its DLPF pole, MCU latency, PWM hold."""
+    extra = max(0.0, p.gyro_delay_s - 1.0 / (2 * math.pi * p.gyro_dlpf_hz))
+    return round(extra * rate_hz) / rate_hz + p.latency_s + 0.5 / rate_hz
+
+
+def rate_loop_open(p: PlantParams, axis: str, kp: float, wi: float, wl: float, rate_hz: float, w: Array) -> CArray:  # fmt: skip
+    """Open-loop L(jw) of the rate loop."""
+    s = 1j * w
+    c = kp * (1 + wi / s) * wl / (s + wl)
+    dlpf = 1.0 / (1 + s / (2 * math.pi * p.gyro_dlpf_hz))
+    return c * rate_plant(p, axis, w) * dlpf * np.exp(-s * sensor_delay_s(p, rate_hz))  # type: ignore[no-any-return]
+
+
+def _margins(l_open: CArray, f: Array) -> tuple[float, float, float, float]:
+    """(crossover Hz, phase margin deg, -3 dB bandwidth Hz, resonance dB) of unity feedback."""
+    mag = np.abs(l_open)
+    i = int(np.flatnonzero(mag >= 1.0)[-1]) if np.any(mag >= 1.0) else 0
+    fc = float(f[i])
+    pm = float(180.0 + np.degrees(np.angle(l_open[i])))
+    pm = (pm + 180.0) % 360.0 - 180.0
+    t = np.abs(l_open / (1 + l_open))
+    below = np.flatnonzero(t < 1 / math.sqrt(2))
+    bw = float(f[below[0]]) if below.size else float(f[-1])
+    return fc, pm, bw, float(20 * np.log10(max(float(np.max(t)), 1.0)))
+
+
+def tustin(num: list[float], den: list[float], period: float) -> tuple[tuple[float, ...], tuple[float, ...]]:  # fmt: skip
+    """Bilinear transform of a rational H(s) (coefficients highest power first) -> H(z^-1)."""
+    n = max(len(num), len(den)) - 1
+    num = [0.0] * (n + 1 - len(num)) + num
+    den = [0.0] * (n + 1 - len(den)) + den
+    k = 2.0 / period
+    bz = np.zeros(n + 1)
+    az = np.zeros(n + 1)
+    for i in range(n + 1):  # term s^(n-i) -> k^(n-i) (1 - z^-1)^(n-i) (1 + z^-1)^i
+        poly = np.array([1.0])
+        for _ in range(n - i):
+            poly = np.convolve(poly, [1.0, -1.0])
+        for _ in range(i):
+            poly = np.convolve(poly, [1.0, 1.0])
+        bz += num[i] * k ** (n - i) * poly
+        az += den[i] * k ** (n - i) * poly
+    return tuple(float(x) for x in bz / az[0]), tuple(float(x) for x in az / az[0])
+
+
+def design_rate(p: PlantParams, axis: str, bw_hz: float = 38.0, lag_hz: float = 160.0, pm_deg: float = 50.0, rate_hz: float = 1000.0) -> LoopDesign:  # fmt: skip
+    """Bode design of one PI + lag rate loop for a closed-loop bandwidth ``bw_hz``."""
+    wl = 2 * math.pi * lag_hz
+    w = 2 * math.pi * FREQS
+
+    def trial(fc: float) -> tuple[float, float, LoopDesign | None]:
+        wc = np.array([2 * math.pi * fc])
+        l0 = rate_loop_open(p, axis, 1.0, 0.0, wl, rate_hz, wc)[0]
+        spare = 180.0 + math.degrees(math.atan2(l0.imag, l0.real)) - pm_deg
+        if spare <= 0.5:
+            return fc, math.inf, None
+        wi = float(wc[0] * math.tan(math.radians(min(spare, 89.0))))
+        kp = 1.0 / abs(rate_loop_open(p, axis, 1.0, wi, wl, rate_hz, wc)[0])
+        fcx, pm, bw, res = _margins(rate_loop_open(p, axis, kp, wi, wl, rate_hz, w), FREQS)
+        num = [kp * wl, kp * wl * wi]  # Kp wl (s + wi) / (s (s + wl))
+        den = [1.0, wl, 0.0]
+        d = LoopDesign(axis, kp, wi, wl, fcx, pm, bw, res, tustin(num, den, 1.0 / rate_hz))
+        return fc, bw, d
+
+    lo, hi = 1.0, 200.0
+    best: LoopDesign | None = None
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        _, bw, d = trial(mid)
+        if d is None or bw > bw_hz:
+            hi = mid
+        else:
+            lo, best = mid, d
+    if best is None:
+        raise ValueError(f"{axis}: no crossover reaches the phase margin target")
+    return best
+
+
+def tracking_open(p: PlantParams, rate: LoopDesign, k: float, wl: float, rate_hz: float, w: Array) -> CArray:  # fmt: skip
+    """Open-loop of the tracking loop (angle error -> angle), with camera delay."""
+    s = 1j * w
+    lr = rate_loop_open(p, rate.axis, rate.kp, rate.wi, rate.wlag, rate_hz, w)
+    dlpf = 1.0 / (1 + s / (2 * math.pi * p.gyro_dlpf_hz))
+    t_rate = lr / dlpf / (1 + lr)  # true LOS rate per rate command
+    cam_delay = p.cam_latency_s + 0.5 / p.cam_fps
+    return k * wl / (s + wl) * t_rate / s * np.exp(-s * cam_delay)  # type: ignore[no-any-return]
+
+
+def design_tracking(p: PlantParams, rate: LoopDesign, bw_hz: float = 1.0, lag_hz: float = 12.0, rate_hz: float = 1000.0) -> LoopDesign:  # fmt: skip
+    """P + lag tracking loop: the gain that gives a closed-loop bandwidth ``bw_hz``."""
+    wl = 2 * math.pi * lag_hz
+    w = 2 * math.pi * FREQS
+    lo, hi = 0.01, 100.0
+    for _ in range(60):
+        k = math.sqrt(lo * hi)
+        _, _, bw, _ = _margins(tracking_open(p, rate, k, wl, rate_hz, w), FREQS)
+        if bw > bw_hz:
+            hi = k
+        else:
+            lo = k
+    k = lo
+    fc, pm, bw, res = _margins(tracking_open(p, rate, k, wl, rate_hz, w), FREQS)
+    disc = tustin([k * wl], [1.0, wl], 1.0 / rate_hz)
+    return LoopDesign(rate.axis, k, 0.0, wl, fc, pm, bw, res, disc)
+
+
+@dataclass(frozen=True)
+class Design:
+    """The four loops."""
+
+    rate_yaw: LoopDesign
+    rate_pitch: LoopDesign
+    track_yaw: LoopDesign
+    track_pitch: LoopDesign
+
+    def firmware_params(self) -> dict[str, float]:
+        """The firmware parameters this design sets (params.toml defaults)."""
+        out: dict[str, float] = {}
+        for name, d in (("yaw", self.rate_yaw), ("pitch", self.rate_pitch)):
+            out[f"rate_{name}_kp"] = _round(d.kp)
+            out[f"rate_{name}_wi"] = _round(d.wi)
+            out[f"rate_{name}_wlag"] = _round(d.wlag)
+        for name, d in (("yaw", self.track_yaw), ("pitch", self.track_pitch)):
+            out[f"track_{name}_kp"] = _round(d.kp)
+            out[f"track_{name}_wlag"] = _round(d.wlag)
+        return out
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.5g}")
+
+
+def design_all(p: PlantParams | None = None, rate_hz: float = 1000.0, rate_bw_hz: float = 38.0, track_bw_hz: float = 1.0) -> Design:  # fmt: skip
+    """Design all loops for a preset (default: the modeller)."""
+    p = p or load_preset()
+    ry = design_rate(p, "yaw", rate_bw_hz, rate_hz=rate_hz)
+    rp = design_rate(p, "pitch", rate_bw_hz, rate_hz=rate_hz)
+    return Design(
+        ry, rp,
+        design_tracking(p, ry, track_bw_hz, rate_hz=rate_hz),
+        design_tracking(p, rp, track_bw_hz, rate_hz=rate_hz),
+    )  # fmt: skip
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """CLI options of ``skyhold emulator design``."""
+    ap.add_argument("--preset", choices=PRESETS, default="modeller", help="plant preset")
+    ap.add_argument("--rate-hz", type=float, default=1000.0, help="firmware loop rate (Hz)")
+    ap.add_argument("--rate-bw", type=float, default=38.0, help="rate-loop bandwidth target (Hz)")
+    ap.add_argument("--track-bw", type=float, default=1.0, help="tracking bandwidth target (Hz)")
+    ap.add_argument("--toml", action="store_true", help="print params.toml default values")
+    ap.add_argument("--json", action="store_true", help="print the design as JSON")
+
+
+def run(ns: argparse.Namespace) -> int:
+    """``skyhold emulator design``."""
+    import json
+
+    d = design_all(load_preset(ns.preset), ns.rate_hz, ns.rate_bw, ns.track_bw)
+    loops = {"rate_yaw": d.rate_yaw, "rate_pitch": d.rate_pitch, "track_yaw": d.track_yaw, "track_pitch": d.track_pitch}  # fmt: skip
+    if ns.json:
+        print(json.dumps({k: asdict(v) for k, v in loops.items()}, indent=2))
+        return 0
+    if ns.toml:
+        for k, v in d.firmware_params().items():
+            print(f"{k} = {v}")
+        return 0
+    print(f"preset {ns.preset}, loop rate {ns.rate_hz:g} Hz")
+    print(f"{'loop':<12}{'gain':>10}{'wi rad/s':>10}{'lag Hz':>8}{'fc Hz':>8}{'PM deg':>8}{'BW Hz':>8}{'Mr dB':>7}")
+    for k, v in loops.items():
+        print(f"{k:<12}{v.kp:>10.4g}{v.wi:>10.4g}{v.wlag / 2 / math.pi:>8.1f}{v.crossover_hz:>8.2f}{v.phase_margin_deg:>8.1f}{v.bandwidth_hz:>8.2f}{v.resonance_db:>7.2f}")  # fmt: skip
+    print("\nTustin difference equations (u_k = sum b_i e_{k-i} - sum a_i u_{k-i}):")
+    for k, v in loops.items():
+        b, a = v.discrete
+        print(f"  {k}: b = {', '.join(f'{x:.6g}' for x in b)}; a = {', '.join(f'{x:.6g}' for x in a)}")  # fmt: skip
+    return 0

@@ -1,0 +1,277 @@
+"""Two-gimbal plant: paper eqs. (1)-(3) with full base rates, motors, H-bridge, friction.
+
+Chain: base B -> gimbal G (yaw psi about z_b = z_g) -> platform P (pitch theta about
+y_g = y_p). Each body obeys Euler's equation (paper eq. 1) in its own axes; the pitch
+equation is the y_p component of the platform's (eq. 2) and the yaw equation the z_g
+component of gimbal + platform (eq. 3, here with the full platform tensor incl. I_xz).
+
+Generalised coordinates q = (psi, theta); the base angular rate w_b (base axes, rad/s)
+and its derivative are inputs. Joint torques: DC motor k_t i (current by the exact
+exponential solution of L di/dt = V - R i - k_e q_dot over a step), a PWM H-bridge
+(duty quantised to the timer counts, supply limit, dead-time voltage loss against the
+current), Karnopp stick-slip friction (static/Coulomb/viscous; while stuck the joint
+velocity is held at zero, so it cannot chatter), optional cable stiffness/damping.
+
+Integration: semi-implicit (symplectic) Euler at a fixed step ``dt``; the stiff
+electrical mode is integrated exactly. The kernel is compiled with numba: a pure-Python
+loop of this model ran at ~15x real time, short of the 50x target (see
+benchmarks/bench_emulator.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from skyhold.plant_emulator.plant_params import PlantParams
+
+Array = NDArray[np.float64]
+
+# state vector layout
+PSI, THETA, DPSI, DTHETA, I_YAW, I_PITCH, PSI0, THETA0 = range(8)
+N_STATE = 8
+# parameter vector layout
+(
+    P_IXX, P_IXY, P_IXZ, P_IYY, P_IYZ, P_IZZ, G_IXX, G_IYY, G_IZZ,
+    M_R, M_KT, M_KE, M_L, H_VS, H_COUNTS, H_DT_V, H_IRIP,
+    F_CY, F_CP, F_SY, F_SP, F_VY, F_VP, C_KY, C_KP, C_CY, C_CP,
+) = range(27)  # fmt: skip
+N_PARAM = 27
+
+
+def param_vector(p: PlantParams) -> Array:
+    """Pack the plant parameters for the kernel (rotor inertias added to the bodies)."""
+    ip = p.inertia_p
+    v = np.zeros(N_PARAM)
+    v[P_IXX], v[P_IXY], v[P_IXZ] = ip[0][0], ip[0][1], ip[0][2]
+    v[P_IYY], v[P_IYZ], v[P_IZZ] = ip[1][1] + p.motor_j, ip[1][2], ip[2][2]
+    v[G_IXX], v[G_IYY], v[G_IZZ] = p.inertia_g[0], p.inertia_g[1], p.inertia_g[2] + p.motor_j
+    v[M_R], v[M_KT], v[M_KE], v[M_L] = p.motor_r, p.motor_kt, p.motor_ke, p.motor_l
+    v[H_VS], v[H_COUNTS] = p.supply_v, float(p.pwm_counts)
+    v[H_DT_V] = 2.0 * p.dead_time_s * p.pwm_hz * p.supply_v
+    # half the current ripple of bipolar PWM at 50 % duty: the dead-time loss fades in
+    # over this current (the current crosses zero inside the PWM period)
+    v[H_IRIP] = p.supply_v / (8.0 * p.motor_l * p.pwm_hz) if p.motor_l > 0 else 1e-3
+    v[F_CY], v[F_CP] = p.fric_c
+    v[F_SY], v[F_SP] = p.fric_s
+    v[F_VY], v[F_VP] = p.fric_v
+    v[C_KY], v[C_KP] = p.cable_k
+    v[C_CY], v[C_CP] = p.cable_c
+    return v
+
+
+@njit(cache=True)
+def _bridge_voltage(duty: float, i: float, v: Array) -> float:
+    if duty == 0.0:
+        return 0.0
+    d = min(max(duty, -1.0), 1.0)
+    n = v[H_COUNTS]
+    if n > 0.0:
+        d = round(d * n) / n
+    loss = v[H_DT_V] * min(max(i / v[H_IRIP], -1.0), 1.0)
+    return v[H_VS] * d - loss
+
+
+@njit(cache=True)
+def _current(duty: float, i: float, speed: float, v: Array, dt: float) -> float:
+    """Motor current after dt (exact for V and speed constant over the step)."""
+    if duty == 0.0:  # bridge disabled: the winding is open
+        return 0.0
+    volts = _bridge_voltage(duty, i, v)
+    i_ss = (volts - v[M_KE] * speed) / v[M_R]
+    if v[M_L] <= 0.0:
+        return i_ss
+    return i_ss + (i - i_ss) * math.exp(-dt * v[M_R] / v[M_L])
+
+
+@njit(cache=True)
+def kinematics(x: Array, wb: Array, out: Array) -> None:
+    """Gimbal rates (out[0:3], G axes) and platform rates (out[3:6], P axes), rad/s."""
+    cp, sp = math.cos(x[PSI]), math.sin(x[PSI])
+    ct, st = math.cos(x[THETA]), math.sin(x[THETA])
+    gx = wb[0] * cp + wb[1] * sp
+    gy = -wb[0] * sp + wb[1] * cp
+    gz = wb[2] + x[DPSI]
+    out[0], out[1], out[2] = gx, gy, gz
+    out[3] = gx * ct - gz * st
+    out[4] = gy + x[DTHETA]
+    out[5] = gx * st + gz * ct
+
+
+@njit(cache=True)
+def accelerations(x: Array, v: Array, wb: Array, dwb: Array, tau_y: float, tau_p: float) -> Array:
+    """(psi_ddot, theta_ddot, M11, M22) for joint torques tau (N m), no friction."""
+    cp, sp = math.cos(x[PSI]), math.sin(x[PSI])
+    ct, st = math.cos(x[THETA]), math.sin(x[THETA])
+    dpsi, dth = x[DPSI], x[DTHETA]
+    vx = wb[0] * cp + wb[1] * sp
+    vy = -wb[0] * sp + wb[1] * cp
+    gx, gy, gz = vx, vy, wb[2] + dpsi
+    # gimbal angular acceleration at psi_ddot = 0 (G axes)
+    agx = dwb[0] * cp + dwb[1] * sp + dpsi * vy
+    agy = -dwb[0] * sp + dwb[1] * cp - dpsi * vx
+    agz = dwb[2]
+    # platform rate and acceleration at zero joint accelerations (P axes)
+    px = gx * ct - gz * st
+    py = gy + dth
+    pz = gx * st + gz * ct
+    apx = agx * ct - agz * st - dth * pz
+    apy = agy
+    apz = agx * st + agz * ct + dth * px
+    ixx, ixy, ixz = v[P_IXX], v[P_IXY], v[P_IXZ]
+    iyy, iyz, izz = v[P_IYY], v[P_IYZ], v[P_IZZ]
+    # platform: I a + w x (I w)
+    hx = ixx * px + ixy * py + ixz * pz
+    hy = ixy * px + iyy * py + iyz * pz
+    hz = ixz * px + iyz * py + izz * pz
+    tpx = ixx * apx + ixy * apy + ixz * apz + (py * hz - pz * hy)
+    tpy = ixy * apx + iyy * apy + iyz * apz + (pz * hx - px * hz)
+    tpz = ixz * apx + iyz * apy + izz * apz + (px * hy - py * hx)
+    # gimbal (principal axes), z component
+    jx, jy, jz = v[G_IXX], v[G_IYY], v[G_IZZ]
+    tgz = jz * agz + (gx * gy) * (jy - jx)
+    # direction of psi_ddot in P axes: a_z = (-st, 0, ct); of theta_ddot: e_y
+    m11 = jz + ixx * st * st - 2.0 * ixz * st * ct + izz * ct * ct
+    m12 = -st * ixy + ct * iyz
+    m22 = iyy
+    b1 = tgz - st * tpx + ct * tpz
+    b2 = tpy
+    r1 = tau_y - b1
+    r2 = tau_p - b2
+    det = m11 * m22 - m12 * m12
+    out = np.empty(4)
+    out[0] = (m22 * r1 - m12 * r2) / det
+    out[1] = (m11 * r2 - m12 * r1) / det
+    out[2] = m11
+    out[3] = m22
+    return out
+
+
+@njit(cache=True)
+def step(x: Array, v: Array, wb: Array, dwb: Array, duty_y: float, duty_p: float, dt: float) -> None:
+    """Advance the state ``x`` in place by ``dt`` (s) with the duties held."""
+    dpsi, dth = x[DPSI], x[DTHETA]
+    x[I_YAW] = _current(duty_y, x[I_YAW], dpsi, v, dt)
+    x[I_PITCH] = _current(duty_p, x[I_PITCH], dth, v, dt)
+    tau_y = v[M_KT] * x[I_YAW] - v[C_KY] * (x[PSI] - x[PSI0]) - (v[C_CY] + v[F_VY]) * dpsi
+    tau_p = v[M_KT] * x[I_PITCH] - v[C_KP] * (x[THETA] - x[THETA0]) - (v[C_CP] + v[F_VP]) * dth
+    a = accelerations(x, v, wb, dwb, tau_y, tau_p)
+    # Karnopp friction, per joint (the mass matrix is nearly diagonal: M12 = 0 for the
+    # presets' tensors, I_xy = I_yz = 0)
+    stuck_y = False
+    stuck_p = False
+    f_y = 0.0
+    f_p = 0.0
+    m11, m22 = a[2], a[3]
+    vw_y = 1.5 * v[F_SY] * dt / m11 + 1e-9
+    vw_p = 1.5 * v[F_SP] * dt / m22 + 1e-9
+    if abs(dpsi) < vw_y:
+        need = -m11 * (a[0] + dpsi / dt)  # torque that brings the joint to rest this step
+        if abs(need) <= v[F_SY]:
+            stuck_y = True
+            f_y = need
+        else:
+            f_y = -v[F_CY] if need < 0.0 else v[F_CY]
+    else:
+        f_y = -v[F_CY] if dpsi > 0.0 else v[F_CY]
+    if abs(dth) < vw_p:
+        need = -m22 * (a[1] + dth / dt)
+        if abs(need) <= v[F_SP]:
+            stuck_p = True
+            f_p = need
+        else:
+            f_p = -v[F_CP] if need < 0.0 else v[F_CP]
+    else:
+        f_p = -v[F_CP] if dth > 0.0 else v[F_CP]
+    if f_y != 0.0 or f_p != 0.0:
+        a = accelerations(x, v, wb, dwb, tau_y + f_y, tau_p + f_p)
+    x[DPSI] = 0.0 if stuck_y else dpsi + a[0] * dt
+    x[DTHETA] = 0.0 if stuck_p else dth + a[1] * dt
+    x[PSI] += x[DPSI] * dt
+    x[THETA] += x[DTHETA] * dt
+
+
+@njit(cache=True)
+def advance(
+    x: Array,
+    v: Array,
+    wb: Array,
+    dwb: Array,
+    k0: int,
+    n: int,
+    n_old: int,
+    old_y: float,
+    old_p: float,
+    new_y: float,
+    new_p: float,
+    dt: float,
+) -> None:
+    """``n`` substeps from base-motion row ``k0`` of ``wb``/``dwb`` (shape (N, 3)); the
+    first ``n_old`` use the previous duties (MCU latency), the rest the new ones."""
+    for j in range(n):
+        if j < n_old:
+            step(x, v, wb[k0 + j], dwb[k0 + j], old_y, old_p, dt)
+        else:
+            step(x, v, wb[k0 + j], dwb[k0 + j], new_y, new_p, dt)
+
+
+class Plant:
+    """The gimbal plant with its motors, for the real-time shell and for tests.
+
+    ``step(dt, duty_yaw, duty_pitch, base_rate, base_acc)`` advances it (s, duty in
+    [-1, 1], rad/s and rad/s^2 in base axes); the state is readable as attributes.
+    """
+
+    def __init__(self, params: PlantParams, psi: float = 0.0, theta: float = 0.0) -> None:
+        self.params = params
+        self.v = param_vector(params)
+        self.x = np.zeros(N_STATE)
+        self.x[PSI] = self.x[PSI0] = psi
+        self.x[THETA] = self.x[THETA0] = theta
+        self._rates = np.zeros(6)
+
+    def step(
+        self,
+        dt: float,
+        duty_yaw: float,
+        duty_pitch: float,
+        base_rate: tuple[float, float, float] | Array = (0.0, 0.0, 0.0),
+        base_acc: tuple[float, float, float] | Array = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Advance by ``dt`` seconds with the duties and base motion held."""
+        wb = np.asarray(base_rate, dtype=np.float64)
+        dwb = np.asarray(base_acc, dtype=np.float64)
+        step(self.x, self.v, wb, dwb, float(duty_yaw), float(duty_pitch), float(dt))
+
+    def rates(self, base_rate: tuple[float, float, float] | Array) -> Array:
+        """(gimbal rates G axes, platform rates P axes), 6 values in rad/s."""
+        kinematics(self.x, np.asarray(base_rate, dtype=np.float64), self._rates)
+        return self._rates.copy()
+
+    @property
+    def psi(self) -> float:
+        """Yaw gimbal angle (rad)."""
+        return float(self.x[PSI])
+
+    @property
+    def theta(self) -> float:
+        """Pitch platform angle (rad)."""
+        return float(self.x[THETA])
+
+    @property
+    def psi_dot(self) -> float:
+        """Yaw joint rate (rad/s)."""
+        return float(self.x[DPSI])
+
+    @property
+    def theta_dot(self) -> float:
+        """Pitch joint rate (rad/s)."""
+        return float(self.x[DTHETA])
+
+    @property
+    def currents(self) -> tuple[float, float]:
+        """Motor currents (yaw, pitch), A."""
+        return float(self.x[I_YAW]), float(self.x[I_PITCH])
