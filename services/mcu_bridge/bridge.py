@@ -1,0 +1,460 @@
+"""The bridge engine: serial reader and writer threads around the pure cores.
+
+* Reader thread: opens the port (retrying with back-off while it is absent), reads what
+  arrives, decodes frames, maps the MCU clock to host time and hands telemetry and status
+  to the sinks. It never waits on the bus: sinks must not block (Zenoh DROP publishers).
+* Writer thread: sends the newest target as soon as it arrives, queued command requests,
+  heartbeats and time-sync requests. Bus callbacks only fill slots and queues, so they never
+  wait on the port.
+* :meth:`Bridge.execute`: validate a bus command, send it, wait for the MCU's own answer.
+
+The port factory and the clocks are injected; the bus is reached only through
+:class:`Sinks`, so the engine runs in tests with plain lists as sinks.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from skyhold.mcu_bridge import commands
+from skyhold.mcu_bridge.linkstats import LinkStats
+from skyhold.mcu_bridge.port import Port, PortError, PortFactory, open_port
+from skyhold.mcu_bridge.targets import TargetForwarder
+from skyhold.mcu_bridge.timesync import TimeSyncEstimator
+from skyhold.schemas import messages as m
+from skyhold.schemas.params import ParamTable, load_params
+from skyhold.schemas.serial_protocol import (
+    Ack,
+    Fault,
+    FrameDecoder,
+    FrameEncoder,
+    Heartbeat,
+    Message,
+    ParamValue,
+    Status,
+    Telemetry,
+    TimeSync,
+)
+
+log = logging.getLogger("skyhold.bridge")
+
+DEFAULT_PORT = "/dev/ttyACM0"
+DEFAULT_BAUD = 921600
+
+
+@dataclass
+class BridgeConfig:
+    """Bridge settings. Times in s, rates in Hz."""
+
+    port: str = DEFAULT_PORT
+    baud: int = DEFAULT_BAUD
+    heartbeat_hz: float = 4.0  #: host heartbeats to the MCU
+    timesync_hz: float = 2.0  #: time-sync requests (a burst of 5 after each connect)
+    ack_timeout_s: float = 0.5  #: wait for the MCU's answer to a command
+    target_max_age_s: float = 0.2  #: older targets are dropped, never sent
+    retry_min_s: float = 0.1  #: first reconnect delay; doubles up to retry_max_s
+    retry_max_s: float = 2.0
+    read_timeout_s: float = 0.05
+    silence_timeout_s: float = 3.0  #: no valid frame for this long -> reopen the port
+
+
+@dataclass
+class Sinks:
+    """Where decoded messages go (the bus publishers in the service). Must not block."""
+
+    telemetry: Callable[[m.McuTelemetry], None]
+    status: Callable[[m.McuStatus], None]
+    ack: Callable[[m.CommandAck], None]
+    #: called with (host receive time ns, raw message) for every valid frame (benchmarks)
+    on_frame: Callable[[int, Message], None] | None = None
+
+
+@dataclass
+class _Pending:
+    event: threading.Event = field(default_factory=threading.Event)
+    reply: Ack | ParamValue | None = None
+    link_lost: bool = False
+
+
+def mode_name(mode: int) -> str:
+    """The bus ModeName of a firmware mode."""
+    from skyhold.schemas.serial_protocol import Mode
+
+    return Mode(mode).name.lower()
+
+
+def fault_names(faults: int) -> list[str]:
+    """Names of the set fault flags, lower case."""
+    return [f.name.lower() for f in Fault if f.name and f.value and faults & f.value]
+
+
+class Bridge:
+    """Serial <-> bus engine. ``start()`` the threads, ``stop()`` them."""
+
+    def __init__(
+        self,
+        config: BridgeConfig,
+        sinks: Sinks,
+        *,
+        params: ParamTable | None = None,
+        port_factory: PortFactory = open_port,
+        clock_ns: Callable[[], int] = time.time_ns,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.sinks = sinks
+        self.params = params if params is not None else load_params()
+        self._factory = port_factory
+        self._now_ns = clock_ns
+        self._mono = monotonic
+        self.stats = LinkStats(config.port, config.baud)
+        self.timesync = TimeSyncEstimator()
+        self.targets = TargetForwarder(config.target_max_age_s)
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._port: Port | None = None
+        self._state = "connecting"
+        self.last_error = ""
+        self._outbox: deque[Message] = deque()
+        self._pending: dict[int, _Pending] = {}
+        self._next_request = 0
+        self._running = False
+        self._threads: list[threading.Thread] = []
+        self._seq_tel = 0
+        self._seq_status = 0
+        self._started = monotonic()
+        self._sync_burst = 0
+        self.last_mcu_heartbeat: Heartbeat | None = None
+        self.last_status: Status | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        """Start the reader and writer threads."""
+        self._running = True
+        for name, target in (("bridge-rx", self._rx_loop), ("bridge-tx", self._tx_loop)):
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def stop(self) -> None:
+        """Stop the threads and close the port."""
+        with self._lock:
+            self._running = False
+            self._wake.notify_all()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self._threads.clear()
+        self._close_port(None, "")
+
+    @property
+    def state(self) -> str:
+        """Link state: connected, connecting or disconnected."""
+        return self._state
+
+    @property
+    def connected(self) -> bool:
+        """True while the port is open."""
+        return self._state == "connected"
+
+    def link_status(self) -> m.LinkStatus:
+        """A LinkStatus snapshot (call from one thread only)."""
+        return self.stats.snapshot(
+            self._mono(),
+            self._now_ns(),
+            self._state,
+            self.timesync.rtt_s,
+            self.timesync.offset_s,
+            self.timesync.drift_ppm,
+            self.last_error,
+        )
+
+    # ------------------------------------------------------------------ port handling
+    def _close_port(self, port: Port | None, error: str) -> None:
+        """Close ``port`` if it is still the current one (None: whatever is open)."""
+        with self._lock:
+            current = self._port
+            if current is None or (port is not None and port is not current):
+                return
+            self._port = None
+            self._state = "disconnected" if error else self._state
+            if error:
+                self.last_error = error
+            failed = list(self._pending.values())
+            self._outbox.clear()
+        current.close()
+        for pending in failed:  # commands in flight cannot be answered on a new link
+            pending.link_lost = True
+            pending.event.set()
+        if error:
+            log.warning("link %s lost: %s", self.config.port, error)
+
+    def _open(self) -> Port | None:
+        try:
+            port = self._factory(self.config.port, self.config.baud)
+        except (PortError, OSError) as exc:
+            msg = str(exc)
+            if msg != self.last_error:
+                log.warning("cannot open %s: %s (retrying)", self.config.port, msg)
+            self.last_error = msg
+            return None
+        with self._lock:
+            self._port = port
+            self._state = "connected"
+            self._sync_burst = 5
+            self._wake.notify_all()
+        self.stats.on_connect()
+        self.timesync.reset()
+        log.info("link %s open", self.config.port)
+        return port
+
+    # ------------------------------------------------------------------ reader thread
+    def _rx_loop(self) -> None:
+        delay = self.config.retry_min_s
+        while self._running:
+            port = self._open()
+            if port is None:
+                self._state = "connecting" if not self.stats.connects else "disconnected"
+                end = self._mono() + delay
+                while self._running and self._mono() < end:
+                    time.sleep(min(0.05, delay))
+                delay = min(delay * 2.0, self.config.retry_max_s)
+                continue
+            delay = self.config.retry_min_s
+            error = self._read_until_failure(port)
+            self._close_port(port, error or "closed")
+
+    def _read_until_failure(self, port: Port) -> str:
+        decoder = FrameDecoder()
+        last_valid = self._mono()
+        timeout = self.config.read_timeout_s
+        while self._running:
+            try:
+                data = port.read_some(timeout)
+            except PortError as exc:
+                return str(exc)
+            now = self._mono()
+            if not data:
+                if now - last_valid > self.config.silence_timeout_s:
+                    return f"no valid frame for {self.config.silence_timeout_s:g} s"
+                continue
+            rx_ns = self._now_ns()
+            frames = self.stats.feed(decoder, data)
+            if frames:
+                last_valid = now
+            for frame in frames:
+                try:
+                    self._dispatch(frame.message, rx_ns)
+                except Exception:  # a sink failure must not kill the reader
+                    log.exception("handling %s failed", type(frame.message).__name__)
+        return ""
+
+    def _dispatch(self, msg: Message, rx_ns: int) -> None:
+        if self.sinks.on_frame is not None:
+            self.sinks.on_frame(rx_ns, msg)
+        if isinstance(msg, Telemetry):
+            mapped = self.timesync.telemetry_host_ns(msg.mcu_time_us)
+            stamp = rx_ns if mapped is None else mapped
+            self.sinks.telemetry(telemetry_message(msg, stamp, self._seq_tel))
+            self._seq_tel += 1
+        elif isinstance(msg, Status):
+            self.last_status = msg
+            mapped = self.timesync.telemetry_host_ns(msg.mcu_time_us)
+            stamp = rx_ns if mapped is None else mapped
+            self.sinks.status(status_message(msg, stamp, self._seq_status))
+            self._seq_status += 1
+        elif isinstance(msg, Ack | ParamValue):
+            with self._lock:
+                pending = self._pending.get(msg.request_id)
+            if pending is None:
+                log.warning("unsolicited %s for request %d", type(msg).__name__, msg.request_id)
+                return
+            pending.reply = msg
+            pending.event.set()
+        elif isinstance(msg, TimeSync):
+            if msg.tc1 != 0:
+                self.timesync.update(msg, rx_ns)
+            else:  # the MCU asks for the host time
+                self._enqueue(TimeSync(tc1=self._now_ns(), ts1=msg.ts1))
+        elif isinstance(msg, Heartbeat):
+            self.last_mcu_heartbeat = msg
+        else:
+            log.warning("unexpected %s from the MCU", type(msg).__name__)
+
+    # ------------------------------------------------------------------ writer thread
+    def _enqueue(self, *msgs: Message) -> bool:
+        with self._lock:
+            if self._port is None:
+                return False
+            self._outbox.extend(msgs)
+            self._wake.notify_all()
+            return True
+
+    def offer_target(self, obs: m.TargetObservation) -> None:
+        """A vision observation arrived on the bus (any thread; never blocks)."""
+        if self.targets.offer(obs):
+            with self._lock:
+                self._wake.notify_all()
+
+    def _tx_loop(self) -> None:
+        encoder = FrameEncoder()
+        hb_period = 1.0 / self.config.heartbeat_hz
+        next_hb = next_sync = self._mono()
+        while True:
+            with self._lock:
+                while self._running and (
+                    self._port is None
+                    or (
+                        not self._outbox
+                        and not self.targets.pending
+                        and self._mono() < min(next_hb, next_sync)
+                    )
+                ):
+                    wait = min(next_hb, next_sync) - self._mono()
+                    self._wake.wait(timeout=0.1 if self._port is None else max(0.0, wait))
+                if not self._running:
+                    return
+                port = self._port
+                out = list(self._outbox)
+                self._outbox.clear()
+                burst = self._sync_burst
+            now = self._mono()
+            if self.targets.pending:
+                target = self.targets.take(self._now_ns())
+                if target is not None:
+                    out.insert(0, target)
+            if now >= next_hb:
+                out.append(
+                    Heartbeat(uptime_ms=int((now - self._started) * 1000) & 0xFFFFFFFF, state=0)
+                )
+                next_hb = now + hb_period
+            if burst or now >= next_sync:
+                out.append(TimeSyncEstimator.request(self._now_ns()))
+                if burst:
+                    with self._lock:
+                        self._sync_burst = max(0, self._sync_burst - 1)
+                    next_sync = now + 0.02 if burst > 1 else now + 1.0 / self.config.timesync_hz
+                else:
+                    next_sync = now + 1.0 / self.config.timesync_hz
+            if port is None or not out:
+                continue
+            try:
+                for msg in out:
+                    if isinstance(msg, TimeSync) and msg.tc1 == 0:  # stamp as late as possible
+                        msg = TimeSyncEstimator.request(self._now_ns())
+                    frame = encoder.encode(msg)
+                    port.write(frame)
+                    self.stats.on_tx(len(frame))
+            except PortError as exc:
+                self._close_port(port, str(exc))
+
+    # ------------------------------------------------------------------ commands
+    def _request_id(self) -> int:
+        with self._lock:
+            for _ in range(0x10000):
+                self._next_request = (self._next_request + 1) & 0xFFFF
+                if self._next_request not in self._pending:
+                    return self._next_request
+        raise RuntimeError("no free request id")
+
+    def execute(self, command: Any) -> m.CommandAck:
+        """Validate, send and await one bus command; returns (and publishes) its CommandAck.
+
+        ``command`` may be an exception (an undecodable request), answered with 'invalid'.
+        Blocks the calling thread for at most ``ack_timeout_s``.
+        """
+        ack = self._execute(command)
+        try:
+            self.sinks.ack(ack)
+        except Exception:
+            log.exception("publishing an ack failed")
+        return ack
+
+    def _execute(self, command: Any) -> m.CommandAck:
+        if isinstance(command, Exception):
+            return commands.bridge_ack(
+                "unknown", "invalid", f"invalid command: {command}", self._now_ns()
+            )
+        planned = commands.plan(command, self.params, self._request_id)
+        if isinstance(planned, commands.Rejection):
+            return commands.bridge_ack(planned.tag, planned.reason, planned.message, self._now_ns())
+        waits = [_Pending() for _ in planned.requests]
+        with self._lock:
+            for request, pending in zip(planned.requests, waits, strict=True):
+                self._pending[request.request_id] = pending
+        try:
+            if not self._enqueue(*planned.requests):
+                return commands.bridge_ack(
+                    planned.tag,
+                    "link_down",
+                    f"serial link {self.config.port} is {self._state}: {self.last_error}",
+                    self._now_ns(),
+                )
+            deadline = self._mono() + self.config.ack_timeout_s
+            for pending in waits:
+                pending.event.wait(max(0.0, deadline - self._mono()))
+            if any(p.link_lost and p.reply is None for p in waits):
+                return commands.bridge_ack(
+                    planned.tag,
+                    "link_down",
+                    "serial link lost before the MCU answered",
+                    self._now_ns(),
+                )
+            return commands.ack_from_replies(
+                planned, [p.reply for p in waits], self._now_ns(), self.config.ack_timeout_s
+            )
+        finally:
+            with self._lock:
+                for request in planned.requests:
+                    self._pending.pop(request.request_id, None)
+
+
+def telemetry_message(t: Telemetry, stamp_ns: int, seq: int) -> m.McuTelemetry:
+    """The bus message of one serial telemetry frame."""
+    return m.McuTelemetry(
+        stamp_ns=stamp_ns,
+        seq=seq,
+        mcu_time_us=t.mcu_time_us,
+        mode=mode_name(t.mode),  # type: ignore[arg-type]
+        faults=int(t.faults),
+        psi=t.psi,
+        theta=t.theta,
+        rate_px=t.rate_px,
+        rate_py=t.rate_py,
+        rate_pz=t.rate_pz,
+        rate_bx=t.rate_bx,
+        rate_by=t.rate_by,
+        rate_bz=t.rate_bz,
+        rate_cmd_yaw=t.rate_cmd_yaw,
+        rate_cmd_pitch=t.rate_cmd_pitch,
+        pos_cmd_yaw=t.pos_cmd_yaw,
+        pos_cmd_pitch=t.pos_cmd_pitch,
+        motor_yaw=t.motor_yaw,
+        motor_pitch=t.motor_pitch,
+        track_err_yaw=t.track_err_yaw,
+        track_err_pitch=t.track_err_pitch,
+    )
+
+
+def status_message(s: Status, stamp_ns: int, seq: int) -> m.McuStatus:
+    """The bus message of one serial status frame."""
+    return m.McuStatus(
+        stamp_ns=stamp_ns,
+        seq=seq,
+        mcu_time_us=s.mcu_time_us,
+        mode=mode_name(s.mode),  # type: ignore[arg-type]
+        protocol_version=s.protocol_version,
+        firmware_version=f"{s.firmware_version >> 8}.{s.firmware_version & 0xFF}",
+        faults=int(s.faults),
+        fault_names=fault_names(int(s.faults)),
+        loop_rate_hz=s.loop_rate_hz,
+        loop_overruns=s.loop_overruns,
+        rx_good=s.rx_good,
+        rx_bad=s.rx_bad,
+        watchdog_ms=s.watchdog_ms,
+    )

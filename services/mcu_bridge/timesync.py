@@ -1,0 +1,143 @@
+"""Host <-> MCU clock mapping from TimeSync exchanges (like MAVLink TIMESYNC). Pure, no I/O.
+
+The host sends ``TimeSync(tc1=0, ts1=host_ns)``; the MCU answers ``TimeSync(tc1=mcu_ns,
+ts1=host_ns)``. With the answer's host receive time ``t4``, one exchange gives::
+
+    rtt    = t4 - ts1                      (ns)
+    offset = (ts1 + t4) / 2 - tc1          (host minus MCU, ns; exact if the path is symmetric)
+
+The estimator keeps a window of exchanges, discards those whose RTT is well above the best
+seen (they were delayed on one leg, so their offset is biased), and fits
+``offset(mcu) = a + d * (mcu - mcu_ref)`` by least squares once the window spans long enough;
+``d`` is the drift (the MCU clock runs ``-d`` fast relative to the host). A jump backwards
+of the MCU clock (a reboot) restarts the estimate.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from skyhold.schemas.serial_protocol import TimeSync
+
+_U32 = 1 << 32
+
+
+@dataclass(frozen=True, slots=True)
+class SyncSample:
+    """One exchange: MCU clock (ns), host-minus-MCU offset (ns), round trip (ns)."""
+
+    mcu_ns: int
+    offset_ns: float
+    rtt_ns: int
+
+
+class TimeSyncEstimator:
+    """Offset and drift of the MCU clock against the host clock.
+
+    ``window``: exchanges kept; ``min_span_s``: MCU time the kept exchanges must span before
+    the drift is fitted (s); ``max_rtt_s``: exchanges slower than this are ignored (s);
+    ``rtt_slack_s``: an exchange is used if its RTT is within this of the best one (s).
+    """
+
+    def __init__(
+        self,
+        window: int = 64,
+        min_span_s: float = 2.0,
+        max_rtt_s: float = 0.5,
+        rtt_slack_s: float = 0.002,
+    ) -> None:
+        self._samples: deque[SyncSample] = deque(maxlen=window)
+        self._min_span_ns = int(min_span_s * 1e9)
+        self._max_rtt_ns = int(max_rtt_s * 1e9)
+        self._slack_ns = int(rtt_slack_s * 1e9)
+        self._ref_mcu_ns = 0
+        self._a = 0.0  # offset at _ref_mcu_ns (ns)
+        self._d = 0.0  # d(offset)/d(mcu) (dimensionless)
+        self.last_rtt_ns: int | None = None
+        self.resets = 0
+        self.rejected = 0
+
+    @staticmethod
+    def request(host_ns: int) -> TimeSync:
+        """The request to send now (``host_ns``: host clock, ns)."""
+        return TimeSync(tc1=0, ts1=host_ns)
+
+    def reset(self) -> None:
+        """Forget every exchange (after a reconnect or an MCU reboot)."""
+        self._samples.clear()
+        self._a = self._d = 0.0
+        self.last_rtt_ns = None
+
+    @property
+    def synced(self) -> bool:
+        """True once at least one exchange has been accepted."""
+        return bool(self._samples)
+
+    def update(self, reply: TimeSync, host_rx_ns: int) -> bool:
+        """Use one MCU answer received at host time ``host_rx_ns`` (ns); False if discarded."""
+        rtt = host_rx_ns - reply.ts1
+        if reply.tc1 <= 0 or rtt < 0 or rtt > self._max_rtt_ns:
+            self.rejected += 1
+            return False
+        if self._samples and reply.tc1 < self._samples[-1].mcu_ns:
+            self.reset()  # the MCU clock went backwards: it rebooted
+            self.resets += 1
+        offset = (reply.ts1 + host_rx_ns) / 2.0 - reply.tc1
+        self._samples.append(SyncSample(reply.tc1, offset, rtt))
+        self.last_rtt_ns = rtt
+        self._fit()
+        return True
+
+    def _fit(self) -> None:
+        best = min(s.rtt_ns for s in self._samples)
+        good = [s for s in self._samples if s.rtt_ns <= best + max(self._slack_ns, best)]
+        ref = good[-1].mcu_ns
+        self._ref_mcu_ns = ref
+        span = good[-1].mcu_ns - good[0].mcu_ns
+        n = len(good)
+        if n < 3 or span < self._min_span_ns:
+            self._d = 0.0
+            self._a = sum(s.offset_ns for s in good) / n
+            return
+        xs = [float(s.mcu_ns - ref) for s in good]
+        ys = [s.offset_ns for s in good]
+        mx, my = sum(xs) / n, sum(ys) / n
+        sxx = sum((x - mx) ** 2 for x in xs)
+        sxy = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True))
+        self._d = sxy / sxx if sxx > 0 else 0.0
+        self._a = my - self._d * mx
+
+    @property
+    def offset_s(self) -> float | None:
+        """Host minus MCU clock at the newest exchange (s), or None before the first."""
+        return self._a * 1e-9 if self._samples else None
+
+    @property
+    def drift_ppm(self) -> float | None:
+        """How fast the MCU clock runs relative to the host (ppm, positive = fast), or None."""
+        return -self._d * 1e6 if self._samples else None
+
+    @property
+    def rtt_s(self) -> float | None:
+        """Round trip of the newest exchange (s), or None."""
+        return self.last_rtt_ns * 1e-9 if self.last_rtt_ns is not None else None
+
+    def mcu_to_host_ns(self, mcu_ns: int) -> int | None:
+        """The host time (ns) of MCU time ``mcu_ns`` (ns), or None before the first exchange."""
+        if not self._samples:
+            return None
+        return round(mcu_ns + self._a + self._d * (mcu_ns - self._ref_mcu_ns))
+
+    def unwrap_us32(self, mcu_time_us32: int) -> int | None:
+        """The full MCU time (us) of a 32-bit telemetry stamp, nearest the newest exchange."""
+        if not self._samples:
+            return None
+        ref_us = self._samples[-1].mcu_ns // 1000
+        delta = ((mcu_time_us32 - ref_us + _U32 // 2) % _U32) - _U32 // 2
+        return ref_us + delta
+
+    def telemetry_host_ns(self, mcu_time_us32: int) -> int | None:
+        """Host time (ns) of a telemetry/status stamp (32-bit us), or None if not synced."""
+        full_us = self.unwrap_us32(mcu_time_us32)
+        return None if full_us is None else self.mcu_to_host_ns(full_us * 1000)
