@@ -1,0 +1,35 @@
+"""Quality gates: ruff and mypy (strict) over the whole tree, as part of the test suite."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def tool(name: str) -> str:
+    path = BIN / name
+    found = str(path) if path.exists() else shutil.which(name)
+    if found is None:
+        pytest.fail(f"{name} is not installed: pip install -e '.[test]'")
+    return found
+
+
+@pytest.mark.timeout(120)
+def test_ruff_is_clean() -> None:
+    out = subprocess.run([tool("ruff"), "check", "."], cwd=ROOT, capture_output=True,
+                         text=True, timeout=110, check=False)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+@pytest.mark.timeout(600)
+def test_mypy_strict_is_clean() -> None:
+    out = subprocess.run([tool("mypy")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=590, check=False)
+    assert out.returncode == 0, out.stdout + out.stderr
