@@ -137,7 +137,11 @@ def run(cfg: RunConfig) -> RunResult:
     p = cfg.plant or load_preset()
     plant = Plant(p, cfg.psi0, cfg.theta0)
     sensors = Sensors(p, cfg.rate_hz, cfg.seed)
-    fw_params = {"pot_counts_per_rad": sensors.pot_counts_per_rad, **cfg.firmware_params}
+    fw_params = {
+        "pot_counts_per_rad": sensors.pot_counts_per_rad,
+        "cam_focal_length_mm": p.cam_focal_mm,
+        **cfg.firmware_params,
+    }
     fw = Firmware(fw_params, cfg.rate_hz)
     cam = BatchCamera(p, cfg.seed)
     n = int(round(cfg.duration_s * cfg.rate_hz))

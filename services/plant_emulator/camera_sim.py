@@ -17,7 +17,7 @@ from skyhold.plant_emulator.plant_params import PlantParams
 
 def camera_for(p: PlantParams) -> CameraModel:
     """The camera model of a preset (sensor mode, then the GPU downscale)."""
-    cam = CameraModel.for_mode(p.cam_mode)
+    cam = CameraModel.for_mode(p.cam_mode, focal_length_m=p.cam_focal_mm * 1e-3)
     k = max(1, p.cam_downscale)
     return replace(
         cam,

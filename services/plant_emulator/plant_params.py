@@ -51,6 +51,7 @@ class PlantParams:
     pot_noise_lsb: float
     cam_mode: str
     cam_downscale: int
+    cam_focal_mm: float
     cam_fps: float
     cam_latency_s: float
     cam_noise_px: float
@@ -115,6 +116,7 @@ def parse_preset(text: str) -> PlantParams:
         pot_noise_lsb=float(pot["noise_lsb"]),
         cam_mode=str(cam["mode"]),
         cam_downscale=int(cam["downscale"]),
+        cam_focal_mm=float(cam["focal_length_mm"]),
         cam_fps=float(cam["frame_rate_hz"]),
         cam_latency_s=float(cam["latency_s"]),
         cam_noise_px=float(cam["centroid_noise_px"]),

@@ -33,7 +33,6 @@ import time
 import tty
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
 from types import FrameType
 from typing import Any
 
@@ -55,61 +54,40 @@ TX_BUFFER_MAX = 65536
 
 
 # ---------------------------------------------------------------------- base motion
-class BaseMotion:
-    """Base inertial angular rate (base axes, rad/s) and its derivative (rad/s^2) vs time."""
+class BaseTable:
+    """A base-motion profile (``base_motion``) tabulated at the tick rate for real time.
 
-    def at(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """(rate, acceleration) at time ``t`` (s)."""
-        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    The vectorised profiles are evaluated once for ``period_s`` (s) at ``rate_hz`` and the
+    table repeats after that; a tick holds its sample for its plant substeps (base motion
+    has no content near the loop rate).
+    """
 
+    def __init__(self, profile: Any, rate_hz: float, period_s: float = 300.0) -> None:
+        n = max(1, round(period_s * rate_hz))
+        t = np.arange(n, dtype=np.float64) / rate_hz
+        w, dw = profile.rates(t)
+        self.w: list[tuple[float, float, float]] = [tuple(r) for r in w.tolist()]
+        self.dw: list[tuple[float, float, float]] = [tuple(r) for r in dw.tolist()]
+        self.n = n
 
-@dataclass
-class SineMotion(BaseMotion):
-    """``amp * sin(2 pi f t)`` about base axis ``axis`` (0 x, 1 y, 2 z); amp rad/s, f Hz."""
-
-    axis: int
-    freq_hz: float
-    amp: float
-
-    def at(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        w = 2.0 * math.pi * self.freq_hz
-        rate, acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-        rate[self.axis] = self.amp * math.sin(w * t)
-        acc[self.axis] = self.amp * w * math.cos(w * t)
-        return (rate[0], rate[1], rate[2]), (acc[0], acc[1], acc[2])
+    def at(self, tick: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(rate rad/s, derivative rad/s^2) in base axes at tick ``tick``."""
+        k = tick % self.n
+        return self.w[k], self.dw[k]
 
 
-class CarMotion(BaseMotion):
-    """Band-limited random vehicle motion: per axis a sum of sines at random frequencies
-    in 0.2-4.5 Hz with random phases, scaled so the axis peaks near ``peak`` (rad/s; the
-    paper measured about 0.05 rad/s in a car, dominant content under 5 Hz). Seeded."""
+def base_profile(spec: str, seed: int) -> Any:
+    """Parse ``--base``: none, car, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S, csv:PATH."""
+    from skyhold.plant_emulator import base_motion as bm
 
-    def __init__(self, seed: int = 0, peak: float = 0.05, n: int = 12) -> None:
-        rng = np.random.default_rng(seed)
-        self.f = rng.uniform(0.2, 4.5, (3, n))
-        self.ph = rng.uniform(0.0, 2.0 * math.pi, (3, n))
-        a = 1.0 / self.f  # more energy at low frequency
-        # sum of n random-phase sines: peak ~ 3 sigma, sigma = sqrt(sum a^2 / 2)
-        sigma = np.sqrt((a**2).sum(axis=1) / 2.0)
-        self.a = a * (peak / (3.0 * sigma))[:, None] * np.array([[1.0], [1.0], [0.6]])
-        self.w = 2.0 * math.pi * self.f
-
-    def at(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        arg = self.w * t + self.ph
-        rate = (self.a * np.sin(arg)).sum(axis=1)
-        acc = (self.a * self.w * np.cos(arg)).sum(axis=1)
-        return (
-            (float(rate[0]), float(rate[1]), float(rate[2])),
-            (float(acc[0]), float(acc[1]), float(acc[2])),
-        )
-
-
-def base_motion(spec: str, seed: int) -> BaseMotion:
-    """Parse ``--base``: ``none``, ``car``, or ``sine:AXIS:FREQ_HZ:AMP_RAD_S`` (AXIS x|y|z)."""
     if spec == "none":
-        return BaseMotion()
+        return bm.Still()
     if spec == "car":
-        return CarMotion(seed)
+        return bm.RandomVehicle(seed=seed)
+    if spec == "ship":
+        return bm.Ship(seed=seed)
+    if spec.startswith("csv:"):
+        return bm.CsvReplay.load(spec[4:])
     parts = spec.split(":")
     if parts[0] == "sine" and len(parts) == 4 and parts[1] in ("x", "y", "z"):
         try:
@@ -118,8 +96,10 @@ def base_motion(spec: str, seed: int) -> BaseMotion:
             pass
         else:
             if freq > 0 and math.isfinite(freq) and math.isfinite(amp):
-                return SineMotion("xyz".index(parts[1]), freq, amp)
-    raise ValueError(f"bad --base {spec!r}: use none, car or sine:AXIS:FREQ_HZ:AMP_RAD_S")
+                return bm.sine(parts[1], amp, freq)
+    raise ValueError(
+        f"bad --base {spec!r}: use none, car, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S or csv:PATH"
+    )
 
 
 # ---------------------------------------------------------------------- attitude maths
@@ -188,11 +168,12 @@ class Twin:
         self,
         rate_hz: float = 1000.0,
         telemetry_hz: float = 500.0,
-        base: BaseMotion | None = None,
+        base: Any = None,
         target_offset_rad: tuple[float, float] = (0.0, 0.0),
         preset: str = "modeller",
         seed: int = 0,
         substeps: int = 4,
+        base_period_s: float = 300.0,
     ) -> None:
         from skyhold.plant_emulator.firmware import Firmware
         from skyhold.plant_emulator.plant import Plant
@@ -210,7 +191,9 @@ class Twin:
             rate_hz,
         )
         self.plant = Plant(params)
-        self.base = base or BaseMotion()
+        from skyhold.plant_emulator.base_motion import Still
+
+        self.base = BaseTable(base if base is not None else Still(), rate_hz, base_period_s)
         self.rate_hz = rate_hz
         self.dt = 1.0 / rate_hz
         self.substeps = substeps
@@ -229,17 +212,15 @@ class Twin:
 
     def step(self) -> None:
         """One control tick: sense, run the firmware, advance plant and base attitude."""
-        t = self.sim_time_s
-        wb, _ = self.base.at(t)
+        wb, dwb = self.base.at(self.tick)
         rates = self.plant.rates(wb)
         self.w_p = (float(rates[3]), float(rates[4]), float(rates[5]))
         frame = self.sensors.sample(rates[3:6], np.asarray(wb), self.plant.psi, self.plant.theta)
         drive = self.fw.step(frame)
         h = self.dt / self.substeps
-        for j in range(self.substeps):
-            w, dw = self.base.at(t + j * h)
-            self.plant.step(h, drive.duty_yaw, drive.duty_pitch, w, dw)
-            self.q_base = quat_integrate(self.q_base, w, h)
+        for _ in range(self.substeps):
+            self.plant.step(h, drive.duty_yaw, drive.duty_pitch, wb, dwb)
+        self.q_base = quat_integrate(self.q_base, wb, self.dt)
         self.w_base = wb
         self.tick += 1
 
@@ -581,13 +562,20 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--base",
         default="none",
-        help="base motion: none, car, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: none)",
+        help="base motion: none, car, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S, csv:PATH (default: none)",
     )
     ap.add_argument(
         "--target-offset",
         default="0.3,0.2",
         metavar="YAW,PITCH",
         help="target (Moon) direction from the initial LOS, deg (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--base-period",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="the base profile is tabulated for this long, then repeats",
     )
     ap.add_argument("--preset", default="modeller", help="plant preset (modeller, etx90)")
     ap.add_argument("--seed", type=int, default=0, help="noise and base-motion seed")
@@ -616,7 +604,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         yaw_deg, pitch_deg = (float(x) for x in args.target_offset.split(","))
-        base = base_motion(args.base, args.seed)
+        base = base_profile(args.base, args.seed)
         if not 0 < args.telemetry_hz <= args.rate:
             raise ValueError("--telemetry-hz must be in (0, --rate]")
         options = bus.options_from_args(args)
@@ -628,7 +616,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.preset,
             args.seed,
         )
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, OSError) as exc:
         print(f"skyhold emulator serve: error: {exc}", file=sys.stderr)
         return 2
     try:
