@@ -238,9 +238,9 @@ def test_query_and_reply_with_validation(bus_port: int) -> None:
                 client.key(keys.BRIDGE_COMMAND), payload=b'{"command":1}', timeout=3.0
             )
         )
-        reply = busmod.codec_for(keys.BRIDGE_COMMAND, reply=True).decode(
-            raw[0].ok.payload.to_bytes()
-        )
+        oks = [r.ok for r in raw if r.ok is not None]
+        assert len(oks) == 1, [r.err.payload.to_string() for r in raw if r.err is not None]
+        reply = busmod.codec_for(keys.BRIDGE_COMMAND, reply=True).decode(oks[0].payload.to_bytes())
         assert reply.reason == "invalid"
         assert server.invalid[server.key(keys.BRIDGE_COMMAND)] == 1
         nobody = client.query(
