@@ -97,7 +97,7 @@ class RunConfig:
     step_yaw: float = 0.0
     step_pitch: float = 0.0
     rate_hz: float = 1000.0
-    substeps: int = 2
+    substeps: int = 4  # 0.25 ms plant step at 1 kHz: converged (2 -> 4 moved BMI 3 dB, 4 -> 8 < 0.2 dB)
     seed: int = 0
     plant: PlantParams | None = None
     firmware_params: dict[str, float] = field(default_factory=dict)

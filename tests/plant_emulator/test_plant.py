@@ -1,0 +1,107 @@
+"""Plant against closed forms: free rotation, constant torque, base yaw with locked gimbals."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from skyhold.plant_emulator.plant import Plant, accelerations, param_vector
+from skyhold.plant_emulator.plant_params import PlantParams, load_preset
+
+
+def _frictionless() -> PlantParams:
+    p = load_preset()
+    return replace(p, fric_c=(0.0, 0.0), fric_s=(0.0, 0.0), fric_v=(0.0, 0.0), cable_k=(0.0, 0.0), cable_c=(0.0, 0.0))  # fmt: skip
+
+
+def _energy(plant: Plant) -> float:
+    r = plant.rates((0.0, 0.0, 0.0))
+    ip = plant.params.inertia_p_matrix.copy()
+    ip[1, 1] += plant.params.motor_j
+    ig = np.diag(plant.params.inertia_g) + np.diag([0, 0, plant.params.motor_j])
+    return float(0.5 * r[0:3] @ ig @ r[0:3] + 0.5 * r[3:6] @ ip @ r[3:6])
+
+
+def test_free_rotation_conserves_energy_and_momentum() -> None:
+    plant = Plant(_frictionless(), 0.0, 0.3)
+    plant.x[2], plant.x[3] = 0.8, -0.5  # psi_dot, theta_dot
+    e0 = _energy(plant)
+    for _ in range(20000):  # 10 s, motors off (duty 0 = open winding)
+        plant.step(5e-4, 0.0, 0.0)
+    assert abs(_energy(plant) - e0) / e0 < 2e-3
+    # angular momentum about z_b (the yaw axis is free, no base motion) is conserved
+    def hz(pl: Plant) -> float:
+        r = pl.rates((0, 0, 0))
+        ip = pl.params.inertia_p_matrix.copy()
+        ip[1, 1] += pl.params.motor_j
+        hp = ip @ r[3:6]
+        c, s = math.cos(pl.theta), math.sin(pl.theta)
+        return float((pl.params.inertia_g[2] + pl.params.motor_j) * r[2] - s * hp[0] + c * hp[2])
+
+    plant2 = Plant(_frictionless(), 0.0, 0.3)
+    plant2.x[2], plant2.x[3] = 0.8, -0.5
+    h0 = hz(plant2)
+    for _ in range(4000):
+        plant2.step(5e-4, 0.0, 0.0)
+    assert abs(hz(plant2) - h0) < 1e-3 * abs(h0)
+
+
+def test_constant_torque_gives_parabola() -> None:
+    p = replace(_frictionless(), motor_l=0.0, dead_time_s=0.0, pwm_counts=0, motor_ke=0.0)
+    plant = Plant(p)
+    duty = 0.05
+    torque = p.motor_kt * duty * p.supply_v / p.motor_r
+    j = p.inertia_p[1][1] + p.motor_j
+    t = 1.0
+    for _ in range(2000):
+        plant.step(5e-4, 0.0, duty)
+    expected = 0.5 * torque / j * t * t
+    assert abs(plant.theta - expected) / expected < 2e-3
+    assert abs(plant.theta_dot - torque / j * t) / (torque / j) < 1e-6
+
+
+def test_base_yaw_with_locked_gimbals_needs_inertia_torque() -> None:
+    # psi, theta held (joint rates zero): the yaw joint torque must equal the yaw inertia
+    # times the base's angular acceleration about z (eq. 3 with w_g = w_b).
+    p = _frictionless()
+    v = param_vector(p)
+    theta = 0.4
+    x = np.array([0.2, theta, 0.0, 0.0, 0.0, 0.0, 0.2, theta])
+    wb, dwb = np.array([0.0, 0.0, 0.7]), np.array([0.0, 0.0, 2.0])
+    ip = p.inertia_p
+    jz = p.inertia_g[2] + p.motor_j + ip[2][2] * math.cos(theta) ** 2 + ip[0][0] * math.sin(theta) ** 2 - 2 * ip[0][2] * math.sin(theta) * math.cos(theta)  # fmt: skip
+    a = accelerations(x, v, wb, dwb, jz * 2.0, 0.0)
+    assert abs(a[0]) < 1e-9  # exactly the torque to keep psi_ddot = 0 about z
+    # and the pitch joint sees the centrifugal product term (I_xx - I_zz) w_x w_z etc.
+    c, s = math.cos(theta), math.sin(theta)
+    wpx, wpz = -0.7 * s, 0.7 * c
+    ixx, ixz, izz = ip[0][0], ip[0][2], ip[2][2]
+    tpy = (ixx - izz) * wpx * wpz + ixz * (wpz * wpz - wpx * wpx)  # y of w x (I w), eq. (2)
+    a2 = accelerations(x, v, wb, np.zeros(3), 0.0, tpy)
+    assert abs(a2[1]) < 1e-9
+
+
+def test_halving_the_step_does_not_change_the_result() -> None:
+    from skyhold.plant_emulator.base_motion import sine
+    from skyhold.plant_emulator.batch import RunConfig, run
+    from skyhold.plant_emulator.experiments import analyse_bmi
+
+    res = []
+    for sub in (4, 8):
+        r = run(RunConfig(duration_s=6.0, base=sine("y", 1.1, 2.0), substeps=sub))
+        res.append(analyse_bmi(r, "y", 2.0)["bmi"]["pitch"]["bmi_db"])
+    assert abs(res[0] - res[1]) < 0.5, res
+
+
+def test_friction_holds_then_breaks_away() -> None:
+    p = load_preset()
+    plant = Plant(replace(p, cable_k=(0.0, 0.0)))
+    stall = p.fric_s[1] * 0.5 * p.motor_r / (p.motor_kt * p.supply_v)
+    for _ in range(2000):
+        plant.step(5e-4, 0.0, stall + 2 * p.dead_time_s * p.pwm_hz)  # below break-away
+    assert plant.theta_dot == 0.0 and abs(plant.theta) < 1e-6  # stuck, no creep
+    for _ in range(2000):
+        plant.step(5e-4, 0.0, 0.05)
+    assert plant.theta > 0.01
