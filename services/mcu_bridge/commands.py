@@ -164,7 +164,7 @@ def ack_from_replies(
     infos: list[m.ParamInfo] = []
     failed: list[str] = []
     worst = AckResult.OK
-    for request, spec, reply in zip(done.requests, done.specs, replies, strict=True):
+    for spec, reply in zip(done.specs, replies, strict=True):
         if reply is None:
             continue
         if isinstance(reply, ParamValue):
@@ -176,7 +176,7 @@ def ack_from_replies(
                 worst = worst if worst != AckResult.OK else reply.result
         else:
             if reply.result != AckResult.OK:
-                failed.append(f"{request.__class__.__name__}: {reason_of(reply.result)}")
+                failed.append(f"{reply.code.name.lower()}: {reason_of(reply.result)}")
                 worst = worst if worst != AckResult.OK else reply.result
     if missing:
         return m.CommandAck(

@@ -1,0 +1,229 @@
+"""Pure cores: time sync, link statistics, command validation/mapping, target policy."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import pytest
+
+from skyhold.mcu_bridge import commands
+from skyhold.mcu_bridge.linkstats import LinkStats, utilisation
+from skyhold.mcu_bridge.targets import TargetForwarder
+from skyhold.mcu_bridge.timesync import TimeSyncEstimator
+from skyhold.schemas import messages as m
+from skyhold.schemas.params import load_params
+from skyhold.schemas.serial_protocol import (
+    Ack,
+    AckResult,
+    Command,
+    CommandCode,
+    Fault,
+    FrameDecoder,
+    FrameEncoder,
+    Mode,
+    ParamGet,
+    ParamSet,
+    ParamValue,
+    Telemetry,
+    TimeSync,
+    frame_size,
+)
+
+PARAMS = load_params()
+
+
+# ------------------------------------------------------------------ time sync
+def _exchange(
+    est: TimeSyncEstimator, host_ns: int, offset_ns: int, drift: float, up_ns: int, down_ns: int
+) -> None:
+    """One request at host_ns; the MCU clock is (host - offset) * (1 + drift)."""
+    arrive = host_ns + up_ns
+    mcu = round((arrive - offset_ns) * (1.0 + drift))
+    assert est.update(TimeSync(tc1=mcu, ts1=host_ns), arrive + down_ns)
+
+
+def test_timesync_recovers_offset_and_drift() -> None:
+    est = TimeSyncEstimator(min_span_s=2.0)
+    offset, drift = 1_700_000_000 * 10**9, 50e-6  # MCU 50 ppm fast
+    for k in range(40):
+        host = offset + 10**9 + k * 500_000_000
+        _exchange(est, host, offset, drift, 100_000, 100_000)
+    assert est.drift_ppm == pytest.approx(50.0, abs=0.5)
+    assert est.rtt_s == pytest.approx(200e-6)
+    # mapping an MCU time back to host time: within 1 us
+    host = offset + 25 * 10**9
+    mcu = round((host - offset) * (1.0 + drift))
+    assert est.mcu_to_host_ns(mcu) == pytest.approx(host, abs=1_000)
+
+
+def test_timesync_ignores_slow_exchanges_and_resets_on_reboot() -> None:
+    est = TimeSyncEstimator()
+    for k in range(10):
+        _exchange(est, 10**9 + k * 10**8, 10**8, 0.0, 50_000, 50_000)
+    good = est.offset_s
+    # one exchange delayed 20 ms on the way back: its offset is biased by 10 ms
+    _exchange(est, 3 * 10**9, 10**8, 0.0, 50_000, 20_000_000)
+    assert est.offset_s == pytest.approx(good, abs=1e-6)
+    assert not est.update(TimeSync(tc1=5, ts1=10**9), 10**9 + 10**10)  # RTT 10 s: refused
+    # the MCU rebooted: its clock restarts near zero
+    est.update(TimeSync(tc1=1_000_000, ts1=5 * 10**9), 5 * 10**9 + 100_000)
+    assert est.resets == 1
+    assert est.offset_s == pytest.approx((5 * 10**9 + 50_000 - 1_000_000) * 1e-9)
+
+
+def test_timesync_unwraps_32_bit_microsecond_stamps() -> None:
+    est = TimeSyncEstimator()
+    mcu_ns = (2**32 + 5_000) * 1000  # past the first wrap of the u32 us counter
+    est.update(TimeSync(tc1=mcu_ns, ts1=10**12), 10**12 + 2_000)
+    assert est.unwrap_us32(5_000 + 300) == 2**32 + 5_300
+    assert est.unwrap_us32(2**32 - 100) == 2**32 - 100  # just before the wrap
+    assert est.telemetry_host_ns(5_000) == pytest.approx(10**12 + 1_000, abs=1)
+    assert TimeSyncEstimator().telemetry_host_ns(5) is None
+
+
+# ------------------------------------------------------------------ link stats
+def _telemetry(t_us: int) -> Telemetry:
+    return Telemetry(t_us, Mode.IDLE, Fault.NONE, *([0.0] * 16))
+
+
+def test_linkstats_counts_good_bad_dropped_and_rates() -> None:
+    stats = LinkStats("loop://", 921600)
+    enc, dec = FrameEncoder(), FrameDecoder()
+    frames = [enc.encode(_telemetry(i)) for i in range(10)]
+    damaged = bytearray(frames[3])
+    damaged[5] ^= 0x10
+    stream = b"".join(frames[:3]) + bytes(damaged) + b"".join(frames[4:6]) + b"".join(frames[7:])
+    stats.on_connect()
+    got = stats.feed(dec, stream[:50]) + stats.feed(dec, stream[50:])
+    assert [f.message.mcu_time_us for f in got] == [0, 1, 2, 4, 5, 7, 8, 9]
+    assert (stats.frames_good, stats.frames_bad, stats.frames_dropped) == (8, 1, 2)
+    stats.on_tx(12)
+    first = stats.snapshot(0.0, 1, "connected", None, None, None, "")
+    assert first.rx_bytes_per_s == 0.0 and first.bytes_rx == len(stream)
+    stats.feed(dec, frames[0] * 100)  # same seq again: a full 255-frame gap each time
+    later = stats.snapshot(2.0, 2, "connected", 1e-4, 0.0, 0.0, "")
+    assert later.rx_bytes_per_s == pytest.approx(len(frames[0]) * 100 / 2.0)
+    assert later.utilisation == pytest.approx(utilisation(later.rx_bytes_per_s, 921600))
+    assert later.seq == 1 and later.frames_tx == 1 and later.bytes_tx == 12
+    stats.on_connect()
+    assert stats.reconnects == 1
+
+
+def test_utilisation_of_1khz_telemetry() -> None:
+    assert utilisation(frame_size(Telemetry) * 1000, 921600) == pytest.approx(
+        frame_size(Telemetry) * 10 * 1000 / 921600
+    )
+
+
+# ------------------------------------------------------------------ commands
+class Ids:
+    def __init__(self) -> None:
+        self.n = 0
+
+    def __call__(self) -> int:
+        self.n += 1
+        return self.n
+
+
+def test_commands_map_to_serial_requests() -> None:
+    p = commands.plan(m.SetMode(stamp_ns=0, mode="track"), PARAMS, Ids())
+    assert isinstance(p, commands.Plan) and p.tag == "set_mode"
+    assert p.requests == (Command(1, CommandCode.SET_MODE, Mode.TRACK, 0.0, 0.0),)
+    p = commands.plan(m.SetRate(stamp_ns=0, yaw=0.5, pitch=-0.25), PARAMS, Ids())
+    assert isinstance(p, commands.Plan)
+    assert p.requests == (Command(1, CommandCode.SET_RATE, Mode.IDLE, 0.5, -0.25),)
+    p = commands.plan(m.ParamSetCommand(stamp_ns=0, name="watchdog_ms", value=800), PARAMS, Ids())
+    assert isinstance(p, commands.Plan)
+    assert p.requests == (ParamSet(1, PARAMS["watchdog_ms"].id, 800.0),)
+    p = commands.plan(m.ParamListCommand(stamp_ns=0), PARAMS, Ids())
+    assert isinstance(p, commands.Plan) and len(p.requests) == len(PARAMS)
+    assert all(isinstance(r, ParamGet) for r in p.requests)
+
+
+@pytest.mark.parametrize(
+    ("command", "reason"),
+    [
+        (m.SetPosition(stamp_ns=0, yaw=math.nan, pitch=0.0), "not_finite"),
+        (m.SetRate(stamp_ns=0, yaw=math.inf, pitch=0.0), "not_finite"),
+        (m.SetRate(stamp_ns=0, yaw=9.0, pitch=0.0), "out_of_range"),
+        (m.SetPosition(stamp_ns=0, yaw=0.0, pitch=2.0), "out_of_range"),
+        (m.ParamSetCommand(stamp_ns=0, name="watchdog_ms", value=10.0), "out_of_range"),
+        (m.ParamSetCommand(stamp_ns=0, name="watchdog_ms", value=math.nan), "not_finite"),
+        (m.ParamSetCommand(stamp_ns=0, name="watchdog_ms", value=100.5), "out_of_range"),
+        (m.ParamSetCommand(stamp_ns=0, name="loop_rate_hz", value=1000.0), "read_only"),
+        (m.ParamGetCommand(stamp_ns=0, name="nope"), "unknown_param"),
+        ("set_mode", "invalid"),
+    ],
+)
+def test_bad_commands_are_rejected_before_the_wire(command: object, reason: str) -> None:
+    ids = Ids()
+    result = commands.plan(command, PARAMS, ids)
+    assert isinstance(result, commands.Rejection) and result.reason == reason, result
+    assert ids.n == 0  # no request id was even allocated
+    ack = commands.bridge_ack(result.tag, result.reason, result.message, 1)
+    assert not ack.accepted and ack.reason_code == m.ACK_REASON_CODES[reason]
+
+
+def test_schema_rejects_wrong_types_and_nan_on_decode() -> None:
+    dec = msgspec.json.Decoder(m.Command)
+    with pytest.raises(msgspec.ValidationError):
+        dec.decode(b'{"command":"set_rate","stamp_ns":0,"yaw":"1","pitch":0}')
+    with pytest.raises(msgspec.ValidationError):
+        dec.decode(b'{"command":"set_mode","stamp_ns":0,"mode":"safe"}')
+
+
+def test_acks_carry_the_mcus_own_result() -> None:
+    p = commands.plan(m.SetMode(stamp_ns=0, mode="manual"), PARAMS, Ids())
+    assert isinstance(p, commands.Plan)
+    ok = commands.ack_from_replies(p, [Ack(1, CommandCode.SET_MODE, AckResult.OK)], 5, 0.5)
+    assert ok.accepted and ok.reason == "ok" and ok.reason_code == 0 and ok.stamp_ns == 5
+    busy = commands.ack_from_replies(p, [Ack(1, CommandCode.SET_MODE, AckResult.BUSY)], 5, 0.5)
+    assert not busy.accepted and busy.reason == "busy" and busy.reason_code == 7
+    timeout = commands.ack_from_replies(p, [None], 5, 0.5)
+    assert timeout.reason == "timeout" and timeout.reason_code == 101
+    spec = PARAMS["watchdog_ms"]
+    g = commands.plan(m.ParamGetCommand(stamp_ns=0, name="watchdog_ms"), PARAMS, Ids())
+    assert isinstance(g, commands.Plan)
+    value = ParamValue(1, spec.id, AckResult.OK, 500.0, spec.minimum, spec.maximum)
+    got = commands.ack_from_replies(g, [value], 5, 0.5)
+    assert got.accepted and got.params == [
+        m.ParamInfo(
+            name="watchdog_ms", value=500.0, minimum=spec.minimum, maximum=spec.maximum, unit="ms"
+        )
+    ]
+
+
+# ------------------------------------------------------------------ targets
+def _obs(seq: int, stamp_ns: int, found: bool = True) -> m.TargetObservation:
+    return m.TargetObservation(
+        stamp_ns=stamp_ns,
+        seq=seq,
+        frame_width=640,
+        frame_height=480,
+        found=found,
+        reason="ok" if found else "no_candidate",
+        u=320.5 if found else None,
+        v=240.25 if found else None,
+        radius_px=20.0,
+        blob_area_px=1200.0,
+        latency_s=0.01,
+        roi=False,
+    )
+
+
+def test_newest_target_wins_and_stale_ones_are_dropped() -> None:
+    fwd = TargetForwarder(max_age_s=0.1)
+    fwd.offer(_obs(1, 1_000_000_000))
+    fwd.offer(_obs(2, 1_030_000_000))
+    assert not fwd.offer(_obs(0, 990_000_000))  # older than the newest: ignored
+    t = fwd.take(1_050_000_000)
+    assert t is not None and t.seq == 2 and t.age_us == 20_000 and t.found
+    assert (t.u, t.v, t.width, t.height) == (320.5, 240.25, 640, 480)
+    assert fwd.take(1_060_000_000) is None  # taken once only
+    fwd.offer(_obs(3, 1_100_000_000))
+    assert fwd.take(1_300_000_000) is None  # 200 ms old: never sent
+    assert (fwd.superseded, fwd.out_of_order, fwd.stale, fwd.sent) == (1, 1, 1, 1)
+    fwd.offer(_obs(4, 1_400_000_000, found=False))
+    lost = fwd.take(1_400_000_000)
+    assert lost is not None and not lost.found and lost.u == 0.0

@@ -1,0 +1,244 @@
+"""The bridge engine in-process against real sockets: an MCU peer built from the real
+Firmware and the codec, an absent port that appears later, a silent MCU, loop://."""
+
+from __future__ import annotations
+
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from skyhold.mcu_bridge.bridge import Bridge, BridgeConfig, Sinks
+from skyhold.mcu_bridge.port import PortError, SerialPort, open_port
+from skyhold.plant_emulator.firmware import Firmware
+from skyhold.plant_emulator.io_types import SensorFrame
+from skyhold.schemas import messages as m
+from skyhold.schemas.serial_protocol import (
+    FrameDecoder,
+    FrameEncoder,
+    Heartbeat,
+    Message,
+    Target,
+    Telemetry,
+)
+
+from .procs import free_port
+
+pytestmark = pytest.mark.timeout(30)
+STILL = SensorFrame((0, 0, 0), (0, 0, 0), 2048, 2048)
+
+
+class McuPeer:
+    """A TCP 'MCU': the real Firmware stepped at 1 kHz, telemetry every tick, or silent."""
+
+    def __init__(self, port: int, answer: bool = True) -> None:
+        self.listener = socket.create_server(("127.0.0.1", port))
+        self.answer = answer
+        self.received: list[tuple[float, Message]] = []
+        self._stop = False
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        self.listener.settimeout(0.1)
+        while not self._stop:
+            try:
+                conn, _ = self.listener.accept()
+            except TimeoutError:
+                continue
+            fw = Firmware(
+                {"pot_yaw_zero_counts": 2048, "pot_pitch_zero_counts": 2048, "gyro_cal_ms": 100}
+            )
+            enc, dec = FrameEncoder(), FrameDecoder()
+            next_t = time.monotonic()
+            with conn:
+                while not self._stop:
+                    ready, _, _ = select.select([conn], [], [], max(0.0, next_t - time.monotonic()))
+                    if ready:
+                        data = conn.recv(65536)
+                        if not data:
+                            break
+                        for frame in dec.feed(data):
+                            self.received.append((time.monotonic(), frame.message))
+                            replies = fw.receive(frame.message)
+                            if self.answer:
+                                conn.sendall(b"".join(enc.encode(r) for r in replies))
+                    if time.monotonic() >= next_t:
+                        next_t += 0.001
+                        fw.step(STILL)
+                        if self.answer:
+                            try:
+                                conn.sendall(enc.encode(fw.telemetry()))
+                            except OSError:
+                                break
+
+    def close(self) -> None:
+        self._stop = True
+        self._t.join(2)
+        self.listener.close()
+
+
+class Collect:
+    def __init__(self) -> None:
+        self.telemetry: list[m.McuTelemetry] = []
+        self.status: list[m.McuStatus] = []
+        self.acks: list[m.CommandAck] = []
+
+    def sinks(self) -> Sinks:
+        return Sinks(self.telemetry.append, self.status.append, self.acks.append)
+
+
+def wait(cond: Callable[[], Any], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def port() -> int:
+    return free_port()
+
+
+@pytest.fixture
+def engine(port: int) -> Iterator[tuple[Bridge, Collect]]:
+    out = Collect()
+    config = BridgeConfig(
+        port=f"socket://127.0.0.1:{port}", retry_min_s=0.05, retry_max_s=0.2, ack_timeout_s=0.3
+    )
+    bridge = Bridge(config, out.sinks())
+    bridge.start()
+    try:
+        yield bridge, out
+    finally:
+        bridge.stop()
+
+
+def test_absent_port_is_retried_and_the_link_resumes_on_its_own(
+    engine: tuple[Bridge, Collect], port: int
+) -> None:
+    bridge, out = engine
+    time.sleep(0.5)
+    status = bridge.link_status()
+    assert status.state == "connecting" and "cannot connect" in status.last_error
+    ack = bridge.execute(m.SetMode(stamp_ns=0, mode="stabilise"))
+    assert ack.reason == "link_down" and ack.reason_code == 102 and out.acks[-1] == ack
+    peer = McuPeer(port)
+    try:
+        wait(lambda: len(out.telemetry) > 200, 5, "telemetry after the port appeared")
+        assert bridge.connected
+        ack = bridge.execute(m.SetMode(stamp_ns=0, mode="stabilise"))
+        assert ack.accepted, ack
+        wait(lambda: out.telemetry[-1].mode == "stabilise", 1, "mode in telemetry")
+        # the MCU vanishes: state goes down, then comes back when it returns
+        peer.close()
+        wait(lambda: bridge.state == "disconnected", 3, "link down")
+        peer = McuPeer(port)
+        n = len(out.telemetry)
+        wait(lambda: len(out.telemetry) > n + 200, 5, "telemetry after the restart")
+        assert bridge.stats.reconnects >= 1
+    finally:
+        peer.close()
+
+
+def test_heartbeats_timesync_and_newest_targets_reach_the_wire(
+    engine: tuple[Bridge, Collect], port: int
+) -> None:
+    bridge, out = engine
+    peer = McuPeer(port)
+    try:
+        wait(lambda: bridge.connected and bridge.timesync.synced, 3, "link and time sync")
+        t0 = time.monotonic()
+        for k in range(30):  # a 30 Hz camera
+            stamp = time.time_ns() - 5_000_000  # captured 5 ms ago
+            bridge.offer_target(
+                m.TargetObservation(
+                    stamp_ns=stamp,
+                    seq=k,
+                    frame_width=640,
+                    frame_height=480,
+                    found=True,
+                    reason="ok",
+                    u=300.0 + k,
+                    v=200.0,
+                    radius_px=10.0,
+                    blob_area_px=300.0,
+                    latency_s=0.005,
+                    roi=False,
+                )
+            )
+            time.sleep(1 / 30)
+        time.sleep(0.2)
+        targets = [(t, msg) for t, msg in peer.received if isinstance(msg, Target)]
+        beats = [t for t, msg in peer.received if isinstance(msg, Heartbeat) and t >= t0]
+        assert [msg.seq for _, msg in targets] == list(range(30))
+        assert all(5_000 <= msg.age_us < 50_000 for _, msg in targets)
+        assert len(beats) >= 2 * (time.monotonic() - t0) - 1  # >= 2 Hz
+        # an old observation (captured 1 s ago, older than the last) is never sent
+        n = len(targets)
+        bridge.offer_target(
+            m.TargetObservation(
+                stamp_ns=time.time_ns() - 10**9,
+                seq=99,
+                frame_width=640,
+                frame_height=480,
+                found=True,
+                reason="ok",
+                u=1.0,
+                v=1.0,
+                radius_px=1.0,
+                blob_area_px=1.0,
+                latency_s=0.0,
+                roi=False,
+            )
+        )
+        time.sleep(0.1)
+        assert len([1 for _, x in peer.received if isinstance(x, Target)]) == n
+        assert bridge.targets.out_of_order == 1
+        # telemetry stamps come from the time-sync mapping, close to the receive time
+        assert abs(out.telemetry[-1].stamp_ns - time.time_ns()) < 50_000_000
+    finally:
+        peer.close()
+
+
+def test_a_silent_mcu_gives_a_timeout_not_an_accept(
+    engine: tuple[Bridge, Collect], port: int
+) -> None:
+    bridge, _out = engine
+    peer = McuPeer(port, answer=False)
+    try:
+        wait(lambda: bridge.connected, 3, "link")
+        t = time.monotonic()
+        ack = bridge.execute(m.SetMode(stamp_ns=0, mode="manual"))
+        assert ack.reason == "timeout" and not ack.accepted
+        assert 0.25 < time.monotonic() - t < 1.0
+        assert any(
+            isinstance(msg, m.SetMode) or getattr(msg, "code", None) == 1
+            for _, msg in peer.received
+        )
+    finally:
+        peer.close()
+
+
+def test_open_port_errors_are_clear() -> None:
+    with pytest.raises(PortError, match="cannot open /dev/does-not-exist"):
+        open_port("/dev/does-not-exist", 921600)
+    with pytest.raises(PortError, match="bad socket URL"):
+        open_port("socket://nohost", 921600)
+
+
+def test_loop_url_round_trips_frames() -> None:
+    port = SerialPort("loop://", 921600)
+    frame = FrameEncoder().encode(Telemetry(7, 0, 0, *([0.0] * 16)))  # type: ignore[arg-type]
+    port.write(frame * 3)
+    data = port.read_some(0.2)
+    frames = FrameDecoder().feed(data)
+    assert len(frames) == 3 and frames[0].message.mcu_time_us == 7  # type: ignore[union-attr]
+    assert port.read_some(0.05) == b""
+    port.close()
