@@ -95,9 +95,18 @@ class RandomVehicle:
             f = rng.uniform(0.05, self.cutoff_hz, self.n)
             a = 1.0 / (1.0 + (f / self.corner_hz) ** 2) * rng.rayleigh(1.0, self.n)
             ph = rng.uniform(0, 2 * math.pi, self.n)
-            trial = MultiSine([(axis, float(ai), float(fi), float(p)) for ai, fi, p in zip(a, f, ph, strict=True)], 0.0)  # fmt: skip
+            trial = MultiSine(
+                [
+                    (axis, float(ai), float(fi), float(p))
+                    for ai, fi, p in zip(a, f, ph, strict=True)
+                ],
+                0.0,
+            )
             peak = float(np.max(np.abs(trial.rates(grid)[0][:, AXES[axis]])))
-            comps += [(axis, float(ai) * self.peak / peak, float(fi), float(p)) for ai, fi, p in zip(a, f, ph, strict=True)]  # fmt: skip
+            comps += [
+                (axis, float(ai) * self.peak / peak, float(fi), float(p))
+                for ai, fi, p in zip(a, f, ph, strict=True)
+            ]
         return MultiSine(comps, 0.5).rates(t)
 
 
@@ -117,7 +126,11 @@ class Ship:
     def rates(self, t: Array) -> tuple[Array, Array]:
         rng = np.random.default_rng(self.seed)
         comps: list[tuple[str, float, float, float]] = []
-        for axis, ang, period in (("x", self.roll_rad, self.roll_period_s), ("y", self.pitch_rad, self.pitch_period_s), ("z", self.yaw_rad, self.yaw_period_s)):  # fmt: skip
+        for axis, ang, period in (
+            ("x", self.roll_rad, self.roll_period_s),
+            ("y", self.pitch_rad, self.pitch_period_s),
+            ("z", self.yaw_rad, self.yaw_period_s),
+        ):
             for dfrac in (-0.04, 0.0, 0.05):  # three close lines -> a beating envelope
                 f = (1.0 + dfrac) / period
                 amp = ang * 2 * math.pi * f / 3.0 * 2.0

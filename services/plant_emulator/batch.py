@@ -28,7 +28,20 @@ from skyhold.schemas.serial_protocol import Command, CommandCode, Heartbeat, Mod
 
 Array = NDArray[np.float64]
 # recorded columns
-REC = ("wpx", "wpy", "wpz", "wbx", "wby", "wbz", "psi", "theta", "duty_yaw", "duty_pitch", "err_yaw", "err_pitch")  # fmt: skip
+REC = (
+    "wpx",
+    "wpy",
+    "wpz",
+    "wbx",
+    "wby",
+    "wbz",
+    "psi",
+    "theta",
+    "duty_yaw",
+    "duty_pitch",
+    "err_yaw",
+    "err_pitch",
+)
 N_REC = len(REC)
 
 
@@ -69,7 +82,9 @@ def target_in_platform(q: Array, psi: float, theta: float, d_i: Array) -> Array:
 
 
 @njit(cache=True)
-def record(x: Array, wb: Array, q: Array, d_i: Array, dy: float, dp: float, rec: Array, k: int) -> None:  # fmt: skip
+def record(
+    x: Array, wb: Array, q: Array, d_i: Array, dy: float, dp: float, rec: Array, k: int
+) -> None:
     """Write the truth of tick ``k`` into ``rec`` (columns :data:`REC`)."""
     r = np.empty(6)
     kinematics(x, wb, r)
@@ -97,7 +112,9 @@ class RunConfig:
     step_yaw: float = 0.0
     step_pitch: float = 0.0
     rate_hz: float = 1000.0
-    substeps: int = 4  # 0.25 ms plant step at 1 kHz: converged (2 -> 4 moved BMI 3 dB, 4 -> 8 < 0.2 dB)
+    substeps: int = (
+        4  # 0.25 ms plant step at 1 kHz: converged (2 -> 4 moved BMI 3 dB, 4 -> 8 < 0.2 dB)
+    )
     seed: int = 0
     plant: PlantParams | None = None
     firmware_params: dict[str, float] = field(default_factory=dict)
@@ -122,7 +139,9 @@ class RunResult:
 
 
 def _direction(yaw: float, pitch: float) -> Array:
-    return np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)])  # fmt: skip
+    return np.array(
+        [math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)]
+    )
 
 
 def _rot_zy(psi: float, theta: float, d: Array) -> Array:
@@ -144,17 +163,21 @@ def run(cfg: RunConfig) -> RunResult:
     }
     fw = Firmware(fw_params, cfg.rate_hz)
     cam = BatchCamera(p, cfg.seed)
-    n = int(round(cfg.duration_s * cfg.rate_hz))
+    n = round(cfg.duration_s * cfg.rate_hz)
     ns = cfg.substeps
     dt = 1.0 / (cfg.rate_hz * ns)
-    n_old = min(ns, int(round(p.latency_s / dt)))
-    ts = np.arange(n * ns) * dt
+    n_old = min(ns, round(p.latency_s / dt))
+    ts: Array = np.arange(n * ns, dtype=np.float64) * dt
     wb, dwb = cfg.base.rates(ts - cfg.motion_start_s)
     wb[ts < cfg.motion_start_s] = 0.0
     dwb[ts < cfg.motion_start_s] = 0.0
     q = base_attitude(wb, dt)
     d_i = _rot_zy(cfg.psi0, cfg.theta0, _direction(cfg.target_yaw, cfg.target_pitch))
-    d_i_step = _rot_zy(cfg.psi0, cfg.theta0, _direction(cfg.target_yaw + cfg.step_yaw, cfg.target_pitch + cfg.step_pitch))  # fmt: skip
+    d_i_step = _rot_zy(
+        cfg.psi0,
+        cfg.theta0,
+        _direction(cfg.target_yaw + cfg.step_yaw, cfg.target_pitch + cfg.step_pitch),
+    )
     rec = np.zeros((n, N_REC))
     x, v = plant.x, plant.v
     wp = np.zeros(6)
@@ -164,7 +187,7 @@ def run(cfg: RunConfig) -> RunResult:
     frame_every = cfg.rate_hz / p.cam_fps
     next_frame = 0.0
     pending: deque[tuple[int, Target]] = deque()
-    lat_ticks = int(round(cam.latency_s * cfg.rate_hz))
+    lat_ticks = round(cam.latency_s * cfg.rate_hz)
     seq = 0
     req = 0
     duty_y = duty_p = 0.0
@@ -186,13 +209,28 @@ def run(cfg: RunConfig) -> RunResult:
             px = cam.observe((float(d[0]), float(d[1]), float(d[2])))
             seq = (seq + 1) & 0xFFFF
             u, vv = px if px is not None else (math.nan, math.nan)
-            msg = Target(seq, u, vv, cam.model.width, cam.model.height, px is not None, int(cam.latency_s * 1e6))  # fmt: skip
+            msg = Target(
+                seq,
+                u,
+                vv,
+                cam.model.width,
+                cam.model.height,
+                px is not None,
+                int(cam.latency_s * 1e6),
+            )
             pending.append((k + lat_ticks, msg))
         while pending and pending[0][0] <= k:
             fw.receive(pending.popleft()[1])
-        drive = fw.step(SensorFrame((int(c[0]), int(c[1]), int(c[2])), (int(c[3]), int(c[4]), int(c[5])), int(c[6]), int(c[7])))  # fmt: skip
+        drive = fw.step(
+            SensorFrame(
+                (int(c[0]), int(c[1]), int(c[2])),
+                (int(c[3]), int(c[4]), int(c[5])),
+                int(c[6]),
+                int(c[7]),
+            )
+        )
         record(x, wb[j], q[j], target, drive.duty_yaw, drive.duty_pitch, rec, k)
-        advance(x, v, wb, dwb, j, ns, n_old, duty_y, duty_p, drive.duty_yaw, drive.duty_pitch, dt)  # fmt: skip
+        advance(x, v, wb, dwb, j, ns, n_old, duty_y, duty_p, drive.duty_yaw, drive.duty_pitch, dt)
         duty_y, duty_p = drive.duty_yaw, drive.duty_pitch
     t = np.arange(n) / cfg.rate_hz
     return RunResult(t, rec, cfg, {"faults": int(fw.faults), "mode": int(fw.mode)})

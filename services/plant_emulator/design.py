@@ -50,7 +50,8 @@ def rate_plant(p: PlantParams, axis: str, w: Array) -> CArray:
     j = _axis_inertia(p, axis)
     s = 1j * w
     b = p.fric_v[0 if axis == "yaw" else 1] + p.cable_c[0 if axis == "yaw" else 1]
-    return p.supply_v * p.motor_kt / ((p.motor_l * s + p.motor_r) * (j * s + b) + p.motor_kt * p.motor_ke)  # type: ignore[no-any-return]
+    den = (p.motor_l * s + p.motor_r) * (j * s + b) + p.motor_kt * p.motor_ke
+    return np.asarray(p.supply_v * p.motor_kt / den, dtype=np.complex128)
 
 
 def _axis_inertia(p: PlantParams, axis: str) -> float:
@@ -66,7 +67,9 @@ def sensor_delay_s(p: PlantParams, rate_hz: float) -> float:
     return round(extra * rate_hz) / rate_hz + p.latency_s + 0.5 / rate_hz
 
 
-def rate_loop_open(p: PlantParams, axis: str, kp: float, wi: float, wl: float, rate_hz: float, w: Array) -> CArray:  # fmt: skip
+def rate_loop_open(
+    p: PlantParams, axis: str, kp: float, wi: float, wl: float, rate_hz: float, w: Array
+) -> CArray:
     """Open-loop L(jw) of the rate loop."""
     s = 1j * w
     c = kp * (1 + wi / s) * wl / (s + wl)
@@ -87,7 +90,9 @@ def _margins(l_open: CArray, f: Array) -> tuple[float, float, float, float]:
     return fc, pm, bw, float(20 * np.log10(max(float(np.max(t)), 1.0)))
 
 
-def tustin(num: list[float], den: list[float], period: float) -> tuple[tuple[float, ...], tuple[float, ...]]:  # fmt: skip
+def tustin(
+    num: list[float], den: list[float], period: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Bilinear transform of a rational H(s) (coefficients highest power first) -> H(z^-1)."""
     n = max(len(num), len(den)) - 1
     num = [0.0] * (n + 1 - len(num)) + num
@@ -106,7 +111,14 @@ def tustin(num: list[float], den: list[float], period: float) -> tuple[tuple[flo
     return tuple(float(x) for x in bz / az[0]), tuple(float(x) for x in az / az[0])
 
 
-def design_rate(p: PlantParams, axis: str, bw_hz: float = 38.0, lag_hz: float = 160.0, pm_deg: float = 50.0, rate_hz: float = 1000.0) -> LoopDesign:  # fmt: skip
+def design_rate(
+    p: PlantParams,
+    axis: str,
+    bw_hz: float = 38.0,
+    lag_hz: float = 160.0,
+    pm_deg: float = 50.0,
+    rate_hz: float = 1000.0,
+) -> LoopDesign:
     """Bode design of one PI + lag rate loop for a closed-loop bandwidth ``bw_hz``."""
     wl = 2 * math.pi * lag_hz
     w = 2 * math.pi * FREQS
@@ -139,7 +151,9 @@ def design_rate(p: PlantParams, axis: str, bw_hz: float = 38.0, lag_hz: float = 
     return best
 
 
-def tracking_open(p: PlantParams, rate: LoopDesign, k: float, wl: float, rate_hz: float, w: Array) -> CArray:  # fmt: skip
+def tracking_open(
+    p: PlantParams, rate: LoopDesign, k: float, wl: float, rate_hz: float, w: Array
+) -> CArray:
     """Open-loop of the tracking loop (angle error -> angle), with camera delay."""
     s = 1j * w
     lr = rate_loop_open(p, rate.axis, rate.kp, rate.wi, rate.wlag, rate_hz, w)
@@ -149,7 +163,13 @@ def tracking_open(p: PlantParams, rate: LoopDesign, k: float, wl: float, rate_hz
     return k * wl / (s + wl) * t_rate / s * np.exp(-s * cam_delay)  # type: ignore[no-any-return]
 
 
-def design_tracking(p: PlantParams, rate: LoopDesign, bw_hz: float = 1.0, lag_hz: float = 12.0, rate_hz: float = 1000.0) -> LoopDesign:  # fmt: skip
+def design_tracking(
+    p: PlantParams,
+    rate: LoopDesign,
+    bw_hz: float = 1.0,
+    lag_hz: float = 12.0,
+    rate_hz: float = 1000.0,
+) -> LoopDesign:
     """P + lag tracking loop: the gain that gives a closed-loop bandwidth ``bw_hz``."""
     wl = 2 * math.pi * lag_hz
     w = 2 * math.pi * FREQS
@@ -193,16 +213,22 @@ def _round(x: float) -> float:
     return float(f"{x:.5g}")
 
 
-def design_all(p: PlantParams | None = None, rate_hz: float = 1000.0, rate_bw_hz: float = 38.0, track_bw_hz: float = 1.0) -> Design:  # fmt: skip
+def design_all(
+    p: PlantParams | None = None,
+    rate_hz: float = 1000.0,
+    rate_bw_hz: float = 38.0,
+    track_bw_hz: float = 1.0,
+) -> Design:
     """Design all loops for a preset (default: the modeller)."""
     p = p or load_preset()
     ry = design_rate(p, "yaw", rate_bw_hz, rate_hz=rate_hz)
     rp = design_rate(p, "pitch", rate_bw_hz, rate_hz=rate_hz)
     return Design(
-        ry, rp,
+        ry,
+        rp,
         design_tracking(p, ry, track_bw_hz, rate_hz=rate_hz),
         design_tracking(p, rp, track_bw_hz, rate_hz=rate_hz),
-    )  # fmt: skip
+    )
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -220,20 +246,30 @@ def run(ns: argparse.Namespace) -> int:
     import json
 
     d = design_all(load_preset(ns.preset), ns.rate_hz, ns.rate_bw, ns.track_bw)
-    loops = {"rate_yaw": d.rate_yaw, "rate_pitch": d.rate_pitch, "track_yaw": d.track_yaw, "track_pitch": d.track_pitch}  # fmt: skip
+    loops = {
+        "rate_yaw": d.rate_yaw,
+        "rate_pitch": d.rate_pitch,
+        "track_yaw": d.track_yaw,
+        "track_pitch": d.track_pitch,
+    }
     if ns.json:
         print(json.dumps({k: asdict(v) for k, v in loops.items()}, indent=2))
         return 0
     if ns.toml:
-        for k, v in d.firmware_params().items():
-            print(f"{k} = {v}")
+        for name, value in d.firmware_params().items():
+            print(f"{name} = {value}")
         return 0
     print(f"preset {ns.preset}, loop rate {ns.rate_hz:g} Hz")
-    print(f"{'loop':<12}{'gain':>10}{'wi rad/s':>10}{'lag Hz':>8}{'fc Hz':>8}{'PM deg':>8}{'BW Hz':>8}{'Mr dB':>7}")
+    head = ("loop", "gain", "wi rad/s", "lag Hz", "fc Hz", "PM deg", "BW Hz", "Mr dB")
+    print(f"{head[0]:<12}" + "".join(f"{h:>10}" for h in head[1:]))
     for k, v in loops.items():
-        print(f"{k:<12}{v.kp:>10.4g}{v.wi:>10.4g}{v.wlag / 2 / math.pi:>8.1f}{v.crossover_hz:>8.2f}{v.phase_margin_deg:>8.1f}{v.bandwidth_hz:>8.2f}{v.resonance_db:>7.2f}")  # fmt: skip
+        nums = (v.kp, v.wi, v.wlag / 2 / math.pi, v.crossover_hz, v.phase_margin_deg)
+        nums2 = (v.bandwidth_hz, v.resonance_db)
+        print(f"{k:<12}" + "".join(f"{x:>10.4g}" for x in nums + nums2))
     print("\nTustin difference equations (u_k = sum b_i e_{k-i} - sum a_i u_{k-i}):")
     for k, v in loops.items():
         b, a = v.discrete
-        print(f"  {k}: b = {', '.join(f'{x:.6g}' for x in b)}; a = {', '.join(f'{x:.6g}' for x in a)}")  # fmt: skip
+        print(
+            f"  {k}: b = {', '.join(f'{x:.6g}' for x in b)}; a = {', '.join(f'{x:.6g}' for x in a)}"
+        )
     return 0

@@ -52,9 +52,14 @@ def bmi_run(
 ) -> dict[str, Any]:
     """One isolation test: BMI of every platform axis against ``base_axis`` and jitter."""
     cfg = RunConfig(
-        duration_s=2.0 + motion_s, mode=mode, psi0=psi, theta0=theta, base=base,
-        seed=seed, plant=plant,
-    )  # fmt: skip
+        duration_s=2.0 + motion_s,
+        mode=mode,
+        psi0=psi,
+        theta0=theta,
+        base=base,
+        seed=seed,
+        plant=plant,
+    )
     r = run(cfg)
     return analyse_bmi(r, base_axis, freq_hz)
 
@@ -74,29 +79,43 @@ def analyse_bmi(r: RunResult, base_axis: str, freq_hz: float | None = None) -> d
     return out
 
 
-def jitter_run(seconds: float = 8.0, seed: int = 0, plant: PlantParams | None = None, mode: Mode = Mode.TRACK) -> dict[str, Any]:  # fmt: skip
+def jitter_run(
+    seconds: float = 8.0, seed: int = 0, plant: PlantParams | None = None, mode: Mode = Mode.TRACK
+) -> dict[str, Any]:
     """Stationary base: jitter (mrad) per axis while tracking."""
     r = run(RunConfig(duration_s=2.0 + seconds, mode=mode, seed=seed, plant=plant))
     w = r.window(2.0 + 1.0)
-    return {n: metrics.jitter(r.t[w], r.col(c)[w]).to_dict() for n, c in (("pitch", "wpy"), ("yaw", "wpz"))}  # fmt: skip
+    return {
+        n: metrics.jitter(r.t[w], r.col(c)[w]).to_dict()
+        for n, c in (("pitch", "wpy"), ("yaw", "wpz"))
+    }
 
 
 def step_run(
-    axis: str = "yaw", size_rad: float = 0.06, seconds: float = 4.0, seed: int = 0,
+    axis: str = "yaw",
+    size_rad: float = 0.06,
+    seconds: float = 4.0,
+    seed: int = 0,
     plant: PlantParams | None = None,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """Tracking step: the target jumps by ``size_rad``; step response of the tracking error
     (it jumps to the step size and decays to zero, like the paper's Figs. 9-10)."""
     t_step = 2.5
     cfg = RunConfig(
-        duration_s=t_step + seconds, mode=Mode.TRACK, step_time_s=t_step,
+        duration_s=t_step + seconds,
+        mode=Mode.TRACK,
+        step_time_s=t_step,
         step_yaw=size_rad if axis == "yaw" else 0.0,
-        step_pitch=size_rad if axis == "pitch" else 0.0, seed=seed, plant=plant,
-    )  # fmt: skip
+        step_pitch=size_rad if axis == "pitch" else 0.0,
+        seed=seed,
+        plant=plant,
+    )
     r = run(cfg)
     err = r.col("err_" + axis)
     w = r.window(t_step - 0.2)
-    s = metrics.step_response(r.t[w], size_rad - err[w], t_step=t_step, initial=0.0, final=size_rad, band=0.02)  # fmt: skip
+    s = metrics.step_response(
+        r.t[w], size_rad - err[w], t_step=t_step, initial=0.0, final=size_rad, band=0.02
+    )
     d = s.to_dict()
     d["overshoot_mrad"] = (s.peak - size_rad) * 1e3
     d["size_rad"] = size_rad
@@ -115,22 +134,61 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
     pitch = bmi_run(sine("y", 1.1, 2.0), "y", motion_s=motion, freq_hz=2.0, seed=seed, plant=p)
     yaw = bmi_run(sine("z", 1.2, 2.5), "z", motion_s=motion, freq_hz=2.5, seed=seed, plant=p)
     cross = bmi_run(
-        sine("y", math.radians(28.93), 1.5), "y", psi=math.radians(-45), theta=math.radians(45),
-        motion_s=motion, freq_hz=1.5, seed=seed, plant=p,
-    )  # fmt: skip
+        sine("y", math.radians(28.93), 1.5),
+        "y",
+        psi=math.radians(-45),
+        theta=math.radians(45),
+        motion_s=motion,
+        freq_hz=1.5,
+        seed=seed,
+        plant=p,
+    )
 
     def bmi_row(name: str, paper: float, value: float) -> None:
         rows.append(Row(name, "dB", paper, round(value, 2), "+-3 dB", abs(value - paper) <= 3.0))
 
-    bmi_row("BMI aligned pitch (1.1 rad/s, 2 Hz, y_b -> y_p)", -34.4, pitch["bmi"]["pitch"]["bmi_db"])  # fmt: skip
+    bmi_row(
+        "BMI aligned pitch (1.1 rad/s, 2 Hz, y_b -> y_p)", -34.4, pitch["bmi"]["pitch"]["bmi_db"]
+    )
     bmi_row("BMI aligned yaw (1.2 rad/s, 2.5 Hz, z_b -> z_p)", -31.5, yaw["bmi"]["yaw"]["bmi_db"])
-    bmi_row("BMI cross-coupled y_p (28.93 deg/s, 1.5 Hz about y_b, th=45, psi=-45)", -30.0, cross["bmi"]["pitch"]["bmi_db"])  # fmt: skip
+    bmi_row(
+        "BMI cross-coupled y_p (28.93 deg/s, 1.5 Hz about y_b, th=45, psi=-45)",
+        -30.0,
+        cross["bmi"]["pitch"]["bmi_db"],
+    )
     bmi_row("BMI cross-axis z_p (same test)", -26.3, cross["bmi"]["yaw"]["bmi_db"])
     st = step_run("yaw", 0.15, 3.0 if short else 4.0, seed=seed, plant=p)
-    rows.append(Row("yaw tracking step overshoot", "%", 8.0, round(st["overshoot_pct"], 2), "4-12 %", _within(st["overshoot_pct"], 4.0, 12.0)))  # fmt: skip
+    rows.append(
+        Row(
+            "yaw tracking step overshoot",
+            "%",
+            8.0,
+            round(st["overshoot_pct"], 2),
+            "4-12 %",
+            _within(st["overshoot_pct"], 4.0, 12.0),
+        )
+    )
     settle = st["settling_time_s"] if st["settling_time_s"] is not None else math.inf
-    rows.append(Row("yaw tracking step settling (2 % band)", "s", 1.5, round(settle, 3), "1.0-2.0 s", _within(settle, 1.0, 2.0)))  # fmt: skip
-    rows.append(Row("yaw max track overshoot (150 mrad step, inferred)", "mrad", 12.3, round(st["overshoot_mrad"], 2), "factor 2", 12.3 / 2 <= st["overshoot_mrad"] <= 12.3 * 2))  # fmt: skip
+    rows.append(
+        Row(
+            "yaw tracking step settling (2 % band)",
+            "s",
+            1.5,
+            round(settle, 3),
+            "1.0-2.0 s",
+            _within(settle, 1.0, 2.0),
+        )
+    )
+    rows.append(
+        Row(
+            "yaw max track overshoot (150 mrad step, inferred)",
+            "mrad",
+            12.3,
+            round(st["overshoot_mrad"], 2),
+            "factor 2",
+            12.3 / 2 <= st["overshoot_mrad"] <= 12.3 * 2,
+        )
+    )
     still = jitter_run(4.0 if short else 8.0, seed=seed, plant=p)
 
     def jit_row(name: str, paper: float, value: float) -> None:
@@ -139,16 +197,56 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
 
     jit_row("stationary jitter pitch (max)", 1.0, still["pitch"]["max_mrad"])
     jit_row("stationary jitter yaw (max)", 0.5, still["yaw"]["max_mrad"])
-    jit_row("dynamic jitter pitch (max, aligned pitch test)", 2.35, pitch["jitter"]["pitch"]["max_mrad"])  # fmt: skip
+    jit_row(
+        "dynamic jitter pitch (max, aligned pitch test)", 2.35, pitch["jitter"]["pitch"]["max_mrad"]
+    )
     jit_row("dynamic jitter yaw (max, aligned yaw test)", 2.52, yaw["jitter"]["yaw"]["max_mrad"])
     d = design.design_all(p)
-    for name, loop, paper in (("rate loop bandwidth yaw", d.rate_yaw, 38.0), ("rate loop bandwidth pitch", d.rate_pitch, 38.0), ("tracking loop bandwidth yaw", d.track_yaw, 1.0), ("tracking loop bandwidth pitch", d.track_pitch, 1.0)):  # fmt: skip
+    for name, loop, paper in (
+        ("rate loop bandwidth yaw", d.rate_yaw, 38.0),
+        ("rate loop bandwidth pitch", d.rate_pitch, 38.0),
+        ("tracking loop bandwidth yaw", d.track_yaw, 1.0),
+        ("tracking loop bandwidth pitch", d.track_pitch, 1.0),
+    ):
         v = loop.bandwidth_hz
-        rows.append(Row(name + " (design model)", "Hz", paper, round(v, 2), "+-15 %", abs(v - paper) <= 0.15 * paper))  # fmt: skip
-    for name, loop in (("rate loop resonance yaw", d.rate_yaw), ("rate loop resonance pitch", d.rate_pitch)):  # fmt: skip
-        rows.append(Row(name + " (design model)", "dB", 3.0, round(loop.resonance_db, 2), "< 3 dB", loop.resonance_db < 3.0))  # fmt: skip
-    for name, loop in (("tracking loop resonance yaw", d.track_yaw), ("tracking loop resonance pitch", d.track_pitch)):  # fmt: skip
-        rows.append(Row(name + " (design model)", "dB", 0.0, round(loop.resonance_db, 2), "none (< 1 dB)", loop.resonance_db < 1.0))  # fmt: skip
+        rows.append(
+            Row(
+                name + " (design model)",
+                "Hz",
+                paper,
+                round(v, 2),
+                "+-15 %",
+                abs(v - paper) <= 0.15 * paper,
+            )
+        )
+    for name, loop in (
+        ("rate loop resonance yaw", d.rate_yaw),
+        ("rate loop resonance pitch", d.rate_pitch),
+    ):
+        rows.append(
+            Row(
+                name + " (design model)",
+                "dB",
+                3.0,
+                round(loop.resonance_db, 2),
+                "< 3 dB",
+                loop.resonance_db < 3.0,
+            )
+        )
+    for name, loop in (
+        ("tracking loop resonance yaw", d.track_yaw),
+        ("tracking loop resonance pitch", d.track_pitch),
+    ):
+        rows.append(
+            Row(
+                name + " (design model)",
+                "dB",
+                0.0,
+                round(loop.resonance_db, 2),
+                "none (< 1 dB)",
+                loop.resonance_db < 1.0,
+            )
+        )
     return rows
 
 
@@ -174,17 +272,30 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
     rows = []
     for name, change in ABLATIONS.items():
         p = replace(base, **change)
-        pitch = bmi_run(sine("y", 1.1, 2.0), "y", motion_s=motion_s, freq_hz=2.0, seed=seed, plant=p)  # fmt: skip
+        pitch = bmi_run(
+            sine("y", 1.1, 2.0), "y", motion_s=motion_s, freq_hz=2.0, seed=seed, plant=p
+        )
         yaw = bmi_run(sine("z", 1.2, 2.5), "z", motion_s=motion_s, freq_hz=2.5, seed=seed, plant=p)
-        cross = bmi_run(sine("y", math.radians(28.93), 1.5), "y", psi=math.radians(-45), theta=math.radians(45), motion_s=motion_s, freq_hz=1.5, seed=seed, plant=p)  # fmt: skip
+        cross = bmi_run(
+            sine("y", math.radians(28.93), 1.5),
+            "y",
+            psi=math.radians(-45),
+            theta=math.radians(45),
+            motion_s=motion_s,
+            freq_hz=1.5,
+            seed=seed,
+            plant=p,
+        )
         still = jitter_run(6.0, seed=seed, plant=p)
-        rows.append({
-            "cause off": name,
-            "BMI pitch dB": pitch["bmi"]["pitch"]["bmi_db"],
-            "BMI yaw dB": yaw["bmi"]["yaw"]["bmi_db"],
-            "BMI cross y_p dB": cross["bmi"]["pitch"]["bmi_db"],
-            "BMI cross z_p dB": cross["bmi"]["yaw"]["bmi_db"],
-            "still jitter pitch mrad": still["pitch"]["max_mrad"],
-            "still jitter yaw mrad": still["yaw"]["max_mrad"],
-        })  # fmt: skip
+        rows.append(
+            {
+                "cause off": name,
+                "BMI pitch dB": pitch["bmi"]["pitch"]["bmi_db"],
+                "BMI yaw dB": yaw["bmi"]["yaw"]["bmi_db"],
+                "BMI cross y_p dB": cross["bmi"]["pitch"]["bmi_db"],
+                "BMI cross z_p dB": cross["bmi"]["yaw"]["bmi_db"],
+                "still jitter pitch mrad": still["pitch"]["max_mrad"],
+                "still jitter yaw mrad": still["yaw"]["max_mrad"],
+            }
+        )
     return rows

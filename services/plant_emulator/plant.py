@@ -35,10 +35,34 @@ PSI, THETA, DPSI, DTHETA, I_YAW, I_PITCH, PSI0, THETA0 = range(8)
 N_STATE = 8
 # parameter vector layout
 (
-    P_IXX, P_IXY, P_IXZ, P_IYY, P_IYZ, P_IZZ, G_IXX, G_IYY, G_IZZ,
-    M_R, M_KT, M_KE, M_L, H_VS, H_COUNTS, H_DT_V, H_IRIP,
-    F_CY, F_CP, F_SY, F_SP, F_VY, F_VP, C_KY, C_KP, C_CY, C_CP,
-) = range(27)  # fmt: skip
+    P_IXX,
+    P_IXY,
+    P_IXZ,
+    P_IYY,
+    P_IYZ,
+    P_IZZ,
+    G_IXX,
+    G_IYY,
+    G_IZZ,
+    M_R,
+    M_KT,
+    M_KE,
+    M_L,
+    H_VS,
+    H_COUNTS,
+    H_DT_V,
+    H_IRIP,
+    F_CY,
+    F_CP,
+    F_SY,
+    F_SP,
+    F_VY,
+    F_VP,
+    C_KY,
+    C_KP,
+    C_CY,
+    C_CP,
+) = range(27)
 N_PARAM = 27
 
 
@@ -72,7 +96,7 @@ def _bridge_voltage(duty: float, i: float, v: Array) -> float:
     if n > 0.0:
         d = round(d * n) / n
     loss = v[H_DT_V] * min(max(i / v[H_IRIP], -1.0), 1.0)
-    return v[H_VS] * d - loss
+    return float(v[H_VS] * d - loss)
 
 
 @njit(cache=True)
@@ -83,8 +107,8 @@ def _current(duty: float, i: float, speed: float, v: Array, dt: float) -> float:
     volts = _bridge_voltage(duty, i, v)
     i_ss = (volts - v[M_KE] * speed) / v[M_R]
     if v[M_L] <= 0.0:
-        return i_ss
-    return i_ss + (i - i_ss) * math.exp(-dt * v[M_R] / v[M_L])
+        return float(i_ss)
+    return float(i_ss + (i - i_ss) * math.exp(-dt * v[M_R] / v[M_L]))
 
 
 @njit(cache=True)
@@ -151,7 +175,9 @@ def accelerations(x: Array, v: Array, wb: Array, dwb: Array, tau_y: float, tau_p
 
 
 @njit(cache=True)
-def step(x: Array, v: Array, wb: Array, dwb: Array, duty_y: float, duty_p: float, dt: float) -> None:
+def step(
+    x: Array, v: Array, wb: Array, dwb: Array, duty_y: float, duty_p: float, dt: float
+) -> None:
     """Advance the state ``x`` in place by ``dt`` (s) with the duties held."""
     dpsi, dth = x[DPSI], x[DTHETA]
     x[I_YAW] = _current(duty_y, x[I_YAW], dpsi, v, dt)

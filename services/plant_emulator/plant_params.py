@@ -76,6 +76,12 @@ def _pair(d: dict[str, Any], key: str) -> tuple[float, float]:
     return float(d["yaw"][key]), float(d["pitch"][key])
 
 
+def _triple(xs: list[Any]) -> tuple[float, float, float]:
+    if len(xs) != 3:
+        raise ValueError(f"expected 3 values, got {xs!r}")
+    return float(xs[0]), float(xs[1]), float(xs[2])
+
+
 def parse_preset(text: str) -> PlantParams:
     """Parse a preset TOML text."""
     d = tomllib.loads(text)
@@ -83,8 +89,8 @@ def parse_preset(text: str) -> PlantParams:
     fr, cb = d["friction"], d["cable"]
     return PlantParams(
         name=str(d["name"]),
-        inertia_p=tuple(tuple(float(x) for x in row) for row in d["platform"]["inertia"]),
-        inertia_g=tuple(float(x) for x in d["gimbal"]["inertia_diag"]),  # type: ignore[arg-type]
+        inertia_p=tuple(_triple(row) for row in d["platform"]["inertia"]),
+        inertia_g=_triple(d["gimbal"]["inertia_diag"]),
         mass_p=float(d["platform"]["mass_kg"]),
         mass_g=float(d["gimbal"]["mass_kg"]),
         motor_r=float(m["resistance_ohm"]),

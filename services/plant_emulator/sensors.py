@@ -114,9 +114,17 @@ class Sensors:
             self._noise = self.rng.standard_normal((_BLOCK, N_NOISE))
             self._row = 0
         sample(
-            self.st, self.sp, self.mis, w_p, w_b, psi, theta,
-            self._noise[self._row], self._k, self.counts,
-        )  # fmt: skip
+            self.st,
+            self.sp,
+            self.mis,
+            w_p,
+            w_b,
+            psi,
+            theta,
+            self._noise[self._row],
+            self._k,
+            self.counts,
+        )
         self._row += 1
         self._k += 1
         return self.counts

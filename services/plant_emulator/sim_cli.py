@@ -1,9 +1,9 @@
 """`skyhold sim`: batch experiments on the emulator (no bus), seeded and reproducible.
 
-  skyhold sim paper [--json OUT.json] [--short] [--seed N]   the paper's tests, side by side
-  skyhold sim bmi --axis y --amp 1.1 --freq 2 [--psi DEG --theta DEG] [--csv FILE]
-  skyhold sim step --axis yaw --size-mrad 150
-  skyhold sim ablation [--json OUT.json]                      each residual cause switched off
+skyhold sim paper [--json OUT.json] [--short] [--seed N]   the paper's tests, side by side
+skyhold sim bmi --axis y --amp 1.1 --freq 2 [--psi DEG --theta DEG] [--csv FILE]
+skyhold sim step --axis yaw --size-mrad 150
+skyhold sim ablation [--json OUT.json]                      each residual cause switched off
 """
 
 from __future__ import annotations
@@ -22,29 +22,55 @@ from skyhold.schemas.serial_protocol import Mode
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="skyhold sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="skyhold sim",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = ap.add_subparsers(dest="command", required=True)
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     common.add_argument("--preset", choices=PRESETS, default="modeller", help="plant preset")
     common.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
-    pp = sub.add_parser("paper", parents=[common], help="the paper's tests with a side-by-side table")  # fmt: skip
+    pp = sub.add_parser(
+        "paper", parents=[common], help="the paper's tests with a side-by-side table"
+    )
     pp.add_argument("--short", action="store_true", help="shorter runs (CI), same tests")
-    b = sub.add_parser("bmi", parents=[common], help="one base-motion isolation test (paper eq. 4)", description="Base-motion isolation: shake the base, print BMI (dB, median per-cycle amplitude ratio) of the pitch (y_p) and yaw (z_p) LOS rates against the disturbed base axis, and the jitter (mrad).")  # fmt: skip
+    b = sub.add_parser(
+        "bmi",
+        parents=[common],
+        help="one base-motion isolation test (paper eq. 4)",
+        description="Base-motion isolation: shake the base, print BMI (dB, median "
+        "per-cycle amplitude ratio) of the pitch (y_p) and yaw (z_p) LOS rates against "
+        "the disturbed base axis, and the jitter (mrad).",
+    )
     b.add_argument("--axis", choices="xyz", default="y", help="disturbed base axis")
     b.add_argument("--amp", type=float, default=1.1, help="sine amplitude (rad/s)")
     b.add_argument("--freq", type=float, default=2.0, help="sine frequency (Hz)")
-    b.add_argument("--profile", choices=("sine", "multisine", "vehicle", "ship"), default="sine", help="base motion (multisine: the sine plus 1/3 amplitude at 2.3x frequency)")  # fmt: skip
+    b.add_argument(
+        "--profile",
+        choices=("sine", "multisine", "vehicle", "ship"),
+        default="sine",
+        help="base motion (multisine: the sine plus 1/3 amplitude at 2.3x frequency)",
+    )
     b.add_argument("--csv", help="replay a base-rate CSV (t,wx,wy,wz in s, rad/s) instead")
     b.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
     b.add_argument("--theta", type=float, default=0.0, help="initial pitch angle (deg)")
     b.add_argument("--seconds", type=float, default=12.0, help="duration of the motion (s)")
     b.add_argument("--mode", choices=("track", "stabilise"), default="track", help="firmware mode")
-    s = sub.add_parser("step", parents=[common], help="a tracking step response", description="The target jumps by --size-mrad on one axis; prints overshoot (%% and mrad), rise and settling time of the tracking error.")  # fmt: skip
+    s = sub.add_parser(
+        "step",
+        parents=[common],
+        help="a tracking step response",
+        description="The target jumps by --size-mrad on one axis; prints overshoot "
+        "(%% and mrad), rise and settling time of the tracking error.",
+    )
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
     s.add_argument("--size-mrad", type=float, default=150.0, help="step size (mrad)")
     s.add_argument("--seconds", type=float, default=4.0, help="time after the step (s)")
-    a = sub.add_parser("ablation", parents=[common], help="metrics with each residual cause switched off")  # fmt: skip
+    a = sub.add_parser(
+        "ablation", parents=[common], help="metrics with each residual cause switched off"
+    )
     a.add_argument("--seconds", type=float, default=8.0, help="duration of each motion (s)")
     return ap
 
@@ -65,7 +91,10 @@ def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
     widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
     lines = ["| " + " | ".join(k.ljust(w) for k, w in zip(keys, widths, strict=True)) + " |"]
     lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
-    lines += ["| " + " | ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) + " |" for row in cells]  # fmt: skip
+    lines += [
+        "| " + " | ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) + " |"
+        for row in cells
+    ]
     return "\n".join(lines)
 
 
@@ -78,7 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(_table(rows, ["name", "unit", "paper", "skyhold", "tolerance", "pass"]))
         n_fail = sum(1 for r in rows if r["pass"] is False)
         print(f"\n{len(rows) - n_fail}/{len(rows)} within tolerance (seed {ns.seed})")
-        _write(ns.json, {"seed": ns.seed, "short": ns.short, "preset": ns.preset, "metrics": rows})  # fmt: skip
+        _write(ns.json, {"seed": ns.seed, "short": ns.short, "preset": ns.preset, "metrics": rows})
         return 1 if n_fail else 0
     if ns.command == "bmi":
         if ns.csv:
@@ -91,25 +120,48 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif ns.profile == "sine":
             base, freq = sine(ns.axis, ns.amp, ns.freq), ns.freq
         elif ns.profile == "multisine":
-            base, freq = MultiSine([(ns.axis, ns.amp, ns.freq, 0.0), (ns.axis, ns.amp / 3, ns.freq * 2.3, 1.0)]), None  # fmt: skip
+            base, freq = (
+                MultiSine(
+                    [(ns.axis, ns.amp, ns.freq, 0.0), (ns.axis, ns.amp / 3, ns.freq * 2.3, 1.0)]
+                ),
+                None,
+            )
         elif ns.profile == "vehicle":
             base, freq = RandomVehicle(duration_s=ns.seconds + 2, seed=ns.seed), None
         else:
             base, freq = Ship(seed=ns.seed), None
         mode = Mode.TRACK if ns.mode == "track" else Mode.STABILISE
         try:
-            res = experiments.bmi_run(base, ns.axis, math.radians(ns.psi), math.radians(ns.theta), ns.seconds, freq, ns.seed, plant, mode)  # fmt: skip
+            res = experiments.bmi_run(
+                base,
+                ns.axis,
+                math.radians(ns.psi),
+                math.radians(ns.theta),
+                ns.seconds,
+                freq,
+                ns.seed,
+                plant,
+                mode,
+            )
         except ValueError as exc:
             print(f"skyhold sim bmi: {exc}", file=sys.stderr)
             return 2
         for ax in ("pitch", "yaw"):
             bm, j = res["bmi"][ax], res["jitter"][ax]
-            print(f"{ax:<6} BMI {bm['bmi_db']:7.2f} dB (platform {bm['platform_amplitude']:.4g} / base {bm['base_amplitude']:.4g} rad/s, {bm['cycles']} cycles)  jitter max {j['max_mrad']:.3f} mrad rms {j['rms_mrad']:.3f} mrad")  # fmt: skip
+            print(
+                f"{ax:<6} BMI {bm['bmi_db']:7.2f} dB (platform {bm['platform_amplitude']:.4g}"
+                f" / base {bm['base_amplitude']:.4g} rad/s, {bm['cycles']} cycles)  jitter max"
+                f" {j['max_mrad']:.3f} mrad rms {j['rms_mrad']:.3f} mrad"
+            )
         _write(ns.json, res)
         return 0
     if ns.command == "step":
         res = experiments.step_run(ns.axis, ns.size_mrad * 1e-3, ns.seconds, ns.seed, plant)
-        print(f"{ns.axis} step {ns.size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} % ({res['overshoot_mrad']:.2f} mrad), rise {res['rise_time_s']} s, settling (2 %) {res['settling_time_s']} s")  # fmt: skip
+        print(
+            f"{ns.axis} step {ns.size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} %"
+            f" ({res['overshoot_mrad']:.2f} mrad), rise {res['rise_time_s']} s,"
+            f" settling (2 %) {res['settling_time_s']} s"
+        )
         _write(ns.json, res)
         return 0
     rows = experiments.ablation_table(ns.seed, ns.seconds)

@@ -43,7 +43,9 @@ def test_p_lag_matches_control_tustin() -> None:
 def test_design_tustin_coefficients_match_control() -> None:
     d = design.design_all()
     r = d.rate_pitch
-    cd = control.sample_system(control.tf([r.kp * r.wlag, r.kp * r.wlag * r.wi], [1, r.wlag, 0]), T, "tustin")  # fmt: skip
+    cd = control.sample_system(
+        control.tf([r.kp * r.wlag, r.kp * r.wlag * r.wi], [1, r.wlag, 0]), T, "tustin"
+    )
     num, den = control.tfdata(cd)
     assert np.allclose(np.asarray(num[0][0]) / den[0][0][0], r.discrete[0])
     assert np.allclose(np.asarray(den[0][0]) / den[0][0][0], r.discrete[1])
@@ -56,7 +58,10 @@ def test_design_margins_match_control() -> None:
     # the design's loop with its delay as a 5th-order Pade approximant
     j = p.inertia_g[2] + p.inertia_p[2][2] + p.motor_j
     b = p.fric_v[0] + p.cable_c[0]
-    plant = control.tf([p.supply_v * p.motor_kt], [p.motor_l * j, p.motor_l * b + p.motor_r * j, p.motor_r * b + p.motor_kt * p.motor_ke])  # fmt: skip
+    plant = control.tf(
+        [p.supply_v * p.motor_kt],
+        [p.motor_l * j, p.motor_l * b + p.motor_r * j, p.motor_r * b + p.motor_kt * p.motor_ke],
+    )
     dlpf = control.tf([1], [1 / (2 * math.pi * p.gyro_dlpf_hz), 1])
     delay = control.tf(*control.pade(design.sensor_delay_s(p, 1000.0), 5))
     c = control.tf([r.kp * r.wlag, r.kp * r.wlag * r.wi], [1, r.wlag, 0])

@@ -46,7 +46,10 @@ def test_sim_bmi_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     rows = "\n".join(f"{x:.3f},0,{0.5 * np.sin(2 * np.pi * 2 * x):.6f},0" for x in t)
     f.write_text("t,wx,wy,wz\n" + rows + "\n")
     out = tmp_path / "r.json"
-    assert sim_cli.main(["bmi", "--csv", str(f), "--axis", "y", "--seconds", "5", "--json", str(out)]) == 0  # fmt: skip
+    assert (
+        sim_cli.main(["bmi", "--csv", str(f), "--axis", "y", "--seconds", "5", "--json", str(out)])
+        == 0
+    )
     res = json.loads(out.read_text())
     assert res["bmi"]["pitch"]["bmi_db"] < -20
 

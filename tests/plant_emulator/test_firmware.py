@@ -7,9 +7,19 @@ import math
 from skyhold.plant_emulator.firmware import Firmware
 from skyhold.plant_emulator.io_types import SensorFrame
 from skyhold.schemas.serial_protocol import (
-    Ack, AckResult, Command, CommandCode, Fault, Heartbeat, Mode, ParamGet, ParamSet,
-    ParamValue, Target, TimeSync,
-)  # fmt: skip
+    Ack,
+    AckResult,
+    Command,
+    CommandCode,
+    Fault,
+    Heartbeat,
+    Mode,
+    ParamGet,
+    ParamSet,
+    ParamValue,
+    Target,
+    TimeSync,
+)
 
 STILL = SensorFrame((40, -25, 13), (5, 6, 7), 2048, 2048)
 
@@ -21,7 +31,9 @@ def _ready(**params: float) -> Firmware:
     return fw
 
 
-def _cmd(fw: Firmware, code: CommandCode, mode: Mode = Mode.IDLE, a: float = 0.0, b: float = 0.0) -> AckResult:  # fmt: skip
+def _cmd(
+    fw: Firmware, code: CommandCode, mode: Mode = Mode.IDLE, a: float = 0.0, b: float = 0.0
+) -> AckResult:
     replies = fw.receive(Command(1, code, mode, a, b))
     assert len(replies) == 1 and isinstance(replies[0], Ack)
     return replies[0].result
@@ -100,12 +112,18 @@ def test_params_get_set_with_bounds() -> None:
     fw = _ready()
     pid = fw.table["rate_pitch_kp"].id
     (v,) = fw.receive(ParamGet(1, pid))
-    assert isinstance(v, ParamValue) and v.result == AckResult.OK and v.value == fw.param("rate_pitch_kp")  # fmt: skip
+    assert (
+        isinstance(v, ParamValue)
+        and v.result == AckResult.OK
+        and v.value == fw.param("rate_pitch_kp")
+    )
     (v,) = fw.receive(ParamSet(2, pid, 4.0))
-    assert isinstance(v, ParamValue) and v.result == AckResult.OK and fw.param("rate_pitch_kp") == 4.0  # fmt: skip
+    assert (
+        isinstance(v, ParamValue) and v.result == AckResult.OK and fw.param("rate_pitch_kp") == 4.0
+    )
     for value, result in ((1e6, AckResult.OUT_OF_RANGE), (math.inf, AckResult.NOT_FINITE)):
         (v,) = fw.receive(ParamSet(3, pid, value))
-        assert isinstance(v, ParamValue) and v.result == result and fw.param("rate_pitch_kp") == 4.0  # fmt: skip
+        assert isinstance(v, ParamValue) and v.result == result and fw.param("rate_pitch_kp") == 4.0
     (v,) = fw.receive(ParamSet(4, fw.table["loop_rate_hz"].id, 500))
     assert isinstance(v, ParamValue) and v.result == AckResult.READ_ONLY
     (v,) = fw.receive(ParamGet(5, 9999))

@@ -13,7 +13,14 @@ from skyhold.plant_emulator.plant_params import PlantParams, load_preset
 
 def _frictionless() -> PlantParams:
     p = load_preset()
-    return replace(p, fric_c=(0.0, 0.0), fric_s=(0.0, 0.0), fric_v=(0.0, 0.0), cable_k=(0.0, 0.0), cable_c=(0.0, 0.0))  # fmt: skip
+    return replace(
+        p,
+        fric_c=(0.0, 0.0),
+        fric_s=(0.0, 0.0),
+        fric_v=(0.0, 0.0),
+        cable_k=(0.0, 0.0),
+        cable_c=(0.0, 0.0),
+    )
 
 
 def _energy(plant: Plant) -> float:
@@ -31,6 +38,7 @@ def test_free_rotation_conserves_energy_and_momentum() -> None:
     for _ in range(20000):  # 10 s, motors off (duty 0 = open winding)
         plant.step(5e-4, 0.0, 0.0)
     assert abs(_energy(plant) - e0) / e0 < 2e-3
+
     # angular momentum about z_b (the yaw axis is free, no base motion) is conserved
     def hz(pl: Plant) -> float:
         r = pl.rates((0, 0, 0))
@@ -71,7 +79,13 @@ def test_base_yaw_with_locked_gimbals_needs_inertia_torque() -> None:
     x = np.array([0.2, theta, 0.0, 0.0, 0.0, 0.0, 0.2, theta])
     wb, dwb = np.array([0.0, 0.0, 0.7]), np.array([0.0, 0.0, 2.0])
     ip = p.inertia_p
-    jz = p.inertia_g[2] + p.motor_j + ip[2][2] * math.cos(theta) ** 2 + ip[0][0] * math.sin(theta) ** 2 - 2 * ip[0][2] * math.sin(theta) * math.cos(theta)  # fmt: skip
+    jz = (
+        p.inertia_g[2]
+        + p.motor_j
+        + ip[2][2] * math.cos(theta) ** 2
+        + ip[0][0] * math.sin(theta) ** 2
+        - 2 * ip[0][2] * math.sin(theta) * math.cos(theta)
+    )
     a = accelerations(x, v, wb, dwb, jz * 2.0, 0.0)
     assert abs(a[0]) < 1e-9  # exactly the torque to keep psi_ddot = 0 about z
     # and the pitch joint sees the centrifugal product term (I_xx - I_zz) w_x w_z etc.
