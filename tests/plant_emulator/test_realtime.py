@@ -1,0 +1,102 @@
+"""The emulator's real-time shell: ground truth geometry, one bridge at a time, the pty."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import re
+import socket
+import threading
+import time
+
+import pytest
+
+from skyhold.mcu_bridge.bridge import Bridge, BridgeConfig, Sinks
+from skyhold.plant_emulator import realtime as rt
+from skyhold.schemas import messages as m
+from skyhold.schemas.serial_protocol import FrameDecoder, Telemetry
+
+pytestmark = pytest.mark.timeout(40)
+
+
+def test_target_starts_at_the_configured_offset_and_is_inertially_fixed() -> None:
+    twin = rt.Twin(target_offset_rad=(math.radians(0.3), math.radians(0.2)))
+    truth = twin.truth(0, 0)
+    assert truth.los_error_yaw == pytest.approx(math.radians(0.3), abs=1e-9)
+    assert truth.los_error_pitch == pytest.approx(math.radians(0.2), abs=1e-9)
+    assert math.fsum(x * x for x in truth.target_p) == pytest.approx(1.0)
+    for _ in range(200):
+        twin.step()
+    later = twin.truth(1, 0)
+    assert later.target_i == truth.target_i  # fixed in inertial space
+    assert later.sim_time_s == pytest.approx(0.2)
+
+
+def test_base_yaw_turns_the_los_in_inertial_space() -> None:
+    twin = rt.Twin(base=rt.base_profile("sine:z:0.5:0.2", 0))
+    for _ in range(1000):
+        twin.step()
+    truth = twin.truth(0, 0)
+    a, b, c, d = truth.base_attitude_wxyz
+    assert abs(a * a + b * b + c * c + d * d - 1.0) < 1e-12
+    assert abs(d) > 1e-3  # rotated about z
+    with pytest.raises(ValueError, match="bad --base"):
+        rt.base_profile("sine:q:1:1", 0)
+
+
+def _serve(server: rt.SerialServer, twin: rt.Twin, stop: threading.Event) -> threading.Thread:
+    thread = threading.Thread(target=rt.serve, args=(twin, server, None, "t", stop), daemon=True)
+    thread.start()
+    return thread
+
+
+def _frames(sock: socket.socket, seconds: float) -> int:
+    sock.settimeout(0.2)
+    dec, n, end = FrameDecoder(), 0, time.monotonic() + seconds
+    while time.monotonic() < end:
+        with contextlib.suppress(TimeoutError):
+            n += sum(isinstance(f.message, Telemetry) for f in dec.feed(sock.recv(65536)))
+    return n
+
+
+def test_one_bridge_at_a_time_and_the_next_is_served_after_a_disconnect() -> None:
+    server = rt.SerialServer("127.0.0.1", 0, False, client_idle_s=30.0)
+    stop = threading.Event()
+    thread = _serve(server, rt.Twin(), stop)
+    try:
+        first = socket.create_connection(("127.0.0.1", server.tcp_port or 0))
+        n1 = _frames(first, 0.5)
+        second = socket.create_connection(("127.0.0.1", server.tcp_port or 0))
+        assert _frames(second, 0.3) == 0  # waits while the first is connected
+        assert 200 <= n1 <= 300  # 500 Hz telemetry
+        first.close()
+        assert _frames(second, 0.5) > 200  # served as soon as the first left
+        assert server.clients_served == 2
+        second.close()
+    finally:
+        stop.set()
+        thread.join(3)
+        server.close()
+
+
+def test_the_bridge_talks_to_the_emulator_over_a_pty() -> None:
+    server = rt.SerialServer("127.0.0.1", None, True, 2.0)
+    assert server.pty_path is not None and re.match(r"/dev/pts/\d+", server.pty_path)
+    stop = threading.Event()
+    thread = _serve(server, rt.Twin(), stop)
+    telemetry: list[m.McuTelemetry] = []
+    bridge = Bridge(BridgeConfig(port=server.pty_path), Sinks(telemetry.append, print, print))
+    bridge.start()
+    try:
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and len(telemetry) < 500:
+            time.sleep(0.05)
+        assert len(telemetry) >= 500
+        assert bridge.timesync.synced and bridge.stats.frames_bad <= 1  # stale pty bytes
+        ack = bridge.execute(m.ParamGetCommand(stamp_ns=0, name="telemetry_divider"))
+        assert ack.accepted and ack.params[0].value == 2.0
+    finally:
+        bridge.stop()
+        stop.set()
+        thread.join(3)
+        server.close()
