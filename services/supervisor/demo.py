@@ -1,0 +1,695 @@
+"""``skyhold demo``: the whole stack on this machine, on the emulator, then a summary.
+
+The demo process hosts the bus (a Zenoh peer listening on a free loopback port; no
+router) and starts, as child processes connected to it: the recorder (first, so it
+records everything, and stopped last), the real-time emulator with a moving car's base
+motion (its serial port is a free TCP port), the bridge, and the vision service on the
+synthetic sky. It waits for the MCU's gyro calibration, commands STABILISE, then TRACK
+once vision reports the Moon found, runs ``--duration`` seconds from the STABILISE
+command, printing progress, and stops everything (SIGTERM, SIGKILL after a grace period).
+The recording is analysed like ``skyhold supervisor analyze`` and the figures go to the
+terminal and to ``OUT/summary.json``.
+
+Every child runs in its own process group (killed as a group), and on Linux gets
+``PR_SET_PDEATHSIG`` so that even a SIGKILL of the demo takes its children with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+from skyhold import bus
+from skyhold.schemas import keys
+from skyhold.schemas import messages as m
+from skyhold.supervisor import commands
+from skyhold.supervisor.catalog import MessageCatalog
+from skyhold.supervisor.roles import ROLE
+from skyhold.supervisor.status import UnitStatus
+
+MRAD = 1e3
+GYRO_CALIBRATING = 1 << 1  #: fault bit 1 (docs/serial-protocol.md)
+RECORDING_NAME = "demo"
+#: Environment variables that would re-point a child's bus; the demo gives explicit flags.
+_BUS_ENV = ("SKYHOLD_CONNECT", "SKYHOLD_LISTEN", "SKYHOLD_MODE", "SKYHOLD_ZENOH_CONFIG")
+
+#: Runs a skyhold subcommand after asking the kernel to SIGTERM it when its parent dies
+#: (Linux ``prctl(PR_SET_PDEATHSIG)``; kept across exec). Exits at once if the parent is
+#: already gone. Elsewhere it just runs the subcommand.
+_SHIM = (
+    "import os, signal, sys\n"
+    "parent = int(sys.argv[1])\n"
+    "if sys.platform.startswith('linux'):\n"
+    "    import ctypes\n"
+    "    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)\n"
+    "if os.getppid() != parent:\n"
+    "    sys.exit(1)\n"
+    "os.execv(sys.executable, [sys.executable, '-m', 'skyhold', *sys.argv[2:]])\n"
+)
+
+
+_T0 = time.monotonic()
+
+
+def say(text: str, err: bool = False) -> None:
+    """Print one demo line prefixed with the seconds since the demo started."""
+    print(f"[{time.monotonic() - _T0:5.1f} s] {text}", file=sys.stderr if err else sys.stdout,
+          flush=True)  # fmt: skip
+
+
+class DemoError(RuntimeError):
+    """The demo cannot go on; the message says why (with a child's log tail if relevant)."""
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nobody listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def log_tail(path: Path, lines: int = 15) -> str:
+    """The last ``lines`` lines of a log file (or a note that it is empty)."""
+    try:
+        text = path.read_text(errors="replace").rstrip().splitlines()
+    except OSError:
+        return f"  (no log at {path})"
+    if not text:
+        return f"  ({path} is empty)"
+    return "\n".join("  | " + line for line in text[-lines:])
+
+
+@dataclass
+class Child:
+    """One child process: its name, command line, log file and Popen."""
+
+    name: str
+    argv: list[str]
+    log_path: Path
+    proc: subprocess.Popen[bytes] | None = None
+    log_file: IO[bytes] | None = None
+    stopped: bool = False  #: True once the demo asked it to stop
+
+    def start(self) -> None:
+        """Start in a new process group (session), stdout and stderr to the log file."""
+        env = {k: v for k, v in os.environ.items() if k not in _BUS_ENV}
+        env["PYTHONUNBUFFERED"] = "1"
+        self.log_file = open(self.log_path, "wb")  # noqa: SIM115 - closed in close()
+        cmd = [sys.executable, "-c", _SHIM, str(os.getpid()), *self.argv]
+        try:
+            self.proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=self.log_file,
+                stderr=subprocess.STDOUT,
+                env=env,
+                start_new_session=True,
+            )
+        except OSError as exc:
+            raise DemoError(f"cannot start {self.name}: {exc}") from exc
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def exit_code(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def signal_group(self, sig: int) -> None:
+        """Send ``sig`` to the child's whole process group (it is the group leader)."""
+        if self.proc is None:
+            return
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, sig)
+
+    def failure(self, what: str) -> DemoError:
+        """A :class:`DemoError` with the child's exit code and log tail."""
+        code = self.exit_code()
+        state = "is still running" if code is None else f"exited with code {code}"
+        return DemoError(
+            f"{self.name} {what} ({state}); last lines of {self.log_path}:\n"
+            f"{log_tail(self.log_path)}"
+        )
+
+    def close(self) -> None:
+        if self.log_file is not None:
+            self.log_file.close()
+            self.log_file = None
+
+
+def stop_children(children: Sequence[Child], grace_s: float) -> dict[str, int | None]:
+    """SIGTERM every running child's group, wait up to ``grace_s``, then SIGKILL the rest.
+
+    Returns each child's exit code (negative: killed by that signal). Also SIGKILLs what
+    is left of each group afterwards, so no grandchild survives.
+    """
+    for c in children:
+        if c.alive():
+            c.stopped = True
+            c.signal_group(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    codes: dict[str, int | None] = {}
+    for c in children:
+        if c.proc is None:
+            codes[c.name] = None
+            continue
+        try:
+            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            say(f"demo: {c.name} did not stop in {grace_s:g} s: SIGKILL", err=True)
+            c.signal_group(signal.SIGKILL)
+            c.proc.wait()
+        c.signal_group(signal.SIGKILL)  # stragglers in its group, if any
+        codes[c.name] = c.proc.returncode
+        c.close()
+    return codes
+
+
+@dataclass
+class Watcher:
+    """Everything the demo hears on the bus: the live status plus what the phases wait for."""
+
+    unit: str
+    status: UnitStatus = field(init=False)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    catalog: MessageCatalog = field(default_factory=MessageCatalog)
+    mcu_ready: threading.Event = field(default_factory=threading.Event)
+    found: threading.Event = field(default_factory=threading.Event)
+    link_up: threading.Event = field(default_factory=threading.Event)
+    modes_seen: set[str] = field(default_factory=set)
+    heard: dict[str, int] = field(default_factory=dict)  #: messages per key
+
+    def __post_init__(self) -> None:
+        self.status = UnitStatus(self.unit)
+
+    def on_raw(self, raw: bus.RawSample) -> None:
+        with self.lock:
+            self.heard[raw.key] = self.heard.get(raw.key, 0) + 1
+        if raw.schema is None:
+            return
+        try:
+            msg = self.catalog.decode_struct(raw.schema, raw.payload)
+        except ValueError:
+            return
+        with self.lock:
+            self.status.update(msg, raw.receive_ns)
+        if isinstance(msg, m.McuStatus):
+            if not msg.faults & GYRO_CALIBRATING:
+                self.mcu_ready.set()
+        elif isinstance(msg, m.McuTelemetry):
+            self.modes_seen.add(msg.mode)
+        elif isinstance(msg, m.LinkStatus):
+            if msg.state == "connected":
+                self.link_up.set()
+        elif isinstance(msg, m.TargetObservation) and msg.found:
+            self.found.set()
+
+    def snapshot(self) -> dict[str, Any]:
+        with self.lock:
+            return self.status.to_dict(time.time_ns())
+
+
+def progress_line(t_s: float, d: dict[str, Any]) -> str:
+    """One progress line: time, mode, camera and true tracking error (mrad), vision fps."""
+    mcu, vis = d["mcu"], d["vision"]
+    te, tt = mcu["track_err_mrad"], d["truth_err_mrad"]
+
+    def radial(e: list[float] | None) -> str:
+        return "   -  " if e is None else f"{math.hypot(e[0], e[1]):6.3f}"
+
+    found = "-" if vis["found"] is None else ("found" if vis["found"] else vis["reason"])
+    return (
+        f"t={t_s:5.1f} s  mode {mcu['mode'] or '-':<9}  tracking error camera "
+        f"{radial(te)} truth {radial(tt)} mrad  vision {vis['fps']:5.1f} fps ({found})"
+    )
+
+
+def _wait(
+    event: threading.Event,
+    timeout_s: float,
+    children: Sequence[Child],
+    stop: threading.Event,
+) -> bool:
+    """Wait for ``event``; raises if a child dies meanwhile; False on timeout or stop."""
+    deadline = time.monotonic() + timeout_s
+    while not event.is_set():
+        if stop.is_set() or time.monotonic() >= deadline:
+            return False
+        for c in children:
+            if not c.alive():
+                raise c.failure("stopped unexpectedly")
+        event.wait(0.05)
+    return True
+
+
+def _wait_for_line(child: Child, prefix: str, timeout_s: float) -> str:
+    """The first line of the child's log starting with ``prefix`` (raises on timeout/exit)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError):
+            for line in child.log_path.read_text(errors="replace").splitlines():
+                if line.startswith(prefix):
+                    return line
+        if not child.alive():
+            raise child.failure("failed to start")
+        time.sleep(0.05)
+    raise child.failure(f"did not print {prefix!r} within {timeout_s:g} s")
+
+
+def _command(session: bus.Bus, mode: str, timeout_s: float = 3.0) -> m.CommandAck:
+    """Set the MCU mode through the bridge; raises :class:`DemoError` unless accepted."""
+    cmd = commands.set_mode(mode, m.now_ns())
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ack = session.query(
+            keys.BRIDGE_COMMAND, cmd, timeout_s=max(0.1, deadline - time.monotonic())
+        )
+        if ack is not None:
+            if not ack.accepted:
+                raise DemoError(f"the MCU rejected {mode}: {ack.reason} ({ack.message})")
+            return ack  # type: ignore[no-any-return]
+        time.sleep(0.05)
+    raise DemoError(f"no answer to {mode} from the bridge within {timeout_s:g} s")
+
+
+def _matching(publisher: Any, timeout_s: float, child: Child) -> None:
+    """Wait until the recorder's subscription reaches ``publisher`` (it is connected)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if publisher.matching_status.matching:
+            return
+        if not child.alive():
+            raise child.failure("failed to start")
+        time.sleep(0.05)
+    raise child.failure(f"did not join the bus within {timeout_s:g} s")
+
+
+def _figures(result: dict[str, Any]) -> dict[str, Any]:
+    """The headline figures from an analysis result (mrad, dB)."""
+    out: dict[str, Any] = {}
+    for src, r in result.get("tracking_error", {}).items():
+        if r.get("available"):
+            out[f"tracking_error_{src}_mrad"] = {
+                "rms": r["radial"]["rms_mrad"],
+                "max": r["radial"]["max_mrad"],
+                "yaw_rms": r["yaw"]["rms_mrad"],
+                "pitch_rms": r["pitch"]["rms_mrad"],
+                "samples": r["radial"]["samples"],
+            }
+    bmi = result.get("bmi", {})
+    if bmi.get("available"):
+        out["bmi_db"] = {name: ax["bmi_db"] for name, ax in bmi["axes"].items()}
+        out["bmi_base_axis"] = bmi["base_axis"]
+    jit = result.get("jitter", {})
+    if jit.get("available"):
+        out["jitter_mrad"] = {
+            ax: {"max": jit[ax]["max_mrad"], "rms": jit[ax]["rms_mrad"]} for ax in ("pitch", "yaw")
+        }
+    return out
+
+
+def summary_text(summary: dict[str, Any]) -> str:
+    """The summary for the terminal."""
+    lines = ["", "=== skyhold demo summary ==="]
+    ph = summary["phases"]
+    lines.append(
+        f"mode reached: {summary['mode_reached']}   start-up {ph['startup_s']:.1f} s, "
+        f"run {ph['run_s']:.1f} s, track from {ph.get('track_at_s', float('nan')):.1f} s, "
+        f"wall {ph['wall_s']:.1f} s"
+    )
+    fig = summary["figures"]
+    for src in ("camera", "truth"):
+        r = fig.get(f"tracking_error_{src}_mrad")
+        if r:
+            what = "vision (camera)" if src == "camera" else "emulator truth"
+            lines.append(
+                f"tracking error, {what:<16}: rms {r['rms']:.3f} mrad, max {r['max']:.3f} mrad"
+            )
+        else:
+            lines.append(f"tracking error, {src}: not available")
+    settled = fig.get("tracking_error_truth_settled_mrad")
+    if settled:
+        lines.append(
+            f"tracking error, truth after {settled['after_s']:g} s in track: rms "
+            f"{settled['rms']:.3f} mrad, max {settled['max']:.3f} mrad"
+        )
+    if "bmi_db" in fig:
+        b = fig["bmi_db"]
+        lines.append(
+            f"BMI (base axis {fig['bmi_base_axis']}): pitch {b['pitch']:.1f} dB, "
+            f"yaw {b['yaw']:.1f} dB"
+        )
+    else:
+        lines.append("BMI: not available")
+    if "jitter_mrad" in fig:
+        j = fig["jitter_mrad"]
+        lines.append(
+            f"jitter: pitch max {j['pitch']['max']:.3f} rms {j['pitch']['rms']:.3f} mrad, "
+            f"yaw max {j['yaw']['max']:.3f} rms {j['yaw']['rms']:.3f} mrad"
+        )
+    vis = summary.get("vision")
+    if vis:
+        lines.append(
+            f"vision: {vis['observations']} observations, {vis['rate_hz']:.1f} fps, "
+            f"found {vis['found_ratio'] * 100:.0f} %"
+        )
+    rec = summary["recorded"]
+    lines.append(
+        f"recorded {rec['messages']} messages, drops {rec['drops']}, invalid {rec['invalid']}:"
+    )
+    width = max((len(k) for k in rec["topics"]), default=5)
+    for key, t in rec["topics"].items():
+        lines.append(f"  {key:<{width}} {t['messages']:>7}  [{t['schema']}]")
+    lines.append("files:")
+    lines += [f"  {f}" for f in summary["files"]]
+    if summary["errors"]:
+        lines.append("errors:")
+        lines += [f"  {e}" for e in summary["errors"]]
+    return "\n".join(lines)
+
+
+def _settled_truth(result: dict[str, Any], run: Any, after_s: float) -> dict[str, Any] | None:
+    """True LOS error over track mode from ``after_s`` after entering track (mrad)."""
+    import numpy as np
+
+    tel, tr = run.telemetry, run.truth
+    if not tel or not tr:
+        return None
+    in_track = tel["mode"] == 3.0  # analyze._MODE_CODE["track"]
+    if not in_track.any():
+        return None
+    t_track = float(tel["t"][np.argmax(in_track)])
+    idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
+    sel = (tel["mode"][idx] == 3.0) & (tr["t"] >= t_track + after_s)
+    if sel.sum() < 2:
+        return None
+    r = np.hypot(tr["err_yaw"][sel], tr["err_pitch"][sel]) * MRAD
+    return {
+        "after_s": after_s,
+        "rms": float(np.sqrt(np.mean(r**2))),
+        "max": float(np.max(r)),
+        "samples": int(sel.sum()),
+    }
+
+
+def analyse_recording(mcap: Path, plots_dir: Path) -> tuple[dict[str, Any], list[str], Any]:
+    """Analysis result, plot files and run data of the demo's recording."""
+    from skyhold.supervisor.analyze import analyse, collect
+    from skyhold.supervisor.mcap_read import TolerantReader
+    from skyhold.supervisor.plots import write_plots
+
+    reader = TolerantReader(mcap)
+    run = collect(reader)
+    result = analyse(run)
+    result["damage"] = reader.damage
+    plots = write_plots(run, result, plots_dir)
+    return result, plots, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="skyhold demo",
+        description="Run the whole stack on this machine with no hardware and no router: "
+        "emulator (car base motion), bridge, vision on the synthetic sky and the recorder; "
+        "acquire the Moon, track it for --duration seconds, stop everything and summarise "
+        "(tracking error, BMI, jitter, messages recorded). Exit 0 if track mode was "
+        "reached and every part ran, 1 otherwise, 130 on Ctrl-C.",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds from the STABILISE command to the stop (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("demo-out"),
+        metavar="DIR",
+        help="folder for the MCAP, plots, logs and summary.json (default: %(default)s)",
+    )
+    p.add_argument(
+        "--base",
+        default="car",
+        help="emulator base motion: car, none, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="emulator noise/base-motion seed")
+    p.add_argument("--unit", default=keys.DEFAULT_UNIT, help="unit name (default: %(default)s)")
+    p.add_argument(
+        "--vision-args",
+        default="",
+        metavar="'ARGS'",
+        help="extra arguments for `skyhold vision`, one string",
+    )
+    p.add_argument(
+        "--progress",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="progress line every S seconds (default: %(default)s)",
+    )
+    p.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="longest wait for each part to come up (default: %(default)s)",
+    )
+    p.add_argument(
+        "--acquire-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="longest wait for vision to find the Moon (default: %(default)s)",
+    )
+    p.add_argument(
+        "--grace",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="SIGTERM -> SIGKILL grace period per stop (default: %(default)s)",
+    )
+    p.add_argument(
+        "--settle",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="also score the true error from S s after entering track (default: %(default)s)",
+    )
+    return p
+
+
+def _install_signals(stop: threading.Event) -> Callable[[], None]:
+    """SIGINT/SIGTERM set ``stop``; returns a function restoring the old handlers."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    interrupted: list[int] = []
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        if interrupted:  # a second Ctrl-C: stop waiting politely
+            raise KeyboardInterrupt
+        interrupted.append(signum)
+        print(f"\ndemo: signal {signum}: stopping", file=sys.stderr, flush=True)
+        stop.set()
+
+    for s in old:
+        signal.signal(s, handler)
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    return restore
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo (see the module docstring); returns the exit code."""
+    t_start = time.monotonic()
+    out: Path = args.out
+    from skyhold.supervisor.recorder import RecorderError, check_writable
+
+    try:
+        check_writable(out)
+        keys.check_unit(args.unit)
+    except (RecorderError, ValueError) as exc:
+        print(f"skyhold demo: {exc}", file=sys.stderr)
+        return 1
+    out = out.resolve()
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    mcap = out / f"{RECORDING_NAME}.mcap"
+    for stale in (mcap, out / "summary.json", out / "recorder-summary.json"):
+        stale.unlink(missing_ok=True)
+
+    stop = threading.Event()
+    restore = _install_signals(stop)
+    watcher = Watcher(args.unit)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    options = bus.BusOptions(listen=[endpoint], unit=args.unit)
+    bus_args = ["--connect", endpoint, "--unit", args.unit]
+    recorder = Child(
+        "recorder",
+        ["supervisor", "record", "-v", "--out", str(out), "--name", RECORDING_NAME,
+         "--summary-json", str(out / "recorder-summary.json"), *bus_args],
+        logs / "recorder.log",
+    )  # fmt: skip
+    emulator = Child(
+        "emulator",
+        ["emulator", "serve", "--port", "0", "--base", args.base, "--seed", str(args.seed),
+         *bus_args],
+        logs / "emulator.log",
+    )  # fmt: skip
+    services: list[Child] = [emulator]
+    errors: list[str] = []
+    phases: dict[str, float] = {}
+    mode_reached = "none"
+    codes: dict[str, int | None] = {}
+    interrupted = False
+    session: bus.Bus | None = None
+    try:
+        say(f"demo: bus on {endpoint}, output in {out}")
+        session = bus.Bus.open(options, ROLE)
+        # before our own subscription, which would match the probe too
+        probe = session.session.declare_publisher(keys.SUPERVISOR_HEARTBEAT.key(args.unit))
+        recorder.start()
+        _matching(probe, args.startup_timeout, recorder)
+        probe.undeclare()
+        session.subscribe_raw(keys.unit_wildcard(args.unit), watcher.on_raw)
+        say("demo: recorder on the bus; starting the emulator")
+        emulator.start()
+        line = _wait_for_line(emulator, "serving tcp ", args.startup_timeout)
+        serial_port = int(line.rsplit(":", 1)[1])
+        bridge = Child(
+            "bridge",
+            ["bridge", "--port", f"socket://127.0.0.1:{serial_port}", *bus_args],
+            logs / "bridge.log",
+        )
+        vision = Child(
+            "vision",
+            ["vision", "--camera", "synthetic", *args.vision_args.split(), *bus_args],
+            logs / "vision.log",
+        )
+        services += [bridge, vision]
+        bridge.start()
+        vision.start()
+        everyone = [recorder, *services]
+        say(f"demo: emulator serial on 127.0.0.1:{serial_port}; waiting for the MCU")
+        if not _wait(watcher.mcu_ready, args.startup_timeout, everyone, stop) and not stop.is_set():
+            raise bridge.failure(
+                f"no MCU status without gyro calibration within {args.startup_timeout:g} s"
+            )
+        if not stop.is_set():
+            phases["startup_s"] = time.monotonic() - t_start
+            _command(session, "stabilise")
+            mode_reached = "stabilise"
+            t_run = time.monotonic()
+            say("demo: MCU ready, STABILISE; waiting for vision to find the Moon")
+            if _wait(watcher.found, args.acquire_timeout, everyone, stop):
+                _command(session, "track")
+                mode_reached = "track"
+                phases["track_at_s"] = time.monotonic() - t_run
+                say(f"demo: Moon found, TRACK after {phases['track_at_s']:.1f} s")
+            elif not stop.is_set():
+                errors.append(f"vision did not find the Moon within {args.acquire_timeout:g} s")
+                say(f"demo: {errors[-1]}; staying in STABILISE", err=True)
+            next_progress = time.monotonic()
+            end = t_run + args.duration
+            while not stop.is_set() and time.monotonic() < end:
+                for c in everyone:
+                    if not c.alive():
+                        raise c.failure("stopped unexpectedly")
+                now = time.monotonic()
+                if now >= next_progress:
+                    say(progress_line(now - t_run, watcher.snapshot()))
+                    next_progress = now + args.progress
+                stop.wait(min(0.1, max(0.0, end - now)))
+            phases["run_s"] = time.monotonic() - t_run
+        interrupted = stop.is_set()
+    except DemoError as exc:
+        errors.append(str(exc))
+        print(f"skyhold demo: {exc}", file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        # services first (vision, bridge, emulator), the recorder last so it records it all
+        codes.update(stop_children(list(reversed(services)), args.grace))
+        time.sleep(0.3)  # let the last samples reach the recorder
+        codes.update(stop_children([recorder], args.grace))
+        if session is not None:
+            session.close()
+        restore()
+    for name, code in codes.items():
+        if code not in (0, None):
+            errors.append(f"{name} exited with code {code} (log: {logs / (name + '.log')})")
+    phases.setdefault("startup_s", time.monotonic() - t_start)
+    phases.setdefault("run_s", 0.0)
+
+    summary: dict[str, Any] = {
+        "unit": args.unit,
+        "duration_s": args.duration,
+        "base_motion": args.base,
+        "mode_reached": mode_reached,
+        "modes_seen": sorted(watcher.modes_seen),
+        "interrupted": interrupted,
+        "exit_codes": codes,
+        "errors": errors,
+        "phases": phases,
+        "figures": {},
+        "recorded": {"messages": 0, "drops": 0, "invalid": 0, "topics": {}},
+        "files": [],
+    }
+    rec_json = out / "recorder-summary.json"
+    if rec_json.is_file():
+        rec = json.loads(rec_json.read_text())
+        summary["recorded"] = {k: rec[k] for k in ("messages", "drops", "invalid", "topics")}
+        summary["files"] += rec["files"]
+        summary["files"].append(str(rec_json))
+    elif recorder.proc is not None:
+        errors.append(f"the recorder wrote no summary (log: {recorder.log_path})")
+    if mcap.is_file():
+        try:
+            result, plots, run_data = analyse_recording(mcap, out / "plots")
+        except Exception as exc:  # a broken recording must not hide the rest of the summary
+            errors.append(f"analysis of {mcap} failed: {exc}")
+        else:
+            summary["analysis"] = result
+            summary["figures"] = _figures(result)
+            settled = _settled_truth(result, run_data, args.settle)
+            if settled:
+                summary["figures"]["tracking_error_truth_settled_mrad"] = settled
+            if "vision" in result:
+                summary["vision"] = result["vision"]
+            summary["files"] += plots
+    summary["files"] += [str(c.log_path) for c in (recorder, *services) if c.proc is not None]
+    summary["files"].append(str(out / "summary.json"))
+    phases["wall_s"] = time.monotonic() - t_start
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(summary_text(summary), flush=True)
+    if interrupted:
+        return 130
+    return 0 if mode_reached == "track" and not errors else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``skyhold demo``; returns the exit code."""
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    return run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
