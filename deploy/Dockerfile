@@ -1,0 +1,39 @@
+# One image for every skyhold service; the command picks the service:
+#   docker run IMAGE emulator serve ...  |  bridge ...  |  vision ...  |  supervisor record ...
+#   docker run IMAGE router --listen tcp/0.0.0.0:7447
+# Build from the repository root:
+#   docker build -f deploy/Dockerfile -t skyhold .
+# On machines without a registry pass a local base (see docs/deploy.md):
+#   docker build --network host --build-arg BASE_IMAGE=skyhold-base:bookworm ...
+ARG BASE_IMAGE=python:3.11-slim-bookworm
+FROM ${BASE_IMAGE}
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PATH=/opt/skyhold/bin:$PATH
+
+# The official image has python3 -m venv; the debootstrap base has python3-venv.
+RUN python3 -m venv /opt/skyhold \
+ && /opt/skyhold/bin/pip install --upgrade pip setuptools wheel
+
+# Dependencies first (a layer that survives source edits), then the project itself.
+WORKDIR /src
+COPY pyproject.toml README.md* ./
+RUN /opt/skyhold/bin/python -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+ && /opt/skyhold/bin/pip install -r /tmp/requirements.txt
+COPY skyhold ./skyhold
+COPY schemas ./schemas
+COPY services ./services
+RUN /opt/skyhold/bin/pip install --no-deps . \
+ && /opt/skyhold/bin/skyhold --version \
+ && rm -rf /src
+
+RUN useradd --system --home-dir /var/lib/skyhold --create-home --shell /usr/sbin/nologin skyhold \
+ && mkdir -p /data && chown skyhold:skyhold /data
+USER skyhold
+WORKDIR /var/lib/skyhold
+EXPOSE 7447 5760
+ENTRYPOINT ["skyhold"]
+CMD ["--help"]
