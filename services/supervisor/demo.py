@@ -500,10 +500,11 @@ def _install_signals(stop: threading.Event) -> Callable[[], None]:
     interrupted: list[int] = []
 
     def handler(signum: int, _frame: FrameType | None) -> None:
-        if interrupted:  # a second Ctrl-C: stop waiting politely
-            raise KeyboardInterrupt
+        if interrupted:  # already stopping: the grace periods bound the wait
+            say("demo: still stopping the children, please wait", err=True)
+            return
         interrupted.append(signum)
-        print(f"\ndemo: signal {signum}: stopping", file=sys.stderr, flush=True)
+        say(f"demo: signal {signum}: stopping", err=True)
         stop.set()
 
     for s in old:
@@ -643,6 +644,8 @@ def run(args: argparse.Namespace) -> int:
         "unit": args.unit,
         "duration_s": args.duration,
         "base_motion": args.base,
+        "bus_endpoint": endpoint,
+        "pids": {c.name: c.proc.pid for c in (recorder, *services) if c.proc is not None},
         "mode_reached": mode_reached,
         "modes_seen": sorted(watcher.modes_seen),
         "interrupted": interrupted,

@@ -1,0 +1,189 @@
+"""``skyhold demo`` end to end with real processes: emulator, bridge, vision, recorder.
+
+Each test runs the demo as a subprocess (its own process group, killed in a finally) and
+then checks that none of its children is left, by the pids it reports and by scanning
+/proc for its private bus endpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+
+from skyhold.schemas import messages
+
+
+def _run_demo(
+    out: Path, *args: str, timeout: float, interrupt_on: str | None = None
+) -> tuple[int, str]:
+    """Run ``skyhold demo --out OUT ARGS``; returns (exit code, stdout+stderr).
+
+    ``interrupt_on``: send SIGINT to the demo once this text appears in its output.
+    """
+    log = out.parent / f"{out.name}.console.txt"
+    with open(log, "wb") as console:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "skyhold", "demo", "--out", str(out), *args],
+            stdout=console,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        try:
+            deadline = time.monotonic() + timeout
+            sent = False
+            while proc.poll() is None and time.monotonic() < deadline:
+                if interrupt_on and not sent and interrupt_on in log.read_text(errors="replace"):
+                    proc.send_signal(signal.SIGINT)
+                    sent = True
+                time.sleep(0.1)
+            if proc.poll() is None:
+                raise AssertionError(
+                    f"demo still running after {timeout} s:\n{log.read_text(errors='replace')}"
+                )
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, log.read_text(errors="replace")
+
+
+def _processes_with(text: str) -> list[int]:
+    """Pids of live processes whose command line contains ``text``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            status = (entry / "status").read_text()
+        except OSError:
+            continue
+        if text in cmdline and "State:\tZ" not in status:
+            found.append(int(entry.name))
+    return found
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+
+
+def _assert_nothing_left(summary: dict[str, Any]) -> None:
+    assert summary["pids"], "the demo reported no child pids"
+    alive = {n: p for n, p in summary["pids"].items() if _pid_alive(p)}
+    assert not alive, f"children left running: {alive}"
+    assert not _processes_with(summary["bus_endpoint"]), "a process still uses the demo bus"
+
+
+@pytest.mark.timeout(120)
+def test_demo_end_to_end(tmp_path: Path) -> None:
+    """An 8 s demo on the moving car: track reached, MCAP reads back, counts match."""
+    out = tmp_path / "demo-out"
+    duration = 8.0
+    t0 = time.monotonic()
+    code, console = _run_demo(out, "--duration", str(duration), "--progress", "2", timeout=100)
+    wall = time.monotonic() - t0
+    assert code == 0, console
+    summary = json.loads((out / "summary.json").read_text())
+    _assert_nothing_left(summary)
+
+    # the phases: start-up, a full run of --duration, track reached, everything stopped
+    assert summary["mode_reached"] == "track"
+    assert "track" in summary["modes_seen"]
+    assert summary["errors"] == []
+    assert all(c == 0 for c in summary["exit_codes"].values()), summary["exit_codes"]
+    assert summary["phases"]["run_s"] >= duration - 0.05
+    assert wall < summary["phases"]["startup_s"] + duration + 15.0
+    assert "mode track" in console and "=== skyhold demo summary ===" in console
+
+    # the MCAP: official reader, every topic with its JSON Schema, counts = summary.json
+    mcap = out / "demo.mcap"
+    with open(mcap, "rb") as f:
+        reader = make_reader(f)
+        s = reader.get_summary()
+        assert s is not None
+        counts: dict[str, int] = {}
+        for schema, channel, _msg in reader.iter_messages():
+            assert schema is not None
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        topics = {ch.topic: s.schemas[ch.schema_id] for ch in s.channels.values()}
+    recorded = summary["recorded"]["topics"]
+    assert set(recorded) == set(counts) == set(topics)
+    for topic, schema in topics.items():
+        assert schema.encoding == "jsonschema"
+        assert schema.name == recorded[topic]["schema"]
+        assert json.loads(schema.data)["title"] == schema.name
+        assert schema.name in messages.MESSAGE_TYPES
+        assert counts[topic] == recorded[topic]["messages"], topic
+    assert summary["recorded"]["messages"] == sum(counts.values())
+    assert summary["recorded"]["drops"] == 0
+    unit = summary["unit"]
+    for path in ("bridge/telemetry", "bridge/mcu_status", "bridge/link", "bridge/acks",
+                 "emulator/truth", "vision/target", "vision/status"):  # fmt: skip
+        assert f"skyhold/{unit}/{path}" in counts, path
+    # 500 Hz telemetry over at least the run
+    assert counts[f"skyhold/{unit}/bridge/telemetry"] > 400 * duration
+
+    # the figures: finite, physically sane, camera and truth agree
+    fig = summary["figures"]
+    cam, truth = fig["tracking_error_camera_mrad"], fig["tracking_error_truth_mrad"]
+    for r in (cam, truth):
+        assert math.isfinite(r["rms"]) and math.isfinite(r["max"])
+        assert 0.0 < r["rms"] <= r["max"] < 30.0  # the Moon's radius is ~4.5 mrad
+    assert abs(cam["rms"] - truth["rms"]) < 1.0  # vision measures what the truth says
+    settled = fig["tracking_error_truth_settled_mrad"]
+    assert settled["rms"] < 5.0
+    assert set(fig["bmi_db"]) == {"pitch", "yaw"}
+    assert all(-60.0 < v < 0.0 for v in fig["bmi_db"].values()), fig["bmi_db"]
+    assert fig["jitter_mrad"]["pitch"]["rms"] > 0.0
+    for f in summary["files"]:
+        assert Path(f).is_file(), f
+    assert (out / "plots" / "tracking_error.png").stat().st_size > 1000
+
+
+@pytest.mark.timeout(60)
+def test_demo_child_failure(tmp_path: Path) -> None:
+    """A child that fails to start: its log tail, a non-zero exit, nothing left running."""
+    out = tmp_path / "bad"
+    code, console = _run_demo(
+        out, "--base", "none", "--duration", "5", "--vision-args", "--camera nosuch", timeout=50
+    )
+    assert code == 1, console
+    assert "vision stopped unexpectedly" in console
+    assert "unknown camera" in console  # the tail of its log
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode_reached"] != "track"
+    assert summary["errors"]
+    _assert_nothing_left(summary)
+
+
+@pytest.mark.timeout(60)
+def test_demo_interrupted(tmp_path: Path) -> None:
+    """Ctrl-C during the run: clean stop, exit 130, the recording finished and summarised."""
+    out = tmp_path / "int"
+    code, console = _run_demo(
+        out, "--base", "none", "--duration", "30", timeout=50, interrupt_on="TRACK after"
+    )
+    assert code == 130, console
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert summary["phases"]["run_s"] < 20.0
+    _assert_nothing_left(summary)
+    with open(out / "demo.mcap", "rb") as f:
+        s = make_reader(f).get_summary()  # finished file: summary section present
+    assert s is not None and s.statistics is not None
+    assert s.statistics.message_count == summary["recorded"]["messages"]
