@@ -50,16 +50,18 @@ def test_telemetry_arrives_at_the_configured_rate(stack: Stack) -> None:
     rate = (len(tel) - n0) / (time.monotonic() - t0)
     assert 900 <= rate <= 1100, rate
     recent = tel[-500:]
-    steps = {b.mcu_time_us - a.mcu_time_us for a, b in itertools.pairwise(recent)}
-    assert steps == {1000}, steps  # one frame per 1 ms tick, none lost
+    steps = [b.mcu_time_us - a.mcu_time_us for a, b in itertools.pairwise(recent)]
+    assert all(step > 0 and step % 1000 == 0 for step in steps), steps  # 1 ms ticks, in order
+    assert sum(step // 1000 - 1 for step in steps) <= 5  # bus publication may drop (DROP)
     seqs = [t.seq for t in recent]
-    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert all(b > a for a, b in itertools.pairwise(seqs))
     # host stamps from the time-sync mapping: within a few ms of now, increasing
     assert abs(recent[-1].stamp_ns - time.time_ns()) < 0.2e9
     assert all(b.stamp_ns > a.stamp_ns for a, b in itertools.pairwise(recent))
     link = stack.client.links[-1]
-    assert link.state == "connected" and link.frames_bad == 0 and link.rtt_s is not None
-    assert 0.3 < link.utilisation < 0.5  # 1 kHz of 42-byte frames at 921600 baud: ~0.45
+    assert link.state == "connected" and link.frames_bad == 0 and link.frames_dropped == 0
+    assert link.rtt_s is not None and link.rtt_s < 0.05
+    assert 0.4 < link.utilisation < 0.6  # 1 kHz of 45-byte frames at 921600 baud: 0.49
 
 
 def test_mode_command_is_acknowledged_and_visible_in_telemetry(stack: Stack) -> None:
