@@ -85,6 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--rate", type=float, default=4.0, metavar="HZ", help="refresh rate")
     st.add_argument("--wait", type=float, default=1.5, metavar="S", help="listen time of --once")
 
+    lv = sub.add_parser("live", parents=[busp], help="Foxglove live view (WebSocket server)")
+    lv.add_argument(
+        "--host", default="127.0.0.1", help="address to serve on (default: %(default)s)"
+    )
+    lv.add_argument(
+        "--port", type=int, default=8765, help="TCP port, 0 = any free one (default: %(default)s)"
+    )
+
     a = sub.add_parser("analyze", help="BMI, jitter, tracking error, step response of a run")
     a.add_argument("mcap", type=Path, metavar="RUN.mcap")
     a.add_argument("--json", type=Path, metavar="OUT.json", help="write the figures here")
@@ -166,6 +174,18 @@ def _run_status(args: argparse.Namespace, options: bus.BusOptions) -> int:
     )
 
 
+def _run_live(args: argparse.Namespace, options: bus.BusOptions) -> int:
+    from skyhold.supervisor import foxglove_view, record_service
+
+    stop = threading.Event()
+    record_service.install_stop_signals(stop)
+
+    def ready(port: int) -> None:
+        print(foxglove_view.describe(args.host, port), flush=True)
+
+    return foxglove_view.serve(options, stop, host=args.host, port=args.port, on_ready=ready)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``skyhold supervisor``; returns the exit code."""
     parser = build_parser()
@@ -184,6 +204,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _run_record(args, options)
     if args.action == "status":
         return _run_status(args, options)
+    if args.action == "live":
+        return _run_live(args, options)
     if args.action == "replay":
         from skyhold.supervisor import replay
 
