@@ -154,6 +154,8 @@ class Client:
         self.telemetry: list[Any] = []
         self.links: list[Any] = []
         self.acks: list[Any] = []
+        self.status: list[Any] = []
+        self.bus.subscribe(keys.BRIDGE_MCU_STATUS, self.status.append)
         self.bus.subscribe(keys.BRIDGE_TELEMETRY, self.telemetry.append)
         self.bus.subscribe(keys.BRIDGE_LINK, self.links.append)
         self.bus.subscribe(keys.BRIDGE_ACKS, self.acks.append)

@@ -44,10 +44,14 @@ def stack() -> Iterator[Stack]:
 
 
 def test_telemetry_arrives_at_the_configured_rate(stack: Stack) -> None:
-    tel = stack.client.telemetry
-    n0, t0 = len(tel), time.monotonic()
+    tel, status = stack.client.telemetry, stack.client.status
+    n0, s0, t0 = len(tel), len(status), time.monotonic()
     time.sleep(2.0)
     rate = (len(tel) - n0) / (time.monotonic() - t0)
+    status_rate = (len(status) - s0) / (time.monotonic() - t0)
+    assert 8 <= status_rate <= 12, status_rate
+    assert status[-1].firmware_version == "1.0" and status[-1].loop_rate_hz == 1000
+    assert status[-1].rx_good > 0 and status[-1].rx_bad == 0
     assert 900 <= rate <= 1100, rate
     recent = tel[-500:]
     steps = [b.mcu_time_us - a.mcu_time_us for a, b in itertools.pairwise(recent)]
@@ -69,7 +73,11 @@ def test_mode_command_is_acknowledged_and_visible_in_telemetry(stack: Stack) -> 
     ack = client.command(m.SetMode(stamp_ns=time.time_ns(), mode="stabilise"))
     assert ack is not None and ack.accepted and ack.reason == "ok", ack
     client.wait(lambda: client.telemetry[-1].mode == "stabilise", 2, "stabilise in telemetry")
-    assert any(a.command == "set_mode" and a.accepted for a in client.acks)
+    client.wait(
+        lambda: any(a.command == "set_mode" and a.accepted for a in client.acks),
+        2,
+        "the ack on bridge/acks",
+    )
     ack = client.command(m.SetMode(stamp_ns=time.time_ns(), mode="idle"))
     assert ack.accepted
     client.wait(lambda: client.telemetry[-1].mode == "idle", 2, "idle in telemetry")
