@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import threading
 import time
 from types import FrameType
@@ -128,7 +129,7 @@ def run(
             engine.stop()
         return 0
     except DuplicateBridge as exc:
-        print(f"skyhold bridge: error: {exc}", flush=True)
+        print(f"skyhold bridge: error: {exc}", file=sys.stderr, flush=True)
         log.error("%s", exc)
         return EXIT_DUPLICATE
     finally:
