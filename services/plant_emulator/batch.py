@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -118,6 +119,12 @@ class RunConfig:
     seed: int = 0
     plant: PlantParams | None = None
     firmware_params: dict[str, float] = field(default_factory=dict)
+    #: STABILISE-mode host rate setpoint (yaw, pitch) in rad/s as a function of t (s),
+    #: sent as SET_RATE every ``setpoint_every`` ticks (frequency-response experiments)
+    rate_setpoint: Callable[[float], tuple[float, float]] | None = None
+    setpoint_every: int = 1
+    #: target offset (yaw, pitch) in rad added to the target direction, function of t (s)
+    target_motion: Callable[[float], tuple[float, float]] | None = None
 
 
 @dataclass
@@ -203,8 +210,19 @@ def run(cfg: RunConfig) -> RunResult:
             fw.receive(Command(req, CommandCode.SET_MODE, cfg.mode, 0.0, 0.0))
         if k == step_tick:
             target = d_i_step
+        if cfg.rate_setpoint is not None and k > cal_ticks and k % cfg.setpoint_every == 0:
+            a, b = cfg.rate_setpoint(k / cfg.rate_hz)
+            req = (req + 1) & 0xFFFF
+            fw.receive(Command(req, CommandCode.SET_RATE, Mode.STABILISE, a, b))
         if k >= next_frame:
             next_frame += frame_every
+            if cfg.target_motion is not None:
+                oy, op = cfg.target_motion(k / cfg.rate_hz)
+                target = _rot_zy(
+                    cfg.psi0,
+                    cfg.theta0,
+                    _direction(cfg.target_yaw + oy, cfg.target_pitch + op),
+                )
             d = target_in_platform(q[j], x[PSI], x[THETA], target)
             px = cam.observe((float(d[0]), float(d[1]), float(d[2])))
             seq = (seq + 1) & 0xFFFF

@@ -7,9 +7,15 @@ integrated LOS rate, step response of the tracking error.
 
 from __future__ import annotations
 
+import bisect
+import cmath
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from skyhold import metrics
 from skyhold.plant_emulator import design
@@ -201,51 +207,64 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
         "dynamic jitter pitch (max, aligned pitch test)", 2.35, pitch["jitter"]["pitch"]["max_mrad"]
     )
     jit_row("dynamic jitter yaw (max, aligned yaw test)", 2.52, yaw["jitter"]["yaw"]["max_mrad"])
+    for loop, paper_bw in (("rate", 38.0), ("track", 1.0)):
+        for axis in ("yaw", "pitch"):
+            fr = frequency_response(loop, axis, seed=seed, plant=p)
+            label = "rate loop" if loop == "rate" else "tracking loop"
+            amp = (
+                f"{RATE_AMPLITUDE:g} rad/s" if loop == "rate" else f"{TRACK_AMPLITUDE * 1e3:g} mrad"
+            )
+            bw = fr.bandwidth_hz
+            rows.append(
+                Row(
+                    f"{label} bandwidth {axis} (measured, stepped sine {amp})",
+                    "Hz",
+                    paper_bw,
+                    round(bw, 2),
+                    "+-15 %",
+                    abs(bw - paper_bw) <= 0.15 * paper_bw,
+                )
+            )
+            res = fr.resonance_db
+            if loop == "rate":
+                rows.append(
+                    Row(
+                        f"rate loop resonance {axis} (measured)",
+                        "dB",
+                        3.0,
+                        round(res, 2),
+                        "< 3 dB",
+                        res < 3.0,
+                    )
+                )
+            else:
+                rows.append(
+                    Row(
+                        f"tracking loop resonance {axis} (measured)",
+                        "dB",
+                        0.0,
+                        round(res, 2),
+                        "none (< 1 dB)",
+                        res < 1.0,
+                    )
+                )
+    # the linear design model (design tool), for reference: not counted (pass = None)
     d = design.design_all(p)
-    for name, loop, paper in (
+    for name, lp, paper in (
         ("rate loop bandwidth yaw", d.rate_yaw, 38.0),
         ("rate loop bandwidth pitch", d.rate_pitch, 38.0),
         ("tracking loop bandwidth yaw", d.track_yaw, 1.0),
         ("tracking loop bandwidth pitch", d.track_pitch, 1.0),
     ):
-        v = loop.bandwidth_hz
         rows.append(
-            Row(
-                name + " (design model)",
-                "Hz",
-                paper,
-                round(v, 2),
-                "+-15 %",
-                abs(v - paper) <= 0.15 * paper,
-            )
+            Row(name + " (design model)", "Hz", paper, round(lp.bandwidth_hz, 2), "info", None)
         )
-    for name, loop in (
-        ("rate loop resonance yaw", d.rate_yaw),
-        ("rate loop resonance pitch", d.rate_pitch),
+    for name, lp, paper in (
+        ("rate loop resonance yaw", d.rate_yaw, 3.0),
+        ("tracking loop resonance yaw", d.track_yaw, 0.0),
     ):
         rows.append(
-            Row(
-                name + " (design model)",
-                "dB",
-                3.0,
-                round(loop.resonance_db, 2),
-                "< 3 dB",
-                loop.resonance_db < 3.0,
-            )
-        )
-    for name, loop in (
-        ("tracking loop resonance yaw", d.track_yaw),
-        ("tracking loop resonance pitch", d.track_pitch),
-    ):
-        rows.append(
-            Row(
-                name + " (design model)",
-                "dB",
-                0.0,
-                round(loop.resonance_db, 2),
-                "none (< 1 dB)",
-                loop.resonance_db < 1.0,
-            )
+            Row(name + " (design model)", "dB", paper, round(lp.resonance_db, 2), "info", None)
         )
     return rows
 
@@ -299,3 +318,120 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
             }
         )
     return rows
+
+
+# ----------------------------------------------------------------------------------------
+# Measured closed-loop frequency response (stepped sine on the batch simulator)
+
+#: stepped-sine frequencies (Hz) and amplitudes: rate loop (rad/s), tracking loop (rad)
+RATE_FREQS_HZ = (2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 45.0, 50.0, 60.0)
+TRACK_FREQS_HZ = (0.1, 0.2, 0.3, 0.5, 0.7, 0.85, 1.0, 1.2, 1.5, 2.0, 2.5)
+RATE_AMPLITUDE = 0.03  # rad/s: within the motor torque limit up to 60 Hz on both axes
+TRACK_AMPLITUDE = 0.01  # rad: 7 px of the paper-rig camera
+
+
+@dataclass(frozen=True)
+class FrequencyResponse:
+    """Measured closed-loop response: per frequency (Hz) gain (dB) and phase (deg)."""
+
+    loop: str
+    axis: str
+    freqs_hz: tuple[float, ...]
+    gain_db: tuple[float, ...]
+    phase_deg: tuple[float, ...]
+
+    @property
+    def bandwidth_hz(self) -> float:
+        """First -3 dB crossing (log-interpolated), or the last frequency if none."""
+        g = self.gain_db
+        for i in range(1, len(g)):
+            if g[i] < -3.0 <= g[i - 1]:
+                f0, f1 = math.log(self.freqs_hz[i - 1]), math.log(self.freqs_hz[i])
+                a = (-3.0 - g[i - 1]) / (g[i] - g[i - 1])
+                return math.exp(f0 + a * (f1 - f0))
+        return self.freqs_hz[-1] if g[-1] >= -3.0 else self.freqs_hz[0]
+
+    @property
+    def resonance_db(self) -> float:
+        """Peak gain above 0 dB (0 if none)."""
+        return max(0.0, max(self.gain_db))
+
+
+def _segments(freqs: tuple[float, ...], min_s: float, cycles: float) -> list[tuple[float, float]]:
+    """(start, length) of each stepped-sine segment (s, relative to the first)."""
+    out, t = [], 0.0
+    for f in freqs:
+        n = max(cycles, math.ceil(min_s * f))
+        out.append((t, n / f))
+        t += n / f
+    return out
+
+
+def _stepped(
+    freqs: tuple[float, ...], segs: list[tuple[float, float]], amp: float, t0: float
+) -> Callable[[float], float]:
+    starts = [s for s, _ in segs]
+
+    def u(t: float) -> float:
+        tt = t - t0
+        if tt < 0.0 or tt >= segs[-1][0] + segs[-1][1]:
+            return 0.0
+        i = bisect.bisect_right(starts, tt) - 1
+        return amp * math.sin(2 * math.pi * freqs[i] * (tt - starts[i]))
+
+    return u
+
+
+def _fit(t: NDArray[np.float64], x: NDArray[np.float64], f: float) -> complex:
+    w = 2 * math.pi * f
+    a = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t), t])
+    c, *_ = np.linalg.lstsq(a, x, rcond=None)
+    return complex(c[0], c[1])
+
+
+def frequency_response(
+    loop: str, axis: str, seed: int = 0, plant: PlantParams | None = None
+) -> FrequencyResponse:
+    """Closed-loop response of the ``rate`` loop (true LOS rate per host rate setpoint,
+    STABILISE mode) or the ``track`` loop (LOS angle per target angle, TRACK mode), one
+    ``axis`` (yaw or pitch) at a time, base still, by a stepped sine. The first 40 % of
+    every segment is discarded (transient); a sine + offset + drift is fitted to the rest."""
+    t0 = 3.0
+    freqs: tuple[float, ...]
+    if loop == "rate":
+        freqs, amp = RATE_FREQS_HZ, RATE_AMPLITUDE
+        segs = _segments(freqs, 0.3, 8)
+    elif loop == "track":
+        freqs, amp = TRACK_FREQS_HZ, TRACK_AMPLITUDE
+        segs = _segments(freqs, 2.0, 3)
+    else:
+        raise ValueError(f"loop must be 'rate' or 'track', not {loop!r}")
+    u = _stepped(freqs, segs, amp, t0)
+    yaw = axis == "yaw"
+
+    def pair(t: float) -> tuple[float, float]:
+        v = u(t)
+        return (v, 0.0) if yaw else (0.0, v)
+
+    total = t0 + segs[-1][0] + segs[-1][1] + 0.1
+    cfg = RunConfig(
+        duration_s=total,
+        mode=Mode.STABILISE if loop == "rate" else Mode.TRACK,
+        seed=seed,
+        plant=plant,
+        rate_setpoint=pair if loop == "rate" else None,
+        target_motion=pair if loop == "track" else None,
+    )
+    r = run(cfg)
+    names = {"rate": ("wpz", "wpy"), "track": ("psi", "theta")}[loop]
+    y = r.col(names[0] if yaw else names[1])
+    gains, phases = [], []
+    for f, (s, n) in zip(freqs, segs, strict=True):
+        a, b = t0 + s + 0.4 * n, t0 + s + n
+        sel = (r.t >= a) & (r.t < b)
+        tt = r.t[sel] - t0 - s
+        ref = np.array([u(t) for t in r.t[sel]])
+        h = _fit(tt, y[sel], f) / _fit(tt, ref, f)
+        gains.append(round(20 * math.log10(abs(h)), 3))
+        phases.append(round(math.degrees(cmath.phase(h)), 2))
+    return FrequencyResponse(loop, axis, freqs, tuple(gains), tuple(phases))

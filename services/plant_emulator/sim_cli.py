@@ -106,7 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows = [r.to_dict() for r in experiments.paper_table(ns.seed, ns.short, plant)]
         print(_table(rows, ["name", "unit", "paper", "skyhold", "tolerance", "pass"]))
         n_fail = sum(1 for r in rows if r["pass"] is False)
-        print(f"\n{len(rows) - n_fail}/{len(rows)} within tolerance (seed {ns.seed})")
+        n_scored = sum(1 for r in rows if r["pass"] is not None)
+        print(
+            f"\n{n_scored - n_fail}/{n_scored} within tolerance (seed {ns.seed};"
+            f" {len(rows) - n_scored} design-model rows for reference, not scored)"
+        )
         _write(ns.json, {"seed": ns.seed, "short": ns.short, "preset": ns.preset, "metrics": rows})
         return 1 if n_fail else 0
     if ns.command == "bmi":
