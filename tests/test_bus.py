@@ -14,6 +14,7 @@ from skyhold import bus as busmod
 from skyhold.bus import Bus, BusOptions
 from skyhold.schemas import keys, messages
 from tests.conftest import connecting_options, listening_options
+from tests.supervisor import factories
 
 NOW = 1_765_000_000_000_000_000
 
@@ -52,29 +53,7 @@ EXAMPLES: dict[keys.Topic, Any] = {
         latency_s_median=0.003,
         last_error="",
     ),
-    keys.BRIDGE_TELEMETRY: messages.McuTelemetry(
-        stamp_ns=NOW,
-        seq=3,
-        mcu_time_us=1000,
-        mode="track",
-        faults=0,
-        psi=0.1,
-        theta=0.2,
-        rate_px=0.0,
-        rate_py=0.01,
-        rate_pz=-0.01,
-        rate_bx=0.0,
-        rate_by=0.5,
-        rate_bz=0.0,
-        rate_cmd_yaw=0.0,
-        rate_cmd_pitch=0.0,
-        pos_cmd_yaw=0.0,
-        pos_cmd_pitch=0.0,
-        motor_yaw=0.1,
-        motor_pitch=-0.1,
-        track_err_yaw=1e-4,
-        track_err_pitch=-2e-4,
-    ),
+    keys.BRIDGE_TELEMETRY: factories.telemetry(3, NOW),
     keys.BRIDGE_MCU_STATUS: messages.McuStatus(
         stamp_ns=NOW,
         seq=4,
