@@ -378,17 +378,20 @@ def frame_size(msg_type: type[Message]) -> int:
 
 
 def _to_wire(value: Any, spec: _Field) -> int | float:
-    if spec.code == "f":
-        return float(value)
-    number = float(value) / spec.scale if spec.scale is not None else value
-    if spec.scale is not None:
+    scale = spec.scale
+    if scale is not None:  # int16 fixed point: round, saturate at +-32767
+        number = value / scale
         if not math.isfinite(number):
             raise ValueError(f"cannot encode non-finite value {value!r}")
-        number = round(number)
+        count = round(number)
+        return -32767 if count < -32767 else 32767 if count > 32767 else count
+    if spec.code == "f":
+        return float(value)
+    count = int(value)
     lo, hi = _INT_LIMITS[spec.code]
-    if spec.scale is None and not lo <= int(number) <= hi:
+    if not lo <= count <= hi:
         raise ValueError(f"value {value!r} out of range for a {spec.code!r} field")
-    return min(max(int(number), lo), hi)  # scaled fields saturate
+    return count
 
 
 def encode_payload(msg: Message) -> bytes:
