@@ -552,7 +552,8 @@ def run(args: argparse.Namespace) -> int:
     emulator = Child(
         "emulator",
         ["emulator", "serve", "--port", "0", "--base", args.base, "--seed", str(args.seed),
-         *bus_args],
+         # the base profile is tabulated up front: just longer than the demo, not 300 s
+         "--base-period", f"{args.duration + args.startup_timeout + 30.0:g}", *bus_args],
         logs / "emulator.log",
     )  # fmt: skip
     services: list[Child] = [emulator]
