@@ -273,6 +273,7 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
 ABLATIONS: dict[str, dict[str, Any]] = {
     "full model": {},
     "no joint friction": {"fric_c": (0.0, 0.0), "fric_s": (0.0, 0.0)},
+    "no stiction (static = Coulomb)": {"fric_s": "fric_c"},  # copies the Coulomb levels
     "no H-bridge dead time": {"dead_time_s": 0.0},
     "no PWM quantisation": {"pwm_counts": 0},
     "no gyro noise / bias walk": {"gyro_noise": 0.0, "gyro_walk": 0.0},
@@ -290,7 +291,9 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
     base = load_preset()
     rows = []
     for name, change in ABLATIONS.items():
-        p = replace(base, **change)
+        p = replace(
+            base, **{k: getattr(base, v) if isinstance(v, str) else v for k, v in change.items()}
+        )
         pitch = bmi_run(
             sine("y", 1.1, 2.0), "y", motion_s=motion_s, freq_hz=2.0, seed=seed, plant=p
         )
@@ -306,6 +309,7 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
             plant=p,
         )
         still = jitter_run(6.0, seed=seed, plant=p)
+        st = step_run("yaw", 0.15, 4.0, seed=seed, plant=p)
         rows.append(
             {
                 "cause off": name,
@@ -315,6 +319,9 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
                 "BMI cross z_p dB": cross["bmi"]["yaw"]["bmi_db"],
                 "still jitter pitch mrad": still["pitch"]["max_mrad"],
                 "still jitter yaw mrad": still["yaw"]["max_mrad"],
+                "dyn jitter pitch mrad": pitch["jitter"]["pitch"]["max_mrad"],
+                "dyn jitter yaw mrad": yaw["jitter"]["yaw"]["max_mrad"],
+                "step overshoot %": st["overshoot_pct"],
             }
         )
     return rows

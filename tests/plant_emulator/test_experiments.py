@@ -63,9 +63,44 @@ def test_sim_paper_short_is_seeded_and_reports_every_metric(tmp_path: Path) -> N
     assert code == (1 if any(r["pass"] is False for r in rows.values()) else 0)
     for r in rows.values():
         assert set(r) == {"name", "unit", "paper", "skyhold", "tolerance", "pass"}
-    # what the model reproduces (see docs/paper-results.md for what it does not)
-    assert rows["BMI cross-axis z_p (same test)"]["pass"] is True
-    assert rows["rate loop bandwidth yaw (design model)"]["pass"] is True
-    assert rows["rate loop resonance pitch (design model)"]["pass"] is True
-    assert rows["tracking loop bandwidth pitch (design model)"]["pass"] is True
-    assert rows["stationary jitter yaw (max)"]["pass"] is True
+    # what the model reproduces (see docs/paper-results.md for what it does not);
+    # identified from: pitch BMI (dead time), step overshoot (camera latency)
+    for name in (
+        "BMI aligned pitch (1.1 rad/s, 2 Hz, y_b -> y_p)",
+        "BMI cross-coupled y_p (28.93 deg/s, 1.5 Hz about y_b, th=45, psi=-45)",
+        "BMI cross-axis z_p (same test)",
+        "yaw tracking step overshoot",
+        "yaw tracking step settling (2 % band)",
+        "stationary jitter pitch (max)",
+        "stationary jitter yaw (max)",
+        "dynamic jitter pitch (max, aligned pitch test)",
+        "tracking loop bandwidth yaw (measured, stepped sine 10 mrad)",
+        "tracking loop bandwidth pitch (measured, stepped sine 10 mrad)",
+    ):
+        assert rows[name]["pass"] is True, name
+    # known misses, asserted so a change that fixes (or hides) them is noticed
+    assert rows["BMI aligned yaw (1.2 rad/s, 2.5 Hz, z_b -> z_p)"]["pass"] is False
+    assert rows["rate loop bandwidth pitch (measured, stepped sine 0.03 rad/s)"]["pass"] is False
+    assert rows["rate loop bandwidth yaw (design model)"]["pass"] is None
+    # seeded: the same seed gives the same table
+    out2 = tmp_path / "paper2.json"
+    sim_cli.main(["paper", "--short", "--json", str(out2)])
+    assert json.loads(out2.read_text())["metrics"] == data["metrics"]
+
+
+@pytest.mark.timeout(60)
+def test_measured_frequency_response_without_dead_band_matches_design() -> None:
+    """With the H-bridge dead time and friction off, the stepped-sine rate loop on the
+    batch simulator reproduces the linear design (38 Hz within 15 %)."""
+    from dataclasses import replace
+
+    from skyhold.plant_emulator import experiments
+    from skyhold.plant_emulator.plant_params import load_preset
+
+    p = replace(load_preset(), dead_time_s=0.0, fric_c=(0.0, 0.0), fric_s=(0.0, 0.0))
+    fr = experiments.frequency_response("rate", "pitch", plant=p)
+    assert fr.gain_db[0] == pytest.approx(0.0, abs=0.5)  # unity at low frequency
+    assert fr.bandwidth_hz == pytest.approx(38.0, rel=0.15)
+    assert fr.resonance_db < 3.0
+    with pytest.raises(ValueError, match="loop must be"):
+        experiments.frequency_response("nope", "yaw")

@@ -111,11 +111,12 @@ def test_halving_the_step_does_not_change_the_result() -> None:
 
 def test_friction_holds_then_breaks_away() -> None:
     p = load_preset()
-    plant = Plant(replace(p, cable_k=(0.0, 0.0)))
+    # friction alone: no cable spring, no H-bridge dead band
+    plant = Plant(replace(p, cable_k=(0.0, 0.0), dead_time_s=0.0))
     stall = p.fric_s[1] * 0.5 * p.motor_r / (p.motor_kt * p.supply_v)
     for _ in range(2000):
-        plant.step(5e-4, 0.0, stall + 2 * p.dead_time_s * p.pwm_hz)  # below break-away
+        plant.step(5e-4, 0.0, stall)  # half the break-away torque
     assert plant.theta_dot == 0.0 and abs(plant.theta) < 1e-6  # stuck, no creep
     for _ in range(2000):
-        plant.step(5e-4, 0.0, 0.05)
+        plant.step(5e-4, 0.0, 4 * stall)  # twice the break-away torque
     assert plant.theta > 0.01
