@@ -41,7 +41,7 @@ import numpy as np
 from skyhold import bus, sdnotify
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
-from skyhold.schemas.serial_protocol import FrameDecoder, FrameEncoder, Message
+from skyhold.schemas.serial_protocol import Fault, FrameDecoder, FrameEncoder, Message
 
 log = logging.getLogger("skyhold.emulator")
 
@@ -161,6 +161,9 @@ def errors_of(d_p: Vec) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------- the twin
+_STILL: Vec = (0.0, 0.0, 0.0)
+
+
 class Twin:
     """Firmware + plant + sensors + base motion, stepped one control tick at a time."""
 
@@ -174,6 +177,9 @@ class Twin:
         seed: int = 0,
         substeps: int = 4,
         base_period_s: float = 300.0,
+        psi0: float = 0.0,
+        theta0: float = 0.0,
+        hold_base_until_calibrated: bool = False,
     ) -> None:
         from skyhold.plant_emulator.firmware import Firmware
         from skyhold.plant_emulator.plant import Plant
@@ -190,7 +196,7 @@ class Twin:
             },
             rate_hz,
         )
-        self.plant = Plant(params)
+        self.plant = Plant(params, psi0, theta0)
         from skyhold.plant_emulator.base_motion import Still
 
         self.base = BaseTable(base if base is not None else Still(), rate_hz, base_period_s)
@@ -198,6 +204,9 @@ class Twin:
         self.dt = 1.0 / rate_hz
         self.substeps = substeps
         self.tick = 0
+        #: tick at which the base profile starts; None while it waits for the gyro
+        #: calibration (a car parked while the platform powers up).
+        self.base_start_tick: int | None = None if hold_base_until_calibrated else 0
         self.q_base: Quat = (1.0, 0.0, 0.0, 0.0)
         self.w_base: Vec = (0.0, 0.0, 0.0)
         self.w_p: Vec = (0.0, 0.0, 0.0)
@@ -212,7 +221,12 @@ class Twin:
 
     def step(self) -> None:
         """One control tick: sense, run the firmware, advance plant and base attitude."""
-        wb, dwb = self.base.at(self.tick)
+        if self.base_start_tick is None and not self.fw.status().faults & Fault.GYRO_CALIBRATING:
+            self.base_start_tick = self.tick
+        if self.base_start_tick is None:
+            wb, dwb = _STILL, _STILL
+        else:
+            wb, dwb = self.base.at(self.tick - self.base_start_tick)
         rates = self.plant.rates(wb)
         self.w_p = (float(rates[3]), float(rates[4]), float(rates[5]))
         frame = self.sensors.sample(rates[3:6], np.asarray(wb), self.plant.psi, self.plant.theta)
@@ -577,6 +591,15 @@ def parser() -> argparse.ArgumentParser:
         metavar="S",
         help="the base profile is tabulated for this long, then repeats",
     )
+    ap.add_argument(
+        "--base-start",
+        choices=("calibrated", "now"),
+        default="calibrated",
+        help="start the base motion once the MCU's gyro calibration is done (a vehicle "
+        "parked while the platform powers up), or at once (default: %(default)s)",
+    )
+    ap.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
+    ap.add_argument("--theta", type=float, default=0.0, help="initial pitch gimbal angle (deg)")
     ap.add_argument("--preset", default="modeller", help="plant preset (modeller, etx90)")
     ap.add_argument("--seed", type=int, default=0, help="noise and base-motion seed")
     ap.add_argument(
@@ -615,6 +638,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             (math.radians(yaw_deg), math.radians(pitch_deg)),
             args.preset,
             args.seed,
+            base_period_s=args.base_period,
+            psi0=math.radians(args.psi),
+            theta0=math.radians(args.theta),
+            hold_base_until_calibrated=args.base_start == "calibrated",
         )
     except (ValueError, KeyError, OSError) as exc:
         print(f"skyhold emulator serve: error: {exc}", file=sys.stderr)

@@ -44,6 +44,30 @@ def test_base_yaw_turns_the_los_in_inertial_space() -> None:
         rt.base_profile("sine:q:1:1", 0)
 
 
+def test_base_motion_waits_for_the_gyro_calibration_and_initial_angles_apply() -> None:
+    twin = rt.Twin(
+        base=rt.base_profile("sine:y:1.5:0.5", 0),
+        psi0=math.radians(-45.0),
+        theta0=math.radians(45.0),
+        hold_base_until_calibrated=True,
+    )
+    first = twin.truth(0, 0)
+    assert first.psi == pytest.approx(math.radians(-45.0))
+    assert first.theta == pytest.approx(math.radians(45.0))
+    still: list[float] = []
+    while twin.fw.status().faults & rt.Fault.GYRO_CALIBRATING:
+        twin.step()
+        still.append(max(abs(w) for w in twin.truth(0, 0).base_rate_b))
+        assert twin.tick < 20_000, "calibration never finished"
+    assert still and max(still) == 0.0  # the base held still while the gyros calibrated
+    calibrated_at = twin.tick
+    twin.step()
+    assert twin.base_start_tick == calibrated_at  # the profile starts at its own t = 0
+    for _ in range(300):  # a quarter period of the 1.5 Hz sine is ~167 ticks
+        twin.step()
+    assert abs(twin.truth(0, 0).base_rate_b[1]) > 0.1
+
+
 def _serve(server: rt.SerialServer, twin: rt.Twin, stop: threading.Event) -> threading.Thread:
     thread = threading.Thread(target=rt.serve, args=(twin, server, None, "t", stop), daemon=True)
     thread.start()
