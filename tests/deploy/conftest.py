@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from .dockerenv import Docker, build_image, docker_session
 from .helpers import DEPLOY, Procs, run
 
 
@@ -39,3 +40,15 @@ def certs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
          "vision", "viewer"], timeout=60)
     run([script, str(rogue), "supervisor"], timeout=60, env={"CA_CN": "rogue CA"})
     return {"good": good, "rogue": rogue}
+
+
+@pytest.fixture(scope="session")
+def docker() -> Iterator[Docker]:
+    """The private Docker engine (started by deploy/ci/docker-up.sh, stopped if we did)."""
+    yield from docker_session()
+
+
+@pytest.fixture(scope="session")
+def skyhold_image(docker: Docker, tmp_path_factory: pytest.TempPathFactory) -> str:
+    """The skyhold image built from deploy/Dockerfile on skyhold-base:bookworm."""
+    return build_image(docker, tmp_path_factory.mktemp("image"))

@@ -1,0 +1,96 @@
+"""The private Docker engine and the skyhold image, as the deploy tests need them.
+
+Set up by deploy/ci/docker-up.sh (engine installed from Debian if missing, private
+dockerd with vfs and no iptables, base image by debootstrap cached under
+/var/cache/skyhold). The daemon is stopped at the end only if these tests started it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from .helpers import DEPLOY, REPO, run
+
+SOCK_DIR = Path(os.environ.get("SKYHOLD_DOCKER_DIR", "/tmp/skyhold-docker"))
+DOCKER_HOST = f"unix://{SOCK_DIR / 'docker.sock'}"
+BASE_IMAGE = "skyhold-base:bookworm"
+IMAGE = "skyhold:ci"
+STAGED = ("pyproject.toml", "README.md", "skyhold", "schemas", "services")
+
+
+@dataclass(frozen=True)
+class Docker:
+    """How to reach the test's engine."""
+
+    env: dict[str, str]
+    docker: str
+
+    def __call__(self, *args: str, timeout: float = 120,
+                 check: bool = True) -> subprocess.CompletedProcess[str]:
+        """Run one docker command against the private engine."""
+        return run([self.docker, *args], timeout=timeout, check=check, env=self.env)
+
+
+def docker_binary() -> str:
+    """The CLI that matches Debian's engine if present, else any docker on PATH."""
+    for cand in ("/usr/bin/docker", shutil.which("docker") or ""):
+        if cand and os.access(cand, os.X_OK):
+            return cand
+    return "docker"
+
+
+def require_root() -> None:
+    """Skip unless the test can start its own engine."""
+    if os.geteuid() != 0:
+        pytest.skip("starting a private dockerd needs root")
+    if shutil.which("dockerd") is None and shutil.which("apt-get") is None:
+        pytest.skip("no dockerd and no apt-get to install docker.io")
+
+
+def docker_session() -> Iterator[Docker]:
+    """Start (or reuse) the engine; stop it afterwards if it was not running before."""
+    require_root()
+    env = {"DOCKER_HOST": DOCKER_HOST}
+    script = str(DEPLOY / "ci" / "docker-up.sh")
+    was_up = (shutil.which("docker") is not None and subprocess.run(
+        [docker_binary(), "info"], capture_output=True, env=dict(os.environ, **env),
+        timeout=30, check=False).returncode == 0)
+    try:
+        out = run([script, "up"], timeout=1200, check=False)
+        assert out.returncode == 0, f"docker-up.sh failed:\n{out.stdout}\n{out.stderr}"
+        yield Docker(env, docker_binary())
+    finally:
+        if not was_up:
+            run([script, "down"], timeout=120, check=False)
+
+
+def stage_context(dest: Path) -> Path:
+    """A clean build context: only what the image needs (no venv, caches or data)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "*.pyc", ".pytest_cache")
+    for name in STAGED:
+        src = REPO / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, symlinks=True, ignore=ignore)
+        elif src.is_file():
+            shutil.copy2(src, dest / name)
+    (dest / "deploy").mkdir()
+    shutil.copy2(DEPLOY / "Dockerfile", dest / "deploy" / "Dockerfile")
+    return dest
+
+
+def build_image(docker: Docker, workdir: Path) -> str:
+    """`docker build --network host` of deploy/Dockerfile on the debootstrap base."""
+    ctx = stage_context(workdir / "context")
+    out = docker("build", "--network", "host", "-f", str(ctx / "deploy" / "Dockerfile"),
+                 "--build-arg", f"BASE_IMAGE={BASE_IMAGE}", "-t", IMAGE, str(ctx),
+                 timeout=1500, check=False)
+    assert out.returncode == 0, f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}"
+    return IMAGE
