@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -12,8 +13,15 @@ import numpy as np
 from skyhold import bus
 from skyhold.camera_model import CameraModel
 from skyhold.schemas import keys, messages
-from skyhold.vision_pi.cameras import CameraError, CapturedFrame, SyntheticCamera
+from skyhold.vision_pi.cameras import (
+    CameraError,
+    CapturedFrame,
+    FolderCamera,
+    OpenCVCamera,
+    SyntheticCamera,
+)
 from skyhold.vision_pi.service import ROLE, VisionService
+from skyhold.vision_pi.synthetic_sky import SkyScene, render
 from skyhold.vision_pi.tracker import Tracker
 from tests.conftest import connecting_options, listening_options
 
@@ -133,3 +141,101 @@ def test_service_on_a_real_zenoh_session(bus_port: int) -> None:
     assert len(received) == 20
     assert all(m.found and abs(m.u - model.cx) < 0.1 for m in received)  # type: ignore[operator]
     assert all(m.stamp_ns < time.time_ns() for m in received)
+
+
+# ---------------------------------------------------------------- robustness
+
+
+def _service(camera: Any, clock: FakeClock, sent: list[tuple[str, Any]]) -> VisionService:
+    return VisionService(camera, Tracker(), lambda t, m: sent.append((t.path, m)),
+                         clock_ns=clock.ns, monotonic=clock.mono, sleep=clock.sleep,
+                         backoff_s=0.5, backoff_max_s=2.0, preview_hz=0.0)
+
+
+class StallingCamera:
+    """A synthetic camera that delivers ``good`` frames per opening, then times out."""
+
+    name = "stalling"
+
+    def __init__(self, clock: FakeClock, good: int) -> None:
+        self.clock, self.good, self.opens, self.reads = clock, good, 0, 0
+        self.inner = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
+                                     rng=np.random.default_rng(4), sleep=None)
+
+    def open(self) -> None:
+        self.opens += 1
+        self.reads = 0
+        self.inner.open()
+
+    def read(self) -> CapturedFrame:
+        self.clock.t += 0.02
+        self.reads += 1
+        if self.reads > self.good:
+            raise CameraError("no frame for 1.0 s (timeout)")
+        f = self.inner.read()
+        return CapturedFrame(f.image, self.clock.ns(), f.seq, self.name)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_a_camera_that_stops_delivering_is_reported_and_reopened() -> None:
+    clock, sent = FakeClock(), []
+    cam = StallingCamera(clock, good=100)  # 2 s of frames, then a stall
+    svc = _service(cam, clock, sent)
+    while clock.t < 108.0:
+        svc.step()
+    targets = [m for p, m in sent if p == "vision/target"]
+    found = [m for m in targets if m.found]
+    errors = [m for m in targets if m.reason == "camera_error"]
+    assert found and errors and all(m.u is None and m.v is None for m in errors)
+    assert all(not m.found for m in errors)
+    # each stall: one camera_error, a re-open after 0.5 s (the back-off restarts after
+    # good frames), 2 s of frames: ~2.5 s per cycle
+    assert len(errors) == cam.opens - 1 or len(errors) == cam.opens
+    assert 3 <= cam.opens <= 4
+    statuses = [m for p, m in sent if p == "vision/status"]
+    bad = [m for m in statuses if m.state == "camera_error"]
+    assert bad and all("timeout" in m.last_error for m in bad)
+    assert any(m.state == "running" for m in statuses)
+    beats = [m for p, m in sent if p == "vision/heartbeat"]
+    assert {b.state for b in beats} == {"ok", "error"}
+    assert all(b.detail == "" or "timeout" in b.detail for b in beats)
+
+
+def test_a_video_that_ends_gives_camera_errors_not_positions(tmp_path: Path) -> None:
+    path = tmp_path / "moon.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 240))
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        writer.write(cv2.cvtColor(render(SkyScene(width=320, height=240, u=150.0, v=120.0),
+                                         rng), cv2.COLOR_GRAY2BGR))
+    writer.release()
+    clock, sent = FakeClock(), []
+    svc = _service(OpenCVCamera(str(path)), clock, sent)
+    for _ in range(6):
+        svc.step()
+    targets = [m for p, m in sent if p == "vision/target"]
+    assert [m.found for m in targets] == [True] * 5 + [False]
+    assert targets[-1].reason == "camera_error" and targets[-1].u is None
+    assert "end of video" in svc.last_error
+    assert svc.status(clock.mono()).state == "camera_error"
+    clock.t += 0.1
+    assert svc.step() is None  # waiting out the back-off, no observation invented
+
+
+def test_a_corrupt_image_in_a_folder_is_reported_by_path_and_skipped(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    cv2.imwrite(str(tmp_path / "a.png"), render(SkyScene(u=100.0), rng))
+    good = (tmp_path / "a.png").read_bytes()
+    (tmp_path / "b.png").write_bytes(good[: len(good) // 3])  # truncated PNG
+    cv2.imwrite(str(tmp_path / "c.png"), render(SkyScene(u=200.0), rng))
+    clock, sent = FakeClock(), []
+    svc = _service(FolderCamera(str(tmp_path)), clock, sent)
+    obs = [svc.step() for _ in range(4)]
+    assert [o.reason if o else None for o in obs] == ["ok", "unreadable", "ok", "camera_error"]
+    assert obs[0] is not None and obs[0].u is not None and abs(obs[0].u - 100.0) < 0.1
+    assert obs[2] is not None and obs[2].u is not None and abs(obs[2].u - 200.0) < 0.1
+    assert obs[1] is not None and obs[1].u is None
+    assert "no more images" in svc.last_error
+    assert [o.seq for o in obs if o] == [0, 1, 2, 3]
