@@ -58,6 +58,16 @@ class MultiSine:
         w = np.zeros((t.shape[0], 3))
         dw = np.zeros_like(w)
         env, denv = _ramp(t, self.ramp_s)
+        if len(self.components) > _MANY:
+            for axis, k in AXES.items():
+                comps = [c for c in self.components if c[0] == axis]
+                if comps:
+                    s, c = _sum_sines(t, comps)
+                    w[:, k] = s * env
+                    dw[:, k] = c * env + s * denv
+            if any(c[0] not in AXES for c in self.components):
+                raise ValueError("unknown base axis; use x, y or z")
+            return w, dw
         for axis, amp, f, ph in self.components:
             if axis not in AXES:
                 raise ValueError(f"unknown base axis {axis!r}; use x, y or z")
@@ -66,6 +76,29 @@ class MultiSine:
             w[:, k] += amp * np.sin(wt) * env
             dw[:, k] += amp * (2 * math.pi * f * np.cos(wt) * env + np.sin(wt) * denv)
         return w, dw
+
+
+#: above this many lines a MultiSine is summed as a matrix product, in row blocks
+_MANY = 16
+_BLOCK_ELEMENTS = 1 << 20
+
+
+def _sum_sines(
+    t: Array, comps: Sequence[tuple[str, float, float, float]], derivative: bool = True
+) -> tuple[Array, Array]:
+    """sum amp sin(2 pi f t + ph) and its time derivative (rad/s, rad/s^2) at ``t``."""
+    amp = np.array([c[1] for c in comps])
+    om = 2 * math.pi * np.array([c[2] for c in comps])
+    ph = np.array([c[3] for c in comps])
+    s = np.empty(t.shape[0])
+    c = np.zeros(t.shape[0])
+    rows = max(1, _BLOCK_ELEMENTS // len(comps))
+    for a in range(0, t.shape[0], rows):
+        arg = np.outer(t[a : a + rows], om) + ph  # (rows, M)
+        s[a : a + rows] = np.sin(arg) @ amp
+        if derivative:
+            c[a : a + rows] = np.cos(arg) @ (amp * om)
+    return s, c
 
 
 def sine(axis: str, amp: float, freq_hz: float, ramp_s: float = 0.5) -> MultiSine:
@@ -85,9 +118,12 @@ class RandomVehicle:
     duration_s: float = 60.0
     seed: int = 0
     n: int = 200
-    _comps: list[tuple[str, float, float, float]] = field(default_factory=list, repr=False)
+    _comps: tuple[tuple[str, float, float, float], ...] = field(
+        default=(), init=False, repr=False, compare=False
+    )
 
-    def rates(self, t: Array) -> tuple[Array, Array]:
+    def __post_init__(self) -> None:
+        """Draw the seeded lines and scale them once (not on every ``rates`` call)."""
         rng = np.random.default_rng(self.seed)
         comps: list[tuple[str, float, float, float]] = []
         grid = np.linspace(0, self.duration_s, 20001)
@@ -95,19 +131,20 @@ class RandomVehicle:
             f = rng.uniform(0.05, self.cutoff_hz, self.n)
             a = 1.0 / (1.0 + (f / self.corner_hz) ** 2) * rng.rayleigh(1.0, self.n)
             ph = rng.uniform(0, 2 * math.pi, self.n)
-            trial = MultiSine(
-                [
-                    (axis, float(ai), float(fi), float(p))
-                    for ai, fi, p in zip(a, f, ph, strict=True)
-                ],
-                0.0,
-            )
-            peak = float(np.max(np.abs(trial.rates(grid)[0][:, AXES[axis]])))
-            comps += [
-                (axis, float(ai) * self.peak / peak, float(fi), float(p))
-                for ai, fi, p in zip(a, f, ph, strict=True)
+            trial = [
+                (axis, float(ai), float(fi), float(p)) for ai, fi, p in zip(a, f, ph, strict=True)
             ]
-        return MultiSine(comps, 0.5).rates(t)
+            peak = float(np.max(np.abs(_sum_sines(grid, trial, derivative=False)[0])))
+            comps += [(ax, ai * self.peak / peak, fi, p) for ax, ai, fi, p in trial]
+        object.__setattr__(self, "_comps", tuple(comps))
+
+    @property
+    def components(self) -> tuple[tuple[str, float, float, float], ...]:
+        """(axis, amp rad/s, Hz, phase rad) of every line."""
+        return self._comps
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        return MultiSine(self._comps, 0.5).rates(t)
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """Batch runner: plant + sensors + firmware + camera, as fast as the CPU allows (no bus).
 
-Per control tick: sample the sensors, run one firmware step, then advance the plant by
-``substeps`` fixed steps (the first ones still with the previous duties: MCU latency).
-The camera is sampled at its frame rate and its Target reaches the firmware after the
+The closed loop itself (sensors -> firmware -> plant substeps with the MCU latency) is
+:class:`~skyhold.plant_emulator.rig.Rig`, the same code the real-time shell steps; this
+module adds the host side: the base profile evaluated at every plant substep, the mode
+command after the gyro calibration, rate setpoints, and the camera. The camera is
+sampled at its frame rate and its Target reaches the firmware after the
 processing latency; the simulated host sends heartbeats at 10 Hz. Seeded.
 """
 
@@ -20,11 +22,10 @@ from numpy.typing import NDArray
 
 from skyhold.plant_emulator.base_motion import BaseMotion, Still
 from skyhold.plant_emulator.camera_sim import BatchCamera
-from skyhold.plant_emulator.firmware import Firmware
-from skyhold.plant_emulator.io_types import SensorFrame
-from skyhold.plant_emulator.plant import PSI, THETA, Plant, advance, kinematics
+from skyhold.plant_emulator.io_types import Drive
+from skyhold.plant_emulator.plant import PSI, THETA, kinematics
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
-from skyhold.plant_emulator.sensors import Sensors
+from skyhold.plant_emulator.rig import SUBSTEPS, Rig
 from skyhold.schemas.serial_protocol import Command, CommandCode, Heartbeat, Mode, Target
 
 Array = NDArray[np.float64]
@@ -42,6 +43,13 @@ REC = (
     "duty_pitch",
     "err_yaw",
     "err_pitch",
+    # the firmware's bias-corrected gyro rates (what telemetry reports), rad/s
+    "gpx",
+    "gpy",
+    "gpz",
+    "gbx",
+    "gby",
+    "gbz",
 )
 N_REC = len(REC)
 
@@ -113,9 +121,7 @@ class RunConfig:
     step_yaw: float = 0.0
     step_pitch: float = 0.0
     rate_hz: float = 1000.0
-    substeps: int = (
-        4  # 0.25 ms plant step at 1 kHz: converged (2 -> 4 moved BMI 3 dB, 4 -> 8 < 0.2 dB)
-    )
+    substeps: int = SUBSTEPS
     seed: int = 0
     plant: PlantParams | None = None
     firmware_params: dict[str, float] = field(default_factory=dict)
@@ -161,24 +167,24 @@ def _rot_zy(psi: float, theta: float, d: Array) -> Array:
 def run(cfg: RunConfig) -> RunResult:
     """Run one experiment and return the recorded truth."""
     p = cfg.plant or load_preset()
-    plant = Plant(p, cfg.psi0, cfg.theta0)
-    sensors = Sensors(p, cfg.rate_hz, cfg.seed)
-    fw_params = {
-        "pot_counts_per_rad": sensors.pot_counts_per_rad,
-        "cam_focal_length_mm": p.cam_focal_mm,
-        **cfg.firmware_params,
-    }
-    fw = Firmware(fw_params, cfg.rate_hz)
+    rig = Rig(
+        p,
+        cfg.rate_hz,
+        cfg.seed,
+        cfg.substeps,
+        cfg.psi0,
+        cfg.theta0,
+        {"cam_focal_length_mm": p.cam_focal_mm, **cfg.firmware_params},
+    )
+    fw, x = rig.fw, rig.plant.x
     cam = BatchCamera(p, cfg.seed)
     n = round(cfg.duration_s * cfg.rate_hz)
     ns = cfg.substeps
-    dt = 1.0 / (cfg.rate_hz * ns)
-    n_old = min(ns, round(p.latency_s / dt))
-    ts: Array = np.arange(n * ns, dtype=np.float64) * dt
+    ts: Array = np.arange(n * ns, dtype=np.float64) * rig.h
     wb, dwb = cfg.base.rates(ts - cfg.motion_start_s)
     wb[ts < cfg.motion_start_s] = 0.0
     dwb[ts < cfg.motion_start_s] = 0.0
-    q = base_attitude(wb, dt)
+    q = base_attitude(wb, rig.h)
     d_i = _rot_zy(cfg.psi0, cfg.theta0, _direction(cfg.target_yaw, cfg.target_pitch))
     d_i_step = _rot_zy(
         cfg.psi0,
@@ -186,8 +192,6 @@ def run(cfg: RunConfig) -> RunResult:
         _direction(cfg.target_yaw + cfg.step_yaw, cfg.target_pitch + cfg.step_pitch),
     )
     rec = np.zeros((n, N_REC))
-    x, v = plant.x, plant.v
-    wp = np.zeros(6)
     cal_ticks = int(fw.param("gyro_cal_ms") * 1e-3 * cfg.rate_hz) + 5
     step_tick = n + 1 if cfg.step_time_s is None else int(cfg.step_time_s * cfg.rate_hz)
     hb_every = max(1, int(cfg.rate_hz / 10))
@@ -197,12 +201,17 @@ def run(cfg: RunConfig) -> RunResult:
     lat_ticks = round(cam.latency_s * cfg.rate_hz)
     seq = 0
     req = 0
-    duty_y = duty_p = 0.0
     target = d_i
+    k = j = 0
+
+    def observe(drive: Drive) -> None:
+        record(x, wb[j], q[j], target, drive.duty_yaw, drive.duty_pitch, rec, k)
+        row = rec[k]
+        row[12], row[13], row[14] = fw.rates_p
+        row[15], row[16], row[17] = fw.rates_b
+
     for k in range(n):
         j = k * ns
-        kinematics(x, wb[j], wp)
-        c = sensors.sample_counts(wp[3:6], wb[j], x[PSI], x[THETA])
         if k % hb_every == 0:
             fw.receive(Heartbeat(uptime_ms=k, state=0))
         if k == cal_ticks and cfg.mode != Mode.IDLE:
@@ -239,16 +248,6 @@ def run(cfg: RunConfig) -> RunResult:
             pending.append((k + lat_ticks, msg))
         while pending and pending[0][0] <= k:
             fw.receive(pending.popleft()[1])
-        drive = fw.step(
-            SensorFrame(
-                (int(c[0]), int(c[1]), int(c[2])),
-                (int(c[3]), int(c[4]), int(c[5])),
-                int(c[6]),
-                int(c[7]),
-            )
-        )
-        record(x, wb[j], q[j], target, drive.duty_yaw, drive.duty_pitch, rec, k)
-        advance(x, v, wb, dwb, j, ns, n_old, duty_y, duty_p, drive.duty_yaw, drive.duty_pitch, dt)
-        duty_y, duty_p = drive.duty_yaw, drive.duty_pitch
+        rig.step(wb, dwb, j, observe)
     t = np.arange(n) / cfg.rate_hz
     return RunResult(t, rec, cfg, {"faults": int(fw.faults), "mode": int(fw.mode)})

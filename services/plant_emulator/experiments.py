@@ -71,17 +71,27 @@ def bmi_run(
 
 
 def analyse_bmi(r: RunResult, base_axis: str, freq_hz: float | None = None) -> dict[str, Any]:
-    """BMI (dB) per platform axis and jitter (mrad) of a run's analysis window."""
+    """BMI (dB) per platform axis and jitter (mrad) of a run's analysis window.
+
+    ``bmi`` and ``jitter`` use the true rates (the paper table). ``bmi_gyro`` uses the
+    firmware's bias-corrected gyro rates, the signals telemetry carries and
+    ``skyhold supervisor analyze`` reads from a recording: the gyros' 1 % cross-axis
+    sensitivity (MPU-9150 spec +-2 %) is inside the loop, which nulls the *measured* z_p
+    rate, so at theta = 45 deg the true yaw residual is larger than the measured one.
+    """
     w = r.window(r.config.motion_start_s + SETTLE_S)
     t = r.t[w]
     base = r.col("wb" + base_axis)[w]
-    out: dict[str, Any] = {"bmi": {}, "jitter": {}}
+    base_gyro = r.col("gb" + base_axis)[w]
+    out: dict[str, Any] = {"bmi": {}, "jitter": {}, "bmi_gyro": {}}
     for name, col in PLATFORM_AXES.items():
         if name == "roll":
             continue
         res = metrics.bmi_db(t, base, r.col(col)[w], freq_hz)
         out["bmi"][name] = res.to_dict()
         out["jitter"][name] = metrics.jitter(t, r.col(col)[w]).to_dict()
+        gyro = metrics.bmi_db(t, base_gyro, r.col("g" + col[1:])[w], freq_hz)
+        out["bmi_gyro"][name] = gyro.to_dict()
     return out
 
 

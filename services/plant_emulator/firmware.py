@@ -103,6 +103,21 @@ class Firmware:
         self._build_controllers()
 
     @property
+    def rates_p(self) -> tuple[float, float, float]:
+        """Bias-corrected platform gyro rates of the last tick (x_p, y_p, z_p; rad/s)."""
+        return self._rates_p
+
+    @property
+    def rates_b(self) -> tuple[float, float, float]:
+        """Bias-corrected base gyro rates of the last tick (x_b, y_b, z_b; rad/s)."""
+        return self._rates_b
+
+    @property
+    def calibrating(self) -> bool:
+        """True while the start-up gyro bias calibration runs."""
+        return bool(self._faults & _CAL)
+
+    @property
     def faults(self) -> Fault:
         """Current fault and state flags."""
         return Fault(self._faults)

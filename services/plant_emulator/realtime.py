@@ -41,7 +41,12 @@ import numpy as np
 from skyhold import bus, sdnotify
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
-from skyhold.schemas.serial_protocol import Fault, FrameDecoder, FrameEncoder, Message
+from skyhold.schemas.serial_protocol import (  # noqa: F401 (Fault: re-exported)
+    Fault,
+    FrameDecoder,
+    FrameEncoder,
+    Message,
+)
 
 log = logging.getLogger("skyhold.emulator")
 
@@ -57,23 +62,50 @@ TX_BUFFER_MAX = 65536
 class BaseTable:
     """A base-motion profile (``base_motion``) tabulated at the tick rate for real time.
 
-    The vectorised profiles are evaluated once for ``period_s`` (s) at ``rate_hz`` and the
-    table repeats after that; a tick holds its sample for its plant substeps (base motion
-    has no content near the loop rate).
+    Rows are evaluated lazily, :data:`CHUNK` ticks at a time as the clock reaches them (a
+    300 s table of a 600-line vehicle profile would take seconds to build up front), and
+    the table repeats after ``period_s`` (s). Within a tick the plant substeps get the
+    rate and derivative interpolated linearly between the tick samples
+    (:func:`~skyhold.plant_emulator.rig.interpolate_rows`): the batch runner evaluates
+    the profile at every substep; the two differ by < 1e-5 of the rate for base motion
+    below 10 Hz.
     """
 
+    CHUNK = 50
+
     def __init__(self, profile: Any, rate_hz: float, period_s: float = 300.0) -> None:
-        n = max(1, round(period_s * rate_hz))
-        t = np.arange(n, dtype=np.float64) / rate_hz
-        w, dw = profile.rates(t)
-        self.w: list[tuple[float, float, float]] = [tuple(r) for r in w.tolist()]
-        self.dw: list[tuple[float, float, float]] = [tuple(r) for r in dw.tolist()]
-        self.n = n
+        self.profile = profile
+        self.rate_hz = rate_hz
+        self.n = n = max(2, round(period_s * rate_hz))
+        self.w = np.zeros((n, 3))
+        self.dw = np.zeros((n, 3))
+        self._done = 0  # rows [0, _done) are evaluated
+
+    def _fill(self, k: int) -> None:
+        while self._done <= k:
+            a = self._done
+            b = min(self.n, max(k + 1, a + self.CHUNK))
+            # one sample either side, so that a CSV's numerical derivative is central
+            t = np.arange(a - 1, b + 1, dtype=np.float64) / self.rate_hz
+            w, dw = self.profile.rates(t)
+            self.w[a:b] = w[1:-1]
+            self.dw[a:b] = dw[1:-1]
+            self._done = b
 
     def at(self, tick: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(rate rad/s, derivative rad/s^2) in base axes at tick ``tick``."""
         k = tick % self.n
-        return self.w[k], self.dw[k]
+        self._fill(k)
+        w, dw = self.w[k], self.dw[k]
+        return (float(w[0]), float(w[1]), float(w[2])), (float(dw[0]), float(dw[1]), float(dw[2]))
+
+    def rows(self, tick: int, out_w: Any, out_dw: Any) -> None:
+        """Fill the substep rows (``out_w``/``out_dw``, shape (substeps, 3)) of ``tick``."""
+        from skyhold.plant_emulator.rig import interpolate_rows
+
+        k = tick % self.n
+        self._fill(min(k + 1, self.n - 1))
+        interpolate_rows(self.w, self.dw, k, out_w.shape[0], out_w, out_dw)
 
 
 def base_profile(spec: str, seed: int) -> Any:
@@ -161,11 +193,16 @@ def errors_of(d_p: Vec) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------- the twin
-_STILL: Vec = (0.0, 0.0, 0.0)
 
 
 class Twin:
-    """Firmware + plant + sensors + base motion, stepped one control tick at a time."""
+    """Firmware + plant + sensors + base motion, stepped one control tick at a time.
+
+    The closed loop is :class:`~skyhold.plant_emulator.rig.Rig`, the same code as the
+    batch runner's; the twin adds the base table, the base attitude and ground truth.
+    The camera is the vision service, so the firmware keeps its own
+    ``cam_focal_length_mm`` (set it with a parameter write, as on hardware).
+    """
 
     def __init__(
         self,
@@ -175,34 +212,29 @@ class Twin:
         target_offset_rad: tuple[float, float] = (0.0, 0.0),
         preset: str = "modeller",
         seed: int = 0,
-        substeps: int = 4,
+        substeps: int | None = None,
         base_period_s: float = 300.0,
         psi0: float = 0.0,
         theta0: float = 0.0,
         hold_base_until_calibrated: bool = False,
     ) -> None:
-        from skyhold.plant_emulator.firmware import Firmware
-        from skyhold.plant_emulator.plant import Plant
+        from skyhold.plant_emulator.base_motion import Still
         from skyhold.plant_emulator.plant_params import load_preset
-        from skyhold.plant_emulator.sensors import Sensors
+        from skyhold.plant_emulator.rig import SUBSTEPS, Rig
 
         params = load_preset(preset)
-        self.sensors = Sensors(params, rate_hz, seed)
         divider = max(1, round(rate_hz / telemetry_hz))
-        self.fw = Firmware(
-            {
-                "pot_counts_per_rad": self.sensors.pot_counts_per_rad,
-                "telemetry_divider": float(divider),
-            },
-            rate_hz,
+        ns = SUBSTEPS if substeps is None else substeps
+        self.rig = Rig(
+            params, rate_hz, seed, ns, psi0, theta0, {"telemetry_divider": float(divider)}
         )
-        self.plant = Plant(params, psi0, theta0)
-        from skyhold.plant_emulator.base_motion import Still
-
+        self.fw = self.rig.fw
+        self.plant = self.rig.plant
+        self.sensors = self.rig.sensors
         self.base = BaseTable(base if base is not None else Still(), rate_hz, base_period_s)
         self.rate_hz = rate_hz
         self.dt = 1.0 / rate_hz
-        self.substeps = substeps
+        self.substeps = ns
         self.tick = 0
         #: tick at which the base profile starts; None while it waits for the gyro
         #: calibration (a car parked while the platform powers up).
@@ -210,6 +242,8 @@ class Twin:
         self.q_base: Quat = (1.0, 0.0, 0.0, 0.0)
         self.w_base: Vec = (0.0, 0.0, 0.0)
         self.w_p: Vec = (0.0, 0.0, 0.0)
+        self._wb = np.zeros((ns, 3))
+        self._dwb = np.zeros((ns, 3))
         y, p = target_offset_rad
         d_p = (math.cos(p) * math.cos(y), math.cos(p) * math.sin(y), -math.sin(p))
         self.target_i = platform_to_base(self.plant.psi, self.plant.theta, d_p)
@@ -220,22 +254,22 @@ class Twin:
         return self.tick * self.dt
 
     def step(self) -> None:
-        """One control tick: sense, run the firmware, advance plant and base attitude."""
-        if self.base_start_tick is None and not self.fw.status().faults & Fault.GYRO_CALIBRATING:
+        """One control tick: base rows, the closed loop (:meth:`Rig.step`), base attitude."""
+        if self.base_start_tick is None and not self.fw.calibrating:
             self.base_start_tick = self.tick
-        if self.base_start_tick is None:
-            wb, dwb = _STILL, _STILL
-        else:
-            wb, dwb = self.base.at(self.tick - self.base_start_tick)
-        rates = self.plant.rates(wb)
-        self.w_p = (float(rates[3]), float(rates[4]), float(rates[5]))
-        frame = self.sensors.sample(rates[3:6], np.asarray(wb), self.plant.psi, self.plant.theta)
-        drive = self.fw.step(frame)
-        h = self.dt / self.substeps
-        for _ in range(self.substeps):
-            self.plant.step(h, drive.duty_yaw, drive.duty_pitch, wb, dwb)
-        self.q_base = quat_integrate(self.q_base, wb, self.dt)
-        self.w_base = wb
+        if self.base_start_tick is not None:
+            self.base.rows(self.tick - self.base_start_tick, self._wb, self._dwb)
+        wb = self._wb
+        self.rig.step(wb, self._dwb)
+        r = self.rig.rates
+        self.w_p = (float(r[3]), float(r[4]), float(r[5]))
+        w0: Vec = (float(wb[0, 0]), float(wb[0, 1]), float(wb[0, 2]))
+        h = self.rig.h
+        q = self.q_base
+        for i in range(self.substeps):
+            q = quat_integrate(q, (float(wb[i, 0]), float(wb[i, 1]), float(wb[i, 2])), h)
+        self.q_base = q
+        self.w_base = w0
         self.tick += 1
 
     def truth(self, seq: int, stamp_ns: int) -> m.GroundTruth:

@@ -157,6 +157,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f" / base {bm['base_amplitude']:.4g} rad/s, {bm['cycles']} cycles)  jitter max"
                 f" {j['max_mrad']:.3f} mrad rms {j['rms_mrad']:.3f} mrad"
             )
+        for ax in ("pitch", "yaw"):
+            g = res["bmi_gyro"][ax]
+            print(
+                f"{ax:<6} BMI {g['bmi_db']:7.2f} dB from the gyros (as telemetry and "
+                "`skyhold supervisor analyze` see it)"
+            )
         _write(ns.json, res)
         return 0
     if ns.command == "step":
