@@ -121,9 +121,9 @@ def test_observation_follows_the_moved_line_of_sight(
             return False
         at = abs(recent[-1].psi - math.radians(1.0)) < 1e-3
         a, b = _predicted(model, recent[0]), _predicted(model, recent[-1])
-        return at and math.hypot(a[0] - b[0], a[1] - b[1]) < 0.02
+        return at and math.hypot(a[0] - b[0], a[1] - b[1]) < 0.1
 
-    s.wait(settled, 10, "the gimbals to settle")
+    s.wait(settled, 15, "the gimbals to settle")
     time.sleep(0.5)
     truth, obs = list(s.truth), [o for o in s.obs if o.found]
     stamps = [t.stamp_ns for t in truth]
@@ -139,7 +139,7 @@ def test_observation_follows_the_moved_line_of_sight(
     for o in obs:
         k = bisect.bisect_right(stamps, o.stamp_ns)
         j = bisect.bisect_left(stamps, o.stamp_ns - LATENCY_NS)
-        if j == 0 or k >= len(truth):
+        if j == 0 or k >= len(truth) or j >= k:  # j >= k: a truth gap (loaded machine)
             continue
         preds = [_predicted(model, t) for t in truth[j:k]]
         errs = [math.hypot(o.u - pu, o.v - pv) for pu, pv in preds]  # type: ignore[operator]

@@ -39,8 +39,8 @@ def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
 
 
 def test_half_moon_centre_within_0p5_px_rms_at_640x480() -> None:
-    # R = 20 px: the RMS meets 0.5 px, single frames do not (0.77 px here; 0.70 px max,
-    # 0.31 px RMS over 60 frames, see docs/vision.md): the error lies along the lit
+    # R = 20 px: the RMS meets 0.5 px, single frames do not (0.77 px here; 0.77 px max,
+    # 0.33 px RMS over 60 frames, see docs/vision.md): the error lies along the lit
     # limb's direction, where a +-50 deg arc constrains centre and radius poorly
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
     assert float(np.sqrt(np.mean(errs**2))) < 0.5
@@ -58,7 +58,7 @@ def test_half_moon_centre_within_0p5_px_at_full_resolution() -> None:
 def test_other_phases_give_the_disc_not_the_lit_part(phase_deg: float) -> None:
     errs, _ = _errors("1296x972", math.radians(phase_deg), 3, seed=3)
     # the lit-part centroid would be off by a large fraction of the radius (~40 px);
-    # at 115 deg single frames reach ~0.57 px over 20 frames (0.48 px for these 3)
+    # at 115 deg single frames reach 0.55 px over 20 frames (0.48 px for these 3)
     assert float(errs.max()) < 0.75
 
 
