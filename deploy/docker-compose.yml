@@ -7,8 +7,9 @@
 #   docker compose exec supervisor skyhold supervisor track
 #   docker compose down                     # the recording is in deploy/data/
 #
-# Every service is a Zenoh peer with one explicit endpoint, tcp/router:7447 (multicast
-# scouting does not cross container networks and is off). The test adds
+# Every service is a Zenoh client of the router at tcp/router:7447, so all traffic goes
+# through it (peers could not reach each other's loopback-only listeners across
+# containers; multicast scouting does not cross container networks and is off). The test adds
 # docker-compose.ci.yml (fixed subnet, router published on 127.0.0.1 only).
 
 x-skyhold: &skyhold
@@ -20,11 +21,12 @@ x-skyhold: &skyhold
     args:
       BASE_IMAGE: ${SKYHOLD_BASE_IMAGE:-python:3.11-slim-bookworm}
   init: true
-  restart: "no"
+  # a client whose router is not listening yet exits at once: start it again
+  restart: on-failure
   stop_grace_period: 10s
   environment:
     SKYHOLD_UNIT: ${SKYHOLD_UNIT:-isp1}
-    SKYHOLD_MODE: peer
+    SKYHOLD_MODE: client
     SKYHOLD_CONNECT: tcp/router:7447
     NUMBA_CACHE_DIR: /tmp/numba
 

@@ -10,6 +10,7 @@ import pytest
 
 from .dockerenv import Docker, build_image, docker_session
 from .helpers import DEPLOY, Procs, run
+from .netns import Hosts, hosts
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -52,3 +53,10 @@ def docker() -> Iterator[Docker]:
 def skyhold_image(docker: Docker, tmp_path_factory: pytest.TempPathFactory) -> str:
     """The skyhold image built from deploy/Dockerfile on skyhold-base:bookworm."""
     return build_image(docker, tmp_path_factory.mktemp("image"))
+
+
+@pytest.fixture
+def netns_hosts() -> Iterator[Hosts]:
+    """Pi, bridge host and laptop namespaces joined through a router namespace."""
+    with hosts() as h:
+        yield h

@@ -35,6 +35,7 @@ class Proc:
         self.name = name or Path(argv[0]).name
         self.argv = list(argv)
         self.lines: list[str] = []
+        self.times: list[float] = []  # time.monotonic() at which each line arrived
         self._new: queue.Queue[str] = queue.Queue()
         full_env = dict(os.environ, PYTHONUNBUFFERED="1")
         full_env.update(env or {})
@@ -47,6 +48,7 @@ class Proc:
         assert self.popen.stdout is not None
         for line in self.popen.stdout:
             line = line.rstrip("\n")
+            self.times.append(time.monotonic())
             self.lines.append(line)
             self._new.put(line)
 
@@ -69,6 +71,11 @@ class Proc:
                 return line
         raise AssertionError(f"{self.name}: no matching line within {timeout} s; "
                              f"rc={self.popen.poll()} output:\n" + "\n".join(self.lines[-40:]))
+
+    def timed(self, prefix: str) -> list[tuple[float, str]]:
+        """``(arrival time, line)`` of the lines that start with ``prefix``."""
+        return [(t, x) for t, x in zip(self.times, self.lines, strict=False)
+                if x.startswith(prefix)]
 
     def matching(self, prefix: str) -> list[str]:
         """All lines so far that start with ``prefix``."""
