@@ -217,6 +217,7 @@ class Twin:
         psi0: float = 0.0,
         theta0: float = 0.0,
         hold_base_until_calibrated: bool = False,
+        base_delay_s: float = 0.0,
     ) -> None:
         from skyhold.plant_emulator.base_motion import Still
         from skyhold.plant_emulator.plant_params import load_preset
@@ -236,9 +237,13 @@ class Twin:
         self.dt = 1.0 / rate_hz
         self.substeps = ns
         self.tick = 0
+        #: ticks from the start (or from the end of the gyro calibration) to the motion
+        self.base_delay_ticks = max(0, round(base_delay_s * rate_hz))
         #: tick at which the base profile starts; None while it waits for the gyro
         #: calibration (a car parked while the platform powers up).
-        self.base_start_tick: int | None = None if hold_base_until_calibrated else 0
+        self.base_start_tick: int | None = (
+            None if hold_base_until_calibrated else self.base_delay_ticks
+        )
         self.q_base: Quat = (1.0, 0.0, 0.0, 0.0)
         self.w_base: Vec = (0.0, 0.0, 0.0)
         self.w_p: Vec = (0.0, 0.0, 0.0)
@@ -256,8 +261,8 @@ class Twin:
     def step(self) -> None:
         """One control tick: base rows, the closed loop (:meth:`Rig.step`), base attitude."""
         if self.base_start_tick is None and not self.fw.calibrating:
-            self.base_start_tick = self.tick
-        if self.base_start_tick is not None:
+            self.base_start_tick = self.tick + self.base_delay_ticks
+        if self.base_start_tick is not None and self.tick >= self.base_start_tick:
             self.base.rows(self.tick - self.base_start_tick, self._wb, self._dwb)
         wb = self._wb
         self.rig.step(wb, self._dwb)
@@ -632,6 +637,14 @@ def parser() -> argparse.ArgumentParser:
         help="start the base motion once the MCU's gyro calibration is done (a vehicle "
         "parked while the platform powers up), or at once (default: %(default)s)",
     )
+    ap.add_argument(
+        "--base-delay",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="start the base motion this long after --base-start (s; the batch runner "
+        "`skyhold sim` starts it 1 s after the calibration; default: %(default)s)",
+    )
     ap.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
     ap.add_argument("--theta", type=float, default=0.0, help="initial pitch gimbal angle (deg)")
     ap.add_argument("--preset", default="modeller", help="plant preset (modeller, etx90)")
@@ -676,6 +689,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             psi0=math.radians(args.psi),
             theta0=math.radians(args.theta),
             hold_base_until_calibrated=args.base_start == "calibrated",
+            base_delay_s=args.base_delay,
         )
     except (ValueError, KeyError, OSError) as exc:
         print(f"skyhold emulator serve: error: {exc}", file=sys.stderr)

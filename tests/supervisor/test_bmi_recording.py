@@ -2,12 +2,12 @@
 
 The paper's cross-coupled test: theta = 45 deg, psi = -45 deg, 28.93 deg/s (0.5049 rad/s)
 at 1.5 Hz about y_b, STABILISE. Real processes: the emulator (real time, serial over
-TCP), the bridge and the recorder on a real bus; the gimbal is put at the test angles with
-a position command (the emulator has no initial-angle option), then STABILISE. The base
-motion comes from a CSV profile that is still for the first seconds (gyro calibration and
-positioning) and then shakes, because the emulator's profile starts at its power-up.
-The recording is analysed with ``skyhold supervisor analyze`` and compared with
-``skyhold sim bmi`` for the same test.
+TCP), the bridge and the recorder on a real bus. The emulator starts at the test angles
+(``--psi/--theta``) and its sine starts once the MCU's gyro calibration is done
+(``--base-start calibrated --base-delay 1``, as the batch runner), after STABILISE.
+The recording is analysed with
+``skyhold supervisor analyze`` (telemetry: the firmware's gyro rates) and compared with
+``skyhold sim bmi`` for the same test, on the same signals (its ``bmi_gyro``).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from skyhold import bus
@@ -36,20 +35,8 @@ from .conftest import free_port
 AMP = math.radians(28.93)  #: rad/s
 FREQ = 1.5  #: Hz
 PSI_DEG, THETA_DEG = -45.0, 45.0
-QUIET_S = 6.0  #: no base motion before this emulator time (s)
-SHAKE_S = 9.0  #: then this long of the sine (s)
-RAMP_S = 0.5  #: raised-cosine start, as the batch sine
+SHAKE_S = 9.0  #: this long of the sine after the calibration (s), as the batch --seconds
 UNIT = "bmi"
-
-
-def _profile(path: Path) -> None:
-    """t,wx,wy,wz: still for QUIET_S, then the ramped sine about y_b for SHAKE_S (500 Hz)."""
-    t = np.arange(0.0, QUIET_S + SHAKE_S, 0.002)
-    tau = np.clip(t - QUIET_S, 0.0, None)
-    env = np.where(tau < RAMP_S, 0.5 - 0.5 * np.cos(math.pi * tau / RAMP_S), 1.0)
-    wy = np.where(t >= QUIET_S, AMP * np.sin(2 * math.pi * FREQ * tau) * env, 0.0)
-    rows = "\n".join(f"{a:.4f},0,{b:.6f},0" for a, b in zip(t, wy, strict=True))
-    path.write_text("t,wx,wy,wz\n" + rows + "\n")
 
 
 def _start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
@@ -85,18 +72,9 @@ def _command(session: bus.Bus, cmd: m.BusMessage) -> None:
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured 2026-12-13: real-time recording pitch -37.8 / yaw -32.1 dB vs "
-    "`skyhold sim bmi` -32.9 / -29.1 dB (the batch gave -37.9 / -31.0 dB minutes earlier, "
-    "before the emulator's uncommitted params/batch changes): real-time and batch twins "
-    "disagree; the assertion stays until the emulator owner reconciles them",
-)
 def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> None:
     from skyhold.supervisor.roles import ROLE
 
-    csv = tmp_path / "bmi.csv"
-    _profile(csv)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     bus_args = ["--connect", endpoint, "--unit", UNIT]
     session = bus.Bus.open(bus.BusOptions(listen=[endpoint], unit=UNIT), ROLE)
@@ -105,7 +83,7 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
     lock = threading.Lock()
 
     def on_raw(raw: bus.RawSample) -> None:
-        if raw.schema in ("skyhold.McuStatus", "skyhold.McuTelemetry", "skyhold.GroundTruth"):
+        if raw.schema in ("skyhold.McuStatus", "skyhold.GroundTruth", "skyhold.Heartbeat"):
             msg = bus.codec_for(keys.TOPICS_BY_PATH[raw.key.split("/", 2)[2]]).decode(raw.payload)
             with lock:
                 latest[raw.schema] = msg
@@ -114,6 +92,7 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
         with lock:
             return latest.get(schema)
 
+    emu_log = tmp_path / "emulator.log"
     try:
         recorder = _start(
             ["supervisor", "record", "--out", str(tmp_path), "--name", "bmi", *bus_args],
@@ -121,17 +100,22 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
         )
         procs.append(recorder)
         time.sleep(1.0)  # the recorder joins the bus before the emulator publishes
-        emu_log = tmp_path / "emulator.log"
         emu = _start(
             [
                 "emulator",
                 "serve",
                 "--port",
                 "0",
+                "--psi",
+                str(PSI_DEG),
+                "--theta",
+                str(THETA_DEG),
                 "--base",
-                f"csv:{csv}",
-                "--base-period",
-                str(QUIET_S + SHAKE_S + 30),
+                f"sine:y:{FREQ}:{AMP!r}",
+                "--base-start",
+                "calibrated",
+                "--base-delay",
+                "1.0",  # as the batch: motion 1 s after the calibration, in STABILISE
                 *bus_args,
             ],
             emu_log,
@@ -150,37 +134,25 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
             st = get("skyhold.McuStatus")
             if st is not None and not st.faults & 2:  # gyro calibration done
                 break
-            time.sleep(0.05)
+            time.sleep(0.02)
         else:
             raise AssertionError("the MCU never finished its gyro calibration")
-        _command(session, m.SetMode(stamp_ns=m.now_ns(), mode="manual"))
-        _command(
-            session,
-            m.SetPosition(
-                stamp_ns=m.now_ns(), yaw=math.radians(PSI_DEG), pitch=math.radians(THETA_DEG)
-            ),
-        )
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            tm = get("skyhold.McuTelemetry")
-            if (tm is not None and abs(math.degrees(tm.psi) - PSI_DEG) < 0.5
-                    and abs(math.degrees(tm.theta) - THETA_DEG) < 0.5):  # fmt: skip
-                break
-            time.sleep(0.05)
-        else:
-            tm = get("skyhold.McuTelemetry")
-            raise AssertionError(f"gimbal did not reach the test angles: {tm}")
-        time.sleep(0.3)
         _command(session, m.SetMode(stamp_ns=m.now_ns(), mode="stabilise"))
         gt = get("skyhold.GroundTruth")
-        assert gt is not None and gt.sim_time_s < QUIET_S - 0.5, "too late for the quiet phase"
-        deadline = time.monotonic() + QUIET_S + SHAKE_S + 10
+        assert gt is not None
+        t_start = gt.sim_time_s
+        assert max(abs(w) for w in gt.base_rate_b) == 0.0, "base moved before STABILISE"
+        assert abs(math.degrees(gt.theta) - THETA_DEG) < 0.5, gt
+        assert abs(math.degrees(gt.psi) - PSI_DEG) < 0.5, gt
+        deadline = time.monotonic() + SHAKE_S + 15
         while time.monotonic() < deadline:
             gt = get("skyhold.GroundTruth")
-            if gt.sim_time_s >= QUIET_S + SHAKE_S:
+            if gt.sim_time_s >= t_start + 1.0 + SHAKE_S:
                 break
             assert all(p.poll() is None for p in procs), "a process died"
             time.sleep(0.1)
+        else:
+            raise AssertionError(f"the emulator fell behind real time: {gt.sim_time_s}")
     finally:
         for p in reversed(procs):  # recorder last
             with contextlib.suppress(ProcessLookupError):
@@ -191,6 +163,8 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
         session.close()
+    timing = [ln for ln in emu_log.read_text().splitlines() if "tick lateness" in ln]
+    print("emulator:", timing[-1] if timing else "no timing line")
 
     out = tmp_path / "analysis.json"
     res = subprocess.run(
@@ -249,16 +223,7 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
         rec_db = recorded["axes"][axis]["bmi_db"]
         rec_amp = recorded["axes"][axis]["base_amplitude"]
         assert abs(rec_amp - AMP) / AMP < 0.05, (axis, rec_amp)
-        batch_db = _batch_bmi(batch, axis)
+        # the recording's BMI is from telemetry (the gyros): compare with the batch's
+        # gyro BMI; its true-rate BMI differs by the gyro cross-axis error (yaw ~2.6 dB)
+        batch_db = batch["bmi_gyro"][axis]["bmi_db"]
         assert abs(rec_db - batch_db) <= 1.0, (axis, rec_db, batch_db)
-
-
-def _batch_bmi(batch: dict[str, Any], axis: str) -> float:
-    """The BMI (dB) of one platform axis in ``skyhold sim bmi --json`` output."""
-    for path in (("bmi", axis, "bmi_db"), ("axes", axis, "bmi_db"), (axis, "bmi_db")):
-        node: Any = batch
-        for k in path:
-            node = node.get(k) if isinstance(node, dict) else None
-        if isinstance(node, (int, float)):
-            return float(node)
-    raise AssertionError(f"no {axis} BMI in the batch output: {batch}")
