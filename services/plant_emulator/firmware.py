@@ -339,6 +339,8 @@ class Firmware:
                 mode = Mode(int(cmd.mode))
             except ValueError:
                 return AckResult.OUT_OF_RANGE
+            if mode == Mode.SAFE:  # entered by the link watchdog only (serial spec)
+                return AckResult.BAD_STATE
             if mode != Mode.IDLE and self._faults & _CAL:
                 return AckResult.BUSY
             if mode != self.mode:
@@ -355,6 +357,12 @@ class Firmware:
         if code == CommandCode.SET_POSITION:
             if abs(a) > p["psi_limit_rad"] or abs(b) > p["theta_limit_rad"]:
                 return AckResult.OUT_OF_RANGE
+            if self.mode == Mode.SAFE:  # SAFE is left by an explicit SET_MODE only
+                return AckResult.BAD_STATE
+            if self._faults & _CAL:
+                return AckResult.BUSY
+            if self.mode != Mode.MANUAL:  # a position setpoint enters MANUAL (serial spec)
+                self._enter(Mode.MANUAL)
             self.pos_cmd = [a, b]
             return AckResult.OK
         # SET_RATE

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from skyhold.plant_emulator.firmware import Firmware
 from skyhold.plant_emulator.io_types import SensorFrame
 from skyhold.schemas.serial_protocol import (
@@ -136,3 +138,18 @@ def test_timesync_and_status() -> None:
     assert isinstance(ts, TimeSync) and ts.ts1 == 123 and ts.tc1 == fw.time_us * 1000
     st = fw.status()
     assert st.rx_good == 1 and st.loop_rate_hz == 1000 and st.mode == Mode.IDLE
+
+
+def test_position_setpoint_enters_manual_and_safe_is_watchdog_only() -> None:
+    fw = _ready()
+    assert _cmd(fw, CommandCode.SET_MODE, Mode.SAFE) == AckResult.BAD_STATE
+    assert fw.mode == Mode.IDLE
+    assert _cmd(fw, CommandCode.SET_MODE, Mode.TRACK) == AckResult.OK
+    assert _cmd(fw, CommandCode.SET_POSITION, a=0.2, b=-0.1) == AckResult.OK
+    assert fw.mode == Mode.MANUAL
+    assert fw.telemetry().pos_cmd_yaw == pytest.approx(0.2, abs=1e-4)
+    assert fw.telemetry().pos_cmd_pitch == pytest.approx(-0.1, abs=1e-4)
+    calibrating = Firmware()
+    calibrating.step(STILL)
+    assert _cmd(calibrating, CommandCode.SET_POSITION, a=0.1) == AckResult.BUSY
+    assert calibrating.mode == Mode.IDLE
