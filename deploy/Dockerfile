@@ -19,11 +19,10 @@ RUN python3 -m venv /opt/skyhold \
  && /opt/skyhold/bin/pip install --upgrade pip setuptools wheel
 
 # Dependencies first (a layer that survives source edits), then the project itself.
-# numba: the emulator's plant kernels need it (not yet in pyproject's dependencies).
 WORKDIR /src
 COPY pyproject.toml README.md* ./
 RUN /opt/skyhold/bin/python -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
- && /opt/skyhold/bin/pip install -r /tmp/requirements.txt numba
+ && /opt/skyhold/bin/pip install -r /tmp/requirements.txt
 COPY skyhold ./skyhold
 COPY schemas ./schemas
 COPY services ./services
