@@ -90,9 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        conf = make_config(args)
-        configured = json.loads(conf.get_json("listen/endpoints") or "[]")
         try:
+            conf = make_config(args)
+            configured = json.loads(conf.get_json("listen/endpoints") or "[]")
             session: Any = zenoh.open(conf)
         except Exception as exc:  # zenoh raises its own error type on a bad config or port
             print(f"skyhold router: cannot start: {exc}", file=sys.stderr)
