@@ -163,16 +163,23 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
     def bmi_row(name: str, paper: float, value: float) -> None:
         rows.append(Row(name, "dB", paper, round(value, 2), "+-3 dB", abs(value - paper) <= 3.0))
 
+    # The paper measured BMI with MPU-9150 gyros on the base and the platform, so the table
+    # compares the emulated gyros' rates (bias-corrected, with their cross-axis sensitivity),
+    # not the true rates.
     bmi_row(
-        "BMI aligned pitch (1.1 rad/s, 2 Hz, y_b -> y_p)", -34.4, pitch["bmi"]["pitch"]["bmi_db"]
+        "BMI aligned pitch (1.1 rad/s, 2 Hz, y_b -> y_p)",
+        -34.4,
+        pitch["bmi_gyro"]["pitch"]["bmi_db"],
     )
-    bmi_row("BMI aligned yaw (1.2 rad/s, 2.5 Hz, z_b -> z_p)", -31.5, yaw["bmi"]["yaw"]["bmi_db"])
+    bmi_row(
+        "BMI aligned yaw (1.2 rad/s, 2.5 Hz, z_b -> z_p)", -31.5, yaw["bmi_gyro"]["yaw"]["bmi_db"]
+    )
     bmi_row(
         "BMI cross-coupled y_p (28.93 deg/s, 1.5 Hz about y_b, th=45, psi=-45)",
         -30.0,
-        cross["bmi"]["pitch"]["bmi_db"],
+        cross["bmi_gyro"]["pitch"]["bmi_db"],
     )
-    bmi_row("BMI cross-axis z_p (same test)", -26.3, cross["bmi"]["yaw"]["bmi_db"])
+    bmi_row("BMI cross-axis z_p (same test)", -26.3, cross["bmi_gyro"]["yaw"]["bmi_db"])
     st = step_run("yaw", 0.15, 3.0 if short else 4.0, seed=seed, plant=p)
     rows.append(
         Row(
