@@ -106,7 +106,9 @@ stop_daemon() {
 }
 
 case "${1:-up}" in
-    up) need_root; install_packages; start_daemon; make_base_image
+    up) need_root; mkdir -p "$DIR"
+        exec 9>"$DIR/up.lock"; flock 9   # concurrent runs: one sets up, the others wait
+        install_packages; start_daemon; make_base_image
         echo "export DOCKER_HOST=$DOCKER_HOST" ;;
     down) stop_daemon ;;
     env) echo "export DOCKER_HOST=$DOCKER_HOST" ;;

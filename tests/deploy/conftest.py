@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from .dockerenv import Docker, build_image, docker_session
+from .dockerenv import Docker, built_image, docker_session
 from .helpers import DEPLOY, Procs, run
 from .netns import Hosts, hosts
 
@@ -50,9 +50,9 @@ def docker() -> Iterator[Docker]:
 
 
 @pytest.fixture(scope="session")
-def skyhold_image(docker: Docker, tmp_path_factory: pytest.TempPathFactory) -> str:
+def skyhold_image(docker: Docker, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """The skyhold image built from deploy/Dockerfile on skyhold-base:bookworm."""
-    return build_image(docker, tmp_path_factory.mktemp("image"))
+    yield from built_image(docker, tmp_path_factory.mktemp("image"))
 
 
 @pytest.fixture

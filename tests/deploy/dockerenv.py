@@ -7,9 +7,15 @@ dockerd with vfs and no iptables, base image by debootstrap cached under
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import ipaddress
+import json
 import os
+import random
 import shutil
 import subprocess
+import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +27,8 @@ from .helpers import DEPLOY, REPO, run
 SOCK_DIR = Path(os.environ.get("SKYHOLD_DOCKER_DIR", "/tmp/skyhold-docker"))
 DOCKER_HOST = f"unix://{SOCK_DIR / 'docker.sock'}"
 BASE_IMAGE = "skyhold-base:bookworm"
-IMAGE = "skyhold:ci"
+USERS_LOCK = SOCK_DIR / "test-users.lock"  # shared by every test session using the engine
+STARTED_MARK = SOCK_DIR / "started-by-tests"
 STAGED = ("pyproject.toml", "README.md", "skyhold", "schemas", "services")
 
 
@@ -55,20 +62,51 @@ def require_root() -> None:
 
 
 def docker_session() -> Iterator[Docker]:
-    """Start (or reuse) the engine; stop it afterwards if it was not running before."""
+    """Start (or reuse) the engine; the last test session out stops it if tests started it.
+
+    Several test runs may share the machine (developers, CI): each holds a shared lock
+    on USERS_LOCK while it uses the engine, and only one that can take it exclusively
+    at the end stops the daemon. A daemon started by hand (no STARTED_MARK) is left up.
+    """
     require_root()
     env = {"DOCKER_HOST": DOCKER_HOST}
     script = str(DEPLOY / "ci" / "docker-up.sh")
-    was_up = (shutil.which("docker") is not None and subprocess.run(
-        [docker_binary(), "info"], capture_output=True, env=dict(os.environ, **env),
-        timeout=30, check=False).returncode == 0)
-    try:
-        out = run([script, "up"], timeout=1200, check=False)
-        assert out.returncode == 0, f"docker-up.sh failed:\n{out.stdout}\n{out.stderr}"
-        yield Docker(env, docker_binary())
-    finally:
-        if not was_up:
-            run([script, "down"], timeout=120, check=False)
+    SOCK_DIR.mkdir(parents=True, exist_ok=True)
+    with USERS_LOCK.open("a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_SH)
+        was_up = subprocess.run([docker_binary(), "info"], capture_output=True,
+                                env=dict(os.environ, **env), timeout=30,
+                                check=False).returncode == 0
+        try:
+            out = run([script, "up"], timeout=1200, check=False)
+            assert out.returncode == 0, f"docker-up.sh failed:\n{out.stdout}\n{out.stderr}"
+            if not was_up:
+                STARTED_MARK.touch()
+            yield Docker(env, docker_binary())
+        finally:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                pass  # another session still uses the engine
+            else:
+                if STARTED_MARK.exists():
+                    run([script, "down"], timeout=120, check=False)
+                    STARTED_MARK.unlink(missing_ok=True)
+
+
+def free_subnet(docker: Docker) -> str:
+    """A /24 in 172.31.128.0/17 that no network of the engine uses (runs may overlap)."""
+    used: list[ipaddress.IPv4Network] = []
+    ids = docker("network", "ls", "-q").stdout.split()
+    if ids:
+        for net in json.loads(docker("network", "inspect", *ids).stdout):
+            for cfg in (net.get("IPAM") or {}).get("Config") or []:
+                with contextlib.suppress(ValueError, KeyError):
+                    used.append(ipaddress.IPv4Network(cfg["Subnet"]))
+    candidates = [ipaddress.IPv4Network(f"172.31.{i}.0/24") for i in range(128, 256)]
+    free = [c for c in candidates if not any(c.overlaps(u) for u in used)]
+    assert free, "no free test subnet left in 172.31.128.0/17"
+    return str(random.choice(free))
 
 
 def stage_context(dest: Path) -> Path:
@@ -86,11 +124,19 @@ def stage_context(dest: Path) -> Path:
     return dest
 
 
-def build_image(docker: Docker, workdir: Path) -> str:
-    """`docker build --network host` of deploy/Dockerfile on the debootstrap base."""
+def built_image(docker: Docker, workdir: Path) -> Iterator[str]:
+    """`docker build --network host` of deploy/Dockerfile on the debootstrap base.
+
+    The tag is this session's own (concurrent runs build other trees); removed after.
+    """
     ctx = stage_context(workdir / "context")
-    out = docker("build", "--network", "host", "-f", str(ctx / "deploy" / "Dockerfile"),
-                 "--build-arg", f"BASE_IMAGE={BASE_IMAGE}", "-t", IMAGE, str(ctx),
-                 timeout=1500, check=False)
-    assert out.returncode == 0, f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}"
-    return IMAGE
+    image = f"skyhold:test-{uuid.uuid4().hex[:8]}"
+    try:
+        out = docker("build", "--network", "host", "-f", str(ctx / "deploy" / "Dockerfile"),
+                     "--build-arg", f"BASE_IMAGE={BASE_IMAGE}", "-t", image, str(ctx),
+                     timeout=1500, check=False)
+        assert out.returncode == 0, (
+            f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}")
+        yield image
+    finally:
+        docker("rmi", "-f", image, check=False, timeout=300)

@@ -126,5 +126,9 @@ def run(argv: Sequence[str], timeout: float, check: bool = True,
         env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """Run to completion with a bound; output captured as text (env adds to os.environ)."""
     full_env = dict(os.environ, **(env or {}))
-    return subprocess.run(list(argv), capture_output=True, text=True, timeout=timeout,
-                          check=check, env=full_env)
+    out = subprocess.run(list(argv), capture_output=True, text=True, timeout=timeout,
+                         check=False, env=full_env)
+    if check and out.returncode != 0:
+        raise AssertionError(f"{' '.join(argv)} exited {out.returncode}:\n"
+                             f"{out.stdout[-3000:]}\n{out.stderr[-3000:]}")
+    return out

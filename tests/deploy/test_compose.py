@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from .dockerenv import Docker
+from .dockerenv import Docker, free_subnet
 from .helpers import DEPLOY, PYTHON, free_port, run
 from .recording import radial_rms_mrad, rate_hz, read_run, track_start, window
 
@@ -67,6 +67,7 @@ def stack(docker: Docker, skyhold_image: str, tmp_path: Path) -> Iterator[Stack]
     project = f"skyhold-ci-{uuid.uuid4().hex[:8]}"
     env = dict(docker.env, SKYHOLD_IMAGE=skyhold_image, SKYHOLD_DATA=str(data),
                SKYHOLD_ROUTER_PORT=str(free_port()), SKYHOLD_RECORDING="compose",
+               SKYHOLD_CI_SUBNET=free_subnet(docker),
                COMPOSE_HTTP_TIMEOUT="300")
     compose = [*_compose_binary(), "-p", project, "-f", str(DEPLOY / "docker-compose.yml"),
                "-f", str(DEPLOY / "docker-compose.ci.yml")]

@@ -16,13 +16,10 @@ import pytest
 
 from skyhold import __version__
 
-from .dockerenv import BASE_IMAGE, Docker
+from .dockerenv import BASE_IMAGE, Docker, free_subnet
 from .helpers import ZCLIENT
 
 pytestmark = [pytest.mark.docker, pytest.mark.timeout(2400)]
-
-SUBNET = "172.31.248.0/24"
-
 
 def test_engine_and_cached_base_image(docker: Docker) -> None:
     info = docker("info", "--format", "{{.Driver}}").stdout.strip()
@@ -45,7 +42,7 @@ def test_image_runs_skyhold_version(docker: Docker, skyhold_image: str) -> None:
 @pytest.fixture
 def network(docker: Docker) -> Iterator[str]:
     name = f"skyhold-test-{uuid.uuid4().hex[:8]}"
-    docker("network", "create", "--subnet", SUBNET, name)
+    docker("network", "create", "--subnet", free_subnet(docker), name)
     containers: list[str] = []
     try:
         yield name
