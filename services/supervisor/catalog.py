@@ -6,6 +6,7 @@ import json
 from typing import Any
 
 import msgspec
+
 from skyhold.schemas import messages
 from skyhold.supervisor.recorder import Decoded
 
