@@ -55,9 +55,10 @@ def client(endpoint: str, who: str, certs: Path, *action: str, count: int = 0,
 
 
 def run_client(procs: Procs, argv: list[str], timeout: float = 30) -> Proc:
+    """Run a process to its end (bounded); its output is in ``lines``."""
     proc = procs.start(argv)
     proc.popen.wait(timeout)
-    proc.wait_for(lambda x: x in ("DONE",) or x.startswith("OPEN-FAILED"), 5)
+    time.sleep(0.2)  # let the reader thread take the last lines
     return proc
 
 
@@ -132,3 +133,39 @@ def test_a_client_without_the_ca_cannot_connect(secured: tuple[str, Proc, Proc],
              "connect/timeout_ms:3000"]))
     assert plain.matching("OPEN-FAILED"), plain.lines
     assert not [x for x in bridge.lines if "rogue" in x or "mixed" in x or "plain" in x]
+
+
+def _service(endpoint: str, who: str, certs: Path, *args: str) -> list[str]:
+    """A real skyhold service on the secured bus as identity ``who`` (bus.py flags)."""
+    tls = "transport/link/tls/"
+    return [PYTHON, "-m", "skyhold", *args, "--mode", "client",
+            "--config", str(SECURE / f"{who}.json5"),
+            "--cfg", f"connect/endpoints:{json.dumps([endpoint])}",
+            "--cfg", f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
+            "--cfg", f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
+            "--cfg", f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}"]
+
+
+@pytest.mark.timeout(240)
+def test_real_services_on_the_secured_bus(procs: Procs, certs: dict[str, Path]) -> None:
+    """The shipped ACL lets the real bridge and emulator work, the real supervisor command
+    them, and refuses the same command from the vision identity."""
+    good = certs["good"]
+    endpoint = start_router(procs, good)
+    emu = procs.start(_service(endpoint, "emulator", good, "emulator", "serve", "--port", "0"),
+                      "emulator")
+    serial = emu.wait_for(lambda x: x.startswith("serving tcp "), 120).rsplit(":", 1)[1]
+    procs.start(_service(endpoint, "bridge", good, "bridge", "--port",
+                         f"socket://127.0.0.1:{serial}"), "bridge")
+
+    def command(who: str) -> Proc:
+        return run_client(procs, _service(endpoint, who, good, "supervisor", "stabilise",
+                                          "--timeout", "2"), timeout=60)
+
+    deadline = time.monotonic() + 120
+    while (sup := command("supervisor")).popen.returncode != 0:
+        assert time.monotonic() < deadline, "\n".join(sup.lines)
+        time.sleep(1.0)
+    intruder = command("vision")
+    assert intruder.popen.returncode == 3, "\n".join(intruder.lines)  # no answer at all
+    assert command("supervisor").popen.returncode == 0
