@@ -73,6 +73,18 @@ def test_unit_passes_systemd_analyze_verify(staged: Path, service: str) -> None:
 
 
 @pytest.mark.parametrize("service", SERVICES)
+def test_unit_exposure_is_low(staged: Path, service: str) -> None:
+    """`systemd-analyze security` scores the sandbox 0 (locked) .. 10 (exposed)."""
+    tool = _systemd_analyze()
+    out = subprocess.run([tool, "security", "--offline=yes", f"--root={staged}",
+                          "--no-pager", f"skyhold-{service}.service"], capture_output=True,
+                         text=True, timeout=60, check=False)
+    found = re.search(r"Overall exposure level for \S+: ([0-9.]+)", out.stdout + out.stderr)
+    assert found, out.stdout + out.stderr
+    assert float(found.group(1)) <= 2.5, out.stdout[-3000:]
+
+
+@pytest.mark.parametrize("service", SERVICES)
 def test_unit_runs_as_a_hardened_notify_service(service: str) -> None:
     s = _unit(service)["Service"]
     assert s["Type"] == "notify" and s["Restart"] == "on-failure"
