@@ -7,6 +7,11 @@ frame's capture time (not the publication time) and its processing latency; a JP
 preview goes out at ``preview_hz``; ``VisionStatus`` and a heartbeat once a second. A
 camera error gives a ``camera_error`` observation and a re-open with back-off
 (``backoff_s`` doubling up to ``backoff_max_s``); the loop never dies of it.
+
+``camera.read()`` runs on a capture thread (:class:`CaptureThread`), so a read that
+blocks (a hung V4L2 device or picamera2 request) is a camera error after
+``read_timeout_s`` instead of a frozen loop: status and heartbeat keep going while the
+loop waits, the stuck thread is abandoned and the camera is re-opened with back-off.
 """
 
 from __future__ import annotations
@@ -82,6 +87,58 @@ def preview_jpeg(image: NDArray[Any], det: Detection | None, width: int = 320,
     return bytes(buf)
 
 
+class CaptureThread:
+    """``camera.read()`` on a daemon thread, one read per request, so the caller can
+    give up on a read that blocks. Abandoned after a timeout (the thread ends whenever
+    the read returns); a new one serves the re-opened camera."""
+
+    def __init__(self, camera: Camera) -> None:
+        self.camera = camera
+        self._request = threading.Event()
+        self._done = threading.Event()
+        self._result: CapturedFrame | BaseException | None = None
+        self.abandoned = False
+        self._thread = threading.Thread(target=self._serve, name="vision-capture",
+                                        daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            self._request.wait()
+            self._request.clear()
+            if self.abandoned:
+                return
+            try:
+                result: CapturedFrame | BaseException = self.camera.read()
+            except BaseException as exc:  # handed to the caller, raised there
+                result = exc
+            self._result = result
+            self._done.set()
+
+    def read(self, timeout_s: float, wait: Callable[[], None]) -> CapturedFrame:
+        """One frame; ``wait()`` is called about every 0.1 s while the read is pending.
+        Raises what the read raised, or :class:`CameraError` after ``timeout_s`` s."""
+        self._result = None
+        self._done.clear()
+        self._request.set()
+        deadline = time.monotonic() + timeout_s
+        while not self._done.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
+            if time.monotonic() >= deadline:
+                self.abandon()
+                raise CameraError(f"camera read blocked for more than {timeout_s:g} s")
+            wait()
+        result = self._result
+        if isinstance(result, BaseException):
+            raise result
+        assert result is not None
+        return result
+
+    def abandon(self) -> None:
+        """Let the thread end (now if idle, else when its read returns)."""
+        self.abandoned = True
+        self._request.set()
+
+
 class VisionService:
     """One camera, one tracker, one publish function."""
 
@@ -101,6 +158,7 @@ class VisionService:
         backoff_s: float = 0.5,
         backoff_max_s: float = 8.0,
         heartbeat: Callable[[int, str, str], messages.Heartbeat] | None = None,
+        read_timeout_s: float = 2.0,
     ) -> None:
         self.camera = camera
         self.tracker = tracker
@@ -114,6 +172,8 @@ class VisionService:
         self.status_period = status_period_s
         self.backoff_s = backoff_s
         self.backoff_max_s = backoff_max_s
+        self.read_timeout_s = read_timeout_s
+        self._reader: CaptureThread | None = None
         self.started = monotonic()
         self._heartbeat = heartbeat or self._default_heartbeat
         self._open = False
@@ -152,7 +212,9 @@ class VisionService:
                 self.camera.open()
                 self._open = True
                 log.info("camera %s open", self.camera.name)
-            frame = self.camera.read()
+            if self._reader is None:
+                self._reader = CaptureThread(self.camera)
+            frame = self._reader.read(self.read_timeout_s, self._periodic)
         except UnreadableFrame as exc:
             self.last_error = str(exc)
             log.warning("unreadable frame: %s", exc)
@@ -172,15 +234,31 @@ class VisionService:
         self.last_error = message
         log.error("camera %s: %s (retry in %.1f s)", self.camera.name, message, self._delay)
         if self._open:
-            try:
-                self.camera.close()
-            except Exception:  # closing a broken camera may fail too
-                log.debug("close failed", exc_info=True)
+            self._close_camera()
         self._open = False
         self._retry_at = self.monotonic() + self._delay
         self._delay = min(self.backoff_max_s, self._delay * 2.0)
         self.tracker.reset()
         return self._publish_miss(Reason.CAMERA_ERROR, self.clock_ns())
+
+    def _close_camera(self) -> None:
+        """Close the camera; after a blocked read, on a thread of its own (the close of
+        a hung device may block too) and with a fresh capture thread for the re-open."""
+        reader, self._reader = self._reader, None
+        stuck = reader is not None and reader.abandoned
+        if reader is not None:
+            reader.abandon()
+
+        def close() -> None:
+            try:
+                self.camera.close()
+            except Exception:  # closing a broken camera may fail too
+                log.debug("close failed", exc_info=True)
+
+        if stuck:
+            threading.Thread(target=close, name="vision-close", daemon=True).start()
+        else:
+            close()
 
     def _publish_miss(self, reason: Reason, stamp_ns: int) -> messages.TargetObservation:
         det = Detection(found=False, reason=reason)
@@ -270,5 +348,5 @@ class VisionService:
                 self.step()
         finally:
             if self._open:
-                self.camera.close()
+                self._close_camera()
                 self._open = False

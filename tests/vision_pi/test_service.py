@@ -239,3 +239,65 @@ def test_a_corrupt_image_in_a_folder_is_reported_by_path_and_skipped(tmp_path: P
     assert obs[1] is not None and obs[1].u is None
     assert "no more images" in svc.last_error
     assert [o.seq for o in obs if o] == [0, 1, 2, 3]
+
+
+class BlockingCamera:
+    """Delivers ``good`` frames per opening, then its read blocks (a hung V4L2 device or
+    picamera2 request) until the test releases it."""
+
+    name = "blocking"
+
+    def __init__(self, good: int) -> None:
+        self.good, self.opens, self.reads, self.closes = good, 0, 0, 0
+        self.release = threading.Event()
+        self.inner = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
+                                     rng=np.random.default_rng(6), sleep=None)
+
+    def open(self) -> None:
+        self.opens += 1
+        self.reads = 0
+        self.inner.open()
+
+    def read(self) -> CapturedFrame:
+        self.reads += 1
+        if self.reads > self.good:
+            self.release.wait(10.0)  # bounded, so a failing test cannot hang
+            raise CameraError("released")
+        time.sleep(0.01)
+        f = self.inner.read()
+        return CapturedFrame(f.image, time.time_ns(), f.seq, self.name)
+
+    def close(self) -> None:
+        self.closes += 1
+
+
+def test_a_camera_read_that_blocks_is_a_camera_error_and_the_loop_goes_on() -> None:
+    cam = BlockingCamera(good=5)
+    sent: list[tuple[str, Any]] = []
+    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
+                        status_period_s=0.1, backoff_s=0.2, read_timeout_s=0.4)
+    stop = threading.Event()
+    loop = threading.Thread(target=svc.run, args=(stop,), daemon=True)
+    t0 = time.monotonic()
+    loop.start()
+    try:
+        time.sleep(2.5)
+    finally:
+        stop.set()
+        cam.release.set()
+        loop.join(5.0)
+    assert not loop.is_alive()
+    assert time.monotonic() - t0 < 6.0
+    targets = [m for p, m in sent if p == "vision/target"]
+    errors = [m for m in targets if m.reason == "camera_error"]
+    assert any(m.found for m in targets)
+    assert errors and all(m.u is None and not m.found for m in errors)
+    assert cam.opens >= 2  # re-opened after the back-off, and blocked again
+    statuses = [m for p, m in sent if p == "vision/status"]
+    bad = [m for m in statuses if m.state == "camera_error"]
+    assert bad and all("blocked" in m.last_error for m in bad)
+    # status kept coming while the read was blocked: ~10 per second of the 2.5 s
+    assert len(statuses) >= 15
+    beats = [m for p, m in sent if p == "vision/heartbeat"]
+    assert any(m.state == "error" and "blocked" in m.detail for m in beats)
+    assert any(m.state == "ok" for m in beats)
