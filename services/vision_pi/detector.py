@@ -131,6 +131,10 @@ class DetectorConfig:
     method: Literal["auto", "limb", "moments"] = "auto"
     full_disc_agreement_px: float = 0.3
     limb_half_arc_deg: float = 50.0
+    limb_model: bool = True
+    limb_model_half_arc_deg: float = 60.0
+    radius_prior_px: float | None = None
+    radius_prior_sigma_px: float = 0.2
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -494,6 +498,7 @@ def _detect_moon(
     # gibbous Moon, so the residual test alone cannot reject it near the cusps)
     method = "limb"
     mu, mv = _intensity_moments(fimg, cu, cv, r, bg, noise)
+    theta: float | None = None
     for _ in range(2):
         off = math.hypot(mu - cu, mv - cv)
         if not off > max(0.05, 0.003 * r):
@@ -510,6 +515,19 @@ def _detect_moon(
         agree = math.hypot(mu - cu, mv - cv) <= cfg.full_disc_agreement_px
         if cfg.method == "moments" or (full and agree):
             cu, cv, method = mu, mv, "moments"
+    if method == "limb" and cfg.limb_model and theta is not None:
+        prior = None
+        if cfg.radius_prior_px is not None:
+            prior = (cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px))
+        lit = labels == cand.label
+        su, sv, sr = cu, cv, r
+        for _ in range(2):  # the second pass selects the band around the first's circle
+            fit = fit_limb_model(fimg, (su, sv, sr), theta,
+                                 math.radians(cfg.limb_model_half_arc_deg), lit, prior)
+            if fit is None or math.hypot(fit.u - cu, fit.v - cv) > max(3.0, 0.15 * r):
+                break
+            su, sv, sr = fit.u, fit.v, fit.radius
+            cu, cv, r, method = fit.u, fit.v, fit.radius, "limb_model"
     if not (math.isfinite(cu) and math.isfinite(cv) and math.isfinite(r)):
         return not_found(Reason.NO_CANDIDATE, "circle fit failed", **common)
     if r < cfg.min_radius_px:
@@ -601,3 +619,127 @@ def _detect_colour(
         window=win,
         used_roi=used_roi,
     )
+
+
+# ---------------------------------------------------------------- limb model fit
+
+
+@dataclass(frozen=True)
+class LimbModelFit:
+    """Result of :func:`fit_limb_model`: centre and radius (px), blur sigma (px, PSF and
+    pixel together), limb-darkening coefficient, pixels used, RMS residual (DN)."""
+
+    u: float
+    v: float
+    radius: float
+    sigma: float
+    limb_darkening: float
+    pixels: int
+    rms_dn: float
+
+
+def _edge_profile(d: FloatArray, r: float, sigma: float, ld: float) -> tuple[
+    FloatArray, FloatArray
+]:
+    """Blurred radial profile of a limb-darkened disc edge at signed distance ``d`` px
+    from the limb (negative inside), inside level 1 at the centre's law
+    1 - ld (1 - mu): the 1-D convolution across a locally straight edge on a 0.05 px
+    grid, shifted inwards by sigma^2 / 2r for the limb's curvature."""
+    h = 0.05
+    reach = 5.0 * sigma
+    lo = h * math.floor((float(d.min()) - reach) / h)  # a fixed grid: smooth in d
+    hi = float(d.max()) + reach
+    x = lo + h * np.arange(math.ceil((hi - lo) / h) + 1)
+    s = np.clip(1.0 + np.minimum(x, 0.0) / r, 0.0, 1.0)
+    mu = np.sqrt(np.clip(1.0 - s * s, 0.0, 1.0))
+    law = np.where(x < 0.0, 1.0 - ld * (1.0 - mu), 0.0)
+    n = math.ceil(reach / h)
+    k = h * np.arange(-n, n + 1)  # symmetric, so "same" keeps it centred
+    g = np.exp(-0.5 * (k / sigma) ** 2)
+    g /= g.sum()
+    prof = np.convolve(law, g, mode="same")
+    ramp = np.convolve(np.where(x < 0.0, -x, 0.0), g, mode="same")
+    dd = d + sigma * sigma / (2.0 * r)
+    return np.asarray(np.interp(dd, x, prof)), np.asarray(np.interp(dd, x, ramp))
+
+
+def fit_limb_model(
+    image: NDArray[np.float32],
+    start: tuple[float, float, float],
+    lit_direction: float,
+    half_arc: float,
+    lit_mask: NDArray[np.bool_],
+    radius_prior: tuple[float, float] | None = None,
+    band_in: float = 4.0,
+    band_out: float = 4.0,
+) -> LimbModelFit | None:
+    """Least-squares fit of a blurred, limb-darkened disc edge to the pixels of the lit
+    limb (within ``half_arc`` rad of ``lit_direction``, ``band_in`` px inside to
+    ``band_out`` px outside the ``start`` circle (u, v, r) px).
+
+    Model per pixel: ``sky + B(t) x P(d)``, d the pixel's distance from the limb, P
+    :func:`_edge_profile` (free: centre, radius, blur sigma, limb darkening), B a
+    quadratic in the position angle t (so albedo that varies along the limb does not
+    move the centre) and sky a constant; the linear ones are solved at each step
+    (variable projection). Pixels whose ray ``band_in + 2`` px further inside leaves
+    ``lit_mask`` (a thin horn, the terminator) are left out. ``radius_prior``
+    (r0, sigma_r) px adds (r - r0) / sigma_r, in units of the residual noise, to the
+    cost. Returns None when too few pixels or the fit fails.
+    """
+    from scipy.optimize import least_squares
+
+    cu, cv, r = start
+    h, w = image.shape
+    half = r + band_out + 1.0
+    x0, y0 = max(0, math.floor(cu - half)), max(0, math.floor(cv - half))
+    x1, y1 = min(w, math.ceil(cu + half) + 1), min(h, math.ceil(cv + half) + 1)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    xs, ys = xx.ravel().astype(np.float64), yy.ravel().astype(np.float64)
+    dist = np.hypot(xs - cu, ys - cv)
+    ang = np.arctan2(ys - cv, xs - cu) - lit_direction
+    ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+    sel = (dist - r > -band_in) & (dist - r < band_out) & (np.abs(ang) < half_arc)
+    # the inner end of the band must be lit: no horn, no terminator
+    depth = r - band_in - 2.0
+    ix = np.rint(cu + np.cos(ang + lit_direction) * depth).astype(np.int64)
+    iy = np.rint(cv + np.sin(ang + lit_direction) * depth).astype(np.int64)
+    inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    lit = np.zeros_like(sel)
+    lit[inside] = lit_mask[iy[inside], ix[inside]]
+    sel &= lit
+    if int(sel.sum()) < 30:
+        return None
+    xs, ys, t = xs[sel], ys[sel], ang[sel] / half_arc
+    y = image[yy.ravel()[sel], xx.ravel()[sel]].astype(np.float64)
+    ones = np.ones_like(t)
+
+    def design(p: FloatArray) -> FloatArray:  # p: offsets (u, v, r) from start, sigma, ld
+        d = np.hypot(xs - cu - p[0], ys - cv - p[1]) - r - p[2]
+        prof, ramp = _edge_profile(d, r + p[2], p[3], p[4])
+        return np.column_stack([ones, prof, t * prof, t * t * prof, ramp, t * ramp,
+                                t * t * ramp])
+
+    def residuals(p: FloatArray) -> FloatArray:
+        a = design(p)
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        res: FloatArray = np.asarray(a @ coef - y, dtype=np.float64)
+        if radius_prior is None:
+            return res
+        scale = max(1e-6, float(np.std(res)))
+        return np.append(res, scale * (r + p[2] - radius_prior[0]) / radius_prior[1])
+
+    p0 = np.array([0.0, 0.0, 0.0, 1.0, 0.3])
+    lo = [-3.0, -3.0, -0.2 * r, 0.3, 0.0]
+    hi = [3.0, 3.0, 0.2 * r, 4.0, 0.95]
+    try:
+        sol = least_squares(residuals, p0, bounds=(lo, hi), diff_step=1e-3,
+                            xtol=1e-5, ftol=1e-8, max_nfev=80)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    p = sol.x
+    if not np.all(np.isfinite(p)):
+        return None
+    rms = float(np.sqrt(np.mean(sol.fun[: y.size] ** 2)))
+    return LimbModelFit(cu + float(p[0]), cv + float(p[1]), r + float(p[2]), float(p[3]),
+                        float(p[4]),
+                        int(y.size), rms)

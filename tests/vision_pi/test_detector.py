@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect, fit_circle
-from skyhold.vision_pi.synthetic_sky import SkyScene, render
+from skyhold.vision_pi.synthetic_sky import SkyScene, expose, moon_patch, quantise, render
 
 
 def _errors(mode: str, phase: float, n: int, seed: int) -> tuple[np.ndarray, set[str]]:
@@ -38,28 +39,50 @@ def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
     assert methods == {"moments"}
 
 
-def test_half_moon_centre_within_0p5_px_rms_at_640x480() -> None:
-    # R = 20 px: the RMS meets 0.5 px, single frames do not (0.77 px here; 0.77 px max,
-    # 0.33 px RMS over 60 frames, see docs/vision.md): the error lies along the lit
-    # limb's direction, where a +-50 deg arc constrains centre and radius poorly
+def test_half_moon_every_frame_within_0p5_px_at_640x480() -> None:
+    # R = 20 px, limb model fit: 0.12 px RMS, 0.25 px max over 40 frames (docs/vision.md)
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
-    assert float(np.sqrt(np.mean(errs**2))) < 0.5
-    assert float(errs.max()) < 1.0  # regression guard on the per-frame figure
-    assert methods == {"limb"}
+    assert float(errs.max()) < 0.5
+    assert float(np.sqrt(np.mean(errs**2))) < 0.25
+    assert methods == {"limb_model"}
 
 
 def test_half_moon_centre_within_0p5_px_at_full_resolution() -> None:
     errs, methods = _errors("2592x1944", math.pi / 2, 2, seed=2)
-    assert float(errs.max()) < 0.5
-    assert methods == {"limb"}
+    assert float(errs.max()) < 0.25
+    assert methods == {"limb_model"}
 
 
 @pytest.mark.parametrize("phase_deg", [20.0, 60.0, 115.0])
 def test_other_phases_give_the_disc_not_the_lit_part(phase_deg: float) -> None:
     errs, _ = _errors("1296x972", math.radians(phase_deg), 3, seed=3)
     # the lit-part centroid would be off by a large fraction of the radius (~40 px);
-    # at 115 deg single frames reach 0.55 px over 20 frames (0.48 px for these 3)
-    assert float(errs.max()) < 0.75
+    # at 115 deg the worst of 10 frames is 0.20 px
+    assert float(errs.max()) < 0.5
+
+
+def test_half_moon_with_albedo_texture() -> None:
+    """Random low-frequency albedo (x0.6-1.4, cells of ~R/2) on the disc: the limb
+    model's brightness, free along the limb and with a radial ramp, absorbs most of it:
+    0.30 px RMS, 0.64 px max here (untextured: 0.12 px RMS, 0.25 px max)."""
+    cam = CameraModel.for_mode("640x480")
+    rng = np.random.default_rng(11)
+    errs = []
+    for _ in range(8):
+        r = cam.moon_radius_px
+        u, v = rng.uniform(3 * r, cam.width - 3 * r), rng.uniform(3 * r, cam.height - 3 * r)
+        scene = SkyScene(u=u, v=v, radius=r, phase_angle=math.pi / 2,
+                         bright_limb_angle=rng.uniform(0, 2 * math.pi), blur_sigma=1.0)
+        x0, y0, patch = moon_patch(scene)
+        coarse = rng.uniform(0.6, 1.4, size=(5, 5)).astype(np.float32)
+        albedo = cv2.resize(coarse, patch.shape[::-1], interpolation=cv2.INTER_CUBIC)
+        sky = np.full((scene.height, scene.width), scene.sky_level, np.float32)
+        sky[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] += patch * albedo
+        det = detect(quantise(expose(sky, scene, rng), scene))
+        assert det.found and det.method == "limb_model", det
+        errs.append(math.hypot(det.u - u, det.v - v))
+    assert float(np.sqrt(np.mean(np.square(errs)))) < 0.4
+    assert max(errs) < 0.75
 
 
 def test_lit_part_centroid_of_a_half_moon_is_far_off() -> None:
