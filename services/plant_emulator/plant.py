@@ -62,8 +62,13 @@ N_STATE = 8
     C_KP,
     C_CY,
     C_CP,
-) = range(27)
-N_PARAM = 27
+    IMB_X,
+    IMB_Y,
+    PIV_X,
+    PIV_Y,
+    PIV_Z,
+) = range(32)
+N_PARAM = 32
 
 
 def param_vector(p: PlantParams) -> Array:
@@ -84,7 +89,31 @@ def param_vector(p: PlantParams) -> Array:
     v[F_VY], v[F_VP] = p.fric_v
     v[C_KY], v[C_KP] = p.cable_k
     v[C_CY], v[C_CP] = p.cable_c
+    v[IMB_X], v[IMB_Y] = p.imbalance_yaw
+    v[PIV_X], v[PIV_Y], v[PIV_Z] = p.base_pivot_m
     return v
+
+
+@njit(cache=True)
+def imbalance_torque(x: Array, v: Array, wb: Array, dwb: Array) -> float:
+    """Yaw torque (N m) of the base's linear acceleration on the yawing assembly's mass
+    imbalance: the yaw axis sits at ``r`` (base axes) from the rotation centre of the base
+    motion, so it accelerates at ``a = dw x r + w x (w x r)``; the inertial force ``-m a``
+    at the centre of mass ``c`` (first moment ``m c`` in gimbal axes, kg m) gives
+    ``tau_z = -(m c x a)_z``. Zero when either is zero (every preset profile)."""
+    mcx, mcy = v[IMB_X], v[IMB_Y]
+    rx, ry, rz = v[PIV_X], v[PIV_Y], v[PIV_Z]
+    if (mcx == 0.0 and mcy == 0.0) or (rx == 0.0 and ry == 0.0 and rz == 0.0):
+        return 0.0
+    w0, w1, w2 = wb[0], wb[1], wb[2]
+    # w x r, then w x (w x r) + dw x r
+    u0, u1, u2 = w1 * rz - w2 * ry, w2 * rx - w0 * rz, w0 * ry - w1 * rx
+    a0 = dwb[1] * rz - dwb[2] * ry + (w1 * u2 - w2 * u1)
+    a1 = dwb[2] * rx - dwb[0] * rz + (w2 * u0 - w0 * u2)
+    cp, sp = math.cos(x[PSI]), math.sin(x[PSI])
+    agx = a0 * cp + a1 * sp
+    agy = -a0 * sp + a1 * cp
+    return float(-(mcx * agy - mcy * agx))
 
 
 @njit(cache=True)
@@ -183,6 +212,7 @@ def step(
     x[I_YAW] = _current(duty_y, x[I_YAW], dpsi, v, dt)
     x[I_PITCH] = _current(duty_p, x[I_PITCH], dth, v, dt)
     tau_y = v[M_KT] * x[I_YAW] - v[C_KY] * (x[PSI] - x[PSI0]) - (v[C_CY] + v[F_VY]) * dpsi
+    tau_y += imbalance_torque(x, v, wb, dwb)
     tau_p = v[M_KT] * x[I_PITCH] - v[C_KP] * (x[THETA] - x[THETA0]) - (v[C_CP] + v[F_VP]) * dth
     a = accelerations(x, v, wb, dwb, tau_y, tau_p)
     # Karnopp friction, per joint (the mass matrix is nearly diagonal: M12 = 0 for the

@@ -56,6 +56,12 @@ class PlantParams:
     cam_latency_s: float
     cam_noise_px: float
     cam_quantise: bool
+    #: first mass moment (m c_x, m c_y) of the yawing assembly (gimbal + platform) about
+    #: the yaw axis, gimbal axes, kg m (0 = balanced)
+    imbalance_yaw: tuple[float, float] = (0.0, 0.0)
+    #: position of the yaw axis (at the base) from the rotation centre of the base motion,
+    #: base axes, m: a hand-held test pivots about the wrist, not the yaw axis (0 = on it)
+    base_pivot_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def with_(self, **changes: Any) -> PlantParams:
         """A copy with some fields changed."""
@@ -127,7 +133,16 @@ def parse_preset(text: str) -> PlantParams:
         cam_latency_s=float(cam["latency_s"]),
         cam_noise_px=float(cam["centroid_noise_px"]),
         cam_quantise=True,
+        imbalance_yaw=_pair2(d.get("imbalance", {}), "yaw_first_moment_kg_m"),
+        base_pivot_m=_triple(d.get("imbalance", {}).get("base_pivot_m", [0.0, 0.0, 0.0])),
     )
+
+
+def _pair2(d: dict[str, Any], key: str) -> tuple[float, float]:
+    xs = d.get(key, [0.0, 0.0])
+    if len(xs) != 2:
+        raise ValueError(f"{key}: expected 2 values, got {xs!r}")
+    return float(xs[0]), float(xs[1])
 
 
 def load_preset(name: str = "modeller") -> PlantParams:

@@ -109,7 +109,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_scored = sum(1 for r in rows if r["pass"] is not None)
         print(
             f"\n{n_scored - n_fail}/{n_scored} within tolerance (seed {ns.seed};"
-            f" {len(rows) - n_scored} design-model rows for reference, not scored)"
+            f" {len(rows) - n_scored} info rows (design model, small-amplitude sweeps), not scored)"
         )
         _write(ns.json, {"seed": ns.seed, "short": ns.short, "preset": ns.preset, "metrics": rows})
         return 1 if n_fail else 0

@@ -64,9 +64,12 @@ def test_sim_paper_short_is_seeded_and_reports_every_metric(tmp_path: Path) -> N
     for r in rows.values():
         assert set(r) == {"name", "unit", "paper", "skyhold", "tolerance", "pass"}
     # what the model reproduces (see docs/paper-results.md for what it does not);
-    # identified from: pitch BMI (dead time), step overshoot (camera latency)
+    # identified from: pitch BMI (dead time), step overshoot (camera latency), yaw BMI
+    # (hand-held rotation centre)
     for name in (
         "BMI aligned pitch (1.1 rad/s, 2 Hz, y_b -> y_p)",
+        "BMI aligned yaw (1.2 rad/s, 2.5 Hz, z_b -> z_p)",
+        "dynamic jitter yaw (max, aligned yaw test)",
         "BMI cross-coupled y_p (28.93 deg/s, 1.5 Hz about y_b, th=45, psi=-45)",
         "BMI cross-axis z_p (same test)",
         "yaw tracking step overshoot",
@@ -79,8 +82,10 @@ def test_sim_paper_short_is_seeded_and_reports_every_metric(tmp_path: Path) -> N
     ):
         assert rows[name]["pass"] is True, name
     # known misses, asserted so a change that fixes (or hides) them is noticed
-    assert rows["BMI aligned yaw (1.2 rad/s, 2.5 Hz, z_b -> z_p)"]["pass"] is False
-    assert rows["rate loop bandwidth pitch (measured, stepped sine 0.03 rad/s)"]["pass"] is False
+    lin = "(measured, linear range: largest unsaturated constant-torque stepped sine)"
+    assert rows[f"rate loop bandwidth pitch {lin}"]["pass"] is False
+    assert rows[f"rate loop bandwidth yaw {lin}"]["pass"] is False
+    assert rows["rate loop bandwidth pitch (measured, stepped sine 0.03 rad/s)"]["pass"] is None
     assert rows["rate loop bandwidth yaw (design model)"]["pass"] is None
     # seeded: the same seed gives the same table
     out2 = tmp_path / "paper2.json"

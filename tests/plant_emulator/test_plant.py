@@ -120,3 +120,23 @@ def test_friction_holds_then_breaks_away() -> None:
     for _ in range(2000):
         plant.step(5e-4, 0.0, 4 * stall)  # twice the break-away torque
     assert plant.theta > 0.01
+
+
+def test_imbalance_torque_closed_form_and_zero_by_default() -> None:
+    """Base turning about a centre R off the yaw axis: the yaw axis accelerates at
+    a = alpha x r + w x (w x r), and the yaw assembly's first moment m c gives
+    tau_z = -(m c x a)_z; with the preset's zero pivot there is no torque."""
+    from skyhold.plant_emulator.plant import imbalance_torque
+
+    p = load_preset()
+    assert p.imbalance_yaw == (0.0, 0.036)
+    x = np.zeros(8)
+    wb, dwb = np.array([0.0, 0.0, 1.2]), np.array([0.0, 0.0, 18.85])
+    assert imbalance_torque(x, param_vector(p), wb, dwb) == 0.0  # pivot on the axis
+    r = 0.3
+    v = param_vector(replace(p, base_pivot_m=(0.0, r, 0.0)))
+    # a = alpha z x r y = -alpha r x (tangential) - w^2 r y (centripetal); tau = m c_y a_x
+    assert imbalance_torque(x, v, wb, dwb) == np.float64(0.036 * (-18.85 * r))
+    x[0] = math.pi / 2  # psi = 90 deg: x_g = y_b sees the centripetal part
+    want = 0.036 * (-(1.2**2) * r)
+    assert abs(imbalance_torque(x, v, wb, dwb) - want) < 1e-12
