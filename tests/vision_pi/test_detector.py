@@ -13,7 +13,8 @@ from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect, f
 from skyhold.vision_pi.synthetic_sky import SkyScene, expose, moon_patch, quantise, render
 
 
-def _errors(mode: str, phase: float, n: int, seed: int) -> tuple[np.ndarray, set[str]]:
+def _errors(mode: str, phase: float, n: int, seed: int,
+            config: DetectorConfig = DetectorConfig()) -> tuple[np.ndarray, set[str]]:
     cam = CameraModel.for_mode(mode)
     rng = np.random.default_rng(seed)
     errs, methods = [], set()
@@ -24,7 +25,7 @@ def _errors(mode: str, phase: float, n: int, seed: int) -> tuple[np.ndarray, set
         scene = SkyScene(u=u, v=v, phase_angle=phase, blur_sigma=rng.uniform(0.7, 1.5),
                          bright_limb_angle=rng.uniform(0, 2 * math.pi)).with_camera(cam)
         scene = SkyScene(**{**scene.__dict__, "u": u, "v": v})
-        det = detect(render(scene, rng))
+        det = detect(render(scene, rng), config)
         assert det.found, det
         assert abs(det.radius - r) < 0.05 * r
         errs.append(math.hypot(det.u - u, det.v - v))
@@ -59,6 +60,16 @@ def test_other_phases_give_the_disc_not_the_lit_part(phase_deg: float) -> None:
     # the lit-part centroid would be off by a large fraction of the radius (~40 px);
     # at 115 deg the worst of 10 frames is 0.20 px
     assert float(errs.max()) < 0.5
+
+
+def test_known_radius_prior_holds_a_130_deg_crescent_at_640x480() -> None:
+    # free radius: 0.54 px RMS, 1.07 px max (20 frames); prior at the true radius
+    # (sigma 0.1 px): 0.20 / 0.33 px; prior 1 % too large: 0.34 / 0.47 px
+    r0 = CameraModel.for_mode("640x480").moon_radius_px
+    cfg = DetectorConfig(radius_prior_px=r0, radius_prior_sigma_px=0.1)
+    errs, methods = _errors("640x480", math.radians(130.0), 5, seed=2, config=cfg)
+    assert float(errs.max()) < 0.5
+    assert methods == {"limb_model"}
 
 
 def test_half_moon_with_albedo_texture() -> None:
