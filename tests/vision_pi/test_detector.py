@@ -14,7 +14,8 @@ from skyhold.vision_pi.synthetic_sky import SkyScene, expose, moon_patch, quanti
 
 
 def _errors(mode: str, phase: float, n: int, seed: int,
-            config: DetectorConfig = DetectorConfig()) -> tuple[np.ndarray, set[str]]:
+            config: DetectorConfig | None = None) -> tuple[np.ndarray, set[str]]:
+    config = config or DetectorConfig()
     cam = CameraModel.for_mode(mode)
     rng = np.random.default_rng(seed)
     errs, methods = [], set()
