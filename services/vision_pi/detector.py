@@ -133,6 +133,10 @@ class DetectorConfig:
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
     limb_model_half_arc_deg: float = 60.0
+    limb_model_max_pixels: int = 0
+    limb_model_tol_px: float = 0.005
+    limb_model_passes: int = 2
+    limb_model_repass_px: float = 0.3
     radius_prior_px: float | None = None
     radius_prior_sigma_px: float = 0.2
     hsv_low: tuple[int, int, int] = (35, 80, 80)
@@ -521,13 +525,20 @@ def _detect_moon(
             prior = (cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px))
         lit = labels == cand.label
         su, sv, sr = cu, cv, r
-        for _ in range(2):  # the second pass selects the band around the first's circle
-            fit = fit_limb_model(fimg, (su, sv, sr), theta,
-                                 math.radians(cfg.limb_model_half_arc_deg), lit, prior)
+        blur = (1.0, 0.3)
+        for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
+            fit = fit_limb_model(  # the first's circle
+                fimg, (su, sv, sr), theta, math.radians(cfg.limb_model_half_arc_deg), lit,
+                prior, blur=blur, max_pixels=cfg.limb_model_max_pixels,
+                tol_px=cfg.limb_model_tol_px)
             if fit is None or math.hypot(fit.u - cu, fit.v - cv) > max(3.0, 0.15 * r):
                 break
+            moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
             su, sv, sr = fit.u, fit.v, fit.radius
+            blur = (fit.sigma, fit.limb_darkening)
             cu, cv, r, method = fit.u, fit.v, fit.radius, "limb_model"
+            if moved < cfg.limb_model_repass_px:
+                break  # the band would hardly change
     if not (math.isfinite(cu) and math.isfinite(cv) and math.isfinite(r)):
         return not_found(Reason.NO_CANDIDATE, "circle fit failed", **common)
     if r < cfg.min_radius_px:
