@@ -1,9 +1,11 @@
 """Vision benchmark: detector fps and latency per frame, full frame vs ROI, one core.
 
 Run: ``.venv/bin/python benchmarks/bench_vision.py [--frames N]``. Frames are rendered
-once per resolution (full Moon at the camera model's radius, noise and 1 px blur, the
-disc moving by up to 2 px per frame); only the detector is timed. Prints the median and
-p95 latency, the fps (1 / mean), the ROI/full speed ratio and the centre error (RMS).
+once per resolution (full and half Moon at the camera model's radius, noise and 1 px
+blur, the disc moving by up to 2 px per frame); only the detector is timed. Prints the
+median and p95 latency, the fps (1 / mean), the speed ratio to the full-frame search and
+the centre error (RMS). For the half Moon, ``roi-fa`` is the ROI with
+``DetectorConfig(limb_model=False)`` (``--limb-fit fast``: no limb-model fit).
 """
 
 from __future__ import annotations
@@ -17,11 +19,13 @@ import cv2
 import numpy as np
 
 from skyhold.camera_model import SENSOR_MODES, CameraModel
+from skyhold.vision_pi.detector import DetectorConfig
 from skyhold.vision_pi.synthetic_sky import SkyScene, background, render_on
 from skyhold.vision_pi.tracker import Tracker
 
 
-def bench(mode: str, frames: int, use_roi: bool, phase: float, seed: int = 0) -> dict[str, float]:
+def bench(mode: str, frames: int, use_roi: bool, phase: float, seed: int = 0,
+          config: DetectorConfig | None = None) -> dict[str, float]:
     cam = CameraModel.for_mode(mode)
     rng = np.random.default_rng(seed)
     scene = SkyScene(phase_angle=phase, bright_limb_angle=0.3).with_camera(cam)
@@ -32,7 +36,7 @@ def bench(mode: str, frames: int, use_roi: bool, phase: float, seed: int = 0) ->
         v = cam.cy + 30.0 * math.cos(0.05 * k)
         images.append(render_on(base, SkyScene(**{**scene.__dict__, "u": u, "v": v}), rng))
         truth.append((u, v))
-    tracker = Tracker(use_roi=use_roi)
+    tracker = Tracker(config or DetectorConfig(), use_roi=use_roi)
     tracker.process(images[0])
     times, errs = [], []
     for img, (u, v) in zip(images, truth, strict=True):
@@ -63,7 +67,11 @@ def main() -> int:
         for mode in reversed(list(SENSOR_MODES)):
             full = bench(mode, args.frames, False, phase)
             roi = bench(mode, args.frames, True, phase)
-            for name, r in (("full", full), ("roi", roi)):
+            rows = [("full", full), ("roi", roi)]
+            if phase:  # the old limb circle fit, without the limb-model fit (--limb-fit fast)
+                fast = DetectorConfig(limb_model=False)
+                rows.append(("roi-fa", bench(mode, args.frames, True, phase, config=fast)))
+            for name, r in rows:
                 ratio = r["fps"] / full["fps"]
                 print(f"{phase_name:>5} {mode:>10} {name:>6} {r['median_ms']:9.2f} "
                       f"{r['p95_ms']:7.2f} {r['fps']:7.1f} {ratio:6.1f} {r['err_rms']:10.3f} "

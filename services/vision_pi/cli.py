@@ -33,6 +33,11 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--method", choices=("auto", "limb", "moments"), default="auto",
                    help="Moon centre: moments for a full disc, limb circle fit otherwise "
                         "(default: %(default)s)")
+    g.add_argument("--limb-fit", choices=("model", "fast"), default="model",
+                   help="partial Moon: model = least-squares fit of the blurred, "
+                        "limb-darkened edge (accurate, ~3-6 ms here); fast = circle fit "
+                        "to the edge points only (~2x the error at 640x480) "
+                        "(default: %(default)s)")
     g.add_argument("--hsv-low", type=_hsv, default=(35, 80, 80), metavar="H,S,V",
                    help="colour mode lower bound, OpenCV HSV (default: 35,80,80 green)")
     g.add_argument("--hsv-high", type=_hsv, default=(85, 255, 255), metavar="H,S,V",
@@ -46,7 +51,8 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
 def _config(args: argparse.Namespace) -> DetectorConfig:
     return DetectorConfig(mode=args.target, method=args.method, hsv_low=args.hsv_low,
                           hsv_high=args.hsv_high, detect_sigma=args.detect_sigma,
-                          min_radius_px=args.min_radius)
+                          min_radius_px=args.min_radius,
+                          limb_model=args.limb_fit == "model")
 
 
 def _num(x: float) -> float | None:

@@ -44,3 +44,14 @@ def test_detect_all_readable_exits_zero(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "skyhold.vision_pi", "detect", str(path)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "\tok\t" in proc.stdout
+
+
+def test_limb_fit_choice_sets_the_detector_config() -> None:
+    import argparse
+
+    from skyhold.vision_pi.cli import _add_detector_arguments, _config
+
+    p = argparse.ArgumentParser()
+    _add_detector_arguments(p)
+    assert _config(p.parse_args([])).limb_model
+    assert not _config(p.parse_args(["--limb-fit", "fast"])).limb_model
