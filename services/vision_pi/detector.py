@@ -112,6 +112,14 @@ class DetectorConfig:
             the limb fit within this many px.
         limb_half_arc_deg: for a partial Moon, the fit uses edge points within this angle
             of the lit limb's direction (90 deg = cusp to cusp).
+        limb_model: for a partial Moon, refine the limb circle by :func:`fit_limb_model`
+            (False: the limb circle fit only, ``--limb-fit fast``).
+        limb_model_half_arc_deg: the model fit's arc around the lit limb's direction.
+        limb_model_max_pixels: > 0 fits an evenly spread subset of that many band pixels.
+        limb_model_tol_px: the fit stops when a step moves centre, radius and sigma less.
+        limb_model_passes: at most this many fits, each on the band around the last circle.
+        limb_model_repass_px: ... a further pass only if the last moved by at least this.
+        radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """

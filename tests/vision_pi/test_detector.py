@@ -42,7 +42,7 @@ def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
 
 
 def test_half_moon_every_frame_within_0p5_px_at_640x480() -> None:
-    # R = 20 px, limb model fit: 0.12 px RMS, 0.25 px max over 40 frames (docs/vision.md)
+    # R = 20 px, limb model fit: 0.145 px RMS, 0.37 px max over 40 frames (docs/vision.md)
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25
