@@ -163,3 +163,16 @@ def test_ten_bit_frames() -> None:
     assert img.dtype == np.uint16 and int(img.max()) <= 1023
     det = detect(img)
     assert det.found and math.hypot(det.u - 300.25, det.v - 200.5) < 0.1
+
+
+def test_fit_limb_model_recovers_the_centre_from_a_1_px_offset_start() -> None:
+    from skyhold.vision_pi.detector import fit_limb_model
+
+    scene = SkyScene(u=320.3, v=240.6, radius=40.0, phase_angle=math.pi / 2,
+                     bright_limb_angle=0.4, blur_sigma=1.0)
+    img = render(scene, np.random.default_rng(4)).astype(np.float32)
+    lit = img > float(np.median(img)) + 10.0
+    fit = fit_limb_model(img, (321.0, 239.9, 39.5), 0.4, math.radians(60.0), lit)
+    assert fit is not None and fit.pixels > 500
+    assert math.hypot(fit.u - scene.u, fit.v - scene.v) < 0.1
+    assert abs(fit.radius - 40.0) < 0.2 and 0.5 < fit.sigma < 2.0
