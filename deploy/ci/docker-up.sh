@@ -56,7 +56,7 @@ start_daemon() {
         setsid dockerd --data-root "$DIR/data" --storage-driver=vfs \
             --iptables=false --ip6tables=false --bridge=none \
             --exec-root "$DIR/exec" --pidfile "$PIDFILE" \
-            --host "unix://$SOCK" >"$DIR/dockerd.log" 2>&1 </dev/null &
+            --host "unix://$SOCK" >"$DIR/dockerd.log" 2>&1 </dev/null 9>&- &
     fi
     for _ in $(seq 1 120); do
         if daemon_up; then log "dockerd is up"; return; fi
@@ -107,8 +107,16 @@ stop_daemon() {
 
 case "${1:-up}" in
     up) need_root; mkdir -p "$DIR"
-        exec 9>"$DIR/up.lock"; flock 9   # concurrent runs: one sets up, the others wait
-        install_packages; start_daemon; make_base_image
+        # already set up (by this or a concurrent run): nothing to do, no lock needed
+        if command -v docker >/dev/null && daemon_up \
+                && docker image inspect "$BASE" >/dev/null 2>&1; then
+            log "dockerd answers on $SOCK and $BASE is present"
+        else
+            # concurrent runs: one sets up, the others wait (dockerd must not inherit fd 9)
+            exec 9>"$DIR/up.lock"; flock 9
+            install_packages; start_daemon; make_base_image
+            exec 9>&-
+        fi
         echo "export DOCKER_HOST=$DOCKER_HOST" ;;
     down) stop_daemon ;;
     env) echo "export DOCKER_HOST=$DOCKER_HOST" ;;
