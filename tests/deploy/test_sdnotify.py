@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,7 +14,7 @@ import pytest
 
 from skyhold import sdnotify
 
-from .helpers import PYTHON, Procs
+from .helpers import PYTHON, Procs, free_port
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -99,3 +100,50 @@ def test_router_signals_ready_and_feeds_the_watchdog(notify_socket: socket.socke
     assert kicks == [b"WATCHDOG=1"] * 3
     assert router.stop() == 0
     assert router.matching("skyhold router: stopped")
+
+
+def _socket(path: Path) -> socket.socket:
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(path))
+    sock.settimeout(0.5)
+    return sock
+
+
+def _messages(sock: socket.socket, until: float) -> list[bytes]:
+    got: list[bytes] = []
+    while time.monotonic() < until:
+        try:
+            got.append(sock.recv(4096))
+        except TimeoutError:
+            continue
+        if got[0].startswith(b"READY=1") and got.count(b"WATCHDOG=1") >= 2:
+            break
+    return got
+
+
+@pytest.mark.timeout(180)
+def test_notify_units_services_send_ready_and_feed_the_watchdog(tmp_path: Path,
+                                                                procs: Procs) -> None:
+    """What Type=notify + WatchdogSec in the units rely on, for the emulator and the bridge."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = procs.start([PYTHON, "-m", "skyhold", "router", "--listen", endpoint], "router")
+    router.wait_for(lambda x: x.startswith("listening on"), 20)
+    bus = ["--mode", "client", "--connect", endpoint]
+    socks = {name: _socket(tmp_path / f"{name}.sock") for name in ("emulator", "bridge")}
+    try:
+        def env(name: str) -> dict[str, str]:
+            return {"NOTIFY_SOCKET": str(tmp_path / f"{name}.sock"), "WATCHDOG_USEC": "2000000"}
+
+        emu = procs.start([PYTHON, "-m", "skyhold", "emulator", "serve", "--port", "0", *bus],
+                          "emulator", env=env("emulator"))
+        serial = emu.wait_for(lambda x: x.startswith("serving tcp "), 120).rsplit(":", 1)[1]
+        procs.start([PYTHON, "-m", "skyhold", "bridge", "--port",
+                     f"socket://127.0.0.1:{serial}", *bus], "bridge", env=env("bridge"))
+        for name, sock in socks.items():
+            got = _messages(sock, time.monotonic() + 60)
+            assert got and got[0].startswith(b"READY=1"), (name, got)
+            assert got.count(b"WATCHDOG=1") >= 2, (name, got)
+    finally:
+        for sock in socks.values():
+            sock.close()
