@@ -97,7 +97,7 @@ def detect_main(argv: list[str]) -> int:
 
 def run_main(argv: list[str]) -> int:
     """``skyhold vision [run]``: the service on the bus."""
-    from skyhold import bus
+    from skyhold import bus, sdnotify
     from skyhold.schemas import keys
     from skyhold.vision_pi.cameras import open_camera_spec, yaw_pitch_direction
     from skyhold.vision_pi.service import ROLE, VisionService
@@ -168,7 +168,11 @@ def run_main(argv: list[str]) -> int:
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         log.info("vision: camera %s, %dx%d, %.1f urad/px", camera.name, model.width,
                  model.height, model.rad_per_px * 1e6)
-        service.run(stop, args.max_frames)
+        sdnotify.notify_ready(f"vision: camera {camera.name}")
+        try:
+            service.run(stop, args.max_frames)
+        finally:
+            sdnotify.notify_stopping()
     return 0
 
 

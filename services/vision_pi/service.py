@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold import sdnotify
 from skyhold.schemas import keys, messages
 from skyhold.vision_pi.cameras import Camera, CameraError, CapturedFrame, UnreadableFrame
 from skyhold.vision_pi.detector import Detection, Reason
@@ -176,6 +177,7 @@ class VisionService:
         self._reader: CaptureThread | None = None
         self.started = monotonic()
         self._heartbeat = heartbeat or self._default_heartbeat
+        self._watchdog = sdnotify.Watchdog()
         self._open = False
         self._retry_at = 0.0
         self._delay = backoff_s
@@ -312,6 +314,7 @@ class VisionService:
         if now < self._next_status:
             return
         self._next_status = now + self.status_period
+        self._watchdog.kick()  # the loop is alive (also while the camera is in error)
         self.publish(keys.VISION_STATUS, self.status(now))
         state, detail = ("ok", "") if self._open else ("error", self.last_error)
         self.publish(keys.VISION_HEARTBEAT, self._heartbeat(self._hb_seq, state, detail))

@@ -124,13 +124,15 @@ def _messages(sock: socket.socket, until: float) -> list[bytes]:
 @pytest.mark.timeout(180)
 def test_notify_units_services_send_ready_and_feed_the_watchdog(tmp_path: Path,
                                                                 procs: Procs) -> None:
-    """What Type=notify + WatchdogSec in the units rely on, for the emulator and the bridge."""
+    """What Type=notify + WatchdogSec in the units rely on: emulator, bridge and vision."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = procs.start([PYTHON, "-m", "skyhold", "router", "--listen", endpoint], "router")
     router.wait_for(lambda x: x.startswith("listening on"), 20)
     bus = ["--mode", "client", "--connect", endpoint]
-    socks = {name: _socket(tmp_path / f"{name}.sock") for name in ("emulator", "bridge")}
+    socks = {
+        name: _socket(tmp_path / f"{name}.sock") for name in ("emulator", "bridge", "vision")
+    }
     try:
         def env(name: str) -> dict[str, str]:
             return {"NOTIFY_SOCKET": str(tmp_path / f"{name}.sock"), "WATCHDOG_USEC": "2000000"}
@@ -140,6 +142,8 @@ def test_notify_units_services_send_ready_and_feed_the_watchdog(tmp_path: Path,
         serial = emu.wait_for(lambda x: x.startswith("serving tcp "), 120).rsplit(":", 1)[1]
         procs.start([PYTHON, "-m", "skyhold", "bridge", "--port",
                      f"socket://127.0.0.1:{serial}", *bus], "bridge", env=env("bridge"))
+        procs.start([PYTHON, "-m", "skyhold", "vision", "--camera", "synthetic", "--mode-size",
+                     "640x480", *bus], "vision", env=env("vision"))
         for name, sock in socks.items():
             got = _messages(sock, time.monotonic() + 60)
             assert got and got[0].startswith(b"READY=1"), (name, got)
