@@ -18,6 +18,11 @@ without it opening a port on every interface.
 Gossip then joins all peers on the machine directly. Multicast scouting is off unless a
 config file turns it on.
 
+Across hosts, run the services as clients of a router (``--mode client --connect
+tcp/ROUTER:7447``, or ``skyhold router`` where there is no zenohd): a peer given only
+``--connect`` listens on loopback, so peers on other hosts cannot reach it directly. A
+client waits for its router (see :meth:`Bus.open`).
+
 Messages travel as JSON with the Zenoh encoding ``application/json;<schema name>``. A
 received payload that is not valid JSON for its topic's schema, or that carries another
 schema name, is logged and counted in :attr:`Bus.invalid`, never passed on and never fatal.
@@ -201,6 +206,10 @@ class RawSample:
     receive_ns: int
 
 
+class BusUnavailable(ConnectionError):
+    """No router answered a client within its waiting time."""
+
+
 class InvalidMessage(ValueError):
     """A payload that does not decode as its topic's schema."""
 
@@ -262,10 +271,33 @@ class Bus:
         self._handles: list[Any] = []
 
     @classmethod
-    def open(cls, options: BusOptions, role: keys.Role) -> Bus:
-        """Open a session from :class:`BusOptions` for a service's :class:`~keys.Role`."""
+    def open(cls, options: BusOptions, role: keys.Role, *, wait_s: float | None = None) -> Bus:
+        """Open a session from :class:`BusOptions` for a service's :class:`~keys.Role`.
+
+        A client cannot open a session before a router answers, so in client mode this
+        keeps trying (back-off 0.5 s to 5 s, a warning each time) for ``wait_s`` seconds,
+        or for ever when it is None (a service on a Pi that boots before the laptop);
+        then it raises :class:`BusUnavailable`. Peers and routers open at once.
+        """
         zenoh.init_log_from_env_or("error")
-        return cls(zenoh.open(zenoh_config(options)), role, options.unit)
+        conf = zenoh_config(options)
+        if options.mode != "client":
+            return cls(zenoh.open(conf), role, options.unit)
+        deadline = None if wait_s is None else time.monotonic() + wait_s
+        pause = 0.5
+        while True:
+            try:
+                return cls(zenoh.open(conf), role, options.unit)
+            except Exception as exc:  # zenoh.ZError: no router reachable
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    raise BusUnavailable(
+                        f"no Zenoh router answered at {', '.join(options.connect) or '(none)'}"
+                        f" within {wait_s:g} s: {exc}"
+                    ) from exc
+                log.warning("no Zenoh router reachable (%s); retrying in %.1f s", exc, pause)
+                time.sleep(pause if remaining is None else min(pause, remaining))
+                pause = min(5.0, pause * 2)
 
     def close(self) -> None:
         """Undeclare everything and close the session."""

@@ -288,3 +288,30 @@ def test_flags_and_environment_build_the_config(monkeypatch: pytest.MonkeyPatch)
         busmod.options_from_args(parser.parse_args(["--unit", "a/b"]))
     assert isinstance(busmod.encoding_for("x"), zenoh.Encoding)
     assert busmod.schema_of(busmod.encoding_for("skyhold.Heartbeat")) == "skyhold.Heartbeat"
+
+
+def test_a_client_waits_for_its_router_and_gives_up_after_wait_s(bus_port: int) -> None:
+    endpoint = f"tcp/127.0.0.1:{bus_port}"
+    client_opts = BusOptions(mode="client", connect=[endpoint], unit="test")
+    started = time.monotonic()
+    with pytest.raises(busmod.BusUnavailable, match="no Zenoh router answered"):
+        Bus.open(client_opts, PUBLISHER, wait_s=0.6)
+    assert 0.5 <= time.monotonic() - started < 5.0
+
+    opened: list[Bus] = []
+    thread = threading.Thread(target=lambda: opened.append(Bus.open(client_opts, PUBLISHER)))
+    thread.start()
+    time.sleep(1.0)  # the client is retrying: no router yet
+    assert not opened
+    router = Bus.open(BusOptions(mode="router", listen=[endpoint], unit="test"), SUBSCRIBER)
+    try:
+        thread.join(timeout=10.0)
+        assert opened, "the client did not connect once the router came up"
+        got: list[Any] = []
+        router.subscribe(keys.VISION_TARGET, got.append)
+        pub = opened[0].publisher(keys.VISION_TARGET)
+        assert wait_for(lambda: pub.put(EXAMPLES[keys.VISION_TARGET]) or bool(got))
+    finally:
+        for b in opened:
+            b.close()
+        router.close()

@@ -22,7 +22,12 @@ def send(options: bus.BusOptions, command: m.BusMessage, timeout_s: float) -> co
     only repeated when no bridge answered it, so a command is never acknowledged twice.
     """
     deadline = time.monotonic() + timeout_s
-    with bus.Bus.open(options, ROLE) as session:
+    try:
+        opened = bus.Bus.open(options, ROLE, wait_s=timeout_s)
+    except bus.BusUnavailable:
+        key = keys.BRIDGE_COMMAND.key(options.unit)
+        return commands.from_timeout(options.unit, command, key, timeout_s)
+    with opened as session:
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
