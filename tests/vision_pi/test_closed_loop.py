@@ -108,7 +108,12 @@ def test_observation_follows_the_moved_line_of_sight(
     s.wait(lambda: len(s.truth) > 10 and sum(o.found for o in s.obs) > 15, 20,
            "ground truth and found observations")
     # SetPosition only sets the setpoint: the firmware moves in MANUAL mode
-    ack = s.command(m.SetMode(stamp_ns=time.time_ns(), mode="manual"))
+    deadline = time.monotonic() + 15.0
+    while True:  # the bridge may still be connecting to the emulator's serial port
+        ack = s.command(m.SetMode(stamp_ns=time.time_ns(), mode="manual"))
+        if ack is None or ack.reason != "link_down" or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
     assert ack is not None and ack.accepted, ack
     ack = s.command(m.SetPosition(stamp_ns=time.time_ns(), yaw=math.radians(1.0),
                                   pitch=math.radians(0.5)))
@@ -154,9 +159,15 @@ def test_observation_follows_the_moved_line_of_sight(
     before = [o for o in obs if o.stamp_ns < t_cmd - 0.1e9][-5:]
     after = [o for o in obs if o.stamp_ns > truth[-1].stamp_ns - 0.4e9][-5:]
     assert len(before) == 5 and len(after) == 5
-    t0 = truth[bisect.bisect_left(stamps, before[-1].stamp_ns) - 1]
-    t1 = truth[-1]
-    p0, p1 = _predicted(model, t0), _predicted(model, t1)
+
+    def mean_prediction(group: list[m.TargetObservation]) -> tuple[float, float]:
+        """The camera model's pixel of the truth published just before each capture."""
+        preds = [
+            _predicted(model, truth[bisect.bisect_right(stamps, o.stamp_ns) - 1]) for o in group
+        ]
+        return sum(p[0] for p in preds) / len(preds), sum(p[1] for p in preds) / len(preds)
+
+    p0, p1 = mean_prediction(before), mean_prediction(after)
     du_obs = sum(o.u for o in after) / 5 - sum(o.u for o in before) / 5  # type: ignore[misc]
     dv_obs = sum(o.v for o in after) / 5 - sum(o.v for o in before) / 5  # type: ignore[misc]
     du, dv = p1[0] - p0[0], p1[1] - p0[1]
