@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 from collections.abc import Sequence
-from types import FrameType
 from typing import Any
 
 from skyhold import sdnotify
+from skyhold.stop_signals import stop_on_signals
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -24,19 +23,40 @@ DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 def build_parser() -> argparse.ArgumentParser:
     """The router's command line (the bus flags every skyhold service takes)."""
     p = argparse.ArgumentParser(prog="skyhold router", description=__doc__.splitlines()[0])
-    p.add_argument("--mode", default="router", choices=["router", "peer"],
-                   help="Zenoh mode (default router)")
+    p.add_argument(
+        "--mode", default="router", choices=["router", "peer"], help="Zenoh mode (default router)"
+    )
     p.add_argument("-c", "--config", help="Zenoh json5 config file (flags override it)")
-    p.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN} "
-                        "when neither this nor the config sets one)")
-    p.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint of another router to connect to, repeatable")
-    p.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE",
-                   help="set a config key to a json5 value, e.g. 'transport/link/tx/lease:5000'")
+    p.add_argument(
+        "-l",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN} "
+        "when neither this nor the config sets one)",
+    )
+    p.add_argument(
+        "-e",
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint of another router to connect to, repeatable",
+    )
+    p.add_argument(
+        "--cfg",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="set a config key to a json5 value, e.g. 'transport/link/tx/lease:5000'",
+    )
     p.add_argument("--unit", default="router", help="name of this unit (for logs)")
-    p.add_argument("--scouting", action="store_true",
-                   help="keep multicast scouting on (off by default: explicit endpoints)")
+    p.add_argument(
+        "--scouting",
+        action="store_true",
+        help="keep multicast scouting on (off by default: explicit endpoints)",
+    )
     return p
 
 
@@ -77,6 +97,23 @@ def bound_locators(session: Any, fallback: list[str]) -> list[str]:
     return fallback
 
 
+#: Longest wait for the Zenoh session to close on a stop (s); a stop must not hang.
+CLOSE_TIMEOUT_S = 3.0
+
+
+def _close_bounded(session: Any, timeout_s: float) -> None:
+    """Close ``session`` but give up after ``timeout_s`` (s) with a warning."""
+    closer = threading.Thread(target=session.close, name="zenoh-close", daemon=True)
+    closer.start()
+    closer.join(timeout_s)
+    if closer.is_alive():
+        print(
+            f"skyhold router: session did not close within {timeout_s:g} s; exiting anyway",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the router until SIGINT/SIGTERM; returns the exit code."""
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -85,10 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     zenoh.init_log_from_env_or("error")
     stop = threading.Event()
 
-    def _on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    restore = stop_on_signals(stop)
     try:
         try:
             conf = make_config(args)
@@ -108,12 +142,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 watchdog.kick()
             sdnotify.notify_stopping()
         finally:
-            session.close()
+            _close_bounded(session, CLOSE_TIMEOUT_S)
         print("skyhold router: stopped", flush=True)
         return 0
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore()
 
 
 if __name__ == "__main__":

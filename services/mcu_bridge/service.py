@@ -8,16 +8,15 @@ the unit's liveliness token.
 from __future__ import annotations
 
 import logging
-import signal
 import sys
 import threading
 import time
-from types import FrameType
 
 from skyhold import bus, sdnotify
 from skyhold.mcu_bridge.bridge import Bridge, BridgeConfig, Sinks
 from skyhold.mcu_bridge.port import PortFactory, open_port
 from skyhold.schemas import keys
+from skyhold.stop_signals import stop_on_signals
 
 log = logging.getLogger("skyhold.bridge")
 
@@ -72,12 +71,7 @@ def run(
     """Run the bridge until ``stop`` is set or SIGINT/SIGTERM; returns the exit code."""
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
-
-        def on_signal(_sig: int, _frame: FrameType | None) -> None:
-            stop.set()
-
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        stop_on_signals(stop)
     session = bus.Bus.open(options, ROLE)
     try:
         check_single(session, alive_check_s)

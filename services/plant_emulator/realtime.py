@@ -25,7 +25,6 @@ import logging
 import math
 import os
 import select
-import signal
 import socket
 import sys
 import threading
@@ -33,7 +32,6 @@ import time
 import tty
 from collections import deque
 from collections.abc import Sequence
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -47,6 +45,7 @@ from skyhold.schemas.serial_protocol import (  # noqa: F401 (Fault: re-exported)
     FrameEncoder,
     Message,
 )
+from skyhold.stop_signals import stop_on_signals
 
 log = logging.getLogger("skyhold.emulator")
 
@@ -705,12 +704,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 1
     stop = threading.Event()
-
-    def on_signal(_sig: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(stop)
     session = None if args.no_bus else bus.Bus.open(options, ROLE)
     try:
         if session is not None:

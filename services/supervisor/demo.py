@@ -36,6 +36,7 @@ from typing import IO, Any
 from skyhold import bus
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
+from skyhold.stop_signals import set_from_handler
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.roles import ROLE
@@ -505,7 +506,7 @@ def _install_signals(stop: threading.Event) -> Callable[[], None]:
             return
         interrupted.append(signum)
         say(f"demo: signal {signum}: stopping", err=True)
-        stop.set()
+        set_from_handler(stop)
 
     for s in old:
         signal.signal(s, handler)

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 from pathlib import Path
-from types import FrameType
 
 from skyhold import __version__, bus
 from skyhold.schemas import keys
+from skyhold.stop_signals import stop_on_signals
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.recorder import McapRecorder, RawSample, Summary
 from skyhold.supervisor.recorder_thread import DEFAULT_QUEUE, RecorderThread
@@ -27,12 +26,7 @@ def default_name(unit: str) -> str:
 def install_stop_signals(stop: threading.Event) -> None:
     """SIGINT and SIGTERM set ``stop`` (main thread only) so the file is finished cleanly."""
 
-    def handler(signum: int, _frame: FrameType | None) -> None:
-        log.info("signal %d: finishing the recording", signum)
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    stop_on_signals(stop, lambda signum: log.info("signal %d: finishing the recording", signum))
 
 
 def record(

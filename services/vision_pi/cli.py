@@ -6,7 +6,6 @@ import argparse
 import json
 import logging
 import math
-import signal
 import sys
 import threading
 from typing import Any
@@ -99,6 +98,7 @@ def run_main(argv: list[str]) -> int:
     """``skyhold vision [run]``: the service on the bus."""
     from skyhold import bus, sdnotify
     from skyhold.schemas import keys
+    from skyhold.stop_signals import stop_on_signals
     from skyhold.vision_pi.cameras import open_camera_spec, yaw_pitch_direction
     from skyhold.vision_pi.service import ROLE, VisionService
     from skyhold.vision_pi.synthetic_sky import SkyScene
@@ -164,8 +164,7 @@ def run_main(argv: list[str]) -> int:
         )
         b.declare_alive()
         stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        stop_on_signals(stop)
         log.info("vision: camera %s, %dx%d, %.1f urad/px", camera.name, model.width,
                  model.height, model.rad_per_px * 1e6)
         sdnotify.notify_ready(f"vision: camera {camera.name}")
