@@ -150,6 +150,28 @@ def hand_held(p: PlantParams) -> PlantParams:
     return p.with_(base_pivot_m=HAND_PIVOT_M)
 
 
+def paper_bmi_runs(
+    plant: PlantParams, motion_s: float, seed: int
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """The paper's three BMI tests (Table I, Fig. 11): aligned pitch, aligned yaw, and the
+    cross-coupled test at theta = 45 deg, psi = -45 deg; returns their analyses."""
+    pitch = bmi_run(
+        sine("y", 1.1, 2.0), "y", motion_s=motion_s, freq_hz=2.0, seed=seed, plant=plant
+    )
+    yaw = bmi_run(sine("z", 1.2, 2.5), "z", motion_s=motion_s, freq_hz=2.5, seed=seed, plant=plant)
+    cross = bmi_run(
+        sine("y", math.radians(28.93), 1.5),
+        "y",
+        psi=math.radians(-45),
+        theta=math.radians(45),
+        motion_s=motion_s,
+        freq_hz=1.5,
+        seed=seed,
+        plant=plant,
+    )
+    return pitch, yaw, cross
+
+
 def _within(x: float, lo: float, hi: float) -> bool:
     return lo <= x <= hi and math.isfinite(x)
 
@@ -159,19 +181,7 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
     p = plant or load_preset()
     motion = 5.0 if short else 12.0
     rows: list[Row] = []
-    ph = hand_held(p)
-    pitch = bmi_run(sine("y", 1.1, 2.0), "y", motion_s=motion, freq_hz=2.0, seed=seed, plant=ph)
-    yaw = bmi_run(sine("z", 1.2, 2.5), "z", motion_s=motion, freq_hz=2.5, seed=seed, plant=ph)
-    cross = bmi_run(
-        sine("y", math.radians(28.93), 1.5),
-        "y",
-        psi=math.radians(-45),
-        theta=math.radians(45),
-        motion_s=motion,
-        freq_hz=1.5,
-        seed=seed,
-        plant=ph,
-    )
+    pitch, yaw, cross = paper_bmi_runs(hand_held(p), motion, seed)
 
     def bmi_row(name: str, paper: float, value: float) -> None:
         rows.append(Row(name, "dB", paper, round(value, 2), "+-3 dB", abs(value - paper) <= 3.0))
@@ -354,20 +364,7 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
         p = replace(
             base, **{k: getattr(base, v) if isinstance(v, str) else v for k, v in change.items()}
         )
-        pitch = bmi_run(
-            sine("y", 1.1, 2.0), "y", motion_s=motion_s, freq_hz=2.0, seed=seed, plant=p
-        )
-        yaw = bmi_run(sine("z", 1.2, 2.5), "z", motion_s=motion_s, freq_hz=2.5, seed=seed, plant=p)
-        cross = bmi_run(
-            sine("y", math.radians(28.93), 1.5),
-            "y",
-            psi=math.radians(-45),
-            theta=math.radians(45),
-            motion_s=motion_s,
-            freq_hz=1.5,
-            seed=seed,
-            plant=p,
-        )
+        pitch, yaw, cross = paper_bmi_runs(p, motion_s, seed)
         still = jitter_run(6.0, seed=seed, plant=p)
         st = step_run("yaw", 0.15, 4.0, seed=seed, plant=p)
         rows.append(
