@@ -30,13 +30,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import IO, Any
 
 from skyhold import bus
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
-from skyhold.stop_signals import set_from_handler
+from skyhold.stop_signals import stop_on_signals
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.roles import ROLE
@@ -497,25 +496,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _install_signals(stop: threading.Event) -> Callable[[], None]:
     """SIGINT/SIGTERM set ``stop``; returns a function restoring the old handlers."""
-    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     interrupted: list[int] = []
 
-    def handler(signum: int, _frame: FrameType | None) -> None:
+    def announce(signum: int) -> None:
         if interrupted:  # already stopping: the grace periods bound the wait
             say("demo: still stopping the children, please wait", err=True)
             return
         interrupted.append(signum)
         say(f"demo: signal {signum}: stopping", err=True)
-        set_from_handler(stop)
 
-    for s in old:
-        signal.signal(s, handler)
-
-    def restore() -> None:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-    return restore
+    return stop_on_signals(stop, announce)
 
 
 def run(args: argparse.Namespace) -> int:
