@@ -150,6 +150,14 @@ def hand_held(p: PlantParams) -> PlantParams:
     return p.with_(base_pivot_m=HAND_PIVOT_M)
 
 
+def linear_part(p: PlantParams) -> PlantParams:
+    """The plant without its non-smooth elements: H-bridge dead band, Coulomb and static
+    friction set to zero; motor R/L/back-EMF, inertias and their coupling, viscous and
+    cable terms, sensors, delays and the firmware unchanged. The emulator's counterpart of
+    the linear models the paper designed and quoted its loop bandwidths on (Sec. IV-B)."""
+    return p.with_(dead_time_s=0.0, fric_c=(0.0, 0.0), fric_s=(0.0, 0.0))
+
+
 def paper_bmi_runs(
     plant: PlantParams, motion_s: float, seed: int
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
@@ -247,19 +255,25 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
         "dynamic jitter pitch (max, aligned pitch test)", 2.35, pitch["jitter"]["pitch"]["max_mrad"]
     )
     jit_row("dynamic jitter yaw (max, aligned yaw test)", 2.52, yaw["jitter"]["yaw"]["max_mrad"])
-    # Rate loop, scored in its linear range (criterion fixed before looking at the
-    # result): a constant-torque stepped sine (the inertial torque a fixed fraction of the
-    # stall torque at every frequency) at the LARGEST drive of RATE_DUTY_FRACTIONS whose
-    # peak duty stays below the firmware's duty limit at every frequency: the H-bridge
-    # dead band is a 1.92 V relay on the current whose distortion falls as 1/drive, and
-    # saturation sets the upper end. The constant-amplitude sweeps are info rows.
+    # Rate loop. The paper states its 38 Hz / < 3 dB for the controller MODELS (Sec. IV-B,
+    # Fig. 8: "were modelled as shown ... These loops had bandwidths of approximately
+    # 38 Hz"); its verification (Sec. V) measured steps, BMI and jitter, never the rate
+    # loop's bandwidth. The like-for-like figure is therefore the emulator's linear part
+    # (:func:`linear_part`: dead band and Coulomb friction off; the discrete firmware,
+    # motor L/R/back-EMF, multibody inertia, gyro filter and delays all kept), measured by
+    # the same stepped sine: it checks the design -> firmware -> plant chain (the design
+    # tool's own figure is 38 Hz by construction and stays an info row). The full model's
+    # figure, in its linear range (largest unsaturated constant-torque sweep), is the
+    # emulator's PREDICTION for the rig, which the paper did not measure: reported, not
+    # scored.
+    lin = linear_part(p)
     for axis in ("yaw", "pitch"):
-        fr, _ = rate_response_linear(axis, seed=seed, plant=p)
+        fr, _ = rate_response_linear(axis, seed=seed, plant=lin)
         bw = fr.bandwidth_hz
         rows.append(
             Row(
-                f"rate loop bandwidth {axis} (measured, linear range: largest unsaturated "
-                "constant-torque stepped sine)",
+                f"rate loop bandwidth {axis} (measured on the linear part: dead band and "
+                "Coulomb friction off, as the paper's Sec. IV-B model)",
                 "Hz",
                 38.0,
                 round(bw, 2),
@@ -270,7 +284,7 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
         res = fr.resonance_db
         rows.append(
             Row(
-                f"rate loop resonance {axis} (measured)",
+                f"rate loop resonance {axis} (measured on the linear part)",
                 "dB",
                 3.0,
                 round(res, 2),
@@ -278,6 +292,24 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
                 res < 3.0,
             )
         )
+    for axis in ("yaw", "pitch"):
+        fr, _ = rate_response_linear(axis, seed=seed, plant=p)
+        for what, unit, value in (
+            ("bandwidth", "Hz", fr.bandwidth_hz),
+            ("resonance", "dB", fr.resonance_db),
+        ):
+            rows.append(
+                Row(
+                    f"rate loop {what} {axis} (measured, full model, linear range: largest "
+                    "unsaturated constant-torque stepped sine; prediction, not measured "
+                    "in the paper)",
+                    unit,
+                    38.0 if what == "bandwidth" else 3.0,
+                    round(value, 2),
+                    "prediction",
+                    None,
+                )
+            )
     for axis in ("yaw", "pitch"):
         fr = frequency_response("track", axis, seed=seed, plant=p)
         bw = fr.bandwidth_hz

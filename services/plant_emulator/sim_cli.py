@@ -2,6 +2,7 @@
 
 skyhold sim paper [--json OUT.json] [--short] [--seed N]   the paper's tests, side by side
 skyhold sim bmi --axis y --amp 1.1 --freq 2 [--psi DEG --theta DEG] [--csv FILE]
+                [--hand-held | --pivot X Y Z]
 skyhold sim step --axis yaw --size-mrad 150
 skyhold sim ablation [--json OUT.json]                      each residual cause switched off
 """
@@ -58,6 +59,23 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--theta", type=float, default=0.0, help="initial pitch angle (deg)")
     b.add_argument("--seconds", type=float, default=12.0, help="duration of the motion (s)")
     b.add_argument("--mode", choices=("track", "stabilise"), default="track", help="firmware mode")
+    centre = b.add_mutually_exclusive_group()
+    centre.add_argument(
+        "--pivot",
+        nargs=3,
+        type=float,
+        metavar=("X", "Y", "Z"),
+        help="the base turns about a centre away from the yaw axis: position of the yaw "
+        "axis from that centre, base axes (m); default 0 0 0 (turning about the yaw axis). "
+        "The base's linear acceleration then acts on the yaw assembly's mass imbalance",
+    )
+    centre.add_argument(
+        "--hand-held",
+        action="store_true",
+        help="the paper's hand-applied base motion: --pivot "
+        + " ".join(f"{x:g}" for x in experiments.HAND_PIVOT_M)
+        + " (identified from the aligned yaw BMI, docs/paper-results.md)",
+    )
     s = sub.add_parser(
         "step",
         parents=[common],
@@ -109,7 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_scored = sum(1 for r in rows if r["pass"] is not None)
         print(
             f"\n{n_scored - n_fail}/{n_scored} within tolerance (seed {ns.seed};"
-            f" {len(rows) - n_scored} info rows (design model, small-amplitude sweeps), not scored)"
+            f" {len(rows) - n_scored} rows not scored: predictions the paper did not measure,"
+            " the design model, amplitude sweeps)"
         )
         _write(ns.json, {"seed": ns.seed, "short": ns.short, "preset": ns.preset, "metrics": rows})
         return 1 if n_fail else 0
@@ -135,6 +154,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             base, freq = Ship(seed=ns.seed), None
         mode = Mode.TRACK if ns.mode == "track" else Mode.STABILISE
+        if ns.hand_held:
+            plant = experiments.hand_held(plant)
+        elif ns.pivot is not None:
+            if not all(math.isfinite(x) and abs(x) <= 10.0 for x in ns.pivot):
+                print(
+                    "skyhold sim bmi: --pivot components must be finite and within 10 m",
+                    file=sys.stderr,
+                )
+                return 2
+            plant = plant.with_(base_pivot_m=tuple(ns.pivot))
         try:
             res = experiments.bmi_run(
                 base,
