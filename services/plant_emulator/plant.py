@@ -81,8 +81,11 @@ def param_vector(p: PlantParams) -> Array:
     v[M_R], v[M_KT], v[M_KE], v[M_L] = p.motor_r, p.motor_kt, p.motor_ke, p.motor_l
     v[H_VS], v[H_COUNTS] = p.supply_v, float(p.pwm_counts)
     v[H_DT_V] = 2.0 * p.dead_time_s * p.pwm_hz * p.supply_v
-    # half the current ripple of bipolar PWM at 50 % duty: the dead-time loss fades in
-    # over this current (the current crosses zero inside the PWM period)
+    # the dead-time loss fades in linearly over |i| < Vs / (8 L f) = 0.375 A (the current
+    # crosses zero inside the PWM period there): a stated approximation of the ripple band
+    # (a quarter of the 50 %-duty bipolar peak-to-peak ripple Vs / (2 L f)); the
+    # edge-by-edge behaviour inside it is not modelled. Sensitivity (docs/paper-results.md):
+    # twice the width gives pitch BMI -38.9 instead of -35.7 dB at 2 us, bandwidth unchanged
     v[H_IRIP] = p.supply_v / (8.0 * p.motor_l * p.pwm_hz) if p.motor_l > 0 else 1e-3
     v[F_CY], v[F_CP] = p.fric_c
     v[F_SY], v[F_SP] = p.fric_s
