@@ -3,6 +3,7 @@
 * ``design``: compute the rate- and tracking-loop gains from the plant preset (Bode
   technique), discretise them and print crossover, phase margin and resonance peak.
 * ``serve``: the real-time emulator on a serial port / TCP socket (``realtime.py``).
+* ``preset``: print a packaged plant preset (TOML with its sources), to start your own.
 """
 
 from __future__ import annotations
@@ -34,6 +35,16 @@ def _parser() -> argparse.ArgumentParser:
         add_help=False,
         description="Real-time emulator (see realtime.py); remaining arguments are passed on.",
     )
+    pr = sub.add_parser(
+        "preset",
+        help="print a packaged plant preset, to start your own plant file",
+        description="Print a packaged plant preset (TOML, every value with its source or "
+        "stated assumption). Edit a copy for your rig and pass it as --preset FILE.toml to "
+        "`skyhold sim`, `skyhold emulator design` and `skyhold emulator serve`.",
+    )
+    from skyhold.plant_emulator.plant_params import PRESETS
+
+    pr.add_argument("name", nargs="?", choices=PRESETS, default="modeller")
     return ap
 
 
@@ -44,6 +55,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         realtime = importlib.import_module("skyhold.plant_emulator.realtime")
         return int(realtime.main(args[1:]) or 0)
     ns = _parser().parse_args(args)
+    if ns.command == "preset":
+        from skyhold.plant_emulator.plant_params import preset_text
+
+        sys.stdout.write(preset_text(ns.name))
+        return 0
     from skyhold.plant_emulator import design
 
     return design.run(ns)

@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.plant_emulator.plant_params import PRESETS, PlantParams, load_preset
+from skyhold.plant_emulator.plant_params import PRESET_HELP, PlantParams, load_preset
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -233,7 +234,7 @@ def design_all(
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """CLI options of ``skyhold emulator design``."""
-    ap.add_argument("--preset", choices=PRESETS, default="modeller", help="plant preset")
+    ap.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
     ap.add_argument("--rate-hz", type=float, default=1000.0, help="firmware loop rate (Hz)")
     ap.add_argument("--rate-bw", type=float, default=38.0, help="rate-loop bandwidth target (Hz)")
     ap.add_argument("--track-bw", type=float, default=1.0, help="tracking bandwidth target (Hz)")
@@ -245,7 +246,11 @@ def run(ns: argparse.Namespace) -> int:
     """``skyhold emulator design``."""
     import json
 
-    d = design_all(load_preset(ns.preset), ns.rate_hz, ns.rate_bw, ns.track_bw)
+    try:
+        d = design_all(load_preset(ns.preset), ns.rate_hz, ns.rate_bw, ns.track_bw)
+    except ValueError as exc:  # a bad plant file, or no design meets the targets
+        print(f"skyhold emulator design: error: {exc}", file=sys.stderr)
+        return 2
     loops = {
         "rate_yaw": d.rate_yaw,
         "rate_pitch": d.rate_pitch,

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from skyhold import bus, sdnotify
+from skyhold.plant_emulator.plant_params import PRESET_HELP
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
 from skyhold.schemas.serial_protocol import (  # noqa: F401 (Fault: re-exported)
@@ -646,7 +647,7 @@ def parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
     ap.add_argument("--theta", type=float, default=0.0, help="initial pitch gimbal angle (deg)")
-    ap.add_argument("--preset", default="modeller", help="plant preset (modeller, etx90)")
+    ap.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
     ap.add_argument("--seed", type=int, default=0, help="noise and base-motion seed")
     ap.add_argument(
         "--client-idle",

@@ -18,7 +18,7 @@ from typing import Any
 
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, RandomVehicle, Ship, sine
-from skyhold.plant_emulator.plant_params import PRESETS, load_preset
+from skyhold.plant_emulator.plant_params import PRESET_HELP, PresetError, load_preset
 from skyhold.schemas.serial_protocol import Mode
 
 
@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    common.add_argument("--preset", choices=PRESETS, default="modeller", help="plant preset")
+    common.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
     common.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
     pp = sub.add_parser(
         "paper", parents=[common], help="the paper's tests with a side-by-side table"
@@ -119,7 +119,11 @@ def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (1 if a paper tolerance fails)."""
     ns = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    plant = load_preset(ns.preset)
+    try:
+        plant = load_preset(ns.preset)
+    except PresetError as exc:
+        print(f"skyhold sim: error: {exc}", file=sys.stderr)
+        return 2
     if ns.command == "paper":
         rows = [r.to_dict() for r in experiments.paper_table(ns.seed, ns.short, plant)]
         print(_table(rows, ["name", "unit", "paper", "skyhold", "tolerance", "pass"]))
