@@ -24,6 +24,17 @@ def _hsv(text: str) -> tuple[int, int, int]:
     return parts[0], parts[1], parts[2]
 
 
+def _positive(text: str) -> float:
+    """A finite number > 0 (argparse type)."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(x) and x > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, not {text}")
+    return x
+
+
 def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("detector")
     g.add_argument("--target", choices=("moon", "colour"), default="moon",
@@ -94,15 +105,9 @@ def detect_main(argv: list[str]) -> int:
     return 1 if bad else 0
 
 
-def run_main(argv: list[str]) -> int:
-    """``skyhold vision [run]``: the service on the bus."""
-    from skyhold import bus, sdnotify
-    from skyhold.schemas import keys
-    from skyhold.stop_signals import stop_on_signals
-    from skyhold.vision_pi.cameras import open_camera_spec, yaw_pitch_direction
-    from skyhold.vision_pi.service import ROLE, VisionService
-    from skyhold.vision_pi.synthetic_sky import SkyScene
-    from skyhold.vision_pi.tracker import Tracker
+def run_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``skyhold vision [run]``."""
+    from skyhold import bus
 
     p = argparse.ArgumentParser(
         prog="skyhold vision",
@@ -120,6 +125,13 @@ def run_main(argv: list[str]) -> int:
                    help="camera frame rate, Hz (default: %(default)s)")
     p.add_argument("--loop", action="store_true", help="loop video files and folders")
     p.add_argument("--no-roi", action="store_true", help="always search the whole frame")
+    p.add_argument("--open-timeout-s", type=_positive, default=5.0, metavar="S",
+                   help="a camera open() still pending after this long is a camera error "
+                        "(status camera_error, retried with back-off; a second open is not "
+                        "started while the first is outstanding), s (default: %(default)s)")
+    p.add_argument("--read-timeout-s", type=_positive, default=2.0, metavar="S",
+                   help="a frame read blocked for this long is a camera error (the camera "
+                        "is re-opened with back-off), s (default: %(default)s)")
     p.add_argument("--preview-hz", type=float, default=1.0,
                    help="JPEG preview rate, Hz (default: %(default)s; 0 = off)")
     p.add_argument("--phase-deg", type=float, default=0.0,
@@ -132,6 +144,20 @@ def run_main(argv: list[str]) -> int:
     p.add_argument("--log-level", default="INFO")
     _add_detector_arguments(p)
     bus.add_bus_arguments(p)
+    return p
+
+
+def run_main(argv: list[str]) -> int:
+    """``skyhold vision [run]``: the service on the bus."""
+    from skyhold import bus, sdnotify
+    from skyhold.schemas import keys
+    from skyhold.stop_signals import stop_on_signals
+    from skyhold.vision_pi.cameras import open_camera_spec, yaw_pitch_direction
+    from skyhold.vision_pi.service import ROLE, VisionService
+    from skyhold.vision_pi.synthetic_sky import SkyScene
+    from skyhold.vision_pi.tracker import Tracker
+
+    p = run_parser()
     args = p.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -160,7 +186,8 @@ def run_main(argv: list[str]) -> int:
         service = VisionService(
             camera, Tracker(_config(args), use_roi=not args.no_roi),
             lambda topic, msg: publishers[topic.path].put(msg),
-            unit=b.unit, preview_hz=args.preview_hz,
+            unit=b.unit, preview_hz=args.preview_hz, open_timeout_s=args.open_timeout_s,
+            read_timeout_s=args.read_timeout_s,
         )
         b.declare_alive()
         stop = threading.Event()

@@ -12,6 +12,12 @@ camera error gives a ``camera_error`` observation and a re-open with back-off
 blocks (a hung V4L2 device or picamera2 request) is a camera error after
 ``read_timeout_s`` instead of a frozen loop: status and heartbeat keep going while the
 loop waits, the stuck thread is abandoned and the camera is re-opened with back-off.
+
+``camera.open()`` runs on a thread of its own (:class:`OpenThread`) for the same reason:
+an open still pending after ``open_timeout_s`` is a camera error. A second open is never
+started while one is outstanding: each retry waits on the pending one again, adopts the
+camera if it has opened meanwhile, and starts a fresh open only once it has failed. At
+shutdown a pending open is abandoned, and the camera closed if it opens late.
 """
 
 from __future__ import annotations
@@ -88,6 +94,17 @@ def preview_jpeg(image: NDArray[Any], det: Detection | None, width: int = 320,
     return bytes(buf)
 
 
+def _wait_for(done: threading.Event, timeout_s: float, wait: Callable[[], None]) -> bool:
+    """True once ``done`` is set, False after ``timeout_s`` s; ``wait()`` is called about
+    every 0.1 s meanwhile."""
+    deadline = time.monotonic() + timeout_s
+    while not done.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
+        if time.monotonic() >= deadline:
+            return False
+        wait()
+    return True
+
+
 class CaptureThread:
     """``camera.read()`` on a daemon thread, one read per request, so the caller can
     give up on a read that blocks. Abandoned after a timeout (the thread ends whenever
@@ -122,12 +139,9 @@ class CaptureThread:
         self._result = None
         self._done.clear()
         self._request.set()
-        deadline = time.monotonic() + timeout_s
-        while not self._done.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
-            if time.monotonic() >= deadline:
-                self.abandon()
-                raise CameraError(f"camera read blocked for more than {timeout_s:g} s")
-            wait()
+        if not _wait_for(self._done, timeout_s, wait):
+            self.abandon()
+            raise CameraError(f"camera read blocked for more than {timeout_s:g} s")
         result = self._result
         if isinstance(result, BaseException):
             raise result
@@ -138,6 +152,59 @@ class CaptureThread:
         """Let the thread end (now if idle, else when its read returns)."""
         self.abandoned = True
         self._request.set()
+
+
+class OpenThread:
+    """One ``camera.open()`` on a daemon thread, so the caller can stop waiting for an
+    open that blocks and come back to it later."""
+
+    def __init__(self, camera: Camera) -> None:
+        self.camera = camera
+        self.started = time.monotonic()
+        self._done = threading.Event()
+        self._lock = threading.Lock()
+        self._error: BaseException | None = None
+        self._abandoned = False
+        threading.Thread(target=self._run, name="vision-open", daemon=True).start()
+
+    def _run(self) -> None:
+        error: BaseException | None = None
+        try:
+            self.camera.open()
+        except BaseException as exc:  # handed to the caller, raised there
+            error = exc
+        with self._lock:
+            self._error = error
+            self._done.set()
+            orphan = self._abandoned and error is None
+        if orphan:
+            log.info("camera %s opened after its open was abandoned: closing it",
+                     self.camera.name)
+            _close_quietly(self.camera)
+
+    def wait(self, timeout_s: float, wait: Callable[[], None]) -> bool:
+        """True once the open has returned (raises what it raised), False if it is still
+        pending after ``timeout_s`` s; ``wait()`` is called about every 0.1 s meanwhile."""
+        if not _wait_for(self._done, timeout_s, wait):
+            return False
+        if self._error is not None:
+            raise self._error
+        return True
+
+    def abandon(self) -> None:
+        """Nobody will use the camera: close it now if it opened, or when it does."""
+        with self._lock:
+            self._abandoned = True
+            opened = self._done.is_set() and self._error is None
+        if opened:
+            _close_quietly(self.camera)
+
+
+def _close_quietly(camera: Camera) -> None:
+    try:
+        camera.close()
+    except Exception:  # closing a broken camera may fail too
+        log.debug("close failed", exc_info=True)
 
 
 class VisionService:
@@ -160,6 +227,7 @@ class VisionService:
         backoff_max_s: float = 8.0,
         heartbeat: Callable[[int, str, str], messages.Heartbeat] | None = None,
         read_timeout_s: float = 2.0,
+        open_timeout_s: float = 5.0,
     ) -> None:
         self.camera = camera
         self.tracker = tracker
@@ -174,7 +242,9 @@ class VisionService:
         self.backoff_s = backoff_s
         self.backoff_max_s = backoff_max_s
         self.read_timeout_s = read_timeout_s
+        self.open_timeout_s = open_timeout_s
         self._reader: CaptureThread | None = None
+        self._opener: OpenThread | None = None
         self.started = monotonic()
         self._heartbeat = heartbeat or self._default_heartbeat
         self._watchdog = sdnotify.Watchdog()
@@ -211,7 +281,7 @@ class VisionService:
                     self.sleep(min(0.05, self._retry_at - now))
                     self._periodic()
                     return None
-                self.camera.open()
+                self._open_camera()
                 self._open = True
                 log.info("camera %s open", self.camera.name)
             if self._reader is None:
@@ -232,6 +302,26 @@ class VisionService:
         self._periodic()
         return obs
 
+    def _open_camera(self) -> None:
+        """Open the camera, or wait again on an open still pending from an earlier
+        attempt; :class:`CameraError` if it is still pending after ``open_timeout_s``."""
+        opener = self._opener
+        if opener is None:
+            opener = self._opener = OpenThread(self.camera)
+        else:
+            log.info("camera %s: open pending for %.1f s, waiting on it again",
+                     self.camera.name, time.monotonic() - opener.started)
+        try:
+            if opener.wait(self.open_timeout_s, self._periodic):
+                self._opener = None
+                return
+        except BaseException:
+            self._opener = None  # failed: the next attempt starts a fresh open
+            raise
+        pending = time.monotonic() - opener.started
+        again = f" (pending for {pending:.1f} s)" if pending > 1.5 * self.open_timeout_s else ""
+        raise CameraError(f"camera open timed out after {self.open_timeout_s:.1f} s{again}")
+
     def _camera_failed(self, message: str) -> messages.TargetObservation:
         self.last_error = message
         log.error("camera %s: %s (retry in %.1f s)", self.camera.name, message, self._delay)
@@ -251,16 +341,11 @@ class VisionService:
         if reader is not None:
             reader.abandon()
 
-        def close() -> None:
-            try:
-                self.camera.close()
-            except Exception:  # closing a broken camera may fail too
-                log.debug("close failed", exc_info=True)
-
         if stuck:
-            threading.Thread(target=close, name="vision-close", daemon=True).start()
+            threading.Thread(target=_close_quietly, args=(self.camera,), name="vision-close",
+                             daemon=True).start()
         else:
-            close()
+            _close_quietly(self.camera)
 
     def _publish_miss(self, reason: Reason, stamp_ns: int) -> messages.TargetObservation:
         det = Detection(found=False, reason=reason)
@@ -353,3 +438,6 @@ class VisionService:
             if self._open:
                 self._close_camera()
                 self._open = False
+            if self._opener is not None:
+                self._opener.abandon()
+                self._opener = None

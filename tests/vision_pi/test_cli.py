@@ -9,6 +9,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
 
@@ -55,3 +56,18 @@ def test_limb_fit_choice_sets_the_detector_config() -> None:
     _add_detector_arguments(p)
     assert _config(p.parse_args([])).limb_model
     assert not _config(p.parse_args(["--limb-fit", "fast"])).limb_model
+
+
+def test_camera_timeout_flags(capsys: pytest.CaptureFixture[str]) -> None:
+    from skyhold.vision_pi.cli import run_parser
+
+    p = run_parser()
+    args = p.parse_args([])
+    assert (args.open_timeout_s, args.read_timeout_s) == (5.0, 2.0)
+    args = p.parse_args(["--open-timeout-s", "1.5", "--read-timeout-s", "0.5"])
+    assert (args.open_timeout_s, args.read_timeout_s) == (1.5, 0.5)
+    for flag in ("--open-timeout-s", "--read-timeout-s"):
+        with pytest.raises(SystemExit):
+            p.parse_args([flag, "0"])
+        assert f"argument {flag}: must be a positive number" in capsys.readouterr().err
+    assert "--open-timeout-s S" in p.format_help()

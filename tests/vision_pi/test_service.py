@@ -301,3 +301,157 @@ def test_a_camera_read_that_blocks_is_a_camera_error_and_the_loop_goes_on() -> N
     beats = [m for p, m in sent if p == "vision/heartbeat"]
     assert any(m.state == "error" and "blocked" in m.detail for m in beats)
     assert any(m.state == "ok" for m in beats)
+
+
+class HangingOpenCamera:
+    """A synthetic camera whose ``open()`` blocks until the test sets ``release`` (a hung
+    V4L2 device or stalled network stream cannot be produced here), then succeeds, or
+    raises if ``fail`` is set. Counts opens, concurrent opens and closes."""
+
+    name = "hanging-open"
+
+    def __init__(self) -> None:
+        self.release = threading.Event()
+        self.fail = False
+        self.opened = threading.Event()
+        self.opens = self.closes = self.pending = self.max_pending = 0
+        self._lock = threading.Lock()
+        self.inner = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
+                                     rng=np.random.default_rng(8), sleep=None)
+
+    def open(self) -> None:
+        with self._lock:
+            self.opens += 1
+            self.pending += 1
+            self.max_pending = max(self.max_pending, self.pending)
+        try:
+            self.release.wait(10.0)  # bounded, so a failing test cannot hang
+            if self.fail:
+                raise CameraError("device vanished")
+            self.inner.open()
+            self.opened.set()
+        finally:
+            with self._lock:
+                self.pending -= 1
+
+    def read(self) -> CapturedFrame:
+        time.sleep(0.01)
+        return self.inner.read()
+
+    def close(self) -> None:
+        self.closes += 1
+        self.inner.close()
+
+
+def _until(cond: Any, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def _running(svc: VisionService) -> tuple[threading.Event, threading.Thread]:
+    stop = threading.Event()
+    loop = threading.Thread(target=svc.run, args=(stop,), daemon=True)
+    loop.start()
+    return stop, loop
+
+
+def test_a_camera_open_that_blocks_is_a_camera_error_and_is_adopted_when_it_returns() -> None:
+    cam = HangingOpenCamera()
+    sent: list[tuple[str, Any]] = []
+    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
+                        status_period_s=0.1, backoff_s=0.2, backoff_max_s=0.4,
+                        open_timeout_s=0.3)
+    stop, loop = _running(svc)
+    t0 = time.monotonic()
+    try:
+        def statuses() -> list[Any]:
+            return [m for p, m in list(sent) if p == "vision/status"]
+
+        def errors() -> list[Any]:
+            return [m for p, m in list(sent)
+                    if p == "vision/target" and m.reason == "camera_error"]
+
+        assert _until(lambda: any("open timed out after 0.3 s" in m.last_error
+                                  for m in statuses()), 2.0)
+        assert time.monotonic() - t0 < 1.5
+        assert _until(lambda: len(errors()) >= 3, 5.0)  # retried, still blocked
+        assert cam.opens == 1  # each retry waited on the pending open, none started
+        assert "pending for" in svc.last_error
+        bad = [m for m in statuses() if m.state == "camera_error"]
+        assert len(bad) >= 5  # status kept coming while open() was blocked
+        beats = [m for p, m in list(sent) if p == "vision/heartbeat"]
+        assert any(b.state == "error" and "open timed out" in b.detail for b in beats)
+        assert all(m.u is None and not m.found for m in errors())
+
+        cam.release.set()  # the device answers late: its camera is used, not re-opened
+        assert _until(lambda: svc.frames >= 5, 5.0)
+    finally:
+        stop.set()
+        cam.release.set()
+        loop.join(5.0)
+    assert not loop.is_alive()
+    assert cam.opens == 1 and cam.max_pending == 1
+    assert cam.closes == 1  # by run() at the end, as for any open camera
+    found = [m for p, m in sent if p == "vision/target" and m.found]
+    assert len(found) >= 5 and all(abs(m.u - 319.5) < 0.1 for m in found)
+    assert any(m.state == "running" for p, m in sent if p == "vision/status")
+
+
+def test_an_open_that_fails_late_is_reported_then_a_fresh_open_is_started() -> None:
+    cam = HangingOpenCamera()
+    cam.fail = True
+    sent: list[tuple[str, Any]] = []
+    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
+                        status_period_s=0.1, backoff_s=0.2, backoff_max_s=0.4,
+                        open_timeout_s=0.3)
+    stop, loop = _running(svc)
+    try:
+        assert _until(lambda: "open timed out" in svc.last_error, 2.0)
+        cam.release.set()  # the pending open now raises; the next attempt reports it
+        assert _until(lambda: "device vanished" in svc.last_error, 3.0)
+        assert _until(lambda: cam.opens >= 2, 3.0)  # a fresh open, after the old ended
+        cam.fail = False
+        assert _until(lambda: svc.frames >= 3, 5.0)
+    finally:
+        stop.set()
+        cam.release.set()
+        loop.join(5.0)
+    assert not loop.is_alive()
+    assert cam.max_pending == 1
+
+
+def test_a_camera_that_opens_after_shutdown_is_closed() -> None:
+    cam = HangingOpenCamera()
+    svc = VisionService(cam, Tracker(), lambda t, m: None, status_period_s=0.1,
+                        backoff_s=0.2, open_timeout_s=0.2)
+    stop, loop = _running(svc)
+    try:
+        assert _until(lambda: "open timed out" in svc.last_error, 2.0)
+    finally:
+        stop.set()
+        loop.join(5.0)
+    assert not loop.is_alive() and cam.closes == 0
+    cam.release.set()  # returns after the service has stopped: the open thread closes it
+    assert _until(lambda: cam.closes == 1, 3.0)
+    assert cam.opens == 1
+
+
+def test_a_camera_that_opened_late_but_was_not_yet_adopted_is_closed_at_shutdown() -> None:
+    clock, sent = FakeClock(), []
+    cam = HangingOpenCamera()
+    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
+                        clock_ns=clock.ns, monotonic=clock.mono, sleep=clock.sleep,
+                        backoff_s=0.5, open_timeout_s=0.2)
+    obs = svc.step()
+    assert obs is not None and obs.reason == "camera_error"
+    assert svc.last_error == "camera open timed out after 0.2 s"
+    cam.release.set()
+    assert cam.opened.wait(3.0)  # opened during the back-off, not used yet
+    stop = threading.Event()
+    stop.set()
+    svc.run(stop)  # stops at once; the late-opened camera must not stay open
+    assert cam.closes == 1 and cam.opens == 1
