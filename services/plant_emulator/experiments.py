@@ -243,6 +243,20 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
             12.3 / 2 <= st["overshoot_mrad"] <= 12.3 * 2,
         )
     )
+    # the paper's Table I gives the pitch channel's maximum track overshoot too (11.6 mrad);
+    # same command step assumed on both channels (the 150 mrad inferred from yaw): a
+    # prediction, nothing was fitted to it
+    stp = step_run("pitch", 0.15, 3.0 if short else 4.0, seed=seed, plant=p)
+    rows.append(
+        Row(
+            "pitch max track overshoot (same 150 mrad step)",
+            "mrad",
+            11.6,
+            round(stp["overshoot_mrad"], 2),
+            "factor 2",
+            11.6 / 2 <= stp["overshoot_mrad"] <= 11.6 * 2,
+        )
+    )
     still = jitter_run(4.0 if short else 8.0, seed=seed, plant=p)
 
     def jit_row(name: str, paper: float, value: float) -> None:

@@ -93,6 +93,10 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _s(x: float | None) -> str:
+    return "never" if x is None else f"{x:.3f} s"
+
+
 def _write(path: str | None, data: Any) -> None:
     if path:
         with open(path, "w", encoding="utf-8") as fh:
@@ -202,8 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = experiments.step_run(ns.axis, ns.size_mrad * 1e-3, ns.seconds, ns.seed, plant)
         print(
             f"{ns.axis} step {ns.size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} %"
-            f" ({res['overshoot_mrad']:.2f} mrad), rise {res['rise_time_s']} s,"
-            f" settling (2 %) {res['settling_time_s']} s"
+            f" ({res['overshoot_mrad']:.2f} mrad), rise {_s(res['rise_time_s'])},"
+            f" settling (2 %) {_s(res['settling_time_s'])}"
         )
         _write(ns.json, res)
         return 0

@@ -98,6 +98,7 @@ def test_sim_paper_short_is_seeded_and_reports_every_metric(tmp_path: Path) -> N
         "BMI cross-axis z_p (same test)",
         "yaw tracking step overshoot",
         "yaw tracking step settling (2 % band)",
+        "pitch max track overshoot (same 150 mrad step)",
         "stationary jitter pitch (max)",
         "stationary jitter yaw (max)",
         "dynamic jitter pitch (max, aligned pitch test)",
