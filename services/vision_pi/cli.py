@@ -56,13 +56,39 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
                    help="threshold above the sky in noise sigmas (default: %(default)s)")
     g.add_argument("--min-radius", type=float, default=3.0,
                    help="smallest accepted radius, px (default: %(default)s)")
+    g.add_argument("--radius-prior-px", type=_positive, default=None, metavar="PX",
+                   help="known Moon radius, px: pulls the limb-model fit of a partial Moon "
+                        "towards it (no effect on a full disc). Use it for thin crescents "
+                        "(beyond ~115 deg phase) with known optics: focal length in px "
+                        "(calibrated) times the Moon's angular radius of the night. Not "
+                        "taken from the camera model: its moon_radius_px assumes the mean "
+                        "0.518 deg and the nominal focal length, while the Moon's apparent "
+                        "size varies by -5..+8 %% with its distance, and a prior 1 %% off "
+                        "already costs accuracy (default: off)")
+    g.add_argument("--radius-prior-sigma-px", type=_positive, default=None, metavar="PX",
+                   help="sigma of --radius-prior-px, px: smaller holds the radius harder "
+                        f"(default: {DetectorConfig().radius_prior_sigma_px:g})")
+
+
+def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Errors between detector flags (argparse exits with status 2)."""
+    if args.radius_prior_px is None:
+        if args.radius_prior_sigma_px is not None:
+            p.error("--radius-prior-sigma-px needs --radius-prior-px")
+        return
+    if args.target != "moon" or args.limb_fit != "model" or args.method == "moments":
+        p.error("--radius-prior-px acts only on the limb-model fit: it needs --target moon, "
+                "--limb-fit model and --method auto or limb")
 
 
 def _config(args: argparse.Namespace) -> DetectorConfig:
     return DetectorConfig(mode=args.target, method=args.method, hsv_low=args.hsv_low,
                           hsv_high=args.hsv_high, detect_sigma=args.detect_sigma,
                           min_radius_px=args.min_radius,
-                          limb_model=args.limb_fit == "model")
+                          limb_model=args.limb_fit == "model",
+                          radius_prior_px=args.radius_prior_px,
+                          radius_prior_sigma_px=args.radius_prior_sigma_px
+                          or DetectorConfig().radius_prior_sigma_px)
 
 
 def _num(x: float) -> float | None:
@@ -82,6 +108,7 @@ def detect_main(argv: list[str]) -> int:
     p.add_argument("--json", action="store_true", help="JSON lines (default: a text table)")
     _add_detector_arguments(p)
     args = p.parse_args(argv)
+    _check_detector_arguments(p, args)
     config = _config(args)
     bad = 0
     for path in args.images:
@@ -159,6 +186,7 @@ def run_main(argv: list[str]) -> int:
 
     p = run_parser()
     args = p.parse_args(argv)
+    _check_detector_arguments(p, args)
     logging.basicConfig(level=args.log_level.upper(),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     model = CameraModel.for_mode(args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3,

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -48,14 +50,54 @@ def test_detect_all_readable_exits_zero(tmp_path: Path) -> None:
 
 
 def test_limb_fit_choice_sets_the_detector_config() -> None:
-    import argparse
-
     from skyhold.vision_pi.cli import _add_detector_arguments, _config
 
     p = argparse.ArgumentParser()
     _add_detector_arguments(p)
     assert _config(p.parse_args([])).limb_model
     assert not _config(p.parse_args(["--limb-fit", "fast"])).limb_model
+
+
+def _detector_parser() -> argparse.ArgumentParser:
+    from skyhold.vision_pi.cli import _add_detector_arguments
+
+    p = argparse.ArgumentParser(prog="test")
+    _add_detector_arguments(p)
+    return p
+
+
+def test_radius_prior_flags_reach_the_detector_config() -> None:
+    from skyhold.vision_pi.cli import _check_detector_arguments, _config
+
+    p = _detector_parser()
+    off = _config(p.parse_args([]))
+    assert off.radius_prior_px is None and off.radius_prior_sigma_px == 0.2
+    args = p.parse_args(["--radius-prior-px", "20.2", "--radius-prior-sigma-px", "0.1"])
+    _check_detector_arguments(p, args)
+    cfg = _config(args)
+    assert cfg.radius_prior_px == 20.2 and cfg.radius_prior_sigma_px == 0.1
+    assert _config(p.parse_args(["--radius-prior-px", "20"])).radius_prior_sigma_px == 0.2
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--radius-prior-px", "0"], "must be a positive number, not 0"),
+    (["--radius-prior-px", "-20"], "must be a positive number, not -20"),
+    (["--radius-prior-px", "nan"], "must be a positive number"),
+    (["--radius-prior-px", "big"], "not a number: 'big'"),
+    (["--radius-prior-px", "20", "--radius-prior-sigma-px", "0"], "must be a positive"),
+    (["--radius-prior-sigma-px", "0.1"], "--radius-prior-sigma-px needs --radius-prior-px"),
+    (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on the limb-model fit"),
+    (["--radius-prior-px", "20", "--target", "colour"], "acts only on the limb-model fit"),
+])
+def test_bad_radius_prior_flags_are_argparse_errors(
+        argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from skyhold.vision_pi.cli import _check_detector_arguments
+
+    p = _detector_parser()
+    with pytest.raises(SystemExit) as exc:
+        _check_detector_arguments(p, p.parse_args(argv))
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_camera_timeout_flags(capsys: pytest.CaptureFixture[str]) -> None:
@@ -71,3 +113,25 @@ def test_camera_timeout_flags(capsys: pytest.CaptureFixture[str]) -> None:
             p.parse_args([flag, "0"])
         assert f"argument {flag}: must be a positive number" in capsys.readouterr().err
     assert "--open-timeout-s S" in p.format_help()
+
+
+def test_detect_applies_the_radius_prior_given_on_the_command_line(tmp_path: Path) -> None:
+    # a 130 deg crescent of true radius 20 px; a prior of 21 px held hard (sigma 0.01 px)
+    # must show up in the reported radius, so the flag reaches the fit
+    scene = SkyScene(u=300.4, v=200.7, radius=20.0, phase_angle=math.radians(130.0),
+                     bright_limb_angle=0.7)
+    path = tmp_path / "crescent.png"
+    cv2.imwrite(str(path), render(scene, np.random.default_rng(12)))
+
+    def radius(*flags: str) -> float:
+        proc = subprocess.run(
+            [sys.executable, "-m", "skyhold", "vision", "detect", "--json", *flags, str(path)],
+            capture_output=True, text=True, timeout=60,
+        )
+        assert proc.returncode == 0, proc.stderr
+        row = json.loads(proc.stdout)
+        assert row["found"], row
+        return float(row["radius"])
+
+    assert abs(radius() - 20.0) < 1.0
+    assert abs(radius("--radius-prior-px", "21", "--radius-prior-sigma-px", "0.01") - 21.0) < 0.01

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import cv2
@@ -71,6 +72,24 @@ def test_known_radius_prior_holds_a_130_deg_crescent_at_640x480() -> None:
     errs, methods = _errors("640x480", math.radians(130.0), 5, seed=2, config=cfg)
     assert float(errs.max()) < 0.5
     assert methods == {"limb_model"}
+
+
+def test_radius_prior_flags_halve_the_error_on_a_130_deg_crescent() -> None:
+    # the same 6 frames through the CLI's config: free radius 0.38 px RMS, 0.52 px max;
+    # --radius-prior-px at the true radius, --radius-prior-sigma-px 0.1: 0.19 / 0.24 px
+    from skyhold.vision_pi.cli import _add_detector_arguments, _config
+
+    p = argparse.ArgumentParser()
+    _add_detector_arguments(p)
+    r0 = CameraModel.for_mode("640x480").moon_radius_px
+    prior = _config(p.parse_args(["--radius-prior-px", repr(r0), "--radius-prior-sigma-px",
+                                  "0.1"]))
+    free, _ = _errors("640x480", math.radians(130.0), 6, seed=2, config=_config(p.parse_args([])))
+    held, methods = _errors("640x480", math.radians(130.0), 6, seed=2, config=prior)
+    assert methods == {"limb_model"}
+    rms_free, rms_held = (float(np.sqrt(np.mean(e**2))) for e in (free, held))
+    assert rms_held < 0.7 * rms_free
+    assert float(held.max()) < 0.35
 
 
 def test_half_moon_with_albedo_texture() -> None:
