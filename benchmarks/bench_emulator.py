@@ -1,31 +1,90 @@
-"""Batch speed of the emulator: simulated seconds per wall second at the default rates.
+"""Emulator speed: batch simulated seconds per wall second, and the real-time shell's
+step-timing jitter, at the default rates (1 kHz firmware, 4 kHz plant, 500 Hz telemetry).
 
-Run: ``.venv/bin/python benchmarks/bench_emulator.py [--seconds 20]``. Target: >= 50x real
-time on one core (1 kHz firmware, 4 kHz plant, 15 fps camera, tracking with base motion).
-The real-time shell's step-timing jitter is measured by its own benchmark (realtime.py).
+Run: ``.venv/bin/python benchmarks/bench_emulator.py [--seconds 20] [--realtime-s 10]``.
+Batch target: >= 50x real time on one core (15 fps camera, tracking with base motion).
+Real time: ``skyhold emulator serve`` in its own process with a TCP client draining the
+telemetry (as the bridge does), car base motion; prints the cost of one tick in-process
+and the server's tick lateness against its deadlines (median, p99, max, overruns).
 """
 
 from __future__ import annotations
 
 import argparse
+import socket
+import subprocess
+import sys
 import time
 
 from skyhold.plant_emulator.base_motion import sine
 from skyhold.plant_emulator.batch import RunConfig, run
+from skyhold.plant_emulator.realtime import Twin, base_profile
+
+
+def batch(seconds: float, repeat: int) -> None:
+    run(RunConfig(duration_s=1.0))  # compile / load the numba cache
+    best = 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run(RunConfig(duration_s=seconds, base=sine("y", 1.1, 2.0)))
+        best = max(best, seconds / (time.perf_counter() - t0))
+    print(f"batch speed: {best:.1f}x real time ({seconds:g} s simulated, best of {repeat})")
+
+
+def tick_cost(n: int = 3000) -> None:
+    twin = Twin(base=base_profile("car", 0))
+    for _ in range(200):
+        twin.step()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        twin.step()
+    us = (time.perf_counter() - t0) / n * 1e6
+    print(
+        f"real-time tick cost: {us:.0f} us of the {1e6 / twin.rate_hz:.0f} us period (in-process)"
+    )
+
+
+def realtime(seconds: float) -> None:
+    cmd = [sys.executable, "-m", "skyhold", "emulator", "serve", "--no-bus", "--port", "0"]
+    cmd += ["--base", "car", "--duration", str(seconds)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert proc.stdout is not None
+    try:
+        line = proc.stdout.readline()
+        if not line.startswith("serving tcp "):
+            raise SystemExit(f"emulator did not start: {line!r}")
+        host, port = line.split()[-1].rsplit(":", 1)
+        received = 0
+        with socket.create_connection((host, int(port)), timeout=5.0) as sock:
+            sock.settimeout(1.0)
+            end = time.monotonic() + seconds + 10.0
+            while time.monotonic() < end:
+                try:
+                    data = sock.recv(65536)
+                except TimeoutError:
+                    continue
+                if not data:
+                    break
+                received += len(data)
+        out = proc.communicate(timeout=30)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    summary = next((x for x in out.splitlines() if "tick lateness" in x), out.strip())
+    rate = received / seconds / 1e3
+    print(f"real time, {seconds:g} s with a client ({rate:.0f} kB/s received): {summary}")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=20.0, help="simulated time per run")
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated time per batch run")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--realtime-s", type=float, default=10.0, help="real-time run (0: skip)")
     ns = ap.parse_args()
-    run(RunConfig(duration_s=1.0))  # compile / load the numba cache
-    best = 0.0
-    for _ in range(ns.repeat):
-        t0 = time.perf_counter()
-        run(RunConfig(duration_s=ns.seconds, base=sine("y", 1.1, 2.0)))
-        best = max(best, ns.seconds / (time.perf_counter() - t0))
-    print(f"batch speed: {best:.1f}x real time ({ns.seconds:g} s simulated, best of {ns.repeat})")
+    batch(ns.seconds, ns.repeat)
+    if ns.realtime_s > 0:
+        tick_cost()
+        realtime(ns.realtime_s)
     return 0
 
 
