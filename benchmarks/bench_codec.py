@@ -49,8 +49,10 @@ def main() -> None:
     stream = tel * 1000
     decoder = sp.FrameDecoder()
     t = per_call_us(lambda: decoder.feed(stream), max(1, n // 1000)) / 1000
-    print(f"telemetry decoded from a 1000-frame chunk: {t:.2f} us/frame "
-          f"({1e6 / t:,.0f} frames/s on one core)")
+    print(
+        f"telemetry decoded from a 1000-frame chunk: {t:.2f} us/frame "
+        f"({1e6 / t:,.0f} frames/s on one core)"
+    )
     print()
     print(f"bus JSON (msgspec, n={n})")
     print(f"{'topic':<20} {'bytes':>5} {'encode us':>10} {'decode us':>10}")

@@ -24,8 +24,14 @@ from skyhold.vision_pi.synthetic_sky import SkyScene, background, render_on
 from skyhold.vision_pi.tracker import Tracker
 
 
-def bench(mode: str, frames: int, use_roi: bool, phase: float, seed: int = 0,
-          config: DetectorConfig | None = None) -> dict[str, float]:
+def bench(
+    mode: str,
+    frames: int,
+    use_roi: bool,
+    phase: float,
+    seed: int = 0,
+    config: DetectorConfig | None = None,
+) -> dict[str, float]:
     cam = CameraModel.for_mode(mode)
     rng = np.random.default_rng(seed)
     scene = SkyScene(phase_angle=phase, bright_limb_angle=0.3).with_camera(cam)
@@ -61,8 +67,10 @@ def main() -> int:
     args = p.parse_args()
     cv2.setNumThreads(1)
     print(f"OpenCV {cv2.__version__}, cv2.setNumThreads(1), {args.frames} frames per case")
-    print(f"{'phase':>5} {'mode':>10} {'search':>6} {'median ms':>9} {'p95 ms':>7} "
-          f"{'fps':>7} {'ratio':>6} {'err px rms':>10} {'found':>5}")
+    print(
+        f"{'phase':>5} {'mode':>10} {'search':>6} {'median ms':>9} {'p95 ms':>7} "
+        f"{'fps':>7} {'ratio':>6} {'err px rms':>10} {'found':>5}"
+    )
     for phase_name, phase in (("full", 0.0), ("half", math.pi / 2)):
         for mode in reversed(list(SENSOR_MODES)):
             full = bench(mode, args.frames, False, phase)
@@ -73,9 +81,11 @@ def main() -> int:
                 rows.append(("roi-fa", bench(mode, args.frames, True, phase, config=fast)))
             for name, r in rows:
                 ratio = r["fps"] / full["fps"]
-                print(f"{phase_name:>5} {mode:>10} {name:>6} {r['median_ms']:9.2f} "
-                      f"{r['p95_ms']:7.2f} {r['fps']:7.1f} {ratio:6.1f} {r['err_rms']:10.3f} "
-                      f"{r['found']:5.2f}")
+                print(
+                    f"{phase_name:>5} {mode:>10} {name:>6} {r['median_ms']:9.2f} "
+                    f"{r['p95_ms']:7.2f} {r['fps']:7.1f} {ratio:6.1f} {r['err_rms']:10.3f} "
+                    f"{r['found']:5.2f}"
+                )
     return 0
 
 

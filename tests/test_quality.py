@@ -1,4 +1,4 @@
-"""Quality gates: ruff and mypy (strict) over the whole tree, as part of the test suite."""
+"""Quality gates: ruff (lint and format) and mypy (strict) over the whole tree, in the suite."""
 
 from __future__ import annotations
 
@@ -23,13 +23,34 @@ def tool(name: str) -> str:
 
 @pytest.mark.timeout(120)
 def test_ruff_is_clean() -> None:
-    out = subprocess.run([tool("ruff"), "check", "."], cwd=ROOT, capture_output=True,
-                         text=True, timeout=110, check=False)
+    out = subprocess.run(
+        [tool("ruff"), "check", "."],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=110,
+        check=False,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+@pytest.mark.timeout(120)
+def test_ruff_format_is_clean() -> None:
+    """One layout for the whole tree (``ruff format .`` fixes it)."""
+    out = subprocess.run(
+        [tool("ruff"), "format", "--check", "."],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=110,
+        check=False,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
 
 
 @pytest.mark.timeout(600)
 def test_mypy_strict_is_clean() -> None:
-    out = subprocess.run([tool("mypy")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=590, check=False)
+    out = subprocess.run(
+        [tool("mypy")], cwd=ROOT, capture_output=True, text=True, timeout=590, check=False
+    )
     assert out.returncode == 0, out.stdout + out.stderr

@@ -139,8 +139,13 @@ class SyntheticCamera:
 class OpenCVCamera:
     """An OpenCV ``VideoCapture``: a V4L2 device (int or path) or a video file."""
 
-    def __init__(self, source: int | str, loop: bool = False, clock_ns: Clock = time.time_ns,
-                 size: tuple[int, int] | None = None) -> None:
+    def __init__(
+        self,
+        source: int | str,
+        loop: bool = False,
+        clock_ns: Clock = time.time_ns,
+        size: tuple[int, int] | None = None,
+    ) -> None:
         self.source = source
         self.loop = loop
         self.clock_ns = clock_ns
@@ -151,8 +156,11 @@ class OpenCVCamera:
         self._is_file = isinstance(source, str) and Path(source).is_file()
 
     def open(self) -> None:
-        if isinstance(self.source, str) and not self.source.startswith("/dev/") \
-                and not Path(self.source).exists():
+        if (
+            isinstance(self.source, str)
+            and not self.source.startswith("/dev/")
+            and not Path(self.source).exists()
+        ):
             raise CameraError(f"{self.source}: no such file")
         cap = cv2.VideoCapture(self.source)
         if not cap.isOpened():
@@ -170,8 +178,9 @@ class OpenCVCamera:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
             ok, image = self._cap.read()
         if not ok or image is None:
-            raise CameraError(f"{self.name} delivered no frame"
-                              + (" (end of video)" if self._is_file else ""))
+            raise CameraError(
+                f"{self.name} delivered no frame" + (" (end of video)" if self._is_file else "")
+            )
         frame = CapturedFrame(image, self.clock_ns(), self._seq, self.name)
         self._seq += 1
         return frame
@@ -197,8 +206,7 @@ class FolderCamera:
     def open(self) -> None:
         if not self.folder.is_dir():
             raise CameraError(f"{self.folder}: not a folder")
-        self._files = sorted(p for p in self.folder.iterdir()
-                             if p.suffix.lower() in IMAGE_SUFFIXES)
+        self._files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if not self._files:
             raise CameraError(f"{self.folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
         self._index = 0
@@ -240,8 +248,9 @@ class Picamera2Camera:
     (picamera2's "RGB888" is B, G, R in memory); capture time from the sensor time
     stamp (CLOCK_BOOTTIME ns) mapped to the Unix epoch."""
 
-    def __init__(self, mode: str = "2592x1944", frame_rate_hz: float = 30.0,
-                 exposure_s: float | None = None) -> None:
+    def __init__(
+        self, mode: str = "2592x1944", frame_rate_hz: float = 30.0, exposure_s: float | None = None
+    ) -> None:
         width, height = (int(x) for x in mode.split("x"))
         self.size = (width, height)
         self.frame_rate_hz = frame_rate_hz
@@ -253,8 +262,9 @@ class Picamera2Camera:
         try:
             from picamera2 import Picamera2
         except ImportError as exc:
-            raise CameraError(f"picamera2 is not installed (only on a Raspberry Pi): {exc}") \
-                from None
+            raise CameraError(
+                f"picamera2 is not installed (only on a Raspberry Pi): {exc}"
+            ) from None
         try:
             cam = Picamera2()
             controls: dict[str, Any] = {"FrameRate": self.frame_rate_hz}

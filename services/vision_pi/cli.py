@@ -37,37 +37,77 @@ def _positive(text: str) -> float:
 
 def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("detector")
-    g.add_argument("--target", choices=("moon", "colour"), default="moon",
-                   help="moon: bright disc on a dark sky; colour: largest blob of an HSV "
-                        "range, for laboratory targets (default: %(default)s)")
-    g.add_argument("--method", choices=("auto", "limb", "moments"), default="auto",
-                   help="Moon centre: moments for a full disc, limb circle fit otherwise "
-                        "(default: %(default)s)")
-    g.add_argument("--limb-fit", choices=("model", "fast"), default="model",
-                   help="partial Moon: model = least-squares fit of the blurred, "
-                        "limb-darkened edge (accurate, ~3-6 ms here); fast = circle fit "
-                        "to the edge points only (~2x the error at 640x480) "
-                        "(default: %(default)s)")
-    g.add_argument("--hsv-low", type=_hsv, default=(35, 80, 80), metavar="H,S,V",
-                   help="colour mode lower bound, OpenCV HSV (default: 35,80,80 green)")
-    g.add_argument("--hsv-high", type=_hsv, default=(85, 255, 255), metavar="H,S,V",
-                   help="colour mode upper bound (default: 85,255,255)")
-    g.add_argument("--detect-sigma", type=float, default=6.0,
-                   help="threshold above the sky in noise sigmas (default: %(default)s)")
-    g.add_argument("--min-radius", type=float, default=3.0,
-                   help="smallest accepted radius, px (default: %(default)s)")
-    g.add_argument("--radius-prior-px", type=_positive, default=None, metavar="PX",
-                   help="known Moon radius, px: pulls the limb-model fit of a partial Moon "
-                        "towards it (no effect on a full disc). Use it for thin crescents "
-                        "(beyond ~115 deg phase) with known optics: focal length in px "
-                        "(calibrated) times the Moon's angular radius of the night. Not "
-                        "taken from the camera model: its moon_radius_px assumes the mean "
-                        "0.518 deg and the nominal focal length, while the Moon's apparent "
-                        "size varies by -5..+8 %% with its distance, and a prior 1 %% off "
-                        "already costs accuracy (default: off)")
-    g.add_argument("--radius-prior-sigma-px", type=_positive, default=None, metavar="PX",
-                   help="sigma of --radius-prior-px, px: smaller holds the radius harder "
-                        f"(default: {DetectorConfig().radius_prior_sigma_px:g})")
+    g.add_argument(
+        "--target",
+        choices=("moon", "colour"),
+        default="moon",
+        help="moon: bright disc on a dark sky; colour: largest blob of an HSV "
+        "range, for laboratory targets (default: %(default)s)",
+    )
+    g.add_argument(
+        "--method",
+        choices=("auto", "limb", "moments"),
+        default="auto",
+        help="Moon centre: moments for a full disc, limb circle fit otherwise "
+        "(default: %(default)s)",
+    )
+    g.add_argument(
+        "--limb-fit",
+        choices=("model", "fast"),
+        default="model",
+        help="partial Moon: model = least-squares fit of the blurred, "
+        "limb-darkened edge (accurate, ~3-6 ms here); fast = circle fit "
+        "to the edge points only (~2x the error at 640x480) "
+        "(default: %(default)s)",
+    )
+    g.add_argument(
+        "--hsv-low",
+        type=_hsv,
+        default=(35, 80, 80),
+        metavar="H,S,V",
+        help="colour mode lower bound, OpenCV HSV (default: 35,80,80 green)",
+    )
+    g.add_argument(
+        "--hsv-high",
+        type=_hsv,
+        default=(85, 255, 255),
+        metavar="H,S,V",
+        help="colour mode upper bound (default: 85,255,255)",
+    )
+    g.add_argument(
+        "--detect-sigma",
+        type=float,
+        default=6.0,
+        help="threshold above the sky in noise sigmas (default: %(default)s)",
+    )
+    g.add_argument(
+        "--min-radius",
+        type=float,
+        default=3.0,
+        help="smallest accepted radius, px (default: %(default)s)",
+    )
+    g.add_argument(
+        "--radius-prior-px",
+        type=_positive,
+        default=None,
+        metavar="PX",
+        help="known Moon radius, px: pulls the limb-model fit of a partial Moon "
+        "towards it (no effect on a full disc). Use it for thin crescents "
+        "(beyond ~115 deg phase) with known optics: focal length in px "
+        "(calibrated) times the Moon's angular radius of the night. Not "
+        "taken from the camera model: its moon_radius_px assumes the mean "
+        "0.518 deg and the nominal focal length, while the Moon's apparent "
+        "size varies by -5..+8 %% with its distance, and a prior 1 %% off "
+        "already costs accuracy (default: off)",
+    )
+    g.add_argument(
+        "--radius-prior-sigma-px",
+        type=_positive,
+        default=None,
+        metavar="PX",
+        help="sigma of --radius-prior-px, px: smaller holds the radius harder "
+        f"(default: {DetectorConfig().radius_prior_sigma_px:g})",
+    )
 
 
 def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -77,18 +117,24 @@ def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespa
             p.error("--radius-prior-sigma-px needs --radius-prior-px")
         return
     if args.target != "moon" or args.limb_fit != "model" or args.method == "moments":
-        p.error("--radius-prior-px acts only on the limb-model fit: it needs --target moon, "
-                "--limb-fit model and --method auto or limb")
+        p.error(
+            "--radius-prior-px acts only on the limb-model fit: it needs --target moon, "
+            "--limb-fit model and --method auto or limb"
+        )
 
 
 def _config(args: argparse.Namespace) -> DetectorConfig:
-    return DetectorConfig(mode=args.target, method=args.method, hsv_low=args.hsv_low,
-                          hsv_high=args.hsv_high, detect_sigma=args.detect_sigma,
-                          min_radius_px=args.min_radius,
-                          limb_model=args.limb_fit == "model",
-                          radius_prior_px=args.radius_prior_px,
-                          radius_prior_sigma_px=args.radius_prior_sigma_px
-                          or DetectorConfig().radius_prior_sigma_px)
+    return DetectorConfig(
+        mode=args.target,
+        method=args.method,
+        hsv_low=args.hsv_low,
+        hsv_high=args.hsv_high,
+        detect_sigma=args.detect_sigma,
+        min_radius_px=args.min_radius,
+        limb_model=args.limb_fit == "model",
+        radius_prior_px=args.radius_prior_px,
+        radius_prior_sigma_px=args.radius_prior_sigma_px or DetectorConfig().radius_prior_sigma_px,
+    )
 
 
 def _num(x: float) -> float | None:
@@ -100,9 +146,9 @@ def detect_main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(
         prog="skyhold vision detect",
         description="Find the target in image files; with --json print one JSON object per "
-                    "image: path, found, u, v (px; centre of the top-left pixel is (0, 0), "
-                    "u right, v down), radius (px), reason. Unreadable images are reported "
-                    "(reason 'unreadable', message on stderr) and the exit code is 1.",
+        "image: path, found, u, v (px; centre of the top-left pixel is (0, 0), "
+        "u right, v down), radius (px), reason. Unreadable images are reported "
+        "(reason 'unreadable', message on stderr) and the exit code is 1.",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE")
     p.add_argument("--json", action="store_true", help="JSON lines (default: a text table)")
@@ -117,17 +163,30 @@ def detect_main(argv: list[str]) -> int:
         except UnreadableFrame as exc:
             bad += 1
             print(f"skyhold vision detect: {exc}", file=sys.stderr)
-            row: dict[str, Any] = {"path": path, "found": False, "u": None, "v": None,
-                                   "radius": None, "reason": str(Reason.UNREADABLE)}
+            row: dict[str, Any] = {
+                "path": path,
+                "found": False,
+                "u": None,
+                "v": None,
+                "radius": None,
+                "reason": str(Reason.UNREADABLE),
+            }
         else:
             det = detect(image, config)
-            row = {"path": path, "found": det.found, "u": _num(det.u), "v": _num(det.v),
-                   "radius": _num(det.radius), "reason": str(det.reason)}
+            row = {
+                "path": path,
+                "found": det.found,
+                "u": _num(det.u),
+                "v": _num(det.v),
+                "radius": _num(det.radius),
+                "reason": str(det.reason),
+            }
         if args.json:
             print(json.dumps(row), flush=True)
         else:
-            pos = (f"u={row['u']:.3f} v={row['v']:.3f} r={row['radius']:.2f}"
-                   if row["found"] else "-")
+            pos = (
+                f"u={row['u']:.3f} v={row['v']:.3f} r={row['radius']:.2f}" if row["found"] else "-"
+            )
             print(f"{path}\t{row['reason']}\t{pos}", flush=True)
     return 1 if bad else 0
 
@@ -139,34 +198,73 @@ def run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="skyhold vision",
         description="Camera -> sub-pixel target centre on the bus (vision/target, preview, "
-                    "status, heartbeat). `skyhold vision detect --help` for offline use.",
+        "status, heartbeat). `skyhold vision detect --help` for offline use.",
     )
-    p.add_argument("--camera", default="synthetic",
-                   help="synthetic | picamera2[:MODE] | opencv:N | video:PATH | folder:DIR "
-                        "(default: %(default)s)")
-    p.add_argument("--mode-size", dest="sensor_mode", choices=tuple(SENSOR_MODES),
-                   default="2592x1944", help="OV5647 sensor mode (default: %(default)s)")
-    p.add_argument("--focal-length-mm", type=float, default=25.0,
-                   help="lens focal length, mm (default: %(default)s)")
-    p.add_argument("--fps", type=float, default=30.0,
-                   help="camera frame rate, Hz (default: %(default)s)")
+    p.add_argument(
+        "--camera",
+        default="synthetic",
+        help="synthetic | picamera2[:MODE] | opencv:N | video:PATH | folder:DIR "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--mode-size",
+        dest="sensor_mode",
+        choices=tuple(SENSOR_MODES),
+        default="2592x1944",
+        help="OV5647 sensor mode (default: %(default)s)",
+    )
+    p.add_argument(
+        "--focal-length-mm",
+        type=float,
+        default=25.0,
+        help="lens focal length, mm (default: %(default)s)",
+    )
+    p.add_argument(
+        "--fps", type=float, default=30.0, help="camera frame rate, Hz (default: %(default)s)"
+    )
     p.add_argument("--loop", action="store_true", help="loop video files and folders")
     p.add_argument("--no-roi", action="store_true", help="always search the whole frame")
-    p.add_argument("--open-timeout-s", type=_positive, default=5.0, metavar="S",
-                   help="a camera open() still pending after this long is a camera error "
-                        "(status camera_error, retried with back-off; a second open is not "
-                        "started while the first is outstanding), s (default: %(default)s)")
-    p.add_argument("--read-timeout-s", type=_positive, default=2.0, metavar="S",
-                   help="a frame read blocked for this long is a camera error (the camera "
-                        "is re-opened with back-off), s (default: %(default)s)")
-    p.add_argument("--preview-hz", type=float, default=1.0,
-                   help="JPEG preview rate, Hz (default: %(default)s; 0 = off)")
-    p.add_argument("--phase-deg", type=float, default=0.0,
-                   help="synthetic Moon phase angle, deg (0 full, 90 half)")
-    p.add_argument("--static-yaw-mrad", type=float, default=0.0,
-                   help="synthetic Moon's yaw offset while no ground truth arrives, mrad")
-    p.add_argument("--static-pitch-mrad", type=float, default=0.0,
-                   help="synthetic Moon's pitch offset while no ground truth arrives, mrad")
+    p.add_argument(
+        "--open-timeout-s",
+        type=_positive,
+        default=5.0,
+        metavar="S",
+        help="a camera open() still pending after this long is a camera error "
+        "(status camera_error, retried with back-off; a second open is not "
+        "started while the first is outstanding), s (default: %(default)s)",
+    )
+    p.add_argument(
+        "--read-timeout-s",
+        type=_positive,
+        default=2.0,
+        metavar="S",
+        help="a frame read blocked for this long is a camera error (the camera "
+        "is re-opened with back-off), s (default: %(default)s)",
+    )
+    p.add_argument(
+        "--preview-hz",
+        type=float,
+        default=1.0,
+        help="JPEG preview rate, Hz (default: %(default)s; 0 = off)",
+    )
+    p.add_argument(
+        "--phase-deg",
+        type=float,
+        default=0.0,
+        help="synthetic Moon phase angle, deg (0 full, 90 half)",
+    )
+    p.add_argument(
+        "--static-yaw-mrad",
+        type=float,
+        default=0.0,
+        help="synthetic Moon's yaw offset while no ground truth arrives, mrad",
+    )
+    p.add_argument(
+        "--static-pitch-mrad",
+        type=float,
+        default=0.0,
+        help="synthetic Moon's pitch offset while no ground truth arrives, mrad",
+    )
     p.add_argument("--max-frames", type=int, default=None, help="stop after N observations")
     p.add_argument("--log-level", default="INFO")
     _add_detector_arguments(p)
@@ -187,10 +285,12 @@ def run_main(argv: list[str]) -> int:
     p = run_parser()
     args = p.parse_args(argv)
     _check_detector_arguments(p, args)
-    logging.basicConfig(level=args.log_level.upper(),
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    model = CameraModel.for_mode(args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3,
-                                 frame_rate_hz=args.fps)
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    model = CameraModel.for_mode(
+        args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3, frame_rate_hz=args.fps
+    )
     with bus.Bus.open(bus.options_from_args(args), ROLE) as b:
         latest = b.subscribe_latest(keys.EMULATOR_TRUTH)
         truth: list[Any] = []
@@ -204,7 +304,10 @@ def run_main(argv: list[str]) -> int:
 
         try:
             camera = open_camera_spec(
-                args.camera, model=model, target=target, loop=args.loop,
+                args.camera,
+                model=model,
+                target=target,
+                loop=args.loop,
                 scene=SkyScene(phase_angle=math.radians(args.phase_deg)),
             )
         except (ValueError, CameraError) as exc:
@@ -212,16 +315,24 @@ def run_main(argv: list[str]) -> int:
             return 2
         publishers = {t.path: b.publisher(t) for t in ROLE.publishes}
         service = VisionService(
-            camera, Tracker(_config(args), use_roi=not args.no_roi),
+            camera,
+            Tracker(_config(args), use_roi=not args.no_roi),
             lambda topic, msg: publishers[topic.path].put(msg),
-            unit=b.unit, preview_hz=args.preview_hz, open_timeout_s=args.open_timeout_s,
+            unit=b.unit,
+            preview_hz=args.preview_hz,
+            open_timeout_s=args.open_timeout_s,
             read_timeout_s=args.read_timeout_s,
         )
         b.declare_alive()
         stop = threading.Event()
         stop_on_signals(stop)
-        log.info("vision: camera %s, %dx%d, %.1f urad/px", camera.name, model.width,
-                 model.height, model.rad_per_px * 1e6)
+        log.info(
+            "vision: camera %s, %dx%d, %.1f urad/px",
+            camera.name,
+            model.width,
+            model.height,
+            model.rad_per_px * 1e6,
+        )
         sdnotify.notify_ready(f"vision: camera {camera.name}")
         try:
             service.run(stop, args.max_frames)

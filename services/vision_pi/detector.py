@@ -382,9 +382,9 @@ class _Candidate:
     area: int
 
 
-def _largest_component(mask: NDArray[np.uint8], min_area: int) -> tuple[
-    NDArray[np.int32], _Candidate | None
-]:
+def _largest_component(
+    mask: NDArray[np.uint8], min_area: int
+) -> tuple[NDArray[np.int32], _Candidate | None]:
     n, labels_any, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     labels: NDArray[np.int32] = np.asarray(labels_any, dtype=np.int32)
     if n <= 1:
@@ -405,9 +405,7 @@ def _largest_component(mask: NDArray[np.uint8], min_area: int) -> tuple[
     return labels, cand
 
 
-def _touches(c: _Candidate, win: Window, width: int, height: int, margin: int) -> tuple[
-    bool, bool
-]:
+def _touches(c: _Candidate, win: Window, width: int, height: int, margin: int) -> tuple[bool, bool]:
     """(touches the frame border, touches the window border)."""
     x0, y0 = win.x0 + c.x0, win.y0 + c.y0
     x1, y1 = x0 + c.w, y0 + c.h
@@ -452,7 +450,10 @@ def _detect_moon(
     bg, noise = border_stats(gray)
     noise = max(noise, cfg.noise_floor_dn)
     common: dict[str, object] = {
-        "background": bg, "noise": noise, "window": win, "used_roi": used_roi,
+        "background": bg,
+        "noise": noise,
+        "window": win,
+        "used_roi": used_roi,
     }
     level = bg + cfg.detect_sigma * noise
     sat = saturation_level(gray.dtype, cfg)
@@ -473,14 +474,10 @@ def _detect_moon(
     if on_frame_edge:
         return not_found(Reason.TOUCHING_EDGE, "candidate touches the frame border", **common)
     if on_window_edge:
-        return not_found(
-            Reason.TOUCHING_EDGE, "candidate touches the tracking window", **common
-        )
+        return not_found(Reason.TOUCHING_EDGE, "candidate touches the tracking window", **common)
     n_sat = int(np.count_nonzero(sub[inside] >= sat))
     if n_sat > cfg.max_saturated_fraction * cand.area:
-        return not_found(
-            Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **common
-        )
+        return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **common)
     if 0.5 * max(cand.w, cand.h) < cfg.min_radius_px:
         return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **common)
 
@@ -536,9 +533,16 @@ def _detect_moon(
         blur = (1.0, 0.3)
         for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
             fit = fit_limb_model(  # the first's circle
-                fimg, (su, sv, sr), theta, math.radians(cfg.limb_model_half_arc_deg), lit,
-                prior, blur=blur, max_pixels=cfg.limb_model_max_pixels,
-                tol_px=cfg.limb_model_tol_px)
+                fimg,
+                (su, sv, sr),
+                theta,
+                math.radians(cfg.limb_model_half_arc_deg),
+                lit,
+                prior,
+                blur=blur,
+                max_pixels=cfg.limb_model_max_pixels,
+                tol_px=cfg.limb_model_tol_px,
+            )
             if fit is None or math.hypot(fit.u - cu, fit.v - cv) > max(3.0, 0.15 * r):
                 break
             moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
@@ -618,7 +622,7 @@ def _detect_colour(
     on_frame_edge, on_window_edge = _touches(cand, win, width, height, cfg.edge_margin_px)
     if on_frame_edge or on_window_edge:
         return not_found(Reason.TOUCHING_EDGE, "blob touches the border", **common)
-    comp = (labels[cand.y0 : cand.y0 + cand.h, cand.x0 : cand.x0 + cand.w] == cand.label)
+    comp = labels[cand.y0 : cand.y0 + cand.h, cand.x0 : cand.x0 + cand.w] == cand.label
     m = cv2.moments(comp.view(np.uint8), binaryImage=True)
     r = math.sqrt(cand.area / math.pi)
     if r < cfg.min_radius_px:
@@ -665,13 +669,14 @@ def _grid(lo: float, hi: float, sigma: float) -> FloatArray:
     [lo, hi] plus the blur kernel's reach."""
     reach = 5.0 * sigma + 2.0 * _GRID
     x0 = _GRID * math.floor((lo - reach) / _GRID)
-    return np.asarray(x0 + _GRID * np.arange(math.ceil((hi + reach - x0) / _GRID) + 1),
-                      dtype=np.float64)
+    return np.asarray(
+        x0 + _GRID * np.arange(math.ceil((hi + reach - x0) / _GRID) + 1), dtype=np.float64
+    )
 
 
-def _edge_tables(x: FloatArray, r: float, sigma: float) -> tuple[
-    FloatArray, FloatArray, FloatArray
-]:
+def _edge_tables(
+    x: FloatArray, r: float, sigma: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The 1-D convolutions across a locally straight limb at the grid ``x`` (signed
     distance, negative inside): the disc (1 inside), its limb-darkening part (1 - mu
     inside, mu of a sphere of radius ``r``) and the inward ramp (-x inside), each
@@ -689,9 +694,9 @@ def _edge_tables(x: FloatArray, r: float, sigma: float) -> tuple[
     return disc, dark, ramp
 
 
-def _edge_profile(d: FloatArray, r: float, sigma: float, ld: float) -> tuple[
-    FloatArray, FloatArray
-]:
+def _edge_profile(
+    d: FloatArray, r: float, sigma: float, ld: float
+) -> tuple[FloatArray, FloatArray]:
     """Blurred radial profile of a limb-darkened disc edge at signed distance ``d`` px
     from the limb (negative inside), inside level 1 at the centre's law
     1 - ld (1 - mu), shifted inwards by sigma^2 / 2r for the limb's curvature; and the
@@ -808,8 +813,18 @@ def fit_limb_model(
         res = np.asarray(a @ coef - y)
         if not np.all(np.isfinite(res)):
             return None
-        state = {"dx": dx, "dy": dy, "dst": dst, "grid": grid, "dark": dark,
-                 "ptab": ptab, "ramp": ramp, "lerp": lerp, "q": q, "coef": coef}
+        state = {
+            "dx": dx,
+            "dy": dy,
+            "dst": dst,
+            "grid": grid,
+            "dark": dark,
+            "ptab": ptab,
+            "ramp": ramp,
+            "lerp": lerp,
+            "q": q,
+            "coef": coef,
+        }
         return res, state
 
     def jacobian(p: FloatArray, st: dict[str, Any]) -> FloatArray:
@@ -824,11 +839,14 @@ def fit_limb_model(
         jac = np.empty((n, 5))
         jac[:, 0] = -m_dd * st["dx"] / st["dst"]
         jac[:, 1] = -m_dd * st["dy"] / st["dst"]
-        jac[:, 2] = (m_dd * (-1.0 - sig * sig / (2.0 * rad * rad))
-                     - b * ld * lerp.value((dark_r - st["dark"]) / er))
-        jac[:, 3] = (m_dd * sig / rad
-                     + b * lerp.value((disc_s - ld * dark_s - st["ptab"]) / es)
-                     + c * lerp.value((ramp_s - st["ramp"]) / es))
+        jac[:, 2] = m_dd * (-1.0 - sig * sig / (2.0 * rad * rad)) - b * ld * lerp.value(
+            (dark_r - st["dark"]) / er
+        )
+        jac[:, 3] = (
+            m_dd * sig / rad
+            + b * lerp.value((disc_s - ld * dark_s - st["ptab"]) / es)
+            + c * lerp.value((ramp_s - st["ramp"]) / es)
+        )
         jac[:, 4] = -b * lerp.value(st["dark"])
         q = st["q"]
         return np.asarray(jac - q @ (q.T @ jac))  # Kaufman: project out the linear part
@@ -878,5 +896,4 @@ def fit_limb_model(
     if not np.all(np.isfinite(p)):
         return None
     rms = float(np.sqrt(np.mean(res**2)))
-    return LimbModelFit(float(p[0]), float(p[1]), float(p[2]), float(p[3]), float(p[4]),
-                        n, rms)
+    return LimbModelFit(float(p[0]), float(p[1]), float(p[2]), float(p[3]), float(p[4]), n, rms)

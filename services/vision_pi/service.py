@@ -44,16 +44,22 @@ log = logging.getLogger("skyhold.vision")
 
 ROLE = keys.Role(
     service="vision",
-    publishes=(keys.VISION_TARGET, keys.VISION_PREVIEW, keys.VISION_STATUS,
-               keys.VISION_HEARTBEAT),
+    publishes=(keys.VISION_TARGET, keys.VISION_PREVIEW, keys.VISION_STATUS, keys.VISION_HEARTBEAT),
     subscribes=(keys.EMULATOR_TRUTH,),
 )
 
 Publish = Callable[[keys.Topic, Any], None]
 
 
-def observation(det: Detection, seq: int, capture_ns: int, width: int, height: int,
-                latency_s: float, area_px: float = 0.0) -> messages.TargetObservation:
+def observation(
+    det: Detection,
+    seq: int,
+    capture_ns: int,
+    width: int,
+    height: int,
+    latency_s: float,
+    area_px: float = 0.0,
+) -> messages.TargetObservation:
     """The bus message of one detection."""
     found = det.found
     return messages.TargetObservation(
@@ -72,16 +78,18 @@ def observation(det: Detection, seq: int, capture_ns: int, width: int, height: i
     )
 
 
-def preview_jpeg(image: NDArray[Any], det: Detection | None, width: int = 320,
-                 quality: int = 70) -> bytes:
+def preview_jpeg(
+    image: NDArray[Any], det: Detection | None, width: int = 320, quality: int = 70
+) -> bytes:
     """A small JPEG of the frame (8-bit), with the detected disc drawn in red."""
     img = image
     if img.dtype != np.uint8:
         img = (img.astype(np.float32) * (255.0 / max(1.0, float(img.max())))).astype(np.uint8)
     h, w = img.shape[:2]
     scale = min(1.0, width / w)
-    small = cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))),
-                       interpolation=cv2.INTER_AREA)
+    small = cv2.resize(
+        img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA
+    )
     if small.ndim == 2:
         small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
     if det is not None and det.found:
@@ -116,8 +124,7 @@ class CaptureThread:
         self._done = threading.Event()
         self._result: CapturedFrame | BaseException | None = None
         self.abandoned = False
-        self._thread = threading.Thread(target=self._serve, name="vision-capture",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._serve, name="vision-capture", daemon=True)
         self._thread.start()
 
     def _serve(self) -> None:
@@ -178,8 +185,7 @@ class OpenThread:
             self._done.set()
             orphan = self._abandoned and error is None
         if orphan:
-            log.info("camera %s opened after its open was abandoned: closing it",
-                     self.camera.name)
+            log.info("camera %s opened after its open was abandoned: closing it", self.camera.name)
             _close_quietly(self.camera)
 
     def wait(self, timeout_s: float, wait: Callable[[], None]) -> bool:
@@ -309,8 +315,11 @@ class VisionService:
         if opener is None:
             opener = self._opener = OpenThread(self.camera)
         else:
-            log.info("camera %s: open pending for %.1f s, waiting on it again",
-                     self.camera.name, time.monotonic() - opener.started)
+            log.info(
+                "camera %s: open pending for %.1f s, waiting on it again",
+                self.camera.name,
+                time.monotonic() - opener.started,
+            )
         try:
             if opener.wait(self.open_timeout_s, self._periodic):
                 self._opener = None
@@ -342,8 +351,9 @@ class VisionService:
             reader.abandon()
 
         if stuck:
-            threading.Thread(target=_close_quietly, args=(self.camera,), name="vision-close",
-                             daemon=True).start()
+            threading.Thread(
+                target=_close_quietly, args=(self.camera,), name="vision-close", daemon=True
+            ).start()
         else:
             _close_quietly(self.camera)
 

@@ -79,8 +79,7 @@ class SkyScene:
 
     def with_camera(self, camera: CameraModel) -> SkyScene:
         """This scene with the frame size and the Moon's radius of ``camera``."""
-        return replace(self, width=camera.width, height=camera.height,
-                       radius=camera.moon_radius_px)
+        return replace(self, width=camera.width, height=camera.height, radius=camera.moon_radius_px)
 
 
 def moon_patch(scene: SkyScene) -> tuple[int, int, NDArray[np.float32]]:
@@ -111,13 +110,13 @@ def moon_patch(scene: SkyScene) -> tuple[int, int, NDArray[np.float32]]:
     fine = np.where(disc, scene.moon_level * ld * lit, 0.0).astype(np.float32)
     patch = fine.reshape(y1 - y0, s, x1 - x0, s).mean(axis=(1, 3))
     if scene.blur_sigma > 0:
-        patch = cv2.GaussianBlur(patch, (0, 0), scene.blur_sigma,
-                                 borderType=cv2.BORDER_CONSTANT)
+        patch = cv2.GaussianBlur(patch, (0, 0), scene.blur_sigma, borderType=cv2.BORDER_CONSTANT)
     return x0, y0, np.ascontiguousarray(patch, dtype=np.float32)
 
 
-def expose(signal: NDArray[np.float32], scene: SkyScene,
-           rng: np.random.Generator) -> NDArray[np.float32]:
+def expose(
+    signal: NDArray[np.float32], scene: SkyScene, rng: np.random.Generator
+) -> NDArray[np.float32]:
     """Noisy DN (float) for a noise-free signal in fractions of full scale."""
     fs = scene.full_scale
     if scene.full_well_e > 0:

@@ -37,8 +37,9 @@ class TrackState:
 class Tracker:
     """Detect with a tracking window, falling back to the full frame."""
 
-    def __init__(self, config: DetectorConfig = DEFAULT_CONFIG, lost_after: int = 3,
-                 use_roi: bool = True) -> None:
+    def __init__(
+        self, config: DetectorConfig = DEFAULT_CONFIG, lost_after: int = 3, use_roi: bool = True
+    ) -> None:
         self.config = config
         self.lost_after = lost_after
         self.use_roi = use_roi

@@ -37,8 +37,19 @@ def certs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     good = tmp_path_factory.mktemp("certs")
     rogue = tmp_path_factory.mktemp("rogue-certs")
     script = str(DEPLOY / "certs" / "make-certs.sh")
-    run([script, str(good), "router=localhost,127.0.0.1", "supervisor", "bridge",
-         "vision", "viewer", "emulator"], timeout=60)
+    run(
+        [
+            script,
+            str(good),
+            "router=localhost,127.0.0.1",
+            "supervisor",
+            "bridge",
+            "vision",
+            "viewer",
+            "emulator",
+        ],
+        timeout=60,
+    )
     run([script, str(rogue), "supervisor"], timeout=60, env={"CA_CN": "rogue CA"})
     return {"good": good, "rogue": rogue}
 

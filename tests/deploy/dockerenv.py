@@ -39,8 +39,9 @@ class Docker:
     env: dict[str, str]
     docker: str
 
-    def __call__(self, *args: str, timeout: float = 120,
-                 check: bool = True) -> subprocess.CompletedProcess[str]:
+    def __call__(
+        self, *args: str, timeout: float = 120, check: bool = True
+    ) -> subprocess.CompletedProcess[str]:
         """Run one docker command against the private engine."""
         return run([self.docker, *args], timeout=timeout, check=check, env=self.env)
 
@@ -74,9 +75,16 @@ def docker_session() -> Iterator[Docker]:
     SOCK_DIR.mkdir(parents=True, exist_ok=True)
     with USERS_LOCK.open("a") as lock:
         fcntl.flock(lock, fcntl.LOCK_SH)
-        was_up = subprocess.run([docker_binary(), "info"], capture_output=True,
-                                env=dict(os.environ, **env), timeout=30,
-                                check=False).returncode == 0
+        was_up = (
+            subprocess.run(
+                [docker_binary(), "info"],
+                capture_output=True,
+                env=dict(os.environ, **env),
+                timeout=30,
+                check=False,
+            ).returncode
+            == 0
+        )
         try:
             out = run([script, "up"], timeout=1200, check=False)
             assert out.returncode == 0, f"docker-up.sh failed:\n{out.stdout}\n{out.stderr}"
@@ -132,11 +140,23 @@ def built_image(docker: Docker, workdir: Path) -> Iterator[str]:
     ctx = stage_context(workdir / "context")
     image = f"skyhold:test-{uuid.uuid4().hex[:8]}"
     try:
-        out = docker("build", "--network", "host", "-f", str(ctx / "deploy" / "Dockerfile"),
-                     "--build-arg", f"BASE_IMAGE={BASE_IMAGE}", "-t", image, str(ctx),
-                     timeout=1500, check=False)
+        out = docker(
+            "build",
+            "--network",
+            "host",
+            "-f",
+            str(ctx / "deploy" / "Dockerfile"),
+            "--build-arg",
+            f"BASE_IMAGE={BASE_IMAGE}",
+            "-t",
+            image,
+            str(ctx),
+            timeout=1500,
+            check=False,
+        )
         assert out.returncode == 0, (
-            f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}")
+            f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}"
+        )
         yield image
     finally:
         docker("rmi", "-f", image, check=False, timeout=300)

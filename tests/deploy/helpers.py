@@ -30,8 +30,9 @@ def free_port() -> int:
 class Proc:
     """A child process whose stdout+stderr lines are collected by a thread."""
 
-    def __init__(self, argv: Sequence[str], name: str = "",
-                 env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, argv: Sequence[str], name: str = "", env: dict[str, str] | None = None
+    ) -> None:
         self.name = name or Path(argv[0]).name
         self.argv = list(argv)
         self.lines: list[str] = []
@@ -40,8 +41,13 @@ class Proc:
         full_env = dict(os.environ, PYTHONUNBUFFERED="1")
         full_env.update(env or {})
         self.popen: subprocess.Popen[str] = subprocess.Popen(
-            self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            start_new_session=True, env=full_env)
+            self.argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+            env=full_env,
+        )
         threading.Thread(target=self._pump, daemon=True).start()
 
     def _pump(self) -> None:
@@ -69,13 +75,16 @@ class Proc:
                 continue
             if pred(line):
                 return line
-        raise AssertionError(f"{self.name}: no matching line within {timeout} s; "
-                             f"rc={self.popen.poll()} output:\n" + "\n".join(self.lines[-40:]))
+        raise AssertionError(
+            f"{self.name}: no matching line within {timeout} s; "
+            f"rc={self.popen.poll()} output:\n" + "\n".join(self.lines[-40:])
+        )
 
     def timed(self, prefix: str) -> list[tuple[float, str]]:
         """``(arrival time, line)`` of the lines that start with ``prefix``."""
-        return [(t, x) for t, x in zip(self.times, self.lines, strict=False)
-                if x.startswith(prefix)]
+        return [
+            (t, x) for t, x in zip(self.times, self.lines, strict=False) if x.startswith(prefix)
+        ]
 
     def matching(self, prefix: str) -> list[str]:
         """All lines so far that start with ``prefix``."""
@@ -100,8 +109,7 @@ class Procs:
     def __init__(self) -> None:
         self.all: list[Proc] = []
 
-    def start(self, argv: Sequence[str], name: str = "",
-              env: dict[str, str] | None = None) -> Proc:
+    def start(self, argv: Sequence[str], name: str = "", env: dict[str, str] | None = None) -> Proc:
         """Start and remember one process."""
         proc = Proc(argv, name, env)
         self.all.append(proc)
@@ -122,13 +130,16 @@ def zclient(*args: str, config: Path | None = None, cfg: Sequence[str] = ()) -> 
     return argv + list(args)
 
 
-def run(argv: Sequence[str], timeout: float, check: bool = True,
-        env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+def run(
+    argv: Sequence[str], timeout: float, check: bool = True, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
     """Run to completion with a bound; output captured as text (env adds to os.environ)."""
     full_env = dict(os.environ, **(env or {}))
-    out = subprocess.run(list(argv), capture_output=True, text=True, timeout=timeout,
-                         check=False, env=full_env)
+    out = subprocess.run(
+        list(argv), capture_output=True, text=True, timeout=timeout, check=False, env=full_env
+    )
     if check and out.returncode != 0:
-        raise AssertionError(f"{' '.join(argv)} exited {out.returncode}:\n"
-                             f"{out.stdout[-3000:]}\n{out.stderr[-3000:]}")
+        raise AssertionError(
+            f"{' '.join(argv)} exited {out.returncode}:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
+        )
     return out

@@ -37,8 +37,9 @@ def require_netns() -> None:
     if shutil.which("ip") is None:
         pytest.skip("no `ip` (apt-get install iproute2)")
     probe = f"skh-probe-{uuid.uuid4().hex[:6]}"
-    out = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True,
-                         timeout=30, check=False)
+    out = subprocess.run(
+        ["ip", "netns", "add", probe], capture_output=True, text=True, timeout=30, check=False
+    )
     if out.returncode != 0:
         pytest.skip(f"cannot create a network namespace here: {out.stderr.strip()}")
     subprocess.run(["ip", "netns", "del", probe], timeout=30, check=False)
@@ -74,8 +75,21 @@ class Hosts:
         _ip("-n", rt, "addr", "add", f"{ROUTER_ADDR}/24", "dev", "br0")
         _ip("-n", rt, "link", "set", "br0", "up")
         for host, octet in HOSTS.items():
-            _ip("link", "add", "name", "eth0", "netns", self.ns(host), "type", "veth",
-                "peer", "name", f"to-{host}", "netns", rt)
+            _ip(
+                "link",
+                "add",
+                "name",
+                "eth0",
+                "netns",
+                self.ns(host),
+                "type",
+                "veth",
+                "peer",
+                "name",
+                f"to-{host}",
+                "netns",
+                rt,
+            )
             _ip("-n", self.ns(host), "addr", "add", f"{SUBNET_PREFIX}.{octet}/24", "dev", "eth0")
             _ip("-n", self.ns(host), "link", "set", "eth0", "up")
             _ip("-n", rt, "link", "set", f"to-{host}", "master", "br0")
@@ -88,13 +102,19 @@ class Hosts:
     def destroy(self) -> None:
         """Kill what still runs inside, then delete the namespaces (their veths go too)."""
         for name in reversed(self.made):
-            pids = subprocess.run(["ip", "netns", "pids", name], capture_output=True,
-                                  text=True, timeout=30, check=False).stdout.split()
+            pids = subprocess.run(
+                ["ip", "netns", "pids", name],
+                capture_output=True,
+                text=True,
+                timeout=30,
+                check=False,
+            ).stdout.split()
             for pid in pids:
                 with contextlib.suppress(ProcessLookupError, ValueError):
                     os.kill(int(pid), signal.SIGKILL)
-            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30,
-                           check=False)
+            subprocess.run(
+                ["ip", "netns", "del", name], capture_output=True, timeout=30, check=False
+            )
         self.made.clear()
 
 

@@ -52,8 +52,9 @@ def rate_hz(msgs: list[tuple[float, dict[str, Any]]]) -> float:
     return (len(msgs) - 1) / (msgs[-1][0] - msgs[0][0])
 
 
-def window(msgs: list[tuple[float, dict[str, Any]]], t0: float,
-           t1: float = math.inf) -> list[tuple[float, dict[str, Any]]]:
+def window(
+    msgs: list[tuple[float, dict[str, Any]]], t0: float, t1: float = math.inf
+) -> list[tuple[float, dict[str, Any]]]:
     """The messages with ``t0 <= t < t1``."""
     return [(t, m) for t, m in msgs if t0 <= t < t1]
 

@@ -25,10 +25,10 @@ from .recording import radial_rms_mrad, rate_hz, read_run, track_start, window
 
 pytestmark = [pytest.mark.compose, pytest.mark.docker, pytest.mark.timeout(2700)]
 
-TRACK_S = 25.0           # tracking time recorded
-SETTLE_S = 3.0           # after TRACK, before the error is judged
-TELEMETRY_HZ = 500.0     # emulator default --telemetry-hz
-VISION_FPS = 30.0        # vision default --fps
+TRACK_S = 25.0  # tracking time recorded
+SETTLE_S = 3.0  # after TRACK, before the error is judged
+TELEMETRY_HZ = 500.0  # emulator default --telemetry-hz
+VISION_FPS = 30.0  # vision default --fps
 MAX_TRACK_RMS_MRAD = 10.0  # the local demo measures ~3 mrad rms (camera error)
 
 
@@ -41,15 +41,30 @@ class Stack:
     data: Path
     router_port: int
 
-    def __call__(self, *args: str, timeout: float = 300,
-                 check: bool = True) -> subprocess.CompletedProcess[str]:
+    def __call__(
+        self, *args: str, timeout: float = 300, check: bool = True
+    ) -> subprocess.CompletedProcess[str]:
         return run([*self.compose, *args], timeout=timeout, check=check, env=self.env)
 
     def supervisor(self, action: str, timeout: float = 5) -> subprocess.CompletedProcess[str]:
         """A supervisor command from the host, a Zenoh client of the published router."""
-        return run([PYTHON, "-m", "skyhold", "supervisor", action, "--mode", "client",
-                    "--connect", f"tcp/127.0.0.1:{self.router_port}", "--timeout", "2"],
-                   timeout=timeout + 30, check=False)
+        return run(
+            [
+                PYTHON,
+                "-m",
+                "skyhold",
+                "supervisor",
+                action,
+                "--mode",
+                "client",
+                "--connect",
+                f"tcp/127.0.0.1:{self.router_port}",
+                "--timeout",
+                "2",
+            ],
+            timeout=timeout + 30,
+            check=False,
+        )
 
 
 def _compose_binary() -> list[str]:
@@ -65,12 +80,24 @@ def stack(docker: Docker, skyhold_image: str, tmp_path: Path) -> Iterator[Stack]
     data.mkdir()
     data.chmod(0o777)  # the recorder runs as the image's unprivileged user
     project = f"skyhold-ci-{uuid.uuid4().hex[:8]}"
-    env = dict(docker.env, SKYHOLD_IMAGE=skyhold_image, SKYHOLD_DATA=str(data),
-               SKYHOLD_ROUTER_PORT=str(free_port()), SKYHOLD_RECORDING="compose",
-               SKYHOLD_CI_SUBNET=free_subnet(docker),
-               COMPOSE_HTTP_TIMEOUT="300")
-    compose = [*_compose_binary(), "-p", project, "-f", str(DEPLOY / "docker-compose.yml"),
-               "-f", str(DEPLOY / "docker-compose.ci.yml")]
+    env = dict(
+        docker.env,
+        SKYHOLD_IMAGE=skyhold_image,
+        SKYHOLD_DATA=str(data),
+        SKYHOLD_ROUTER_PORT=str(free_port()),
+        SKYHOLD_RECORDING="compose",
+        SKYHOLD_CI_SUBNET=free_subnet(docker),
+        COMPOSE_HTTP_TIMEOUT="300",
+    )
+    compose = [
+        *_compose_binary(),
+        "-p",
+        project,
+        "-f",
+        str(DEPLOY / "docker-compose.yml"),
+        "-f",
+        str(DEPLOY / "docker-compose.ci.yml"),
+    ]
     s = Stack(compose, env, data, int(env["SKYHOLD_ROUTER_PORT"]))
     try:
         s("config", "-q", timeout=60)
@@ -92,8 +119,10 @@ def _until_accepted(stack: Stack, action: str, timeout_s: float) -> None:
         time.sleep(1.0)
     assert last is not None
     tail = stack("logs", "--tail", "30", check=False).stdout
-    pytest.fail(f"{action} not accepted within {timeout_s} s: rc={last.returncode}\n"
-                f"{last.stdout}\n{last.stderr}\n{tail}")
+    pytest.fail(
+        f"{action} not accepted within {timeout_s} s: rc={last.returncode}\n"
+        f"{last.stdout}\n{last.stderr}\n{tail}"
+    )
 
 
 def test_compose_stack_tracks_the_moon(stack: Stack) -> None:
@@ -123,5 +152,7 @@ def test_compose_stack_tracks_the_moon(stack: Stack) -> None:
     assert len(found) > 0.9 * len(obs), f"found {len(found)} of {len(obs)}"
     rms = radial_rms_mrad(tracked)
     assert rms < MAX_TRACK_RMS_MRAD, f"tracking error rms {rms:.2f} mrad"
-    print(f"compose: telemetry {rate:.0f} Hz, {len(obs)} observations "
-          f"({len(found)} found), tracking error rms {rms:.2f} mrad")
+    print(
+        f"compose: telemetry {rate:.0f} Hz, {len(obs)} observations "
+        f"({len(found)} found), tracking error rms {rms:.2f} mrad"
+    )

@@ -21,21 +21,40 @@ from .helpers import ZCLIENT
 
 pytestmark = [pytest.mark.docker, pytest.mark.timeout(2400)]
 
+
 def test_engine_and_cached_base_image(docker: Docker) -> None:
     info = docker("info", "--format", "{{.Driver}}").stdout.strip()
     assert info == "vfs"
     assert docker("image", "inspect", BASE_IMAGE, check=False).returncode == 0
-    out = docker("run", "--rm", "--network", "none", "--entrypoint", "python3", BASE_IMAGE,
-                 "-c", "import sys, venv; print(sys.version_info[:2] >= (3, 11))")
+    out = docker(
+        "run",
+        "--rm",
+        "--network",
+        "none",
+        "--entrypoint",
+        "python3",
+        BASE_IMAGE,
+        "-c",
+        "import sys, venv; print(sys.version_info[:2] >= (3, 11))",
+    )
     assert out.stdout.strip() == "True"
 
 
 def test_image_runs_skyhold_version(docker: Docker, skyhold_image: str) -> None:
     out = docker("run", "--rm", "--network", "none", skyhold_image, "--version")
     assert out.stdout.strip() == f"skyhold {__version__}"
-    out = docker("run", "--rm", "--network", "none", "--entrypoint", "python", skyhold_image,
-                 "-c", "import zenoh, cv2, numba, mcap, skyhold.plant_emulator.plant; "
-                       "import os; print(os.getuid() != 0)")
+    out = docker(
+        "run",
+        "--rm",
+        "--network",
+        "none",
+        "--entrypoint",
+        "python",
+        skyhold_image,
+        "-c",
+        "import zenoh, cv2, numba, mcap, skyhold.plant_emulator.plant; "
+        "import os; print(os.getuid() != 0)",
+    )
     assert out.stdout.strip() == "True", out.stdout + out.stderr
 
 
@@ -54,24 +73,73 @@ def network(docker: Docker) -> Iterator[str]:
         docker("network", "rm", name, check=False)
 
 
-def test_two_containers_talk_by_name_through_a_router(docker: Docker, skyhold_image: str,
-                                                      network: str) -> None:
+def test_two_containers_talk_by_name_through_a_router(
+    docker: Docker, skyhold_image: str, network: str
+) -> None:
     tag = network.rsplit("-", 1)[1]
     mount = ["-v", f"{ZCLIENT}:/zclient.py:ro"]
-    client = ["--cfg", 'mode:"client"', "--cfg", 'connect/endpoints:["tcp/router:7447"]',
-              "--cfg", "connect/timeout_ms:{client: 20000}"]
-    docker("run", "-d", "--name", f"router-{tag}", "--network", network,
-           "--network-alias", "router", skyhold_image, "router", "--listen", "tcp/0.0.0.0:7447")
-    docker("run", "-d", "--name", f"sub-{tag}", "--network", network, *mount,
-           "--entrypoint", "python", skyhold_image, "/zclient.py", *client,
-           "sub", "skyhold/test/**")
+    client = [
+        "--cfg",
+        'mode:"client"',
+        "--cfg",
+        'connect/endpoints:["tcp/router:7447"]',
+        "--cfg",
+        "connect/timeout_ms:{client: 20000}",
+    ]
+    docker(
+        "run",
+        "-d",
+        "--name",
+        f"router-{tag}",
+        "--network",
+        network,
+        "--network-alias",
+        "router",
+        skyhold_image,
+        "router",
+        "--listen",
+        "tcp/0.0.0.0:7447",
+    )
+    docker(
+        "run",
+        "-d",
+        "--name",
+        f"sub-{tag}",
+        "--network",
+        network,
+        *mount,
+        "--entrypoint",
+        "python",
+        skyhold_image,
+        "/zclient.py",
+        *client,
+        "sub",
+        "skyhold/test/**",
+    )
     deadline = time.monotonic() + 60
     while "READY" not in (logs := docker("logs", f"sub-{tag}").stdout):
         assert time.monotonic() < deadline, f"subscriber never connected:\n{logs}"
         time.sleep(0.5)
-    put = docker("run", "--rm", "--name", f"pub-{tag}", "--network", network, *mount,
-                 "--entrypoint", "python", skyhold_image, "/zclient.py", *client,
-                 "--count", "10", "put", "skyhold/test/hello", "from-pub", timeout=120)
+    put = docker(
+        "run",
+        "--rm",
+        "--name",
+        f"pub-{tag}",
+        "--network",
+        network,
+        *mount,
+        "--entrypoint",
+        "python",
+        skyhold_image,
+        "/zclient.py",
+        *client,
+        "--count",
+        "10",
+        "put",
+        "skyhold/test/hello",
+        "from-pub",
+        timeout=120,
+    )
     assert "READY" in put.stdout, put.stdout + put.stderr
     deadline = time.monotonic() + 20
     want = "SAMPLE skyhold/test/hello from-pub-"

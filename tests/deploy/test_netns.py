@@ -27,25 +27,33 @@ CUT_S = 4.0
 
 def _router(hosts: Hosts, procs: Procs) -> str:
     endpoint = f"tcp/{hosts.addr('rt')}:7447"
-    r = procs.start(hosts.argv("rt", [PYTHON, "-m", "skyhold", "router", "--listen", endpoint]),
-                    "router")
+    r = procs.start(
+        hosts.argv("rt", [PYTHON, "-m", "skyhold", "router", "--listen", endpoint]), "router"
+    )
     r.wait_for(lambda x: x.startswith(f"listening on {endpoint}"), 20)
     return endpoint
 
 
 def _client_cfg(endpoint: str) -> list[str]:
-    return ['mode:"client"', f"connect/endpoints:{json.dumps([endpoint])}",
-            "connect/timeout_ms:{client: 10000}"]
+    return [
+        'mode:"client"',
+        f"connect/endpoints:{json.dumps([endpoint])}",
+        "connect/timeout_ms:{client: 10000}",
+    ]
 
 
-def test_harness_pubsub_across_hosts_survives_a_link_cut(netns_hosts: Hosts,
-                                                         procs: Procs) -> None:
+def test_harness_pubsub_across_hosts_survives_a_link_cut(netns_hosts: Hosts, procs: Procs) -> None:
     endpoint = _router(netns_hosts, procs)
-    sub = procs.start(netns_hosts.argv("lap", zclient("sub", "skyhold/t/**",
-                                                      cfg=_client_cfg(endpoint))), "sub")
+    sub = procs.start(
+        netns_hosts.argv("lap", zclient("sub", "skyhold/t/**", cfg=_client_cfg(endpoint))), "sub"
+    )
     sub.wait_for(lambda x: x.startswith("READY"), 20)
-    pub = procs.start(netns_hosts.argv("pi", zclient("--period", "0.05", "put", "skyhold/t/x",
-                                                     "pi", cfg=_client_cfg(endpoint))), "pub")
+    pub = procs.start(
+        netns_hosts.argv(
+            "pi", zclient("--period", "0.05", "put", "skyhold/t/x", "pi", cfg=_client_cfg(endpoint))
+        ),
+        "pub",
+    )
     pub.wait_for(lambda x: x.startswith("READY"), 20)
     sub.wait_for(lambda x: x.startswith("SAMPLE skyhold/t/x pi-"), 10)
     # the Pi's loopback is its own: nothing listens on the router's port there
@@ -56,8 +64,9 @@ def test_harness_pubsub_across_hosts_survives_a_link_cut(netns_hosts: Hosts,
     netns_hosts.cut("pi", up=True)
     t_up = time.monotonic()
     n_before = len(sub.matching("SAMPLE"))
-    sub.wait_for(lambda x: x.startswith("SAMPLE") and len(sub.matching("SAMPLE")) > n_before + 20,
-                 30)
+    sub.wait_for(
+        lambda x: x.startswith("SAMPLE") and len(sub.matching("SAMPLE")) > n_before + 20, 30
+    )
     arrivals = [t for t, _ in sub.timed("SAMPLE skyhold/t/x pi-")]
     during = [t for t in arrivals if t_cut + 0.5 < t < t_up - 0.2]
     assert not during, f"{len(during)} samples crossed a downed link"
@@ -66,8 +75,7 @@ def test_harness_pubsub_across_hosts_survives_a_link_cut(netns_hosts: Hosts,
     assert pub.popen.poll() is None and sub.popen.poll() is None
 
 
-def _svc(hosts: Hosts, procs: Procs, host: str, name: str, args: list[str],
-         endpoint: str) -> Proc:
+def _svc(hosts: Hosts, procs: Procs, host: str, name: str, args: list[str], endpoint: str) -> Proc:
     bus = ["--mode", "client", "--connect", endpoint]
     return procs.start(hosts.argv(host, [PYTHON, "-m", "skyhold", *args, *bus]), name)
 
@@ -76,32 +84,76 @@ def _command(hosts: Hosts, action: str, endpoint: str, timeout_s: float) -> None
     deadline = time.monotonic() + timeout_s
     out = None
     while time.monotonic() < deadline:
-        out = subprocess.run(hosts.argv("lap", [
-            PYTHON, "-m", "skyhold", "supervisor", action, "--mode", "client",
-            "--connect", endpoint, "--timeout", "2"]), capture_output=True, text=True,
-            timeout=60, check=False)
+        out = subprocess.run(
+            hosts.argv(
+                "lap",
+                [
+                    PYTHON,
+                    "-m",
+                    "skyhold",
+                    "supervisor",
+                    action,
+                    "--mode",
+                    "client",
+                    "--connect",
+                    endpoint,
+                    "--timeout",
+                    "2",
+                ],
+            ),
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         if out.returncode == 0:
             return
         time.sleep(1.0)
-    pytest.fail(f"{action} not accepted in {timeout_s} s: {out.stdout if out else ''}"
-                f"{out.stderr if out else ''}")
+    pytest.fail(
+        f"{action} not accepted in {timeout_s} s: {out.stdout if out else ''}"
+        f"{out.stderr if out else ''}"
+    )
 
 
-def test_stack_across_hosts_loses_and_recovers_the_target(netns_hosts: Hosts, procs: Procs,
-                                                          tmp_path: Path) -> None:
+def test_stack_across_hosts_loses_and_recovers_the_target(
+    netns_hosts: Hosts, procs: Procs, tmp_path: Path
+) -> None:
     endpoint = _router(netns_hosts, procs)
-    rec = _svc(netns_hosts, procs, "lap", "recorder",
-               ["supervisor", "record", "--out", str(tmp_path), "--name", "netns"], endpoint)
-    emu = _svc(netns_hosts, procs, "bh", "emulator",
-               ["emulator", "serve", "--host", "127.0.0.1", "--port", "0", "--base", "car"],
-               endpoint)
+    rec = _svc(
+        netns_hosts,
+        procs,
+        "lap",
+        "recorder",
+        ["supervisor", "record", "--out", str(tmp_path), "--name", "netns"],
+        endpoint,
+    )
+    emu = _svc(
+        netns_hosts,
+        procs,
+        "bh",
+        "emulator",
+        ["emulator", "serve", "--host", "127.0.0.1", "--port", "0", "--base", "car"],
+        endpoint,
+    )
     line = emu.wait_for(lambda x: x.startswith("serving tcp "), 120)
     serial = line.rsplit(":", 1)[1]
-    _svc(netns_hosts, procs, "bh", "bridge", ["bridge", "--port", f"socket://127.0.0.1:{serial}"],
-         endpoint)
+    _svc(
+        netns_hosts,
+        procs,
+        "bh",
+        "bridge",
+        ["bridge", "--port", f"socket://127.0.0.1:{serial}"],
+        endpoint,
+    )
     # a lighter camera mode: two cores run the whole stack here
-    _svc(netns_hosts, procs, "pi", "vision",
-         ["vision", "--camera", "synthetic", "--mode-size", "1296x972"], endpoint)
+    _svc(
+        netns_hosts,
+        procs,
+        "pi",
+        "vision",
+        ["vision", "--camera", "synthetic", "--mode-size", "1296x972"],
+        endpoint,
+    )
     _command(netns_hosts, "stabilise", endpoint, 120)
     time.sleep(2.0)
     _command(netns_hosts, "track", endpoint, 60)
@@ -139,6 +191,8 @@ def test_stack_across_hosts_loses_and_recovers_the_target(netns_hosts: Hosts, pr
     found_after = [t for t, m in window(run.of("vision/target"), t_up + 3.0) if m["found"]]
     assert len(found_after) > 30, "vision did not come back on the bus"
     lost_t = [t for t, m in window(tel, t_cut - 1.0, t_up + 3.0) if m["faults"] & TARGET_LOST_BIT]
-    print(f"netns: TARGET_LOST from {lost_t[0] - t_cut:+.2f} s after the cut to "
-          f"{lost_t[-1] - t_up:+.2f} s after the link came back ({CUT_S} s cut); "
-          f"{len(found_after)} targets after")
+    print(
+        f"netns: TARGET_LOST from {lost_t[0] - t_cut:+.2f} s after the cut to "
+        f"{lost_t[-1] - t_up:+.2f} s after the link came back ({CUT_S} s cut); "
+        f"{len(found_after)} targets after"
+    )

@@ -26,8 +26,7 @@ def test_prints_the_bound_port_and_stops_cleanly(procs: Procs, sig: signal.Signa
 
 
 def test_rejects_a_bad_config() -> None:
-    out = run([PYTHON, "-m", "skyhold", "router", "--listen", "nonsense"], timeout=30,
-              check=False)
+    out = run([PYTHON, "-m", "skyhold", "router", "--listen", "nonsense"], timeout=30, check=False)
     assert out.returncode != 0
     assert "skyhold router: cannot start" in out.stderr, out.stderr
 
@@ -35,8 +34,11 @@ def test_rejects_a_bad_config() -> None:
 def test_clients_meet_through_it_and_survive_a_restart(procs: Procs) -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    cfg = ['mode:"client"', f"connect/endpoints:{json.dumps([endpoint])}",
-           "connect/timeout_ms:{client: 10000}"]
+    cfg = [
+        'mode:"client"',
+        f"connect/endpoints:{json.dumps([endpoint])}",
+        "connect/timeout_ms:{client: 10000}",
+    ]
     first = procs.start([PYTHON, "-m", "skyhold", "router", "--listen", endpoint], "router1")
     first.wait_for(lambda x: x == f"listening on {endpoint}", 20)
     sub = procs.start(zclient("sub", "skyhold/r/**", cfg=cfg), "sub")
@@ -49,6 +51,5 @@ def test_clients_meet_through_it_and_survive_a_restart(procs: Procs) -> None:
     assert len(sub.matching("SAMPLE")) == n_down, "samples without a router"
     second = procs.start([PYTHON, "-m", "skyhold", "router", "--listen", endpoint], "router2")
     second.wait_for(lambda x: x == f"listening on {endpoint}", 20)
-    sub.wait_for(lambda x: x.startswith("SAMPLE") and len(sub.matching("SAMPLE")) > n_down + 5,
-                 30)
+    sub.wait_for(lambda x: x.startswith("SAMPLE") and len(sub.matching("SAMPLE")) > n_down + 5, 30)
     assert pub.popen.poll() is None and sub.popen.poll() is None

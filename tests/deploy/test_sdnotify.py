@@ -87,11 +87,13 @@ def test_watchdog_kicks_reach_the_socket(notify_socket: socket.socket) -> None:
         notify_socket.recv(64)
 
 
-def test_router_signals_ready_and_feeds_the_watchdog(notify_socket: socket.socket,
-                                                     procs: Procs) -> None:
+def test_router_signals_ready_and_feeds_the_watchdog(
+    notify_socket: socket.socket, procs: Procs
+) -> None:
     env = {"NOTIFY_SOCKET": os.environ["NOTIFY_SOCKET"], "WATCHDOG_USEC": "400000"}
-    router = procs.start([PYTHON, "-m", "skyhold", "router", "--listen", "tcp/127.0.0.1:0"],
-                         "router", env=env)
+    router = procs.start(
+        [PYTHON, "-m", "skyhold", "router", "--listen", "tcp/127.0.0.1:0"], "router", env=env
+    )
     notify_socket.settimeout(20)
     first = notify_socket.recv(4096)
     assert first.startswith(b"READY=1"), first
@@ -122,28 +124,47 @@ def _messages(sock: socket.socket, until: float) -> list[bytes]:
 
 
 @pytest.mark.timeout(180)
-def test_notify_units_services_send_ready_and_feed_the_watchdog(tmp_path: Path,
-                                                                procs: Procs) -> None:
+def test_notify_units_services_send_ready_and_feed_the_watchdog(
+    tmp_path: Path, procs: Procs
+) -> None:
     """What Type=notify + WatchdogSec in the units rely on: emulator, bridge and vision."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = procs.start([PYTHON, "-m", "skyhold", "router", "--listen", endpoint], "router")
     router.wait_for(lambda x: x.startswith("listening on"), 20)
     bus = ["--mode", "client", "--connect", endpoint]
-    socks = {
-        name: _socket(tmp_path / f"{name}.sock") for name in ("emulator", "bridge", "vision")
-    }
+    socks = {name: _socket(tmp_path / f"{name}.sock") for name in ("emulator", "bridge", "vision")}
     try:
+
         def env(name: str) -> dict[str, str]:
             return {"NOTIFY_SOCKET": str(tmp_path / f"{name}.sock"), "WATCHDOG_USEC": "2000000"}
 
-        emu = procs.start([PYTHON, "-m", "skyhold", "emulator", "serve", "--port", "0", *bus],
-                          "emulator", env=env("emulator"))
+        emu = procs.start(
+            [PYTHON, "-m", "skyhold", "emulator", "serve", "--port", "0", *bus],
+            "emulator",
+            env=env("emulator"),
+        )
         serial = emu.wait_for(lambda x: x.startswith("serving tcp "), 120).rsplit(":", 1)[1]
-        procs.start([PYTHON, "-m", "skyhold", "bridge", "--port",
-                     f"socket://127.0.0.1:{serial}", *bus], "bridge", env=env("bridge"))
-        procs.start([PYTHON, "-m", "skyhold", "vision", "--camera", "synthetic", "--mode-size",
-                     "640x480", *bus], "vision", env=env("vision"))
+        procs.start(
+            [PYTHON, "-m", "skyhold", "bridge", "--port", f"socket://127.0.0.1:{serial}", *bus],
+            "bridge",
+            env=env("bridge"),
+        )
+        procs.start(
+            [
+                PYTHON,
+                "-m",
+                "skyhold",
+                "vision",
+                "--camera",
+                "synthetic",
+                "--mode-size",
+                "640x480",
+                *bus,
+            ],
+            "vision",
+            env=env("vision"),
+        )
         for name, sock in socks.items():
             got = _messages(sock, time.monotonic() + 60)
             assert got and got[0].startswith(b"READY=1"), (name, got)

@@ -30,27 +30,44 @@ def _q(value: str) -> str:
 def start_router(procs: Procs, certs: Path) -> str:
     port = free_port()
     tls = "transport/link/tls/"
-    router = procs.start([
-        PYTHON, "-m", "skyhold", "router", "--config", str(SECURE / "router.json5"),
-        "--listen", f"tls/127.0.0.1:{port}",
-        "--cfg", f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
-        "--cfg", f"{tls}listen_certificate:{_q(str(certs / 'router.pem'))}",
-        "--cfg", f"{tls}listen_private_key:{_q(str(certs / 'router.key'))}",
-    ], "router")
+    router = procs.start(
+        [
+            PYTHON,
+            "-m",
+            "skyhold",
+            "router",
+            "--config",
+            str(SECURE / "router.json5"),
+            "--listen",
+            f"tls/127.0.0.1:{port}",
+            "--cfg",
+            f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
+            "--cfg",
+            f"{tls}listen_certificate:{_q(str(certs / 'router.pem'))}",
+            "--cfg",
+            f"{tls}listen_private_key:{_q(str(certs / 'router.key'))}",
+        ],
+        "router",
+    )
     router.wait_for(lambda x: x.startswith("listening on tls/"), 20)
     return f"tls/localhost:{port}"
 
 
-def client(endpoint: str, who: str, certs: Path, *action: str, count: int = 0,
-           timeout_ms: int = 5000) -> list[str]:
+def client(
+    endpoint: str, who: str, certs: Path, *action: str, count: int = 0, timeout_ms: int = 5000
+) -> list[str]:
     tls = "transport/link/tls/"
-    argv = zclient(*action, config=SECURE / f"{who}.json5", cfg=[
-        f"connect/endpoints:{json.dumps([endpoint])}",
-        f"connect/timeout_ms:{{client: {timeout_ms}}}",
-        f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
-        f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
-        f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}",
-    ])
+    argv = zclient(
+        *action,
+        config=SECURE / f"{who}.json5",
+        cfg=[
+            f"connect/endpoints:{json.dumps([endpoint])}",
+            f"connect/timeout_ms:{{client: {timeout_ms}}}",
+            f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
+            f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
+            f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}",
+        ],
+    )
     return [*argv[:2], "--count", str(count), *argv[2:]] if count else argv
 
 
@@ -75,20 +92,20 @@ def secured(procs: Procs, certs: dict[str, Path]) -> tuple[str, Proc, Proc]:
     return endpoint, bridge, recorder
 
 
-def test_only_the_supervisor_can_command(secured: tuple[str, Proc, Proc], procs: Procs,
-                                         certs: dict[str, Path]) -> None:
+def test_only_the_supervisor_can_command(
+    secured: tuple[str, Proc, Proc], procs: Procs, certs: dict[str, Path]
+) -> None:
     endpoint, bridge, recorder = secured
     good = certs["good"]
     for who in ("vision", "viewer"):
-        q = run_client(procs, client(endpoint, who, good, "get", COMMAND, f"from-{who}",
-                                     count=3))
+        q = run_client(procs, client(endpoint, who, good, "get", COMMAND, f"from-{who}", count=3))
         assert q.matching("READY"), q.lines  # it is connected: the ACL, not TLS, refuses
         assert q.matching("NOREPLY") and not q.matching("REPLY "), q.lines
-        p = run_client(procs, client(endpoint, who, good, "put", COMMAND, f"put-{who}",
-                                     count=5))
+        p = run_client(procs, client(endpoint, who, good, "put", COMMAND, f"put-{who}", count=5))
         assert p.matching("READY"), p.lines
-    sup = run_client(procs, client(endpoint, "supervisor", good, "get", COMMAND, "from-sup",
-                                   count=3))
+    sup = run_client(
+        procs, client(endpoint, "supervisor", good, "get", COMMAND, "from-sup", count=3)
+    )
     assert sup.matching("REPLY ack:from-sup-"), sup.lines
     time.sleep(0.5)
     queries = bridge.matching("QUERY ")
@@ -96,41 +113,66 @@ def test_only_the_supervisor_can_command(secured: tuple[str, Proc, Proc], procs:
     assert not [x for x in recorder.lines if "from-" in x or "put-" in x], recorder.lines
 
 
-def test_only_the_bridge_publishes_telemetry(secured: tuple[str, Proc, Proc], procs: Procs,
-                                             certs: dict[str, Path]) -> None:
+def test_only_the_bridge_publishes_telemetry(
+    secured: tuple[str, Proc, Proc], procs: Procs, certs: dict[str, Path]
+) -> None:
     endpoint, _, recorder = secured
     good = certs["good"]
     for who in ("vision", "supervisor"):
         run_client(procs, client(endpoint, who, good, "put", TELEMETRY, f"fake-{who}", count=5))
     run_client(procs, client(endpoint, "bridge", good, "put", TELEMETRY, "real", count=5))
-    run_client(procs, client(endpoint, "vision", good, "put", "skyhold/isp1/vision/target",
-                             "vt", count=5))
+    run_client(
+        procs, client(endpoint, "vision", good, "put", "skyhold/isp1/vision/target", "vt", count=5)
+    )
     recorder.wait_for(lambda x: x.startswith(f"SAMPLE {TELEMETRY} real-"), 10)
     recorder.wait_for(lambda x: x.startswith("SAMPLE skyhold/isp1/vision/target vt-"), 10)
     assert not [x for x in recorder.lines if "fake-" in x], recorder.lines
 
 
-def test_a_client_without_the_ca_cannot_connect(secured: tuple[str, Proc, Proc], procs: Procs,
-                                                certs: dict[str, Path]) -> None:
+def test_a_client_without_the_ca_cannot_connect(
+    secured: tuple[str, Proc, Proc], procs: Procs, certs: dict[str, Path]
+) -> None:
     endpoint, bridge, _ = secured
     # a certificate with the right CN, signed by another CA, trusting only that CA
-    rogue = run_client(procs, client(endpoint, "supervisor", certs["rogue"], "get", COMMAND,
-                                     "rogue", count=1, timeout_ms=3000))
+    rogue = run_client(
+        procs,
+        client(
+            endpoint,
+            "supervisor",
+            certs["rogue"],
+            "get",
+            COMMAND,
+            "rogue",
+            count=1,
+            timeout_ms=3000,
+        ),
+    )
     assert rogue.matching("OPEN-FAILED") and not rogue.matching("READY"), rogue.lines
     # the right CA to check the router, but its own certificate from the rogue CA
-    argv = client(endpoint, "supervisor", certs["rogue"], "get", COMMAND, "mixed", count=1,
-                  timeout_ms=3000)
+    argv = client(
+        endpoint, "supervisor", certs["rogue"], "get", COMMAND, "mixed", count=1, timeout_ms=3000
+    )
     good_ca = json.dumps(str(certs["good"] / "ca.pem"))
     argv += ["--cfg", f"transport/link/tls/root_ca_certificate:{good_ca}"]
     argv = argv[:2] + argv[-2:] + argv[2:-2]  # options before the action
     mixed = run_client(procs, argv)
     assert mixed.matching("OPEN-FAILED") and not mixed.matching("READY"), mixed.lines
     # plain TCP to a TLS-only router
-    plain = run_client(procs, zclient(
-        "--count", "1", "get", COMMAND, "plain",
-        cfg=["mode:\"client\"",
-             f"connect/endpoints:{json.dumps([endpoint.replace('tls/', 'tcp/')])}",
-             "connect/timeout_ms:3000"]))
+    plain = run_client(
+        procs,
+        zclient(
+            "--count",
+            "1",
+            "get",
+            COMMAND,
+            "plain",
+            cfg=[
+                'mode:"client"',
+                f"connect/endpoints:{json.dumps([endpoint.replace('tls/', 'tcp/')])}",
+                "connect/timeout_ms:3000",
+            ],
+        ),
+    )
     assert plain.matching("OPEN-FAILED"), plain.lines
     assert not [x for x in bridge.lines if "rogue" in x or "mixed" in x or "plain" in x]
 
@@ -138,12 +180,24 @@ def test_a_client_without_the_ca_cannot_connect(secured: tuple[str, Proc, Proc],
 def _service(endpoint: str, who: str, certs: Path, *args: str) -> list[str]:
     """A real skyhold service on the secured bus as identity ``who`` (bus.py flags)."""
     tls = "transport/link/tls/"
-    return [PYTHON, "-m", "skyhold", *args, "--mode", "client",
-            "--config", str(SECURE / f"{who}.json5"),
-            "--cfg", f"connect/endpoints:{json.dumps([endpoint])}",
-            "--cfg", f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
-            "--cfg", f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
-            "--cfg", f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}"]
+    return [
+        PYTHON,
+        "-m",
+        "skyhold",
+        *args,
+        "--mode",
+        "client",
+        "--config",
+        str(SECURE / f"{who}.json5"),
+        "--cfg",
+        f"connect/endpoints:{json.dumps([endpoint])}",
+        "--cfg",
+        f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
+        "--cfg",
+        f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
+        "--cfg",
+        f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}",
+    ]
 
 
 @pytest.mark.timeout(240)
@@ -152,15 +206,21 @@ def test_real_services_on_the_secured_bus(procs: Procs, certs: dict[str, Path]) 
     them, and refuses the same command from the vision identity."""
     good = certs["good"]
     endpoint = start_router(procs, good)
-    emu = procs.start(_service(endpoint, "emulator", good, "emulator", "serve", "--port", "0"),
-                      "emulator")
+    emu = procs.start(
+        _service(endpoint, "emulator", good, "emulator", "serve", "--port", "0"), "emulator"
+    )
     serial = emu.wait_for(lambda x: x.startswith("serving tcp "), 120).rsplit(":", 1)[1]
-    procs.start(_service(endpoint, "bridge", good, "bridge", "--port",
-                         f"socket://127.0.0.1:{serial}"), "bridge")
+    procs.start(
+        _service(endpoint, "bridge", good, "bridge", "--port", f"socket://127.0.0.1:{serial}"),
+        "bridge",
+    )
 
     def command(who: str) -> Proc:
-        return run_client(procs, _service(endpoint, who, good, "supervisor", "stabilise",
-                                          "--timeout", "2"), timeout=60)
+        return run_client(
+            procs,
+            _service(endpoint, who, good, "supervisor", "stabilise", "--timeout", "2"),
+            timeout=60,
+        )
 
     deadline = time.monotonic() + 120
     while (sup := command("supervisor")).popen.returncode != 0:

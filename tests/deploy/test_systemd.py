@@ -28,8 +28,11 @@ def _systemd_analyze() -> str:
         pytest.skip("systemd-analyze missing and cannot apt-get install systemd (not root/no apt)")
     env = {"DEBIAN_FRONTEND": "noninteractive"}
     run(["apt-get", "update", "-q"], timeout=300, env=env)
-    run(["apt-get", "install", "-y", "-q", "--no-install-recommends", "systemd"],
-        timeout=300, env=env)
+    run(
+        ["apt-get", "install", "-y", "-q", "--no-install-recommends", "systemd"],
+        timeout=300,
+        env=env,
+    )
     found = shutil.which("systemd-analyze")
     assert found, "apt-get install systemd did not provide systemd-analyze"
     return found
@@ -46,12 +49,10 @@ def _unit(name: str) -> configparser.ConfigParser:
 def staged(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A root tree made by install-pi.sh --root, plus the OS units and a stub executable."""
     root = tmp_path_factory.mktemp("root")
-    run([str(DEPLOY / "install-pi.sh"), "--root", str(root), "--no-venv", *SERVICES],
-        timeout=60)
+    run([str(DEPLOY / "install-pi.sh"), "--root", str(root), "--no-venv", *SERVICES], timeout=60)
     for lib in (Path("/usr/lib/systemd/system"), Path("/lib/systemd/system")):
         if lib.is_dir():
-            shutil.copytree(lib, root / "usr/lib/systemd/system", symlinks=True,
-                            dirs_exist_ok=True)
+            shutil.copytree(lib, root / "usr/lib/systemd/system", symlinks=True, dirs_exist_ok=True)
             break
     stub = root / "opt/skyhold/bin/skyhold"
     stub.parent.mkdir(parents=True, exist_ok=True)
@@ -65,8 +66,13 @@ def test_unit_passes_systemd_analyze_verify(staged: Path, service: str) -> None:
     tool = _systemd_analyze()
     path = staged / "etc/systemd/system" / f"skyhold-{service}.service"
     assert path.read_text() == (UNITS / path.name).read_text()
-    out = subprocess.run([tool, "verify", f"--root={staged}", str(path)], capture_output=True,
-                         text=True, timeout=60, check=False)
+    out = subprocess.run(
+        [tool, "verify", f"--root={staged}", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     text = out.stdout + out.stderr
     assert out.returncode == 0, text
     assert path.name not in text, f"warnings about the unit:\n{text}"
@@ -76,9 +82,20 @@ def test_unit_passes_systemd_analyze_verify(staged: Path, service: str) -> None:
 def test_unit_exposure_is_low(staged: Path, service: str) -> None:
     """`systemd-analyze security` scores the sandbox 0 (locked) .. 10 (exposed)."""
     tool = _systemd_analyze()
-    out = subprocess.run([tool, "security", "--offline=yes", f"--root={staged}",
-                          "--no-pager", f"skyhold-{service}.service"], capture_output=True,
-                         text=True, timeout=60, check=False)
+    out = subprocess.run(
+        [
+            tool,
+            "security",
+            "--offline=yes",
+            f"--root={staged}",
+            "--no-pager",
+            f"skyhold-{service}.service",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     found = re.search(r"Overall exposure level for \S+: ([0-9.]+)", out.stdout + out.stderr)
     assert found, out.stdout + out.stderr
     assert float(found.group(1)) <= 2.5, out.stdout[-3000:]
@@ -89,9 +106,13 @@ def test_unit_runs_as_a_hardened_notify_service(service: str) -> None:
     s = _unit(service)["Service"]
     assert s["Type"] == "notify" and s["Restart"] == "on-failure"
     assert int(s["WatchdogSec"]) > 0 and s["User"] == "skyhold"
-    for key, value in {"NoNewPrivileges": "yes", "ProtectSystem": "strict",
-                       "PrivateTmp": "yes", "ProtectHome": "yes",
-                       "CapabilityBoundingSet": ""}.items():
+    for key, value in {
+        "NoNewPrivileges": "yes",
+        "ProtectSystem": "strict",
+        "PrivateTmp": "yes",
+        "ProtectHome": "yes",
+        "CapabilityBoundingSet": "",
+    }.items():
         assert s[key] == value, key
     assert "AF_INET" in s["RestrictAddressFamilies"], "Zenoh needs the network"
     assert s["ExecStart"].startswith(f"/opt/skyhold/bin/skyhold {service.split('-')[0]}")
@@ -113,7 +134,8 @@ def test_devices_and_groups_are_those_the_hardware_needs() -> None:
 
 def test_environment_file_defines_what_the_units_use() -> None:
     env = dict(
-        line.split("=", 1) for line in (UNITS / "skyhold.env").read_text().splitlines()
+        line.split("=", 1)
+        for line in (UNITS / "skyhold.env").read_text().splitlines()
         if line and not line.startswith("#")
     )
     for var in ("SKYHOLD_UNIT", "SKYHOLD_CONNECT", "SKYHOLD_MODE"):

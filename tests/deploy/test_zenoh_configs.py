@@ -52,16 +52,20 @@ def _rules_of(acl: dict[str, Any], subject: str) -> list[dict[str, Any]]:
 
 
 def _ingress_keys(acl: dict[str, Any], subject: str, message: str) -> set[str]:
-    return {k for r in _rules_of(acl, subject)
-            if r["permission"] == "allow" and "ingress" in r["flows"] and message in r["messages"]
-            for k in r["key_exprs"]}
+    return {
+        k
+        for r in _rules_of(acl, subject)
+        if r["permission"] == "allow" and "ingress" in r["flows"] and message in r["messages"]
+        for k in r["key_exprs"]
+    }
 
 
 def test_access_control_follows_the_topology() -> None:
     acl = _get(ZDIR / "secure" / "router.json5", "access_control")
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     assert {s["id"]: s["cert_common_names"] for s in acl["subjects"]} == {
-        i: [i] for i in IDENTITIES}
+        i: [i] for i in IDENTITIES
+    }
     topology = keys.load_topology()["services"]
     command = f"{keys.PREFIX}/*/{keys.BRIDGE_COMMAND.path}"
     for who in IDENTITIES:
@@ -71,11 +75,15 @@ def test_access_control_follows_the_topology() -> None:
     wanted = {f"skyhold/*/{p}" for p in topology["bridge"]["publishes"]}
     assert wanted | {"skyhold/*/bridge/alive"} == bridge_put
     for who in ("vision", "emulator", "supervisor", "viewer"):
-        assert not any(k.startswith("skyhold/*/bridge/") and k != command
-                       for k in _ingress_keys(acl, who, "put")), who
+        assert not any(
+            k.startswith("skyhold/*/bridge/") and k != command
+            for k in _ingress_keys(acl, who, "put")
+        ), who
     for who in ("vision", "emulator"):
         for topic in topology[who]["publishes"]:
             key = f"skyhold/*/{topic}"
-            assert any(k == key or (k.endswith("/**") and key.startswith(k[:-2]))
-                       for k in _ingress_keys(acl, who, "put")), key
+            assert any(
+                k == key or (k.endswith("/**") and key.startswith(k[:-2]))
+                for k in _ingress_keys(acl, who, "put")
+            ), key
     assert not _ingress_keys(acl, "viewer", "put")

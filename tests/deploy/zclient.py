@@ -57,14 +57,18 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     keep: list[Any] = []
     if args.action == "sub":
-        keep.append(session.declare_subscriber(
-            args.key,
-            lambda s: say(f"SAMPLE {s.key_expr} {s.payload.to_string()}")))
+        keep.append(
+            session.declare_subscriber(
+                args.key, lambda s: say(f"SAMPLE {s.key_expr} {s.payload.to_string()}")
+            )
+        )
     elif args.action == "queryable":
+
         def on_query(q: Any) -> None:
             body = q.payload.to_string() if q.payload is not None else ""
             say(f"QUERY {q.key_expr} {body}")
             q.reply(q.key_expr, f"ack:{body}")
+
         keep.append(session.declare_queryable(args.key, on_query))
     say(f"READY {json.dumps([str(z) for z in session.info.routers_zid()])}")
     i = 0
@@ -72,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.action == "put":
             session.put(args.key, f"{args.payload}-{i}")
         elif args.action == "get":
-            replies = [r for r in session.get(args.key, payload=f"{args.payload}-{i}",
-                                              timeout=1.0)]
+            replies = [r for r in session.get(args.key, payload=f"{args.payload}-{i}", timeout=1.0)]
             oks = [r.ok.payload.to_string() for r in replies if r.ok is not None]
             say(f"REPLY {oks[0]}" if oks else "NOREPLY")
         else:

@@ -27,9 +27,18 @@ from skyhold.vision_pi.tracker import Tracker
 
 def _truth(target_p: tuple[float, float, float]) -> messages.GroundTruth:
     return messages.GroundTruth(
-        stamp_ns=1, seq=0, sim_time_s=0.0, psi=0.0, theta=0.0, los_i=(1.0, 0.0, 0.0),
-        target_i=target_p, target_p=target_p, los_error_yaw=0.0, los_error_pitch=0.0,
-        base_attitude_wxyz=(1.0, 0.0, 0.0, 0.0), base_rate_b=(0.0, 0.0, 0.0),
+        stamp_ns=1,
+        seq=0,
+        sim_time_s=0.0,
+        psi=0.0,
+        theta=0.0,
+        los_i=(1.0, 0.0, 0.0),
+        target_i=target_p,
+        target_p=target_p,
+        los_error_yaw=0.0,
+        los_error_pitch=0.0,
+        base_attitude_wxyz=(1.0, 0.0, 0.0, 0.0),
+        base_rate_b=(0.0, 0.0, 0.0),
         platform_rate_p=(0.0, 0.0, 0.0),
     )
 
@@ -37,8 +46,9 @@ def _truth(target_p: tuple[float, float, float]) -> messages.GroundTruth:
 def test_synthetic_camera_follows_a_moved_line_of_sight() -> None:
     model = CameraModel.for_mode("640x480")
     truth = [_truth(yaw_pitch_direction(0.0, 0.0))]
-    cam = SyntheticCamera(model, lambda: truth[0].target_p, rng=np.random.default_rng(1),
-                          sleep=None)
+    cam = SyntheticCamera(
+        model, lambda: truth[0].target_p, rng=np.random.default_rng(1), sleep=None
+    )
     cam.open()
     tracker = Tracker()
     first = tracker.process(cam.read().image)
@@ -59,8 +69,7 @@ def test_synthetic_camera_without_target_renders_empty_sky() -> None:
     cam = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: None, sleep=None)
     cam.open()
     assert Tracker().process(cam.read().image).reason == "no_candidate"
-    behind = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (-1.0, 0.0, 0.0),
-                             sleep=None)
+    behind = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (-1.0, 0.0, 0.0), sleep=None)
     behind.open()
     assert behind.read().seq == 0 and behind.last_pixel is None
 

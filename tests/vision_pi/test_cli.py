@@ -25,9 +25,20 @@ def test_detect_json_on_png_files_including_an_unreadable_one(tmp_path: Path) ->
     broken = tmp_path / "broken.png"
     broken.write_bytes(b"\x89PNG truncated")
     proc = subprocess.run(
-        [sys.executable, "-m", "skyhold", "vision", "detect", "--json",
-         str(moon), str(broken), str(empty)],
-        capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            "-m",
+            "skyhold",
+            "vision",
+            "detect",
+            "--json",
+            str(moon),
+            str(broken),
+            str(empty),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 1
     rows = [json.loads(line) for line in proc.stdout.splitlines()]
@@ -35,8 +46,14 @@ def test_detect_json_on_png_files_including_an_unreadable_one(tmp_path: Path) ->
     assert rows[0]["found"] and rows[0]["reason"] == "ok"
     assert abs(rows[0]["u"] - 123.25) < 0.1 and abs(rows[0]["v"] - 234.75) < 0.1
     assert abs(rows[0]["radius"] - 20.0) < 0.5
-    assert rows[1] == {"path": str(broken), "found": False, "u": None, "v": None,
-                       "radius": None, "reason": "unreadable"}
+    assert rows[1] == {
+        "path": str(broken),
+        "found": False,
+        "u": None,
+        "v": None,
+        "radius": None,
+        "reason": "unreadable",
+    }
     assert rows[2]["found"] is False and rows[2]["reason"] == "no_candidate"
     assert "broken.png" in proc.stderr
 
@@ -44,8 +61,12 @@ def test_detect_json_on_png_files_including_an_unreadable_one(tmp_path: Path) ->
 def test_detect_all_readable_exits_zero(tmp_path: Path) -> None:
     path = tmp_path / "m.png"
     cv2.imwrite(str(path), render(SkyScene(), np.random.default_rng(1)))
-    proc = subprocess.run([sys.executable, "-m", "skyhold.vision_pi", "detect", str(path)],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "skyhold.vision_pi", "detect", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 0 and "\tok\t" in proc.stdout
 
 
@@ -79,18 +100,22 @@ def test_radius_prior_flags_reach_the_detector_config() -> None:
     assert _config(p.parse_args(["--radius-prior-px", "20"])).radius_prior_sigma_px == 0.2
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["--radius-prior-px", "0"], "must be a positive number, not 0"),
-    (["--radius-prior-px", "-20"], "must be a positive number, not -20"),
-    (["--radius-prior-px", "nan"], "must be a positive number"),
-    (["--radius-prior-px", "big"], "not a number: 'big'"),
-    (["--radius-prior-px", "20", "--radius-prior-sigma-px", "0"], "must be a positive"),
-    (["--radius-prior-sigma-px", "0.1"], "--radius-prior-sigma-px needs --radius-prior-px"),
-    (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on the limb-model fit"),
-    (["--radius-prior-px", "20", "--target", "colour"], "acts only on the limb-model fit"),
-])
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--radius-prior-px", "0"], "must be a positive number, not 0"),
+        (["--radius-prior-px", "-20"], "must be a positive number, not -20"),
+        (["--radius-prior-px", "nan"], "must be a positive number"),
+        (["--radius-prior-px", "big"], "not a number: 'big'"),
+        (["--radius-prior-px", "20", "--radius-prior-sigma-px", "0"], "must be a positive"),
+        (["--radius-prior-sigma-px", "0.1"], "--radius-prior-sigma-px needs --radius-prior-px"),
+        (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on the limb-model fit"),
+        (["--radius-prior-px", "20", "--target", "colour"], "acts only on the limb-model fit"),
+    ],
+)
 def test_bad_radius_prior_flags_are_argparse_errors(
-        argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     from skyhold.vision_pi.cli import _check_detector_arguments
 
     p = _detector_parser()
@@ -118,15 +143,18 @@ def test_camera_timeout_flags(capsys: pytest.CaptureFixture[str]) -> None:
 def test_detect_applies_the_radius_prior_given_on_the_command_line(tmp_path: Path) -> None:
     # a 130 deg crescent of true radius 20 px; a prior of 21 px held hard (sigma 0.01 px)
     # must show up in the reported radius, so the flag reaches the fit
-    scene = SkyScene(u=300.4, v=200.7, radius=20.0, phase_angle=math.radians(130.0),
-                     bright_limb_angle=0.7)
+    scene = SkyScene(
+        u=300.4, v=200.7, radius=20.0, phase_angle=math.radians(130.0), bright_limb_angle=0.7
+    )
     path = tmp_path / "crescent.png"
     cv2.imwrite(str(path), render(scene, np.random.default_rng(12)))
 
     def radius(*flags: str) -> float:
         proc = subprocess.run(
             [sys.executable, "-m", "skyhold", "vision", "detect", "--json", *flags, str(path)],
-            capture_output=True, text=True, timeout=60,
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
         assert proc.returncode == 0, proc.stderr
         row = json.loads(proc.stdout)

@@ -41,8 +41,7 @@ class Session:
     """The test's bus session: listens on ``tcp/127.0.0.1:port`` and records messages."""
 
     def __init__(self, port: int, unit: str) -> None:
-        self.bus = bus.Bus.open(bus.BusOptions(listen=[f"tcp/127.0.0.1:{port}"], unit=unit),
-                                ROLE)
+        self.bus = bus.Bus.open(bus.BusOptions(listen=[f"tcp/127.0.0.1:{port}"], unit=unit), ROLE)
         self.truth: list[m.GroundTruth] = []
         self.obs: list[m.TargetObservation] = []
         self.status: list[m.VisionStatus] = []
@@ -70,11 +69,30 @@ class Session:
 
 def vision(zenoh_port: int, unit: str) -> Proc:
     """``skyhold vision --camera synthetic`` connected to the test's bus."""
-    return Proc([
-        PY, "-m", "skyhold", "vision", "--camera", "synthetic", "--mode-size", MODE,
-        "--fps", str(FPS), "--preview-hz", "0", "--connect", f"tcp/127.0.0.1:{zenoh_port}",
-        "--listen", f"tcp/127.0.0.1:{free_port()}", "--unit", unit, "--log-level", "WARNING",
-    ])
+    return Proc(
+        [
+            PY,
+            "-m",
+            "skyhold",
+            "vision",
+            "--camera",
+            "synthetic",
+            "--mode-size",
+            MODE,
+            "--fps",
+            str(FPS),
+            "--preview-hz",
+            "0",
+            "--connect",
+            f"tcp/127.0.0.1:{zenoh_port}",
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--unit",
+            unit,
+            "--log-level",
+            "WARNING",
+        ]
+    )
 
 
 @pytest.fixture
@@ -83,8 +101,19 @@ def stack() -> Iterator[tuple[Session, list[Proc]]]:
     session = Session(zport, unit)
     procs: list[Proc] = []
     try:
-        procs.append(emulator(sport, zport, unit, "--base", "none", "--target-offset",
-                              "0.3,0.2", "--truth-hz", "100"))
+        procs.append(
+            emulator(
+                sport,
+                zport,
+                unit,
+                "--base",
+                "none",
+                "--target-offset",
+                "0.3,0.2",
+                "--truth-hz",
+                "100",
+            )
+        )
         procs.append(bridge(f"socket://127.0.0.1:{sport}", zport, unit))
         procs.append(vision(zport, unit))
         yield session, procs
@@ -105,8 +134,11 @@ def test_observation_follows_the_moved_line_of_sight(
 ) -> None:
     s, procs = stack
     model = CameraModel.for_mode(MODE, frame_rate_hz=FPS)
-    s.wait(lambda: len(s.truth) > 10 and sum(o.found for o in s.obs) > 15, 20,
-           "ground truth and found observations")
+    s.wait(
+        lambda: len(s.truth) > 10 and sum(o.found for o in s.obs) > 15,
+        20,
+        "ground truth and found observations",
+    )
     # SetPosition only sets the setpoint: the firmware moves in MANUAL mode
     deadline = time.monotonic() + 15.0
     while True:  # the bridge may still be connecting to the emulator's serial port
@@ -115,8 +147,9 @@ def test_observation_follows_the_moved_line_of_sight(
             break
         time.sleep(0.2)
     assert ack is not None and ack.accepted, ack
-    ack = s.command(m.SetPosition(stamp_ns=time.time_ns(), yaw=math.radians(1.0),
-                                  pitch=math.radians(0.5)))
+    ack = s.command(
+        m.SetPosition(stamp_ns=time.time_ns(), yaw=math.radians(1.0), pitch=math.radians(0.5))
+    )
     assert ack is not None and ack.accepted, ack
     t_cmd = time.time_ns()
 

@@ -14,8 +14,9 @@ from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect, f
 from skyhold.vision_pi.synthetic_sky import SkyScene, expose, moon_patch, quantise, render
 
 
-def _errors(mode: str, phase: float, n: int, seed: int,
-            config: DetectorConfig | None = None) -> tuple[np.ndarray, set[str]]:
+def _errors(
+    mode: str, phase: float, n: int, seed: int, config: DetectorConfig | None = None
+) -> tuple[np.ndarray, set[str]]:
     config = config or DetectorConfig()
     cam = CameraModel.for_mode(mode)
     rng = np.random.default_rng(seed)
@@ -24,8 +25,13 @@ def _errors(mode: str, phase: float, n: int, seed: int,
         r = cam.moon_radius_px
         u = rng.uniform(3 * r, cam.width - 3 * r)
         v = rng.uniform(3 * r, cam.height - 3 * r)
-        scene = SkyScene(u=u, v=v, phase_angle=phase, blur_sigma=rng.uniform(0.7, 1.5),
-                         bright_limb_angle=rng.uniform(0, 2 * math.pi)).with_camera(cam)
+        scene = SkyScene(
+            u=u,
+            v=v,
+            phase_angle=phase,
+            blur_sigma=rng.uniform(0.7, 1.5),
+            bright_limb_angle=rng.uniform(0, 2 * math.pi),
+        ).with_camera(cam)
         scene = SkyScene(**{**scene.__dict__, "u": u, "v": v})
         det = detect(render(scene, rng), config)
         assert det.found, det
@@ -82,8 +88,7 @@ def test_radius_prior_flags_halve_the_error_on_a_130_deg_crescent() -> None:
     p = argparse.ArgumentParser()
     _add_detector_arguments(p)
     r0 = CameraModel.for_mode("640x480").moon_radius_px
-    prior = _config(p.parse_args(["--radius-prior-px", repr(r0), "--radius-prior-sigma-px",
-                                  "0.1"]))
+    prior = _config(p.parse_args(["--radius-prior-px", repr(r0), "--radius-prior-sigma-px", "0.1"]))
     free, _ = _errors("640x480", math.radians(130.0), 6, seed=2, config=_config(p.parse_args([])))
     held, methods = _errors("640x480", math.radians(130.0), 6, seed=2, config=prior)
     assert methods == {"limb_model"}
@@ -102,8 +107,14 @@ def test_half_moon_with_albedo_texture() -> None:
     for _ in range(8):
         r = cam.moon_radius_px
         u, v = rng.uniform(3 * r, cam.width - 3 * r), rng.uniform(3 * r, cam.height - 3 * r)
-        scene = SkyScene(u=u, v=v, radius=r, phase_angle=math.pi / 2,
-                         bright_limb_angle=rng.uniform(0, 2 * math.pi), blur_sigma=1.0)
+        scene = SkyScene(
+            u=u,
+            v=v,
+            radius=r,
+            phase_angle=math.pi / 2,
+            bright_limb_angle=rng.uniform(0, 2 * math.pi),
+            blur_sigma=1.0,
+        )
         x0, y0, patch = moon_patch(scene)
         coarse = rng.uniform(0.6, 1.4, size=(5, 5)).astype(np.float32)
         albedo = cv2.resize(coarse, patch.shape[::-1], interpolation=cv2.INTER_CUBIC)
@@ -187,8 +198,14 @@ def test_ten_bit_frames() -> None:
 def test_fit_limb_model_recovers_the_centre_from_a_1_px_offset_start() -> None:
     from skyhold.vision_pi.detector import fit_limb_model
 
-    scene = SkyScene(u=320.3, v=240.6, radius=40.0, phase_angle=math.pi / 2,
-                     bright_limb_angle=0.4, blur_sigma=1.0)
+    scene = SkyScene(
+        u=320.3,
+        v=240.6,
+        radius=40.0,
+        phase_angle=math.pi / 2,
+        bright_limb_angle=0.4,
+        blur_sigma=1.0,
+    )
     img = render(scene, np.random.default_rng(4)).astype(np.float32)
     lit = img > float(np.median(img)) + 10.0
     fit = fit_limb_model(img, (321.0, 239.9, 39.5), 0.4, math.radians(60.0), lit)

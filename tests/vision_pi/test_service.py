@@ -66,11 +66,25 @@ class FlakyCamera:
 def test_loop_publishes_capture_time_latency_preview_status_and_retries() -> None:
     clock = FakeClock()
     sent: list[tuple[str, Any]] = []
-    cam = FlakyCamera(clock, SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
-                                             rng=np.random.default_rng(0), sleep=None))
-    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
-                        clock_ns=clock.ns, monotonic=clock.mono, sleep=clock.sleep,
-                        backoff_s=0.5, preview_hz=2.0)
+    cam = FlakyCamera(
+        clock,
+        SyntheticCamera(
+            CameraModel.for_mode("640x480"),
+            lambda: (1, 0, 0),
+            rng=np.random.default_rng(0),
+            sleep=None,
+        ),
+    )
+    svc = VisionService(
+        cam,
+        Tracker(),
+        lambda t, m: sent.append((t.path, m)),
+        clock_ns=clock.ns,
+        monotonic=clock.mono,
+        sleep=clock.sleep,
+        backoff_s=0.5,
+        preview_hz=2.0,
+    )
     for _ in range(200):
         svc.step()
     targets = [m for p, m in sent if p == "vision/target"]
@@ -116,8 +130,14 @@ def test_bad_frame_keeps_the_service_running() -> None:
 
         def close(self) -> None: ...
 
-    svc = VisionService(Broken(), Tracker(), lambda t, m: sent.append(m), clock_ns=clock.ns,
-                        monotonic=clock.mono, sleep=clock.sleep)
+    svc = VisionService(
+        Broken(),
+        Tracker(),
+        lambda t, m: sent.append(m),
+        clock_ns=clock.ns,
+        monotonic=clock.mono,
+        sleep=clock.sleep,
+    )
     obs = svc.step()
     assert obs is not None and not obs.found and obs.reason == "camera_error"
     assert "dtype" in svc.last_error
@@ -127,8 +147,10 @@ def test_service_on_a_real_zenoh_session(bus_port: int) -> None:
     model = CameraModel.for_mode("640x480", frame_rate_hz=50.0)
     received: list[messages.TargetObservation] = []
     sub_role = keys.Role(service="supervisor", subscribes=ROLE.publishes)
-    with bus.Bus.open(listening_options(bus_port), sub_role) as listener, \
-            bus.Bus.open(connecting_options(bus_port), ROLE) as b:
+    with (
+        bus.Bus.open(listening_options(bus_port), sub_role) as listener,
+        bus.Bus.open(connecting_options(bus_port), ROLE) as b,
+    ):
         listener.subscribe(keys.VISION_TARGET, received.append)
         time.sleep(0.5)
         pubs = {t.path: b.publisher(t) for t in ROLE.publishes}
@@ -147,9 +169,17 @@ def test_service_on_a_real_zenoh_session(bus_port: int) -> None:
 
 
 def _service(camera: Any, clock: FakeClock, sent: list[tuple[str, Any]]) -> VisionService:
-    return VisionService(camera, Tracker(), lambda t, m: sent.append((t.path, m)),
-                         clock_ns=clock.ns, monotonic=clock.mono, sleep=clock.sleep,
-                         backoff_s=0.5, backoff_max_s=2.0, preview_hz=0.0)
+    return VisionService(
+        camera,
+        Tracker(),
+        lambda t, m: sent.append((t.path, m)),
+        clock_ns=clock.ns,
+        monotonic=clock.mono,
+        sleep=clock.sleep,
+        backoff_s=0.5,
+        backoff_max_s=2.0,
+        preview_hz=0.0,
+    )
 
 
 class StallingCamera:
@@ -159,8 +189,12 @@ class StallingCamera:
 
     def __init__(self, clock: FakeClock, good: int) -> None:
         self.clock, self.good, self.opens, self.reads = clock, good, 0, 0
-        self.inner = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
-                                     rng=np.random.default_rng(4), sleep=None)
+        self.inner = SyntheticCamera(
+            CameraModel.for_mode("640x480"),
+            lambda: (1, 0, 0),
+            rng=np.random.default_rng(4),
+            sleep=None,
+        )
 
     def open(self) -> None:
         self.opens += 1
@@ -208,8 +242,11 @@ def test_a_video_that_ends_gives_camera_errors_not_positions(tmp_path: Path) -> 
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 240))
     rng = np.random.default_rng(3)
     for _ in range(5):
-        writer.write(cv2.cvtColor(render(SkyScene(width=320, height=240, u=150.0, v=120.0),
-                                         rng), cv2.COLOR_GRAY2BGR))
+        writer.write(
+            cv2.cvtColor(
+                render(SkyScene(width=320, height=240, u=150.0, v=120.0), rng), cv2.COLOR_GRAY2BGR
+            )
+        )
     writer.release()
     clock, sent = FakeClock(), []
     svc = _service(OpenCVCamera(str(path)), clock, sent)
@@ -250,8 +287,12 @@ class BlockingCamera:
     def __init__(self, good: int) -> None:
         self.good, self.opens, self.reads, self.closes = good, 0, 0, 0
         self.release = threading.Event()
-        self.inner = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
-                                     rng=np.random.default_rng(6), sleep=None)
+        self.inner = SyntheticCamera(
+            CameraModel.for_mode("640x480"),
+            lambda: (1, 0, 0),
+            rng=np.random.default_rng(6),
+            sleep=None,
+        )
 
     def open(self) -> None:
         self.opens += 1
@@ -274,8 +315,14 @@ class BlockingCamera:
 def test_a_camera_read_that_blocks_is_a_camera_error_and_the_loop_goes_on() -> None:
     cam = BlockingCamera(good=5)
     sent: list[tuple[str, Any]] = []
-    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
-                        status_period_s=0.1, backoff_s=0.2, read_timeout_s=0.4)
+    svc = VisionService(
+        cam,
+        Tracker(),
+        lambda t, m: sent.append((t.path, m)),
+        status_period_s=0.1,
+        backoff_s=0.2,
+        read_timeout_s=0.4,
+    )
     stop = threading.Event()
     loop = threading.Thread(target=svc.run, args=(stop,), daemon=True)
     t0 = time.monotonic()
@@ -316,8 +363,12 @@ class HangingOpenCamera:
         self.opened = threading.Event()
         self.opens = self.closes = self.pending = self.max_pending = 0
         self._lock = threading.Lock()
-        self.inner = SyntheticCamera(CameraModel.for_mode("640x480"), lambda: (1, 0, 0),
-                                     rng=np.random.default_rng(8), sleep=None)
+        self.inner = SyntheticCamera(
+            CameraModel.for_mode("640x480"),
+            lambda: (1, 0, 0),
+            rng=np.random.default_rng(8),
+            sleep=None,
+        )
 
     def open(self) -> None:
         with self._lock:
@@ -362,21 +413,28 @@ def _running(svc: VisionService) -> tuple[threading.Event, threading.Thread]:
 def test_a_camera_open_that_blocks_is_a_camera_error_and_is_adopted_when_it_returns() -> None:
     cam = HangingOpenCamera()
     sent: list[tuple[str, Any]] = []
-    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
-                        status_period_s=0.1, backoff_s=0.2, backoff_max_s=0.4,
-                        open_timeout_s=0.3)
+    svc = VisionService(
+        cam,
+        Tracker(),
+        lambda t, m: sent.append((t.path, m)),
+        status_period_s=0.1,
+        backoff_s=0.2,
+        backoff_max_s=0.4,
+        open_timeout_s=0.3,
+    )
     stop, loop = _running(svc)
     t0 = time.monotonic()
     try:
+
         def statuses() -> list[Any]:
             return [m for p, m in list(sent) if p == "vision/status"]
 
         def errors() -> list[Any]:
-            return [m for p, m in list(sent)
-                    if p == "vision/target" and m.reason == "camera_error"]
+            return [m for p, m in list(sent) if p == "vision/target" and m.reason == "camera_error"]
 
-        assert _until(lambda: any("open timed out after 0.3 s" in m.last_error
-                                  for m in statuses()), 2.0)
+        assert _until(
+            lambda: any("open timed out after 0.3 s" in m.last_error for m in statuses()), 2.0
+        )
         assert time.monotonic() - t0 < 1.5
         assert _until(lambda: len(errors()) >= 3, 5.0)  # retried, still blocked
         assert cam.opens == 1  # each retry waited on the pending open, none started
@@ -405,9 +463,15 @@ def test_an_open_that_fails_late_is_reported_then_a_fresh_open_is_started() -> N
     cam = HangingOpenCamera()
     cam.fail = True
     sent: list[tuple[str, Any]] = []
-    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
-                        status_period_s=0.1, backoff_s=0.2, backoff_max_s=0.4,
-                        open_timeout_s=0.3)
+    svc = VisionService(
+        cam,
+        Tracker(),
+        lambda t, m: sent.append((t.path, m)),
+        status_period_s=0.1,
+        backoff_s=0.2,
+        backoff_max_s=0.4,
+        open_timeout_s=0.3,
+    )
     stop, loop = _running(svc)
     try:
         assert _until(lambda: "open timed out" in svc.last_error, 2.0)
@@ -426,8 +490,9 @@ def test_an_open_that_fails_late_is_reported_then_a_fresh_open_is_started() -> N
 
 def test_a_camera_that_opens_after_shutdown_is_closed() -> None:
     cam = HangingOpenCamera()
-    svc = VisionService(cam, Tracker(), lambda t, m: None, status_period_s=0.1,
-                        backoff_s=0.2, open_timeout_s=0.2)
+    svc = VisionService(
+        cam, Tracker(), lambda t, m: None, status_period_s=0.1, backoff_s=0.2, open_timeout_s=0.2
+    )
     stop, loop = _running(svc)
     try:
         assert _until(lambda: "open timed out" in svc.last_error, 2.0)
@@ -443,9 +508,16 @@ def test_a_camera_that_opens_after_shutdown_is_closed() -> None:
 def test_a_camera_that_opened_late_but_was_not_yet_adopted_is_closed_at_shutdown() -> None:
     clock, sent = FakeClock(), []
     cam = HangingOpenCamera()
-    svc = VisionService(cam, Tracker(), lambda t, m: sent.append((t.path, m)),
-                        clock_ns=clock.ns, monotonic=clock.mono, sleep=clock.sleep,
-                        backoff_s=0.5, open_timeout_s=0.2)
+    svc = VisionService(
+        cam,
+        Tracker(),
+        lambda t, m: sent.append((t.path, m)),
+        clock_ns=clock.ns,
+        monotonic=clock.mono,
+        sleep=clock.sleep,
+        backoff_s=0.5,
+        open_timeout_s=0.2,
+    )
     obs = svc.step()
     assert obs is not None and obs.reason == "camera_error"
     assert svc.last_error == "camera open timed out after 0.2 s"
