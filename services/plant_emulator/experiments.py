@@ -10,7 +10,7 @@ from __future__ import annotations
 import bisect
 import cmath
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -402,11 +402,22 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 }
 
 
-def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]:
-    """The BMI and jitter metrics with each cause switched off (same seed)."""
+def ablation_table(
+    seed: int = 0, motion_s: float = 8.0, causes: Sequence[str] | None = None
+) -> list[dict[str, Any]]:
+    """The BMI, jitter, step and rate-loop bandwidth metrics with each cause switched off
+    (same seed; bandwidth as the full-model row of the paper table). ``causes``: a subset of
+    :data:`ABLATIONS` by name (default all), in the table's order."""
     base = hand_held(load_preset())
     rows = []
+    unknown = sorted(set(causes or ()) - set(ABLATIONS))
+    if unknown:
+        raise ValueError(
+            f"unknown cause(s) {', '.join(unknown)}; choose from {', '.join(ABLATIONS)}"
+        )
     for name, change in ABLATIONS.items():
+        if causes is not None and name not in causes:
+            continue
         p = replace(
             base, **{k: getattr(base, v) if isinstance(v, str) else v for k, v in change.items()}
         )
@@ -425,6 +436,10 @@ def ablation_table(seed: int = 0, motion_s: float = 8.0) -> list[dict[str, Any]]
                 "dyn jitter pitch mrad": pitch["jitter"]["pitch"]["max_mrad"],
                 "dyn jitter yaw mrad": yaw["jitter"]["yaw"]["max_mrad"],
                 "step overshoot %": st["overshoot_pct"],
+                "rate BW yaw Hz": rate_response_linear("yaw", seed=seed, plant=p)[0].bandwidth_hz,
+                "rate BW pitch Hz": rate_response_linear("pitch", seed=seed, plant=p)[
+                    0
+                ].bandwidth_hz,
             }
         )
     return rows

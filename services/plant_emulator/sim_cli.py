@@ -90,6 +90,14 @@ def _parser() -> argparse.ArgumentParser:
         "ablation", parents=[common], help="metrics with each residual cause switched off"
     )
     a.add_argument("--seconds", type=float, default=8.0, help="duration of each motion (s)")
+    a.add_argument(
+        "--cause",
+        action="append",
+        choices=list(experiments.ABLATIONS),
+        metavar="NAME",
+        help="only this row (repeatable; default: every row): "
+        + "; ".join(f"'{k}'" for k in experiments.ABLATIONS),
+    )
     return ap
 
 
@@ -211,7 +219,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         _write(ns.json, res)
         return 0
-    rows = experiments.ablation_table(ns.seed, ns.seconds)
+    rows = experiments.ablation_table(ns.seed, ns.seconds, ns.cause)
     print(_table(rows, list(rows[0].keys())))
     _write(ns.json, rows)
     return 0

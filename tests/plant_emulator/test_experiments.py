@@ -146,3 +146,23 @@ def test_measured_frequency_response_without_dead_band_matches_design() -> None:
     assert fr.resonance_db < 3.0
     with pytest.raises(ValueError, match="loop must be"):
         experiments.frequency_response("nope", "yaw")
+
+
+@pytest.mark.timeout(120)
+def test_ablation_shows_which_cause_sets_the_floor(tmp_path: Path) -> None:
+    """The two causes the docs name for the pitch BMI floor (friction x dead band) each
+    remove most of it; only the dead band costs rate-loop bandwidth."""
+    out = tmp_path / "ablation.json"
+    causes = ["full model", "no joint friction", "no H-bridge dead time"]
+    args = ["ablation", "--seconds", "4", "--json", str(out)]
+    assert sim_cli.main(args + [x for c in causes for x in ("--cause", c)]) == 0
+    rows = {r["cause off"]: r for r in json.loads(out.read_text())}
+    assert list(rows) == causes
+    full = rows["full model"]
+    assert -38.0 < full["BMI pitch dB"] < -31.0
+    assert rows["no joint friction"]["BMI pitch dB"] < full["BMI pitch dB"] - 10.0
+    assert rows["no H-bridge dead time"]["BMI pitch dB"] < full["BMI pitch dB"] - 10.0
+    assert rows["no H-bridge dead time"]["rate BW pitch Hz"] > full["rate BW pitch Hz"] + 5.0
+    assert abs(rows["no joint friction"]["rate BW pitch Hz"] - full["rate BW pitch Hz"]) < 2.0
+    with pytest.raises(SystemExit):
+        sim_cli.main(["ablation", "--cause", "no such cause"])
