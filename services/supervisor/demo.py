@@ -313,6 +313,10 @@ def _figures(result: dict[str, Any]) -> dict[str, Any]:
     bmi = result.get("bmi", {})
     if bmi.get("available"):
         out["bmi_db"] = {name: ax["bmi_db"] for name, ax in bmi["axes"].items()}
+        out["bmi_amplitude_rad_s"] = {
+            name: {"platform": ax["platform_amplitude"], "base": ax["base_amplitude"]}
+            for name, ax in bmi["axes"].items()
+        }
         out["bmi_base_axis"] = bmi["base_axis"]
     jit = result.get("jitter", {})
     if jit.get("available"):
@@ -320,6 +324,10 @@ def _figures(result: dict[str, Any]) -> dict[str, Any]:
             ax: {"max": jit[ax]["max_mrad"], "rms": jit[ax]["rms_mrad"]} for ax in ("pitch", "yaw")
         }
     return out
+
+
+#: below this median base amplitude (rad/s) the summary explains why BMI is modest
+SMALL_BASE_RAD_S = 0.2
 
 
 def summary_text(summary: dict[str, Any]) -> str:
@@ -349,10 +357,19 @@ def summary_text(summary: dict[str, Any]) -> str:
         )
     if "bmi_db" in fig:
         b = fig["bmi_db"]
-        lines.append(
-            f"BMI (base axis {fig['bmi_base_axis']}): pitch {b['pitch']:.1f} dB, "
-            f"yaw {b['yaw']:.1f} dB"
-        )
+        amp = fig.get("bmi_amplitude_rad_s", {})
+        parts = []
+        for ax in ("pitch", "yaw"):
+            a = amp.get(ax)
+            extra = f" ({a['platform']:.3g} of {a['base']:.3g} rad/s)" if a else ""
+            parts.append(f"{ax} {b[ax]:.1f} dB{extra}")
+        lines.append(f"BMI (base axis {fig['bmi_base_axis']}): " + ", ".join(parts))
+        if amp and max(a["base"] for a in amp.values()) < SMALL_BASE_RAD_S:
+            lines.append(
+                "  (small base motion: the platform keeps a friction/dead-band residual of\n"
+                "   about the same size at any amplitude; the paper's BMI tests used 1.1-1.2 "
+                "rad/s: `skyhold sim paper`)"
+            )
     else:
         lines.append("BMI: not available")
     if "jitter_mrad" in fig:
