@@ -10,6 +10,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +43,8 @@ def main() -> None:
     for msg_type, msg in SAMPLES.items():
         frame = sp.encode_frame(msg, 1)
         decoder = sp.FrameDecoder()
-        enc = per_call_us(lambda m=msg: sp.encode_frame(m, 1), n)
-        dec = per_call_us(lambda f=frame, d=decoder: d.feed(f), n)
+        enc = per_call_us(partial(sp.encode_frame, msg, 1), n)
+        dec = per_call_us(partial(decoder.feed, frame), n)
         print(f"{msg_type.__name__:<12} {len(frame):>5} {enc:>10.2f} {dec:>10.2f}")
     tel = sp.encode_frame(SAMPLES[sp.Telemetry], 1)
     stream = tel * 1000
@@ -59,8 +60,8 @@ def main() -> None:
     for topic, msg in EXAMPLES.items():
         codec = bus.codec_for(topic)
         data = codec.encode(msg)
-        enc = per_call_us(lambda c=codec, m=msg: c.encode(m), n)
-        dec = per_call_us(lambda c=codec, d=data: c.decode(d), n)
+        enc = per_call_us(partial(codec.encode, msg), n)
+        dec = per_call_us(partial(codec.decode, data), n)
         print(f"{topic.path:<20} {len(data):>5} {enc:>10.2f} {dec:>10.2f}")
     assert keys.BRIDGE_TELEMETRY in EXAMPLES
 

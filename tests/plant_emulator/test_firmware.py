@@ -33,6 +33,11 @@ def _ready(**params: float) -> Firmware:
     return fw
 
 
+def _mode(fw: Firmware) -> Mode:
+    """The firmware's mode now: a call, so mypy does not keep a narrowing from before a step."""
+    return fw.mode
+
+
 def _cmd(
     fw: Firmware, code: CommandCode, mode: Mode = Mode.IDLE, a: float = 0.0, b: float = 0.0
 ) -> AckResult:
@@ -55,15 +60,15 @@ def test_calibration_removes_gyro_bias_and_blocks_modes() -> None:
 
 def test_mode_transitions_and_outputs() -> None:
     fw = _ready()
-    assert fw.mode == Mode.IDLE and fw.step(STILL).duty_yaw == 0.0
+    assert _mode(fw) == Mode.IDLE and fw.step(STILL).duty_yaw == 0.0
     assert _cmd(fw, CommandCode.SET_MODE, Mode.STABILISE) == AckResult.OK
     assert _cmd(fw, CommandCode.SET_RATE, a=0.1, b=-0.1) == AckResult.OK
     d = fw.step(STILL)
-    assert fw.mode == Mode.STABILISE and d.duty_yaw > 0 and d.duty_pitch < 0
+    assert _mode(fw) == Mode.STABILISE and d.duty_yaw > 0 and d.duty_pitch < 0
     assert _cmd(fw, CommandCode.SET_MODE, Mode.MANUAL) == AckResult.OK
     assert _cmd(fw, CommandCode.SET_POSITION, a=0.3, b=0.0) == AckResult.OK
     fw.receive(Heartbeat(0, 0))
-    assert fw.step(STILL).duty_yaw > 0 and fw.mode == Mode.MANUAL
+    assert fw.step(STILL).duty_yaw > 0 and _mode(fw) == Mode.MANUAL
     assert _cmd(fw, CommandCode.SET_MODE, Mode.TRACK) == AckResult.OK
     fw.step(STILL)
     assert fw.faults & Fault.TARGET_LOST  # no target yet: hold the LOS
@@ -85,15 +90,15 @@ def test_watchdog_goes_safe_and_host_can_resume() -> None:
     _cmd(fw, CommandCode.SET_MODE, Mode.TRACK)
     for _ in range(99):
         fw.step(STILL)
-    assert fw.mode == Mode.TRACK
+    assert _mode(fw) == Mode.TRACK
     for _ in range(5):
         fw.step(STILL)
-    assert fw.mode == Mode.SAFE and fw.faults & Fault.WATCHDOG
+    assert _mode(fw) == Mode.SAFE and fw.faults & Fault.WATCHDOG
     moving = SensorFrame((40, -25, 13 + 131), (5, 6, 7), 2048, 2048)  # 1 deg/s about z_p
     assert fw.step(moving).duty_yaw < 0.0  # still stabilising on the gyros
     fw.receive(Heartbeat(1, 0))
     fw.step(STILL)
-    assert not fw.faults & Fault.WATCHDOG and fw.mode == Mode.SAFE
+    assert not fw.faults & Fault.WATCHDOG and _mode(fw) == Mode.SAFE
     assert _cmd(fw, CommandCode.SET_MODE, Mode.STABILISE) == AckResult.OK
 
 
@@ -143,13 +148,13 @@ def test_timesync_and_status() -> None:
 def test_position_setpoint_enters_manual_and_safe_is_watchdog_only() -> None:
     fw = _ready()
     assert _cmd(fw, CommandCode.SET_MODE, Mode.SAFE) == AckResult.BAD_STATE
-    assert fw.mode == Mode.IDLE
+    assert _mode(fw) == Mode.IDLE
     assert _cmd(fw, CommandCode.SET_MODE, Mode.TRACK) == AckResult.OK
     assert _cmd(fw, CommandCode.SET_POSITION, a=0.2, b=-0.1) == AckResult.OK
-    assert fw.mode == Mode.MANUAL
+    assert _mode(fw) == Mode.MANUAL
     assert fw.telemetry().pos_cmd_yaw == pytest.approx(0.2, abs=1e-4)
     assert fw.telemetry().pos_cmd_pitch == pytest.approx(-0.1, abs=1e-4)
     calibrating = Firmware()
     calibrating.step(STILL)
     assert _cmd(calibrating, CommandCode.SET_POSITION, a=0.1) == AckResult.BUSY
-    assert calibrating.mode == Mode.IDLE
+    assert _mode(calibrating) == Mode.IDLE

@@ -14,7 +14,7 @@ import pytest
 from skyhold.mcu_bridge.bridge import Bridge, BridgeConfig, Sinks
 from skyhold.plant_emulator import realtime as rt
 from skyhold.schemas import messages as m
-from skyhold.schemas.serial_protocol import FrameDecoder, Telemetry
+from skyhold.schemas.serial_protocol import Fault, FrameDecoder, Telemetry
 
 pytestmark = pytest.mark.timeout(40)
 
@@ -55,7 +55,7 @@ def test_base_motion_waits_for_the_gyro_calibration_and_initial_angles_apply() -
     assert first.psi == pytest.approx(math.radians(-45.0))
     assert first.theta == pytest.approx(math.radians(45.0))
     still: list[float] = []
-    while twin.fw.status().faults & rt.Fault.GYRO_CALIBRATING:
+    while twin.fw.status().faults & Fault.GYRO_CALIBRATING:
         twin.step()
         still.append(max(abs(w) for w in twin.truth(0, 0).base_rate_b))
         assert twin.tick < 20_000, "calibration never finished"

@@ -171,6 +171,7 @@ def test_telemetry_at_1khz_uses_at_most_half_the_link() -> None:
 def test_fixed_point_fields_saturate_instead_of_wrapping() -> None:
     msg = dataclasses.replace(sample(sp.Telemetry), rate_px=100.0, psi=-10.0)
     (frame,) = sp.FrameDecoder().feed(sp.encode_frame(msg, 0))
+    assert isinstance(frame.message, sp.Telemetry)
     assert frame.message.rate_px == pytest.approx(32767 * sp.RATE_LSB)
     assert frame.message.psi == pytest.approx(-32767 * sp.ANGLE_LSB)
 
@@ -192,7 +193,8 @@ def test_garbage_never_raises_and_is_counted(garbage: bytes) -> None:
     # After garbage and a delimiter, the decoder is back in sync.
     msg = sample(sp.Telemetry)
     after = decoder.feed(b"\x00" + sp.encode_frame(msg, 3))
-    assert [f.message for f in after][-1:] == [msg] or assert_same(msg, after[-1].message) is None
+    assert after, "no frame decoded after the delimiter"
+    assert_same(msg, after[-1].message)
 
 
 @settings(max_examples=100, deadline=None)
@@ -284,7 +286,8 @@ def test_wrong_version_unknown_id_and_bad_length_are_counted() -> None:
     from cobs import cobs
 
     def raw_frame(body: bytes) -> bytes:
-        return cobs.encode(body + sp.CRC.pack(sp.crc16(body))) + b"\x00"
+        encoded: bytes = cobs.encode(body + sp.CRC.pack(sp.crc16(body)))
+        return encoded + b"\x00"
 
     payload = sp.encode_payload(sample(sp.Heartbeat))
     decoder = sp.FrameDecoder()

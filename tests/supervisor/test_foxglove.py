@@ -142,7 +142,7 @@ def decode_transforms(payload: bytes) -> dict[tuple[str, str], tuple[float, floa
 def qrot(q: tuple[float, ...], v: np.ndarray) -> np.ndarray:
     x, y, z, w = q
     u = np.array([x, y, z])
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)  # type: ignore[no-any-return]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
 
 
 def test_transform_tree_matches_the_emulator_convention() -> None:

@@ -100,7 +100,7 @@ def test_missing_sources_raise_camera_error(tmp_path: Path) -> None:
 
 def test_video_file_camera(tmp_path: Path) -> None:
     path = tmp_path / "moon.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 240))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 10.0, (320, 240))
     rng = np.random.default_rng(3)
     for k in range(3):
         frame = render(SkyScene(width=320, height=240, u=100.0 + 10 * k, v=120.0), rng)

@@ -169,7 +169,7 @@ def test_reasons() -> None:
 
 def test_bad_frames_are_reported_not_raised() -> None:
     assert detect(np.zeros((4, 4), np.uint8)).reason is Reason.CAMERA_ERROR
-    assert detect(np.zeros((50, 50), np.float64)).reason is Reason.CAMERA_ERROR  # type: ignore[arg-type]
+    assert detect(np.zeros((50, 50), np.float64)).reason is Reason.CAMERA_ERROR
     assert detect("not an image").reason is Reason.CAMERA_ERROR  # type: ignore[arg-type]
 
 

@@ -99,6 +99,7 @@ def test_loop_publishes_capture_time_latency_preview_status_and_retries() -> Non
     previews = [m for p, m in sent if p == "vision/preview"]
     assert 3 <= len(previews) <= 5  # ~2 Hz over ~2 s
     img = cv2.imdecode(np.frombuffer(previews[0].data, np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None, "the preview JPEG does not decode"
     assert img.shape == (240, 320, 3)
     statuses = [m for p, m in sent if p == "vision/status"]
     assert statuses[0].state == "camera_error" and "video9" in statuses[0].last_error
@@ -214,7 +215,8 @@ class StallingCamera:
 
 
 def test_a_camera_that_stops_delivering_is_reported_and_reopened() -> None:
-    clock, sent = FakeClock(), []
+    clock = FakeClock()
+    sent: list[tuple[str, Any]] = []
     cam = StallingCamera(clock, good=100)  # 2 s of frames, then a stall
     svc = _service(cam, clock, sent)
     while clock.t < 108.0:
@@ -239,7 +241,7 @@ def test_a_camera_that_stops_delivering_is_reported_and_reopened() -> None:
 
 def test_a_video_that_ends_gives_camera_errors_not_positions(tmp_path: Path) -> None:
     path = tmp_path / "moon.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 240))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 10.0, (320, 240))
     rng = np.random.default_rng(3)
     for _ in range(5):
         writer.write(
@@ -248,7 +250,8 @@ def test_a_video_that_ends_gives_camera_errors_not_positions(tmp_path: Path) -> 
             )
         )
     writer.release()
-    clock, sent = FakeClock(), []
+    clock = FakeClock()
+    sent: list[tuple[str, Any]] = []
     svc = _service(OpenCVCamera(str(path)), clock, sent)
     for _ in range(6):
         svc.step()
@@ -267,7 +270,8 @@ def test_a_corrupt_image_in_a_folder_is_reported_by_path_and_skipped(tmp_path: P
     good = (tmp_path / "a.png").read_bytes()
     (tmp_path / "b.png").write_bytes(good[: len(good) // 3])  # truncated PNG
     cv2.imwrite(str(tmp_path / "c.png"), render(SkyScene(u=200.0), rng))
-    clock, sent = FakeClock(), []
+    clock = FakeClock()
+    sent: list[tuple[str, Any]] = []
     svc = _service(FolderCamera(str(tmp_path)), clock, sent)
     obs = [svc.step() for _ in range(4)]
     assert [o.reason if o else None for o in obs] == ["ok", "unreadable", "ok", "camera_error"]
@@ -506,7 +510,8 @@ def test_a_camera_that_opens_after_shutdown_is_closed() -> None:
 
 
 def test_a_camera_that_opened_late_but_was_not_yet_adopted_is_closed_at_shutdown() -> None:
-    clock, sent = FakeClock(), []
+    clock = FakeClock()
+    sent: list[tuple[str, Any]] = []
     cam = HangingOpenCamera()
     svc = VisionService(
         cam,
