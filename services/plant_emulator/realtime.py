@@ -40,12 +40,7 @@ from skyhold import bus, sdnotify
 from skyhold.plant_emulator.plant_params import PRESET_HELP
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
-from skyhold.schemas.serial_protocol import (  # noqa: F401 (Fault: re-exported)
-    Fault,
-    FrameDecoder,
-    FrameEncoder,
-    Message,
-)
+from skyhold.schemas.serial_protocol import FrameDecoder, FrameEncoder, Message
 from skyhold.stop_signals import stop_on_signals
 
 log = logging.getLogger("skyhold.emulator")
