@@ -149,6 +149,8 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert settled["rms"] < 5.0
     assert set(fig["bmi_db"]) == {"pitch", "yaw"}
     assert all(-60.0 < v < 0.0 for v in fig["bmi_db"].values()), fig["bmi_db"]
+    for ax, a in fig["bmi_amplitude_rad_s"].items():  # the ratio's two sides, rad/s
+        assert 0.0 < a["platform"] < a["base"] < 0.2, (ax, a)
     assert fig["jitter_mrad"]["pitch"]["rms"] > 0.0
     for f in summary["files"]:
         assert Path(f).is_file(), f
@@ -187,3 +189,28 @@ def test_demo_interrupted(tmp_path: Path) -> None:
         s = make_reader(f).get_summary()  # finished file: summary section present
     assert s is not None and s.statistics is not None
     assert s.statistics.message_count == summary["recorded"]["messages"]
+
+
+def test_summary_explains_a_modest_bmi_only_for_small_base_motion() -> None:
+    """The BMI line carries the amplitudes; the floor note appears below 0.2 rad/s only."""
+    from skyhold.supervisor.demo import SMALL_BASE_RAD_S, summary_text
+
+    def summary(base: float) -> dict[str, Any]:
+        amp = {"pitch": {"platform": 0.01, "base": base}, "yaw": {"platform": 0.002, "base": base}}
+        return {
+            "phases": {"startup_s": 2.0, "run_s": 10.0, "track_at_s": 0.1, "wall_s": 13.0},
+            "mode_reached": "track",
+            "figures": {
+                "bmi_db": {"pitch": -3.9, "yaw": -17.9},
+                "bmi_base_axis": "y_b",
+                "bmi_amplitude_rad_s": amp,
+            },
+            "recorded": {"messages": 0, "drops": 0, "invalid": 0, "topics": {}},
+            "files": [],
+            "errors": [],
+        }
+
+    small = summary_text(summary(0.0156))
+    assert "pitch -3.9 dB (0.01 of 0.0156 rad/s), yaw -17.9 dB (0.002 of 0.0156 rad/s)" in small
+    assert "friction/dead-band residual" in small
+    assert "friction/dead-band residual" not in summary_text(summary(SMALL_BASE_RAD_S * 5))
