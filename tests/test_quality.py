@@ -21,36 +21,25 @@ def tool(name: str) -> str:
     return found
 
 
-@pytest.mark.timeout(120)
-def test_ruff_is_clean() -> None:
+def assert_clean(args: list[str], timeout_s: float) -> None:
+    """Run a checker from the project root; fail with its output unless it exits 0."""
     out = subprocess.run(
-        [tool("ruff"), "check", "."],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=110,
-        check=False,
+        args, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s, check=False
     )
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+@pytest.mark.timeout(120)
+def test_ruff_is_clean() -> None:
+    assert_clean([tool("ruff"), "check", "."], 110)
 
 
 @pytest.mark.timeout(120)
 def test_ruff_format_is_clean() -> None:
     """One layout for the whole tree (``ruff format .`` fixes it)."""
-    out = subprocess.run(
-        [tool("ruff"), "format", "--check", "."],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=110,
-        check=False,
-    )
-    assert out.returncode == 0, out.stdout + out.stderr
+    assert_clean([tool("ruff"), "format", "--check", "."], 110)
 
 
 @pytest.mark.timeout(600)
 def test_mypy_strict_is_clean() -> None:
-    out = subprocess.run(
-        [tool("mypy")], cwd=ROOT, capture_output=True, text=True, timeout=590, check=False
-    )
-    assert out.returncode == 0, out.stdout + out.stderr
+    assert_clean([tool("mypy")], 590)

@@ -233,42 +233,27 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
             _within(settle, 1.0, 2.0),
         )
     )
-    rows.append(
-        Row(
-            "yaw max track overshoot (150 mrad step, inferred)",
-            "mrad",
-            12.3,
-            round(st["overshoot_mrad"], 2),
-            "factor 2",
-            12.3 / 2 <= st["overshoot_mrad"] <= 12.3 * 2,
-        )
-    )
+
+    def factor2_row(name: str, paper: float, value: float, digits: int = 3) -> None:
+        ok = paper / 2.0 <= value <= paper * 2.0
+        rows.append(Row(name, "mrad", paper, round(value, digits), "factor 2", ok))
+
+    factor2_row("yaw max track overshoot (150 mrad step, inferred)", 12.3, st["overshoot_mrad"], 2)
     # the paper's Table I gives the pitch channel's maximum track overshoot too (11.6 mrad);
     # same command step assumed on both channels (the 150 mrad inferred from yaw): a
     # prediction, nothing was fitted to it
     stp = step_run("pitch", 0.15, 3.0 if short else 4.0, seed=seed, plant=p)
-    rows.append(
-        Row(
-            "pitch max track overshoot (same 150 mrad step)",
-            "mrad",
-            11.6,
-            round(stp["overshoot_mrad"], 2),
-            "factor 2",
-            11.6 / 2 <= stp["overshoot_mrad"] <= 11.6 * 2,
-        )
-    )
+    factor2_row("pitch max track overshoot (same 150 mrad step)", 11.6, stp["overshoot_mrad"], 2)
     still = jitter_run(4.0 if short else 8.0, seed=seed, plant=p)
 
-    def jit_row(name: str, paper: float, value: float) -> None:
-        ok = paper / 2.0 <= value <= paper * 2.0
-        rows.append(Row(name, "mrad", paper, round(value, 3), "factor 2", ok))
-
-    jit_row("stationary jitter pitch (max)", 1.0, still["pitch"]["max_mrad"])
-    jit_row("stationary jitter yaw (max)", 0.5, still["yaw"]["max_mrad"])
-    jit_row(
+    factor2_row("stationary jitter pitch (max)", 1.0, still["pitch"]["max_mrad"])
+    factor2_row("stationary jitter yaw (max)", 0.5, still["yaw"]["max_mrad"])
+    factor2_row(
         "dynamic jitter pitch (max, aligned pitch test)", 2.35, pitch["jitter"]["pitch"]["max_mrad"]
     )
-    jit_row("dynamic jitter yaw (max, aligned yaw test)", 2.52, yaw["jitter"]["yaw"]["max_mrad"])
+    factor2_row(
+        "dynamic jitter yaw (max, aligned yaw test)", 2.52, yaw["jitter"]["yaw"]["max_mrad"]
+    )
     # Rate loop. The paper states its 38 Hz / < 3 dB for the controller MODELS (Sec. IV-B,
     # Fig. 8: "were modelled as shown ... These loops had bandwidths of approximately
     # 38 Hz"); its verification (Sec. V) measured steps, BMI and jitter, never the rate
