@@ -414,10 +414,9 @@ def _running(svc: VisionService) -> tuple[threading.Event, threading.Thread]:
     return stop, loop
 
 
-def test_a_camera_open_that_blocks_is_a_camera_error_and_is_adopted_when_it_returns() -> None:
-    cam = HangingOpenCamera()
-    sent: list[tuple[str, Any]] = []
-    svc = VisionService(
+def _hanging_open_service(cam: HangingOpenCamera, sent: list[tuple[str, Any]]) -> VisionService:
+    """Wall-clock service with a 0.3 s open timeout and a short back-off."""
+    return VisionService(
         cam,
         Tracker(),
         lambda t, m: sent.append((t.path, m)),
@@ -426,6 +425,12 @@ def test_a_camera_open_that_blocks_is_a_camera_error_and_is_adopted_when_it_retu
         backoff_max_s=0.4,
         open_timeout_s=0.3,
     )
+
+
+def test_a_camera_open_that_blocks_is_a_camera_error_and_is_adopted_when_it_returns() -> None:
+    cam = HangingOpenCamera()
+    sent: list[tuple[str, Any]] = []
+    svc = _hanging_open_service(cam, sent)
     stop, loop = _running(svc)
     t0 = time.monotonic()
     try:
@@ -467,15 +472,7 @@ def test_an_open_that_fails_late_is_reported_then_a_fresh_open_is_started() -> N
     cam = HangingOpenCamera()
     cam.fail = True
     sent: list[tuple[str, Any]] = []
-    svc = VisionService(
-        cam,
-        Tracker(),
-        lambda t, m: sent.append((t.path, m)),
-        status_period_s=0.1,
-        backoff_s=0.2,
-        backoff_max_s=0.4,
-        open_timeout_s=0.3,
-    )
+    svc = _hanging_open_service(cam, sent)
     stop, loop = _running(svc)
     try:
         assert _until(lambda: "open timed out" in svc.last_error, 2.0)
