@@ -310,7 +310,12 @@ def test_a_client_waits_for_its_router_and_gives_up_after_wait_s(bus_port: int) 
         got: list[Any] = []
         router.subscribe(keys.VISION_TARGET, got.append)
         pub = opened[0].publisher(keys.VISION_TARGET)
-        assert wait_for(lambda: pub.put(EXAMPLES[keys.VISION_TARGET]) or bool(got))
+
+        def put_and_look() -> bool:
+            pub.put(EXAMPLES[keys.VISION_TARGET])
+            return bool(got)
+
+        assert wait_for(put_and_look)
     finally:
         for b in opened:
             b.close()

@@ -96,7 +96,8 @@ def test_linkstats_counts_good_bad_dropped_and_rates() -> None:
     stream = b"".join(frames[:3]) + bytes(damaged) + b"".join(frames[4:6]) + b"".join(frames[7:])
     stats.on_connect()
     got = stats.feed(dec, stream[:50]) + stats.feed(dec, stream[50:])
-    assert [f.message.mcu_time_us for f in got] == [0, 1, 2, 4, 5, 7, 8, 9]
+    times = [f.message.mcu_time_us for f in got if isinstance(f.message, Telemetry)]
+    assert len(times) == len(got) and times == [0, 1, 2, 4, 5, 7, 8, 9]
     assert (stats.frames_good, stats.frames_bad, stats.frames_dropped) == (8, 1, 2)
     stats.on_tx(12)
     first = stats.snapshot(0.0, 1, "connected", None, None, None, "")

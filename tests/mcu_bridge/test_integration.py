@@ -132,7 +132,9 @@ def test_killing_and_restarting_the_emulator_resumes_the_stream() -> None:
     try:
         client.wait_telemetry(100, 20)
         emu.kill()
-        client.wait(lambda: client.links and client.links[-1].state != "connected", 5, "link down")
+        client.wait(
+            lambda: bool(client.links) and client.links[-1].state != "connected", 5, "link down"
+        )
         time.sleep(1.0)
         emu = emulator(sport, zport, unit)
         client.wait(
