@@ -3,6 +3,9 @@
 ``schemas/topology.toml`` lists what each service publishes, subscribes to and serves;
 each service declares its :class:`Role` from these topics and the bus refuses a topic the
 role does not declare, so the code cannot drift from the file (a test compares them).
+
+Liveliness tokens, one per running service instance, live under
+``skyhold/<unit>/<service>/alive/<rank>`` (:func:`liveliness_key`, :class:`AliveToken`).
 """
 
 from __future__ import annotations
@@ -97,9 +100,74 @@ TOPICS: tuple[Topic, ...] = (
 TOPICS_BY_PATH: dict[str, Topic] = {t.path: t for t in TOPICS}
 
 
-def liveliness_key(service: str, unit: str = DEFAULT_UNIT) -> str:
-    """Liveliness token of a running service: ``skyhold/<unit>/<service>/alive``."""
-    return f"{PREFIX}/{check_unit(unit)}/{service}/alive"
+ALIVE_RUNNING = "run"
+ALIVE_STARTING = "start"
+_ALIVE_RE = re.compile(r"^(run|start)-(\d{20})-([0-9a-f]{1,64})$")
+
+
+def instance_id(start_ns: int, zid: str) -> str:
+    """A service instance: ``<start_ns>-<zid>``, start time zero-padded to 20 digits.
+
+    ``start_ns`` is the wall clock (ns since the epoch) when the session opened; ``zid`` is
+    the Zenoh session id (lowercase hex), unique per session, so two instances never tie.
+    """
+    if not 0 <= start_ns < 10**20 or not re.fullmatch(r"[0-9a-f]{1,64}", zid):
+        raise ValueError(f"invalid instance: start_ns {start_ns!r}, zid {zid!r}")
+    return f"{start_ns:020d}-{zid}"
+
+
+def liveliness_key(
+    service: str, unit: str = DEFAULT_UNIT, instance: str | None = None, *, starting: bool = False
+) -> str:
+    """Liveliness token of a service instance: ``skyhold/<unit>/<service>/alive/<rank>``.
+
+    ``<rank>`` is ``run-<instance>`` (running) or ``start-<instance>`` (still checking that
+    it is alone; only the bridge uses it), e.g.
+    ``skyhold/isp1/bridge/alive/run-01765670400123456789-2f7b8b93ce6dc13b9798921e2e06eff9``.
+    Without ``instance``: the bare ``skyhold/<unit>/<service>/alive`` of older versions.
+    """
+    base = f"{PREFIX}/{check_unit(unit)}/{service}/alive"
+    if instance is None:
+        return base
+    return f"{base}/{ALIVE_STARTING if starting else ALIVE_RUNNING}-{instance}"
+
+
+def liveliness_wildcard(service: str, unit: str = DEFAULT_UNIT) -> str:
+    """Every liveliness token of ``service`` on ``unit``, the bare old key included."""
+    return f"{liveliness_key(service, unit)}/**"
+
+
+@dataclass(frozen=True)
+class AliveToken:
+    """A liveliness token parsed from its key (see :func:`liveliness_key`).
+
+    A token without a readable rank (the bare ``.../alive`` of an older version) counts as
+    running since the epoch, so it ranks before every other token.
+    """
+
+    key: str
+    running: bool
+    start_ns: int
+    zid: str
+
+    @property
+    def instance(self) -> str:
+        """``<start_ns>-<zid>``, or the key itself for an unranked token."""
+        return instance_id(self.start_ns, self.zid) if self.zid else self.key
+
+    @property
+    def rank(self) -> tuple[int, int, str]:
+        """Sort key, lowest first: running before starting, then earlier start, then zid."""
+        return (0 if self.running else 1, self.start_ns, self.zid)
+
+    @classmethod
+    def parse(cls, key: str) -> AliveToken:
+        """Parse a key under :func:`liveliness_wildcard`."""
+        match = _ALIVE_RE.match(key.rsplit("/", 1)[-1])
+        if match is None:
+            return cls(key, running=True, start_ns=0, zid="")
+        phase, start, zid = match.groups()
+        return cls(key, running=phase == ALIVE_RUNNING, start_ns=int(start), zid=zid)
 
 
 @dataclass(frozen=True)

@@ -269,6 +269,10 @@ class Bus:
         self._lock = threading.Lock()
         self._last_warning: dict[str, float] = {}
         self._handles: list[Any] = []
+        #: Wall clock when the session opened (ns since the epoch): ranks liveliness tokens.
+        self.started_ns = time.time_ns()
+        #: The Zenoh session id (lowercase hex).
+        self.zid = str(session.info.zid()).lower()
 
     @classmethod
     def open(cls, options: BusOptions, role: keys.Role, *, wait_s: float | None = None) -> Bus:
@@ -485,20 +489,64 @@ class Bus:
                 self.count_invalid(key, str(exc))
         return None
 
-    def declare_alive(self) -> Any:
-        """Declare this service's liveliness token; returns it (undeclared on close)."""
-        token = self.session.liveliness().declare_token(
-            keys.liveliness_key(self.role.service, self.unit)
-        )
+    @property
+    def instance(self) -> str:
+        """This session's instance id: ``<start_ns>-<zid>`` (see :func:`keys.instance_id`)."""
+        return keys.instance_id(self.started_ns, self.zid)
+
+    def alive_key(self, *, starting: bool = False) -> str:
+        """The key of this session's liveliness token (``starting``: the bridge's check)."""
+        return keys.liveliness_key(self.role.service, self.unit, self.instance, starting=starting)
+
+    def declare_alive(self, *, starting: bool = False) -> Any:
+        """Declare this service's liveliness token; returns it (undeclared on close).
+
+        The key carries the instance's rank (:meth:`alive_key`). ``starting`` declares the
+        bridge's provisional token, held while it checks that no other bridge ranks first.
+        """
+        token = self.session.liveliness().declare_token(self.alive_key(starting=starting))
         self._handles.append(token)
         return token
 
-    def others_alive(self, service: str, timeout_s: float = 1.0) -> int:
-        """How many *other* sessions currently hold ``service``'s liveliness token."""
+    def undeclare(self, handle: Any) -> None:
+        """Undeclare one token, publisher or subscriber now instead of on close."""
+        with contextlib.suppress(ValueError):
+            self._handles.remove(handle)
+        handle.undeclare()
+
+    def alive_tokens(self, service: str, timeout_s: float = 1.0) -> list[keys.AliveToken]:
+        """The liveliness tokens of ``service`` on this unit held by *other* sessions."""
         replies = self.session.liveliness().get(
-            keys.liveliness_key(service, self.unit), timeout=timeout_s
+            keys.liveliness_wildcard(service, self.unit), timeout=timeout_s
         )
-        return sum(1 for reply in replies if reply.ok is not None)
+        tokens = (keys.AliveToken.parse(str(r.ok.key_expr)) for r in replies if r.ok is not None)
+        return [t for t in tokens if t.zid != self.zid]
+
+    def others_alive(self, service: str, timeout_s: float = 1.0) -> int:
+        """How many *other* instances of ``service`` currently hold a liveliness token."""
+        return len({t.instance for t in self.alive_tokens(service, timeout_s)})
+
+    def watch_alive(self, service: str, callback: Callable[[keys.AliveToken, bool], None]) -> None:
+        """Call ``callback(token, alive)`` as other sessions' tokens of ``service`` come and go.
+
+        A liveliness subscriber with history: the tokens present now arrive first. Runs in
+        Zenoh's background thread; the callback must not block or call into Zenoh.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            token = keys.AliveToken.parse(str(sample.key_expr))
+            if token.zid == self.zid:
+                return
+            try:
+                callback(token, sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                log.exception("liveliness callback for %s failed", token.key)
+
+        self._handles.append(
+            self.session.liveliness().declare_subscriber(
+                keys.liveliness_wildcard(service, self.unit), on_sample, history=True
+            )
+        )
 
 
 def heartbeat(

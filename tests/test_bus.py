@@ -320,3 +320,40 @@ def test_a_client_waits_for_its_router_and_gives_up_after_wait_s(bus_port: int) 
         for b in opened:
             b.close()
         router.close()
+
+
+@pytest.mark.timeout(60)
+def test_liveliness_tokens_carry_the_instance_and_are_counted_and_watched(bus_port: int) -> None:
+    a = Bus.open(listening_options(bus_port), PUBLISHER)
+    b: Bus | None = None
+    live: list[tuple[str, bool]] = []
+    try:
+        a.watch_alive("tester", lambda token, alive: live.append((token.key, alive)))
+        own = a.declare_alive()
+        assert a.instance == f"{a.started_ns:020d}-{a.zid}"
+        assert a.alive_key() == f"skyhold/test/tester/alive/run-{a.instance}"
+        assert a.others_alive("tester", timeout_s=0.3) == 0  # its own token does not count
+        b = Bus.open(connecting_options(bus_port), PUBLISHER)
+        b_keys = {b.alive_key(starting=True), b.alive_key()}
+        b.declare_alive(starting=True)
+        b.declare_alive()
+        assert wait_for(lambda: a.others_alive("tester", timeout_s=0.3) == 1)  # one instance
+        assert {t.key for t in a.alive_tokens("tester", timeout_s=0.3)} == b_keys
+        assert wait_for(lambda: {k for k, alive in live if alive} == b_keys), live
+        late: list[str] = []  # a watcher declared now gets the present tokens (history)
+        a.watch_alive("tester", lambda token, alive: late.append(token.key))
+        assert wait_for(lambda: set(late) == b_keys), late
+        older = b.session.liveliness().declare_token(keys.liveliness_key("tester", "test"))
+        assert wait_for(lambda: a.others_alive("tester", timeout_s=0.3) == 2)
+        older.undeclare()
+        assert wait_for(lambda: b is not None and b.others_alive("tester", timeout_s=0.3) == 1)
+        a.undeclare(own)
+        assert wait_for(lambda: b is not None and b.others_alive("tester", timeout_s=0.3) == 0)
+        b.close()
+        b = None
+        assert wait_for(lambda: {(k, False) for k in b_keys} <= set(live)), live
+        assert a.others_alive("tester", timeout_s=0.3) == 0
+    finally:
+        if b is not None:
+            b.close()
+        a.close()
