@@ -74,8 +74,8 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         default=1.0,
         metavar="S",
-        help="look for another bridge on the unit this long before starting "
-        "(default: %(default)s s)",
+        help="hold a provisional liveliness token and look for other bridges on the unit "
+        "this long before starting (default: %(default)s s)",
     )
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     bus.add_bus_arguments(ap)

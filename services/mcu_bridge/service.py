@@ -1,8 +1,18 @@
 """The bridge service: the :class:`~skyhold.mcu_bridge.bridge.Bridge` engine on the bus.
 
 Publishes telemetry, MCU status, link status (2 Hz), acks and a heartbeat (1 Hz); serves
-``bridge/command``; forwards ``vision/target``. Refuses to start when another bridge holds
-the unit's liveliness token.
+``bridge/command``; forwards ``vision/target``.
+
+One bridge per unit. Each bridge first declares a provisional liveliness token
+``skyhold/<unit>/bridge/alive/start-<start_ns>-<zid>`` and listens for ``--alive-check`` s;
+if another bridge's token then ranks before its own (:attr:`keys.AliveToken.rank`:
+running before starting, then earlier start, then zid) it exits with
+:data:`EXIT_DUPLICATE` without touching the port. Otherwise it declares
+``.../alive/run-<start_ns>-<zid>`` and starts; while it runs, a running token that ranks
+before its own (two bridges that could not see each other when they started) stops it
+with the same exit code. A running bridge outranks every starting one whatever the
+clocks say, so a newcomer never displaces it; clocks only pick the winner among bridges
+that start together or meet after a network split.
 """
 
 from __future__ import annotations
@@ -11,6 +21,8 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Callable
+from datetime import UTC, datetime
 
 from skyhold import bus, sdnotify
 from skyhold.mcu_bridge.bridge import Bridge, BridgeConfig, Sinks
@@ -33,30 +45,92 @@ ROLE = keys.Role(
     serves=(keys.BRIDGE_COMMAND,),
 )
 
-#: Exit code when another bridge already serves the unit.
+#: Exit code when another bridge serves the unit (or ranks before this one).
 EXIT_DUPLICATE = 3
 
 
 class DuplicateBridge(RuntimeError):
-    """Another bridge holds this unit's liveliness token."""
+    """Another bridge's liveliness token on this unit ranks before this bridge's."""
 
 
-def check_single(session: bus.Bus, wait_s: float) -> None:
-    """Raise :class:`DuplicateBridge` if another bridge is alive on the unit.
+class Rivals:
+    """The other bridges' liveliness tokens on the unit, ranked against this bridge's own.
 
-    Asks repeatedly for ``wait_s`` (s) so a freshly opened session has time to meet its peers.
+    Fed by :meth:`bus.Bus.watch_alive` (Zenoh's thread); thread-safe.
     """
-    deadline = time.monotonic() + wait_s
-    while True:
-        if session.others_alive(ROLE.service, timeout_s=0.3) > 0:
-            raise DuplicateBridge(
-                f"another bridge is already running for unit {session.unit!r} (liveliness "
-                f"token {keys.liveliness_key(ROLE.service, session.unit)}); refusing to start "
-                "a second one on the same unit"
-            )
-        if time.monotonic() >= deadline:
-            return
-        time.sleep(0.1)
+
+    def __init__(self, own: keys.AliveToken) -> None:
+        self.own = own
+        #: The first token that ranked before :attr:`own` once armed (see :meth:`arm`).
+        self.outranked_by: keys.AliveToken | None = None
+        self._tokens: dict[str, keys.AliveToken] = {}
+        self._lock = threading.Lock()
+        self._on_outranked: Callable[[], None] | None = None
+
+    def _first_locked(self) -> keys.AliveToken | None:
+        ahead = [t for t in self._tokens.values() if t.rank < self.own.rank]
+        return min(ahead, key=lambda t: t.rank) if ahead else None
+
+    def first(self) -> keys.AliveToken | None:
+        """The best-ranked live token that ranks before :attr:`own`, or None."""
+        with self._lock:
+            return self._first_locked()
+
+    def update(self, token: keys.AliveToken, alive: bool) -> None:
+        """A token appeared (``alive``) or went away."""
+        with self._lock:
+            if alive:
+                self._tokens[token.key] = token
+            else:
+                self._tokens.pop(token.key, None)
+            fire = self._check_locked()
+        if fire is not None:
+            fire()
+
+    def arm(self, own: keys.AliveToken, on_outranked: Callable[[], None]) -> None:
+        """Rank against ``own`` (the running token) and call ``on_outranked`` once if any
+        token ranks before it, now or later."""
+        with self._lock:
+            self.own = own
+            self._on_outranked = on_outranked
+            fire = self._check_locked()
+        if fire is not None:
+            fire()
+
+    def _check_locked(self) -> Callable[[], None] | None:
+        if self._on_outranked is None or self.outranked_by is not None:
+            return None
+        self.outranked_by = self._first_locked()
+        return self._on_outranked if self.outranked_by is not None else None
+
+
+def describe(token: keys.AliveToken) -> str:
+    """A rival bridge for a log line: its instance, start time (UTC) and token key."""
+    if not token.zid:
+        return f"an unranked token, probably an older bridge: {token.key}"
+    started = datetime.fromtimestamp(token.start_ns / 1e9, UTC)
+    return (
+        f"instance {token.instance}, started {started.isoformat(timespec='milliseconds')}, "
+        f"token {token.key}"
+    )
+
+
+def check_single(rivals: Rivals, unit: str, wait_s: float, stop: threading.Event) -> bool:
+    """Listen ``wait_s`` (s) for other bridges; raise :class:`DuplicateBridge` if one ranks
+    first at the end. Returns False if ``stop`` was set meanwhile (do not start)."""
+    if stop.wait(wait_s):
+        return False
+    rival = rivals.first()
+    if rival is None:
+        return True
+    if rival.running:
+        what = f"is already running for unit {unit!r}"
+    else:
+        what = f"is starting at the same time for unit {unit!r} and ranks first"
+    raise DuplicateBridge(
+        f"another bridge {what} ({describe(rival)}); this one is {rivals.own.instance}; "
+        "refusing to start a second one on the same unit"
+    )
 
 
 def run(
@@ -68,14 +142,29 @@ def run(
     port_factory: PortFactory = open_port,
     stop: threading.Event | None = None,
 ) -> int:
-    """Run the bridge until ``stop`` is set or SIGINT/SIGTERM; returns the exit code."""
+    """Run the bridge until ``stop`` is set or SIGINT/SIGTERM; returns the exit code.
+
+    0 after a stop; :data:`EXIT_DUPLICATE` when another bridge ranks first, at the start or
+    later (then this sets ``stop`` itself).
+    """
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         stop_on_signals(stop)
     session = bus.Bus.open(options, ROLE)
     try:
-        check_single(session, alive_check_s)
+        provisional = session.declare_alive(starting=True)
+        rivals = Rivals(keys.AliveToken.parse(session.alive_key(starting=True)))
+        session.watch_alive(ROLE.service, rivals.update)
+        if not check_single(rivals, options.unit, alive_check_s, stop):
+            return 0
         session.declare_alive()
+        rivals.arm(keys.AliveToken.parse(session.alive_key()), stop.set)
+        session.undeclare(provisional)
+        if rivals.outranked_by is not None:
+            raise DuplicateBridge(
+                f"another bridge is already running for unit {options.unit!r} "
+                f"({describe(rivals.outranked_by)}); refusing to start a second one"
+            )
         pub_tel = session.publisher(keys.BRIDGE_TELEMETRY)
         pub_status = session.publisher(keys.BRIDGE_MCU_STATUS)
         pub_link = session.publisher(keys.BRIDGE_LINK)
@@ -92,8 +181,10 @@ def run(
         started = time.monotonic()
         sdnotify.notify_ready(f"bridge on {config.port}")
         watchdog = sdnotify.Watchdog()
-        print(
-            f"skyhold bridge: unit {options.unit}, port {config.port} at {config.baud} baud",
+        print(  # one write: log lines from other threads share the terminal
+            f"skyhold bridge: unit {options.unit}, port {config.port} at {config.baud} baud, "
+            f"instance {session.instance}\n",
+            end="",
             flush=True,
         )
         hb_seq = 0
@@ -121,6 +212,12 @@ def run(
         finally:
             sdnotify.notify_stopping()
             engine.stop()
+        if rivals.outranked_by is not None:
+            raise DuplicateBridge(
+                f"another bridge that ranks first is running for unit {options.unit!r} "
+                f"({describe(rivals.outranked_by)}); this one ({session.instance}) stops so "
+                "that only one serves the unit"
+            )
         return 0
     except DuplicateBridge as exc:
         print(f"skyhold bridge: error: {exc}", file=sys.stderr, flush=True)

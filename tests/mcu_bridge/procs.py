@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import select
 import signal
 import socket
@@ -142,6 +143,27 @@ def bridge(serial_url: str, zenoh_port: int, unit: str, *extra: str) -> Proc:
             *extra,
         ]
     )
+
+
+def bridge_instance(proc: Proc, timeout_s: float) -> str:
+    """The instance id a bridge prints once it runs (``... instance <start_ns>-<zid>``)."""
+    line = proc.wait_line("skyhold bridge: unit", timeout_s)
+    found = re.search(r" instance (\d{20}-[0-9a-f]+)", line)
+    assert found, line
+    return found.group(1)
+
+
+def first_exit(procs: list[Proc], timeout_s: float) -> Proc:
+    """The first of ``procs`` to exit (waits for its output to be read)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for proc in procs:
+            if proc.p.poll() is not None:
+                proc._t.join(5)
+                return proc
+        time.sleep(0.05)
+    outputs = "\n---\n".join(proc.output() for proc in procs)
+    raise AssertionError(f"none exited within {timeout_s} s:\n{outputs}")
 
 
 class Client:
