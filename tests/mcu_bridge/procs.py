@@ -37,6 +37,21 @@ CLIENT_ROLE = keys.Role(
 )
 
 
+#: Every :class:`Proc` and :class:`Client` made here: :func:`cleanup` ends those a failing
+#: test left behind (an open Zenoh session keeps pytest from exiting).
+LEFTOVERS: list[Proc | Client] = []
+
+
+def cleanup() -> None:
+    """Kill every child process and close every client session still open."""
+    while LEFTOVERS:
+        item = LEFTOVERS.pop()
+        if isinstance(item, Proc):
+            item.kill()
+        else:
+            item.close()
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that is free right now."""
     with socket.socket() as sock:
@@ -58,6 +73,7 @@ class Proc:
             text=True,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
+        LEFTOVERS.append(self)
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()
 
@@ -173,6 +189,8 @@ class Client:
         self.bus = bus.Bus.open(
             bus.BusOptions(listen=[f"tcp/127.0.0.1:{port}"], unit=unit), CLIENT_ROLE
         )
+        self._closed = False
+        LEFTOVERS.append(self)
         self.telemetry: list[Any] = []
         self.links: list[Any] = []
         self.acks: list[Any] = []
@@ -204,7 +222,9 @@ class Client:
         return None
 
     def close(self) -> None:
-        self.bus.close()
+        if not self._closed:
+            self._closed = True
+            self.bus.close()
 
 
 class CorruptingProxy:
