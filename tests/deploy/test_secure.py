@@ -9,6 +9,7 @@ and the port are overridden.
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -53,21 +54,22 @@ def start_router(procs: Procs, certs: Path) -> str:
     return f"tls/localhost:{port}"
 
 
+def client_cfg(endpoint: str, who: str, certs: Path) -> list[str]:
+    """``--cfg`` values of identity ``who``'s client: the router endpoint and its TLS files."""
+    tls = "transport/link/tls/"
+    return [
+        f"connect/endpoints:{json.dumps([endpoint])}",
+        f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
+        f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
+        f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}",
+    ]
+
+
 def client(
     endpoint: str, who: str, certs: Path, *action: str, count: int = 0, timeout_ms: int = 5000
 ) -> list[str]:
-    tls = "transport/link/tls/"
-    argv = zclient(
-        *action,
-        config=SECURE / f"{who}.json5",
-        cfg=[
-            f"connect/endpoints:{json.dumps([endpoint])}",
-            f"connect/timeout_ms:{{client: {timeout_ms}}}",
-            f"{tls}root_ca_certificate:{_q(str(certs / 'ca.pem'))}",
-            f"{tls}connect_certificate:{_q(str(certs / (who + '.pem')))}",
-            f"{tls}connect_private_key:{_q(str(certs / (who + '.key')))}",
-        ],
-    )
+    cfg = [*client_cfg(endpoint, who, certs), f"connect/timeout_ms:{{client: {timeout_ms}}}"]
+    argv = zclient(*action, config=SECURE / f"{who}.json5", cfg=cfg)
     return [*argv[:2], "--count", str(count), *argv[2:]] if count else argv
 
 
@@ -229,3 +231,33 @@ def test_real_services_on_the_secured_bus(procs: Procs, certs: dict[str, Path]) 
     intruder = command("vision")
     assert intruder.popen.returncode == 3, "\n".join(intruder.lines)  # no answer at all
     assert command("supervisor").popen.returncode == 0
+
+
+def secured_bridge(endpoint: str, certs: Path, serial_port: int) -> list[str]:
+    """A real ``skyhold bridge`` as the ``bridge`` identity, a client of the secured router."""
+    argv = [PYTHON, "-m", "skyhold", "bridge", "--port", f"socket://127.0.0.1:{serial_port}"]
+    argv += ["--retry-max", "0.5", "--alive-check", "1.0", "--mode", "client"]
+    argv += ["--config", str(SECURE / "bridge.json5")]
+    for cfg in client_cfg(endpoint, "bridge", certs):
+        argv += ["--cfg", cfg]
+    return argv
+
+
+def test_a_second_bridge_is_refused_on_the_secured_bus(
+    procs: Procs, certs: dict[str, Path]
+) -> None:
+    """The router's ACL lets the bridge identity declare its per-instance liveliness tokens
+    (``skyhold/*/bridge/alive/**``): if it dropped them, each bridge would see only itself
+    and a second one would start."""
+    good = certs["good"]
+    endpoint = start_router(procs, good)
+    serial_port = free_port()  # nobody listens: the bridges only need to run
+    first = procs.start(secured_bridge(endpoint, good, serial_port), "bridge-1")
+    line = first.wait_for(lambda x: x.startswith("skyhold bridge: unit"), 30)
+    found = re.search(r" instance (\d{20}-[0-9a-f]+)", line)
+    assert found, line
+    second = procs.start(secured_bridge(endpoint, good, serial_port), "bridge-2")
+    assert second.popen.wait(30) == 3, second.lines
+    refusal = second.wait_for(lambda x: "another bridge is already running" in x, 5)
+    assert found.group(1) in refusal, (found.group(1), refusal)
+    assert first.popen.poll() is None, first.lines
