@@ -31,7 +31,6 @@ from pathlib import Path
 
 from skyhold import bus
 from skyhold.schemas import keys
-from skyhold.schemas import messages as m
 from skyhold.schemas.serial_protocol import (
     Fault,
     FrameDecoder,
@@ -40,6 +39,7 @@ from skyhold.schemas.serial_protocol import (
     Target,
     Telemetry,
 )
+from skyhold.supervisor import loadgen
 
 ROOT = Path(__file__).resolve().parents[1]
 ROLE = keys.Role(
@@ -149,13 +149,9 @@ def main() -> int:
         while time.monotonic() < end:
             stamp = time.time_ns()
             pub.put(
-                m.TargetObservation(
-                    stamp_ns=stamp,
-                    seq=seq,
-                    frame_width=640,
-                    frame_height=480,
-                    found=True,
-                    reason="ok",
+                loadgen.target(
+                    seq,
+                    stamp,
                     u=320.0,
                     v=240.0,
                     radius_px=20.0,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from skyhold import bus
 from skyhold.schemas import keys
@@ -30,12 +31,16 @@ def telemetry(seq: int, stamp_ns: int) -> m.McuTelemetry:
     )  # fmt: skip
 
 
-def target(seq: int, stamp_ns: int) -> m.TargetObservation:
-    return m.TargetObservation(
+def target(seq: int, stamp_ns: int, **over: Any) -> m.TargetObservation:
+    """A found Moon near the centre of a 640x480 frame; ``over`` replaces any field (the
+    one definition of a test observation: tests and benchmarks use it too)."""
+    fields: dict[str, Any] = dict(
         seq=seq, stamp_ns=stamp_ns, frame_width=640, frame_height=480, found=True,
         reason="ok", u=320.5, v=240.25, radius_px=30.0, blob_area_px=2827.0,
         latency_s=0.004, roi=True,
     )  # fmt: skip
+    fields.update(over)
+    return m.TargetObservation(**fields)
 
 
 def link(seq: int, stamp_ns: int) -> m.LinkStatus:

@@ -29,6 +29,7 @@ from skyhold.schemas.serial_protocol import (
     TimeSync,
     frame_size,
 )
+from skyhold.supervisor import loadgen
 
 PARAMS = load_params()
 
@@ -197,11 +198,9 @@ def test_acks_carry_the_mcus_own_result() -> None:
 
 # ------------------------------------------------------------------ targets
 def _obs(seq: int, stamp_ns: int, found: bool = True) -> m.TargetObservation:
-    return m.TargetObservation(
-        stamp_ns=stamp_ns,
-        seq=seq,
-        frame_width=640,
-        frame_height=480,
+    return loadgen.target(
+        seq,
+        stamp_ns,
         found=found,
         reason="ok" if found else "no_candidate",
         u=320.5 if found else None,

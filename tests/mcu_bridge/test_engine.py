@@ -25,6 +25,7 @@ from skyhold.schemas.serial_protocol import (
     Target,
     Telemetry,
 )
+from skyhold.supervisor import loadgen
 
 from .procs import free_port
 
@@ -158,19 +159,8 @@ def test_heartbeats_timesync_and_newest_targets_reach_the_wire(
         for k in range(30):  # a 30 Hz camera
             stamp = time.time_ns() - 5_000_000  # captured 5 ms ago
             bridge.offer_target(
-                m.TargetObservation(
-                    stamp_ns=stamp,
-                    seq=k,
-                    frame_width=640,
-                    frame_height=480,
-                    found=True,
-                    reason="ok",
-                    u=300.0 + k,
-                    v=200.0,
-                    radius_px=10.0,
-                    blob_area_px=300.0,
-                    latency_s=0.005,
-                    roi=False,
+                loadgen.target(
+                    k, stamp, u=300.0 + k, v=200.0, radius_px=10.0, latency_s=0.005, roi=False
                 )
             )
             time.sleep(1 / 30)
@@ -182,20 +172,10 @@ def test_heartbeats_timesync_and_newest_targets_reach_the_wire(
         assert len(beats) >= 2 * (time.monotonic() - t0) - 1  # >= 2 Hz
         # an old observation (captured 1 s ago, older than the last) is never sent
         n = len(targets)
+        old = time.time_ns() - 10**9
         bridge.offer_target(
-            m.TargetObservation(
-                stamp_ns=time.time_ns() - 10**9,
-                seq=99,
-                frame_width=640,
-                frame_height=480,
-                found=True,
-                reason="ok",
-                u=1.0,
-                v=1.0,
-                radius_px=1.0,
-                blob_area_px=1.0,
-                latency_s=0.0,
-                roi=False,
+            loadgen.target(
+                99, old, u=1.0, v=1.0, radius_px=1.0, blob_area_px=1.0, latency_s=0.0, roi=False
             )
         )
         time.sleep(0.1)

@@ -47,9 +47,10 @@ def test_render_shows_link_mode_angles_errors_vision_and_faults() -> None:
 def test_lost_target_and_empty_state() -> None:
     st = UnitStatus("u")
     assert "no observation" in render(st, NOW) and "link unknown" in render(st, NOW)
-    lost = m.TargetObservation(seq=0, stamp_ns=NOW, frame_width=640, frame_height=480,
-                               found=False, reason="no_candidate", u=None, v=None, radius_px=0.0,
-                               blob_area_px=0.0, latency_s=0.0, roi=False)  # fmt: skip
+    lost = loadgen.target(
+        0, NOW, found=False, reason="no_candidate", u=None, v=None, radius_px=0.0,
+        blob_area_px=0.0, latency_s=0.0, roi=False,
+    )  # fmt: skip
     st.update(lost, NOW)
     assert "LOST (no_candidate)" in render(st, NOW)
 
