@@ -63,17 +63,22 @@ class FlakyCamera:
         self.inner.close()
 
 
+def _centred_moon(seed: int) -> SyntheticCamera:
+    """A 640x480 synthetic camera looking straight at the Moon, no frame pacing."""
+    return SyntheticCamera(
+        CameraModel.for_mode("640x480"),
+        lambda: (1, 0, 0),
+        rng=np.random.default_rng(seed),
+        sleep=None,
+    )
+
+
 def test_loop_publishes_capture_time_latency_preview_status_and_retries() -> None:
     clock = FakeClock()
     sent: list[tuple[str, Any]] = []
     cam = FlakyCamera(
         clock,
-        SyntheticCamera(
-            CameraModel.for_mode("640x480"),
-            lambda: (1, 0, 0),
-            rng=np.random.default_rng(0),
-            sleep=None,
-        ),
+        _centred_moon(seed=0),
     )
     svc = VisionService(
         cam,
@@ -190,12 +195,7 @@ class StallingCamera:
 
     def __init__(self, clock: FakeClock, good: int) -> None:
         self.clock, self.good, self.opens, self.reads = clock, good, 0, 0
-        self.inner = SyntheticCamera(
-            CameraModel.for_mode("640x480"),
-            lambda: (1, 0, 0),
-            rng=np.random.default_rng(4),
-            sleep=None,
-        )
+        self.inner = _centred_moon(seed=4)
 
     def open(self) -> None:
         self.opens += 1
@@ -291,12 +291,7 @@ class BlockingCamera:
     def __init__(self, good: int) -> None:
         self.good, self.opens, self.reads, self.closes = good, 0, 0, 0
         self.release = threading.Event()
-        self.inner = SyntheticCamera(
-            CameraModel.for_mode("640x480"),
-            lambda: (1, 0, 0),
-            rng=np.random.default_rng(6),
-            sleep=None,
-        )
+        self.inner = _centred_moon(seed=6)
 
     def open(self) -> None:
         self.opens += 1
@@ -367,12 +362,7 @@ class HangingOpenCamera:
         self.opened = threading.Event()
         self.opens = self.closes = self.pending = self.max_pending = 0
         self._lock = threading.Lock()
-        self.inner = SyntheticCamera(
-            CameraModel.for_mode("640x480"),
-            lambda: (1, 0, 0),
-            rng=np.random.default_rng(8),
-            sleep=None,
-        )
+        self.inner = _centred_moon(seed=8)
 
     def open(self) -> None:
         with self._lock:
