@@ -337,8 +337,9 @@ def test_liveliness_tokens_carry_the_instance_and_are_counted_and_watched(bus_po
         b_keys = {b.alive_key(starting=True), b.alive_key()}
         b.declare_alive(starting=True)
         b.declare_alive()
-        assert wait_for(lambda: a.others_alive("tester", timeout_s=0.3) == 1)  # one instance
-        assert {t.key for t in a.alive_tokens("tester", timeout_s=0.3)} == b_keys
+        # b's two tokens reach a one by one: wait for both, then check they are one instance
+        assert wait_for(lambda: {t.key for t in a.alive_tokens("tester", timeout_s=0.3)} == b_keys)
+        assert a.others_alive("tester", timeout_s=0.3) == 1
         assert wait_for(lambda: {k for k, alive in live if alive} == b_keys), live
         late: list[str] = []  # a watcher declared now gets the present tokens (history)
         a.watch_alive("tester", lambda token, alive: late.append(token.key))
