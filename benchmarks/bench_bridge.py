@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from skyhold import bus
+from skyhold.ports import free_port
 from skyhold.schemas import keys
 from skyhold.schemas.serial_protocol import (
     Fault,
@@ -45,12 +46,6 @@ ROOT = Path(__file__).resolve().parents[1]
 ROLE = keys.Role(
     service="vision", publishes=(keys.VISION_TARGET,), subscribes=(keys.BRIDGE_TELEMETRY,)
 )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def pct(xs: list[float], q: float) -> float:

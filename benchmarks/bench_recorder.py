@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,7 @@ from pathlib import Path
 import msgspec
 
 from skyhold import bus
+from skyhold.ports import free_port
 from skyhold.supervisor import loadgen
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.recorder import McapRecorder, RawSample
@@ -60,10 +60,7 @@ def _cpu_s(pid: int) -> float:
 
 
 def end_to_end(seconds: float, folder: Path) -> dict[str, float]:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    ep = f"tcp/127.0.0.1:{port}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     summary = folder / "summary.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "skyhold", "supervisor", "record", "--out", str(folder),

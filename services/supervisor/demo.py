@@ -22,7 +22,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -33,6 +32,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from skyhold import bus
+from skyhold.ports import free_port
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
 from skyhold.stop_signals import stop_on_signals
@@ -73,14 +73,6 @@ def say(text: str, err: bool = False) -> None:
 
 class DemoError(RuntimeError):
     """The demo cannot go on; the message says why (with a child's log tail if relevant)."""
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nobody listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def log_tail(path: Path, lines: int = 15) -> str:

@@ -6,7 +6,6 @@ import contextlib
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -14,17 +13,12 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from skyhold.ports import free_port as free_port  # re-exported for the deploy tests
+
 REPO = Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "deploy"
 ZCLIENT = Path(__file__).with_name("zclient.py")
 PYTHON = sys.executable
-
-
-def free_port() -> int:
-    """A TCP port free on 127.0.0.1 right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Proc:

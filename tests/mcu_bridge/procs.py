@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from skyhold import bus
+from skyhold.ports import free_port as free_port  # re-exported for the tests
 from skyhold.schemas import keys
 from skyhold.schemas.serial_protocol import FrameDecoder, Telemetry
 
@@ -50,13 +51,6 @@ def cleanup() -> None:
             item.kill()
         else:
             item.close()
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 class Proc:
