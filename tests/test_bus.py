@@ -165,7 +165,6 @@ def test_every_message_type_crosses_the_bus_and_a_malformed_one_is_counted(
 
     # Malformed JSON, a wrong type and a wrong schema name: counted, never delivered.
     key = listener.key(keys.BRIDGE_TELEMETRY)
-    before = len(got[keys.BRIDGE_TELEMETRY.path])
     session = talker.session
     session.put(key, b"{not json", encoding=busmod.encoding_for("skyhold.McuTelemetry"))
     session.put(
@@ -174,6 +173,10 @@ def test_every_message_type_crosses_the_bus_and_a_malformed_one_is_counted(
     telemetry_json = busmod.codec_for(keys.BRIDGE_TELEMETRY).encode(EXAMPLES[keys.BRIDGE_TELEMETRY])
     session.put(key, telemetry_json, encoding=busmod.encoding_for("skyhold.TargetObservation"))
     assert wait_for(lambda: listener.invalid[key] == 3), listener.invalid
+    # counted here, not before the bad puts: all_arrived may have re-sent the telemetry
+    # while its first put was in flight (a loaded host); those copies were put before the
+    # bad ones on the same key and session, so they have been delivered by now
+    before = len(got[keys.BRIDGE_TELEMETRY.path])
     publishers[keys.BRIDGE_TELEMETRY].put(EXAMPLES[keys.BRIDGE_TELEMETRY])
     assert wait_for(lambda: len(got[keys.BRIDGE_TELEMETRY.path]) == before + 1)
 
@@ -207,10 +210,20 @@ def test_query_and_reply_with_validation(bus_port: int) -> None:
             )
 
         server.serve(keys.BRIDGE_COMMAND, handle)
-        time.sleep(0.3)
-        ack = client.query(
-            keys.BRIDGE_COMMAND, messages.SetMode(stamp_ns=1, mode="track"), timeout_s=3.0
-        )
+        # a query sent before the queryable's declaration reached the client gets no reply
+        # at once: ask again until it answers (bounded), not once after a fixed pause
+        replies: list[Any] = []
+
+        def answered() -> bool:
+            replies.append(
+                client.query(
+                    keys.BRIDGE_COMMAND, messages.SetMode(stamp_ns=1, mode="track"), timeout_s=3.0
+                )
+            )
+            return replies[-1] is not None
+
+        assert wait_for(answered, timeout_s=10.0)
+        ack = replies[-1]
         assert ack is not None and ack.accepted and ack.message == "track"
         raw = list(
             client.session.get(
