@@ -64,9 +64,11 @@ def test_status_once_json_on_a_real_bus(bus_factory: Any, endpoint: str) -> None
     )  # fmt: skip
     try:
         tel = session.publisher(keys.BRIDGE_TELEMETRY)
-        t_end = time.monotonic() + 2.0
+        # publish until it answers: on a loaded host its start-up (Python, Zenoh) can take
+        # longer than a fixed 2 s of publishing, and it would then see nothing
+        t_end = time.monotonic() + 15.0
         seq = 0
-        while time.monotonic() < t_end:
+        while proc.poll() is None and time.monotonic() < t_end:
             tel.put(telemetry(seq, time.time_ns()))
             seq += 1
             time.sleep(0.01)
