@@ -26,8 +26,11 @@ def _start_recorder(out: Path, endpoint: str, *extra: str) -> subprocess.Popen[b
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def _wait_until_recording(session: Any, path: Path, timeout: float = 8.0) -> None:
-    """Publish heartbeats until the recorder has flushed one to disk (the route is up)."""
+def _wait_until_recording(session: Any, path: Path, timeout: float = 20.0) -> None:
+    """Publish heartbeats until the recorder has flushed one to disk (the route is up).
+
+    ``timeout`` covers the recorder's start-up (Python, Zenoh), seconds on a loaded host.
+    """
     pub = session.publisher(keys.BRIDGE_HEARTBEAT, reliable_block=True)
     from skyhold import bus
 
@@ -54,7 +57,15 @@ def test_sigterm_finishes_cleanly_with_no_loss_at_nominal_load(
         session = bus_factory.open(loadgen.ROLE, listen=endpoint, unit=UNIT)
         _wait_until_recording(session, tmp_path / "run.mcap")
         sent = loadgen.publish_nominal(session, duration_s=3.0)
-        time.sleep(0.3)
+        # SIGTERM once the last message of each topic is on disk (flushed every 0.5 s): a
+        # fixed pause could stop a recorder still behind on a loaded host, in the middle of
+        # samples in flight, which are then rightly not recorded
+        path = tmp_path / "run.mcap"
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline:
+            if all(n - 1 in _seqs(path, key) for key, n in sent.sent.items()):
+                break
+            time.sleep(0.2)
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=10)
     finally:
