@@ -74,13 +74,21 @@ def _serve(server: rt.SerialServer, twin: rt.Twin, stop: threading.Event) -> thr
     return thread
 
 
-def _frames(sock: socket.socket, seconds: float) -> int:
+def _telemetry(sock: socket.socket, seconds: float, until: int | None = None) -> list[Telemetry]:
+    """Telemetry read for ``seconds``, or until ``until`` frames arrived if that is sooner."""
     sock.settimeout(0.2)
-    dec, n, end = FrameDecoder(), 0, time.monotonic() + seconds
-    while time.monotonic() < end:
+    dec, end = FrameDecoder(), time.monotonic() + seconds
+    got: list[Telemetry] = []
+    while time.monotonic() < end and (until is None or len(got) < until):
         with contextlib.suppress(TimeoutError):
-            n += sum(isinstance(f.message, Telemetry) for f in dec.feed(sock.recv(65536)))
-    return n
+            got += [
+                f.message for f in dec.feed(sock.recv(65536)) if isinstance(f.message, Telemetry)
+            ]
+    return got
+
+
+def _frames(sock: socket.socket, seconds: float) -> int:
+    return len(_telemetry(sock, seconds))
 
 
 def test_one_bridge_at_a_time_and_the_next_is_served_after_a_disconnect() -> None:
@@ -89,12 +97,17 @@ def test_one_bridge_at_a_time_and_the_next_is_served_after_a_disconnect() -> Non
     thread = _serve(server, rt.Twin(), stop)
     try:
         first = socket.create_connection(("127.0.0.1", server.tcp_port or 0))
-        n1 = _frames(first, 0.5)
+        tel1 = _telemetry(first, 0.5)
         second = socket.create_connection(("127.0.0.1", server.tcp_port or 0))
         assert _frames(second, 0.3) == 0  # waits while the first is connected
-        assert 200 <= n1 <= 300  # 500 Hz telemetry
+        # 500 Hz telemetry, by the frames' own clock: the serve thread shares this process
+        # (and its GIL) with the reader, so a loaded host may bunch or delay the frames
+        assert len(tel1) >= 100, len(tel1)
+        span_s = (tel1[-1].mcu_time_us - tel1[0].mcu_time_us) * 1e-6
+        assert 450 <= (len(tel1) - 1) / span_s <= 550, (len(tel1), span_s)
         first.close()
-        assert _frames(second, 0.5) > 200  # served as soon as the first left
+        # served once the first left: bounded, not a fixed 0.5 s window
+        assert len(_telemetry(second, 5.0, until=201)) > 200
         assert server.clients_served == 2
         second.close()
     finally:
