@@ -13,6 +13,7 @@ import numpy as np
 from skyhold import bus
 from skyhold.camera_model import CameraModel
 from skyhold.schemas import keys, messages
+from skyhold.supervisor import loadgen
 from skyhold.vision_pi.cameras import (
     CameraError,
     CapturedFrame,
@@ -149,26 +150,41 @@ def test_bad_frame_keeps_the_service_running() -> None:
     assert "dtype" in svc.last_error
 
 
+PROBE_SEQ = 10**9
+
+
 def test_service_on_a_real_zenoh_session(bus_port: int) -> None:
     model = CameraModel.for_mode("640x480", frame_rate_hz=50.0)
     received: list[messages.TargetObservation] = []
+
+    def observed() -> list[messages.TargetObservation]:
+        return [m for m in list(received) if m.seq != PROBE_SEQ]
+
     sub_role = keys.Role(service="supervisor", subscribes=ROLE.publishes)
     with (
         bus.Bus.open(listening_options(bus_port), sub_role) as listener,
         bus.Bus.open(connecting_options(bus_port), ROLE) as b,
     ):
         listener.subscribe(keys.VISION_TARGET, received.append)
-        time.sleep(0.5)
         pubs = {t.path: b.publisher(t) for t in ROLE.publishes}
+        # probe until the subscription has reached the publisher (a fixed pause may be too
+        # short on a loaded host, and the first observations would be lost), then drop
+        # the probes: they carry a seq the service never reaches
+        probe = loadgen.target(PROBE_SEQ, time.time_ns())
+        deadline = time.monotonic() + 10.0
+        while not received and time.monotonic() < deadline:
+            pubs[keys.VISION_TARGET.path].put(probe)
+            time.sleep(0.05)
         cam = SyntheticCamera(model, lambda: (1.0, 0.0, 0.0), rng=np.random.default_rng(1))
         svc = VisionService(cam, Tracker(), lambda t, m: pubs[t.path].put(m), unit=b.unit)
         svc.run(threading.Event(), max_frames=20)
         deadline = time.monotonic() + 5.0
-        while len(received) < 20 and time.monotonic() < deadline:
+        while len(observed()) < 20 and time.monotonic() < deadline:
             time.sleep(0.05)
-    assert len(received) == 20
-    assert all(m.found and abs(m.u - model.cx) < 0.1 for m in received)  # type: ignore[operator]
-    assert all(m.stamp_ns < time.time_ns() for m in received)
+    got = observed()
+    assert len(got) == 20
+    assert all(m.found and abs(m.u - model.cx) < 0.1 for m in got)  # type: ignore[operator]
+    assert all(m.stamp_ns < time.time_ns() for m in got)
 
 
 # ---------------------------------------------------------------- robustness
@@ -324,27 +340,47 @@ def test_a_camera_read_that_blocks_is_a_camera_error_and_the_loop_goes_on() -> N
     )
     stop = threading.Event()
     loop = threading.Thread(target=svc.run, args=(stop,), daemon=True)
-    t0 = time.monotonic()
+
+    def seen() -> bool:  # a read blocked twice, and a status/heartbeat record of it
+        statuses = [m for p, m in list(sent) if p == "vision/status"]
+        beats = [m for p, m in list(sent) if p == "vision/heartbeat"]
+        return (
+            cam.opens >= 2
+            and len(statuses) >= 15
+            and any(m.state == "camera_error" for m in statuses)
+            and any(m.state == "error" and "blocked" in m.detail for m in beats)
+            and any(m.state == "ok" for m in beats)
+        )
+
     loop.start()
     try:
-        time.sleep(2.5)
+        # until seen (~1.5 s), bounded: a fixed pause may be too short on a loaded host
+        _until(seen, 10.0)
     finally:
+        # what the loop published while reads blocked: releasing the camera below makes
+        # the read in progress fail with "released", which the loop may still report
+        blocked = list(sent)
+        t0 = time.monotonic()
         stop.set()
         cam.release.set()
         loop.join(5.0)
     assert not loop.is_alive()
-    assert time.monotonic() - t0 < 6.0
-    targets = [m for p, m in sent if p == "vision/target"]
+    assert time.monotonic() - t0 < 3.5  # stopped promptly, the blocked read abandoned
+    targets = [m for p, m in blocked if p == "vision/target"]
     errors = [m for m in targets if m.reason == "camera_error"]
     assert any(m.found for m in targets)
     assert errors and all(m.u is None and not m.found for m in errors)
     assert cam.opens >= 2  # re-opened after the back-off, and blocked again
-    statuses = [m for p, m in sent if p == "vision/status"]
-    bad = [m for m in statuses if m.state == "camera_error"]
+    statuses = [m for p, m in blocked if p == "vision/status"]
+    # from the first open on: a status due while that open is still pending (a loaded
+    # host) says camera_error with no error yet
+    opened = [i for i, m in enumerate(statuses) if m.state == "running"]
+    assert opened, statuses
+    bad = [m for m in statuses[opened[0] :] if m.state == "camera_error"]
     assert bad and all("blocked" in m.last_error for m in bad)
-    # status kept coming while the read was blocked: ~10 per second of the 2.5 s
+    # status kept coming while the read was blocked: ~10 per second
     assert len(statuses) >= 15
-    beats = [m for p, m in sent if p == "vision/heartbeat"]
+    beats = [m for p, m in blocked if p == "vision/heartbeat"]
     assert any(m.state == "error" and "blocked" in m.detail for m in beats)
     assert any(m.state == "ok" for m in beats)
 
