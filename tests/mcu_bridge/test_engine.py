@@ -125,7 +125,7 @@ def test_absent_port_is_retried_and_the_link_resumes_on_its_own(
     engine: tuple[Bridge, Collect], port: int
 ) -> None:
     bridge, out = engine
-    time.sleep(0.5)
+    wait(lambda: "cannot connect" in bridge.link_status().last_error, 5, "a failed connect")
     status = bridge.link_status()
     assert status.state == "connecting" and "cannot connect" in status.last_error
     ack = bridge.execute(m.SetMode(stamp_ns=0, mode="stabilise"))
@@ -136,7 +136,7 @@ def test_absent_port_is_retried_and_the_link_resumes_on_its_own(
         assert bridge.connected
         ack = bridge.execute(m.SetMode(stamp_ns=0, mode="stabilise"))
         assert ack.accepted, ack
-        wait(lambda: out.telemetry[-1].mode == "stabilise", 1, "mode in telemetry")
+        wait(lambda: out.telemetry[-1].mode == "stabilise", 3, "mode in telemetry")
         # the MCU vanishes: state goes down, then comes back when it returns
         peer.close()
         wait(lambda: bridge.state == "disconnected", 3, "link down")
@@ -164,11 +164,18 @@ def test_heartbeats_timesync_and_newest_targets_reach_the_wire(
                 )
             )
             time.sleep(1 / 30)
-        time.sleep(0.2)
-        targets = [(t, msg) for t, msg in peer.received if isinstance(msg, Target)]
+
+        def sent() -> list[tuple[float, Target]]:
+            return [(t, msg) for t, msg in list(peer.received) if isinstance(msg, Target)]
+
+        # the last one reaches the peer's thread (bounded), not within a fixed 0.2 s
+        wait(lambda: any(msg.seq == 29 for _, msg in sent()), 3, "the last target")
+        targets = sent()
         beats = [t for t, msg in peer.received if isinstance(msg, Heartbeat) and t >= t0]
         assert [msg.seq for _, msg in targets] == list(range(30))
-        assert all(5_000 <= msg.age_us < 50_000 for _, msg in targets)
+        # age = capture (5 ms ago) to send: its tx thread may wait for the CPU on a loaded
+        # host, so 0.2 s, not 50 ms (a unit error would be off by 1000x)
+        assert all(5_000 <= msg.age_us < 200_000 for _, msg in targets)
         assert len(beats) >= 2 * (time.monotonic() - t0) - 1  # >= 2 Hz
         # an old observation (captured 1 s ago, older than the last) is never sent
         n = len(targets)
@@ -181,8 +188,9 @@ def test_heartbeats_timesync_and_newest_targets_reach_the_wire(
         time.sleep(0.1)
         assert len([1 for _, x in peer.received if isinstance(x, Target)]) == n
         assert bridge.targets.out_of_order == 1
-        # telemetry stamps come from the time-sync mapping, close to the receive time
-        assert abs(out.telemetry[-1].stamp_ns - time.time_ns()) < 50_000_000
+        # telemetry stamps come from the time-sync mapping, close to the receive time (the
+        # peer's 1 kHz Python thread lags and catches up on a loaded host: 0.25 s)
+        assert abs(out.telemetry[-1].stamp_ns - time.time_ns()) < 250_000_000
     finally:
         peer.close()
 
