@@ -42,7 +42,8 @@ class Proc:
             start_new_session=True,
             env=full_env,
         )
-        threading.Thread(target=self._pump, daemon=True).start()
+        self._pump_thread = threading.Thread(target=self._pump, daemon=True)
+        self._pump_thread.start()
 
     def _pump(self) -> None:
         assert self.popen.stdout is not None
@@ -63,7 +64,7 @@ class Proc:
                 line = self._new.get(timeout=min(left, 0.2))
             except queue.Empty:
                 if self.popen.poll() is not None and self._new.empty():
-                    time.sleep(0.1)  # let the pump drain the last lines
+                    self.drain()  # the pump takes the last lines, then sees EOF
                     if self._new.empty():
                         break
                 continue
@@ -73,6 +74,10 @@ class Proc:
             f"{self.name}: no matching line within {timeout} s; "
             f"rc={self.popen.poll()} output:\n" + "\n".join(self.lines[-40:])
         )
+
+    def drain(self, timeout: float = 5.0) -> None:
+        """Once the process has exited: wait (bounded) until its last lines are read."""
+        self._pump_thread.join(timeout)
 
     def timed(self, prefix: str) -> list[tuple[float, str]]:
         """``(arrival time, line)`` of the lines that start with ``prefix``."""

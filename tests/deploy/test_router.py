@@ -46,6 +46,9 @@ def test_clients_meet_through_it_and_survive_a_restart(procs: Procs) -> None:
     pub = procs.start(zclient("--period", "0.1", "put", "skyhold/r/x", "p", cfg=cfg), "pub")
     sub.wait_for(lambda x: x.startswith("SAMPLE skyhold/r/x p-"), 10)
     assert first.stop() == 0
+    # a sample the router forwarded just before it stopped may still be on its way through
+    # sub's stdout pipe (slow on a loaded host): count once that has drained
+    time.sleep(0.5)
     n_down = len(sub.matching("SAMPLE"))
     time.sleep(2.0)
     assert len(sub.matching("SAMPLE")) == n_down, "samples without a router"

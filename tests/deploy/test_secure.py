@@ -77,7 +77,7 @@ def run_client(procs: Procs, argv: list[str], timeout: float = 30) -> Proc:
     """Run a process to its end (bounded); its output is in ``lines``."""
     proc = procs.start(argv)
     proc.popen.wait(timeout)
-    time.sleep(0.2)  # let the reader thread take the last lines
+    proc.drain()  # the reader thread takes the last lines (bounded, not a fixed pause)
     return proc
 
 
@@ -109,7 +109,8 @@ def test_only_the_supervisor_can_command(
         procs, client(endpoint, "supervisor", good, "get", COMMAND, "from-sup", count=3)
     )
     assert sup.matching("REPLY ack:from-sup-"), sup.lines
-    time.sleep(0.5)
+    # the bridge printed the query it answered; its line may still be in the pipe
+    bridge.wait_for(lambda x: x.startswith("QUERY ") and "from-sup" in x, 10)
     queries = bridge.matching("QUERY ")
     assert queries and all("from-sup" in q for q in queries), bridge.lines
     assert not [x for x in recorder.lines if "from-" in x or "put-" in x], recorder.lines
