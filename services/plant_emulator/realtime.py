@@ -551,7 +551,11 @@ def serve(
             jitter.overruns += 1
             fw.note_overrun()
             missed = int(late / period)
-            if missed > 50:  # far behind (suspended?): resynchronise instead of racing
+            # Far behind (descheduled or suspended): resynchronise instead of racing, so
+            # the serial link and the bus get no burst. The emulated world (and the MCU
+            # clock) pauses for the stall; host-stamped data then shows a gap, which is why
+            # the analysis integrates rates on the MCU clock.
+            if missed > 50:
                 deadline += missed * period
         twin.step()
         deadline += period

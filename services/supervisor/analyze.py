@@ -2,7 +2,11 @@
 
 Input is an iterable of :class:`~skyhold.supervisor.mcap_read.McapMessage`; only
 ``skyhold.McuTelemetry``, ``skyhold.GroundTruth`` and ``skyhold.TargetObservation`` are
-used. Times come from each message's own ``stamp_ns``.
+used. Times come from each message's own ``stamp_ns``, except that the telemetry-only
+figures (BMI, jitter, steps) run on the MCU clock that sampled them
+(:func:`sample_clock`): a host stamp carries the bus and time-sync delays, and an
+emulator that a loaded machine deschedules pauses its world and its MCU clock, which
+host stamps would turn into a false gap.
 
 * BMI (paper eq. 4): the disturbed base axis is the base gyro axis with the largest
   rate RMS; the platform's pitch (``rate_py``, about y_p) and yaw (``rate_pz``, about
@@ -50,7 +54,8 @@ class RunData:
     """Column arrays of one run (times in s from the first message)."""
 
     t0_ns: int = 0
-    telemetry: dict[str, Array] = field(default_factory=dict)  #: incl. "t" and "mode"
+    #: incl. "t", "mode", "mcu_us" and "t_mcu" (:func:`sample_clock`)
+    telemetry: dict[str, Array] = field(default_factory=dict)
     truth: dict[str, Array] = field(default_factory=dict)  #: "t", error and rate columns
     target: dict[str, Array] = field(default_factory=dict)  #: "t", "found"
     counts: dict[str, int] = field(default_factory=dict)  #: messages per topic
@@ -59,7 +64,9 @@ class RunData:
 
 class _Collector:
     def __init__(self) -> None:
-        self.tel: dict[str, list[float]] = {k: [] for k in ("t", "mode", *_TELEMETRY_FIELDS)}
+        self.tel: dict[str, list[float]] = {
+            k: [] for k in ("t", "mode", "mcu_us", *_TELEMETRY_FIELDS)
+        }
         self.truth: dict[str, list[float]] = {
             k: [] for k in ("t", "err_yaw", "err_pitch", "wb_x", "wb_y", "wb_z",
                             "wp_x", "wp_y", "wp_z")
@@ -78,6 +85,7 @@ class _Collector:
                 tm = self.dec_tel.decode(msg.data)
                 self.tel["t"].append(tm.stamp_ns)
                 self.tel["mode"].append(_MODE_CODE[tm.mode])
+                self.tel["mcu_us"].append(tm.mcu_time_us)
                 for k in _TELEMETRY_FIELDS:
                     self.tel[k].append(getattr(tm, k))
             elif msg.schema == "skyhold.GroundTruth":
@@ -104,6 +112,22 @@ def _columns(cols: dict[str, list[float]], t0_ns: int) -> dict[str, Array]:
     return out
 
 
+def sample_clock(t_host: Array, mcu_us: Array, slack_s: float = 0.5) -> Array:
+    """Sample times (s, on ``t_host``'s origin) that advance as the MCU clock does.
+
+    ``mcu_us`` is the 32-bit microsecond counter (it wraps after 71.6 min). Each step
+    takes the MCU's own interval unless it is longer than the host's by more than
+    ``slack_s`` (s): an MCU reset or a stray counter, where the host interval is used.
+    """
+    if t_host.shape[0] < 2:
+        return t_host.copy()
+    d_host = np.diff(t_host)
+    d_mcu = np.mod(np.diff(mcu_us), 2.0**32) / 1e6
+    d = np.where(d_mcu <= d_host + slack_s, d_mcu, d_host)
+    out: Array = t_host[0] + np.concatenate([[0.0], np.cumsum(d)])
+    return out
+
+
 def collect(messages: Iterable[McapMessage]) -> RunData:
     """Gather the columns the analysis needs from a stream of recorded messages."""
     c = _Collector()
@@ -111,9 +135,12 @@ def collect(messages: Iterable[McapMessage]) -> RunData:
         c.add(msg)
     starts = [int(min(v["t"])) for v in (c.tel, c.truth, c.target) if v["t"]]
     t0 = min(starts) if starts else 0
+    tel = _columns(c.tel, t0)
+    if tel:
+        tel["t_mcu"] = sample_clock(tel["t"], tel["mcu_us"])
     return RunData(
         t0_ns=t0,
-        telemetry=_columns(c.tel, t0),
+        telemetry=tel,
         truth=_columns(c.truth, t0),
         target=_columns(c.target, t0),
         counts=c.counts,
@@ -130,7 +157,7 @@ def _unique_time(t: Array, *cols: Array) -> tuple[Array, ...]:
 def _bmi(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
     if np.count_nonzero(active) < 10:
         return {"available": False, "reason": "no stabilise/track samples"}
-    t = tel["t"][active]
+    t = tel["t_mcu"][active]
     base = {ax: tel[f"rate_b{ax}"][active] for ax in "xyz"}
     rms = {ax: float(np.std(v)) for ax, v in base.items()}
     axis = max(rms, key=lambda a: rms[a])
@@ -154,7 +181,7 @@ def _bmi(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
 def _jitter(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
     if np.count_nonzero(active) < 10:
         return {"available": False, "reason": "no stabilise/track samples"}
-    t, wpy, wpz = _unique_time(tel["t"][active], tel["rate_py"][active], tel["rate_pz"][active])
+    t, wpy, wpz = _unique_time(tel["t_mcu"][active], tel["rate_py"][active], tel["rate_pz"][active])
     return {
         "available": True,
         "pitch": metrics.jitter(t, wpy).to_dict(),
@@ -175,7 +202,7 @@ def _tracking(yaw: Array, pitch: Array) -> dict[str, Any]:
 
 def _steps(tel: dict[str, Array]) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
-    t = tel["t"]
+    t = tel["t_mcu"]  # the response on the MCU clock; reported at its host time
     for axis, cmd_key, angle_key in (("yaw", "pos_cmd_yaw", "psi"), ("pitch", "pos_cmd_pitch",
                                                                      "theta")):  # fmt: skip
         cmd, angle = tel[cmd_key], tel[angle_key]
@@ -198,7 +225,7 @@ def _steps(tel: dict[str, Array]) -> list[dict[str, Any]]:
             d = r.to_dict()
             d.update(
                 axis=axis,
-                t_s=float(t[i]),
+                t_s=float(tel["t"][i]),
                 step_rad=size,
                 overshoot_mrad=r.overshoot_pct / 100.0 * abs(r.final - r.initial) * 1e3,
             )

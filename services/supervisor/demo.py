@@ -364,12 +364,17 @@ def summary_text(summary: dict[str, Any]) -> str:
             )
     else:
         lines.append("BMI: not available")
-    if "jitter_mrad" in fig:
-        j = fig["jitter_mrad"]
-        lines.append(
-            f"jitter: pitch max {j['pitch']['max']:.3f} rms {j['pitch']['rms']:.3f} mrad, "
-            f"yaw max {j['yaw']['max']:.3f} rms {j['yaw']['rms']:.3f} mrad"
-        )
+    for key, what in (
+        ("jitter_mrad", "stabilise + track, with the acquisition slew"),
+        ("jitter_settled_mrad", "track from {after_s:g} s"),
+    ):
+        j = fig.get(key)
+        if j:
+            lines.append(
+                f"jitter ({what.format(after_s=j.get('after_s', 0.0))}): "
+                f"pitch max {j['pitch']['max']:.3f} rms {j['pitch']['rms']:.3f} mrad, "
+                f"yaw max {j['yaw']['max']:.3f} rms {j['yaw']['rms']:.3f} mrad"
+            )
     vis = summary.get("vision")
     if vis:
         lines.append(
@@ -391,19 +396,39 @@ def summary_text(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _settled_truth(result: dict[str, Any], run: Any, after_s: float) -> dict[str, Any] | None:
-    """True LOS error over track mode from ``after_s`` after entering track (mrad)."""
+def _settled_start(run: Any, after_s: float) -> float | None:
+    """Telemetry time (s) ``after_s`` after the run first entered track, or None."""
     import numpy as np
 
-    tel, tr = run.telemetry, run.truth
-    if not tel or not tr:
+    tel = run.telemetry
+    if not tel:
         return None
     in_track = tel["mode"] == 3.0  # analyze._MODE_CODE["track"]
     if not in_track.any():
         return None
-    t_track = float(tel["t"][np.argmax(in_track)])
+    return float(tel["t"][np.argmax(in_track)]) + after_s
+
+
+def _detrended_rms(t: Any, y: Any) -> float:
+    """RMS of ``y`` about its least-squares line over ``t``."""
+    import numpy as np
+
+    fit = np.polyval(np.polyfit(t - t[0], y, 1), t - t[0])
+    return float(np.sqrt(np.mean((y - fit) ** 2)))
+
+
+def _settled_truth(run: Any, after_s: float) -> dict[str, Any] | None:
+    """True LOS error over track mode from ``after_s`` after entering track (mrad): the
+    radial RMS and max, and each axis's RMS about a fitted line (its fluctuation, measured
+    as the jitter is)."""
+    import numpy as np
+
+    tel, tr = run.telemetry, run.truth
+    start = _settled_start(run, after_s)
+    if start is None or not tr:
+        return None
     idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
-    sel = (tel["mode"][idx] == 3.0) & (tr["t"] >= t_track + after_s)
+    sel = (tel["mode"][idx] == 3.0) & (tr["t"] >= start)
     if sel.sum() < 2:
         return None
     r = np.hypot(tr["err_yaw"][sel], tr["err_pitch"][sel]) * MRAD
@@ -411,7 +436,33 @@ def _settled_truth(result: dict[str, Any], run: Any, after_s: float) -> dict[str
         "after_s": after_s,
         "rms": float(np.sqrt(np.mean(r**2))),
         "max": float(np.max(r)),
+        "yaw_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_yaw"][sel]) * MRAD,
+        "pitch_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_pitch"][sel]) * MRAD,
         "samples": int(sel.sum()),
+    }
+
+
+def _settled_jitter(run: Any, after_s: float) -> dict[str, Any] | None:
+    """Jitter (mrad) of the LOS integrated from the platform gyros over track mode from
+    ``after_s`` after entering track: the paper's dynamic jitter, without the acquisition
+    slew that the whole-run figure includes."""
+    from skyhold import metrics
+    from skyhold.supervisor.analyze import _unique_time
+
+    tel = run.telemetry
+    start = _settled_start(run, after_s)
+    if start is None:
+        return None
+    sel = (tel["mode"] == 3.0) & (tel["t"] >= start)
+    if sel.sum() < 10:
+        return None
+    # on the MCU clock, as the analysis integrates rates (analyze.sample_clock)
+    t, wpy, wpz = _unique_time(tel["t_mcu"][sel], tel["rate_py"][sel], tel["rate_pz"][sel])
+    pitch, yaw = metrics.jitter(t, wpy), metrics.jitter(t, wpz)
+    return {
+        "after_s": after_s,
+        "pitch": {"max": pitch.max_mrad, "rms": pitch.rms_mrad},
+        "yaw": {"max": yaw.max_mrad, "rms": yaw.rms_mrad},
     }
 
 
@@ -673,9 +724,12 @@ def run(args: argparse.Namespace) -> int:
         else:
             summary["analysis"] = result
             summary["figures"] = _figures(result)
-            settled = _settled_truth(result, run_data, args.settle)
+            settled = _settled_truth(run_data, args.settle)
             if settled:
                 summary["figures"]["tracking_error_truth_settled_mrad"] = settled
+            settled_jitter = _settled_jitter(run_data, args.settle)
+            if settled_jitter:
+                summary["figures"]["jitter_settled_mrad"] = settled_jitter
             if "vision" in result:
                 summary["vision"] = result["vision"]
             summary["files"] += plots

@@ -12,7 +12,9 @@ import pytest
 
 from skyhold.schemas import messages as m
 from skyhold.supervisor import cli
+from skyhold.supervisor.analyze import analyse, collect, sample_clock
 from skyhold.supervisor.catalog import MessageCatalog
+from skyhold.supervisor.mcap_read import TolerantReader
 from skyhold.supervisor.recorder import McapRecorder
 
 from .factories import sample, telemetry
@@ -141,3 +143,45 @@ def test_replay_pacing_follows_log_time() -> None:
              clock=lambda: now[0], sleep=lambda d: now.__setitem__(0, now[0] + d))  # fmt: skip
     assert n == 5
     np.testing.assert_allclose(puts, [0.0, 0.05, 0.1, 0.15, 0.2])
+
+
+def test_the_sample_clock_follows_the_mcu_through_stalls_wraps_and_resets() -> None:
+    # a 0.4 s host gap the MCU did not see (a paused emulator), then an MCU reset at 5 s
+    host = np.array([0.0, 0.001, 0.002, 0.402, 0.403, 5.0, 5.001])
+    mcu = np.array([0.0, 1000.0, 2000.0, 3000.0, 4000.0, 100.0, 1100.0])
+    np.testing.assert_allclose(
+        np.diff(sample_clock(host, mcu)), [0.001, 0.001, 0.001, 0.001, 5.0 - 0.403, 0.001]
+    )
+    # the 32-bit microsecond counter wraps: still 1 ms steps
+    wrap = sample_clock(np.array([0.0, 0.001, 0.002]), np.array([2**32 - 500.0, 500.0, 1500.0]))
+    np.testing.assert_allclose(np.diff(wrap), 0.001, atol=1e-12)
+    assert sample_clock(np.array([3.0]), np.array([7.0])).tolist() == [3.0]
+
+
+def test_a_stall_in_the_host_stamps_does_not_change_jitter_or_bmi(tmp_path: Path) -> None:
+    """The same 1 kHz samples, once with a 0.3 s host-stamp gap (an emulator paused by
+    the scheduler: its MCU clock paused too) and once without, give the same figures."""
+    results = []
+    for stall_ns in (0, 300_000_000):
+        folder = tmp_path / f"stall{stall_ns}"
+        rec = McapRecorder(folder, "run", MessageCatalog())
+        w = 2 * math.pi * 2.0
+        for i in range(4000):
+            t = i / 1000
+            stamp = T0 + i * 1_000_000 + (stall_ns if i >= 2000 else 0)
+            tm = telemetry(
+                i, stamp, mode="track", rate_by=0.5 * math.sin(w * t),
+                rate_py=0.01 * math.sin(w * t - 0.3), rate_pz=0.004 * math.cos(w * t),
+            )  # fmt: skip
+            rec.write(sample(TEL, tm, stamp + 50_000))
+        rec.close()
+        results.append(analyse(collect(TolerantReader(folder / "run.mcap"))))
+    still, stalled = results
+    for ax in ("pitch", "yaw"):
+        assert stalled["jitter"][ax]["rms_mrad"] == pytest.approx(
+            still["jitter"][ax]["rms_mrad"], rel=1e-9
+        )
+        assert stalled["bmi"]["axes"][ax]["bmi_db"] == pytest.approx(
+            still["bmi"]["axes"][ax]["bmi_db"], abs=1e-9
+        )
+    assert stalled["duration_s"] == pytest.approx(still["duration_s"] + 0.3)

@@ -152,6 +152,12 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     for ax, a in fig["bmi_amplitude_rad_s"].items():  # the ratio's two sides, rad/s
         assert 0.0 < a["platform"] < a["base"] < 0.2, (ax, a)
     assert fig["jitter_mrad"]["pitch"]["rms"] > 0.0
+    # settled jitter (gyro-integrated LOS, about a line) and the truth's LOS error about a
+    # line see the same motion; they differ by gyro noise and the axes' projection
+    jit = fig["jitter_settled_mrad"]
+    for ax in ("pitch", "yaw"):
+        truth_rms = settled[f"{ax}_detrended_rms"]
+        assert 0.7 * truth_rms < jit[ax]["rms"] < 1.4 * truth_rms + 0.05, (ax, jit, settled)
     for f in summary["files"]:
         assert Path(f).is_file(), f
     assert (out / "plots" / "tracking_error.png").stat().st_size > 1000
