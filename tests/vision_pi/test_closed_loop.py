@@ -29,7 +29,9 @@ pytestmark = pytest.mark.timeout(60)
 
 MODE = "640x480"
 FPS = 30.0
-LATENCY_NS = 50_000_000  # truth to rendered frame: truth period + bus latency (ns)
+#: truth to rendered frame: truth period (10 ms) + bus latency, which on a loaded 2-core
+#: host reaches tens of ms (ns)
+LATENCY_NS = 150_000_000
 ROLE = keys.Role(
     service="supervisor",
     subscribes=(keys.EMULATOR_TRUTH, keys.VISION_TARGET, keys.VISION_STATUS),
@@ -162,7 +164,13 @@ def test_observation_follows_the_moved_line_of_sight(
         return at and math.hypot(a[0] - b[0], a[1] - b[1]) < 0.1
 
     s.wait(settled, 15, "the gimbals to settle")
-    time.sleep(0.5)
+    t_still = s.truth[-1].stamp_ns  # still for the 0.5 s before, and from now on
+
+    def enough() -> bool:  # at a loaded host's frame rate too: wait for frames, not time
+        found = [o for o in s.obs if o.found]
+        return len(found) >= 120 and sum(o.stamp_ns > t_still for o in found) >= 5
+
+    s.wait(enough, 15, "observations after the gimbals settled")
     truth, obs = list(s.truth), [o for o in s.obs if o.found]
     stamps = [t.stamp_ns for t in truth]
     for p in procs:
@@ -170,8 +178,8 @@ def test_observation_follows_the_moved_line_of_sight(
 
     # every observation against the ground truth at its capture time: the camera renders
     # the latest truth it has received, so the match is the truth published within the
-    # 50 ms before capture (truth period 10 ms + bus latency) that fits best; while the
-    # gimbals slew, the LOS moves up to ~10 px in that window, so a wrong match shows
+    # LATENCY_NS before capture (truth period 10 ms + bus latency) that fits best; while
+    # the gimbals slew, the LOS moves up to ~10 px per 50 ms, so a wrong match shows
     moving = 0
     checked = 0
     for o in obs:
@@ -183,14 +191,14 @@ def test_observation_follows_the_moved_line_of_sight(
         errs = [math.hypot(o.u - pu, o.v - pv) for pu, pv in preds]  # type: ignore[operator]
         assert min(errs) < 0.1, (o, preds)
         span = math.hypot(preds[0][0] - preds[-1][0], preds[0][1] - preds[-1][1])
-        moving += span > 1.0
+        moving += span > 3.0  # > 1 px per 50 ms
         checked += 1
     assert checked > 100
-    assert moving >= 5  # observations taken while the LOS slewed > 1 px in 50 ms
+    assert moving >= 5  # observations taken while the LOS slewed > 1 px per 50 ms
 
     # and the move itself: before vs after, observation against the camera model
     before = [o for o in obs if o.stamp_ns < t_cmd - 0.1e9][-5:]
-    after = [o for o in obs if o.stamp_ns > truth[-1].stamp_ns - 0.4e9][-5:]
+    after = [o for o in obs if o.stamp_ns > t_still - 0.4e9][-5:]
     assert len(before) == 5 and len(after) == 5
 
     def mean_prediction(group: list[m.TargetObservation]) -> tuple[float, float]:
