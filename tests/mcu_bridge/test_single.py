@@ -88,6 +88,13 @@ def test_two_bridges_started_together_leave_the_first_ranked(windows: tuple[str,
     emu = emulator(sport, zport, unit)
     try:
         for _ in range(ROUNDS):
+            # the last round's winner stopped, but a pair that still saw its running token
+            # would both refuse: start once it is gone from the bus
+            client.wait(
+                lambda: client.bus.others_alive("bridge", timeout_s=0.3) == 0,
+                10,
+                "no bridge token left on the unit",
+            )
             pair = [bridge(url, zport, unit, "--alive-check", w) for w in windows]  # no wait
             try:
                 loser = first_exit(pair, 20)
