@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import statistics
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import pytest
 
@@ -44,11 +46,17 @@ def stack() -> Iterator[Stack]:
 
 
 def test_telemetry_arrives_at_the_configured_rate(stack: Stack) -> None:
-    tel, status = stack.client.telemetry, stack.client.status
-    n0, s0, t0 = len(tel), len(status), time.monotonic()
+    tel, status, links = stack.client.telemetry, stack.client.status, stack.client.links
+    n0, s0, l0 = len(tel), len(status), len(links)
     time.sleep(2.0)
-    rate = (len(tel) - n0) / (time.monotonic() - t0)
-    status_rate = (len(status) - s0) / (time.monotonic() - t0)
+    # Rates by the frames' own MCU clock, not by when they reached this process: on a
+    # loaded host a descheduled bridge or client bunches arrivals at the window's edges.
+    window, status_window = tel[n0:], status[s0:]
+    span_s = (window[-1].mcu_time_us - window[0].mcu_time_us) * 1e-6
+    rate = (len(window) - 1) / span_s
+    status_span_s = (status_window[-1].mcu_time_us - status_window[0].mcu_time_us) * 1e-6
+    status_rate = (len(status_window) - 1) / status_span_s
+    assert span_s > 1.5, span_s  # the stream kept flowing through the 2 s window
     assert 8 <= status_rate <= 12, status_rate
     assert status[-1].firmware_version == "1.0" and status[-1].loop_rate_hz == 1000
     assert status[-1].rx_good > 0 and status[-1].rx_bad == 0
@@ -59,33 +67,45 @@ def test_telemetry_arrives_at_the_configured_rate(stack: Stack) -> None:
     assert sum(step // 1000 - 1 for step in steps) <= 5  # bus publication may drop (DROP)
     seqs = [t.seq for t in recent]
     assert all(b > a for a, b in itertools.pairwise(seqs))
-    # host stamps from the time-sync mapping: within a few ms of now, increasing
-    assert abs(recent[-1].stamp_ns - time.time_ns()) < 0.2e9
+    # host stamps from the time-sync mapping: close to now (a wrong mapping is off by
+    # seconds; 0.5 s leaves room for a loaded host's delivery lag), increasing
+    assert abs(recent[-1].stamp_ns - time.time_ns()) < 0.5e9
     assert all(b.stamp_ns > a.stamp_ns for a, b in itertools.pairwise(recent))
-    link = stack.client.links[-1]
+    link = links[-1]
     assert link.state == "connected" and link.frames_bad == 0 and link.frames_dropped == 0
-    assert link.rtt_s is not None and link.rtt_s < 0.05
-    assert 0.4 < link.utilisation < 0.6  # 1 kHz of 45-byte frames at 921600 baud: 0.49
+    # RTT and utilisation: the median of the window's link reports (2 Hz), so that one
+    # exchange or one 0.5 s rate window stretched by a descheduled process does not decide
+    reports = links[l0:]
+    assert reports, "no link status in 2 s"
+    rtts = [r.rtt_s for r in reports]
+    assert all(r is not None for r in rtts) and statistics.median(rtts) < 0.05, rtts
+    utilisations = [r.utilisation for r in reports]
+    # 1 kHz of 45-byte frames at 921600 baud: 0.49
+    assert 0.4 < statistics.median(utilisations) < 0.6, utilisations
 
 
 def test_mode_command_is_acknowledged_and_visible_in_telemetry(stack: Stack) -> None:
     client = stack.client
     ack = client.command(m.SetMode(stamp_ns=time.time_ns(), mode="stabilise"))
     assert ack is not None and ack.accepted and ack.reason == "ok", ack
-    client.wait(lambda: client.telemetry[-1].mode == "stabilise", 2, "stabilise in telemetry")
+    # 5 s: a bounded wait, generous for a loaded host (normally a few ms)
+    client.wait(lambda: client.telemetry[-1].mode == "stabilise", 5, "stabilise in telemetry")
     client.wait(
         lambda: any(a.command == "set_mode" and a.accepted for a in client.acks),
-        2,
+        5,
         "the ack on bridge/acks",
     )
     ack = client.command(m.SetMode(stamp_ns=time.time_ns(), mode="idle"))
-    assert ack.accepted
-    client.wait(lambda: client.telemetry[-1].mode == "idle", 2, "idle in telemetry")
+    assert ack is not None and ack.accepted, ack
+    client.wait(lambda: client.telemetry[-1].mode == "idle", 5, "idle in telemetry")
 
 
 def test_bad_commands_are_rejected_with_their_reason(stack: Stack) -> None:
     client = stack.client
-    tx_before = client.links[-1].frames_tx
+    # a link report from now on: an older one may predate the connect's burst of syncs
+    start_ns = time.time_ns()
+    client.wait(lambda: client.links[-1].stamp_ns > start_ns, 3, "a fresh link status")
+    first, a0 = client.links[-1], len(client.acks)
     bad = client.command(m.ParamSetCommand(stamp_ns=0, name="watchdog_ms", value=1e9))
     assert bad is not None and not bad.accepted and bad.reason == "out_of_range", bad
     assert "watchdog_ms" in bad.message
@@ -107,10 +127,21 @@ def test_bad_commands_are_rejected_with_their_reason(stack: Stack) -> None:
     busy = client.command(m.CalibrateGyro(stamp_ns=0))
     assert not busy.accepted and busy.reason == "bad_state" and busy.reason_code == 4
     client.command(m.SetMode(stamp_ns=0, mode="idle"))
-    # none of the bridge-side rejects went on the wire: only the 3 MCU commands, plus
-    # heartbeats and time syncs (at most ~6/s) since tx_before
-    time.sleep(0.6)
-    assert client.links[-1].frames_tx - tx_before < 3 + 6 * 4
+    done_ns = time.time_ns()
+
+    def to_mcu() -> list[Any]:  # every execution publishes its ack, a retried query's too
+        return [a for a in client.acks[a0:] if a.command in ("set_mode", "calibrate_gyro")]
+
+    client.wait(lambda: len(to_mcu()) >= 3, 3, "the acks of the 3 MCU commands")
+    client.wait(lambda: client.links[-1].stamp_ns > done_ns, 3, "a link status after the commands")
+    last = client.links[-1]
+    # none of the bridge-side rejects went on the wire: only the MCU commands (3, or more
+    # if a slow reply made client.command ask again), plus heartbeats (4/s) and time
+    # syncs (2/s) over the time between the two link reports, by their own stamps (a
+    # loaded host may take seconds for these commands)
+    elapsed_s = (last.stamp_ns - first.stamp_ns) / 1e9
+    sent = last.frames_tx - first.frames_tx
+    assert sent <= len(to_mcu()) + 6 * elapsed_s + 2, (sent, elapsed_s, to_mcu())
     params = client.command(m.ParamListCommand(stamp_ns=0))
     assert params.accepted and len(params.params) == 30
 
@@ -135,10 +166,13 @@ def test_killing_and_restarting_the_emulator_resumes_the_stream() -> None:
         client.wait(
             lambda: bool(client.links) and client.links[-1].state != "connected", 5, "link down"
         )
+        # the new emulator's clock starts again from 0: a sample earlier than the old
+        # emulator's last one (stragglers from the old one are later) is from the new one
+        n_old, last_old_us = len(client.telemetry), client.telemetry[-1].mcu_time_us
         time.sleep(1.0)
         emu = emulator(sport, zport, unit)
         client.wait(
-            lambda: client.telemetry[-1].mcu_time_us < 3_000_000,
+            lambda: any(t.mcu_time_us < last_old_us for t in client.telemetry[n_old:]),
             15,
             "telemetry from the new emulator",
         )
@@ -159,7 +193,12 @@ def test_killing_and_restarting_the_bridge_resumes_the_stream() -> None:
     try:
         client.wait_telemetry(100, 20)
         br.kill()
-        time.sleep(0.5)
+        # a new bridge that still sees the killed one's token refuses to start (exit 3)
+        client.wait(
+            lambda: client.bus.others_alive("bridge", timeout_s=0.3) == 0,
+            10,
+            "the killed bridge's liveliness token to go",
+        )
         br = bridge(f"socket://127.0.0.1:{sport}", zport, unit)
         client.wait_telemetry(300, 15)
         ack = client.command(m.SetMode(stamp_ns=0, mode="stabilise"))
@@ -179,11 +218,18 @@ def test_bit_errors_and_garbage_never_reach_the_bus() -> None:
     br = bridge(f"socket://127.0.0.1:{proxy.port}", zport, unit)
     try:
         client.wait_telemetry(2000, 20)
-        time.sleep(0.5)
+
+        def damaged() -> bool:  # garbage depends on the read chunks, fewer on a loaded host
+            link = client.links[-1]
+            return (
+                proxy.flipped > 50
+                and proxy.garbage_bytes > 100
+                and link.frames_bad > 20
+                and link.frames_dropped > 0
+            )
+
+        client.wait(damaged, 15, "flipped bits, garbage, bad and dropped frames on the link")
         published = list(client.telemetry)
-        assert proxy.flipped > 50 and proxy.garbage_bytes > 100
-        link = client.links[-1]
-        assert link.frames_bad > 20 and link.frames_dropped > 0, link
         # every published sample is exactly a frame the emulator sent
         mismatched = 0
         for sample in published:
