@@ -340,7 +340,10 @@ class VisionStatus(BusMessage, frozen=True, kw_only=True):
 
     seq: Seq
     camera: Annotated[str, Meta(description="Camera back-end and source")]
-    state: Annotated[Literal["running", "camera_error"], Meta(description="Camera state")]
+    state: Annotated[
+        Literal["opening", "running", "camera_error"],
+        Meta(description="Camera state: opening (first open pending, no error yet)"),
+    ]
     width: Annotated[int, Meta(description="Frame width (px)", ge=0)]
     height: Annotated[int, Meta(description="Frame height (px)", ge=0)]
     fps: Annotated[

@@ -28,7 +28,7 @@ import statistics
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -411,11 +411,18 @@ class VisionService:
         self._next_status = now + self.status_period
         self._watchdog.kick()  # the loop is alive (also while the camera is in error)
         self.publish(keys.VISION_STATUS, self.status(now))
-        state, detail = ("ok", "") if self._open else ("error", self.last_error)
+        health = {"running": ("ok", ""), "opening": ("degraded", "camera opening")}
+        state, detail = health.get(self._camera_state(), ("error", self.last_error))
         self.publish(keys.VISION_HEARTBEAT, self._heartbeat(self._hb_seq, state, detail))
         self._hb_seq += 1
         self._interval = []
         self._interval_start = now
+
+    def _camera_state(self) -> Literal["opening", "running", "camera_error"]:
+        """running once open; opening while the first open is pending and nothing failed."""
+        if self._open:
+            return "running"
+        return "camera_error" if self.last_error else "opening"
 
     def status(self, now: float) -> messages.VisionStatus:
         """Statistics over the interval since the last status."""
@@ -426,7 +433,7 @@ class VisionService:
             stamp_ns=self.clock_ns(),
             seq=self._status_seq,
             camera=self.camera.name,
-            state="running" if self._open else "camera_error",
+            state=self._camera_state(),
             width=self._size[0],
             height=self._size[1],
             fps=len(processed) / span,

@@ -476,7 +476,12 @@ def test_a_camera_open_that_blocks_is_a_camera_error_and_is_adopted_when_it_retu
         assert "pending for" in svc.last_error
         bad = [m for m in statuses() if m.state == "camera_error"]
         assert len(bad) >= 5  # status kept coming while open() was blocked
+        assert all(m.last_error for m in bad)  # an error state always says which error
+        # before the first open timed out: opening, not an error with nothing to say
+        first = statuses()[0]
+        assert first.state == "opening" and first.last_error == "", first
         beats = [m for p, m in list(sent) if p == "vision/heartbeat"]
+        assert beats[0].state == "degraded" and beats[0].detail == "camera opening"
         assert any(b.state == "error" and "open timed out" in b.detail for b in beats)
         assert all(m.u is None and not m.found for m in errors())
 
