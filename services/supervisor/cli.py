@@ -102,6 +102,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", parents=[busp], help="play a recording back onto the bus")
     rp.add_argument("mcap", type=Path, metavar="RUN.mcap")
     rp.add_argument("--speed", type=float, default=1.0, help="1 = real time, N = N times faster")
+    rp.add_argument(
+        "--wait-peer",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S s for a peer or router before the first sample, so nothing is "
+        "sent to nobody; then replay anyway with a warning (default: %(default)s)",
+    )
     return parser
 
 

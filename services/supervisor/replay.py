@@ -50,9 +50,34 @@ def pace(
     return n
 
 
+#: After the first peer connects, time for its subscriptions to reach this session (s).
+DECLARATIONS_S = 0.3
+
+
+def wait_for_peer(session: bus.Bus, timeout_s: float, stop: threading.Event) -> bool:
+    """Wait up to ``timeout_s`` (s) until the session has a peer or a router; False if
+    none came (or ``stop`` was set)."""
+    deadline = time.monotonic() + timeout_s
+    info = session.session.info
+    while not stop.is_set():
+        if list(info.peers_zid()) or list(info.routers_zid()):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+    return False
+
+
 def run(args: argparse.Namespace, options: bus.BusOptions) -> int:
     from skyhold.supervisor.record_service import install_stop_signals
 
+    if not args.speed > 0 or not args.wait_peer >= 0:
+        print(
+            f"skyhold supervisor replay: --speed must be > 0 and --wait-peer >= 0 "
+            f"(got {args.speed:g}, {args.wait_peer:g})",
+            file=sys.stderr,
+        )
+        return 2
     if not args.mcap.is_file():
         print(f"skyhold supervisor replay: no such file {args.mcap}", file=sys.stderr)
         return 1
@@ -60,7 +85,13 @@ def run(args: argparse.Namespace, options: bus.BusOptions) -> int:
     install_stop_signals(stop)
     reader = TolerantReader(args.mcap)
     with bus.Bus.open(options, ROLE) as session:
-        time.sleep(0.5)  # let the session reach its peers before the first sample
+        if not wait_for_peer(session, args.wait_peer, stop):
+            print(
+                f"warning: no peer or router reached in {args.wait_peer:g} s; replaying "
+                "anyway (nobody may hear it: check --connect/--listen)",
+                file=sys.stderr,
+            )
+        time.sleep(DECLARATIONS_S)  # the peers' subscriptions reach this session
         n = pace(
             reader,
             args.speed,

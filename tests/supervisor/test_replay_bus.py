@@ -57,6 +57,12 @@ def _record(folder: Path) -> Path:
     return folder / "run.mcap"
 
 
+def _replay(mcap: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    """``skyhold supervisor replay MCAP --unit t1 EXTRA...`` as a real process."""
+    cmd = [sys.executable, "-m", "skyhold", "supervisor", "replay", str(mcap), "--unit", UNIT]
+    return subprocess.run([*cmd, *extra], capture_output=True, text=True, timeout=30)
+
+
 @pytest.mark.timeout(60)
 def test_replay_onto_a_real_bus_keeps_order_and_pacing(
     tmp_path: Path, bus_factory: Any, endpoint: str
@@ -79,25 +85,7 @@ def test_replay_onto_a_real_bus_keeps_order_and_pacing(
 
     listener.subscribe(keys.BRIDGE_TELEMETRY, keep("tel"))
     listener.subscribe(keys.BRIDGE_HEARTBEAT, keep("hb"))
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "skyhold",
-            "supervisor",
-            "replay",
-            str(mcap),
-            "--speed",
-            str(SPEED),
-            "--connect",
-            endpoint,
-            "--unit",
-            UNIT,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=30,
-    )
+    proc = _replay(mcap, "--speed", str(SPEED), "--connect", endpoint)
     assert proc.returncode == 0, proc.stderr
     assert "replayed 44 messages" in proc.stdout  # 40 telemetry + 4 heartbeats, no invalid
     done.wait(2.0)
@@ -119,3 +107,22 @@ def test_replay_onto_a_real_bus_keeps_order_and_pacing(
     # each arrival within 60 ms of its due time (relative to the first)
     lateness = (arrivals - arrivals[0]) - recorded
     assert np.max(np.abs(lateness)) < 0.06, lateness
+
+
+@pytest.mark.timeout(60)
+def test_replay_with_nobody_on_the_bus_waits_then_warns_and_bad_flags_are_refused(
+    tmp_path: Path, endpoint: str
+) -> None:
+    mcap = _record(tmp_path)
+    t0 = time.monotonic()
+    alone = _replay(mcap, "--speed", "50", "--connect", endpoint, "--wait-peer", "1")
+    waited = time.monotonic() - t0
+    assert alone.returncode == 0, alone.stderr
+    assert "no peer or router reached in 1 s" in alone.stderr
+    assert "replayed 44 messages" in alone.stdout
+    assert waited > 1.0  # it did wait for a peer first
+    for bad in (["--speed", "0"], ["--speed", "nan"], ["--wait-peer", "-1"]):
+        refused = _replay(mcap, *bad)
+        assert refused.returncode == 2, (bad, refused.stderr)
+        assert "--speed must be > 0 and --wait-peer >= 0" in refused.stderr
+        assert "Traceback" not in refused.stderr
