@@ -17,9 +17,22 @@ from skyhold.supervisor.analyze import RunData
 DEG = 180.0 / math.pi
 
 
-def _save(fig: Any, path: Path) -> str:
+#: the project's plot style (also used by :mod:`skyhold.plant_emulator.sim_plots`)
+FIGSIZE = (9.0, 4.5)  #: inches, one panel
+DPI = 110
+LINE_WIDTH = 0.8
+GRID_ALPHA = 0.3
+
+
+def subplots(nrows: int = 1, ncols: int = 1, **kw: Any) -> tuple[Any, Any]:
+    """``plt.subplots`` on the Agg backend this module selects (no display needed)."""
+    return plt.subplots(nrows, ncols, **kw)
+
+
+def save_figure(fig: Any, path: Path) -> str:
+    """Lay out, write as PNG and close ``fig``; returns the path as a string."""
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return str(path)
 
@@ -43,7 +56,7 @@ def write_plots(run: RunData, result: dict[str, Any], folder: Path) -> list[str]
     if tel and bmi.get("available"):
         ax_name = bmi["base_axis"][0]
         t, wb = tel["t"], tel[f"rate_b{ax_name}"]
-        fig, ax = plt.subplots(figsize=(9, 4.5))
+        fig, ax = plt.subplots(figsize=FIGSIZE)
         ax.plot(t, wb * DEG, lw=0.8, label=f"base ω_{ax_name}b")
         ax.plot(t, tel["rate_py"] * DEG, lw=0.8, label="platform ω_yp (pitch)")
         ax.plot(t, tel["rate_pz"] * DEG, lw=0.8, label="platform ω_zp (yaw)")
@@ -56,9 +69,9 @@ def write_plots(run: RunData, result: dict[str, Any], folder: Path) -> list[str]
         ax.set_ylabel("inertial rate (°/s)")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right")
-        files.append(_save(fig, folder / "base_motion_attenuation.png"))
+        files.append(save_figure(fig, folder / "base_motion_attenuation.png"))
 
-        fig, ax = plt.subplots(figsize=(9, 4.5))
+        fig, ax = plt.subplots(figsize=FIGSIZE)
         for label, x in ((f"base ω_{ax_name}b", wb), ("platform ω_yp", tel["rate_py"]),
                          ("platform ω_zp", tel["rate_pz"])):  # fmt: skip
             f, a = _amplitude_spectrum(t, x)
@@ -68,9 +81,9 @@ def write_plots(run: RunData, result: dict[str, Any], folder: Path) -> list[str]
         ax.set_title("Attenuation: amplitude spectra of base and platform rates")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
-        files.append(_save(fig, folder / "attenuation_spectrum.png"))
+        files.append(save_figure(fig, folder / "attenuation_spectrum.png"))
     if tel:
-        fig, ax = plt.subplots(figsize=(9, 4.5))
+        fig, ax = plt.subplots(figsize=FIGSIZE)
         ax.plot(tel["t"], tel["track_err_yaw"] * 1e3, lw=0.8, label="camera yaw error")
         ax.plot(tel["t"], tel["track_err_pitch"] * 1e3, lw=0.8, label="camera pitch error")
         if run.truth:
@@ -83,7 +96,7 @@ def write_plots(run: RunData, result: dict[str, Any], folder: Path) -> list[str]
         ax.set_title("Tracking error")
         ax.grid(True, alpha=0.3)
         ax.legend()
-        files.append(_save(fig, folder / "tracking_error.png"))
+        files.append(save_figure(fig, folder / "tracking_error.png"))
     steps = result.get("steps") or []
     if tel and steps:
         fig, axs = plt.subplots(len(steps[:6]), 1, figsize=(9, 2.6 * len(steps[:6])), squeeze=False)
@@ -102,5 +115,5 @@ def write_plots(run: RunData, result: dict[str, Any], folder: Path) -> list[str]
             ax.grid(True, alpha=0.3)
             ax.legend(loc="lower right")
         axs[-1, 0].set_xlabel("time (s)")
-        files.append(_save(fig, folder / "step_response.png"))
+        files.append(save_figure(fig, folder / "step_response.png"))
     return files
