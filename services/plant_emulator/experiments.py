@@ -32,6 +32,18 @@ PLATFORM_AXES = {"pitch": "wpy", "yaw": "wpz", "roll": "wpx"}
 #: base's tangential acceleration R alpha = 5.7 m/s^2 at 2.5 Hz gives a 0.20 N m yaw torque.
 HAND_PIVOT_M = (0.0, 0.30, 0.0)
 SETTLE_S = 1.5  # analysis starts this long after the base motion starts (ramp + lock-on)
+#: Plot data an experiment fills in when given a ``traces`` dict: plain arrays (s, rad,
+#: rad/s) and numbers, keyed by name; never part of the returned results or their JSON.
+Traces = dict[str, Any]
+
+
+def _slot(traces: Traces | None, key: str) -> Traces | None:
+    """A new sub-dict ``traces[key]`` (None if no traces are collected)."""
+    if traces is None:
+        return None
+    slot: Traces = {}
+    traces[key] = slot
+    return slot
 
 
 @dataclass(frozen=True)
@@ -61,8 +73,10 @@ def bmi_run(
     seed: int = 0,
     plant: PlantParams | None = None,
     mode: Mode = Mode.TRACK,
+    traces: Traces | None = None,
 ) -> dict[str, Any]:
-    """One isolation test: BMI of every platform axis against ``base_axis`` and jitter."""
+    """One isolation test: BMI of every platform axis against ``base_axis`` and jitter.
+    ``traces``: filled with :func:`bmi_traces` of the run."""
     cfg = RunConfig(
         duration_s=2.0 + motion_s,
         mode=mode,
@@ -73,7 +87,28 @@ def bmi_run(
         plant=plant,
     )
     r = run(cfg)
-    return analyse_bmi(r, base_axis, freq_hz)
+    out = analyse_bmi(r, base_axis, freq_hz)
+    if traces is not None:
+        traces.update(bmi_traces(r, base_axis), result=out)
+    return out
+
+
+def bmi_traces(r: RunResult, base_axis: str) -> Traces:
+    """Plot data of a BMI run: time ``t`` (s), the disturbed ``base`` rate and the true
+    platform LOS rates ``pitch`` (w_yp) and ``yaw`` (w_zp) in rad/s, the initial gimbal
+    angles (rad), and the times (s) the base motion and the BMI analysis window start.
+    (:func:`bmi_run` adds its analysis as ``result``.)"""
+    return {
+        "t": r.t,
+        "base": r.col("wb" + base_axis),
+        "pitch": r.col("wpy"),
+        "yaw": r.col("wpz"),
+        "base_axis": base_axis,
+        "psi": r.config.psi0,
+        "theta": r.config.theta0,
+        "motion_start_s": r.config.motion_start_s,
+        "analysis_start_s": r.config.motion_start_s + SETTLE_S,
+    }
 
 
 def analyse_bmi(r: RunResult, base_axis: str, freq_hz: float | None = None) -> dict[str, Any]:
@@ -119,9 +154,13 @@ def step_run(
     seconds: float = 4.0,
     seed: int = 0,
     plant: PlantParams | None = None,
+    traces: Traces | None = None,
 ) -> dict[str, Any]:
     """Tracking step: the target jumps by ``size_rad``; step response of the tracking error
-    (it jumps to the step size and decays to zero, like the paper's Figs. 9-10)."""
+    (it jumps to the step size and decays to zero, like the paper's Figs. 9-10).
+    ``traces``: filled with the time ``t`` from the step (s), the target ``command``, the
+    LOS angle ``response`` (command - tracking error) and the tracking ``error`` (rad),
+    from 0.5 s before the step, the ``axis`` and the returned figures as ``result``."""
     t_step = 2.5
     cfg = RunConfig(
         duration_s=t_step + seconds,
@@ -141,6 +180,17 @@ def step_run(
     d = s.to_dict()
     d["overshoot_mrad"] = (s.peak - size_rad) * 1e3
     d["size_rad"] = size_rad
+    if traces is not None:
+        wp = r.window(t_step - 0.5)
+        cmd = np.where(r.t[wp] >= t_step, size_rad, 0.0)
+        traces.update(
+            t=r.t[wp] - t_step,
+            command=cmd,
+            response=cmd - err[wp],
+            error=err[wp],
+            axis=axis,
+            result=d,
+        )
     return d
 
 
@@ -159,14 +209,29 @@ def linear_part(p: PlantParams) -> PlantParams:
 
 
 def paper_bmi_runs(
-    plant: PlantParams, motion_s: float, seed: int
+    plant: PlantParams, motion_s: float, seed: int, traces: Traces | None = None
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """The paper's three BMI tests (Table I, Fig. 11): aligned pitch, aligned yaw, and the
-    cross-coupled test at theta = 45 deg, psi = -45 deg; returns their analyses."""
+    cross-coupled test at theta = 45 deg, psi = -45 deg; returns their analyses.
+    ``traces``: their :func:`bmi_traces` under ``pitch``, ``yaw`` and ``cross``."""
     pitch = bmi_run(
-        sine("y", 1.1, 2.0), "y", motion_s=motion_s, freq_hz=2.0, seed=seed, plant=plant
+        sine("y", 1.1, 2.0),
+        "y",
+        motion_s=motion_s,
+        freq_hz=2.0,
+        seed=seed,
+        plant=plant,
+        traces=_slot(traces, "pitch"),
     )
-    yaw = bmi_run(sine("z", 1.2, 2.5), "z", motion_s=motion_s, freq_hz=2.5, seed=seed, plant=plant)
+    yaw = bmi_run(
+        sine("z", 1.2, 2.5),
+        "z",
+        motion_s=motion_s,
+        freq_hz=2.5,
+        seed=seed,
+        plant=plant,
+        traces=_slot(traces, "yaw"),
+    )
     cross = bmi_run(
         sine("y", math.radians(28.93), 1.5),
         "y",
@@ -176,6 +241,7 @@ def paper_bmi_runs(
         freq_hz=1.5,
         seed=seed,
         plant=plant,
+        traces=_slot(traces, "cross"),
     )
     return pitch, yaw, cross
 
@@ -184,12 +250,29 @@ def _within(x: float, lo: float, hi: float) -> bool:
     return lo <= x <= hi and math.isfinite(x)
 
 
-def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = None) -> list[Row]:
-    """Run the paper's tests and compare with its values (Table I, Sec. IV-V)."""
+def _response_trace(fr: FrequencyResponse, label: str) -> Traces:
+    d = asdict(fr)
+    d.update(label=label, bandwidth_hz=fr.bandwidth_hz, resonance_db=fr.resonance_db)
+    return d
+
+
+def paper_table(
+    seed: int = 0,
+    short: bool = False,
+    plant: PlantParams | None = None,
+    traces: Traces | None = None,
+) -> list[Row]:
+    """Run the paper's tests and compare with its values (Table I, Sec. IV-V).
+
+    ``traces``: filled with the plot data of the runs (the numbers do not change):
+    ``bmi`` (:func:`paper_bmi_runs`), ``step_yaw`` and ``step_pitch`` (:func:`step_run`),
+    and the measured frequency responses as lists of dicts (a :class:`FrequencyResponse`'s
+    fields plus ``label``, ``bandwidth_hz``, ``resonance_db``): ``rate_loop`` (linear part
+    and full model's linear range, per axis) and ``track_loop`` (per axis)."""
     p = plant or load_preset()
     motion = 5.0 if short else 12.0
     rows: list[Row] = []
-    pitch, yaw, cross = paper_bmi_runs(hand_held(p), motion, seed)
+    pitch, yaw, cross = paper_bmi_runs(hand_held(p), motion, seed, _slot(traces, "bmi"))
 
     def bmi_row(name: str, paper: float, value: float) -> None:
         rows.append(Row(name, "dB", paper, round(value, 2), "+-3 dB", abs(value - paper) <= 3.0))
@@ -211,7 +294,9 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
         cross["bmi_gyro"]["pitch"]["bmi_db"],
     )
     bmi_row("BMI cross-axis z_p (same test)", -26.3, cross["bmi_gyro"]["yaw"]["bmi_db"])
-    st = step_run("yaw", 0.15, 3.0 if short else 4.0, seed=seed, plant=p)
+    st = step_run(
+        "yaw", 0.15, 3.0 if short else 4.0, seed=seed, plant=p, traces=_slot(traces, "step_yaw")
+    )
     rows.append(
         Row(
             "yaw tracking step overshoot",
@@ -242,7 +327,9 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
     # the paper's Table I gives the pitch channel's maximum track overshoot too (11.6 mrad);
     # same command step assumed on both channels (the 150 mrad inferred from yaw): a
     # prediction, nothing was fitted to it
-    stp = step_run("pitch", 0.15, 3.0 if short else 4.0, seed=seed, plant=p)
+    stp = step_run(
+        "pitch", 0.15, 3.0 if short else 4.0, seed=seed, plant=p, traces=_slot(traces, "step_pitch")
+    )
     factor2_row("pitch max track overshoot (same 150 mrad step)", 11.6, stp["overshoot_mrad"], 2)
     still = jitter_run(4.0 if short else 8.0, seed=seed, plant=p)
 
@@ -266,8 +353,13 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
     # emulator's PREDICTION for the rig, which the paper did not measure: reported, not
     # scored.
     lin = linear_part(p)
+    rate_tr: list[Traces] = []
+    track_tr: list[Traces] = []
+    if traces is not None:
+        traces["rate_loop"], traces["track_loop"] = rate_tr, track_tr
     for axis in ("yaw", "pitch"):
         fr, _ = rate_response_linear(axis, seed=seed, plant=lin)
+        rate_tr.append(_response_trace(fr, f"{axis}, linear part"))
         bw = fr.bandwidth_hz
         rows.append(
             Row(
@@ -293,6 +385,7 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
         )
     for axis in ("yaw", "pitch"):
         fr, _ = rate_response_linear(axis, seed=seed, plant=p)
+        rate_tr.append(_response_trace(fr, f"{axis}, full model (linear range)"))
         for what, unit, value in (
             ("bandwidth", "Hz", fr.bandwidth_hz),
             ("resonance", "dB", fr.resonance_db),
@@ -311,6 +404,7 @@ def paper_table(seed: int = 0, short: bool = False, plant: PlantParams | None = 
             )
     for axis in ("yaw", "pitch"):
         fr = frequency_response("track", axis, seed=seed, plant=p)
+        track_tr.append(_response_trace(fr, axis))
         bw = fr.bandwidth_hz
         rows.append(
             Row(
