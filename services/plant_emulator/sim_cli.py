@@ -5,6 +5,8 @@ skyhold sim bmi --axis y --amp 1.1 --freq 2 [--psi DEG --theta DEG] [--csv FILE]
                 [--hand-held | --pivot X Y Z]
 skyhold sim step --axis yaw --size-mrad 150
 skyhold sim ablation [--json OUT.json]                      each residual cause switched off
+
+paper, bmi and step take --plots DIR: PNG figures of the runs (sim_plots.py).
 """
 
 from __future__ import annotations
@@ -13,13 +15,40 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, RandomVehicle, Ship, sine
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PresetError, load_preset
 from skyhold.schemas.serial_protocol import Mode
+
+PAPER_PLOTS = (
+    "Figures: the three BMI runs (bmi_*.png), the yaw and pitch steps (step_*.png), the "
+    "measured rate- and tracking-loop frequency responses with the 38 Hz / 1 Hz design "
+    "targets, and paper_summary.png: skyhold/paper per metric with its tolerance"
+)
+BMI_PLOTS = (
+    "Figure bmi_<axis>b.png: base rate and platform LOS rates (rad/s) vs time, BMI per "
+    "platform axis (paper Figs. 11-12)"
+)
+STEP_PLOTS = (
+    "Figure step_<axis>.png: command, LOS angle and tracking error (mrad) vs time, settling "
+    "band, overshoot and settling time marked (paper Figs. 9-10)"
+)
+
+
+def _add_plots(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--plots DIR``; ``what``: the figures it writes, for the help."""
+    parser.add_argument(
+        "--plots",
+        type=Path,
+        metavar="DIR",
+        help="also write PNG figures of the run(s) into DIR (created if missing; files of "
+        "the same name are overwritten) and print their paths. " + what.replace("%", "%%"),
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -36,6 +65,7 @@ def _parser() -> argparse.ArgumentParser:
     pp = sub.add_parser(
         "paper", parents=[common], help="the paper's tests with a side-by-side table"
     )
+    _add_plots(pp, PAPER_PLOTS)
     pp.add_argument("--short", action="store_true", help="shorter runs (CI), same tests")
     b = sub.add_parser(
         "bmi",
@@ -45,6 +75,7 @@ def _parser() -> argparse.ArgumentParser:
         "per-cycle amplitude ratio) of the pitch (y_p) and yaw (z_p) LOS rates against "
         "the disturbed base axis, and the jitter (mrad).",
     )
+    _add_plots(b, BMI_PLOTS)
     b.add_argument("--axis", choices="xyz", default="y", help="disturbed base axis")
     b.add_argument("--amp", type=float, default=1.1, help="sine amplitude (rad/s)")
     b.add_argument("--freq", type=float, default=2.0, help="sine frequency (Hz)")
@@ -83,6 +114,7 @@ def _parser() -> argparse.ArgumentParser:
         description="The target jumps by --size-mrad on one axis; prints overshoot "
         "(%% and mrad), rise and settling time of the tracking error.",
     )
+    _add_plots(s, STEP_PLOTS)
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
     s.add_argument("--size-mrad", type=float, default=150.0, help="step size (mrad)")
     s.add_argument("--seconds", type=float, default=4.0, help="time after the step (s)")
@@ -111,6 +143,25 @@ def _write(path: str | None, data: Any) -> None:
             json.dump(data, fh, indent=2)
 
 
+def _plot_dir_error(path: Path) -> str | None:
+    """Create ``path`` if missing and try writing a file there; the reason if it fails."""
+    if path.exists() and not path.is_dir():
+        return f"{path} exists and is not a directory"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        return f"cannot write into {path}: {exc.strerror or exc}"
+    return None
+
+
+def _print_plots(files: list[str]) -> None:
+    print("\nplots:")
+    for f in files:
+        print(f"  {f}")
+
+
 def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
     def fmt(v: Any) -> str:
         if isinstance(v, float):
@@ -136,8 +187,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PresetError as exc:
         print(f"skyhold sim: error: {exc}", file=sys.stderr)
         return 2
+    plots: Path | None = getattr(ns, "plots", None)
+    if plots is not None and (why := _plot_dir_error(plots)):
+        print(f"skyhold sim {ns.command}: error: --plots: {why}", file=sys.stderr)
+        return 2
+    traces: experiments.Traces | None = {} if plots is not None else None
     if ns.command == "paper":
-        rows = [r.to_dict() for r in experiments.paper_table(ns.seed, ns.short, plant)]
+        table = experiments.paper_table(ns.seed, ns.short, plant, traces=traces)
+        rows = [r.to_dict() for r in table]
         print(_table(rows, ["name", "unit", "paper", "skyhold", "tolerance", "pass"]))
         n_fail = sum(1 for r in rows if r["pass"] is False)
         n_scored = sum(1 for r in rows if r["pass"] is not None)
@@ -147,6 +204,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             " the design model, amplitude sweeps)"
         )
         _write(ns.json, {"seed": ns.seed, "short": ns.short, "preset": ns.preset, "metrics": rows})
+        if plots is not None and traces is not None:
+            from skyhold.plant_emulator import sim_plots
+
+            _print_plots(sim_plots.write_paper_plots(traces, rows, plots))
         return 1 if n_fail else 0
     if ns.command == "bmi":
         if ns.csv:
@@ -191,6 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ns.seed,
                 plant,
                 mode,
+                traces,
             )
         except ValueError as exc:
             print(f"skyhold sim bmi: {exc}", file=sys.stderr)
@@ -209,15 +271,28 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "`skyhold supervisor analyze` see it)"
             )
         _write(ns.json, res)
+        if plots is not None and traces is not None:
+            from skyhold.plant_emulator import sim_plots
+
+            title = f"Base motion isolation ({ns.mode}, " + (
+                f"CSV {Path(ns.csv).name})" if ns.csv else f"{ns.profile} about {ns.axis}_b)"
+            )
+            _print_plots(sim_plots.write_bmi_plots(traces, plots, title))
         return 0
     if ns.command == "step":
-        res = experiments.step_run(ns.axis, ns.size_mrad * 1e-3, ns.seconds, ns.seed, plant)
+        res = experiments.step_run(
+            ns.axis, ns.size_mrad * 1e-3, ns.seconds, ns.seed, plant, traces=traces
+        )
         print(
             f"{ns.axis} step {ns.size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} %"
             f" ({res['overshoot_mrad']:.2f} mrad), rise {_s(res['rise_time_s'])},"
             f" settling (2 %) {_s(res['settling_time_s'])}"
         )
         _write(ns.json, res)
+        if plots is not None and traces is not None:
+            from skyhold.plant_emulator import sim_plots
+
+            _print_plots(sim_plots.write_step_plots(traces, plots))
         return 0
     rows = experiments.ablation_table(ns.seed, ns.seconds, ns.cause)
     print(_table(rows, list(rows[0].keys())))
