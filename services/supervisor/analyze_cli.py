@@ -98,4 +98,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     print("\n".join(_summary_lines(result)))
+    if result.get("plots"):
+        print("plots:", *(f"  {p}" for p in result["plots"]), sep="\n")
     return 0

@@ -101,6 +101,7 @@ def test_analyze_gives_known_figures_and_plots(run_file: Path, tmp_path: Path, c
         assert Path(p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = capsys.readouterr().out
     assert "BMI pitch" in text and "-30.0 dB" in text
+    assert text.split("plots:\n", 1)[1].split() == r["plots"]  # the files, after the figures
 
 
 def test_truncated_file_is_analysed_up_to_the_damage(run_file: Path, tmp_path: Path,
