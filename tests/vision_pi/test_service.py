@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,21 @@ class FakeClock:
 
     def sleep(self, dt: float) -> None:
         self.t += dt
+
+
+def _on_clock(
+    camera: Any, clock: FakeClock, publish: Callable[[Any, Any], None], **options: Any
+) -> VisionService:
+    """A service whose time and sleeps are ``clock``'s (the test steps it, nothing waits)."""
+    return VisionService(
+        camera,
+        Tracker(),
+        publish,
+        clock_ns=clock.ns,
+        monotonic=clock.mono,
+        sleep=clock.sleep,
+        **options,
+    )
 
 
 class FlakyCamera:
@@ -81,15 +97,8 @@ def test_loop_publishes_capture_time_latency_preview_status_and_retries() -> Non
         clock,
         _centred_moon(seed=0),
     )
-    svc = VisionService(
-        cam,
-        Tracker(),
-        lambda t, m: sent.append((t.path, m)),
-        clock_ns=clock.ns,
-        monotonic=clock.mono,
-        sleep=clock.sleep,
-        backoff_s=0.5,
-        preview_hz=2.0,
+    svc = _on_clock(
+        cam, clock, lambda t, m: sent.append((t.path, m)), backoff_s=0.5, preview_hz=2.0
     )
     for _ in range(200):
         svc.step()
@@ -137,14 +146,7 @@ def test_bad_frame_keeps_the_service_running() -> None:
 
         def close(self) -> None: ...
 
-    svc = VisionService(
-        Broken(),
-        Tracker(),
-        lambda t, m: sent.append(m),
-        clock_ns=clock.ns,
-        monotonic=clock.mono,
-        sleep=clock.sleep,
-    )
+    svc = _on_clock(Broken(), clock, lambda t, m: sent.append(m))
     obs = svc.step()
     assert obs is not None and not obs.found and obs.reason == "camera_error"
     assert "dtype" in svc.last_error
@@ -191,13 +193,10 @@ def test_service_on_a_real_zenoh_session(bus_port: int) -> None:
 
 
 def _service(camera: Any, clock: FakeClock, sent: list[tuple[str, Any]]) -> VisionService:
-    return VisionService(
+    return _on_clock(
         camera,
-        Tracker(),
+        clock,
         lambda t, m: sent.append((t.path, m)),
-        clock_ns=clock.ns,
-        monotonic=clock.mono,
-        sleep=clock.sleep,
         backoff_s=0.5,
         backoff_max_s=2.0,
         preview_hz=0.0,
@@ -541,15 +540,8 @@ def test_a_camera_that_opened_late_but_was_not_yet_adopted_is_closed_at_shutdown
     clock = FakeClock()
     sent: list[tuple[str, Any]] = []
     cam = HangingOpenCamera()
-    svc = VisionService(
-        cam,
-        Tracker(),
-        lambda t, m: sent.append((t.path, m)),
-        clock_ns=clock.ns,
-        monotonic=clock.mono,
-        sleep=clock.sleep,
-        backoff_s=0.5,
-        open_timeout_s=0.2,
+    svc = _on_clock(
+        cam, clock, lambda t, m: sent.append((t.path, m)), backoff_s=0.5, open_timeout_s=0.2
     )
     obs = svc.step()
     assert obs is not None and obs.reason == "camera_error"
