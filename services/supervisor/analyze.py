@@ -148,7 +148,7 @@ def collect(messages: Iterable[McapMessage]) -> RunData:
     )
 
 
-def _unique_time(t: Array, *cols: Array) -> tuple[Array, ...]:
+def unique_time(t: Array, *cols: Array) -> tuple[Array, ...]:
     """Drop samples whose time does not increase (duplicates after a resync)."""
     keep = np.concatenate([[True], np.diff(t) > 0])
     return (t[keep], *(c[keep] for c in cols))
@@ -163,7 +163,7 @@ def _bmi(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
     axis = max(rms, key=lambda a: rms[a])
     if rms[axis] < BASE_MIN_RATE:
         return {"available": False, "reason": f"no base motion (max RMS {rms[axis]:.4f} rad/s)"}
-    t, wb, wpy, wpz = _unique_time(t, base[axis], tel["rate_py"][active], tel["rate_pz"][active])
+    t, wb, wpy, wpz = unique_time(t, base[axis], tel["rate_py"][active], tel["rate_pz"][active])
     try:
         res = metrics.bmi_by_axis(t, wb, {"pitch": wpy, "yaw": wpz})
     except ValueError as exc:
@@ -181,7 +181,7 @@ def _bmi(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
 def _jitter(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
     if np.count_nonzero(active) < 10:
         return {"available": False, "reason": "no stabilise/track samples"}
-    t, wpy, wpz = _unique_time(tel["t_mcu"][active], tel["rate_py"][active], tel["rate_pz"][active])
+    t, wpy, wpz = unique_time(tel["t_mcu"][active], tel["rate_py"][active], tel["rate_pz"][active])
     return {
         "available": True,
         "pitch": metrics.jitter(t, wpy).to_dict(),
@@ -212,7 +212,7 @@ def _steps(tel: dict[str, Array]) -> list[dict[str, Any]]:
             if n + 1 < jumps.shape[0]:
                 end_t = min(end_t, t[jumps[n + 1]])
             sel = (t >= t[i - 1]) & (t < end_t)
-            ts, ys = _unique_time(t[sel], angle[sel])
+            ts, ys = unique_time(t[sel], angle[sel])
             if ts.shape[0] < 10:
                 continue
             try:

@@ -447,7 +447,7 @@ def _settled_jitter(run: Any, after_s: float) -> dict[str, Any] | None:
     ``after_s`` after entering track: the paper's dynamic jitter, without the acquisition
     slew that the whole-run figure includes."""
     from skyhold import metrics
-    from skyhold.supervisor.analyze import _unique_time
+    from skyhold.supervisor.analyze import unique_time
 
     tel = run.telemetry
     start = _settled_start(run, after_s)
@@ -457,7 +457,7 @@ def _settled_jitter(run: Any, after_s: float) -> dict[str, Any] | None:
     if sel.sum() < 10:
         return None
     # on the MCU clock, as the analysis integrates rates (analyze.sample_clock)
-    t, wpy, wpz = _unique_time(tel["t_mcu"][sel], tel["rate_py"][sel], tel["rate_pz"][sel])
+    t, wpy, wpz = unique_time(tel["t_mcu"][sel], tel["rate_py"][sel], tel["rate_pz"][sel])
     pitch, yaw = metrics.jitter(t, wpy), metrics.jitter(t, wpz)
     return {
         "after_s": after_s,
