@@ -33,6 +33,7 @@ extern "C" {
 #define SH_PAGE_SIZE 1024u       /* STM32F051 flash page (RM0091 3.2.1) */
 #define SH_PAGE_MAGIC 0x50594B53u /* bytes 'S','K','Y','P' as u32 little-endian */
 #define SH_PAGE_LAYOUT 1u
+#define SH_AID_SLOTS 128u        /* gyro-aid ring: slots of 2^aid_shift ticks (a power of two) */
 
 enum sh_mode { SH_IDLE = 0, SH_MANUAL = 1, SH_STABILISE = 2, SH_TRACK = 3, SH_SAFE = 4 };
 
@@ -186,6 +187,29 @@ typedef struct sh_core {
     /* controllers */
     sh_pilag_t rate_ctl[2];
     sh_plag_t track_ctl[2];
+    /* skyhold control elements (#16), derived from parameters by apply_params */
+    uint8_t aid_on;             /* gyro_aid */
+    uint8_t comp_on;            /* friction, dead-time or base-rate feed-forward on */
+    uint8_t aid_shift;          /* ring slot = 2^aid_shift ticks */
+    uint8_t ring_head;          /* newest slot */
+    uint16_t ring_fill;         /* valid slots (0 after a reset) */
+    uint16_t slot_count;        /* ticks since the newest slot */
+    int32_t fric_max[2];        /* D: fric_comp_*_duty */
+    int32_t fric_gain[2];       /* Q23 D per W: fric_comp_*_duty / fric_comp_band_rad_s */
+    int32_t dt_max;             /* D: deadtime_comp_duty */
+    int32_t dt_gain;            /* Q23 D per D: deadtime_comp_duty / deadtime_band_duty */
+    int32_t ff_gain[2];         /* Q23 D per W: base_ff_gain x ff_duty_per_rad_s_* */
+    int32_t ti_k[2];            /* Q23 (W x 16) per E and tick: track_*_ki x period */
+    int32_t ti_lim;             /* W x 16: track_i_limit_rad_s */
+    int32_t ti[2];              /* W x 16: tracking integrators */
+    int32_t aid_k;              /* Q24: E per phi count */
+    uint32_t tpus_q32;          /* control ticks per microsecond x 2^32 */
+    uint32_t phi[2];            /* integrated platform rate, yaw about z_p and pitch about
+                                   y_p, 2^7 W ticks per count (wrapping; differences only) */
+    int32_t phi_inc[2];         /* the last tick's increment of phi */
+    uint32_t phi_ref[2];        /* phi when e_ref was valid */
+    int32_t e_ref[2];           /* E: aided tracking error at phi_ref */
+    uint32_t ring[SH_AID_SLOTS][2]; /* phi every 2^aid_shift ticks */
     /* link counters */
     uint32_t rx_good, rx_bad, loop_overruns, tx_dropped;
     uint32_t rx_err[SH_RX_NCAUSES];

@@ -108,6 +108,47 @@ static int32_t plag_step(sh_plag_t *s, int32_t e, int32_t limit)
     return sh_clamp32(sh_rshr((int64_t)s->k * y, SH_QG), limit);
 }
 
+/* a / b x scale in fixed point; b = 0 (a step, no ramp): the largest gain */
+static int32_t ramp_gain(float a, float b, float scale)
+{
+    if (!sh_pos(a)) return 0;
+    if (!sh_pos(b)) return 0x7FFFFFFF;
+    return sh_f2q(a / b, scale);
+}
+
+/* the skyhold elements (#16): friction, dead-time and base-rate feed-forward, gyro aid,
+ * tracking integral. Their laws and the derivation of the defaults: firmware/core/README.md */
+static void apply_skyhold(sh_core_t *c, float gdw, float gwe)
+{
+    float t = c->period;
+    float band = P(fric_comp_band_rad_s);
+    c->fric_max[0] = sh_f2q(P(fric_comp_yaw_duty), SH_D_PER_DUTY);
+    c->fric_max[1] = sh_f2q(P(fric_comp_pitch_duty), SH_D_PER_DUTY);
+    c->fric_gain[0] = ramp_gain(P(fric_comp_yaw_duty), band, gdw);
+    c->fric_gain[1] = ramp_gain(P(fric_comp_pitch_duty), band, gdw);
+    c->dt_max = sh_f2q(P(deadtime_comp_duty), SH_D_PER_DUTY);
+    c->dt_gain = ramp_gain(P(deadtime_comp_duty), P(deadtime_band_duty), 8388608.0f);
+    c->ff_gain[0] = sh_f2q(P(base_ff_gain) * P(ff_duty_per_rad_s_yaw), gdw);
+    c->ff_gain[1] = sh_f2q(P(base_ff_gain) * P(ff_duty_per_rad_s_pitch), gdw);
+    c->comp_on = (c->fric_max[0] | c->fric_max[1] | c->dt_max | c->ff_gain[0] | c->ff_gain[1]) != 0;
+    /* tracking integrators in W x 16: ki T (W per E) x 16 in Q23 */
+    c->ti_k[0] = sh_f2q(P(track_yaw_ki) * t * 16.0f, gwe);
+    c->ti_k[1] = sh_f2q(P(track_pitch_ki) * t * 16.0f, gwe);
+    c->ti_lim = sh_f2q(P(track_i_limit_rad_s) * 16.0f, SH_W_PER_RAD_S);
+    /* gyro aid: one phi count is 2^7 W ticks = 2^7 x T E per W (Q24) */
+    c->aid_k = sh_f2q(128.0f * SH_E_PER_RAD / SH_W_PER_RAD_S * t, 16777216.0f);
+    /* ring slots of 2^s ticks, s the smallest with 127 slots >= target_max_age_ms */
+    uint32_t age_ticks = ((uint32_t)P(target_max_age_ms) * c->rate_hz + 999u) / 1000u;
+    uint8_t s = 0;
+    while ((127u << s) < age_ticks && s < 15u) s++;
+    if (s != c->aid_shift) { c->aid_shift = s; c->ring_fill = 0; c->slot_count = 0; }
+    uint8_t aid = P(gyro_aid) >= 0.5f;
+    if (aid && !c->aid_on) {  /* switched on live: start from the error now */
+        for (int i = 0; i < 2; i++) { c->e_ref[i] = c->track_err[i]; c->phi_ref[i] = c->phi[i]; }
+    }
+    c->aid_on = aid;
+}
+
 /* everything derived from parameters; states are kept (gains apply from the next tick,
  * the integrators keep their duty: a gain change is bumpless) */
 static void apply_params(sh_core_t *c)
@@ -151,6 +192,7 @@ static void apply_params(sh_core_t *c)
     c->cam_w = 0;  /* the camera geometry may have changed */
     c->max_age_us = (uint32_t)P(target_max_age_ms) * 1000u;
     c->jump_e = sh_f2q(P(target_max_jump_rad), SH_E_PER_RAD);
+    apply_skyhold(c, gdw, gwe);
 }
 
 static void start_calibration(sh_core_t *c)
@@ -170,6 +212,7 @@ static void set_rate(sh_core_t *c)
     if (c->status_div == 0u) c->status_div = 1u;
     c->us_step = 1000000u / c->rate_hz;
     c->us_rem_step = 1000000u % c->rate_hz;
+    c->tpus_q32 = (uint32_t)(((uint64_t)c->rate_hz << 32) / 1000000u);
 }
 
 /* ------------------------------------------------------------------ TX ring and encoders */
@@ -406,6 +449,51 @@ static uint8_t command(sh_core_t *c, uint8_t code, uint8_t mode, float a, float 
     }
 }
 
+/* ------------------------------------------------------------------ gyro aid */
+/* a phi difference (2^7 W ticks) -> E; |d| < 2^31 counts = 2.2 rad */
+SH_INLINE int32_t phi_to_e(const sh_core_t *c, uint32_t d)
+{
+    return sh_rshr((int64_t)(int32_t)d * c->aid_k, 24);
+}
+
+/* phi of axis i, back (ticks x 2^8) before now: the last tick's rate inside the newest
+ * slot, linear between the ring's slots, the oldest slot beyond the ring's fill */
+static uint32_t phi_back(const sh_core_t *c, int i, uint32_t back)
+{
+    uint32_t now = c->phi[i];
+    uint32_t h_age = (uint32_t)c->slot_count << 8;
+    if (c->ring_fill == 0u || back <= h_age)
+        return now - (uint32_t)(int32_t)(((int64_t)c->phi_inc[i] * back) >> 8);
+    int sh = 8 + c->aid_shift;
+    uint32_t b = back - h_age;
+    uint32_t k = b >> sh, f = b & ((1u << sh) - 1u);
+    uint32_t head = c->ring_head;
+    if (k + 1u >= c->ring_fill) return c->ring[(head - (c->ring_fill - 1u)) & (SH_AID_SLOTS - 1u)][i];
+    uint32_t p0 = c->ring[(head - k) & (SH_AID_SLOTS - 1u)][i];
+    uint32_t p1 = c->ring[(head - k - 1u) & (SH_AID_SLOTS - 1u)][i];
+    return p0 - (uint32_t)(int32_t)(((int64_t)(int32_t)(p0 - p1) * f) >> sh);
+}
+
+/* every tick: integrate the platform LOS rates (W, yaw about z_p, pitch about y_p), store
+ * a ring slot every 2^aid_shift ticks, and carry the aided error to now */
+static void aid_tick(sh_core_t *c, int32_t wpz, int32_t wpy)
+{
+    c->phi_inc[0] = (wpz + 64) >> 7;
+    c->phi_inc[1] = (wpy + 64) >> 7;
+    c->phi[0] += (uint32_t)c->phi_inc[0];
+    c->phi[1] += (uint32_t)c->phi_inc[1];
+    if (++c->slot_count >= (1u << c->aid_shift)) {
+        c->slot_count = 0;
+        c->ring_head = (uint8_t)((c->ring_head + 1u) & (SH_AID_SLOTS - 1u));
+        c->ring[c->ring_head][0] = c->phi[0];
+        c->ring[c->ring_head][1] = c->phi[1];
+        if (c->ring_fill < SH_AID_SLOTS) c->ring_fill++;
+    }
+    if (c->aid_on && c->target_valid)
+        for (int i = 0; i < 2; i++)
+            c->track_err[i] = sh_sat32((int64_t)c->e_ref[i] - phi_to_e(c, c->phi[i] - c->phi_ref[i]));
+}
+
 static void reject_target(sh_core_t *c)
 {
     c->targets_rejected++;
@@ -493,7 +581,22 @@ static void target(sh_core_t *c, const uint8_t *m)
     }
     int32_t e[2];
     pixel_errors(c, u, v, w, h, e);
-    if (c->target_valid) {
+    if (c->aid_on) {
+        /* carry the error from the capture (age_us before now, in ticks x 2^8; age <=
+         * target_max_age_ms <= 1e7 us, so the product fits) to now: minus the platform's
+         * rotation since then */
+        uint32_t back = (uint32_t)(((uint64_t)age_us * c->tpus_q32) >> 24);
+        for (int i = 0; i < 2; i++)
+            e[i] = sh_sat32((int64_t)e[i] - phi_to_e(c, c->phi[i] - phi_back(c, i, back)));
+        /* the aided error and the propagated estimate are both the LOS error now: the
+         * platform's motion is already in both, so only the jump allowance is left */
+        if (c->target_valid
+            && (sh_abs32(sh_sat32((int64_t)e[0] - c->track_err[0])) > c->jump_e
+                || sh_abs32(sh_sat32((int64_t)e[1] - c->track_err[1])) > c->jump_e)) {
+            reject_target(c);
+            return;
+        }
+    } else if (c->target_valid) {
         /* |e_new - e_last| > jump + w_max (dt + age), in E: w_max (W) x 3.3308e-6 E per
          * W us (x 2^44 = 58595720), times the microseconds (dt <= timeout, age <= max age,
          * both <= 1e7 us: no overflow) */
@@ -507,9 +610,11 @@ static void target(sh_core_t *c, const uint8_t *m)
         }
     }
     c->track_err[0] = e[0]; c->track_err[1] = e[1];
+    for (int i = 0; i < 2; i++) { c->e_ref[i] = e[i]; c->phi_ref[i] = c->phi[i]; }
     if (!c->target_valid) {
         plag_reset(&c->track_ctl[0], e[0]);
         plag_reset(&c->track_ctl[1], e[1]);
+        c->ti[0] = c->ti[1] = 0;
     }
     c->target_valid = 1;
     c->target_us = c->time_us;
@@ -656,6 +761,7 @@ static void calibrate(sh_core_t *c, const sh_sensors_t *s)
             c->bias[i] = sum < 0 ? -b : b;
         }
         c->faults &= ~(uint32_t)SH_F_GYRO_CALIBRATING;
+        c->ring_fill = 0;  /* the ring held uncorrected rates */
     }
 }
 
@@ -709,6 +815,137 @@ static int32_t secant(int32_t uy, int32_t theta)
     return sh_sat32(((int64_t)uy << 30) / cs);
 }
 
+/* ------------------------------------------------------------------ feed-forward trig
+ * sin over [0, pi/2] (Q30) and tan over [0, 1.375 rad] (Q25, cos 1.375 = 0.195, the secant
+ * clamp's 0.2), 128 steps each, linear interpolation with an 8-bit fraction in unsigned
+ * 32-bit products (both tables rise: a step x 255 < 2^32). Worst error 5e-5 (sin) and
+ * 2e-4 relative (tan): ample for feed-forward projections. Generated by
+ * math.sin(i pi/256) 2^30 and math.tan(i 1.375/128) 2^25. */
+static const uint32_t sin_tab[129] = {
+    0, 13176464, 26350943, 39521455, 52686014, 65842639, 78989349, 92124163, 105245103,
+    118350194, 131437462, 144504935, 157550647, 170572633, 183568930, 196537583, 209476638,
+    222384147, 235258165, 248096755, 260897982, 273659918, 286380643, 299058239, 311690799,
+    324276419, 336813204, 349299266, 361732726, 374111709, 386434353, 398698801, 410903207,
+    423045732, 435124548, 447137835, 459083786, 470960600, 482766489, 494499676, 506158392,
+    517740883, 529245404, 540670223, 552013618, 563273883, 574449320, 585538248, 596538995,
+    607449906, 618269338, 628995660, 639627258, 650162530, 660599890, 670937767, 681174602,
+    691308855, 701339000, 711263525, 721080937, 730789757, 740388522, 749875788, 759250125,
+    768510122, 777654384, 786681534, 795590213, 804379079, 813046808, 821592095, 830013654,
+    838310216, 846480531, 854523370, 862437520, 870221790, 877875009, 885396022, 892783698,
+    900036924, 907154608, 914135678, 920979082, 927683790, 934248793, 940673101, 946955747,
+    953095785, 959092290, 964944360, 970651112, 976211688, 981625251, 986890984, 992008094,
+    996975812, 1001793390, 1006460100, 1010975242, 1015338134, 1019548121, 1023604567,
+    1027506862, 1031254418, 1034846671, 1038283080, 1041563127, 1044686319, 1047652185,
+    1050460278, 1053110176, 1055601479, 1057933813, 1060106826, 1062120190, 1063973603,
+    1065666786, 1067199483, 1068571464, 1069782521, 1070832474, 1071721163, 1072448455,
+    1073014240, 1073418433, 1073660973, 1073741824,
+};
+static const uint32_t tan_tab[129] = {
+    0, 360462, 721007, 1081718, 1442680, 1803975, 2165688, 2527902, 2890704, 3254177,
+    3618409, 3983485, 4349494, 4716524, 5084664, 5454004, 5824637, 6196654, 6570150,
+    6945221, 7321964, 7700477, 8080860, 8463218, 8847653, 9234272, 9623183, 10014499,
+    10408332, 10804798, 11204017, 11606110, 12011203, 12419423, 12830902, 13245776,
+    13664183, 14086268, 14512176, 14942061, 15376079, 15814390, 16257163, 16704569,
+    17156786, 17613998, 18076396, 18544178, 19017547, 19496716, 19981904, 20473340,
+    20971260, 21475912, 21987552, 22506446, 23032872, 23567120, 24109491, 24660299,
+    25219875, 25788560, 26366714, 26954712, 27552947, 28161830, 28781792, 29413286,
+    30056787, 30712792, 31381826, 32064441, 32761215, 33472761, 34199723, 34942780,
+    35702650, 36480093, 37275910, 38090951, 38926116, 39782361, 40660697, 41562204,
+    42488025, 43439381, 44417572, 45423985, 46460102, 47527507, 48627898, 49763093,
+    50935046, 52145855, 53397778, 54693250, 56034899, 57425565, 58868324, 60366511,
+    61923749, 63543981, 65231505, 66991018, 68827659, 70747067, 72755438, 74859603,
+    77067104, 79386294, 81826447, 84397889, 87112152, 89982157, 93022427, 96249343,
+    99681454, 103339848, 107248599, 111435317, 115931822, 120774979, 126007737, 131680443,
+    137852502, 144594511, 151991029, 160144205, 169178603,
+};
+
+/* table value at x (steps x 2^8), x <= 128 x 2^8 */
+SH_INLINE uint32_t tab_at(const uint32_t *t, uint32_t x)
+{
+    uint32_t i = x >> 8, f = x & 255u;
+    return i >= 128u ? t[128] : t[i] + (((t[i + 1] - t[i]) * f) >> 8);
+}
+
+/* sin and cos (Q30) of an angle a (A); |a| is saturated at 2^27 A (3.3 rad, beyond every
+ * travel limit: SAFE) so that (|a| >> 9) x 8545 fits 32 bits */
+static void sincos_a(int32_t a, int32_t *sn, int32_t *cs)
+{
+    uint32_t m = (uint32_t)sh_abs32(a);
+    if (m > (1u << 27)) m = 1u << 27;
+    uint32_t x = ((m >> 9) * 8545u) >> 15;   /* table steps x 2^8: 128 steps per pi/2 */
+    uint32_t q = (x >> 15) & 3u, r = x & 0x7FFFu;
+    int32_t s0 = (int32_t)tab_at(sin_tab, r), c0 = (int32_t)tab_at(sin_tab, 0x8000u - r);
+    int32_t s1 = q == 0u ? s0 : (q == 1u ? c0 : (q == 2u ? -s0 : -c0));
+    int32_t c1 = q == 0u ? c0 : (q == 1u ? -s0 : (q == 2u ? -c0 : s0));
+    *sn = a < 0 ? -s1 : s1;
+    *cs = c1;
+}
+
+/* tan (Q25) of an angle a (A), |a| clamped at 1.375 rad */
+static int32_t tan_a(int32_t a)
+{
+    uint32_t m = (uint32_t)sh_abs32(a);
+    if (m > (1u << 27)) m = 1u << 27;
+    uint32_t x = ((m >> 9) * 9761u) >> 15;  /* 128 steps per 1.375 rad, x 2^8 */
+    int32_t t = (int32_t)tab_at(tan_tab, x);
+    return a < 0 ? -t : t;
+}
+
+#define SH_FF_MAX_D 838835   /* 0.1 duty: the base-rate feed-forward's own clamp */
+
+/* Friction, dead-time and base-rate feed-forward on the rate loops' duties u (D), before
+ * the duty clamp, the slew limit and the hard clamp toward a travel limit. r: the LOS rate
+ * references (W); base_ok: the base gyro is not saturated (else its terms are 0).
+ *   joint-rate references from paper eq. 3 (gimbal rate g = R_z(psi)^T w_b):
+ *     psi_dot cos(theta) = r_z - (g_x sin(theta) + g_z cos(theta)),  theta_dot = r_y - g_y
+ *   friction:  u += fric_max sat(q / band)            (Coulomb, by the reference's sign)
+ *   base FF:   u += k_ff x (joint rate cancelling the base on the LOS)
+ *              = -k_ff (g_z + g_x tan(theta)) (yaw), -k_ff g_y (pitch); each within 0.1
+ *   dead time: u += dt_max sat(u / dt_band)           (against the commanded duty's sign) */
+static void compensate(const sh_core_t *c, int32_t u[2], int32_t ry, int32_t rp, int32_t psi,
+                       int32_t theta, int base_ok)
+{
+    int32_t sp, cp, st, ct;
+    int32_t wbx = base_ok ? c->rates[3] : 0, wby = base_ok ? c->rates[4] : 0;
+    int32_t wbz = base_ok ? c->rates[5] : 0;
+    sincos_a(psi, &sp, &cp);
+    sincos_a(theta, &st, &ct);
+    int32_t gx = sh_rshr((int64_t)wbx * cp + (int64_t)wby * sp, SH_QL);
+    int32_t gy = sh_rshr((int64_t)wby * cp - (int64_t)wbx * sp, SH_QL);
+    int32_t bz = sh_rshr((int64_t)gx * st + (int64_t)wbz * ct, SH_QL);
+    int32_t q[2] = {ry - bz, rp - gy};
+    for (int i = 0; i < 2; i++)
+        if (c->fric_max[i])
+            u[i] += sh_clamp32(sh_rshr((int64_t)c->fric_gain[i] * q[i], SH_QG), c->fric_max[i]);
+    if (c->ff_gain[0] | c->ff_gain[1]) {
+        int32_t jy = sh_sat32(-((int64_t)wbz + sh_rshr((int64_t)gx * tan_a(theta), 25)));
+        u[0] += sh_clamp32(sh_rshr((int64_t)c->ff_gain[0] * jy, SH_QG), SH_FF_MAX_D);
+        u[1] += sh_clamp32(sh_rshr(-(int64_t)c->ff_gain[1] * gy, SH_QG), SH_FF_MAX_D);
+    }
+    if (c->dt_max)
+        for (int i = 0; i < 2; i++)
+            u[i] += sh_clamp32(sh_rshr((int64_t)c->dt_gain * u[i], SH_QG), c->dt_max);
+}
+
+/* tracking integral (W x 16) added to the rate reference r (W); conditional integration:
+ * held while the motors saturate or the sum is beyond the rate clamp in the error's sign */
+static int32_t track_i(sh_core_t *c, int i, int32_t r, int32_t rmax)
+{
+    int32_t e = c->track_err[i], old = c->ti[i];
+    int32_t ti = old;
+    if (!(c->faults & SH_F_MOTOR_SATURATED)) {
+        int64_t v = (int64_t)old + sh_rshr((int64_t)c->ti_k[i] * e, SH_QG);
+        ti = v > c->ti_lim ? c->ti_lim : (v < -c->ti_lim ? -c->ti_lim : (int32_t)v);
+    }
+    int32_t out = sh_sat32((int64_t)r + sh_rshr(ti, 4));
+    if (sh_abs32(out) > rmax && (out > 0) == (e > 0) && sh_abs32(ti) > sh_abs32(old)) {
+        ti = old;
+        out = sh_sat32((int64_t)r + sh_rshr(ti, 4));
+    }
+    c->ti[i] = ti;
+    return out;
+}
+
 void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
 {
     c->tick++;
@@ -720,15 +957,16 @@ void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
     int calibrating = (c->faults & SH_F_GYRO_CALIBRATING) != 0u;
     if (calibrating) calibrate(c, s);
     uint32_t faults = c->faults;
-    int sat = 0;
+    int sat = 0, sat_b = 0;
     for (int i = 0; i < 3; i++) {
         c->rates[i] = ((int32_t)s->gyro_p[i] << SH_W_SHIFT) - c->bias[i];
         c->rates[i + 3] = ((int32_t)s->gyro_b[i] << SH_W_SHIFT) - c->bias[i + 3];
         if (s->gyro_p[i] >= 32767 || s->gyro_p[i] <= -32767) sat = 1;
-        if (s->gyro_b[i] >= 32767 || s->gyro_b[i] <= -32767) sat = 1;
+        if (s->gyro_b[i] >= 32767 || s->gyro_b[i] <= -32767) sat_b = 1;
     }
-    if (sat) faults |= SH_F_GYRO_SATURATED; else faults &= ~(uint32_t)SH_F_GYRO_SATURATED;
+    if (sat | sat_b) faults |= SH_F_GYRO_SATURATED; else faults &= ~(uint32_t)SH_F_GYRO_SATURATED;
     int32_t wpy = c->rates[1], wpz = c->rates[2];
+    aid_tick(c, wpz, wpy);
     int32_t psi = sh_rshr((int64_t)(((int32_t)s->pot[0] << 16) - c->pot_zero[0]) * c->pot_k, 24);
     int32_t theta = sh_rshr((int64_t)(((int32_t)s->pot[1] << 16) - c->pot_zero[1]) * c->pot_k, 24);
     c->psi = psi; c->theta = theta;
@@ -788,9 +1026,12 @@ void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
         if (c->target_valid) {
             ry = plag_step(&c->track_ctl[0], c->track_err[0], rmax);
             rp = plag_step(&c->track_ctl[1], c->track_err[1], rmax);
+            if (c->ti_k[0]) ry = track_i(c, 0, ry, rmax);
+            if (c->ti_k[1]) rp = track_i(c, 1, rp, rmax);
             faults &= ~(uint32_t)SH_F_TARGET_LOST;
         } else {  /* no target: hold the inertial LOS */
             plag_reset(&c->track_ctl[0], 0); plag_reset(&c->track_ctl[1], 0);
+            c->ti[0] = c->ti[1] = 0;
             ry = rp = 0;
             faults |= SH_F_TARGET_LOST;
         }
@@ -813,6 +1054,12 @@ void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
     int32_t up = pilag_step(&c->rate_ctl[1], rp - wpy, dmax, ilim, bp);
     if (c->secant_on)  /* yaw torque acts about z_g: z_p sees cos(theta) of it */
         uy = sh_clamp32(secant(uy, theta), dmax);
+    if (c->comp_on) {  /* feed-forwards (each bounded), then the sum within duty_max */
+        int32_t u[2] = {uy, up};
+        compensate(c, u, ry, rp, psi, theta, !sat_b);
+        uy = sh_clamp32(u[0], dmax);
+        up = sh_clamp32(u[1], dmax);
+    }
     if (sh_abs32(uy) >= dmax || sh_abs32(up) >= dmax) faults |= SH_F_MOTOR_SATURATED;
     else faults &= ~(uint32_t)SH_F_MOTOR_SATURATED;
     /* duty slew limit */
