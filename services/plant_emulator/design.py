@@ -9,7 +9,11 @@ target and ``Kp`` sets |L(j wc)| = 1; ``wc`` is bisected until the closed loop's
 bandwidth equals the target (38 Hz).
 Tracking loop: angle error -> rate command ``K wl/(s + wl)``, plant = closed rate loop / s
 seen through the camera delay (latency + half a frame period); ``K`` bisected for the
-closed-loop bandwidth target (1 Hz).
+closed-loop bandwidth target (1 Hz): the ``paper`` profile.
+Gyro-aided tracking loop (``skyhold`` profile, #16): the core carries the camera error to
+now with the platform gyro, so the camera delay leaves the loop; ``K wl/(s + wl) + ki/s``
+on the closed rate loop / s, ``K`` as large as a 10 dB / 50 deg nominal margin allows
+(>= 6 dB / 40 deg over the +-20 % inertia, motor constant and friction corners).
 All loops are then discretised by Tustin at the firmware rate.
 """
 
@@ -188,25 +192,167 @@ def design_tracking(
     return LoopDesign(rate.axis, k, 0.0, wl, fc, pm, bw, res, disc)
 
 
+def tracking_open_aided(
+    p: PlantParams,
+    rate: LoopDesign,
+    k: float,
+    wl: float,
+    ki: float,
+    rate_hz: float,
+    w: Array,
+) -> CArray:
+    """Open loop of the gyro-aided tracking loop (``gyro_aid`` = 1; angle error -> angle).
+
+    The core carries each camera error to now with the integrated platform gyro, so the
+    loop's feedback is the gyro's LOS angle: the camera only sets its offset, and its delay
+    leaves the loop. Plant: the closed rate loop from rate command to *measured* rate
+    (``L/(1+L)``: the gyro DLPF and the sensor delay are inside ``L``), integrated.
+    Controller (sh_core.c): ``K wl/(s + wl) + ki/s`` (the integral bypasses the lag)."""
+    s = 1j * w
+    lr = rate_loop_open(p, rate.axis, rate.kp, rate.wi, rate.wlag, rate_hz, w)
+    c = k * wl / (s + wl) + ki / s
+    out: CArray = c * lr / (1 + lr) / s
+    return out
+
+
+def gain_phase_margins(l_open: CArray, f: Array) -> tuple[float, float]:
+    """(gain margin dB, phase margin deg) of unity feedback around ``l_open`` on ``f`` (Hz):
+    the gain margin at the first -180 deg crossing above the gain crossover (inf if none),
+    the phase margin at the last unity-gain crossing."""
+    mag = np.abs(l_open)
+    above = np.flatnonzero(mag >= 1.0)
+    ic = int(above[-1]) if above.size else 0
+    pm = float(180.0 + np.degrees(np.angle(l_open[ic])))
+    pm = (pm + 180.0) % 360.0 - 180.0
+    ph = np.unwrap(np.angle(l_open))
+    cross = np.flatnonzero((ph[ic:-1] > -math.pi) & (ph[ic + 1 :] <= -math.pi))
+    if cross.size == 0:
+        return math.inf, pm
+    i = ic + int(cross[0]) + 1
+    return float(-20 * np.log10(max(float(mag[i]), 1e-300))), pm
+
+
+def perturbed(p: PlantParams, inertia: float, motor: float, friction: float) -> PlantParams:
+    """The plant with its inertias, motor constants (k_t = k_e) and friction scaled."""
+    ip = tuple(tuple(x * inertia for x in row) for row in p.inertia_p)
+    return p.with_(
+        inertia_p=ip,
+        inertia_g=tuple(x * inertia for x in p.inertia_g),
+        motor_j=p.motor_j * inertia,
+        motor_kt=p.motor_kt * motor,
+        motor_ke=p.motor_ke * motor,
+        fric_c=tuple(x * friction for x in p.fric_c),
+        fric_s=tuple(x * friction for x in p.fric_s),
+        fric_v=tuple(x * friction for x in p.fric_v),
+    )
+
+
+#: the +-20 % corners of the robustness goal (inertia, motor constant, friction)
+CORNERS = tuple((a, b, c) for a in (0.8, 1.2) for b in (0.8, 1.2) for c in (0.8, 1.2))
+
+
+def design_tracking_aided(
+    p: PlantParams,
+    rate: LoopDesign,
+    gm_db: float = 10.0,
+    pm_deg: float = 50.0,
+    lag_hz: float = 40.0,
+    ki_corner_hz: float = 0.5,
+    rate_hz: float = 1000.0,
+) -> LoopDesign:
+    """The gyro-aided tracking loop: the largest ``K`` whose loop keeps ``gm_db`` and
+    ``pm_deg`` on the nominal plant, with the integral zero ``ki = K 2 pi ki_corner_hz``
+    (a decade below the crossover). The targets leave room for the +-20 % corners
+    (:func:`robustness`: >= 6 dB, >= 40 deg). ``wi`` of the result holds ``ki`` (1/s^2)."""
+    wl = 2 * math.pi * lag_hz
+    w = 2 * math.pi * FREQS
+    wz = 2 * math.pi * ki_corner_hz
+
+    def ok(k: float) -> bool:
+        gm, pm = gain_phase_margins(tracking_open_aided(p, rate, k, wl, k * wz, rate_hz, w), FREQS)
+        return gm >= gm_db and pm >= pm_deg
+
+    lo, hi = 4.0 * wz, 1000.0  # a crossover above the integral zero
+    if not ok(lo):
+        raise ValueError(f"{rate.axis}: no aided tracking gain meets {gm_db} dB / {pm_deg} deg")
+    for _ in range(60):
+        k = math.sqrt(lo * hi)
+        if ok(k):
+            lo = k
+        else:
+            hi = k
+    k = lo
+    l_open = tracking_open_aided(p, rate, k, wl, k * wz, rate_hz, w)
+    fc, pm, bw, res = _margins(l_open, FREQS)
+    disc = tustin([k * wl], [1.0, wl], 1.0 / rate_hz)
+    return LoopDesign(rate.axis, k, k * wz, wl, fc, pm, bw, res, disc)
+
+
+def robustness(
+    p: PlantParams,
+    rates: tuple[LoopDesign, LoopDesign],
+    tracks: tuple[LoopDesign, LoopDesign],
+    rate_hz: float = 1000.0,
+) -> dict[str, tuple[float, float]]:
+    """Worst (gain margin dB, phase margin deg) over :data:`CORNERS` of the rate loops and
+    the aided tracking loops (whose rate loop is the perturbed plant's, with the nominal
+    gains), per loop name."""
+    w = 2 * math.pi * FREQS
+    out: dict[str, tuple[float, float]] = {}
+    for rate, track in zip(rates, tracks, strict=True):
+        worst_r = (math.inf, math.inf)
+        worst_t = (math.inf, math.inf)
+        for corner in CORNERS:
+            q = perturbed(p, *corner)
+            lr = rate_loop_open(q, rate.axis, rate.kp, rate.wi, rate.wlag, rate_hz, w)
+            gm, pm = gain_phase_margins(lr, FREQS)
+            worst_r = (min(worst_r[0], gm), min(worst_r[1], pm))
+            lt = tracking_open_aided(q, rate, track.kp, track.wlag, track.wi, rate_hz, w)
+            gm, pm = gain_phase_margins(lt, FREQS)
+            worst_t = (min(worst_t[0], gm), min(worst_t[1], pm))
+        out[f"rate_{rate.axis}"] = worst_r
+        out[f"track_{rate.axis}_aided"] = worst_t
+    return out
+
+
+#: control profiles (schemas/profiles.toml) the design tool has tracking loops for
+PROFILES = ("skyhold", "paper")
+
+
 @dataclass(frozen=True)
 class Design:
-    """The four loops."""
+    """The loops: rate loops, the paper's tracking loops (camera delay in the loop) and the
+    gyro-aided tracking loops of the ``skyhold`` profile."""
 
     rate_yaw: LoopDesign
     rate_pitch: LoopDesign
     track_yaw: LoopDesign
     track_pitch: LoopDesign
+    track_yaw_aided: LoopDesign
+    track_pitch_aided: LoopDesign
 
-    def firmware_params(self) -> dict[str, float]:
-        """The firmware parameters this design sets (params.toml defaults)."""
+    def firmware_params(self, profile: str = "skyhold") -> dict[str, float]:
+        """The firmware parameters this design sets for ``profile``: ``skyhold`` (the
+        params.toml defaults: the aided tracking loops with their integral) or ``paper``
+        (the paper's tracking loops; its [paper.params] in schemas/profiles.toml)."""
+        if profile not in PROFILES:
+            raise ValueError(f"unknown profile {profile!r}; choose one of {', '.join(PROFILES)}")
         out: dict[str, float] = {}
         for name, d in (("yaw", self.rate_yaw), ("pitch", self.rate_pitch)):
             out[f"rate_{name}_kp"] = _round(d.kp)
             out[f"rate_{name}_wi"] = _round(d.wi)
             out[f"rate_{name}_wlag"] = _round(d.wlag)
-        for name, d in (("yaw", self.track_yaw), ("pitch", self.track_pitch)):
+        aided = profile == "skyhold"
+        tracks = (
+            (("yaw", self.track_yaw_aided), ("pitch", self.track_pitch_aided))
+            if aided
+            else (("yaw", self.track_yaw), ("pitch", self.track_pitch))
+        )
+        for name, d in tracks:
             out[f"track_{name}_kp"] = _round(d.kp)
             out[f"track_{name}_wlag"] = _round(d.wlag)
+            if aided:
+                out[f"track_{name}_ki"] = _round(d.wi)
         return out
 
 
@@ -229,6 +375,8 @@ def design_all(
         rp,
         design_tracking(p, ry, track_bw_hz, rate_hz=rate_hz),
         design_tracking(p, rp, track_bw_hz, rate_hz=rate_hz),
+        design_tracking_aided(p, ry, rate_hz=rate_hz),
+        design_tracking_aided(p, rp, rate_hz=rate_hz),
     )
 
 
@@ -238,6 +386,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--rate-hz", type=float, default=1000.0, help="firmware loop rate (Hz)")
     ap.add_argument("--rate-bw", type=float, default=38.0, help="rate-loop bandwidth target (Hz)")
     ap.add_argument("--track-bw", type=float, default=1.0, help="tracking bandwidth target (Hz)")
+    ap.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="skyhold",
+        help="tracking loops of --toml: skyhold (gyro-aided, the params.toml defaults) or "
+        "paper (its [paper.params] in schemas/profiles.toml)",
+    )
     ap.add_argument("--toml", action="store_true", help="print params.toml default values")
     ap.add_argument("--json", action="store_true", help="print the design as JSON")
 
@@ -247,7 +402,8 @@ def run(ns: argparse.Namespace) -> int:
     import json
 
     try:
-        d = design_all(load_preset(ns.preset), ns.rate_hz, ns.rate_bw, ns.track_bw)
+        p = load_preset(ns.preset)
+        d = design_all(p, ns.rate_hz, ns.rate_bw, ns.track_bw)
     except ValueError as exc:  # a bad plant file, or no design meets the targets
         print(f"skyhold emulator design: error: {exc}", file=sys.stderr)
         return 2
@@ -256,21 +412,27 @@ def run(ns: argparse.Namespace) -> int:
         "rate_pitch": d.rate_pitch,
         "track_yaw": d.track_yaw,
         "track_pitch": d.track_pitch,
+        "track_yaw_aided": d.track_yaw_aided,
+        "track_pitch_aided": d.track_pitch_aided,
     }
     if ns.json:
         print(json.dumps({k: asdict(v) for k, v in loops.items()}, indent=2))
         return 0
     if ns.toml:
-        for name, value in d.firmware_params().items():
+        for name, value in d.firmware_params(ns.profile).items():
             print(f"{name} = {value}")
         return 0
     print(f"preset {ns.preset}, loop rate {ns.rate_hz:g} Hz")
     head = ("loop", "gain", "wi rad/s", "lag Hz", "fc Hz", "PM deg", "BW Hz", "Mr dB")
-    print(f"{head[0]:<12}" + "".join(f"{h:>10}" for h in head[1:]))
+    print(f"{head[0]:<18}" + "".join(f"{h:>10}" for h in head[1:]))
     for k, v in loops.items():
         nums = (v.kp, v.wi, v.wlag / 2 / math.pi, v.crossover_hz, v.phase_margin_deg)
         nums2 = (v.bandwidth_hz, v.resonance_db)
-        print(f"{k:<12}" + "".join(f"{x:>10.4g}" for x in nums + nums2))
+        print(f"{k:<18}" + "".join(f"{x:>10.4g}" for x in nums + nums2))
+    rob = robustness(p, (d.rate_yaw, d.rate_pitch), (d.track_yaw_aided, d.track_pitch_aided))
+    print("\nworst margins over +-20 % inertia, motor constant, friction (goal >= 6 dB, 40 deg):")
+    for k, (gm, pm) in rob.items():
+        print(f"  {k:<18} GM {gm:5.1f} dB  PM {pm:5.1f} deg")
     print("\nTustin difference equations (u_k = sum b_i e_{k-i} - sum a_i u_{k-i}):")
     for k, v in loops.items():
         b, a = v.discrete

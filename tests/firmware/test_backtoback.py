@@ -11,12 +11,17 @@ count is 1.2e-7, each rounded product adds <= 0.5 count, the integrator keeps 2^
 6000 ticks), rates are 8.1e-9 rad/s counts (x kp 7.7 -> 6e-8 duty) and the gyro bias is
 exact to 2^-15 LSB. Measured: the largest deviation uses 48 % of the tolerance (random
 counts) and 40 % (closed loop), float32 rounding of the parameters included.
+
+Both run the ``paper`` control profile ([paper.params] of schemas/profiles.toml): the
+retired firmware predates the skyhold elements (#16), which the profile switches off.
 """
 
 from __future__ import annotations
 
 import math
 import random
+import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -34,6 +39,12 @@ from tests.reference.firmware import Firmware
 
 K = math.radians(1 / 131)
 CPR = 690.2456
+PAPER = {
+    k: float(v)
+    for k, v in tomllib.loads(
+        (Path(__file__).resolve().parents[2] / "schemas" / "profiles.toml").read_text()
+    )["paper"]["params"].items()
+}
 
 
 def _close(c: float, p: float, what: str) -> None:
@@ -41,7 +52,9 @@ def _close(c: float, p: float, what: str) -> None:
 
 
 def _both(params: dict[str, float]) -> tuple[FirmwareCore, Firmware]:
-    return FirmwareCore(params), Firmware(params)
+    """The core and the reference, both with the paper profile under ``params``."""
+    p = {**PAPER, **params}
+    return FirmwareCore(p), Firmware(p)
 
 
 def _send(core: FirmwareCore, py: Firmware, msg: Message) -> None:

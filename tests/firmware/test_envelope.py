@@ -4,12 +4,17 @@ Random sequences of TARGET / COMMAND / PARAM_SET / HEARTBEAT frames and garbage 
 fed while a simple integrating plant (joint rate = gain x duty) moves the angles. Whatever
 arrives: |duty| <= duty_max, the duty never drives further into a travel limit, the rate
 references stay within rate_cmd_max, and the plant's angles never pass a limit by more than
-a tick's motion plus the pot quantisation. Nothing crashes.
+a tick's motion plus the pot quantisation. Nothing crashes. It runs with both control
+profiles: ``skyhold`` (the params.toml defaults: friction, dead-time and base-rate
+feed-forward, gyro-aided tracking with its integral) and ``paper`` (all of them off), with
+random base-gyro readings up to saturation feeding the feed-forwards.
 """
 
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, event, example, given, settings
@@ -38,6 +43,14 @@ TABLE = load_params()
 #: fair game for a hostile PARAM_SET (a read-only one must be refused).
 PLIM, TLIM = TABLE["psi_limit_rad"].maximum, TABLE["theta_limit_rad"].maximum
 SETTABLE = [s.id for s in TABLE.values()]
+#: [paper.params] of schemas/profiles.toml (every skyhold element off)
+PAPER = {
+    k: float(v)
+    for k, v in tomllib.loads(
+        (Path(__file__).resolve().parents[2] / "schemas" / "profiles.toml").read_text()
+    )["paper"]["params"].items()
+}
+PROFILES = {"skyhold": {}, "paper": PAPER}
 
 f32 = st.one_of(
     st.floats(-5.0, 5.0, width=32),
@@ -73,10 +86,15 @@ garbage = st.binary(min_size=1, max_size=80)
 action = st.tuples(st.one_of(frame, frame, frame, garbage), st.integers(1, 400))
 
 
-def _frame(psi: float, theta: float, wz: float, wy: float) -> tuple[int, ...]:
+def _frame(
+    psi: float, theta: float, wz: float, wy: float, base: tuple[int, int, int] = (0, 0, 0)
+) -> tuple[int, ...]:
     pot_y = max(1, min(4094, 2048 + round(psi * CPR)))
     pot_p = max(1, min(4094, 2048 + round(theta * CPR)))
-    return (0, round(wy / K), round(wz / K), 0, 0, 0, pot_y, pot_p, 7)
+    return (0, round(wy / K), round(wz / K), *base, pot_y, pot_p, 7)
+
+
+base_gyro = st.tuples(*(st.integers(-32768, 32767) | st.sampled_from([0, 32767, -32768]),) * 3)
 
 
 @given(
@@ -87,11 +105,14 @@ def _frame(psi: float, theta: float, wz: float, wy: float) -> tuple[int, ...]:
     st.floats(-2.0, 2.0, width=32),
     st.floats(-2.0, 2.0, width=32),
     st.booleans(),
+    st.sampled_from(sorted(PROFILES)),
+    base_gyro,
 )
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @example(  # found by this test: a hostile pot scale made the MCU read 2.4x too small angles
     actions=[(encode_frame(ParamSet(0, TABLE["pot_counts_per_rad"].id, 1658.0), 0), 38)],
-    psi0=-2.875, theta0=0.0, mode=1, a=-1.0, b=0.0, alive=False,
+    psi0=-2.875, theta0=0.0, mode=1, a=-1.0, b=0.0, alive=False, profile="paper",
+    base=(0, 0, 0),
 )  # fmt: skip
 def test_hostile_host_cannot_break_the_envelope(
     actions: list[tuple[bytes, int]],
@@ -101,8 +122,10 @@ def test_hostile_host_cannot_break_the_envelope(
     a: float,
     b: float,
     alive: bool,
+    profile: str,
+    base: tuple[int, int, int],
 ) -> None:
-    fw = FirmwareCore({"gyro_cal_ms": 10})
+    fw = FirmwareCore({**PROFILES[profile], "gyro_cal_ms": 10})
     for _ in range(11):  # calibrated, still, at (psi0, theta0)
         fw.step_counts(*_frame(psi0, theta0, 0.0, 0.0))
     # an active mode heading for a limit, then the hostile traffic
@@ -118,7 +141,7 @@ def test_hostile_host_cannot_break_the_envelope(
         for k in range(ticks):
             if alive and k % 50 == 0:
                 fw.feed(beat)
-            counts = _frame(psi, theta, wz, wy)
+            counts = _frame(psi, theta, wz, wy, base)
             dy, dp = fw.step_counts(*counts)
             fw.drain()
             dmax = fw.param("duty_max")
@@ -202,3 +225,36 @@ def test_the_angle_calibration_is_read_only_on_the_link(name: str) -> None:
     (value,) = [f.message for f in replies if isinstance(f.message, ParamValue)]
     assert value.result == AckResult.READ_ONLY and value.value == pytest.approx(before)
     assert fw.param(name) == before
+
+
+def _stabilise(params: dict[str, float]) -> FirmwareCore:
+    fw = FirmwareCore({**params, "gyro_cal_ms": 10})
+    for _ in range(11):
+        fw.step_counts(*_frame(0.5, 0.7, 0.0, 0.0))
+    fw.feed(encode_frame(Command(1, 1, 2, 0.0, 0.0), 0))  # STABILISE
+    return fw
+
+
+@pytest.mark.parametrize("reading", [32767, -32768, 32000, -20000])
+def test_a_huge_base_gyro_reading_gives_a_bounded_feed_forward(reading: int) -> None:
+    """The feed-forwards read the base gyro: saturated, it contributes nothing (the
+    GYRO_SATURATED flag is set); just below saturation (4.3 rad/s), the duty differs from
+    a still base's by no more than the feed-forward bounds (0.1 base FF per axis plus the
+    friction and dead-time terms, each within its parameter)."""
+    ref, fw = _stabilise({}), _stabilise({})
+    base = (reading, reading, reading)
+    for k in range(200):
+        if k % 50 == 0:
+            ref.feed(encode_frame(Heartbeat(0, 0), 2))
+            fw.feed(encode_frame(Heartbeat(0, 0), 2))
+        d0 = ref.step_counts(*_frame(0.5, 0.7, 0.0, 0.0))
+        d1 = fw.step_counts(*_frame(0.5, 0.7, 0.0, 0.0, base))
+        if abs(reading) >= 32767:
+            assert fw.faults & 0x04  # GYRO_SATURATED
+            assert d1 == d0
+        for i, axis in enumerate(("yaw", "pitch")):
+            bound = (
+                0.1 + 2 * fw.param(f"fric_comp_{axis}_duty") + 2 * fw.param("deadtime_comp_duty")
+            )
+            assert abs(d1[i] - d0[i]) <= bound + 1e-6
+            assert abs(d1[i]) <= fw.param("duty_max") + 1e-7

@@ -61,18 +61,14 @@ def scenario(params: dict[str, float], ticks: int = 6000) -> str:
                 u += 900  # a jump: rejected
             fw.feed(enc.encode(Target(k & 0xFFFF, u, v, 2592, 1944, not lost, 60000)))
         t = k / 1000
-        gp = rng.normal(0, 3, 3) + [
-            20 * math.sin(3 * t),
-            40 * math.sin(2 * t),
-            30 * math.cos(5 * t),
-        ]
-        gb = rng.normal(0, 3, 3) + [
-            15 * math.sin(1.3 * t),
-            25 * math.cos(2.2 * t),
-            10 * math.sin(t),
-        ]
+        wave_p = np.array([20 * math.sin(3 * t), 40 * math.sin(2 * t), 30 * math.cos(5 * t)])
+        gp = rng.normal(0, 3, 3) + wave_p
+        wave_b = np.array([15 * math.sin(1.3 * t), 25 * math.cos(2.2 * t), 10 * math.sin(t)])
+        gb = rng.normal(0, 3, 3) + wave_b
         pots = (2048 + int(200 * math.sin(0.5 * t)), 2048 + int(150 * math.cos(0.7 * t)))
-        dy, dp = fw.step_counts(*(int(x) for x in gp), *(int(x) for x in gb), *pots)
+        g = [int(x) for x in gp]
+        b = [int(x) for x in gb]
+        dy, dp = fw.step_counts(g[0], g[1], g[2], b[0], b[1], b[2], pots[0], pots[1])
         h.update(np.array([dy, dp], dtype=np.float32).tobytes())
         h.update(fw.drain())
     return h.hexdigest()

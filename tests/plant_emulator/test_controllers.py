@@ -18,6 +18,7 @@ from skyhold.schemas.serial_protocol import (
     AckResult,
     Command,
     CommandCode,
+    Fault,
     Heartbeat,
     Mode,
     Target,
@@ -30,9 +31,23 @@ STILL = SensorFrame((0, 0, 0), (0, 0, 0), 2048, 2048)
 RAD_PER_LSB = math.radians(1.0 / 131.0)
 
 
-def _core_in(mode: Mode) -> FirmwareCore:
-    """The C core, calibrated on zero gyro counts (bias 0), link up, in ``mode``."""
-    fw = FirmwareCore({"gyro_cal_ms": 10}, 1000.0)
+#: the skyhold feed-forwards, gyro aid and tracking integral off: the linear laws alone
+#: (with the skyhold gains); each element has its own tests
+LINEAR = {
+    "fric_comp_yaw_duty": 0.0,
+    "fric_comp_pitch_duty": 0.0,
+    "deadtime_comp_duty": 0.0,
+    "base_ff_gain": 0.0,
+    "gyro_aid": 0,
+    "track_yaw_ki": 0.0,
+    "track_pitch_ki": 0.0,
+}
+
+
+def _core_in(mode: Mode, params: dict[str, float] | None = None) -> FirmwareCore:
+    """The C core, calibrated on zero gyro counts (bias 0), link up, in ``mode``; the
+    linear laws alone unless ``params`` says otherwise."""
+    fw = FirmwareCore({**LINEAR, "gyro_cal_ms": 10, **(params or {})}, 1000.0)
     for _ in range(20):
         fw.step(STILL)
     fw.receive(Heartbeat(0, 0))
@@ -131,3 +146,31 @@ def test_core_anti_windup_keeps_the_duty_at_its_limit_and_recovers() -> None:
     for _ in range(20):
         d = fw.step(SensorFrame((0, 0, 200), (0, 0, 0), 2048, 2048))
     assert d.duty_yaw < 0.0
+
+
+def test_core_tracking_integral_ramps_clamps_and_holds_at_saturation() -> None:
+    """track_yaw_ki on a constant error (no aid; the gyros read still, so the rate loop's
+    duty winds up): a small error gives the P + lag output plus ki x error x time, up to
+    track_i_limit_rad_s; a large one saturates the motors and the integral is held."""
+    ki, lim = 5.0, 1e-3
+    fw = _core_in(Mode.TRACK, {"track_yaw_ki": ki, "track_i_limit_rad_s": lim})
+    k = fw.param("track_yaw_kp")
+    cy = (480 - 1) / 2
+    out = []
+    for i in range(3000):
+        fw.receive(Target(i, 318.5, cy, 640, 480, True, 20_000))
+        fw.step(STILL)
+        out.append(fw.rate_cmd[0])
+        assert not fw.faults & Fault.MOTOR_SATURATED
+    e = fw.track_err[0]
+    assert e > 1e-5
+    t = 500 * T  # the lag has settled, the ramp is below the clamp
+    assert out[499] == pytest.approx(k * e + ki * e * t, rel=0.01)
+    assert ki * e * 3.0 > lim  # the ramp alone would pass the clamp by 3 s ...
+    assert out[-1] == pytest.approx(k * e + lim, rel=1e-3)  # ... it stops there
+    big = _core_in(Mode.TRACK, {"track_yaw_ki": ki})
+    for i in range(1000):
+        big.receive(Target(i, 300.0, cy, 640, 480, True, 20_000))
+        big.step(STILL)
+    assert big.faults & Fault.MOTOR_SATURATED
+    assert big.rate_cmd[0] == pytest.approx(k * big.track_err[0], rel=1e-3)
