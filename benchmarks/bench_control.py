@@ -233,7 +233,6 @@ def main(argv: list[str] | None = None) -> int:
                     f"  {n:<10} {cam:<8} " + "  ".join(f"{k} {v:.1f}" for k, v in b.items()),
                     flush=True,
                 )
-            print(f"  {n:<8} " + "  ".join(f"{k} {v:.1f}" for k, v in b.items()), flush=True)
     if ns.robust:
         print("\nrobustness, skyhold on a still base (skyhold camera), +-20 % corners:")
         worst = 0.0
