@@ -5,10 +5,15 @@ gave the yaw tracking step below. The core differs from it on purpose in two pla
 pinhole model uses the camera's true pixel pitch (the Python firmware's
 cam_sensor_width_mm / width was 1.25 % off at 320x240), and its safety envelope refuses
 target jumps (the step test opens that check). With the old camera constant restored and
-the jump check open, the core must reproduce the Python firmware's figures.
+the jump check open, the core must reproduce the Python firmware's figures. Both run the
+``paper`` control profile ([paper.params] of schemas/profiles.toml): the Python firmware
+predates the skyhold elements (#16).
 """
 
 from __future__ import annotations
+
+import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -21,6 +26,12 @@ PYTHON_FIRMWARE = {"overshoot_pct": 8.16, "settling_time_s": 1.251, "overshoot_m
 #: the Python firmware's pixel pitch at 320x240 (3.6288 mm / 320 px), as the core's
 #: cam_pixel_pitch_um x binning (2592 // 320 = 8)
 OLD_PITCH_UM = 3.6288e3 / 320 / 8
+PAPER = {
+    k: float(v)
+    for k, v in tomllib.loads(
+        (Path(__file__).resolve().parents[2] / "schemas" / "profiles.toml").read_text()
+    )["paper"]["params"].items()
+}
 
 
 def _yaw_step(**firmware: float) -> dict[str, float]:
@@ -31,7 +42,7 @@ def _yaw_step(**firmware: float) -> dict[str, float]:
             mode=Mode.TRACK,
             step_time_s=t_step,
             step_yaw=size,
-            firmware_params={"target_max_jump_rad": 1.0, **firmware},
+            firmware_params={**PAPER, "target_max_jump_rad": 1.0, **firmware},
         )
     )
     w = r.window(t_step - 0.2)
