@@ -457,13 +457,16 @@ SH_INLINE int32_t phi_to_e(const sh_core_t *c, uint32_t d)
 }
 
 /* phi of axis i, back (ticks x 2^8) before now: the last tick's rate inside the newest
- * slot, linear between the ring's slots, the oldest slot beyond the ring's fill */
+ * slot, linear between the ring's slots, the oldest slot beyond the ring's fill (an empty
+ * ring, just restarted: no older history, the platform taken as still before it) */
 static uint32_t phi_back(const sh_core_t *c, int i, uint32_t back)
 {
     uint32_t now = c->phi[i];
-    uint32_t h_age = (uint32_t)c->slot_count << 8;
-    if (c->ring_fill == 0u || back <= h_age)
+    uint32_t h_age = (uint32_t)c->slot_count << 8;   /* < 2^(8 + 15) */
+    if (c->ring_fill == 0u || back <= h_age) {
+        if (back > h_age) back = h_age;
         return now - (uint32_t)(int32_t)(((int64_t)c->phi_inc[i] * back) >> 8);
+    }
     int sh = 8 + c->aid_shift;
     uint32_t b = back - h_age;
     uint32_t k = b >> sh, f = b & ((1u << sh) - 1u);
