@@ -141,7 +141,8 @@ def sine(axis: str, amp: float, freq_hz: float, ramp_s: float = 0.5) -> MultiSin
 class RandomVehicle:
     """Band-limited random vehicle motion: many random-phase sines with a spectrum falling
     above ``corner_hz`` and cut at ``cutoff_hz`` (dominant content below 5 Hz), scaled so
-    that each axis peaks at ``peak`` rad/s over ``duration_s`` (paper Sec. IV: < 0.05)."""
+    that each axis peaks at ``peak`` rad/s over ``duration_s`` (paper Sec. IV: < 0.05),
+    or, with ``rms`` (rad/s), so that each axis has that RMS over ``duration_s``."""
 
     peak: float = 0.05
     corner_hz: float = 1.5
@@ -149,6 +150,7 @@ class RandomVehicle:
     duration_s: float = 60.0
     seed: int = 0
     n: int = 200
+    rms: float | None = None
     _comps: tuple[tuple[str, float, float, float], ...] = field(
         default=(), init=False, repr=False, compare=False
     )
@@ -165,8 +167,12 @@ class RandomVehicle:
             trial = [
                 (axis, float(ai), float(fi), float(p)) for ai, fi, p in zip(a, f, ph, strict=True)
             ]
-            peak = float(np.max(np.abs(_sum_sines(grid, trial, derivative=False)[0])))
-            comps += [(ax, ai * self.peak / peak, fi, p) for ax, ai, fi, p in trial]
+            x = _sum_sines(grid, trial, derivative=False)[0]
+            if self.rms is None:
+                scale = self.peak / float(np.max(np.abs(x)))
+            else:
+                scale = self.rms / float(np.sqrt(np.mean(x * x)))
+            comps += [(ax, ai * scale, fi, p) for ax, ai, fi, p in trial]
         object.__setattr__(self, "_comps", tuple(comps))
 
     @property
@@ -180,6 +186,22 @@ class RandomVehicle:
 
     def rates(self, t: Array) -> tuple[Array, Array]:
         return self._sines.rates(t)
+
+
+#: The car of issue #16 (road recordings not in this repository): per axis a median
+#: per-cycle base rate of about 0.005 rad/s at about 1 Hz, as ``metrics.bmi_db`` measures a
+#: base axis. RandomVehicle(rms=0.0055, corner_hz=2.0) gives 0.0043-0.0055 rad/s at
+#: 0.9-1.27 Hz per axis over 60 s, seeds 0-2 (the paper's 0.05 rad/s peak vehicle gave
+#: 0.010-0.017 rad/s at 0.65-1.17 Hz).
+CAR_RMS_RAD_S = 0.0055
+CAR_CORNER_HZ = 2.0
+
+
+def car(duration_s: float = 60.0, seed: int = 0) -> RandomVehicle:
+    """The car's base motion (:data:`CAR_RMS_RAD_S`, :data:`CAR_CORNER_HZ`), seeded."""
+    return RandomVehicle(
+        corner_hz=CAR_CORNER_HZ, duration_s=duration_s, seed=seed, rms=CAR_RMS_RAD_S
+    )
 
 
 @dataclass(frozen=True)

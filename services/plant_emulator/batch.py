@@ -21,11 +21,12 @@ from numpy.typing import NDArray
 
 from skyhold.camera_model import OV5647_FULL, CameraModel
 from skyhold.plant_emulator.base_motion import BaseMotion, Still
-from skyhold.plant_emulator.camera_sim import BatchCamera
+from skyhold.plant_emulator.camera_sim import BatchCamera, with_camera
 from skyhold.plant_emulator.plant import PSI, THETA
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
 from skyhold.plant_emulator.rig import SUBSTEPS, Rig
 from skyhold.plant_emulator.truth import N_REC, REC, base_attitude, target_in_platform
+from skyhold.schemas.profiles import ControlProfile
 from skyhold.schemas.serial_protocol import (
     Command,
     CommandCode,
@@ -57,6 +58,10 @@ class RunConfig:
     substeps: int = SUBSTEPS
     seed: int = 0
     plant: PlantParams | None = None
+    #: a control profile (``profiles.toml``): its params over the firmware defaults and
+    #: its camera over the preset's; None: the defaults and the preset's camera
+    profile: ControlProfile | None = None
+    #: firmware parameters over the profile's (the experiment's own, e.g. a step test's)
     firmware_params: dict[str, float] = field(default_factory=dict)
     #: STABILISE-mode host rate setpoint (yaw, pitch) in rad/s as a function of t (s),
     #: sent as SET_RATE every ``setpoint_every`` ticks (frequency-response experiments)
@@ -140,7 +145,8 @@ def run(cfg: RunConfig) -> RunResult:
     telemetry are drained and discarded; between two host events the closed loop runs
     in one compiled stretch (:meth:`Rig.run`).
     """
-    p = cfg.plant or load_preset()
+    prof = cfg.profile
+    p = with_camera(cfg.plant or load_preset(), prof.camera if prof is not None else None)
     cam = BatchCamera(p, cfg.seed)
     rig = Rig(
         p,
@@ -149,7 +155,11 @@ def run(cfg: RunConfig) -> RunResult:
         cfg.substeps,
         cfg.psi0,
         cfg.theta0,
-        {**camera_params(cam.model), **cfg.firmware_params},
+        {
+            **camera_params(cam.model),
+            **(prof.params if prof is not None else {}),
+            **cfg.firmware_params,
+        },
     )
     fw, x = rig.fw, rig.plant.x
     n = round(cfg.duration_s * cfg.rate_hz)

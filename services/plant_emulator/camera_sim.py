@@ -2,7 +2,9 @@
 
 Pixel positions come from :mod:`skyhold.camera_model` (the shared pinhole model); the
 centroid is rounded to whole pixels of the chosen (reduced) resolution, like a colour
-blob centroid at the paper's reduced resolution, plus optional Gaussian noise.
+blob centroid at the paper's reduced resolution, plus optional Gaussian noise. A control
+profile's camera (:class:`~skyhold.schemas.profiles.CameraSpec`, ``profiles.toml``)
+replaces the preset's ``cam_*`` fields (:func:`with_camera`); ``None`` keeps them.
 """
 
 from __future__ import annotations
@@ -13,10 +15,29 @@ import numpy as np
 
 from skyhold.camera_model import CameraModel
 from skyhold.plant_emulator.plant_params import PlantParams
+from skyhold.schemas.profiles import CameraSpec
 
 
-def camera_for(p: PlantParams) -> CameraModel:
-    """The camera model of a preset (sensor mode, then the GPU downscale)."""
+def with_camera(p: PlantParams, camera: CameraSpec | None) -> PlantParams:
+    """The plant with a profile's camera in place of the preset's (``None``: unchanged)."""
+    if camera is None:
+        return p
+    return replace(
+        p,
+        cam_mode=camera.mode,
+        cam_downscale=camera.downscale,
+        cam_focal_mm=camera.focal_length_mm,
+        cam_fps=camera.frame_rate_hz,
+        cam_latency_s=camera.latency_s,
+        cam_noise_px=camera.centroid_noise_px,
+        cam_quantise=camera.quantise,
+    )
+
+
+def camera_for(p: PlantParams, camera: CameraSpec | None = None) -> CameraModel:
+    """The camera model of a preset (sensor mode, then the GPU downscale), or of a
+    profile's ``camera`` when given."""
+    p = with_camera(p, camera)
     cam = CameraModel.for_mode(p.cam_mode, focal_length_m=p.cam_focal_mm * 1e-3)
     k = max(1, p.cam_downscale)
     return replace(
@@ -29,9 +50,12 @@ def camera_for(p: PlantParams) -> CameraModel:
 
 
 class BatchCamera:
-    """Observe a direction in platform axes -> (u, v) px, or None if out of view."""
+    """Observe a direction in platform axes -> (u, v) px, or None if out of view.
 
-    def __init__(self, p: PlantParams, seed: int = 0) -> None:
+    ``camera``: a profile's camera replacing the preset's (None: the preset's)."""
+
+    def __init__(self, p: PlantParams, seed: int = 0, camera: CameraSpec | None = None) -> None:
+        p = with_camera(p, camera)
         self.model = camera_for(p)
         self.period_s = 1.0 / p.cam_fps
         self.latency_s = p.cam_latency_s

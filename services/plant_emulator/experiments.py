@@ -22,6 +22,7 @@ from skyhold.plant_emulator import design
 from skyhold.plant_emulator.base_motion import BaseMotion, sine
 from skyhold.plant_emulator.batch import RunConfig, RunResult, run
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
+from skyhold.schemas.profiles import ControlProfile, load_profile
 from skyhold.schemas.serial_protocol import Mode
 
 PLATFORM_AXES = {"pitch": "wpy", "yaw": "wpz", "roll": "wpx"}
@@ -32,6 +33,8 @@ PLATFORM_AXES = {"pitch": "wpy", "yaw": "wpz", "roll": "wpx"}
 #: base's tangential acceleration R alpha = 5.7 m/s^2 at 2.5 Hz gives a 0.20 N m yaw torque.
 HAND_PIVOT_M = (0.0, 0.30, 0.0)
 SETTLE_S = 1.5  # analysis starts this long after the base motion starts (ramp + lock-on)
+#: the true tracking error of a BMI run is scored from this long after the motion starts (s)
+TRACK_SETTLE_S = 2.0
 #: Plot data an experiment fills in when given a ``traces`` dict: plain arrays (s, rad,
 #: rad/s) and numbers, keyed by name; never part of the returned results or their JSON.
 Traces = dict[str, Any]
@@ -75,9 +78,12 @@ def bmi_run(
     plant: PlantParams | None = None,
     mode: Mode = Mode.TRACK,
     traces: Traces | None = None,
+    profile: ControlProfile | None = None,
 ) -> dict[str, Any]:
-    """One isolation test: BMI of every platform axis against ``base_axis`` and jitter.
-    ``traces``: filled with :func:`bmi_traces` of the run."""
+    """One isolation test: BMI of every platform axis against ``base_axis``, jitter, and
+    the true tracking error (``tracking_error``, :func:`true_tracking_error`; None unless
+    in TRACK). ``traces``: filled with :func:`bmi_traces` of the run. ``profile``: the
+    control profile (None: the firmware defaults and the preset's camera)."""
     cfg = RunConfig(
         duration_s=2.0 + motion_s,
         mode=mode,
@@ -86,12 +92,30 @@ def bmi_run(
         base=base,
         seed=seed,
         plant=plant,
+        profile=profile,
     )
     r = run(cfg)
     out = analyse_bmi(r, base_axis, freq_hz)
+    out["tracking_error"] = true_tracking_error(r)
     if traces is not None:
         traces.update(bmi_traces(r, base_axis), result=out)
     return out
+
+
+def true_tracking_error(r: RunResult, after_s: float = TRACK_SETTLE_S) -> dict[str, float] | None:
+    """The true line-of-sight error of a TRACK run (radial, from the truth columns
+    ``err_yaw``/``err_pitch``: LOS to the target's inertial direction) from ``after_s``
+    after the base motion starts: ``rms_mrad``, ``max_mrad``. None for another mode or
+    when no sample is left."""
+    if r.config.mode != Mode.TRACK:
+        return None
+    w = r.window(r.config.motion_start_s + after_s)
+    err = np.column_stack([r.col("err_yaw")[w], r.col("err_pitch")[w]])
+    try:
+        res = metrics.tracking_error(err)
+    except ValueError:
+        return None
+    return {"rms_mrad": res.rms_mrad, "max_mrad": res.max_mrad}
 
 
 def bmi_traces(r: RunResult, base_axis: str) -> Traces:
@@ -138,11 +162,16 @@ def analyse_bmi(r: RunResult, base_axis: str, freq_hz: float | None = None) -> d
 
 
 def jitter_run(
-    seconds: float = 8.0, seed: int = 0, plant: PlantParams | None = None, mode: Mode = Mode.TRACK
+    seconds: float = 8.0,
+    seed: int = 0,
+    plant: PlantParams | None = None,
+    mode: Mode = Mode.TRACK,
+    profile: ControlProfile | None = None,
 ) -> dict[str, Any]:
     """Stationary base: jitter (mrad) per axis while tracking, and the true tracking
     error (LOS to target, radial; ``tracking``: RMS and max in mrad)."""
-    r = run(RunConfig(duration_s=2.0 + seconds, mode=mode, seed=seed, plant=plant))
+    cfg = RunConfig(duration_s=2.0 + seconds, mode=mode, seed=seed, plant=plant, profile=profile)
+    r = run(cfg)
     w = r.window(2.0 + 1.0)
     out: dict[str, Any] = {
         n: metrics.jitter(r.t[w], r.col(c)[w]).to_dict()
@@ -160,6 +189,7 @@ def step_run(
     seed: int = 0,
     plant: PlantParams | None = None,
     traces: Traces | None = None,
+    profile: ControlProfile | None = None,
 ) -> dict[str, Any]:
     """Tracking step: the target jumps by ``size_rad``; step response of the tracking error
     (it jumps to the step size and decays to zero, like the paper's Figs. 9-10). The
@@ -176,6 +206,7 @@ def step_run(
         step_pitch=size_rad if axis == "pitch" else 0.0,
         seed=seed,
         plant=plant,
+        profile=profile,
         # The step is the test: the core's safety envelope refuses a target that jumps
         # by more than target_max_jump_rad (0.02 rad) and would only take the stepped
         # target after target_timeout_ms, as the paper's loop never did.
@@ -219,7 +250,11 @@ def linear_part(p: PlantParams) -> PlantParams:
 
 
 def paper_bmi_runs(
-    plant: PlantParams, motion_s: float, seed: int, traces: Traces | None = None
+    plant: PlantParams,
+    motion_s: float,
+    seed: int,
+    traces: Traces | None = None,
+    profile: ControlProfile | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """The paper's three BMI tests (Table I, Fig. 11): aligned pitch, aligned yaw, and the
     cross-coupled test at theta = 45 deg, psi = -45 deg; returns their analyses.
@@ -232,6 +267,7 @@ def paper_bmi_runs(
         seed=seed,
         plant=plant,
         traces=_slot(traces, "pitch"),
+        profile=profile,
     )
     yaw = bmi_run(
         sine("z", 1.2, 2.5),
@@ -241,6 +277,7 @@ def paper_bmi_runs(
         seed=seed,
         plant=plant,
         traces=_slot(traces, "yaw"),
+        profile=profile,
     )
     cross = bmi_run(
         sine("y", math.radians(28.93), 1.5),
@@ -252,6 +289,7 @@ def paper_bmi_runs(
         seed=seed,
         plant=plant,
         traces=_slot(traces, "cross"),
+        profile=profile,
     )
     return pitch, yaw, cross
 
@@ -459,8 +497,11 @@ def paper_table(
     short: bool = False,
     plant: PlantParams | None = None,
     traces: Traces | None = None,
+    profile: ControlProfile | None = None,
 ) -> list[Row]:
-    """Run the paper's tests and compare with its values (:data:`REFERENCES`).
+    """Run the paper's tests and compare with its values (:data:`REFERENCES`), on the
+    ``paper`` control profile (``profile``: another one, e.g. to see skyhold's loops on
+    the paper's tests).
 
     ``traces``: filled with the plot data of the runs (the numbers do not change):
     ``bmi`` (:func:`paper_bmi_runs`), ``step_yaw`` and ``step_pitch`` (:func:`step_run`),
@@ -468,9 +509,10 @@ def paper_table(
     fields plus ``label``, ``bandwidth_hz``, ``resonance_db``): ``rate_loop`` (full model,
     per axis and drive) and ``track_loop`` (per axis)."""
     p = plant or load_preset()
+    prof = profile if profile is not None else load_profile("paper")
     motion = 5.0 if short else 12.0
     values: dict[str, float] = {}
-    pitch, yaw, cross = paper_bmi_runs(hand_held(p), motion, seed, _slot(traces, "bmi"))
+    pitch, yaw, cross = paper_bmi_runs(hand_held(p), motion, seed, _slot(traces, "bmi"), prof)
     # The paper measured BMI with MPU-9150 gyros on the base and the platform, so the table
     # compares the emulated gyros' rates (bias-corrected, with their cross-axis sensitivity).
     values["bmi_pitch"] = pitch["bmi_gyro"]["pitch"]["bmi_db"]
@@ -478,14 +520,18 @@ def paper_table(
     values["bmi_cross_yp"] = cross["bmi_gyro"]["pitch"]["bmi_db"]
     values["bmi_cross_zp"] = cross["bmi_gyro"]["yaw"]["bmi_db"]
     secs = 3.0 if short else 4.0
-    st = step_run("yaw", 0.15, secs, seed=seed, plant=p, traces=_slot(traces, "step_yaw"))
+    st = step_run(
+        "yaw", 0.15, secs, seed=seed, plant=p, traces=_slot(traces, "step_yaw"), profile=prof
+    )
     values["step_overshoot"] = st["overshoot_pct"]
     settle = st["settling_time_s"]
     values["step_settling"] = settle if settle is not None else math.inf
     values["track_overshoot_yaw"] = st["overshoot_mrad"]
-    stp = step_run("pitch", 0.15, secs, seed=seed, plant=p, traces=_slot(traces, "step_pitch"))
+    stp = step_run(
+        "pitch", 0.15, secs, seed=seed, plant=p, traces=_slot(traces, "step_pitch"), profile=prof
+    )
     values["track_overshoot_pitch"] = stp["overshoot_mrad"]
-    still = jitter_run(4.0 if short else 8.0, seed=seed, plant=p)
+    still = jitter_run(4.0 if short else 8.0, seed=seed, plant=p, profile=prof)
     values["still_jitter_pitch"] = still["pitch"]["max_mrad"]
     values["still_jitter_yaw"] = still["yaw"]["max_mrad"]
     values["tracking_error"] = still["tracking"]["rms_mrad"]
@@ -503,15 +549,17 @@ def paper_table(
         values[f"rate_resonance_{axis}_design"] = lp.resonance_db
         values[f"track_bandwidth_{axis}_design"] = tl.bandwidth_hz
         values[f"track_resonance_{axis}_design"] = tl.resonance_db
-        fr, _ = rate_response_linear(axis, seed=seed, plant=p)
+        fr, _ = rate_response_linear(axis, seed=seed, plant=p, profile=prof)
         rate_tr.append(_response_trace(fr, f"{axis}, full model (linear range)"))
         values[f"rate_bandwidth_{axis}_full_torque"] = fr.bandwidth_hz
         values[f"rate_resonance_{axis}_full_torque"] = fr.resonance_db
-        fr = frequency_response("rate", axis, seed=seed, plant=p, amplitude=PAPER_DISTURBANCE)
+        fr = frequency_response(
+            "rate", axis, seed=seed, plant=p, amplitude=PAPER_DISTURBANCE, profile=prof
+        )
         rate_tr.append(_response_trace(fr, f"{axis}, full model, {PAPER_DISTURBANCE:g} rad/s"))
         values[f"rate_bandwidth_{axis}_full_0p05"] = fr.bandwidth_hz
         values[f"rate_resonance_{axis}_full_0p05"] = fr.resonance_db
-        fr = frequency_response("track", axis, seed=seed, plant=p)
+        fr = frequency_response("track", axis, seed=seed, plant=p, profile=prof)
         track_tr.append(_response_trace(fr, axis))
         values[f"track_bandwidth_{axis}_full"] = fr.bandwidth_hz
         values[f"track_resonance_{axis}_full"] = fr.resonance_db
@@ -544,8 +592,10 @@ def ablation_table(
 ) -> list[dict[str, Any]]:
     """The BMI, jitter, step and rate-loop bandwidth metrics with each cause switched off
     (same seed; bandwidth as the full-model row of the paper table). ``causes``: a subset of
-    :data:`ABLATIONS` by name (default all), in the table's order."""
+    :data:`ABLATIONS` by name (default all), in the table's order. Runs the ``paper``
+    control profile (the causes are the paper rig's)."""
     base = hand_held(load_preset())
+    prof = load_profile("paper")
     rows = []
     unknown = sorted(set(causes or ()) - set(ABLATIONS))
     if unknown:
@@ -558,9 +608,9 @@ def ablation_table(
         p = replace(
             base, **{k: getattr(base, v) if isinstance(v, str) else v for k, v in change.items()}
         )
-        pitch, yaw, cross = paper_bmi_runs(p, motion_s, seed)
-        still = jitter_run(6.0, seed=seed, plant=p)
-        st = step_run("yaw", 0.15, 4.0, seed=seed, plant=p)
+        pitch, yaw, cross = paper_bmi_runs(p, motion_s, seed, profile=prof)
+        still = jitter_run(6.0, seed=seed, plant=p, profile=prof)
+        st = step_run("yaw", 0.15, 4.0, seed=seed, plant=p, profile=prof)
         rows.append(
             {
                 "cause off": name,
@@ -573,10 +623,8 @@ def ablation_table(
                 "dyn jitter pitch mrad": pitch["jitter"]["pitch"]["max_mrad"],
                 "dyn jitter yaw mrad": yaw["jitter"]["yaw"]["max_mrad"],
                 "step overshoot %": st["overshoot_pct"],
-                "rate BW yaw Hz": rate_response_linear("yaw", seed=seed, plant=p)[0].bandwidth_hz,
-                "rate BW pitch Hz": rate_response_linear("pitch", seed=seed, plant=p)[
-                    0
-                ].bandwidth_hz,
+                "rate BW yaw Hz": rate_response_linear("yaw", seed, p, prof)[0].bandwidth_hz,
+                "rate BW pitch Hz": rate_response_linear("pitch", seed, p, prof)[0].bandwidth_hz,
             }
         )
     return rows
@@ -659,6 +707,7 @@ def frequency_response(
     plant: PlantParams | None = None,
     amplitude: float | None = None,
     duty_fraction: float | None = None,
+    profile: ControlProfile | None = None,
 ) -> FrequencyResponse:
     """Closed-loop response of the ``rate`` loop (true LOS rate per host rate setpoint,
     STABILISE mode) or the ``track`` loop (LOS angle per target angle, TRACK mode), one
@@ -703,6 +752,7 @@ def frequency_response(
         plant=plant,
         rate_setpoint=pair if loop == "rate" else None,
         target_motion=pair if loop == "track" else None,
+        profile=profile,
     )
     r = run(cfg)
     names = {"rate": ("wpz", "wpy"), "track": ("psi", "theta")}[loop]
@@ -731,18 +781,27 @@ def frequency_response(
 
 
 def rate_response_linear(
-    axis: str, seed: int = 0, plant: PlantParams | None = None
+    axis: str,
+    seed: int = 0,
+    plant: PlantParams | None = None,
+    profile: ControlProfile | None = None,
 ) -> tuple[FrequencyResponse, float]:
     """The rate loop's response in its linear range: the constant-torque sweep at the
     largest fraction of :data:`RATE_DUTY_FRACTIONS` whose peak duty stays below the
     firmware's duty limit (no saturation at any frequency), with that fraction."""
     from skyhold.plant_emulator.fwcore import FirmwareCore
 
-    dmax = FirmwareCore({}, 1000.0).param("duty_max")
+    dmax = FirmwareCore(profile.params if profile is not None else {}, 1000.0).param("duty_max")
     fr = None
     for frac in RATE_DUTY_FRACTIONS:
         fr = frequency_response(
-            "rate", axis, seed, plant, amplitude=RATE_AMPLITUDE_CAP, duty_fraction=frac
+            "rate",
+            axis,
+            seed,
+            plant,
+            amplitude=RATE_AMPLITUDE_CAP,
+            duty_fraction=frac,
+            profile=profile,
         )
         if max(fr.duty_peak) < dmax - 1e-3:
             return fr, frac

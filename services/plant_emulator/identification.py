@@ -20,6 +20,7 @@ from typing import Any
 
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
+from skyhold.schemas.profiles import load_profile
 
 #: metrics re-run per variant (keys of :data:`experiments.REF`)
 METRICS = (
@@ -80,8 +81,9 @@ PARAMETERS: tuple[Parameter, ...] = (
 
 
 def _metrics(p_hand: PlantParams, p: PlantParams, seed: int, motion_s: float) -> dict[str, float]:
-    pitch, yaw, cross = experiments.paper_bmi_runs(p_hand, motion_s, seed)
-    st = experiments.step_run("yaw", 0.15, 4.0, seed=seed, plant=p)
+    paper = load_profile("paper")  # the paper's metrics, on the paper's loops
+    pitch, yaw, cross = experiments.paper_bmi_runs(p_hand, motion_s, seed, profile=paper)
+    st = experiments.step_run("yaw", 0.15, 4.0, seed=seed, plant=p, profile=paper)
     return {
         "bmi_pitch": pitch["bmi_gyro"]["pitch"]["bmi_db"],
         "bmi_yaw": yaw["bmi_gyro"]["yaw"]["bmi_db"],

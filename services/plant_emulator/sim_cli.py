@@ -2,14 +2,18 @@
 
 skyhold sim paper [--json OUT.json] [--short] [--seed N]   the paper's tests, side by side
 skyhold sim bmi --axis y --amp 1.1 --freq 2 [--psi DEG --theta DEG] [--csv FILE]
-                [--hand-held | --pivot X Y Z]
+                [--motion sine|multisine|car|ship] [--hand-held | --pivot X Y Z]
 skyhold sim step --axis yaw --size-mrad 150
+skyhold sim compare [--json OUT.json] [--plots DIR] [--duration S] [--quick]
+                                            paper against skyhold, each element's share
 skyhold sim ablation [--json OUT.json]                      each residual cause switched off
 skyhold sim sensitivity [--json OUT.json]                   which metric identifies which parameter
 skyhold sim sweep --axis y --amp 0.5 [--psi DEG --theta DEG] [--freqs 0.5,2,8]
                                             BMI vs frequency beside the linear model
 
-paper, bmi and step take --plots DIR: PNG figures of the runs (sim_plots.py).
+paper, bmi, step and compare take --plots DIR: PNG figures of the runs (sim_plots.py).
+bmi and step take --profile paper|skyhold (the control profile, schemas/profiles.toml;
+default skyhold); paper and ablation run the paper profile.
 """
 
 from __future__ import annotations
@@ -27,8 +31,9 @@ from skyhold import cli_args
 from skyhold.cli_args import finite_float, output_file, positive_float
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator import sweep as sweep_mod
-from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, RandomVehicle, Ship, sine
+from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, Ship, car, sine
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PresetError, load_preset
+from skyhold.schemas.profiles import DEFAULT_PROFILE, ProfileError, load_profile, load_profiles
 from skyhold.schemas.serial_protocol import Mode
 
 PAPER_PLOTS = (
@@ -44,6 +49,12 @@ SWEEP_PLOTS = (
     "Figure bmi_sweep_<axis>b.png: BMI (dB) vs log frequency, pitch and yaw, at the plant "
     "step and half of it, with the linear model's curves"
 )
+COMPARE_PLOTS = (
+    "Figure compare.png: true LOS error RMS (bars, mrad, log scale) and max (markers) per "
+    "configuration on each case, the 0.25 mrad goal dashed"
+)
+#: base motions of ``sim bmi --motion`` (``vehicle``: the old name of ``car``)
+MOTIONS = ("sine", "multisine", "car", "vehicle", "ship")
 STEP_PLOTS = (
     "Figure step_<axis>.png: command, LOS angle and tracking error (mrad) vs time, settling "
     "band, overshoot and settling time marked (paper Figs. 9-10)"
@@ -58,6 +69,92 @@ def _add_plots(parser: argparse.ArgumentParser, what: str) -> None:
         metavar="DIR",
         help="also write PNG figures of the run(s) into DIR (created if missing; files of "
         "the same name are overwritten) and print their paths. " + what.replace("%", "%%"),
+    )
+
+
+class _Deprecated(argparse.Action):
+    """An old spelling of an option: stores into the new option's ``dest`` and says on
+    stderr which spelling to use instead (it still works)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kw: Any) -> None:
+        self.new: str = kw.pop("new")
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        sys.stderr.write(
+            f"{parser.prog}: note: {option_string} is deprecated, use {self.new} "
+            "(it still works for now)\n"
+        )
+        setattr(namespace, self.dest, values)
+
+
+def _add_duration(
+    parser: argparse.ArgumentParser, default: float, what: str = "duration of the motion"
+) -> None:
+    """``--duration S`` and its deprecated spelling ``--seconds S``."""
+    parser.add_argument(
+        "--duration",
+        type=positive_float,
+        default=default,
+        metavar="S",
+        help=f"{what} (s, default %(default)s)",
+    )
+    parser.add_argument(
+        "--seconds",
+        dest="duration",
+        type=positive_float,
+        action=_Deprecated,
+        new="--duration",
+        metavar="S",
+        help="deprecated spelling of --duration",
+    )
+
+
+def _add_fw_mode(parser: argparse.ArgumentParser) -> None:
+    """``--fw-mode track|stabilise`` and its deprecated spelling ``--mode``."""
+    parser.add_argument(
+        "--fw-mode",
+        choices=("track", "stabilise"),
+        default="track",
+        help="firmware mode (default %(default)s)",
+    )
+    parser.add_argument(
+        "--mode",
+        dest="fw_mode",
+        choices=("track", "stabilise"),
+        action=_Deprecated,
+        new="--fw-mode",
+        help="deprecated spelling of --fw-mode",
+    )
+
+
+def profile_name(text: str) -> str:
+    """``--profile``: a control profile of ``schemas/profiles.toml``."""
+    names = list(load_profiles())
+    if text in names:
+        return text
+    if text in MOTIONS:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is a base motion: use --motion {text} (--profile is the control "
+            f"profile: {', '.join(names)})"
+        )
+    raise argparse.ArgumentTypeError(f"unknown profile {text!r}; choose one of {', '.join(names)}")
+
+
+def _add_profile(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--profile",
+        type=profile_name,
+        default=DEFAULT_PROFILE,
+        metavar="paper|skyhold",
+        help="control profile: firmware parameters and camera (schemas/profiles.toml; "
+        "default %(default)s)",
     )
 
 
@@ -92,11 +189,15 @@ def _parser() -> cli_args.ArgumentParser:
     b.add_argument("--amp", type=float, default=1.1, help="sine amplitude (rad/s)")
     b.add_argument("--freq", type=float, default=2.0, help="sine frequency (Hz)")
     b.add_argument(
-        "--profile",
-        choices=("sine", "multisine", "vehicle", "ship"),
+        "--motion",
+        choices=MOTIONS,
         default="sine",
-        help="base motion (multisine: the sine plus 1/3 amplitude at 2.3x frequency)",
+        help="base motion: sine (--axis, --amp, --freq); multisine (the sine plus 1/3 "
+        "amplitude at 2.3x frequency); car (random road motion on all axes, about 0.005 "
+        "rad/s per axis at about 1 Hz; vehicle is its old name); ship (roll, pitch, a "
+        "little yaw; periods of seconds). Default %(default)s",
     )
+    _add_profile(b)
     b.add_argument(
         "--csv",
         metavar="FILE",
@@ -106,10 +207,8 @@ def _parser() -> cli_args.ArgumentParser:
     )
     b.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
     b.add_argument("--theta", type=float, default=0.0, help="initial pitch angle (deg)")
-    b.add_argument(
-        "--seconds", type=positive_float, default=12.0, help="duration of the motion (s)"
-    )
-    b.add_argument("--mode", choices=("track", "stabilise"), default="track", help="firmware mode")
+    _add_duration(b, 12.0)
+    _add_fw_mode(b)
     centre = b.add_mutually_exclusive_group()
     centre.add_argument(
         "--pivot",
@@ -137,7 +236,8 @@ def _parser() -> cli_args.ArgumentParser:
     _add_plots(s, STEP_PLOTS)
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
     s.add_argument("--size-mrad", type=float, default=150.0, help="step size (mrad)")
-    s.add_argument("--seconds", type=positive_float, default=4.0, help="time after the step (s)")
+    _add_duration(s, 4.0, "time after the step")
+    _add_profile(s)
     sw = sub.add_parser(
         "sweep",
         parents=[common],
@@ -167,7 +267,7 @@ def _parser() -> cli_args.ArgumentParser:
     sw.add_argument(
         "--theta", type=finite_float, default=45.0, help="pitch angle (deg, default 45)"
     )
-    sw.add_argument("--mode", choices=("track", "stabilise"), default="track", help="firmware mode")
+    _add_fw_mode(sw)
     sw.add_argument(
         "--cycles",
         type=positive_float,
@@ -184,15 +284,13 @@ def _parser() -> cli_args.ArgumentParser:
         "tolerance half-widths. A parameter no metric moves by >= 0.5 is assumed, not "
         "identified.",
     )
-    se.add_argument(
-        "--seconds", type=positive_float, default=8.0, help="duration of each motion (s)"
-    )
+    _add_duration(se, 8.0, "duration of each motion")
     a = sub.add_parser(
-        "ablation", parents=[common], help="metrics with each residual cause switched off"
+        "ablation",
+        parents=[common],
+        help="metrics with each residual cause switched off (paper profile)",
     )
-    a.add_argument(
-        "--seconds", type=positive_float, default=8.0, help="duration of each motion (s)"
-    )
+    _add_duration(a, 8.0, "duration of each motion")
     a.add_argument(
         "--cause",
         action="append",
@@ -200,6 +298,35 @@ def _parser() -> cli_args.ArgumentParser:
         metavar="NAME",
         help="only this row (repeatable; default: every row): "
         + "; ".join(f"'{k}'" for k in experiments.ABLATIONS),
+    )
+    from skyhold.plant_emulator import compare as cmp
+
+    c = sub.add_parser(
+        "compare",
+        parents=[common],
+        help="paper against skyhold on the car, ship and static base, each element's share",
+        description="The paper profile against skyhold, and skyhold with each of its "
+        "elements (the parameters that differ from paper, a yaw/pitch pair as one, and the "
+        "camera) switched back to paper, one at a time (leave-one-out), on the car, the "
+        f"ship and a static base in TRACK at theta = {cmp.THETA_DEG:g} deg, psi = "
+        f"{cmp.PSI_DEG:g} deg. Columns: true LOS error RMS / max (mrad, from "
+        f"{experiments.TRACK_SETTLE_S:g} s after the motion starts), BMI of the pitch "
+        "(y_p/y_b) and yaw (z_p/z_b) rates (dB; - on the static base). --json OUT writes "
+        "{rows: [...], duration_s, seed, preset}. Progress on stderr.",
+    )
+    _add_plots(c, COMPARE_PLOTS)
+    c.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help=f"seconds of base motion per case (default {cmp.DURATION_S:g}; "
+        f"{cmp.QUICK_DURATION_S:g} with --quick)",
+    )
+    c.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{cmp.QUICK_DURATION_S:g} s per case (a smoke run: too short for the ship's BMI)",
     )
     return ap
 
@@ -259,7 +386,7 @@ def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
 
 
 def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
-    mode = Mode.TRACK if ns.mode == "track" else Mode.STABILISE
+    mode = Mode.TRACK if ns.fw_mode == "track" else Mode.STABILISE
     rows = sweep_mod.sweep(
         ns.freqs or sweep_mod.DEFAULT_FREQS,
         ns.axis,
@@ -274,14 +401,14 @@ def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
     dicts = [r.to_dict() for r in rows]
     print(
         f"BMI vs frequency: {ns.amp:g} rad/s about {ns.axis}_b, psi {ns.psi:g} deg, theta "
-        f"{ns.theta:g} deg, {ns.mode} (dB; half = half the plant step; linear = model)"
+        f"{ns.theta:g} deg, {ns.fw_mode} (dB; half = half the plant step; linear = model)"
     )
     print(_table(dicts, list(dicts[0].keys())))
     _write(ns.json, {"rows": dicts})
     if plots is not None:
         title = (
             f"BMI vs frequency, {ns.amp:g} rad/s about {ns.axis}_b, "
-            f"θ = {ns.theta:g}°, ψ = {ns.psi:g}° ({ns.mode})"
+            f"θ = {ns.theta:g}°, ψ = {ns.psi:g}° ({ns.fw_mode})"
         )
         path = plots / f"bmi_sweep_{ns.axis}b.png"
         fs = [r.freq_hz for r in rows]
@@ -299,6 +426,34 @@ def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
     return 0
 
 
+def _compare(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
+    from skyhold.plant_emulator import compare as cmp
+
+    duration = ns.duration or (cmp.QUICK_DURATION_S if ns.quick else cmp.DURATION_S)
+
+    def progress(line: str) -> None:
+        print(f"skyhold sim compare: {line}", file=sys.stderr, flush=True)
+
+    rows = cmp.compare(duration, ns.seed, plant, progress=progress)
+    print(
+        f"paper against skyhold, TRACK at theta {cmp.THETA_DEG:g} deg, psi {cmp.PSI_DEG:g} "
+        f"deg, {duration:g} s of motion per case (seed {ns.seed}); 'skyhold - X' = skyhold "
+        "with element X at its paper value. Error: true LOS, mrad; BMI: dB"
+    )
+    shown = [
+        {k: f"{v:.3f}" if k.endswith("_mrad") and v is not None else v for k, v in r.items()}
+        for r in rows
+    ]
+    print(_table(shown, list(cmp.COLUMNS)))
+    _write(ns.json, {"duration_s": duration, "seed": ns.seed, "preset": ns.preset, "rows": rows})
+    if plots is not None:
+        title = (
+            f"true LOS error, θ = {cmp.THETA_DEG:g}°, ψ = {cmp.PSI_DEG:g}°, {duration:g} s per case"
+        )
+        _print_plots([cmp.compare_figure(rows, plots / "compare.png", title)])
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (1 if a paper tolerance fails)."""
     ns = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -307,6 +462,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PresetError as exc:
         print(f"skyhold sim: error: {exc}", file=sys.stderr)
         return 2
+    try:
+        profile = load_profile(getattr(ns, "profile", DEFAULT_PROFILE))
+    except ProfileError as exc:  # a broken profiles.toml: the file's fault, not the user's
+        print(f"skyhold sim: error: {exc}", file=sys.stderr)
+        return 1
     plots: Path | None = getattr(ns, "plots", None)
     if plots is not None and (why := _plot_dir_error(plots)):
         print(f"skyhold sim {ns.command}: error: --plots: {why}", file=sys.stderr)
@@ -343,20 +503,20 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"skyhold sim bmi: error: --csv: {exc}", file=sys.stderr)
                 return 2
             freq = None
-        elif ns.profile == "sine":
+        elif ns.motion == "sine":
             base, freq = sine(ns.axis, ns.amp, ns.freq), ns.freq
-        elif ns.profile == "multisine":
+        elif ns.motion == "multisine":
             base, freq = (
                 MultiSine(
                     [(ns.axis, ns.amp, ns.freq, 0.0), (ns.axis, ns.amp / 3, ns.freq * 2.3, 1.0)]
                 ),
                 None,
             )
-        elif ns.profile == "vehicle":
-            base, freq = RandomVehicle(duration_s=ns.seconds + 2, seed=ns.seed), None
+        elif ns.motion in ("car", "vehicle"):
+            base, freq = car(duration_s=ns.duration + 2, seed=ns.seed), None
         else:
             base, freq = Ship(seed=ns.seed), None
-        mode = Mode.TRACK if ns.mode == "track" else Mode.STABILISE
+        mode = Mode.TRACK if ns.fw_mode == "track" else Mode.STABILISE
         if ns.hand_held:
             plant = experiments.hand_held(plant)
         elif ns.pivot is not None:
@@ -373,16 +533,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ns.axis,
                 math.radians(ns.psi),
                 math.radians(ns.theta),
-                ns.seconds,
+                ns.duration,
                 freq,
                 ns.seed,
                 plant,
                 mode,
                 traces,
+                profile,
             )
         except ValueError as exc:
             print(f"skyhold sim bmi: {exc}", file=sys.stderr)
             return 2
+        res = {"profile": ns.profile, **res}
         for ax in ("pitch", "yaw"):
             bm, j = res["bmi"][ax], res["jitter"][ax]
             print(
@@ -396,23 +558,33 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{ax:<6} BMI {g['bmi_db']:7.2f} dB from the gyros (as telemetry and "
                 "`skyhold supervisor analyze` see it)"
             )
+        te = res["tracking_error"]
+        when = f"from {experiments.TRACK_SETTLE_S:g} s after the motion starts"
+        if te is None:
+            print(f"true LOS error: - (not tracking: {ns.fw_mode})")
+        else:
+            print(
+                f"true LOS error ({when}): RMS {te['rms_mrad']:.3f} mrad, max "
+                f"{te['max_mrad']:.3f} mrad  (profile {ns.profile})"
+            )
         _write(ns.json, res)
         if plots is not None and traces is not None:
             from skyhold.plant_emulator import sim_plots
 
-            title = f"Base motion isolation ({ns.mode}, " + (
-                f"CSV {Path(ns.csv).name})" if ns.csv else f"{ns.profile} about {ns.axis}_b)"
+            title = f"Base motion isolation ({ns.fw_mode}, {ns.profile} profile, " + (
+                f"CSV {Path(ns.csv).name})" if ns.csv else f"{ns.motion} about {ns.axis}_b)"
             )
             _print_plots(sim_plots.write_bmi_plots(traces, plots, title))
         return 0
     if ns.command == "step":
         res = experiments.step_run(
-            ns.axis, ns.size_mrad * 1e-3, ns.seconds, ns.seed, plant, traces=traces
+            ns.axis, ns.size_mrad * 1e-3, ns.duration, ns.seed, plant, traces, profile
         )
+        res = {"profile": ns.profile, **res}
         print(
             f"{ns.axis} step {ns.size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} %"
             f" ({res['overshoot_mrad']:.2f} mrad), rise {_s(res['rise_time_s'])},"
-            f" settling (2 %) {_s(res['settling_time_s'])}"
+            f" settling (2 %) {_s(res['settling_time_s'])}  (profile {ns.profile})"
         )
         _write(ns.json, res)
         if plots is not None and traces is not None:
@@ -425,7 +597,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if ns.command == "sensitivity":
         from skyhold.plant_emulator import identification
 
-        sens_rows = identification.sensitivity(ns.seed, ns.seconds, plant)
+        sens_rows = identification.sensitivity(ns.seed, ns.duration, plant)
         for r in sens_rows:
             who = r["identified by"] or "no metric: ASSUMED"
             conf = r["confounded with"]
@@ -439,7 +611,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"  {k:<18} {lo:8.2f} {mid:8.2f} {hi:8.2f}   {x:5.2f} tolerance widths")
         _write(ns.json, sens_rows)
         return 0
-    rows = experiments.ablation_table(ns.seed, ns.seconds, ns.cause)
+    if ns.command == "compare":
+        return _compare(ns, plant, plots)
+    rows = experiments.ablation_table(ns.seed, ns.duration, ns.cause)
     print(_table(rows, list(rows[0].keys())))
     _write(ns.json, rows)
     return 0
