@@ -192,7 +192,11 @@ class RandomVehicle:
 #: per-cycle base rate of about 0.005 rad/s at about 1 Hz, as ``metrics.bmi_db`` measures a
 #: base axis. RandomVehicle(rms=0.0055, corner_hz=2.0) gives 0.0043-0.0055 rad/s at
 #: 0.9-1.27 Hz per axis over 60 s, seeds 0-2 (the paper's 0.05 rad/s peak vehicle gave
-#: 0.010-0.017 rad/s at 0.65-1.17 Hz).
+#: 0.010-0.017 rad/s at 0.65-1.17 Hz). `skyhold sim bmi --motion car` and `sim compare`
+#: run it; `skyhold emulator serve --base car` (and the demo) still run the 0.05 rad/s
+#: peak RandomVehicle: its ~0.015 rad/s RMS is above the 0.01 rad/s RMS below which
+#: `supervisor analyze` reports no base motion (analyze.BASE_MIN_RATE), this car's 0.0055
+#: is not.
 CAR_RMS_RAD_S = 0.0055
 CAR_CORNER_HZ = 2.0
 

@@ -80,7 +80,7 @@ def base_profile(spec: str, seed: int) -> Any:
     if spec == "none":
         return bm.Still()
     if spec == "car":
-        return bm.car(seed=seed)
+        return bm.RandomVehicle(seed=seed)
     if spec == "ship":
         return bm.Ship(seed=seed)
     if spec.startswith("csv:"):

@@ -7,6 +7,7 @@ The loop itself is :func:`skyhold.plant_emulator.realtime.serve`; the twin it st
 
 from __future__ import annotations
 
+import argparse
 import gc
 import logging
 import math
@@ -14,6 +15,7 @@ import os
 import sys
 import threading
 from collections.abc import Sequence
+from typing import Any
 
 from skyhold import bus, cli_args, sdnotify
 from skyhold.plant_emulator.base_table import base_profile
@@ -22,6 +24,7 @@ from skyhold.plant_emulator.plant_params import PRESET_HELP
 from skyhold.plant_emulator.realtime import ROLE, serve
 from skyhold.plant_emulator.serial_server import SerialServer
 from skyhold.plant_emulator.twin import Twin
+from skyhold.schemas.profiles import DEFAULT_PROFILE, ControlProfile, ProfileError, load_profile
 from skyhold.stop_signals import stop_on_signals
 
 log = logging.getLogger("skyhold.emulator")
@@ -32,6 +35,14 @@ def _serial_port(text: str) -> int:
     if text.strip() == "-1":
         return -1
     return cli_args.tcp_port(allow_zero=True)(text)
+
+
+def _profile(text: str) -> ControlProfile:
+    """``--profile``: a control profile of ``schemas/profiles.toml``."""
+    try:
+        return load_profile(text)
+    except ProfileError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def parser() -> cli_args.ArgumentParser:
@@ -109,6 +120,16 @@ def parser() -> cli_args.ArgumentParser:
     ap.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
     ap.add_argument("--seed", type=int, default=0, help="noise and base-motion seed")
     ap.add_argument(
+        "--profile",
+        type=_profile,
+        default=DEFAULT_PROFILE,
+        metavar="paper|skyhold",
+        help="control profile (schemas/profiles.toml): its firmware parameters are set in "
+        "the core at start, over the defaults or the --param-page (the profile's camera "
+        "is the batch camera's; here the camera is the vision service). Default: "
+        "%(default)s",
+    )
+    ap.add_argument(
         "--client-idle",
         type=float,
         default=2.0,
@@ -154,6 +175,31 @@ def realtime_priority(priority: int) -> bool:
     return True
 
 
+def twin_from_args(
+    args: argparse.Namespace,
+    base: Any,
+    target_offset_deg: tuple[float, float],
+    saved_page: bytes | None,
+) -> Twin:
+    """The twin ``serve`` steps, with the control profile's parameters set in its core."""
+    yaw_deg, pitch_deg = target_offset_deg
+    return Twin(
+        args.rate,
+        args.telemetry_hz,
+        base,
+        (math.radians(yaw_deg), math.radians(pitch_deg)),
+        args.preset,
+        args.seed,
+        base_period_s=args.base_period,
+        psi0=math.radians(args.psi),
+        theta0=math.radians(args.theta),
+        hold_base_until_calibrated=args.base_start == "calibrated",
+        base_delay_s=args.base_delay,
+        saved_page=saved_page,
+        firmware_params=args.profile.params,
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -167,23 +213,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--status-hz: the firmware core sends STATUS at 10 Hz only")
         page = ParamPage(args.param_page)
         options = bus.options_from_args(args)
-        twin = Twin(
-            args.rate,
-            args.telemetry_hz,
-            base,
-            (math.radians(yaw_deg), math.radians(pitch_deg)),
-            args.preset,
-            args.seed,
-            base_period_s=args.base_period,
-            psi0=math.radians(args.psi),
-            theta0=math.radians(args.theta),
-            hold_base_until_calibrated=args.base_start == "calibrated",
-            base_delay_s=args.base_delay,
-            saved_page=page.load(),
-        )
+        twin = twin_from_args(args, base, (yaw_deg, pitch_deg), page.load())
     except (ValueError, KeyError, OSError) as exc:
         print(f"skyhold emulator serve: error: {exc}", file=sys.stderr)
         return 2
+    profile: ControlProfile = args.profile
+    # on the log (stderr): stdout's first line is "serving tcp ..." for the scripts
+    log.info(
+        "profile %s: %d firmware parameter(s) set%s",
+        profile.name,
+        len(profile.params),
+        f" ({', '.join(sorted(profile.params))})" if profile.params else "",
+    )
     try:
         server = SerialServer(
             args.host, None if args.port < 0 else args.port, args.pty, args.client_idle

@@ -430,6 +430,13 @@ def _compare(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
     from skyhold.plant_emulator import compare as cmp
 
     duration = ns.duration or (cmp.QUICK_DURATION_S if ns.quick else cmp.DURATION_S)
+    if duration <= experiments.TRACK_SETTLE_S:
+        print(
+            f"skyhold sim compare: error: --duration {duration:g} s: the error is scored from "
+            f"{experiments.TRACK_SETTLE_S:g} s after the motion starts; give more",
+            file=sys.stderr,
+        )
+        return 2
 
     def progress(line: str) -> None:
         print(f"skyhold sim compare: {line}", file=sys.stderr, flush=True)

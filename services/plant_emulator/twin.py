@@ -4,6 +4,7 @@ the base attitude and ground truth, stepped one control tick at a time."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,9 @@ class Twin:
     batch runner's; the twin adds the base table, the base attitude and ground truth.
     The camera is the vision service, so the core keeps its own camera parameters
     (set them with a parameter write, as on hardware). ``saved_page``: the parameter
-    page the core boots from (None: none, the defaults).
+    page the core boots from (None: none, the defaults). ``firmware_params``: values set
+    in the core after it booted (a control profile's, ``profiles.toml``), through the
+    core's own parameter check.
     """
 
     def __init__(
@@ -46,6 +49,7 @@ class Twin:
         hold_base_until_calibrated: bool = False,
         base_delay_s: float = 0.0,
         saved_page: bytes | None = None,
+        firmware_params: Mapping[str, float] | None = None,
     ) -> None:
         from skyhold.plant_emulator.base_motion import Still
         from skyhold.plant_emulator.plant_params import load_preset
@@ -61,7 +65,7 @@ class Twin:
             ns,
             psi0,
             theta0,
-            {"telemetry_divider": float(divider)},
+            {**(firmware_params or {}), "telemetry_divider": float(divider)},
             saved_page,
         )
         self.fw = self.rig.fw

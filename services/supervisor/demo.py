@@ -38,6 +38,7 @@ from skyhold.cli_args import positive_float
 from skyhold.ports import free_port
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
+from skyhold.schemas.profiles import DEFAULT_PROFILE, PROFILES
 from skyhold.stop_signals import stop_on_signals
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
@@ -392,7 +393,7 @@ def configured_fps(vision_args: str) -> float:
 
 def summary_text(summary: dict[str, Any]) -> str:
     """The summary for the terminal."""
-    lines = ["", "=== skyhold demo summary ==="]
+    lines = ["", "=== skyhold demo summary ===", f"control profile: {summary.get('profile')}"]
     ph = summary["phases"]
     lines.append(
         f"mode reached: {summary['mode_reached']}   start-up {ph['startup_s']:.1f} s, "
@@ -588,6 +589,13 @@ def build_parser() -> cli_args.ArgumentParser:
         help="emulator base motion: car, none, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: %(default)s)",
     )
     p.add_argument("--seed", type=int, default=1, help="emulator noise/base-motion seed")
+    p.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=DEFAULT_PROFILE,
+        help="control profile the emulator's firmware runs (schemas/profiles.toml; "
+        "default: %(default)s)",
+    )
     p.add_argument("--unit", default=keys.DEFAULT_UNIT, help="unit name (default: %(default)s)")
     p.add_argument(
         "--vision-args",
@@ -683,6 +691,7 @@ def run(args: argparse.Namespace) -> int:
     emulator = Child(
         "emulator",
         ["emulator", "serve", "--port", "0", "--base", args.base, "--seed", str(args.seed),
+         "--profile", args.profile,
          # the base profile is tabulated up front: just longer than the demo, not 300 s
          "--base-period", f"{args.duration + args.startup_timeout + 30.0:g}", *bus_args],
         logs / "emulator.log",
@@ -795,6 +804,7 @@ def run(args: argparse.Namespace) -> int:
         "unit": args.unit,
         "duration_s": args.duration,
         "base_motion": args.base,
+        "profile": args.profile,
         "bus_endpoint": endpoint,
         "pids": {c.name: c.proc.pid for c in (recorder, *services) if c.proc is not None},
         "mode_reached": mode_reached,

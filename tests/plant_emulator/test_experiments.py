@@ -47,7 +47,7 @@ def test_sim_bmi_hand_held_pivot_moves_only_the_yaw_test(
     """--hand-held turns the base about the identified pivot: the yaw assembly's mass
     imbalance then feels the base's linear acceleration (yaw BMI worse); --pivot rejects
     nonsense."""
-    args = ["bmi", "--axis", "z", "--amp", "1.2", "--freq", "2.5", "--seconds", "4"]
+    args = ["bmi", "--axis", "z", "--amp", "1.2", "--freq", "2.5", "--duration", "4"]
     out = {}
     for name, extra in (
         ("axis", []),
@@ -72,7 +72,7 @@ def test_sim_bmi_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     f.write_text("t,wx,wy,wz\n" + rows + "\n")
     out = tmp_path / "r.json"
     assert (
-        sim_cli.main(["bmi", "--csv", str(f), "--axis", "y", "--seconds", "5", "--json", str(out)])
+        sim_cli.main(["bmi", "--csv", str(f), "--axis", "y", "--duration", "5", "--json", str(out)])
         == 0
     )
     res = json.loads(out.read_text())
@@ -172,7 +172,7 @@ def test_ablation_shows_which_cause_sets_the_floor(tmp_path: Path) -> None:
     remove most of it; only the dead band costs rate-loop bandwidth."""
     out = tmp_path / "ablation.json"
     causes = ["full model", "no joint friction", "no H-bridge dead time"]
-    args = ["ablation", "--seconds", "4", "--json", str(out)]
+    args = ["ablation", "--duration", "4", "--json", str(out)]
     assert sim_cli.main(args + [x for c in causes for x in ("--cause", c)]) == 0
     rows = {r["cause off"]: r for r in json.loads(out.read_text())}
     assert list(rows) == causes

@@ -34,7 +34,7 @@ def _printed_paths(out: str) -> list[str]:
 
 def test_step_writes_the_step_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     folder = tmp_path / "new" / "plots"  # created, parents too
-    rc = sim_cli.main(["step", "--axis", "pitch", "--seconds", "2", "--plots", str(folder)])
+    rc = sim_cli.main(["step", "--axis", "pitch", "--duration", "2", "--plots", str(folder)])
     assert rc == 0
     printed = _printed_paths(capsys.readouterr().out)
     assert printed == [str(folder / "step_pitch.png")]
@@ -42,7 +42,7 @@ def test_step_writes_the_step_figure(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 def test_bmi_writes_the_rates_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rc = sim_cli.main(["bmi", "--axis", "z", "--seconds", "3", "--plots", str(tmp_path)])
+    rc = sim_cli.main(["bmi", "--axis", "z", "--duration", "3", "--plots", str(tmp_path)])
     assert rc == 0
     assert _printed_paths(capsys.readouterr().out) == [str(tmp_path / "bmi_zb.png")]
     _assert_png(tmp_path / "bmi_zb.png")

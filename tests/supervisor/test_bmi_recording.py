@@ -35,7 +35,7 @@ from .conftest import free_port
 AMP = math.radians(28.93)  #: rad/s
 FREQ = 1.5  #: Hz
 PSI_DEG, THETA_DEG = -45.0, 45.0
-SHAKE_S = 9.0  #: this long of the sine after the calibration (s), as the batch --seconds
+SHAKE_S = 9.0  #: this long of the sine after the calibration (s), as the batch --duration
 UNIT = "bmi"
 
 
@@ -205,9 +205,9 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
             str(PSI_DEG),
             "--theta",
             str(THETA_DEG),
-            "--mode",
+            "--fw-mode",
             "stabilise",
-            "--seconds",
+            "--duration",
             str(SHAKE_S),
             "--json",
             str(batch_json),
