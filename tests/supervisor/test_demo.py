@@ -104,6 +104,7 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
 
     # the phases: start-up, a full run of --duration, track reached, everything stopped
     assert summary["mode_reached"] == "track"
+    assert summary["profile"] == "skyhold"  # the default control profile ran
     assert "track" in summary["modes_seen"]
     assert summary["errors"] == []
     assert all(c == 0 for c in summary["exit_codes"].values()), summary["exit_codes"]
@@ -291,3 +292,23 @@ def test_configured_fps_reads_the_vision_arguments() -> None:
     assert demo.configured_fps("") == 30.0
     assert demo.configured_fps("--fps 15 --no-roi") == 15.0
     assert demo.configured_fps("--fps=60") == 60.0
+
+
+def test_the_profile_goes_to_the_emulator_and_is_named_in_the_summary() -> None:
+    """--profile (default skyhold) is one of the packaged profiles; the summary's text
+    names the one that ran (summary.json carries it as "profile", end-to-end test)."""
+    assert demo.build_parser().parse_args([]).profile == "skyhold"
+    assert demo.build_parser().parse_args(["--profile", "paper"]).profile == "paper"
+    with pytest.raises(SystemExit) as exc:
+        demo.build_parser().parse_args(["--profile", "fast"])
+    assert exc.value.code == 2
+    summary = {
+        "profile": "paper",
+        "phases": {"startup_s": 2.0, "run_s": 10.0, "track_at_s": 0.1, "wall_s": 13.0},
+        "mode_reached": "track",
+        "figures": {},
+        "recorded": {"messages": 0, "drops": 0, "invalid": 0, "topics": {}},
+        "files": [],
+        "errors": [],
+    }
+    assert "control profile: paper" in demo.summary_text(summary).splitlines()
