@@ -76,6 +76,9 @@ class ControlProfile:
     description: str
     params: dict[str, float] = field(default_factory=dict)
     camera: CameraSpec | None = None
+    #: ``[NAME.elements]``: element name -> the parameters that only make sense together
+    #: (e.g. gyro aiding and the tracking gains designed for it); see :func:`elements`
+    groups: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def firmware_params(self, table: ParamTable | None = None) -> dict[str, float]:
         """Every settable parameter's value under this profile: the defaults with the
@@ -113,15 +116,21 @@ def element_key(param: str) -> str:
 
 def elements(reference: ControlProfile, profile: ControlProfile) -> list[Element]:
     """What ``profile`` changes from ``reference``: one :class:`Element` per group of
-    parameters whose values differ (grouped by :func:`element_key`, in ``params.toml``
-    order), then ``camera`` if the two cameras differ. Derived from the tables only, so it
-    follows whatever parameters the profiles name."""
+    parameters whose values differ, then ``camera`` if the two cameras differ. A
+    parameter in one of ``profile.groups`` (``[NAME.elements]``) belongs to that group;
+    any other is grouped by :func:`element_key` (a yaw/pitch pair is one element).
+    Elements come in ``params.toml`` order of their first differing parameter. Derived
+    from the tables only, so it follows whatever parameters the profiles name."""
     table = load_params()
     off, on = reference.firmware_params(table), profile.firmware_params(table)
+    declared = {p: g for g, ps in profile.groups.items() for p in ps}
     groups: dict[str, list[str]] = {}
     for name in table:
         if name in on and on[name] != off[name]:
-            groups.setdefault(element_key(name), []).append(name)
+            groups.setdefault(declared.get(name) or element_key(name), []).append(name)
+    for g, ps in profile.groups.items():  # a group moves as a whole, equal members too
+        if g in groups:
+            groups[g] = [p for p in table if p in ps]
     out = [
         Element(k, tuple(ps), {p: off[p] for p in ps}, {p: on[p] for p in ps})
         for k, ps in groups.items()
@@ -147,6 +156,26 @@ def _params(raw: Any, where: str, table: ParamTable) -> dict[str, float]:
         if why is not None:
             raise ProfileError(f"{where} {name} = {value!r}: {why}")
         out[name] = float(value)
+    return out
+
+
+def _groups(raw: Any, where: str, table: ParamTable) -> dict[str, tuple[str, ...]]:
+    if not isinstance(raw, dict):
+        raise ProfileError(f"{where}: expected a table of element = [parameter, ...]")
+    out: dict[str, tuple[str, ...]] = {}
+    seen: dict[str, str] = {}
+    for group, names in raw.items():
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise ProfileError(f"{where} {group}: expected a list of parameter names")
+        for n in names:
+            if n not in table:
+                raise ProfileError(f"{where} {group}: {n}: unknown firmware parameter")
+            if n in seen:
+                raise ProfileError(f"{where} {group}: {n} is already in {seen[n]}")
+            seen[n] = group
+        if group == "camera":
+            raise ProfileError(f"{where}: 'camera' is the camera's element, not a group name")
+        out[group] = tuple(names)
     return out
 
 
@@ -198,8 +227,10 @@ def parse_profiles(
     table: ParamTable | None = None,
 ) -> dict[str, ControlProfile]:
     """Parse a profiles file: one ``[NAME]`` table per profile with ``description``,
-    ``[NAME.params]`` (may be empty) and ``[NAME.camera]``. ``required``: profile names
-    that must be present. :class:`ProfileError` (one line) on any problem."""
+    ``[NAME.params]`` (may be empty), ``[NAME.camera]`` and optionally
+    ``[NAME.elements]`` (element = [parameter, ...]: parameters that are switched together
+    in a leave-one-out, :func:`elements`). ``required``: profile names that must be
+    present. :class:`ProfileError` (one line) on any problem."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -217,12 +248,13 @@ def parse_profiles(
             raise ProfileError(f"{source}: [{name}] description: missing or not a string")
         if "params" not in body:
             raise ProfileError(f"{source}: missing table [{name}.params]")
-        unknown = sorted(set(body) - {"description", "params", "camera"})
+        unknown = sorted(set(body) - {"description", "params", "camera", "elements"})
         if unknown:
             raise ProfileError(f"{source}: [{name}]: unknown key(s) {', '.join(unknown)}")
         params = _params(body["params"], f"{source}: [{name}.params]", t)
         camera = _camera(body.get("camera"), f"{source}: [{name}.camera]")
-        out[name] = ControlProfile(name, desc, params, camera)
+        groups = _groups(body.get("elements", {}), f"{source}: [{name}.elements]", t)
+        out[name] = ControlProfile(name, desc, params, camera, groups)
     return out
 
 

@@ -1,8 +1,9 @@
 """``skyhold sim sweep``: base-motion isolation (BMI) against frequency, beside a linear model.
 
 Each frequency is one batch run (sine about a chosen base axis, chosen amplitude and gimbal
-orientation), analysed like ``sim bmi`` (true rates, median per-cycle amplitude ratio,
-paper eq. 4), then repeated at half the plant step: the two must agree if the integration
+orientation) on the ``paper`` control profile (the loops the linear model describes),
+analysed like ``sim bmi`` (true rates, median per-cycle amplitude ratio, paper eq. 4),
+then repeated at half the plant step: the two must agree if the integration
 has converged.
 
 The linear model (python-control) is the design tool's loop (:mod:`.design`: its plant,
@@ -42,6 +43,7 @@ from skyhold.plant_emulator.batch import RunConfig, run
 from skyhold.plant_emulator.experiments import analyse_bmi
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
 from skyhold.plant_emulator.rig import SUBSTEPS
+from skyhold.schemas.profiles import ControlProfile, load_profile
 from skyhold.schemas.serial_protocol import Mode
 
 #: default frequencies (Hz): 0.2-60 Hz, log-spaced
@@ -85,8 +87,10 @@ def bmi_point(
     mode: Mode = Mode.TRACK,
     cycles: float = CYCLES,
     min_s: float = MIN_ANALYSIS_S,
+    profile: ControlProfile | None = None,
 ) -> tuple[float, float]:
-    """(pitch, yaw) BMI in dB of one sine run with ``substeps`` plant steps per tick."""
+    """(pitch, yaw) BMI in dB of one sine run with ``substeps`` plant steps per tick, on
+    ``profile`` (default ``paper``: the loops the linear model describes)."""
     motion = SETTLE_S + max(min_s, cycles / freq_hz)
     cfg = RunConfig(
         duration_s=2.0 + motion,
@@ -97,6 +101,7 @@ def bmi_point(
         seed=seed,
         plant=plant,
         substeps=substeps,
+        profile=profile if profile is not None else load_profile("paper"),
     )
     res = analyse_bmi(run(cfg), base_axis, freq_hz)["bmi"]
     return float(res["pitch"]["bmi_db"]), float(res["yaw"]["bmi_db"])

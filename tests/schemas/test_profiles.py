@@ -167,3 +167,51 @@ def test_elements_pair_yaw_and_pitch_params_and_skip_equal_values() -> None:
     assert by["camera"].is_camera
     same = elements(profiles["paper"], profiles["paper"])
     assert same == []
+
+
+def test_declared_element_groups_move_as_a_whole() -> None:
+    """[skyhold.elements] groups parameters that only work together (e.g. gyro aiding and
+    the tracking gains designed for it): one element, every member at the reference's
+    value when left out, equal members included."""
+    text = (
+        _file(
+            "track_yaw_kp = 2.0\ntrack_pitch_kp = 2.0",
+            "track_yaw_kp = 4.0\ntrack_pitch_kp = 3.0\nsecant_comp = 1\nduty_max = 0.9",
+        )
+        + "[skyhold.elements]\n"
+        + 'tracking = ["secant_comp", "track_yaw_kp", "track_pitch_kp", "track_yaw_wlag"]\n'
+    )
+    profiles = parse_profiles(text, "t.toml")
+    sky = profiles["skyhold"]
+    assert sky.groups == {
+        "tracking": ("secant_comp", "track_yaw_kp", "track_pitch_kp", "track_yaw_wlag")
+    }
+    by = {e.name: e for e in elements(profiles["paper"], sky)}
+    assert list(by) == ["tracking", "duty_max", "camera"]
+    assert by["tracking"].params == (
+        "track_yaw_kp",
+        "track_yaw_wlag",
+        "track_pitch_kp",
+        "secant_comp",
+    )
+    wlag = load_params()["track_yaw_wlag"].default
+    assert by["tracking"].off == {
+        "track_yaw_kp": 2.0,
+        "track_yaw_wlag": wlag,
+        "track_pitch_kp": 2.0,
+        "secant_comp": 0.0,
+    }
+
+
+@pytest.mark.parametrize(
+    ("group", "message"),
+    [
+        ('a = ["nope"]', r"\[skyhold.elements\] a: nope: unknown firmware parameter"),
+        ('a = ["duty_max"]\nb = ["duty_max"]', r"b: duty_max is already in a"),
+        ('a = "duty_max"', r"a: expected a list of parameter names"),
+        ('camera = ["duty_max"]', r"'camera' is the camera's element"),
+    ],
+)
+def test_bad_element_groups_are_refused(group: str, message: str) -> None:
+    with pytest.raises(ProfileError, match=message):
+        parse_profiles(_file() + f"[skyhold.elements]\n{group}\n", "t.toml")
