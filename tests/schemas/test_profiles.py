@@ -80,7 +80,8 @@ def test_firmware_params_are_the_defaults_with_the_profiles_values() -> None:
                 assert fw[name] == prof.params.get(name, spec.default), (prof.name, name)
     differ = {n for n in fp if fp[n] != fs[n]}
     listed = {n for el in elements(paper, sky) for n in el.params}
-    assert differ == listed
+    grouped = {n for ps in sky.groups.values() for n in ps}
+    assert differ <= listed and listed - differ <= grouped  # equal only inside a group
 
 
 def test_a_good_file_parses_params_and_camera() -> None:
