@@ -194,8 +194,8 @@ def _parser() -> cli_args.ArgumentParser:
         default="sine",
         help="base motion: sine (--axis, --amp, --freq); multisine (the sine plus 1/3 "
         "amplitude at 2.3x frequency); car (random road motion on all axes, about 0.005 "
-        "rad/s per axis at about 1 Hz; vehicle is its old name); ship (roll, pitch, a "
-        "little yaw; periods of seconds). Default %(default)s",
+        "rad/s per axis at about 1 Hz; vehicle: an old name, now the same motion); ship "
+        "(roll, pitch, a little yaw; periods of seconds). Default %(default)s",
     )
     _add_profile(b)
     b.add_argument(
