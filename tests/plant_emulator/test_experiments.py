@@ -151,14 +151,17 @@ def test_reference_tolerances_generate_text_and_check() -> None:
 @pytest.mark.timeout(60)
 def test_measured_frequency_response_without_dead_band_matches_design() -> None:
     """With the H-bridge dead time and friction off, the stepped-sine rate loop on the
-    batch simulator reproduces the linear design (38 Hz within 15 %)."""
+    batch simulator reproduces the linear design (38 Hz within 15 %). The paper profile:
+    the design's loops (skyhold's friction and dead-time compensation would push a plant
+    without friction and dead time)."""
     from dataclasses import replace
 
     from skyhold.plant_emulator import experiments
     from skyhold.plant_emulator.plant_params import load_preset
+    from skyhold.schemas.profiles import load_profile
 
     p = replace(load_preset(), dead_time_s=0.0, fric_c=(0.0, 0.0), fric_s=(0.0, 0.0))
-    fr = experiments.frequency_response("rate", "pitch", plant=p)
+    fr = experiments.frequency_response("rate", "pitch", plant=p, profile=load_profile("paper"))
     assert fr.gain_db[0] == pytest.approx(0.0, abs=0.5)  # unity at low frequency
     assert fr.bandwidth_hz == pytest.approx(38.0, rel=0.15)
     assert fr.resonance_db < 3.0
