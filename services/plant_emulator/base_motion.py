@@ -193,10 +193,10 @@ class RandomVehicle:
 #: base axis. RandomVehicle(rms=0.0055, corner_hz=2.0) gives 0.0043-0.0055 rad/s at
 #: 0.9-1.27 Hz per axis over 60 s, seeds 0-2 (the paper's 0.05 rad/s peak vehicle gave
 #: 0.010-0.017 rad/s at 0.65-1.17 Hz). `skyhold sim bmi --motion car` and `sim compare`
-#: run it; `skyhold emulator serve --base car` (and the demo) still run the 0.05 rad/s
-#: peak RandomVehicle: its ~0.015 rad/s RMS is above the 0.01 rad/s RMS below which
-#: `supervisor analyze` reports no base motion (analyze.BASE_MIN_RATE), this car's 0.0055
-#: is not.
+#: run it, and so do `skyhold emulator serve --base car` and the demo. Its 0.0055 rad/s RMS
+#: is below the 0.01 rad/s RMS under which `supervisor analyze` reports no BMI
+#: (analyze.BASE_MIN_RATE: at that rate the gyros' noise sets the BMI floor); ``rough``
+#: (:func:`rough_road`) is the paper's 0.05 rad/s peak vehicle, ~0.015 rad/s RMS.
 CAR_RMS_RAD_S = 0.0055
 CAR_CORNER_HZ = 2.0
 
@@ -206,6 +206,12 @@ def car(duration_s: float = 60.0, seed: int = 0) -> RandomVehicle:
     return RandomVehicle(
         corner_hz=CAR_CORNER_HZ, duration_s=duration_s, seed=seed, rms=CAR_RMS_RAD_S
     )
+
+
+def rough_road(duration_s: float = 60.0, seed: int = 0) -> RandomVehicle:
+    """A rough road: the paper's vehicle bound, each axis peaking at 0.05 rad/s (Sec. IV),
+    about 3x the car's rate; seeded."""
+    return RandomVehicle(duration_s=duration_s, seed=seed)
 
 
 @dataclass(frozen=True)

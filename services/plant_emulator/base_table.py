@@ -74,13 +74,18 @@ class BaseTable:
 
 
 def base_profile(spec: str, seed: int) -> Any:
-    """Parse ``--base``: none, car, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S, csv:PATH."""
+    """Parse ``--base``: none, car, rough, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S, csv:PATH.
+
+    ``car`` and ``rough`` are the same definitions as ``sim bmi --motion car|rough``
+    (:func:`base_motion.car`, :func:`base_motion.rough_road`)."""
     from skyhold.plant_emulator import base_motion as bm
 
     if spec == "none":
         return bm.Still()
     if spec == "car":
-        return bm.RandomVehicle(seed=seed)
+        return bm.car(seed=seed)
+    if spec == "rough":
+        return bm.rough_road(seed=seed)
     if spec == "ship":
         return bm.Ship(seed=seed)
     if spec.startswith("csv:"):
@@ -95,5 +100,5 @@ def base_profile(spec: str, seed: int) -> Any:
             if freq > 0 and math.isfinite(freq) and math.isfinite(amp):
                 return bm.sine(parts[1], amp, freq)
     raise ValueError(
-        f"bad --base {spec!r}: use none, car, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S or csv:PATH"
+        f"bad --base {spec!r}: use none, car, rough, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S or csv:PATH"
     )

@@ -85,7 +85,8 @@ def parser() -> cli_args.ArgumentParser:
     ap.add_argument(
         "--base",
         default="none",
-        help="base motion: none, car, ship, sine:AXIS:FREQ_HZ:AMP_RAD_S, csv:PATH (default: none)",
+        help="base motion: none, car (a road, ~0.005 rad/s per axis at ~1 Hz), rough (a rough "
+        "road, 0.05 rad/s peak), ship, sine:AXIS:FREQ_HZ:AMP_RAD_S, csv:PATH (default: none)",
     )
     ap.add_argument(
         "--target-offset",

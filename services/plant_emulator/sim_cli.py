@@ -31,7 +31,7 @@ from skyhold import cli_args
 from skyhold.cli_args import finite_float, output_file, positive_float
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator import sweep as sweep_mod
-from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, Ship, car, sine
+from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, Ship, car, rough_road, sine
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PresetError, load_preset
 from skyhold.schemas.profiles import DEFAULT_PROFILE, ProfileError, load_profile, load_profiles
 from skyhold.schemas.serial_protocol import Mode
@@ -54,7 +54,7 @@ COMPARE_PLOTS = (
     "configuration on each case, the 0.25 mrad goal dashed"
 )
 #: base motions of ``sim bmi --motion`` (``vehicle``: the old name of ``car``)
-MOTIONS = ("sine", "multisine", "car", "vehicle", "ship")
+MOTIONS = ("sine", "multisine", "car", "vehicle", "rough", "ship")
 STEP_PLOTS = (
     "Figure step_<axis>.png: command, LOS angle and tracking error (mrad) vs time, settling "
     "band, overshoot and settling time marked (paper Figs. 9-10)"
@@ -194,7 +194,8 @@ def _parser() -> cli_args.ArgumentParser:
         default="sine",
         help="base motion: sine (--axis, --amp, --freq); multisine (the sine plus 1/3 "
         "amplitude at 2.3x frequency); car (random road motion on all axes, about 0.005 "
-        "rad/s per axis at about 1 Hz; vehicle: an old name, now the same motion); ship "
+        "rad/s per axis at about 1 Hz; vehicle: an old name, now the same motion); rough "
+        "(a rough road: the same random motion at a 0.05 rad/s peak per axis); ship "
         "(roll, pitch, a little yaw; periods of seconds). Default %(default)s",
     )
     _add_profile(b)
@@ -521,6 +522,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         elif ns.motion in ("car", "vehicle"):
             base, freq = car(duration_s=ns.duration + 2, seed=ns.seed), None
+        elif ns.motion == "rough":
+            base, freq = rough_road(duration_s=ns.duration + 2, seed=ns.seed), None
         else:
             base, freq = Ship(seed=ns.seed), None
         mode = Mode.TRACK if ns.fw_mode == "track" else Mode.STABILISE
