@@ -20,10 +20,11 @@ RUN command -v cc >/dev/null \
 # The official image has python3 -m venv; the debootstrap base has python3-venv.
 RUN python3 -m venv /opt/skyhold \
  && /opt/skyhold/bin/pip install --upgrade pip setuptools wheel
-# Dependencies first (a layer that survives source edits), then the project itself.
+# Dependencies first (a layer that survives source edits), then the project itself. One
+# image runs every service: the core and the extras vision, emulator and laptop (= `all`).
 WORKDIR /src
 COPY pyproject.toml README.md* ./
-RUN /opt/skyhold/bin/python -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+RUN /opt/skyhold/bin/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; x = p['optional-dependencies']; print('\\n'.join(p['dependencies'] + x['vision'] + x['emulator'] + x['laptop']))" > /tmp/requirements.txt \
  && /opt/skyhold/bin/pip install -r /tmp/requirements.txt
 COPY setup.py MANIFEST.in ./
 COPY skyhold ./skyhold

@@ -7,8 +7,9 @@
 #   --root DIR   install into DIR instead of / (staging, tests): no user, no systemctl
 #   --no-venv    do not create/update the venv in /opt/skyhold
 #   --no-start   install and enable, but do not start now
-# What it does: the skyhold user (in video and dialout) via sysusers.d; a venv in
-# /opt/skyhold that also sees the system's python3-picamera2; /etc/skyhold/skyhold.env
+# What it does: the skyhold user (in video and dialout) via sysusers.d; apt's python3-numpy,
+# python3-opencv and python3-picamera2 (where apt has it); a venv in /opt/skyhold that sees
+# them, with skyhold and its core dependencies (numpy pinned to apt's); /etc/skyhold/skyhold.env
 # (kept if present), Zenoh configs in /etc/skyhold/zenoh/, /etc/skyhold/certs/ (empty;
 # see deploy/certs/make-certs.sh); the units; daemon-reload, enable --now.
 set -euo pipefail
@@ -43,16 +44,39 @@ if [ -z "$ROOT" ]; then
     fi
 fi
 
-# 2. the venv (system site packages: picamera2 comes from apt on a Pi)
+# 2. the venv. numpy, OpenCV and picamera2 come from apt (python3-picamera2 and apt's
+# simplejpeg are built against apt's numpy: a pip numpy over it breaks the camera), seen
+# through --system-site-packages. pip installs skyhold's core dependencies only (no extra:
+# no numba, matplotlib or foxglove-sdk), under a constraints file that pins numpy to the
+# apt version, so pip can never replace it (a package that needs another numpy fails the
+# install instead of breaking the camera).
 if [ "$VENV" -eq 1 ]; then
     if [ -z "$ROOT" ] && command -v apt-get >/dev/null; then
-        pkgs=(python3-venv python3-pip)
+        pkgs=(python3-venv python3-numpy python3-opencv)
         apt-cache show python3-picamera2 >/dev/null 2>&1 && pkgs+=(python3-picamera2)
-        DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${pkgs[@]}"
+        missing=()
+        for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+        if [ "${#missing[@]}" -gt 0 ]; then
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${missing[@]}"
+        fi
     fi
-    [ -x "$ROOT/opt/skyhold/bin/python" ] || python3 -m venv --system-site-packages "$ROOT/opt/skyhold"
-    "$ROOT/opt/skyhold/bin/pip" install --upgrade "$SOURCE"
+    VPY="$ROOT/opt/skyhold/bin/python"
+    [ -x "$VPY" ] || python3 -m venv --system-site-packages "$ROOT/opt/skyhold"
+    NUMPY="$("$VPY" -c 'import numpy; print(numpy.__version__)' 2>/dev/null || true)"
+    [ -n "$NUMPY" ] || { say "no numpy from apt (apt-get install python3-numpy)"; exit 1; }
+    "$VPY" -c 'import cv2' 2>/dev/null || say "warning: no cv2 (apt-get install python3-opencv): vision will not start"
+    CONSTRAINTS="$(mktemp)"; trap 'rm -f "$CONSTRAINTS"' EXIT
+    echo "numpy==$NUMPY" >"$CONSTRAINTS"
+    WHAT="$SOURCE"  # the emulator service also needs numba (the `emulator` extra)
+    for s in "${SERVICES[@]}"; do [ "$s" != emulator ] || WHAT="$SOURCE[emulator]"; done
+    "$VPY" -m pip install --upgrade --upgrade-strategy only-if-needed \
+        --constraint "$CONSTRAINTS" "$WHAT"
+    after="$("$VPY" -c 'import numpy; print(numpy.__version__, numpy.__file__)')"
+    say "numpy $after"
     "$ROOT/opt/skyhold/bin/skyhold" --version
+    if ! "$VPY" -c 'import skyhold.plant_emulator.fwcore as f; f.library_path()' 2>/dev/null; then
+        say "note: the firmware core was not built (no C compiler); only the emulator needs it"
+    fi
 fi
 
 # 3. configuration (an existing env file is the user's: keep it)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from .dockerenv import Docker, built_image, docker_session
+from .dockerenv import Docker, built_image, docker_session, pi_base_image
 from .helpers import DEPLOY, Procs, run
 from .netns import Hosts, hosts
 
@@ -64,6 +64,12 @@ def docker() -> Iterator[Docker]:
 def skyhold_image(docker: Docker, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """The skyhold image built from deploy/Dockerfile on skyhold-base:bookworm-cc."""
     yield from built_image(docker, tmp_path_factory.mktemp("image"))
+
+
+@pytest.fixture(scope="session")
+def pi_image(docker: Docker) -> str:
+    """skyhold-base:bookworm-pi: Debian Bookworm with apt's python3-numpy and python3-opencv."""
+    return pi_base_image(docker)
 
 
 @pytest.fixture

@@ -27,6 +27,8 @@ from .helpers import DEPLOY, REPO, run
 SOCK_DIR = Path(os.environ.get("SKYHOLD_DOCKER_DIR", "/tmp/skyhold-docker"))
 DOCKER_HOST = f"unix://{SOCK_DIR / 'docker.sock'}"
 BASE_IMAGE = "skyhold-base:bookworm-cc"
+#: BASE_IMAGE plus apt's python3-numpy and python3-opencv, standing in for Raspberry Pi OS
+PI_BASE_IMAGE = "skyhold-base:bookworm-pi"
 USERS_LOCK = SOCK_DIR / "test-users.lock"  # shared by every test session using the engine
 STARTED_MARK = SOCK_DIR / "started-by-tests"
 STAGED = (
@@ -105,6 +107,13 @@ def docker_session() -> Iterator[Docker]:
                     STARTED_MARK.unlink(missing_ok=True)
 
 
+def pi_base_image(docker: Docker) -> str:
+    """Make (or reuse) PI_BASE_IMAGE with ``docker-up.sh pi`` (debootstrap, cached tarball)."""
+    out = run([str(DEPLOY / "ci" / "docker-up.sh"), "pi"], timeout=1800, check=False)
+    assert out.returncode == 0, f"docker-up.sh pi failed:\n{out.stdout}\n{out.stderr}"
+    return PI_BASE_IMAGE
+
+
 def free_subnet(docker: Docker) -> str:
     """A /24 in 172.31.128.0/17 that no network of the engine uses (runs may overlap)."""
     used: list[ipaddress.IPv4Network] = []
@@ -134,6 +143,14 @@ def stage_context(dest: Path) -> Path:
             shutil.copy2(src, dest / name)
     (dest / "deploy").mkdir()
     shutil.copy2(DEPLOY / "Dockerfile", dest / "deploy" / "Dockerfile")
+    return dest
+
+
+def stage_source(dest: Path) -> Path:
+    """A clean copy of the source tree with deploy/ (what a `git clone` on a Pi holds)."""
+    stage_context(dest)
+    shutil.rmtree(dest / "deploy")
+    shutil.copytree(DEPLOY, dest / "deploy", symlinks=True)
     return dest
 
 

@@ -130,12 +130,22 @@ def zclient(*args: str, config: Path | None = None, cfg: Sequence[str] = ()) -> 
 
 
 def run(
-    argv: Sequence[str], timeout: float, check: bool = True, env: dict[str, str] | None = None
+    argv: Sequence[str],
+    timeout: float,
+    check: bool = True,
+    env: dict[str, str] | None = None,
+    cwd: Path | None = None,
 ) -> subprocess.CompletedProcess[str]:
     """Run to completion with a bound; output captured as text (env adds to os.environ)."""
     full_env = dict(os.environ, **(env or {}))
     out = subprocess.run(
-        list(argv), capture_output=True, text=True, timeout=timeout, check=False, env=full_env
+        list(argv),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        env=full_env,
+        cwd=cwd,
     )
     if check and out.returncode != 0:
         raise AssertionError(
