@@ -12,6 +12,7 @@ import base64
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import struct
@@ -19,8 +20,10 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -162,7 +165,9 @@ def test_transform_tree_matches_the_emulator_convention() -> None:
 def live(bus_factory: Any) -> Iterator[tuple[Any, int, subprocess.Popen[str]]]:
     """A publisher bus and a ``skyhold supervisor live`` process connected to it."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    role = keys.Role("testpub", publishes=(keys.BRIDGE_TELEMETRY, keys.EMULATOR_TRUTH))
+    role = keys.Role(
+        "testpub", publishes=(keys.BRIDGE_TELEMETRY, keys.EMULATOR_TRUTH), replays=True
+    )  # replays: put_raw of any topic, for the Node client's test
     pub_bus = bus_factory.open(role, listen=endpoint)
     port = free_port()
     proc = subprocess.Popen(
@@ -275,3 +280,148 @@ def test_live_view_advertises_every_topic_and_the_gimbal_pose(live: Any) -> None
         ws.close()
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0
+
+
+# ------------------------------------------------------------------ a real Foxglove client
+CLIENT_DIR = Path(__file__).with_name("foxglove_client")
+
+
+def node_client() -> list[str]:
+    """argv prefix of the @foxglove/ws-protocol client; skip (or fail under
+    SKYHOLD_REQUIRE_NODE=1, as in CI) when Node or its installed packages are missing."""
+    node = shutil.which("node")
+    missing = None
+    if node is None:
+        missing = "node is not installed"
+    elif not (CLIENT_DIR / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
+        missing = "no node_modules: run `npm ci --prefix tests/supervisor/foxglove_client`"
+    if missing is not None:
+        if os.environ.get("SKYHOLD_REQUIRE_NODE") == "1":
+            pytest.fail(f"SKYHOLD_REQUIRE_NODE=1: {missing}")
+        pytest.skip(missing)
+    assert node is not None
+    return [node, str(CLIENT_DIR / "client.js")]
+
+
+def _minimal(ti: Any) -> Any:
+    """The smallest valid value of a msgspec type (bounds respected), as JSON data."""
+    mi = msgspec.inspect
+    if isinstance(ti, mi.Metadata):
+        return _minimal(ti.type)
+    if isinstance(ti, mi.StructType):
+        return {f.encode_name: _minimal(f.type) for f in ti.fields if f.required}
+    if isinstance(ti, mi.IntType | mi.FloatType):
+        lo = ti.ge if ti.ge is not None else (ti.gt + 1 if ti.gt is not None else 0)
+        if ti.le is not None:
+            lo = min(lo, ti.le)
+        return float(lo) if isinstance(ti, mi.FloatType) else int(lo)
+    if isinstance(ti, mi.BoolType):
+        return False
+    if isinstance(ti, mi.StrType):
+        return "x" * (ti.min_length or 0)
+    if isinstance(ti, mi.BytesType):
+        return base64.b64encode(b"\x00" * (ti.min_length or 0)).decode()
+    if isinstance(ti, mi.TupleType):
+        return [_minimal(t) for t in ti.item_types]
+    if isinstance(ti, mi.ListType | mi.VarTupleType | mi.SetType | mi.FrozenSetType):
+        return [_minimal(ti.item_type) for _ in range(ti.min_length or 0)]
+    if isinstance(ti, mi.DictType):
+        return {}
+    if isinstance(ti, mi.EnumType | mi.LiteralType):
+        values = [v.value for v in ti.cls] if isinstance(ti, mi.EnumType) else list(ti.values)
+        return values[0]
+    if isinstance(ti, mi.UnionType):
+        return _minimal(next(t for t in ti.types if not isinstance(t, mi.NoneType)))
+    if isinstance(ti, mi.NoneType):
+        return None
+    raise TypeError(f"no minimal value for {ti!r}")
+
+
+def sample_payload(schema: str, seq: int, **over: Any) -> bytes:
+    """A valid JSON payload of ``schema`` (checked by decoding it as that type)."""
+    if schema == "skyhold.McuTelemetry":
+        return msgspec.json.encode(telemetry(seq, time.time_ns(), **over))
+    data = _minimal(msgspec.inspect.type_info(m.MESSAGE_TYPES[schema]))
+    data.update(over)
+    payload = json.dumps(data).encode()
+    msgspec.json.decode(payload, type=m.MESSAGE_TYPES[schema])
+    return payload
+
+
+def _client_events(proc: subprocess.Popen[str]) -> list[dict[str, Any]]:
+    out, _ = proc.communicate(timeout=30)
+    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+
+
+@pytest.mark.timeout(90)
+def test_foxglove_ws_protocol_client_decodes_one_message_per_channel(live: Any) -> None:
+    """@foxglove/ws-protocol (the protocol library of Foxglove's app) over foxglove.sdk.v1:
+    every relayed topic and /tf is advertised, subscribed and one message of each decoded,
+    JSON channels by their encoding and /tf by the protobuf schema the server sent."""
+    argv = node_client()
+    replayer, port, _proc = live
+    published = {t.key("t1"): t.schema for t in keys.TOPICS if t.kind == "publish"}
+    expected = [*published, fv.TF_TOPIC]
+    client = subprocess.Popen(
+        [*argv, f"ws://127.0.0.1:{port}", "foxglove.sdk.v1", "20", *expected],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    psi, theta = 0.25, -0.1
+    q_base = (math.cos(0.1), math.sin(0.1), 0.0, 0.0)  # w x y z: 0.2 rad about x
+    sent: dict[str, dict[str, Any]] = {}
+    try:
+        seq = 0
+        deadline = time.monotonic() + 25
+        while client.poll() is None and time.monotonic() < deadline:
+            for key, schema in published.items():
+                assert schema is not None
+                over: dict[str, Any] = {}
+                if schema == "skyhold.McuTelemetry":
+                    over = {"psi": psi, "theta": theta}
+                elif schema == "skyhold.GroundTruth":
+                    over = {"base_attitude_wxyz": q_base}
+                payload = sample_payload(schema, seq, **over)
+                sent.setdefault(key, json.loads(payload))
+                replayer.put_raw(key, payload, schema)
+            seq += 1
+            time.sleep(0.05)
+        events = _client_events(client)
+    finally:
+        if client.poll() is None:
+            os.killpg(client.pid, signal.SIGKILL)
+            client.wait()
+    assert client.returncode == 0, events
+    assert events[0] == {"event": "open", "protocol": "foxglove.sdk.v1"}, events[:3]
+    got = {e["topic"]: e for e in events if e["event"] == "message"}
+    assert set(got) == set(expected), sorted(got)
+    for key, schema in published.items():
+        assert got[key]["schemaName"] == schema
+        first = got[key]["message"]
+        assert set(first) == set(sent[key]), key  # the relayed JSON, field for field
+        if schema == "skyhold.McuTelemetry":
+            assert first["psi"] == psi and first["theta"] == theta
+    transforms = got[fv.TF_TOPIC]["message"]["transforms"]
+    tf = {(t["parentFrameId"], t["childFrameId"]): t["rotation"] for t in transforms}
+    want = {
+        ("base", "gimbal"): (0.0, 0.0, math.sin(psi / 2), math.cos(psi / 2)),
+        ("gimbal", "platform"): (0.0, math.sin(theta / 2), 0.0, math.cos(theta / 2)),
+        ("world", "base"): (q_base[1], q_base[2], q_base[3], q_base[0]),
+    }
+    assert tf and set(tf) <= set(want), tf  # telemetry's pair or the truth's base
+    for pair, q in tf.items():
+        np.testing.assert_allclose([q["x"], q["y"], q["z"], q["w"]], want[pair], atol=1e-12)
+
+
+@pytest.mark.timeout(60)
+def test_the_old_subprotocol_is_refused(live: Any) -> None:
+    """foxglove-sdk serves foxglove.sdk.v1 only: a client offering just
+    foxglove.websocket.v1 (older Foxglove apps, Lichtblick 1.21 and older) gets HTTP 400, as
+    docs/supervisor.md says. Should the SDK accept both, this fails: update the docs."""
+    argv = node_client()
+    _pub_bus, port, _proc = live
+    client = subprocess.run(
+        [*argv, f"ws://127.0.0.1:{port}", "foxglove.websocket.v1", "10", fv.TF_TOPIC],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    events = [json.loads(x) for x in client.stdout.splitlines() if x.startswith("{")]
+    assert client.returncode == 1 and events[0]["status"] == 400, (client.stdout, client.stderr)
