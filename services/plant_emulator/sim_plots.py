@@ -1,15 +1,17 @@
 """PNG figures of the batch experiments (``skyhold sim bmi|step|paper --plots DIR``).
 
 Fed by plain arrays and dicts: the experiments' ``traces`` (see
-:data:`skyhold.plant_emulator.experiments.Traces`) and the paper table's rows as dicts.
-Style, Agg backend and saving are :mod:`skyhold.supervisor.plots`' (one place for both).
-Units: time s, angles mrad, rates rad/s, frequency Hz, gain dB, phase deg.
+:data:`skyhold.plant_emulator.experiments.Traces`, SI units: s, rad, rad/s) and the paper
+table's rows as dicts. Style, units, Agg backend and saving are :mod:`skyhold.plot_style`'s
+(shared with the supervisor's plots). Shown: time s, angles mrad, rates deg/s, frequency
+Hz, gain dB, phase deg. Each batch run is in one firmware mode, so no mode bands here.
 """
 
 from __future__ import annotations
 
 import math
 import re
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -20,14 +22,14 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import NullFormatter
 from numpy.typing import NDArray
 
-from skyhold.supervisor.plots import FIGSIZE, GRID_ALPHA, LINE_WIDTH, save_figure, subplots
+from skyhold import plot_style as ps
+from skyhold.plot_style import FIGSIZE, GRID_ALPHA, LINE_WIDTH, TALL, save_figure, subplots
 
 Data = Mapping[str, Any]
 Array = NDArray[np.float64]
 #: the paper's loop design targets (Sec. IV-B): rate loops ~38 Hz, tracking loops ~1 Hz
 RATE_TARGET_HZ = 38.0
 TRACK_TARGET_HZ = 1.0
-TALL = (FIGSIZE[0], 6.5)  # two stacked panels
 
 _AXIS_COLOURS = {"yaw": "tab:blue", "pitch": "tab:orange"}
 _PASS_COLOURS = {True: "tab:green", False: "tab:red", None: "0.55"}
@@ -55,8 +57,9 @@ def step_figure(trace: Data, path: Path) -> str:
     settle = res["settling_time_s"]
     fig, (top, bot) = subplots(2, 1, sharex=True, figsize=TALL, height_ratios=(3, 2))
     top.axhspan(yf - band, yf + band, color="tab:green", alpha=0.2, lw=0, label=band_label)
-    top.plot(t, cmd, lw=1.2, color="0.2", ls="--", label="command (target angle)")
-    top.plot(t, y, lw=1.2, color="tab:blue", label="LOS angle (command - tracking error)")
+    tg, cmd_g, y_g, err_g = ps.with_gaps(t, cmd, y, err)
+    top.plot(tg, cmd_g, lw=1.2, color="0.2", ls="--", label="command (target angle)")
+    top.plot(tg, y_g, lw=1.2, color="tab:blue", label="LOS angle (command - tracking error)")
     after = np.flatnonzero(t >= 0.0)
     if after.shape[0]:
         k = int(after[np.argmax(np.sign(size) * y[after])])
@@ -69,7 +72,7 @@ def step_figure(trace: Data, path: Path) -> str:
             va="center",
             color="tab:red",
         )
-    top.set_ylabel(f"{trace['axis']} angle (mrad)")
+    top.set_ylabel(ps.angle_label(f"{trace['axis']} angle"))
     axis = trace["axis"]
     rise = _seconds(res["rise_time_s"])
     top.set_title(
@@ -77,11 +80,11 @@ def step_figure(trace: Data, path: Path) -> str:
         f"settling ({res['band'] * 100:g} %) {_seconds(settle)}, rise {rise}"
     )
     bot.axhspan(-band, band, color="tab:green", alpha=0.2, lw=0, label=band_label)
-    bot.plot(t, err, lw=LINE_WIDTH, color="tab:orange", label="tracking error (zoomed)")
+    bot.plot(tg, err_g, lw=LINE_WIDTH, color="tab:orange", label="tracking error (zoomed)")
     peak_err = abs(res["peak"] - res["final"]) * 1e3
     lim = max(3.0 * band, 1.5 * peak_err, 1e-3)
     bot.set_ylim(-lim, lim)
-    bot.set_ylabel("tracking error (mrad)")
+    bot.set_ylabel(ps.angle_label("tracking error"))
     bot.set_xlabel("time from the step (s)")
     for ax in (top, bot):
         if settle is not None:
@@ -101,38 +104,33 @@ def bmi_figure(trace: Data, path: Path, title: str) -> str:
     platform's LOS rates (bottom, own scale) vs time, the BMI window shaded, BMI per
     platform axis in the legend and title. ``trace`` as ``bmi_run`` fills it."""
     res = trace["result"]
-    t, base = _a(trace["t"]), _a(trace["base"])
+    deg = ps.RAD_TO_DEG
+    t, base, pitch, yaw = ps.with_gaps(
+        _a(trace["t"]), _a(trace["base"]) * deg, _a(trace["pitch"]) * deg,
+        _a(trace["yaw"]) * deg,
+    )  # fmt: skip
     ax_name = trace["base_axis"]
     start, end = float(trace["analysis_start_s"]), float(t[-1])
     fig, (top, bot) = subplots(2, 1, sharex=True, figsize=TALL)
     top.plot(t, base, lw=LINE_WIDTH, color="0.2", label=f"base ω_{ax_name}b")
-    bot.plot(
-        t,
-        _a(trace["pitch"]),
-        lw=LINE_WIDTH,
-        color="tab:blue",
-        label="platform ω_yp (pitch): " + _bmi_label("pitch", res),
-    )
-    bot.plot(
-        t,
-        _a(trace["yaw"]),
-        lw=LINE_WIDTH,
-        color="tab:orange",
-        label="platform ω_zp (yaw): " + _bmi_label("yaw", res),
-    )
+    bot.plot(t, pitch, lw=LINE_WIDTH, color="tab:blue",
+             label="platform ω_yp (pitch): " + _bmi_label("pitch", res))  # fmt: skip
+    bot.plot(t, yaw, lw=LINE_WIDTH, color="tab:orange",
+             label="platform ω_zp (yaw): " + _bmi_label("yaw", res))  # fmt: skip
     for ax in (top, bot):
         ax.axvspan(start, end, color="0.85", alpha=0.5, lw=0, label="BMI window")
         ax.grid(True, alpha=GRID_ALPHA)
-        ax.legend(loc="upper left", fontsize="small")
+        ps.legend(ax, loc="upper left")
     b = res["bmi"]["pitch"]
-    top.set_ylabel("base rate (rad/s)")
-    bot.set_ylabel("platform LOS rate (rad/s)")
+    top.set_ylabel(ps.rate_label("base rate"))
+    bot.set_ylabel(ps.rate_label("platform LOS rate"))
     bot.set_xlabel("time (s)")
     angles = ""
     if trace.get("psi") or trace.get("theta"):
         angles = f", θ = {math.degrees(trace['theta']):.0f}°, ψ = {math.degrees(trace['psi']):.0f}°"
     top.set_title(
-        f"{title}: base {b['base_amplitude']:.3g} rad/s at {b['frequency_hz']:.2f} Hz{angles}\n"
+        f"{title}: base {b['base_amplitude'] * deg:.3g} {ps.RATE_UNIT} at "
+        f"{b['frequency_hz']:.2f} Hz{angles}\n"
         f"BMI pitch {res['bmi']['pitch']['bmi_db']:.1f} dB, yaw {res['bmi']['yaw']['bmi_db']:.1f}"
         " dB (true rates; median per-cycle amplitude ratio, paper eq. 4)"
     )
@@ -181,7 +179,7 @@ def response_figure(responses: Sequence[Data], target_hz: float, path: Path, tit
     ph.set_ylabel("phase (deg)")
     ph.set_xlabel("frequency (Hz)")
     mag.set_title(title)
-    mag.legend(loc="lower left", fontsize="small")
+    ps.legend(mag, loc="lower left")
     return save_figure(fig, path)
 
 
@@ -207,8 +205,12 @@ def tolerance_band(paper: float, tolerance: str) -> tuple[float, float] | None:
     return None
 
 
-def _short(name: str, width: int = 58) -> str:
-    return name if len(name) <= width else name[: width - 1].rstrip() + "…"
+def _row_label(row: Data, width: int = 52) -> str:
+    """A metric's full name wrapped to ``width`` characters, then its two values: long
+    names are never cut, so no two rows read alike."""
+    lines = textwrap.wrap(row["name"], width) or [""]
+    lines.append(f"skyhold {row['skyhold']:g} vs paper {row['paper']:g} {row['unit']}")
+    return "\n".join(lines)
 
 
 def summary_figure(rows: Sequence[Data], path: Path) -> str:
@@ -224,11 +226,11 @@ def summary_figure(rows: Sequence[Data], path: Path) -> str:
     finite = [x for x in ratios if x is not None and x > 0.0]
     if finite:
         lo_x, hi_x = min(lo_x, min(finite) / 1.5), max(hi_x, max(finite) * 1.5)
-    fig, ax = subplots(figsize=(FIGSIZE[0] + 3.0, 1.6 + 0.34 * len(shown)))
-    labels = []
+    labels = [_row_label(r) for r in shown]
+    n_lines = sum(label.count("\n") + 1 for label in labels)
+    fig, ax = subplots(figsize=(FIGSIZE[0] + 3.0, 1.8 + 0.2 * n_lines + 0.12 * len(shown)))
     for i, (r, x) in enumerate(zip(shown, ratios, strict=True)):
         y = len(shown) - 1 - i
-        labels.append(f"{_short(r['name'])}  [{r['skyhold']:g} vs {r['paper']:g} {r['unit']}]")
         band = tolerance_band(r["paper"], r["tolerance"])
         if band is not None:
             ax.barh(
@@ -267,7 +269,7 @@ def summary_figure(rows: Sequence[Data], path: Path) -> str:
     ticks = [v for v in (0.25, 0.5, 0.8, 1.0, 1.25, 2.0, 4.0) if lo_x <= v <= hi_x]
     ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
     ax.minorticks_off()
-    ax.set_yticks(range(len(shown)), labels[::-1], fontsize="small")
+    ax.set_yticks(range(len(shown)), labels[::-1], fontsize="small", linespacing=1.1)
     ax.set_ylim(-0.7, len(shown) - 0.3)
     ax.set_xlabel("skyhold / paper (log scale); grey bar: the table's tolerance")
     n_scored = sum(1 for r in shown if r["pass"] is not None)
@@ -288,7 +290,7 @@ def summary_figure(rows: Sequence[Data], path: Path) -> str:
         ),
         Patch(color="0.85", label="tolerance"),
     ]
-    ax.legend(handles=handles, loc="upper right", fontsize="small")
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return save_figure(fig, path)
 
 

@@ -245,7 +245,7 @@ def sweep_figure(
     """BMI (dB) against log frequency, both platform axes, at the plant step and half of
     it, with the linear model (``curve``: :func:`linear_curve`; else its values at the
     sweep's frequencies)."""
-    from skyhold.supervisor.plots import GRID_ALPHA, save_figure, subplots
+    from skyhold.plot_style import GRID_ALPHA, save_figure, subplots
 
     fig, ax = subplots(1, 1)
     f = [r.freq_hz for r in rows]

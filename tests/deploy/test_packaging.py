@@ -25,6 +25,8 @@ PY = sys.executable
 SUBPACKAGES = ("schemas", "vision_pi", "mcu_bridge", "supervisor", "plant_emulator")
 #: what only the laptop (supervisor) and the emulator import: never needed on a Pi
 LAPTOP_AND_EMULATOR = ("matplotlib", "numba", "llvmlite", "foxglove", "mcap", "zstandard")
+#: the laptop's own modules under skyhold/ (imported lazily by the commands that plot)
+LAPTOP_MODULES = ("skyhold.plot_style",)
 
 #: a child that makes LAPTOP_AND_EMULATOR unimportable, then runs the given code
 BLOCKED = f"""
@@ -57,6 +59,7 @@ def test_pi_commands_run_without_laptop_or_emulator_packages(command: str) -> No
 def test_every_module_of_the_pi_services_imports_without_them() -> None:
     """skyhold/*, schemas, vision_pi and mcu_bridge: all modules, not only the CLIs."""
     out = _blocked(
+        f"LAPTOP = {LAPTOP_MODULES!r}\n"
         """
 import importlib, pkgutil
 import skyhold
@@ -65,7 +68,7 @@ for pkg in ("skyhold", "skyhold.schemas", "skyhold.vision_pi", "skyhold.mcu_brid
     p = importlib.import_module(pkg)
     for mi in pkgutil.iter_modules(p.__path__, pkg + "."):
         leaf = mi.name.rsplit(".", 1)[1]
-        if leaf == "__main__" or (pkg == "skyhold" and mi.ispkg):
+        if leaf == "__main__" or (pkg == "skyhold" and mi.ispkg) or mi.name in LAPTOP:
             continue
         try:
             importlib.import_module(mi.name)

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib import image
+from matplotlib.figure import Figure
 
+from skyhold import plot_style
 from skyhold.plant_emulator import experiments, sim_cli, sim_plots
 from skyhold.plant_emulator.base_motion import sine
 
@@ -137,3 +143,68 @@ def test_tolerance_band(paper: float, tolerance: str, band: tuple[float, float] 
         assert got is None
     else:
         assert got == pytest.approx(band)
+
+
+# ------------------------------------------------------------------ the figures read back
+@pytest.fixture
+def kept(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[Figure]]:
+    """The figures the plot functions make, kept open after they are saved."""
+    figs: list[Figure] = []
+    real_close = plt.close
+    monkeypatch.setattr(plt, "close", figs.append)
+    yield figs
+    for fig in figs:
+        real_close(fig)
+
+
+def test_bmi_figure_shows_rates_in_deg_per_s(tmp_path: Path, kept: list[Figure]) -> None:
+    b: dict[str, Any] = {}
+    experiments.bmi_run(sine("y", 1.1, 2.0), "y", 0.0, 0.0, 3.0, 2.0, traces=b)
+    sim_plots.bmi_figure(b, tmp_path / "bmi.png", "test")
+    (fig,) = kept
+    labels = plot_style.axis_labels(fig)
+    assert labels == ["base rate (deg/s)", "time (s)", "platform LOS rate (deg/s)"]
+    base = fig.axes[0].get_lines()[0].get_ydata()
+    assert float(np.nanmax(np.abs(base))) == pytest.approx(math.degrees(1.1), rel=0.02)
+    assert "deg/s" in fig.axes[0].get_title() and "rad/s" not in fig.axes[0].get_title()
+
+
+def test_step_figure_shows_angles_in_mrad(tmp_path: Path, kept: list[Figure]) -> None:
+    tr: dict[str, Any] = {}
+    experiments.step_run("yaw", 0.15, 1.5, traces=tr)
+    sim_plots.step_figure(tr, tmp_path / "step.png")
+    (fig,) = kept
+    labels = plot_style.axis_labels(fig)
+    assert "yaw angle (mrad)" in labels and "tracking error (mrad)" in labels
+    cmd = fig.axes[0].get_lines()[0].get_ydata()
+    assert float(np.nanmax(cmd)) == pytest.approx(150.0)  # 0.15 rad as mrad
+
+
+def test_summary_labels_are_whole_and_fit(tmp_path: Path, kept: list[Figure]) -> None:
+    """No metric name is cut (rows that differ only at the end stay apart), and every
+    label lies inside the saved image."""
+    long = "BMI cross-coupled y_p (28.93 deg/s, 1.5 Hz about y_b, th=45, psi=-45) and then"
+    rows = [
+        {"name": long + " A", "skyhold": -29.1, "paper": -30.0, "unit": "dB",
+         "tolerance": "+-3 dB", "pass": True},
+        {"name": long + " B", "skyhold": -28.3, "paper": -26.3, "unit": "dB",
+         "tolerance": "+-3 dB", "pass": True},
+        {"name": "yaw tracking step overshoot", "skyhold": 7.7, "paper": 8.0, "unit": "%",
+         "tolerance": "factor 2", "pass": True},
+    ]  # fmt: skip
+    path = Path(sim_plots.summary_figure(rows, tmp_path / "summary.png"))
+    (fig,) = kept
+    ticks = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+    unwrapped = [" ".join(t.split("\n")[:-1]) for t in ticks]
+    assert sorted(unwrapped) == sorted(str(r["name"]) for r in rows)
+    assert all("…" not in t for t in ticks)
+    # the wrapped labels do not run into each other (each row reads on its own)
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    boxes = sorted(
+        (t.get_window_extent(renderer) for t in fig.axes[0].get_yticklabels()),
+        key=lambda b: b.y0,
+    )
+    for lower, upper in itertools.pairwise(boxes):
+        assert lower.y1 <= upper.y0, (lower, upper)
+    img = image.imread(str(path))
+    assert img.shape[1] >= 800
