@@ -24,6 +24,7 @@ from pathlib import Path
 
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
+from setuptools.errors import PlatformError
 
 HERE = Path(__file__).resolve().parent
 CORE = Path("firmware") / "core"
@@ -61,14 +62,23 @@ def _compiler_command(build: build_ext) -> str | None:
 class BuildCore(build_ext):
     """build_ext that generates the parameter table first and links no libpython symbols."""
 
+    def _no_compiler(self, cc: str) -> None:
+        if os.environ.get("SKYHOLD_REQUIRE_CORE") == "1":
+            raise RuntimeError(f"SKYHOLD_REQUIRE_CORE=1 and no C compiler {cc!r} found")
+        sys.stderr.write(NO_COMPILER_WARNING.format(cc=cc))
+        print(NO_COMPILER_WARNING.format(cc=cc))  # pip shows the build's output with -v
+
     def build_extension(self, ext: Extension) -> None:
         cc = _compiler_command(self)
         if cc is not None and shutil.which(cc) is None:
-            if os.environ.get("SKYHOLD_REQUIRE_CORE") == "1":
-                raise RuntimeError(f"SKYHOLD_REQUIRE_CORE=1 and no C compiler {cc!r} found")
-            sys.stderr.write(NO_COMPILER_WARNING.format(cc=cc))
-            print(NO_COMPILER_WARNING.format(cc=cc))  # pip shows stdout with -v only
+            self._no_compiler(cc)
             return
+        try:
+            self._build_core(ext)
+        except PlatformError as exc:  # e.g. Windows without MSVC: no compiler at all
+            self._no_compiler(str(exc))
+
+    def _build_core(self, ext: Extension) -> None:
         gen = Path(self.build_temp) / "sh_gen"
         gen.mkdir(parents=True, exist_ok=True)
         subprocess.run(

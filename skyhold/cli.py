@@ -22,6 +22,31 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 USAGE = "usage: skyhold [--version] [--help] COMMAND [ARGS...]"
 
+#: top-level module -> the pyproject extra that installs it (the core has none of them)
+EXTRA_OF: dict[str, str] = {
+    "cv2": "vision",
+    "numba": "emulator",
+    "llvmlite": "emulator",
+    "matplotlib": "laptop",
+    "foxglove": "laptop",
+    "mcap": "laptop",
+    "zstandard": "laptop",
+}
+
+
+def _missing_extra(name: str, exc: ModuleNotFoundError) -> int | None:
+    """Exit code 1 with a one-line hint if ``exc`` is an extra that is not installed."""
+    top = (exc.name or "").split(".")[0]
+    extra = EXTRA_OF.get(top)
+    if extra is None:
+        return None
+    print(
+        f"skyhold {name}: needs {top!r}, which is not installed: "
+        f"pip install 'skyhold[{extra}]' (or '.[{extra}]' in a clone)",
+        file=sys.stderr,
+    )
+    return 1
+
 
 def _help() -> str:
     width = max(len(name) for name in SUBCOMMANDS)
@@ -44,13 +69,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         print(f"skyhold: unknown command {name!r}\n\n{_help()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(SUBCOMMANDS[name][0])
+    try:
+        module = importlib.import_module(SUBCOMMANDS[name][0])
+    except ModuleNotFoundError as exc:
+        code = _missing_extra(name, exc)
+        if code is None:
+            raise
+        return code
     entry: Callable[[list[str]], int] = module.main
     try:
         return int(entry(rest) or 0)
     except KeyboardInterrupt:
         return 130
     except Exception as exc:  # the last guard: one line, never a traceback
+        if isinstance(exc, ModuleNotFoundError):  # a lazy import of an extra
+            code = _missing_extra(name, exc)
+            if code is not None:
+                return code
         if os.environ.get("SKYHOLD_DEBUG"):
             raise
         text = " ".join(str(exc).split()) or "(no message)"

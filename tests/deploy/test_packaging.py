@@ -187,3 +187,18 @@ def test_a_checkout_without_symlinks_runs(tmp_path: Path) -> None:
     ]
     out = run([PY, "-m", "skyhold", "bridge", "--help"], timeout=120, cwd=tree)
     assert out.stdout.startswith("usage: skyhold bridge")
+
+
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize(
+    ("argv", "extra"),
+    [(["sim", "step"], "emulator"), (["supervisor", "live", "--port", "0"], "laptop")],
+)
+def test_a_command_whose_extra_is_missing_says_which_to_install(
+    argv: list[str], extra: str
+) -> None:
+    out = _blocked(f"from skyhold.cli import main; sys.exit(main({argv!r}))")
+    assert out.returncode == 1, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"pip install 'skyhold[{extra}]'" in lines[0], out.stderr
+    assert lines[0].startswith(f"skyhold {argv[0]}: needs ")
