@@ -5,7 +5,8 @@ python3-opencv (what Raspberry Pi OS ships, and what picamera2 and simplejpeg ar
 against). The script runs for real (staged with ``--root``: no systemd in a container) on
 a clean copy of this tree; pip fetches the core dependencies as the image build does.
 Afterwards numpy must still be apt's, none of the laptop or emulator packages may be
-installed, and the Pi's services must start their command lines.
+installed, the Pi's services must start their command lines, and the Moon detector must
+find a synthetic Moon on apt's numpy 1.24 and OpenCV 4.6.
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ out = {
     "absent": [m for m in ("numba", "matplotlib", "foxglove", "mcap", "zstandard", "picamera2")
                if importlib.util.find_spec(m) is None],
 }
+# the detector on apt's numpy and OpenCV: a synthetic Moon at a known sub-pixel centre
+from skyhold.vision_pi.synthetic_sky import SkyScene, render
+from skyhold.vision_pi.detector import detect
+d = detect(render(SkyScene(u=300.3, v=200.7, radius=30.0), numpy.random.default_rng(1)))
+out["detect"] = [d.found, d.u, d.v]
 for cmd in ("vision", "bridge", "router"):
     p = subprocess.run(["/stage/opt/skyhold/bin/skyhold", cmd, "--help"], capture_output=True,
                        text=True, timeout=120)
@@ -64,6 +70,8 @@ def test_install_pi_keeps_apt_numpy_and_runs_the_pi_services(
     assert res["numpy_file"].startswith("/usr/lib/python3/dist-packages/"), res["numpy_file"]
     assert res["cv2"].startswith("4.6"), res["cv2"]  # apt's python3-opencv
     assert set(res["absent"]) >= {"numba", "matplotlib", "foxglove", "mcap", "zstandard"}, res
+    found, u, v = res["detect"]
+    assert found and abs(u - 300.3) < 0.1 and abs(v - 200.7) < 0.1, res["detect"]
     for cmd in ("vision", "bridge", "router"):
         rc, stdout, stderr = res[cmd]
         assert rc == 0 and stdout.startswith(f"usage: skyhold {cmd}"), (cmd, stdout, stderr)
