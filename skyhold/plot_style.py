@@ -42,13 +42,13 @@ GAP_FACTOR = 5.0
 MODE_NAMES: tuple[str, ...] = get_args(ModeName)
 #: band colour of each mode (light, so the curves stay readable over them)
 MODE_COLOURS = {
-    "idle": "0.80",
+    "idle": "0.55",
     "manual": "tab:purple",
     "stabilise": "tab:blue",
     "track": "tab:green",
     "safe": "tab:red",
 }
-MODE_ALPHA = 0.10
+MODE_ALPHA = 0.15
 #: the spectra end here (Hz): above the rate loops' ~38 Hz design bandwidth nothing is
 #: controlled, and the Nyquist frequency of the telemetry caps it further
 SPECTRUM_MAX_HZ = 50.0
