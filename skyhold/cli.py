@@ -27,6 +27,8 @@ EXTRA_OF: dict[str, str] = {
     "cv2": "vision",
     "numba": "emulator",
     "llvmlite": "emulator",
+    "control": "emulator",
+    "scipy": "emulator",
     "matplotlib": "laptop",
     "foxglove": "laptop",
     "mcap": "laptop",
