@@ -90,8 +90,32 @@ def _env_list(name: str) -> list[str]:
     return [item.strip() for item in os.environ.get(name, "").split(",") if item.strip()]
 
 
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the uniform bus flags to ``parser``."""
+#: Zenoh session modes (``--mode``, ``SKYHOLD_MODE``).
+MODES = ("peer", "client", "router")
+
+
+def _env_mode(modes: Sequence[str], default: str) -> str:
+    """``SKYHOLD_MODE`` if it is one of ``modes``, else ``default``.
+
+    A valid Zenoh mode that this command does not take (``client`` for the router, which
+    shares its host's skyhold.env with its clients) does not apply; any other value is
+    kept, for :func:`options_from_args` to refuse.
+    """
+    env = os.environ.get("SKYHOLD_MODE")
+    if not env or (env in MODES and env not in modes):
+        return default
+    return env
+
+
+def add_bus_arguments(
+    parser: argparse.ArgumentParser,
+    *,
+    modes: Sequence[str] = MODES,
+    default_mode: str = "peer",
+    connect_env: str = "SKYHOLD_CONNECT",
+) -> None:
+    """Add the uniform bus flags to ``parser`` (``modes``: the ``--mode`` choices;
+    ``connect_env``: the variable that fills ``--connect``, as in :func:`options_from_args`)."""
     group = parser.add_argument_group(
         "bus (Zenoh)",
         "With no endpoint, services on one machine find each other on "
@@ -99,8 +123,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--mode",
-        choices=("peer", "client", "router"),
-        default=os.environ.get("SKYHOLD_MODE", "peer"),
+        choices=tuple(modes),
+        default=_env_mode(modes, default_mode),
         help="Zenoh session mode (default: %(default)s; env SKYHOLD_MODE)",
     )
     group.add_argument(
@@ -109,7 +133,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable; env SKYHOLD_CONNECT)",
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable"
+        + (f"; env {connect_env})" if connect_env else ")"),
     )
     group.add_argument(
         "-l",
@@ -163,12 +188,18 @@ def zenoh_error_text(exc: BaseException) -> str:
     return " ".join(text.split()).rstrip(".:")
 
 
-def options_from_args(args: argparse.Namespace) -> BusOptions:
+def options_from_args(
+    args: argparse.Namespace, *, connect_env: str = "SKYHOLD_CONNECT"
+) -> BusOptions:
     """The :class:`BusOptions` of parsed flags (environment variables fill the gaps).
 
-    Raises ValueError for an endpoint that is not ``PROTOCOL/ADDRESS`` or a bad unit.
+    ``connect_env``: the variable that fills ``--connect`` ("" for none: the router's
+    SKYHOLD_CONNECT names the router itself). Raises ValueError for an endpoint that is
+    not ``PROTOCOL/ADDRESS``, a bad mode or a bad unit.
     """
-    connect = list(args.connect) if args.connect else _env_list("SKYHOLD_CONNECT")
+    if args.mode not in MODES:
+        raise ValueError(f"SKYHOLD_MODE must be one of {', '.join(MODES)}, got {args.mode!r}")
+    connect = list(args.connect) if args.connect else _env_list(connect_env)
     listen = list(args.listen) if args.listen else _env_list("SKYHOLD_LISTEN")
     for endpoint in (*connect, *listen):
         check_endpoint(endpoint)

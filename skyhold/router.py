@@ -1,13 +1,13 @@
 """`skyhold router`: a Zenoh router in-process, for hosts without ``zenohd``.
 
-Takes the common bus flags (``--listen``, ``--connect``, ``--config``, ``--cfg``),
-prints one ``listening on <locator>`` line per bound locator (port 0 resolved), tells
-systemd it is ready, and stops cleanly on SIGINT or SIGTERM.
+Takes the common bus flags (``--mode router|peer``, ``--listen``, ``--connect``,
+``--config``, ``--cfg``, ``--unit`` and their environment variables, see
+:func:`build_parser`), prints one ``listening on <locator>`` line per bound locator
+(port 0 resolved), tells systemd it is ready, and stops cleanly on SIGINT or SIGTERM.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import threading
@@ -21,63 +21,44 @@ DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
 
 def build_parser() -> cli_args.ArgumentParser:
-    """The router's command line (the bus flags every skyhold service takes)."""
-    p = cli_args.ArgumentParser(prog="skyhold router", description=__doc__.splitlines()[0])
-    p.add_argument(
-        "--mode", default="router", choices=["router", "peer"], help="Zenoh mode (default router)"
+    """The router's command line: the bus flags every skyhold service takes, and -v/-q."""
+    p = cli_args.ArgumentParser(
+        prog="skyhold router",
+        description="A Zenoh router in-process, for hosts without zenohd: the services of "
+        "other hosts connect to it as clients. Takes the bus flags of every service "
+        f"(--listen defaults to {DEFAULT_LISTEN} when neither the flag, SKYHOLD_LISTEN nor "
+        "the config sets one). SKYHOLD_MODE applies only as router or peer and "
+        "SKYHOLD_CONNECT not at all: in a host's skyhold.env they tell the router's "
+        "clients how to reach it; --connect joins another router.",
     )
-    p.add_argument("-c", "--config", help="Zenoh json5 config file (flags override it)")
-    p.add_argument(
-        "-l",
-        "--listen",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN} "
-        "when neither this nor the config sets one)",
-    )
-    p.add_argument(
-        "-e",
-        "--connect",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="endpoint of another router to connect to, repeatable",
-    )
-    p.add_argument(
-        "--cfg",
-        action="append",
-        default=[],
-        metavar="KEY:VALUE",
-        help="set a config key to a json5 value, e.g. 'transport/link/tx/lease:5000'",
-    )
-    p.add_argument("--unit", default="router", help="name of this unit (for logs)")
+    bus.add_bus_arguments(p, modes=("router", "peer"), default_mode="router", connect_env="")
     p.add_argument(
         "--scouting",
         action="store_true",
         help="keep multicast scouting on (off by default: explicit endpoints)",
     )
+    cli_args.add_verbosity(p)
     return p
 
 
-def make_config(args: argparse.Namespace) -> Any:
-    """Map the parsed flags onto a ``zenoh.Config``."""
+def make_config(options: bus.BusOptions, scouting: bool = False) -> Any:
+    """Map the bus options onto a router's ``zenoh.Config`` (flags override the file)."""
     import zenoh
 
-    conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(args.mode))
-    if args.listen:
-        conf.insert_json5("listen/endpoints", json.dumps(args.listen))
+    conf = zenoh.Config.from_file(options.config) if options.config else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(options.mode))
+    if options.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(options.listen))
     elif not json.loads(conf.get_json("listen/endpoints") or "[]"):
         conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN]))
-    if args.connect:
-        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
-    if not args.scouting:
+    if options.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(options.connect))
+    if not scouting:
         conf.insert_json5("scouting/multicast/enabled", "false")
-    for item in args.cfg:
+    for item in options.cfg:
         key, sep, value = item.partition(":")
-        if not sep:
-            raise SystemExit(f"skyhold router: --cfg wants KEY:VALUE, got {item!r}")
+        if not sep or not key:
+            raise ValueError(f"--cfg expects KEY:VALUE, got {item!r}")
         conf.insert_json5(key, value)
     # Read-only admin space: lets this process report the ports it really bound.
     conf.insert_json5("adminspace/enabled", "true")
@@ -119,10 +100,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
-        for endpoint in (*args.listen, *args.connect):
-            bus.check_endpoint(endpoint)
+        options = bus.options_from_args(args, connect_env="")
+        for item in options.cfg:
+            if not item.partition(":")[0] or ":" not in item:
+                raise ValueError(f"--cfg expects KEY:VALUE, got {item!r}")
     except ValueError as exc:
         parser.error(str(exc))
+    cli_args.setup_logging(args)
     import zenoh
 
     zenoh.init_log_from_env_or("error")
@@ -131,14 +115,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     restore = stop_on_signals(stop)
     try:
         try:
-            conf = make_config(args)
+            conf = make_config(options, args.scouting)
             configured = json.loads(conf.get_json("listen/endpoints") or "[]")
             session: Any = zenoh.open(conf)
         except Exception as exc:  # zenoh raises its own error type on a bad config or port
             print(f"skyhold router: cannot start: {bus.zenoh_error_text(exc)}", file=sys.stderr)
             return 1
         try:
-            print(f"skyhold router {args.unit}: zid {session.info.zid()}", flush=True)
+            print(f"skyhold router {options.unit}: zid {session.info.zid()}", flush=True)
             for locator in bound_locators(session, configured):
                 print(f"listening on {locator}", flush=True)
             sdnotify.notify_ready(status="routing")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import sys
 from collections.abc import Sequence
 
@@ -76,7 +75,7 @@ def parser() -> cli_args.ArgumentParser:
         help="hold a provisional liveliness token and look for other bridges on the unit "
         "this long before starting (default: %(default)s s)",
     )
-    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    cli_args.add_verbosity(ap)
     bus.add_bus_arguments(ap)
     return ap
 
@@ -84,10 +83,7 @@ def parser() -> cli_args.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (3: another bridge serves the unit)."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-    )
+    cli_args.setup_logging(args)
     if args.baud <= 0:
         print("skyhold bridge: error: --baud must be positive", file=sys.stderr)
         return 2

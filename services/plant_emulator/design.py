@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold import cli_args
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PlantParams, load_preset
 
 Array = NDArray[np.float64]
@@ -239,13 +240,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--rate-bw", type=float, default=38.0, help="rate-loop bandwidth target (Hz)")
     ap.add_argument("--track-bw", type=float, default=1.0, help="tracking bandwidth target (Hz)")
     ap.add_argument("--toml", action="store_true", help="print params.toml default values")
-    ap.add_argument("--json", action="store_true", help="print the design as JSON")
+    cli_args.add_json_argument(ap, "the design", bare=True)
 
 
 def run(ns: argparse.Namespace) -> int:
     """``skyhold emulator design``."""
-    import json
-
     try:
         d = design_all(load_preset(ns.preset), ns.rate_hz, ns.rate_bw, ns.track_bw)
     except ValueError as exc:  # a bad plant file, or no design meets the targets
@@ -257,8 +256,12 @@ def run(ns: argparse.Namespace) -> int:
         "track_yaw": d.track_yaw,
         "track_pitch": d.track_pitch,
     }
-    if ns.json:
-        print(json.dumps({k: asdict(v) for k, v in loops.items()}, indent=2))
+    try:
+        cli_args.json_output(ns.json, {k: asdict(v) for k, v in loops.items()})
+    except OSError as exc:
+        print(f"skyhold emulator design: cannot write {ns.json}: {exc.strerror}", file=sys.stderr)
+        return 1
+    if cli_args.is_stdout(ns.json):
         return 0
     if ns.toml:
         for name, value in d.firmware_params().items():

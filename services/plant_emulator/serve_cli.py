@@ -54,8 +54,13 @@ def parser() -> cli_args.ArgumentParser:
     )
     ap.add_argument("--pty", action="store_true", help="also serve a pseudo-terminal")
     ap.add_argument(
-        "--rate", type=cli_args.positive_float, default=1000.0, help="firmware loop rate (Hz)"
+        "--rate-hz",
+        dest="rate",
+        type=cli_args.positive_float,
+        default=1000.0,
+        help="firmware loop rate (Hz; default: %(default)s)",
     )
+    cli_args.deprecated_alias(ap, "--rate", "--rate-hz", "rate", type=cli_args.positive_float)
     ap.add_argument(
         "--telemetry-hz",
         type=float,
@@ -139,6 +144,7 @@ def parser() -> cli_args.ArgumentParser:
         "from the defaults)",
     )
     ap.add_argument("--no-bus", action="store_true", help="serial only, no Zenoh session")
+    cli_args.add_verbosity(ap)
     bus.add_bus_arguments(ap)
     return ap
 
@@ -157,12 +163,12 @@ def realtime_priority(priority: int) -> bool:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    cli_args.setup_logging(args)
     try:
         yaw_deg, pitch_deg = (float(x) for x in args.target_offset.split(","))
         base = base_profile(args.base, args.seed)
         if not 0 < args.telemetry_hz <= args.rate:
-            raise ValueError("--telemetry-hz must be in (0, --rate]")
+            raise ValueError("--telemetry-hz must be in (0, --rate-hz]")
         if args.status_hz != 10.0:
             raise ValueError("--status-hz: the firmware core sends STATUS at 10 Hz only")
         page = ParamPage(args.param_page)

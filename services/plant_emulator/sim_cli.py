@@ -15,7 +15,6 @@ paper, bmi and step take --plots DIR: PNG figures of the runs (sim_plots.py).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import tempfile
@@ -24,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from skyhold import cli_args
-from skyhold.cli_args import finite_float, output_file, positive_float
+from skyhold.cli_args import finite_float, positive_float
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator import sweep as sweep_mod
 from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, RandomVehicle, Ship, sine
@@ -71,11 +70,13 @@ def _parser() -> cli_args.ArgumentParser:
     common = cli_args.ArgumentParser(add_help=False)
     common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     common.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
-    common.add_argument(
-        "--json", type=output_file, metavar="OUT.json", help="also write the results as JSON"
-    )
+    cli_args.add_json_argument(common, "the results")
     pp = sub.add_parser(
-        "paper", parents=[common], help="the paper's tests with a side-by-side table"
+        "paper",
+        parents=[common],
+        help="the paper's tests with a side-by-side table",
+        description="The paper's experiments (Table I) on the batch emulator, each metric "
+        "beside the paper's value and its tolerance; exit 1 if a scored row fails.",
     )
     _add_plots(pp, PAPER_PLOTS)
     pp.add_argument("--short", action="store_true", help="shorter runs (CI), same tests")
@@ -132,7 +133,7 @@ def _parser() -> cli_args.ArgumentParser:
         parents=[common],
         help="a tracking step response",
         description="The target jumps by --size-mrad on one axis; prints overshoot "
-        "(%% and mrad), rise and settling time of the tracking error.",
+        "(% and mrad), rise and settling time of the tracking error.",
     )
     _add_plots(s, STEP_PLOTS)
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
@@ -179,8 +180,8 @@ def _parser() -> cli_args.ArgumentParser:
         "sensitivity",
         parents=[common],
         help="which paper metric identifies which plant parameter (+-25 %% each)",
-        description="Each identified (or assumed) plant parameter is varied by -25 %% and "
-        "+25 %%; the paper table's measured metrics are re-run and their change is given in "
+        description="Each identified (or assumed) plant parameter is varied by -25 % and "
+        "+25 %; the paper table's measured metrics are re-run and their change is given in "
         "tolerance half-widths. A parameter no metric moves by >= 0.5 is assumed, not "
         "identified.",
     )
@@ -188,7 +189,11 @@ def _parser() -> cli_args.ArgumentParser:
         "--seconds", type=positive_float, default=8.0, help="duration of each motion (s)"
     )
     a = sub.add_parser(
-        "ablation", parents=[common], help="metrics with each residual cause switched off"
+        "ablation",
+        parents=[common],
+        help="metrics with each residual cause switched off",
+        description="The paper table's metrics re-run with each residual cause (friction, "
+        "sensor noise, ...) switched off in turn, to show what each costs.",
     )
     a.add_argument(
         "--seconds", type=positive_float, default=8.0, help="duration of each motion (s)"
@@ -216,10 +221,8 @@ def _s(x: float | None) -> str:
     return "never" if x is None else f"{x:.3f} s"
 
 
-def _write(path: str | None, data: Any) -> None:
-    if path:
-        with open(path, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2)
+def _write(path: Path | None, data: Any) -> None:
+    cli_args.json_output(path, data)
 
 
 def _plot_dir_error(path: Path) -> str | None:
@@ -302,6 +305,12 @@ def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (1 if a paper tolerance fails)."""
     ns = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    with cli_args.stdout_for_json(ns.json):
+        return _run(ns)
+
+
+def _run(ns: argparse.Namespace) -> int:
+    """Run the parsed command; with ``--json -`` its text goes to stderr."""
     try:
         plant = load_preset(ns.preset)
     except PresetError as exc:

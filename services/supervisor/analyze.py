@@ -18,6 +18,9 @@ host stamps would turn into a false gap.
   LOS error when ``emulator/truth`` was recorded.
 * Steps: every jump of a position command by more than :data:`STEP_MIN_RAD`; the gimbal
   angle's response until the next jump (at most :data:`STEP_WINDOW_S`).
+* Settled figures (:func:`settled`): the true LOS error and the jitter over track mode
+  from ``settle_s`` after the run first entered track, without the acquisition slew
+  (``skyhold demo`` reports these as its settled figures).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from numpy.typing import NDArray
 
 from skyhold import metrics
 from skyhold.schemas import messages as m
+from skyhold.schemas.serial_protocol import Mode
 from skyhold.supervisor.mcap_read import McapMessage
 
 Array = NDArray[np.float64]
@@ -46,7 +50,8 @@ _TELEMETRY_FIELDS = (
     "psi", "theta", "rate_px", "rate_py", "rate_pz", "rate_bx", "rate_by", "rate_bz",
     "pos_cmd_yaw", "pos_cmd_pitch", "track_err_yaw", "track_err_pitch",
 )  # fmt: skip
-_MODE_CODE = {name: i for i, name in enumerate(("idle", "manual", "stabilise", "track", "safe"))}
+#: telemetry mode name -> the firmware's Mode code (the "mode" column holds the code)
+_MODE_CODE = {mode.name.lower(): float(mode) for mode in Mode}
 
 
 @dataclass
@@ -233,9 +238,99 @@ def _steps(tel: dict[str, Array]) -> list[dict[str, Any]]:
     return out
 
 
-def analyse(run: RunData) -> dict[str, Any]:
+MRAD = 1e3  #: mrad per rad
+
+
+def settled_start(run: RunData, after_s: float) -> float | None:
+    """Telemetry time (s) ``after_s`` (s) after the run first entered track, or None."""
+    tel = run.telemetry
+    if not tel:
+        return None
+    in_track = tel["mode"] == float(Mode.TRACK)
+    if not in_track.any():
+        return None
+    return float(tel["t"][np.argmax(in_track)]) + after_s
+
+
+def _detrended_rms(t: Array, y: Array) -> float:
+    """RMS of ``y`` about its least-squares line over ``t``."""
+    fit = np.polyval(np.polyfit(t - t[0], y, 1), t - t[0])
+    return float(np.sqrt(np.mean((y - fit) ** 2)))
+
+
+def settled_truth(run: RunData, after_s: float) -> dict[str, Any] | None:
+    """True LOS error over track mode from ``after_s`` (s) after entering track, mrad.
+
+    The radial RMS and max, and each axis's RMS about a fitted line (its fluctuation,
+    measured as the jitter is); None without track mode or ground truth.
+    """
+    tel, tr = run.telemetry, run.truth
+    start = settled_start(run, after_s)
+    if start is None or not tr:
+        return None
+    idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
+    sel = (tel["mode"][idx] == float(Mode.TRACK)) & (tr["t"] >= start)
+    if sel.sum() < 2:
+        return None
+    r = np.hypot(tr["err_yaw"][sel], tr["err_pitch"][sel]) * MRAD
+    return {
+        "after_s": after_s,
+        "rms": float(np.sqrt(np.mean(r**2))),
+        "max": float(np.max(r)),
+        "yaw_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_yaw"][sel]) * MRAD,
+        "pitch_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_pitch"][sel]) * MRAD,
+        "samples": int(sel.sum()),
+    }
+
+
+def settled_jitter(run: RunData, after_s: float) -> dict[str, Any] | None:
+    """Jitter (mrad) of the LOS integrated from the platform gyros over track mode from
+    ``after_s`` (s) after entering track: the paper's dynamic jitter, without the
+    acquisition slew that the whole-run figure includes; on the MCU clock, as
+    :func:`_jitter`. None with fewer than 10 such samples."""
+    tel = run.telemetry
+    start = settled_start(run, after_s)
+    if start is None:
+        return None
+    sel = (tel["mode"] == float(Mode.TRACK)) & (tel["t"] >= start)
+    if sel.sum() < 10:
+        return None
+    t, wpy, wpz = unique_time(tel["t_mcu"][sel], tel["rate_py"][sel], tel["rate_pz"][sel])
+    pitch, yaw = metrics.jitter(t, wpy), metrics.jitter(t, wpz)
+    return {
+        "after_s": after_s,
+        "pitch": {"max": pitch.max_mrad, "rms": pitch.rms_mrad},
+        "yaw": {"max": yaw.max_mrad, "rms": yaw.rms_mrad},
+    }
+
+
+def settled(run: RunData, after_s: float) -> dict[str, Any]:
+    """The settled figures: ``truth`` (:func:`settled_truth`) and ``jitter``
+    (:func:`settled_jitter`) from ``after_s`` (s) after entering track, each
+    ``{"available": false, "reason": ...}`` when there is nothing to score."""
+    out: dict[str, Any] = {"after_s": after_s}
+    never = settled_start(run, after_s) is None
+    for name, value in (
+        ("truth", settled_truth(run, after_s)),
+        ("jitter", settled_jitter(run, after_s)),
+    ):
+        if value is not None:
+            out[name] = {"available": True, **value}
+            continue
+        if never:
+            reason = "the run never entered track"
+        elif name == "truth" and not run.truth:
+            reason = "no emulator/truth recorded"
+        else:
+            reason = f"too few track-mode samples from {after_s:g} s after entering track"
+        out[name] = {"available": False, "reason": reason}
+    return out
+
+
+def analyse(run: RunData, settle_s: float | None = None) -> dict[str, Any]:
     """All figures of a run (see the module docstring). Missing inputs give
-    ``{"available": false, "reason": ...}`` rather than an exception."""
+    ``{"available": false, "reason": ...}`` rather than an exception. ``settle_s``: also
+    the settled figures (:func:`settled`) from that long (s) after entering track."""
     tel = run.telemetry
     result: dict[str, Any] = {
         "messages": dict(sorted(run.counts.items())),
@@ -253,7 +348,7 @@ def analyse(run: RunData) -> dict[str, Any]:
         result["steps"] = _steps(tel)
     track = {}
     if tel:
-        in_track = tel["mode"] == _MODE_CODE["track"]
+        in_track = tel["mode"] == float(Mode.TRACK)
         track["camera"] = _tracking(
             tel["track_err_yaw"][in_track], tel["track_err_pitch"][in_track]
         )
@@ -261,7 +356,7 @@ def analyse(run: RunData) -> dict[str, Any]:
         tr = run.truth
         if tel:  # score the truth over the telemetry's track-mode intervals
             idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
-            sel = tel["mode"][idx] == _MODE_CODE["track"]
+            sel = tel["mode"][idx] == float(Mode.TRACK)
         else:
             sel = np.ones(tr["t"].shape[0], dtype=bool)
         track["truth"] = _tracking(tr["err_yaw"][sel], tr["err_pitch"][sel])
@@ -275,6 +370,8 @@ def analyse(run: RunData) -> dict[str, Any]:
             "found_ratio": float(np.mean(found)),
             "rate_hz": (found.shape[0] - 1) / dur if dur > 0 else 0.0,
         }
+    if settle_s is not None:
+        result["settled"] = settled(run, settle_s)
     cleaned: dict[str, Any] = _finite(result)
     return cleaned
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
+from skyhold import cli_args
 from skyhold.cli_args import mcap_problem
 from skyhold.supervisor.analyze import analyse, collect
 from skyhold.supervisor.mcap_read import TolerantReader
@@ -61,6 +61,21 @@ def _summary_lines(result: dict[str, object]) -> list[str]:
                     f"tracking error ({src}) rms {r['radial']['rms_mrad']:.3f} mrad, "
                     f"max {r['radial']['max_mrad']:.3f} mrad"
                 )
+    settled = result.get("settled")
+    if isinstance(settled, dict):
+        truth, jit = settled["truth"], settled["jitter"]
+        after = f"from {settled['after_s']:g} s in track"
+        if truth.get("available"):
+            lines.append(
+                f"tracking error (truth, {after}) rms {truth['rms']:.3f} mrad, "
+                f"max {truth['max']:.3f} mrad"
+            )
+        if jit.get("available"):
+            lines.append(
+                f"jitter ({after}) pitch max {jit['pitch']['max']:.3f} mrad "
+                f"rms {jit['pitch']['rms']:.3f}, yaw max {jit['yaw']['max']:.3f} "
+                f"rms {jit['yaw']['rms']:.3f} mrad"
+            )
     steps = result.get("steps")
     if isinstance(steps, list):
         for st in steps:
@@ -84,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
                            path.stat().st_size > 5_000_000)  # fmt: skip
     reader = TolerantReader(path, progress=progress)
     run_data = collect(reader)
-    result = analyse(run_data)
+    result = analyse(run_data, settle_s=getattr(args, "settle", None))
     result["file"] = str(path)
     result["damage"] = reader.damage
     if reader.damage:
@@ -98,13 +113,13 @@ def run(args: argparse.Namespace) -> int:
             from skyhold.supervisor.plots import write_plots
 
             result["plots"] = write_plots(run_data, result, args.plots)
-        if args.json:
-            args.json.write_text(json.dumps(result, indent=2) + "\n")
+        cli_args.json_output(args.json, result)
     except OSError as exc:
         print(f"skyhold supervisor analyze: cannot write {exc.filename}: {exc.strerror}",
               file=sys.stderr)  # fmt: skip
         return 1
-    print("\n".join(_summary_lines(result)))
+    text = cli_args.text_stream(args.json)
+    print("\n".join(_summary_lines(result)), file=text)
     if result.get("plots"):
-        print("plots:", *(f"  {p}" for p in result["plots"]), sep="\n")
+        print("plots:", *(f"  {p}" for p in result["plots"]), sep="\n", file=text)
     return 0

@@ -3,25 +3,26 @@
 from __future__ import annotations
 
 import argparse
-import json
-import logging
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from skyhold import bus, cli_args
-from skyhold.cli_args import output_dir, output_file, positive_float
+from skyhold.cli_args import output_dir, positive_float
 from skyhold.schemas import messages as m
 from skyhold.supervisor import commands
 
 DEFAULT_TIMEOUT_S = 2.0
+#: seconds after entering track from which the settled figures count (as the demo's)
+DEFAULT_SETTLE_S = 2.0
 
 
 def _bus_parent() -> cli_args.ArgumentParser:
     parent = cli_args.ArgumentParser(add_help=False)
     bus.add_bus_arguments(parent)
-    parent.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    cli_args.add_verbosity(parent)
     return parent
 
 
@@ -34,8 +35,25 @@ def _command_parent() -> cli_args.ArgumentParser:
         metavar="S",
         help="seconds to wait for the MCU's acknowledgement (default: %(default)s)",
     )
-    parent.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    cli_args.add_json_argument(parent, "the outcome (one object)", bare=True)
     return parent
+
+
+def _action(
+    sub: Any, name: str, text: str, parents: list[cli_args.ArgumentParser], more: str = ""
+) -> cli_args.ArgumentParser:
+    """A subcommand with ``text`` as its one-line help and, with ``more``, its description."""
+    description = text[0].upper() + text[1:] + "." + (f" {more}" if more else "")
+    parser: cli_args.ArgumentParser = sub.add_parser(
+        name, parents=parents, help=text, description=description
+    )
+    return parser
+
+
+_ACK = (
+    "Sent to the bridge, which waits for the MCU's acknowledgement: exit 0 accepted, "
+    "1 rejected (with the reason), 3 no answer."
+)
 
 
 def build_parser() -> cli_args.ArgumentParser:
@@ -53,70 +71,138 @@ def build_parser() -> cli_args.ArgumentParser:
         ("stabilise", "hold the line of sight inertially (rate loops)"),
         ("track", "track the target seen by the camera"),
     ):
-        sub.add_parser(mode, parents=[busp, cmdp], help=f"set mode {mode}: {text}")
+        _action(sub, mode, f"set mode {mode}: {text}", [busp, cmdp], _ACK)
     for name, what, unit in (
         ("position", "manual gimbal angles", "rad (deg with --deg)"),
         ("rate", "LOS rate setpoint in stabilise mode", "rad/s (deg/s with --deg)"),
     ):
-        p = sub.add_parser(name, parents=[busp, cmdp], help=f"{what}, {unit}")
+        p = _action(sub, name, f"{what}, {unit}", [busp, cmdp], _ACK)
         p.add_argument("yaw", type=float, help=f"yaw, {unit}")
         p.add_argument("pitch", type=float, help=f"pitch, {unit}")
         p.add_argument("--deg", action="store_true", help="values are in degrees")
 
-    sub.add_parser(
+    _action(
+        sub,
         "calibrate",
-        parents=[busp, cmdp],
-        help="re-run the gyro bias calibration (in idle only; keep the platform still)",
+        "re-run the gyro bias calibration (in idle only; keep the platform still)",
+        [busp, cmdp],
+        _ACK,
     )
-    pp = sub.add_parser("param", help="read, write or save firmware parameters")
+    pp = _action(sub, "param", "read, write or save firmware parameters", [])
     psub = pp.add_subparsers(dest="param_action", required=True, metavar="get|set|list|save")
-    g = psub.add_parser("get", parents=[busp, cmdp], help="read one parameter")
+    g = _action(psub, "get", "read one parameter", [busp, cmdp], _ACK)
     g.add_argument("name")
-    s = psub.add_parser("set", parents=[busp, cmdp], help="write one parameter (bounds checked)")
+    s = _action(psub, "set", "write one parameter (bounds checked)", [busp, cmdp], _ACK)
     s.add_argument("name")
     s.add_argument("value", type=float, help="new value, in the parameter's unit")
-    psub.add_parser("list", parents=[busp, cmdp], help="read every parameter")
-    psub.add_parser(
+    _action(psub, "list", "read every parameter", [busp, cmdp], _ACK)
+    _action(
+        psub,
         "save",
-        parents=[busp, cmdp],
-        help="write the parameters in force to the MCU's flash (in idle only); "
+        "write the parameters in force to the MCU's flash (in idle only); "
         "they are loaded at the next boot",
+        [busp, cmdp],
+        _ACK,
     )
 
-    r = sub.add_parser("record", parents=[busp], help="record every topic of the unit to MCAP")
+    r = _action(
+        sub,
+        "record",
+        "record every topic of the unit to MCAP",
+        [busp],
+        "Stops on SIGINT/SIGTERM or after --duration, finishes the file and prints a "
+        "summary (messages, drops and invalid samples per topic).",
+    )
     r.add_argument("--out", type=Path, default=Path("."), metavar="DIR", help="output folder")
     r.add_argument("--name", help="file name without .mcap (default: skyhold-UNIT-TIME)")
-    r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    r.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
     r.add_argument("--split-mb", type=float, default=0.0, metavar="MB", help="new file every MB")
     r.add_argument("--split-s", type=float, default=0.0, metavar="S", help="new file every S s")
-    r.add_argument("--summary-json", type=Path, metavar="FILE", help="also write the summary")
+    cli_args.add_json_argument(r, "the summary")
+    cli_args.deprecated_alias(r, "--summary-json", "--json", "json", type=cli_args.json_target)
 
-    st = sub.add_parser("status", parents=[busp], help="live terminal view of the unit")
+    st = _action(
+        sub,
+        "status",
+        "live terminal view of the unit",
+        [busp],
+        "Link state, mode, gimbal angles, rates, tracking error, vision and heartbeats; "
+        "anything silent for 2 s is marked stale. --once listens --wait seconds and prints "
+        "once (exit 3 if nothing was heard). --json - prints one JSON object per refresh; "
+        "--json FILE keeps FILE replaced by the latest one.",
+    )
     st.add_argument("--once", action="store_true", help="listen briefly, print once, exit")
-    st.add_argument("--json", action="store_true", help="JSON instead of text")
-    st.add_argument("--rate", type=float, default=4.0, metavar="HZ", help="refresh rate")
-    st.add_argument("--wait", type=float, default=1.5, metavar="S", help="listen time of --once")
+    cli_args.add_json_argument(st, "the status", bare=True)
+    st.add_argument(
+        "--rate-hz",
+        type=positive_float,
+        default=4.0,
+        metavar="HZ",
+        help="refresh rate, Hz (default: %(default)s)",
+    )
+    cli_args.deprecated_alias(st, "--rate", "--rate-hz", "rate_hz", type=positive_float)
+    st.add_argument(
+        "--wait", type=positive_float, default=1.5, metavar="S", help="listen time of --once"
+    )
 
-    lv = sub.add_parser("live", parents=[busp], help="Foxglove live view (WebSocket server)")
+    lv = _action(
+        sub,
+        "live",
+        "Foxglove live view (WebSocket server)",
+        [busp],
+        "Relays the unit's topics and the gimbal's pose to Foxglove over a WebSocket "
+        "(docs/supervisor.md names the clients that connect).",
+    )
     lv.add_argument(
         "--host", default="127.0.0.1", help="address to serve on (default: %(default)s)"
     )
     lv.add_argument(
-        "--port", type=int, default=8765, help="TCP port, 0 = any free one (default: %(default)s)"
+        "--port",
+        type=cli_args.tcp_port(),
+        default=8765,
+        help="TCP port, 0 = any free one (default: %(default)s)",
     )
 
-    a = sub.add_parser("analyze", help="BMI, jitter, tracking error, step response of a run")
+    a = _action(
+        sub,
+        "analyze",
+        "BMI, jitter, tracking error, step response of a run",
+        [],
+        "Reads a recording (a damaged one up to the damage), prints the figures; "
+        "docs/supervisor.md defines them.",
+    )
     a.add_argument("mcap", type=Path, metavar="RUN.mcap")
-    a.add_argument("--json", type=output_file, metavar="OUT.json", help="write the figures here")
+    cli_args.add_json_argument(a, "the figures")
     a.add_argument("--plots", type=output_dir, metavar="DIR", help="write PNG plots here")
+    a.add_argument(
+        "--settle",
+        type=cli_args.non_negative_float,
+        default=DEFAULT_SETTLE_S,
+        metavar="S",
+        help="also score the true error and the jitter from S s after entering track, "
+        "as `skyhold demo --settle` does (default: %(default)s)",
+    )
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cli_args.add_verbosity(a)
 
-    rp = sub.add_parser("replay", parents=[busp], help="play a recording back onto the bus")
+    rp = _action(
+        sub,
+        "replay",
+        "play a recording back onto the bus",
+        [busp],
+        "Publishes each recorded sample under its original key and schema, paced by its "
+        "receive time / --speed.",
+    )
     rp.add_argument("mcap", type=Path, metavar="RUN.mcap")
-    rp.add_argument("--speed", type=float, default=1.0, help="1 = real time, N = N times faster")
+    rp.add_argument(
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        help="1 = real time, N = N times faster",
+    )
     rp.add_argument(
         "--wait-peer",
-        type=float,
+        type=cli_args.non_negative_float,
         default=5.0,
         metavar="S",
         help="wait up to S s for a peer or router before the first sample, so nothing is "
@@ -155,11 +241,16 @@ def _run_command(args: argparse.Namespace, options: bus.BusOptions) -> int:
         print(f"skyhold supervisor: {exc}", file=sys.stderr)
         return commands.EXIT_USAGE
     outcome = command_client.send(options, command, args.timeout)
-    if args.json:
-        print(json.dumps(outcome.record))
-    else:
-        stream = sys.stdout if outcome.exit_code == commands.EXIT_OK else sys.stderr
-        print(outcome.text, file=stream)
+    if cli_args.is_stdout(args.json):
+        cli_args.json_output(args.json, outcome.record, indent=None)
+        return outcome.exit_code
+    stream = sys.stdout if outcome.exit_code == commands.EXIT_OK else sys.stderr
+    print(outcome.text, file=stream)
+    try:
+        cli_args.json_output(args.json, outcome.record)
+    except OSError as exc:
+        print(f"skyhold supervisor: cannot write {args.json}: {exc.strerror}", file=sys.stderr)
+        return 1
     return outcome.exit_code
 
 
@@ -182,9 +273,13 @@ def _run_record(args: argparse.Namespace, options: bus.BusOptions) -> int:
     except RecorderError as exc:
         print(f"skyhold supervisor record: {exc}", file=sys.stderr)
         return 1
-    print(summary.to_text())
-    if args.summary_json:
-        args.summary_json.write_text(json.dumps(summary.to_dict(), indent=2) + "\n")
+    print(summary.to_text(), file=cli_args.text_stream(args.json))
+    try:
+        cli_args.json_output(args.json, summary.to_dict())
+    except OSError as exc:
+        print(f"skyhold supervisor record: cannot write {args.json}: {exc.strerror}",
+              file=sys.stderr)  # fmt: skip
+        return 1
     return 0
 
 
@@ -194,8 +289,9 @@ def _run_status(args: argparse.Namespace, options: bus.BusOptions) -> int:
     stop = threading.Event()
     record_service.install_stop_signals(stop)
     return status_service.watch(
-        options, stop, once=args.once, as_json=args.json, refresh_hz=args.rate, wait_s=args.wait
-    )
+        options, stop, once=args.once, json_target=args.json, refresh_hz=args.rate_hz,
+        wait_s=args.wait,
+    )  # fmt: skip
 
 
 def _run_live(args: argparse.Namespace, options: bus.BusOptions) -> int:
@@ -214,8 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``skyhold supervisor``; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    level = logging.INFO if getattr(args, "verbose", False) else logging.WARNING
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    cli_args.setup_logging(args)
     if args.action == "analyze":
         from skyhold.supervisor import analyze_cli
 

@@ -9,169 +9,63 @@ once vision reports the Moon found (``--acquire-timeout`` counts from when visio
 its camera running, so a slow camera open does not eat it), runs ``--duration`` seconds
 from the STABILISE command, printing progress, and stops everything (SIGTERM, SIGKILL
 after a grace period).
-The recording is analysed like ``skyhold supervisor analyze`` and the figures go to the
-terminal and to ``OUT/summary.json``.
-
-Every child runs in its own process group (killed as a group), and on Linux gets
-``PR_SET_PDEATHSIG`` so that even a SIGKILL of the demo takes its children with it.
+The recording is analysed by ``skyhold supervisor analyze``'s code (``demo_summary.py``;
+``supervisor analyze OUT/demo.mcap --settle S`` gives the same figures) and the figures go
+to the terminal and to ``OUT/summary.json``. The children (``demo_procs.py``) run in their
+own process groups and die with the demo.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
-import signal
-import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from skyhold import bus, cli_args
 from skyhold.cli_args import positive_float
 from skyhold.ports import free_port
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
-from skyhold.stop_signals import stop_on_signals
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
+from skyhold.supervisor.demo_procs import Child, DemoError, say, stop_children
+from skyhold.supervisor.demo_procs import install_signals as _install_signals
+from skyhold.supervisor.demo_procs import wait_event as _wait
+from skyhold.supervisor.demo_procs import wait_for_line as _wait_for_line
+from skyhold.supervisor.demo_procs import wait_matching as _matching
+from skyhold.supervisor.demo_summary import (
+    SMALL_BASE_RAD_S,
+    analyse_recording,
+    configured_fps,
+    degradation,
+    figures,
+    summary_text,
+)
 from skyhold.supervisor.roles import ROLE
 from skyhold.supervisor.status import UnitStatus
 
-MRAD = 1e3
+__all__ = [
+    "SMALL_BASE_RAD_S",
+    "Watcher",
+    "build_parser",
+    "configured_fps",
+    "degradation",
+    "main",
+    "progress_line",
+    "run",
+    "summary_text",
+]
+
 GYRO_CALIBRATING = 1 << 1  #: fault bit 1 (docs/serial-protocol.md)
 RECORDING_NAME = "demo"
-#: Environment variables that would re-point a child's bus; the demo gives explicit flags.
-_BUS_ENV = ("SKYHOLD_CONNECT", "SKYHOLD_LISTEN", "SKYHOLD_MODE", "SKYHOLD_ZENOH_CONFIG")
-
-#: Runs a skyhold subcommand after asking the kernel to SIGTERM it when its parent dies
-#: (Linux ``prctl(PR_SET_PDEATHSIG)``; kept across exec). Exits at once if the parent is
-#: already gone. Elsewhere it just runs the subcommand.
-_SHIM = (
-    "import os, signal, sys\n"
-    "parent = int(sys.argv[1])\n"
-    "if sys.platform.startswith('linux'):\n"
-    "    import ctypes\n"
-    "    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)\n"
-    "if os.getppid() != parent:\n"
-    "    sys.exit(1)\n"
-    "os.execv(sys.executable, [sys.executable, '-m', 'skyhold', *sys.argv[2:]])\n"
-)
-
-
-_T0 = time.monotonic()
-
-
-def say(text: str, err: bool = False) -> None:
-    """Print one demo line prefixed with the seconds since the demo started."""
-    print(f"[{time.monotonic() - _T0:5.1f} s] {text}", file=sys.stderr if err else sys.stdout,
-          flush=True)  # fmt: skip
-
-
-class DemoError(RuntimeError):
-    """The demo cannot go on; the message says why (with a child's log tail if relevant)."""
-
-
-def log_tail(path: Path, lines: int = 15) -> str:
-    """The last ``lines`` lines of a log file (or a note that it is empty)."""
-    try:
-        text = path.read_text(errors="replace").rstrip().splitlines()
-    except OSError:
-        return f"  (no log at {path})"
-    if not text:
-        return f"  ({path} is empty)"
-    return "\n".join("  | " + line for line in text[-lines:])
-
-
-@dataclass
-class Child:
-    """One child process: its name, command line, log file and Popen."""
-
-    name: str
-    argv: list[str]
-    log_path: Path
-    proc: subprocess.Popen[bytes] | None = None
-    log_file: IO[bytes] | None = None
-    stopped: bool = False  #: True once the demo asked it to stop
-
-    def start(self) -> None:
-        """Start in a new process group (session), stdout and stderr to the log file."""
-        env = {k: v for k, v in os.environ.items() if k not in _BUS_ENV}
-        env["PYTHONUNBUFFERED"] = "1"
-        self.log_file = open(self.log_path, "wb")  # noqa: SIM115 - closed in close()
-        cmd = [sys.executable, "-c", _SHIM, str(os.getpid()), *self.argv]
-        try:
-            self.proc = subprocess.Popen(
-                cmd,
-                stdin=subprocess.DEVNULL,
-                stdout=self.log_file,
-                stderr=subprocess.STDOUT,
-                env=env,
-                start_new_session=True,
-            )
-        except OSError as exc:
-            raise DemoError(f"cannot start {self.name}: {exc}") from exc
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def exit_code(self) -> int | None:
-        return None if self.proc is None else self.proc.poll()
-
-    def signal_group(self, sig: int) -> None:
-        """Send ``sig`` to the child's whole process group (it is the group leader)."""
-        if self.proc is None:
-            return
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(self.proc.pid, sig)
-
-    def failure(self, what: str) -> DemoError:
-        """A :class:`DemoError` with the child's exit code and log tail."""
-        code = self.exit_code()
-        state = "is still running" if code is None else f"exited with code {code}"
-        return DemoError(
-            f"{self.name} {what} ({state}); last lines of {self.log_path}:\n"
-            f"{log_tail(self.log_path)}"
-        )
-
-    def close(self) -> None:
-        if self.log_file is not None:
-            self.log_file.close()
-            self.log_file = None
-
-
-def stop_children(children: Sequence[Child], grace_s: float) -> dict[str, int | None]:
-    """SIGTERM every running child's group, wait up to ``grace_s``, then SIGKILL the rest.
-
-    Returns each child's exit code (negative: killed by that signal). Also SIGKILLs what
-    is left of each group afterwards, so no grandchild survives.
-    """
-    for c in children:
-        if c.alive():
-            c.stopped = True
-            c.signal_group(signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    codes: dict[str, int | None] = {}
-    for c in children:
-        if c.proc is None:
-            codes[c.name] = None
-            continue
-        try:
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            say(f"demo: {c.name} did not stop in {grace_s:g} s: SIGKILL", err=True)
-            c.signal_group(signal.SIGKILL)
-            c.proc.wait()
-        c.signal_group(signal.SIGKILL)  # stragglers in its group, if any
-        codes[c.name] = c.proc.returncode
-        c.close()
-    return codes
 
 
 @dataclass
@@ -248,38 +142,6 @@ def progress_line(t_s: float, d: dict[str, Any]) -> str:
     )
 
 
-def _wait(
-    event: threading.Event,
-    timeout_s: float,
-    children: Sequence[Child],
-    stop: threading.Event,
-) -> bool:
-    """Wait for ``event``; raises if a child dies meanwhile; False on timeout or stop."""
-    deadline = time.monotonic() + timeout_s
-    while not event.is_set():
-        if stop.is_set() or time.monotonic() >= deadline:
-            return False
-        for c in children:
-            if not c.alive():
-                raise c.failure("stopped unexpectedly")
-        event.wait(0.05)
-    return True
-
-
-def _wait_for_line(child: Child, prefix: str, timeout_s: float) -> str:
-    """The first line of the child's log starting with ``prefix`` (raises on timeout/exit)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with contextlib.suppress(OSError):
-            for line in child.log_path.read_text(errors="replace").splitlines():
-                if line.startswith(prefix):
-                    return line
-        if not child.alive():
-            raise child.failure("failed to start")
-        time.sleep(0.05)
-    raise child.failure(f"did not print {prefix!r} within {timeout_s:g} s")
-
-
 def _command(session: bus.Bus, mode: str, timeout_s: float = 3.0) -> m.CommandAck:
     """Set the MCU mode through the bridge; raises :class:`DemoError` unless accepted."""
     cmd = commands.set_mode(mode, m.now_ns())
@@ -296,267 +158,6 @@ def _command(session: bus.Bus, mode: str, timeout_s: float = 3.0) -> m.CommandAc
     raise DemoError(f"no answer to {mode} from the bridge within {timeout_s:g} s")
 
 
-def _matching(publisher: Any, timeout_s: float, child: Child) -> None:
-    """Wait until the recorder's subscription reaches ``publisher`` (it is connected)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if publisher.matching_status.matching:
-            return
-        if not child.alive():
-            raise child.failure("failed to start")
-        time.sleep(0.05)
-    raise child.failure(f"did not join the bus within {timeout_s:g} s")
-
-
-def _figures(result: dict[str, Any]) -> dict[str, Any]:
-    """The headline figures from an analysis result (mrad, dB)."""
-    out: dict[str, Any] = {}
-    for src, r in result.get("tracking_error", {}).items():
-        if r.get("available"):
-            out[f"tracking_error_{src}_mrad"] = {
-                "rms": r["radial"]["rms_mrad"],
-                "max": r["radial"]["max_mrad"],
-                "yaw_rms": r["yaw"]["rms_mrad"],
-                "pitch_rms": r["pitch"]["rms_mrad"],
-                "samples": r["radial"]["samples"],
-            }
-    bmi = result.get("bmi", {})
-    if bmi.get("available"):
-        out["bmi_db"] = {name: ax["bmi_db"] for name, ax in bmi["axes"].items()}
-        out["bmi_amplitude_rad_s"] = {
-            name: {"platform": ax["platform_amplitude"], "base": ax["base_amplitude"]}
-            for name, ax in bmi["axes"].items()
-        }
-        out["bmi_base_axis"] = bmi["base_axis"]
-    jit = result.get("jitter", {})
-    if jit.get("available"):
-        out["jitter_mrad"] = {
-            ax: {"max": jit[ax]["max_mrad"], "rms": jit[ax]["rms_mrad"]} for ax in ("pitch", "yaw")
-        }
-    return out
-
-
-#: below this median base amplitude (rad/s) the summary explains why BMI is modest
-SMALL_BASE_RAD_S = 0.2
-#: a run is degraded when more than this share of its control ticks overran. The twin's
-#: plant and firmware advance together, so a late tick is caught up; but the camera and
-#: the bridge run on the wall clock, and a twin that is often more than a tick behind
-#: shows them a stale world (a 60 s run with 27k overruns, 45 %, had 58 mrad jitter
-#: spikes; a moderately loaded 2-core machine gives 1-2 % with no visible effect)
-MAX_OVERRUN_SHARE = 0.10
-#: ... or when vision delivered less than this share of its configured frame rate
-MIN_VISION_SHARE = 0.5
-
-
-def degradation(
-    overruns: int | None,
-    ticks: float,
-    vision_hz: float | None,
-    vision_configured_hz: float,
-    drops: int,
-) -> list[str]:
-    """Why a run's figures are less trustworthy than they look (empty: they are not).
-
-    ``overruns``: control ticks the emulator overran during the run (None: unknown);
-    ``ticks``: control ticks in the run; ``vision_hz``: observations per second recorded
-    (None: no vision summary); ``drops``: messages the recorder counted lost.
-    """
-    why: list[str] = []
-    if overruns is not None and ticks > 0 and overruns > MAX_OVERRUN_SHARE * ticks:
-        why.append(
-            f"the emulator overran {overruns} of {ticks:.0f} control ticks "
-            f"({100 * overruns / ticks:.1f} %, limit {100 * MAX_OVERRUN_SHARE:g} %): the "
-            "machine is too loaded for real time (close other programs, or try "
-            "`skyhold emulator serve --rt-priority`)"
-        )
-    if vision_hz is not None and vision_hz < MIN_VISION_SHARE * vision_configured_hz:
-        why.append(
-            f"vision ran at {vision_hz:.1f} fps, under {100 * MIN_VISION_SHARE:g} % of its "
-            f"configured {vision_configured_hz:g} fps"
-        )
-    if drops > 0:
-        why.append(f"the recorder lost {drops} messages")
-    return why
-
-
-def configured_fps(vision_args: str) -> float:
-    """The frame rate ``--vision-args`` asks for (vision's default 30 fps otherwise)."""
-    words = vision_args.split()
-    for i, word in enumerate(words):
-        if word == "--fps" and i + 1 < len(words):
-            return float(words[i + 1])
-        if word.startswith("--fps="):
-            return float(word.split("=", 1)[1])
-    return 30.0
-
-
-def summary_text(summary: dict[str, Any]) -> str:
-    """The summary for the terminal."""
-    lines = ["", "=== skyhold demo summary ==="]
-    ph = summary["phases"]
-    lines.append(
-        f"mode reached: {summary['mode_reached']}   start-up {ph['startup_s']:.1f} s, "
-        f"run {ph['run_s']:.1f} s, track from {ph.get('track_at_s', float('nan')):.1f} s, "
-        f"wall {ph['wall_s']:.1f} s"
-    )
-    fig = summary["figures"]
-    for src in ("camera", "truth"):
-        r = fig.get(f"tracking_error_{src}_mrad")
-        if r:
-            what = "vision (camera)" if src == "camera" else "emulator truth"
-            lines.append(
-                f"tracking error, {what:<16}: rms {r['rms']:.3f} mrad, max {r['max']:.3f} mrad"
-            )
-        else:
-            lines.append(f"tracking error, {src}: not available")
-    settled = fig.get("tracking_error_truth_settled_mrad")
-    if settled:
-        lines.append(
-            f"tracking error, truth after {settled['after_s']:g} s in track: rms "
-            f"{settled['rms']:.3f} mrad, max {settled['max']:.3f} mrad"
-        )
-    if "bmi_db" in fig:
-        b = fig["bmi_db"]
-        amp = fig.get("bmi_amplitude_rad_s", {})
-        parts = []
-        for ax in ("pitch", "yaw"):
-            a = amp.get(ax)
-            extra = f" ({a['platform']:.3g} of {a['base']:.3g} rad/s)" if a else ""
-            parts.append(f"{ax} {b[ax]:.1f} dB{extra}")
-        lines.append(f"BMI (base axis {fig['bmi_base_axis']}): " + ", ".join(parts))
-        if amp and max(a["base"] for a in amp.values()) < SMALL_BASE_RAD_S:
-            lines.append(
-                "  (small base motion: the platform keeps a friction/dead-band residual of\n"
-                "   about the same size at any amplitude; the paper's BMI tests used 1.1-1.2 "
-                "rad/s: `skyhold sim paper`)"
-            )
-    else:
-        lines.append("BMI: not available")
-    for key, what in (
-        ("jitter_mrad", "stabilise + track, with the acquisition slew"),
-        ("jitter_settled_mrad", "track from {after_s:g} s"),
-    ):
-        j = fig.get(key)
-        if j:
-            lines.append(
-                f"jitter ({what.format(after_s=j.get('after_s', 0.0))}): "
-                f"pitch max {j['pitch']['max']:.3f} rms {j['pitch']['rms']:.3f} mrad, "
-                f"yaw max {j['yaw']['max']:.3f} rms {j['yaw']['rms']:.3f} mrad"
-            )
-    vis = summary.get("vision")
-    if vis:
-        lines.append(
-            f"vision: {vis['observations']} observations, {vis['rate_hz']:.1f} fps, "
-            f"found {vis['found_ratio'] * 100:.0f} %"
-        )
-    rec = summary["recorded"]
-    lines.append(
-        f"recorded {rec['messages']} messages, drops {rec['drops']}, invalid {rec['invalid']}:"
-    )
-    width = max((len(k) for k in rec["topics"]), default=5)
-    for key, t in rec["topics"].items():
-        lines.append(f"  {key:<{width}} {t['messages']:>7}  [{t['schema']}]")
-    lines.append("files:")
-    lines += [f"  {f}" for f in summary["files"]]
-    emu = summary.get("emulator")
-    if emu and emu.get("loop_overruns") is not None:
-        lines.append(
-            f"emulator: {emu['loop_overruns']} of {emu['ticks']:.0f} control ticks overran "
-            "during the run"
-        )
-    if summary.get("degraded"):
-        lines.append("DEGRADED (exit 1): the run completed, but")
-        lines += [f"  {why}" for why in summary["degraded"]]
-    if summary["errors"]:
-        lines.append("errors:")
-        lines += [f"  {e}" for e in summary["errors"]]
-    return "\n".join(lines)
-
-
-def _settled_start(run: Any, after_s: float) -> float | None:
-    """Telemetry time (s) ``after_s`` after the run first entered track, or None."""
-    import numpy as np
-
-    tel = run.telemetry
-    if not tel:
-        return None
-    in_track = tel["mode"] == 3.0  # analyze._MODE_CODE["track"]
-    if not in_track.any():
-        return None
-    return float(tel["t"][np.argmax(in_track)]) + after_s
-
-
-def _detrended_rms(t: Any, y: Any) -> float:
-    """RMS of ``y`` about its least-squares line over ``t``."""
-    import numpy as np
-
-    fit = np.polyval(np.polyfit(t - t[0], y, 1), t - t[0])
-    return float(np.sqrt(np.mean((y - fit) ** 2)))
-
-
-def _settled_truth(run: Any, after_s: float) -> dict[str, Any] | None:
-    """True LOS error over track mode from ``after_s`` after entering track (mrad): the
-    radial RMS and max, and each axis's RMS about a fitted line (its fluctuation, measured
-    as the jitter is)."""
-    import numpy as np
-
-    tel, tr = run.telemetry, run.truth
-    start = _settled_start(run, after_s)
-    if start is None or not tr:
-        return None
-    idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
-    sel = (tel["mode"][idx] == 3.0) & (tr["t"] >= start)
-    if sel.sum() < 2:
-        return None
-    r = np.hypot(tr["err_yaw"][sel], tr["err_pitch"][sel]) * MRAD
-    return {
-        "after_s": after_s,
-        "rms": float(np.sqrt(np.mean(r**2))),
-        "max": float(np.max(r)),
-        "yaw_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_yaw"][sel]) * MRAD,
-        "pitch_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_pitch"][sel]) * MRAD,
-        "samples": int(sel.sum()),
-    }
-
-
-def _settled_jitter(run: Any, after_s: float) -> dict[str, Any] | None:
-    """Jitter (mrad) of the LOS integrated from the platform gyros over track mode from
-    ``after_s`` after entering track: the paper's dynamic jitter, without the acquisition
-    slew that the whole-run figure includes."""
-    from skyhold import metrics
-    from skyhold.supervisor.analyze import unique_time
-
-    tel = run.telemetry
-    start = _settled_start(run, after_s)
-    if start is None:
-        return None
-    sel = (tel["mode"] == 3.0) & (tel["t"] >= start)
-    if sel.sum() < 10:
-        return None
-    # on the MCU clock, as the analysis integrates rates (analyze.sample_clock)
-    t, wpy, wpz = unique_time(tel["t_mcu"][sel], tel["rate_py"][sel], tel["rate_pz"][sel])
-    pitch, yaw = metrics.jitter(t, wpy), metrics.jitter(t, wpz)
-    return {
-        "after_s": after_s,
-        "pitch": {"max": pitch.max_mrad, "rms": pitch.rms_mrad},
-        "yaw": {"max": yaw.max_mrad, "rms": yaw.rms_mrad},
-    }
-
-
-def analyse_recording(mcap: Path, plots_dir: Path) -> tuple[dict[str, Any], list[str], Any]:
-    """Analysis result, plot files and run data of the demo's recording."""
-    from skyhold.supervisor.analyze import analyse, collect
-    from skyhold.supervisor.mcap_read import TolerantReader
-    from skyhold.supervisor.plots import write_plots
-
-    reader = TolerantReader(mcap)
-    run = collect(reader)
-    result = analyse(run)
-    result["damage"] = reader.damage
-    plots = write_plots(run, result, plots_dir)
-    return result, plots, run
-
-
 def build_parser() -> cli_args.ArgumentParser:
     p = cli_args.ArgumentParser(
         prog="skyhold demo",
@@ -564,7 +165,7 @@ def build_parser() -> cli_args.ArgumentParser:
         "emulator (car base motion), bridge, vision on the synthetic sky and the recorder; "
         "acquire the Moon, track it for --duration seconds, stop everything and summarise "
         "(tracking error, BMI, jitter, messages recorded). Exit 0 if track mode was "
-        "reached, every part ran and the run was not degraded (more than 10 %% of the "
+        "reached, every part ran and the run was not degraded (more than 10 % of the "
         "emulator's control ticks overran, vision under half its frame rate, or messages "
         "lost: the summary says which), 1 otherwise, 130 on Ctrl-C.",
     )
@@ -588,7 +189,11 @@ def build_parser() -> cli_args.ArgumentParser:
         help="emulator base motion: car, none, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: %(default)s)",
     )
     p.add_argument("--seed", type=int, default=1, help="emulator noise/base-motion seed")
-    p.add_argument("--unit", default=keys.DEFAULT_UNIT, help="unit name (default: %(default)s)")
+    p.add_argument(
+        "--unit",
+        default=os.environ.get("SKYHOLD_UNIT", keys.DEFAULT_UNIT),
+        help="unit name (default: %(default)s; env SKYHOLD_UNIT)",
+    )
     p.add_argument(
         "--vision-args",
         default="",
@@ -631,21 +236,8 @@ def build_parser() -> cli_args.ArgumentParser:
         metavar="S",
         help="also score the true error from S s after entering track (default: %(default)s)",
     )
+    cli_args.add_verbosity(p)
     return p
-
-
-def _install_signals(stop: threading.Event) -> Callable[[], None]:
-    """SIGINT/SIGTERM set ``stop``; returns a function restoring the old handlers."""
-    interrupted: list[int] = []
-
-    def announce(signum: int) -> None:
-        if interrupted:  # already stopping: the grace periods bound the wait
-            say("demo: still stopping the children, please wait", err=True)
-            return
-        interrupted.append(signum)
-        say(f"demo: signal {signum}: stopping", err=True)
-
-    return stop_on_signals(stop, announce)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -673,11 +265,11 @@ def run(args: argparse.Namespace) -> int:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     options = bus.BusOptions(listen=[endpoint], unit=args.unit)
-    bus_args = ["--connect", endpoint, "--unit", args.unit]
+    bus_args = ["--connect", endpoint, "--unit", args.unit, *_verbosity(args)]
     recorder = Child(
         "recorder",
-        ["supervisor", "record", "-v", "--out", str(out), "--name", RECORDING_NAME,
-         "--summary-json", str(out / "recorder-summary.json"), *bus_args],
+        ["supervisor", "record", "--out", str(out), "--name", RECORDING_NAME,
+         "--json", str(out / "recorder-summary.json"), *bus_args],
         logs / "recorder.log",
     )  # fmt: skip
     emulator = Child(
@@ -817,18 +409,12 @@ def run(args: argparse.Namespace) -> int:
         errors.append(f"the recorder wrote no summary (log: {recorder.log_path})")
     if mcap.is_file():
         try:
-            result, plots, run_data = analyse_recording(mcap, out / "plots")
+            result, plots = analyse_recording(mcap, out / "plots", args.settle)
         except Exception as exc:  # a broken recording must not hide the rest of the summary
             errors.append(f"analysis of {mcap} failed: {exc}")
         else:
             summary["analysis"] = result
-            summary["figures"] = _figures(result)
-            settled = _settled_truth(run_data, args.settle)
-            if settled:
-                summary["figures"]["tracking_error_truth_settled_mrad"] = settled
-            settled_jitter = _settled_jitter(run_data, args.settle)
-            if settled_jitter:
-                summary["figures"]["jitter_settled_mrad"] = settled_jitter
+            summary["figures"] = figures(result)
             if "vision" in result:
                 summary["vision"] = result["vision"]
             summary["files"] += plots
@@ -854,9 +440,15 @@ def run(args: argparse.Namespace) -> int:
     return 0 if mode_reached == "track" and not errors and not summary["degraded"] else 1
 
 
+def _verbosity(args: argparse.Namespace) -> list[str]:
+    """The children's -v/-q: the demo's own (each logs at INFO without either)."""
+    return {"DEBUG": ["-v"], "WARNING": ["-q"]}.get(getattr(args, "log_level", "INFO"), [])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``skyhold demo``; returns the exit code."""
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    cli_args.setup_logging(args)
     return run(args)
 
 

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import TextIO
 
-from skyhold import bus
+from skyhold import bus, cli_args
 from skyhold.schemas import keys
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.roles import ROLE
@@ -22,15 +22,20 @@ def watch(
     stop: threading.Event,
     *,
     once: bool = False,
-    as_json: bool = False,
+    json_target: Path | str | None = None,
     refresh_hz: float = 4.0,
     wait_s: float = 1.5,
     out: TextIO = sys.stdout,
 ) -> int:
     """Show the unit's status until ``stop`` (or once after ``wait_s`` of listening).
 
-    Returns 0, or 3 with ``once`` if nothing at all was heard from the unit.
+    ``json_target``: ``-`` prints one JSON object per refresh instead of the text view;
+    a file is replaced by the latest status at each refresh (and the text view shown).
+    Returns 0, or 3 with ``once`` if nothing at all was heard from the unit (1 if the
+    JSON file cannot be written).
     """
+    to_stdout = cli_args.is_stdout(json_target)
+    to_file = json_target is not None and not to_stdout
     state = UnitStatus(options.unit)
     lock = threading.Lock()
     catalog = MessageCatalog()
@@ -54,24 +59,43 @@ def watch(
         return 3
     with opened as session:
         session.subscribe_raw(keys.unit_wildcard(options.unit), on_raw)
-        if once:
-            stop.wait(wait_s)
-            with lock:
-                now = time.time_ns()
-                text = json.dumps(state.to_dict(now)) if as_json else render(state, now)
-            print(text, file=out)
-            if not heard.is_set():
-                print(f"nothing heard from unit {options.unit!r} in {wait_s:g} s", file=sys.stderr)
-                return 3
-            return 0
-        period = 1.0 / refresh_hz
-        while not stop.is_set():
-            with lock:
-                now = time.time_ns()
-                if as_json:
-                    text = json.dumps(state.to_dict(now))
-                else:
-                    text = CLEAR + render(state, now) + "\n(Ctrl-C to quit)"
-            print(text, file=out, flush=True)
-            stop.wait(period)
+        try:
+            if once:
+                stop.wait(wait_s)
+                with lock:
+                    now = time.time_ns()
+                    snapshot = state.to_dict(now)
+                    if to_stdout:
+                        text = cli_args.json_text(snapshot, indent=None)
+                    else:
+                        text = render(state, now)
+                print(text, file=out)
+                if to_file:
+                    cli_args.json_output(json_target, snapshot)
+                if not heard.is_set():
+                    print(
+                        f"nothing heard from unit {options.unit!r} in {wait_s:g} s",
+                        file=sys.stderr,
+                    )
+                    return 3
+                return 0
+            period = 1.0 / refresh_hz
+            while not stop.is_set():
+                with lock:
+                    now = time.time_ns()
+                    snapshot = state.to_dict(now)
+                    if to_stdout:
+                        text = cli_args.json_text(snapshot, indent=None)
+                    else:
+                        text = CLEAR + render(state, now) + "\n(Ctrl-C to quit)"
+                print(text, file=out, flush=True)
+                if to_file:
+                    cli_args.json_output(json_target, snapshot)
+                stop.wait(period)
+        except OSError as exc:
+            print(
+                f"skyhold supervisor status: cannot write {json_target}: {exc.strerror or exc}",
+                file=sys.stderr,
+            )
+            return 1
     return 0

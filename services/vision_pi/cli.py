@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import sys
@@ -147,50 +146,62 @@ def detect_main(argv: list[str]) -> int:
     """``skyhold vision detect``: one JSON line per image; non-zero if any unreadable."""
     p = cli_args.ArgumentParser(
         prog="skyhold vision detect",
-        description="Find the target in image files; with --json print one JSON object per "
+        description="Find the target in image files and print a table; --json FILE (- for "
+        "standard output, instead of the table) writes one JSON object a line per "
         "image: path, found, u, v (px; centre of the top-left pixel is (0, 0), "
         "u right, v down), radius (px), reason. Unreadable images are reported "
         "(reason 'unreadable', message on stderr) and the exit code is 1.",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE")
-    p.add_argument("--json", action="store_true", help="JSON lines (default: a text table)")
+    cli_args.add_json_argument(p, "one object per image, one a line,", bare=True)
     _add_detector_arguments(p)
-    args = p.parse_args(argv)
+    args = p.parse_args(cli_args.bare_json_before_inputs(argv, p.prog))
     _check_detector_arguments(p, args)
     config = _config(args)
     bad = 0
-    for path in args.images:
-        try:
-            image = read_image(path)
-        except UnreadableFrame as exc:
-            bad += 1
-            print(f"skyhold vision detect: {exc}", file=sys.stderr)
-            row: dict[str, Any] = {
-                "path": path,
-                "found": False,
-                "u": None,
-                "v": None,
-                "radius": None,
-                "reason": str(Reason.UNREADABLE),
-            }
-        else:
-            det = detect(image, config)
-            row = {
-                "path": path,
-                "found": det.found,
-                "u": _num(det.u),
-                "v": _num(det.v),
-                "radius": _num(det.radius),
-                "reason": str(det.reason),
-            }
-        if args.json:
-            print(json.dumps(row), flush=True)
-        else:
-            pos = (
-                f"u={row['u']:.3f} v={row['v']:.3f} r={row['radius']:.2f}" if row["found"] else "-"
-            )
-            print(f"{path}\t{row['reason']}\t{pos}", flush=True)
+    text = not cli_args.is_stdout(args.json)  # the table, unless stdout carries the JSON
+    try:
+        with cli_args.json_lines(args.json) as write:
+            for path in args.images:
+                row = _detect_row(path, config)
+                bad += row["reason"] == str(Reason.UNREADABLE)
+                write(row)
+                if text:
+                    pos = (
+                        f"u={row['u']:.3f} v={row['v']:.3f} r={row['radius']:.2f}"
+                        if row["found"]
+                        else "-"
+                    )
+                    print(f"{path}\t{row['reason']}\t{pos}", flush=True)
+    except OSError as exc:
+        print(f"skyhold vision detect: cannot write {args.json}: {exc.strerror}", file=sys.stderr)
+        return 1
     return 1 if bad else 0
+
+
+def _detect_row(path: str, config: DetectorConfig) -> dict[str, Any]:
+    """The ``--json`` object of one image (px); an unreadable one is reported on stderr."""
+    try:
+        image = read_image(path)
+    except UnreadableFrame as exc:
+        print(f"skyhold vision detect: {exc}", file=sys.stderr)
+        return {
+            "path": path,
+            "found": False,
+            "u": None,
+            "v": None,
+            "radius": None,
+            "reason": str(Reason.UNREADABLE),
+        }
+    det = detect(image, config)
+    return {
+        "path": path,
+        "found": det.found,
+        "u": _num(det.u),
+        "v": _num(det.v),
+        "radius": _num(det.radius),
+        "reason": str(det.reason),
+    }
 
 
 def run_parser() -> cli_args.ArgumentParser:
@@ -268,7 +279,7 @@ def run_parser() -> cli_args.ArgumentParser:
         help="synthetic Moon's pitch offset while no ground truth arrives, mrad",
     )
     p.add_argument("--max-frames", type=int, default=None, help="stop after N observations")
-    p.add_argument("--log-level", default="INFO")
+    cli_args.add_verbosity(p, log_level_alias=True)
     _add_detector_arguments(p)
     bus.add_bus_arguments(p)
     return p
@@ -287,9 +298,7 @@ def run_main(argv: list[str]) -> int:
     p = run_parser()
     args = p.parse_args(argv)
     _check_detector_arguments(p, args)
-    logging.basicConfig(
-        level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
-    )
+    cli_args.setup_logging(args)
     model = CameraModel.for_mode(
         args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3, frame_rate_hz=args.fps
     )
