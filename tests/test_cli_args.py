@@ -53,7 +53,9 @@ def not_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (("router", "--listen", "bogus"), "not a Zenoh endpoint"),
         (("supervisor", "status", "--connect", "bogus"), "not a Zenoh endpoint"),
         (("emulator", "serve", "--port", "99999"), "outside 0-65535"),
-        (("emulator", "serve", "--rate", "0"), "greater than 0"),
+        (("emulator", "serve", "--rate-hz", "0"), "greater than 0"),
+        (("supervisor", "status", "--rate-hz", "0"), "greater than 0"),
+        (("supervisor", "record", "--duration", "-1"), "greater than 0"),
     ],
 )
 def test_bad_values_exit_2_before_any_work(args: tuple[str, ...], needle: str) -> None:

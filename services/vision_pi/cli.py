@@ -142,8 +142,8 @@ def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def detect_main(argv: list[str]) -> int:
-    """``skyhold vision detect``: one JSON line per image; non-zero if any unreadable."""
+def detect_parser() -> cli_args.ArgumentParser:
+    """The argument parser of ``skyhold vision detect``."""
     p = cli_args.ArgumentParser(
         prog="skyhold vision detect",
         description="Find the target in image files and print a table; --json FILE (- for "
@@ -155,6 +155,12 @@ def detect_main(argv: list[str]) -> int:
     p.add_argument("images", nargs="+", metavar="IMAGE")
     cli_args.add_json_argument(p, "one object per image, one a line,", bare=True)
     _add_detector_arguments(p)
+    return p
+
+
+def detect_main(argv: list[str]) -> int:
+    """``skyhold vision detect``: a table or JSON lines; exit 1 if any image is unreadable."""
+    p = detect_parser()
     args = p.parse_args(cli_args.bare_json_before_inputs(argv, p.prog))
     _check_detector_arguments(p, args)
     config = _config(args)

@@ -22,7 +22,7 @@ import pytest
 from mcap.reader import make_reader
 
 from skyhold.schemas import messages
-from skyhold.supervisor import demo
+from skyhold.supervisor import demo, demo_summary
 
 
 def _run_demo(
@@ -163,6 +163,14 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
         assert Path(f).is_file(), f
     assert (out / "plots" / "tracking_error.png").stat().st_size > 1000
 
+    # `supervisor analyze` (a real process) reproduces the demo's figures, settled included
+    analyzed = subprocess.run(
+        [sys.executable, "-m", "skyhold", "supervisor", "analyze", str(mcap), "--json", "-"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert analyzed.returncode == 0, analyzed.stderr
+    assert demo_summary.figures(json.loads(analyzed.stdout)) == fig
+
 
 @pytest.mark.timeout(60)
 def test_demo_child_failure(tmp_path: Path) -> None:
@@ -200,7 +208,7 @@ def test_demo_interrupted(tmp_path: Path) -> None:
 
 def test_summary_explains_a_modest_bmi_only_for_small_base_motion() -> None:
     """The BMI line carries the amplitudes; the floor note appears below 0.2 rad/s only."""
-    from skyhold.supervisor.demo import SMALL_BASE_RAD_S, summary_text
+    from skyhold.supervisor.demo_summary import SMALL_BASE_RAD_S, summary_text
 
     def summary(base: float) -> dict[str, Any]:
         amp = {"pitch": {"platform": 0.01, "base": base}, "yaw": {"platform": 0.002, "base": base}}
@@ -277,10 +285,10 @@ def test_progress_line_shows_a_dash_while_the_mcu_has_no_target() -> None:
 
 
 def test_degradation_names_each_reason_and_only_past_its_limit() -> None:
-    assert demo.degradation(0, 30_000, 30.0, 30.0, 0) == []
-    assert demo.degradation(3000, 30_000, 15.0, 30.0, 0) == []  # exactly at both limits
-    assert demo.degradation(None, 30_000, None, 30.0, 0) == []  # unknown is not degraded
-    why = demo.degradation(27_000, 60_000, 14.0, 30.0, 3)
+    assert demo_summary.degradation(0, 30_000, 30.0, 30.0, 0) == []
+    assert demo_summary.degradation(3000, 30_000, 15.0, 30.0, 0) == []  # exactly at both limits
+    assert demo_summary.degradation(None, 30_000, None, 30.0, 0) == []  # unknown is not degraded
+    why = demo_summary.degradation(27_000, 60_000, 14.0, 30.0, 3)
     assert len(why) == 3
     assert "overran 27000 of 60000" in why[0] and "45.0 %" in why[0]
     assert "14.0 fps" in why[1] and "30 fps" in why[1]
@@ -288,6 +296,6 @@ def test_degradation_names_each_reason_and_only_past_its_limit() -> None:
 
 
 def test_configured_fps_reads_the_vision_arguments() -> None:
-    assert demo.configured_fps("") == 30.0
-    assert demo.configured_fps("--fps 15 --no-roi") == 15.0
-    assert demo.configured_fps("--fps=60") == 60.0
+    assert demo_summary.configured_fps("") == 30.0
+    assert demo_summary.configured_fps("--fps 15 --no-roi") == 15.0
+    assert demo_summary.configured_fps("--fps=60") == 60.0
