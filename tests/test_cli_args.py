@@ -7,6 +7,7 @@ in a traceback, a silent exit 0 or a Rust debug string.
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -148,3 +149,87 @@ def test_vision_that_never_reads_a_frame_exits_1() -> None:
     )  # fmt: skip
     assert out.returncode == 1, out.stderr
     assert "no frame was read" in _error_line(out)
+
+
+def test_json_output_writes_a_file_or_stdout(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = tmp_path / "out.json"
+    cli_args.json_output(target, {"a": 1.5, "nan": float("nan"), "l": [float("inf"), 2]})
+    assert json.loads(target.read_text()) == {"a": 1.5, "nan": None, "l": [None, 2]}
+    assert list(tmp_path.iterdir()) == [target]  # no temporary file left beside it
+    cli_args.json_output(None, {"x": 1})
+    cli_args.json_output(Path("-"), {"x": 1})
+    assert json.loads(capsys.readouterr().out) == {"x": 1}
+    # inside stdout_for_json, prints go to stderr and the JSON alone to stdout
+    with cli_args.stdout_for_json(Path("-")):
+        print("a table for people")
+        cli_args.json_output(Path("-"), [1, 2])
+    out = capsys.readouterr()
+    assert json.loads(out.out) == [1, 2] and "a table for people" in out.err
+    with cli_args.stdout_for_json(target):
+        print("stays on stdout")
+    assert capsys.readouterr().out == "stays on stdout\n"
+
+
+def test_json_lines_stream_to_stdout_or_replace_a_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = tmp_path / "rows.jsonl"
+    target.write_text("old\n")
+    with cli_args.json_lines(target) as write:
+        write({"i": 0})
+        assert target.read_text() == "old\n"  # replaced whole, at the end
+        write({"i": 1})
+    assert [json.loads(x) for x in target.read_text().splitlines()] == [{"i": 0}, {"i": 1}]
+    with cli_args.json_lines(Path("-")) as write:
+        write({"i": 2})
+        assert capsys.readouterr().out == '{"i": 2}\n'  # at once, not at the end
+
+
+def test_a_bare_json_before_an_input_file_does_not_take_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    image = tmp_path / "moon.png"
+    image.write_bytes(b"png")
+    argv = ["--json", str(image), "--target", "moon"]
+    assert cli_args.bare_json_before_inputs(argv, "p") == ["--json", "-", *argv[1:]]
+    assert "deprecated" in capsys.readouterr().err
+    for keep in (["--json", str(tmp_path / "new.json")], ["--json", "-"], ["--json"]):
+        assert cli_args.bare_json_before_inputs(keep, "p") == keep
+    existing = tmp_path / "old.json"
+    existing.write_text("{}")
+    assert cli_args.bare_json_before_inputs(["--json", str(existing)], "p")[1] == str(existing)
+
+
+def test_vision_detect_keeps_the_old_json_spelling_without_overwriting_an_image(
+    tmp_path: Path,
+) -> None:
+    image = tmp_path / "sky.png"
+    image.write_bytes(b"\x89PNG not really")
+    before = image.read_bytes()
+    out = skyhold("vision", "detect", "--json", str(image))
+    assert out.returncode == 1  # unreadable image, reported
+    assert image.read_bytes() == before
+    row = json.loads(out.stdout)
+    assert row["path"] == str(image) and row["reason"] == "unreadable"
+    assert "deprecated" in out.stderr
+    rows = tmp_path / "rows.json"
+    out = skyhold("vision", "detect", "--json", str(rows), str(image))
+    assert out.returncode == 1 and "unreadable" in out.stdout  # the table on stdout
+    assert json.loads(rows.read_text())["path"] == str(image)
+
+
+def test_deprecated_alias_stores_into_the_new_option(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = cli_args.ArgumentParser(prog="t")
+    parser.add_argument("--rate-hz", type=cli_args.positive_float, default=1.0)
+    cli_args.deprecated_alias(
+        parser, "--rate", "--rate-hz", "rate_hz", type=cli_args.positive_float
+    )
+    assert parser.parse_args(["--rate", "3"]).rate_hz == 3.0
+    err = capsys.readouterr().err
+    assert err.startswith("t: deprecated: --rate; use --rate-hz") and err.count("\n") == 1
+    assert "--rate " not in parser.format_help().replace("--rate-hz", "")
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(["--rate", "0"])
+    assert exc.value.code == 2

@@ -186,8 +186,13 @@ def live(bus_factory: Any) -> Iterator[tuple[Any, int, subprocess.Popen[str]]]:
     )
     try:
         assert proc.stdout is not None
-        line = proc.stdout.readline()
-        assert f"ws://127.0.0.1:{port}" in line, line
+        seen: list[str] = []  # INFO log lines (stderr, merged) may come first
+        while len(seen) < 20 and not any(f"ws://127.0.0.1:{port}" in x for x in seen):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            seen.append(line)
+        assert any(f"ws://127.0.0.1:{port}" in x for x in seen), seen
         yield pub_bus, port, proc
     finally:
         if proc.poll() is None:

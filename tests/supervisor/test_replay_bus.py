@@ -121,8 +121,13 @@ def test_replay_with_nobody_on_the_bus_waits_then_warns_and_bad_flags_are_refuse
     assert "no peer or router reached in 1 s" in alone.stderr
     assert "replayed 44 messages" in alone.stdout
     assert waited > 1.0  # it did wait for a peer first
-    for bad in (["--speed", "0"], ["--speed", "nan"], ["--wait-peer", "-1"]):
+    for bad, why in (
+        (["--speed", "0"], "must be greater than 0"),
+        (["--speed", "nan"], "is not a finite number"),
+        (["--wait-peer", "-1"], "must not be negative"),
+    ):
         refused = _replay(mcap, *bad)
         assert refused.returncode == 2, (bad, refused.stderr)
-        assert "--speed must be > 0 and --wait-peer >= 0" in refused.stderr
+        line = refused.stderr.strip()
+        assert "\n" not in line and bad[0] in line and why in line, line
         assert "Traceback" not in refused.stderr
