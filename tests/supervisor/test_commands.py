@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -42,11 +43,24 @@ def _bridge(bus_factory: Any, endpoint: str, handler: Any) -> list[Any]:
 
 def test_mode_command_accepted(bus_factory: Any, endpoint: str, capsys: Any) -> None:
     seen = _bridge(bus_factory, endpoint, _ack)
-    rc = cli.main(["track", "--unit", "t1", "--connect", endpoint, "--json"])
+    rc = cli.main(["track", "--unit", "t1", "--connect", endpoint, "--json", "-"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out == {**out, "unit": "t1", "command": "set_mode", "accepted": True}
     assert isinstance(seen[0], m.SetMode) and seen[0].mode == "track"
+
+
+def test_a_rejected_command_with_json_file_writes_the_record_and_says_why(
+    bus_factory: Any, endpoint: str, capsys: Any, tmp_path: Path
+) -> None:
+    _bridge(bus_factory, endpoint, lambda cmd: _ack(cmd, False, "bad_state"))
+    out = tmp_path / "ack.json"
+    rc = cli.main(["calibrate", "--unit", "t1", "--connect", endpoint, "--json", str(out)])
+    assert rc == commands.EXIT_REJECTED
+    record = json.loads(out.read_text())
+    assert record == {**record, "command": "calibrate_gyro", "accepted": False,
+                      "reason": "bad_state"}  # fmt: skip
+    assert "in idle only" in capsys.readouterr().err  # the text, as without --json
 
 
 def test_position_in_degrees_and_reject_reason(

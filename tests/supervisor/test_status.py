@@ -59,7 +59,7 @@ def test_status_once_json_on_a_real_bus(bus_factory: Any, endpoint: str) -> None
     session = bus_factory.open(loadgen.ROLE, listen=endpoint, unit="t1")
     proc = subprocess.Popen(
         [sys.executable, "-m", "skyhold", "supervisor", "status", "--once", "--json",
-         "--wait", "2.5", "--unit", "t1", "--connect", endpoint],
+         "-", "--wait", "2.5", "--unit", "t1", "--connect", endpoint],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
     try:
