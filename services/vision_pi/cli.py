@@ -308,7 +308,11 @@ def run_main(argv: list[str]) -> int:
     model = CameraModel.for_mode(
         args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3, frame_rate_hz=args.fps
     )
-    with bus.Bus.open(bus.options_from_args(args), ROLE) as b:
+    try:
+        options = bus.options_from_args(args)
+    except ValueError as exc:
+        p.error(str(exc))
+    with bus.Bus.open(options, ROLE) as b:
         latest = b.subscribe_latest(keys.EMULATOR_TRUTH)
         truth: list[Any] = []
         static = yaw_pitch_direction(args.static_yaw_mrad * 1e-3, args.static_pitch_mrad * 1e-3)
