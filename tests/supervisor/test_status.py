@@ -7,7 +7,10 @@ import math
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
+
+import pytest
 
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
@@ -55,11 +58,17 @@ def test_lost_target_and_empty_state() -> None:
     assert "LOST (no_candidate)" in render(st, NOW)
 
 
-def test_status_once_json_on_a_real_bus(bus_factory: Any, endpoint: str) -> None:
+@pytest.mark.parametrize("to_file", [False, True], ids=["stdout", "file"])
+def test_status_once_json_on_a_real_bus(
+    bus_factory: Any, endpoint: str, tmp_path: Path, to_file: bool
+) -> None:
+    """``--json -``: the JSON alone on stdout; ``--json FILE``: the file, the view on stdout."""
     session = bus_factory.open(loadgen.ROLE, listen=endpoint, unit="t1")
+    target = tmp_path / "status.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "skyhold", "supervisor", "status", "--once", "--json",
-         "-", "--wait", "2.5", "--unit", "t1", "--connect", endpoint],
+         str(target) if to_file else "-", "--wait", "2.5", "--unit", "t1",
+         "--connect", endpoint],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
     try:
@@ -76,7 +85,11 @@ def test_status_once_json_on_a_real_bus(bus_factory: Any, endpoint: str) -> None
     finally:
         proc.kill()
     assert proc.returncode == 0, err.decode()
-    d = json.loads(out)
+    if to_file:
+        assert b"t1" in out and not out.lstrip().startswith(b"{")  # the text view
+        d = json.loads(target.read_text())
+    else:
+        d = json.loads(out)
     assert d["unit"] == "t1" and d["mcu"]["mode"] == "track"
     assert d["mcu"]["psi"] == 0.1
 
