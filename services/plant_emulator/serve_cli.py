@@ -58,6 +58,7 @@ def parser() -> cli_args.ArgumentParser:
         dest="rate",
         type=cli_args.positive_float,
         default=1000.0,
+        metavar="HZ",
         help="firmware loop rate (Hz; default: %(default)s)",
     )
     cli_args.deprecated_alias(ap, "--rate", "--rate-hz", "rate", type=cli_args.positive_float)
