@@ -1,0 +1,48 @@
+"""The demo's children as real processes: start, wait for a line, stop, quote the log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from skyhold.ports import free_port
+from skyhold.supervisor.demo_procs import Child, DemoError, log_tail, stop_children, wait_for_line
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_a_child_starts_says_its_line_and_stops_on_sigterm(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    child = Child("router", ["router", "--listen", endpoint], tmp_path / "router.log")
+    child.start()
+    try:
+        assert wait_for_line(child, "listening on ", 20.0) == f"listening on {endpoint}"
+        assert child.alive()
+    finally:
+        codes = stop_children([child], grace_s=10.0)
+    assert codes == {"router": 0} and child.stopped and not child.alive()
+    assert "skyhold router: stopped" in log_tail(child.log_path)
+
+
+def test_a_child_that_fails_to_start_is_reported_with_its_log(tmp_path: Path) -> None:
+    child = Child("router", ["router", "--listen", "bogus"], tmp_path / "bad.log")
+    child.start()
+    try:
+        with pytest.raises(DemoError) as exc:
+            wait_for_line(child, "listening on ", 20.0)
+    finally:
+        codes = stop_children([child], grace_s=5.0)
+    text = str(exc.value)
+    assert "router failed to start (exited with code 2)" in text, text
+    assert "not a Zenoh endpoint" in text  # the log tail is quoted
+    assert codes == {"router": 2}
+
+
+def test_log_tail_of_a_missing_or_empty_log(tmp_path: Path) -> None:
+    assert "no log at" in log_tail(tmp_path / "none.log")
+    (tmp_path / "empty.log").write_text("")
+    assert "is empty" in log_tail(tmp_path / "empty.log")
+    (tmp_path / "long.log").write_text("".join(f"line {i}\n" for i in range(40)))
+    tail = log_tail(tmp_path / "long.log", lines=3).splitlines()
+    assert tail == ["  | line 37", "  | line 38", "  | line 39"]
