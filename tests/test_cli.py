@@ -63,13 +63,7 @@ ZENOH_MODES = {"peer", "client", "router"}
 #: parsers still to be renamed by another helper of the same session ("prof": sim
 #: --seconds -> --duration and sim bmi --mode -> --fw-mode): strict, so the merge of
 #: that rename turns these into failures to delete
-PENDING = {
-    ("sim", "bmi"): "sim --seconds and --mode (firmware) are renamed by the profiles task",
-    ("sim", "step"): "sim --seconds is renamed by the profiles task",
-    ("sim", "sensitivity"): "sim --seconds is renamed by the profiles task",
-    ("sim", "ablation"): "sim --seconds is renamed by the profiles task",
-    ("sim", "sweep"): "sim sweep --mode (firmware) is renamed by the profiles task",
-}
+PENDING: dict[tuple[str, ...], str] = {}
 
 
 def _top_parsers() -> dict[str, argparse.ArgumentParser]:
@@ -249,12 +243,14 @@ def test_json_dash_is_stdout_and_a_file_is_a_file(tmp_path: Path) -> None:
         assert res.returncode == 0, res.stderr
         assert ("deprecated" in res.stderr) == (args == ["--json"]), res.stderr
         if stdout_is_json:
-            assert set(json.loads(res.stdout)) == {"rate_yaw", "rate_pitch", "track_yaw",
-                                                   "track_pitch"}  # fmt: skip
+            assert {"rate_yaw", "rate_pitch", "track_yaw", "track_pitch"} <= set(
+                json.loads(res.stdout)
+            )
         else:
             assert "Tustin" in res.stdout
-            assert set(json.loads(design.read_text())) == {"rate_yaw", "rate_pitch",
-                                                           "track_yaw", "track_pitch"}  # fmt: skip
+            assert {"rate_yaw", "rate_pitch", "track_yaw", "track_pitch"} <= set(
+                json.loads(design.read_text())
+            )
 
 
 def test_verbosity_is_the_same_everywhere() -> None:

@@ -71,32 +71,10 @@ def _add_plots(parser: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-class _Deprecated(argparse.Action):
-    """An old spelling of an option: stores into the new option's ``dest`` and says on
-    stderr which spelling to use instead (it still works)."""
-
-    def __init__(self, option_strings: Sequence[str], dest: str, **kw: Any) -> None:
-        self.new: str = kw.pop("new")
-        super().__init__(option_strings, dest, **kw)
-
-    def __call__(
-        self,
-        parser: argparse.ArgumentParser,
-        namespace: argparse.Namespace,
-        values: Any,
-        option_string: str | None = None,
-    ) -> None:
-        sys.stderr.write(
-            f"{parser.prog}: note: {option_string} is deprecated, use {self.new} "
-            "(it still works for now)\n"
-        )
-        setattr(namespace, self.dest, values)
-
-
 def _add_duration(
     parser: argparse.ArgumentParser, default: float, what: str = "duration of the motion"
 ) -> None:
-    """``--duration S`` and its deprecated spelling ``--seconds S``."""
+    """``--duration S`` and its deprecated spelling ``--seconds S`` (hidden)."""
     parser.add_argument(
         "--duration",
         type=positive_float,
@@ -104,14 +82,8 @@ def _add_duration(
         metavar="S",
         help=f"{what} (s, default %(default)s)",
     )
-    parser.add_argument(
-        "--seconds",
-        dest="duration",
-        type=positive_float,
-        action=_Deprecated,
-        new="--duration",
-        metavar="S",
-        help="deprecated spelling of --duration",
+    cli_args.deprecated_alias(
+        parser, "--seconds", "--duration", "duration", type=positive_float, metavar="S"
     )
 
 
@@ -123,13 +95,8 @@ def _add_fw_mode(parser: argparse.ArgumentParser) -> None:
         default="track",
         help="firmware mode (default %(default)s)",
     )
-    parser.add_argument(
-        "--mode",
-        dest="fw_mode",
-        choices=("track", "stabilise"),
-        action=_Deprecated,
-        new="--fw-mode",
-        help="deprecated spelling of --fw-mode",
+    cli_args.deprecated_alias(
+        parser, "--mode", "--fw-mode", "fw_mode", choices=("track", "stabilise")
     )
 
 

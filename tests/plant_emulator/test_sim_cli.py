@@ -61,8 +61,8 @@ def test_deprecated_spellings_still_work_and_say_so(
     base = ["bmi", "--axis", "z", "--amp", "0.5", "--freq", "2"]
     assert sim_cli.main([*base, "--seconds", "3", "--mode", "stabilise", "--json", str(old)]) == 0
     err = capsys.readouterr().err
-    assert "--seconds is deprecated, use --duration" in err
-    assert "--mode is deprecated, use --fw-mode" in err
+    assert "deprecated: --seconds; use --duration" in err
+    assert "deprecated: --mode; use --fw-mode" in err
     assert (
         sim_cli.main([*base, "--duration", "3", "--fw-mode", "stabilise", "--json", str(new)]) == 0
     )
