@@ -169,7 +169,8 @@ def raw_peer(args: argparse.Namespace) -> int:
 def summary(xs: list[float]) -> str:
     if not xs:
         return "no samples"
-    return f"median {statistics.median(xs):7.0f} us, p99 {pct(xs, 0.99):7.0f} us, max {max(xs):7.0f} us"
+    med, p99 = statistics.median(xs), pct(xs, 0.99)
+    return f"median {med:7.0f} us, p99 {p99:7.0f} us, max {max(xs):7.0f} us"
 
 
 def main() -> int:
@@ -264,8 +265,9 @@ def main() -> int:
         print(f"bridge benchmark: {args.rate:g} Hz telemetry, {args.target_hz:g} Hz targets, "
               f"{wall:.1f} s; bridge args {args.bridge_arg or 'default'}")  # fmt: skip
         print("  bridge (skyhold bridge)")
+        lost = frames_sent - len(window)
         print(f"    telemetry on the bus   {len(window) / wall:8.1f} /s "
-              f"(sent {frames_sent}, received {len(window)}, lost {frames_sent - len(window)})")  # fmt: skip
+              f"(sent {frames_sent}, received {len(window)}, lost {lost})")  # fmt: skip
         print(f"    CPU share              {cpu_bridge:8.1f} % of one core")
         print(f"    MCU write -> bus sub.  {summary(wire_to_bus)}")
         print(f"    target bus -> MCU      {summary(t_lat)} ({len(t_lat)} of {len(published)})")
@@ -274,7 +276,8 @@ def main() -> int:
               f"(sent {raw_sent}, received {len(raw_window)})")  # fmt: skip
         print(f"    CPU share              {cpu_raw:8.1f} % of one core")
         print(f"    put -> bus subscriber  {summary(raw_lat)}")
-        print(f"    target hop -> socket   {summary(rt_lat)} ({len(rt_lat)} of {len(raw_published)})")
+        print(f"    target hop -> socket   {summary(rt_lat)} "
+              f"({len(rt_lat)} of {len(raw_published)})")  # fmt: skip
         if t_lat and rt_lat:
             print(f"  bridge CPU / raw publisher CPU: {cpu_bridge / max(cpu_raw, 1e-9):.2f}; "
                   f"target latency added by the bridge: median "
