@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import msgspec
+from mcap.writer import CompressionType, Writer
 
 from skyhold import bus
 from skyhold.ports import free_port
@@ -32,8 +33,8 @@ from skyhold.supervisor.recorder import McapRecorder, RawSample
 T0 = 1_700_000_000_000_000_000
 
 
-def core_throughput(n: int, folder: Path) -> tuple[float, float]:
-    """(messages per second, compression ratio) of the recorder core with zstd."""
+def nominal_samples(n: int) -> list[RawSample]:
+    """``n`` telemetry samples and a target every 33 of them, as they arrive on the bus."""
     key_t, key_v = "skyhold/b/bridge/telemetry", "skyhold/b/vision/target"
     samples = []
     for i in range(n):
@@ -43,6 +44,11 @@ def core_throughput(n: int, folder: Path) -> tuple[float, float]:
                                      "skyhold.TargetObservation", stamp))  # fmt: skip
         samples.append(RawSample(key_t, msgspec.json.encode(loadgen.telemetry(i, stamp)),
                                  "skyhold.McuTelemetry", stamp))  # fmt: skip
+    return samples
+
+
+def core_throughput(samples: list[RawSample], folder: Path) -> tuple[float, float]:
+    """(messages per second, compression ratio) of the recorder core with zstd."""
     payload = sum(len(s.payload) for s in samples)
     rec = McapRecorder(folder, "core", MessageCatalog())
     t = time.perf_counter()
@@ -50,7 +56,27 @@ def core_throughput(n: int, folder: Path) -> tuple[float, float]:
         rec.write(s)
     rec.close()
     dt = time.perf_counter() - t
-    return len(samples) / dt, payload / (folder / "core.mcap").stat().st_size
+    return rec.summary.messages / dt, payload / (folder / "core.mcap").stat().st_size
+
+
+def bare_writer(samples: list[RawSample], folder: Path) -> float:
+    """Messages per second of a bare mcap-python writer (zstd, the recorder's chunk size)
+    writing the same messages: one schema and channel per topic, no validation."""
+    catalog = MessageCatalog()
+    t = time.perf_counter()
+    with open(folder / "bare.mcap", "wb") as stream:
+        writer = Writer(stream, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="bare")
+        channels: dict[str, int] = {}
+        for s in samples:
+            cid = channels.get(s.key)
+            if cid is None:
+                name = s.schema or ""
+                sid = writer.register_schema(name, "jsonschema", catalog.json_schema(name) or b"")
+                cid = channels[s.key] = writer.register_channel(s.key, "json", sid)
+            writer.add_message(cid, s.recv_ns, s.payload, s.recv_ns)
+        writer.finish()  # type: ignore[no-untyped-call]
+    return len(samples) / (time.perf_counter() - t)
 
 
 def _cpu_s(pid: int) -> float:
@@ -96,9 +122,13 @@ def main() -> int:
     ap.add_argument("--core-messages", type=int, default=100_000)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        rate, ratio = core_throughput(args.core_messages, Path(tmp))
+        samples = nominal_samples(args.core_messages)
+        bare = bare_writer(samples, Path(tmp))
+        rate, ratio = core_throughput(samples, Path(tmp))
         print(f"core: {rate:,.0f} msg/s sustained (validate + MCAP + zstd), "
               f"compression {ratio:.1f}x")  # fmt: skip
+        print(f"bare mcap-python writer, same messages: {bare:,.0f} msg/s; "
+              f"recorder time / bare writer time = {bare / rate:.2f}")  # fmt: skip
         e = end_to_end(args.seconds, Path(tmp))
         print(
             f"end to end at nominal load ({e['rate_msgs_s']:.0f} msg/s for {args.seconds:g} s): "
