@@ -61,6 +61,8 @@ def main() -> None:
         f"({1e6 / t:,.0f} frames/s on one core)"
     )
     print()
+    telemetry_to_bus(n)
+    print()
     link_budget()
     if args.fuzz:
         print()
@@ -82,6 +84,46 @@ def main() -> None:
         dec = per_call_us(partial(codec.decode, data), n)
         print(f"{topic.path:<20} {len(data):>5} {enc:>10.2f} {dec:>10.2f}")
     assert keys.BRIDGE_TELEMETRY in EXAMPLES
+
+
+def telemetry_to_bus(n: int) -> None:
+    """One TELEMETRY frame decoded and turned into its bus message (time stamp included),
+    as the bridge's reader does it: the fast path (:meth:`FrameDecoder.feed_fast`, plain
+    counts) against the message path (:meth:`FrameDecoder.feed` -> Telemetry ->
+    McuTelemetry), and against COBS + CRC + struct alone, the floor."""
+    from cobs import cobs
+
+    from skyhold.mcu_bridge.bridge import Bridge, BridgeConfig, Sinks
+    from skyhold.mcu_bridge.linkstats import LinkStats
+
+    frame = sp.encode_frame(SAMPLES[sp.Telemetry], 1)
+    out: list[Any] = []
+    engine = Bridge(BridgeConfig(), Sinks(telemetry=out.append, status=out.append, ack=out.append))
+    stats = LinkStats("bench", 921600)
+    fast_dec, slow_dec = sp.FrameDecoder(), sp.FrameDecoder()
+
+    def fast() -> None:
+        for f in stats.feed_fast(fast_dec, frame):
+            engine._on_telemetry(f.counts, 1)  # type: ignore[union-attr]
+        out.clear()
+
+    def slow() -> None:
+        for f in stats.feed(slow_dec, frame):
+            engine._dispatch(f.message, 1)
+        out.clear()
+
+    encoded = frame[:-1]
+
+    def floor() -> None:
+        raw = cobs.decode(encoded)
+        sp.crc32(raw[:-4])
+        sp.TELEMETRY_COUNTS.unpack_from(raw, 3)
+
+    t_fast, t_slow, t_floor = (per_call_us(f, n) for f in (fast, slow, floor))
+    print("telemetry frame -> bus message (McuTelemetry, stamped), us per frame:")
+    print(f"  fast path (feed_fast + counts)        {t_fast:6.2f}  ({t_fast / t_floor:.1f}x floor)")
+    print(f"  message path (feed + Telemetry)       {t_slow:6.2f}  ({t_slow / t_floor:.1f}x floor)")
+    print(f"  floor: cobs + crc + struct alone      {t_floor:6.2f}")
 
 
 def link_budget(baud: int = 921600) -> None:

@@ -31,7 +31,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from enum import IntEnum, IntFlag
-from typing import Any, ClassVar, TypeAlias
+from typing import Any, ClassVar, NamedTuple, TypeAlias
 
 from cobs import cobs
 
@@ -438,6 +438,38 @@ _HEARTBEAT_STATES: dict[Side, Callable[[int], bool]] = {
 }
 
 
+#: TELEMETRY payload as plain integers (the fast path): mcu_time_us, mode, faults, then the
+#: 14 int16 counts in the order of :class:`Telemetry`'s fields (psi ... track_err_pitch).
+TELEMETRY_COUNTS = struct.Struct("<IBB14h")
+#: SI value per count of those 14 int16 fields, in order (rad, rad/s, duty, rad).
+TELEMETRY_SCALES: tuple[float, ...] = tuple(
+    f.scale for f in _LAYOUTS[Telemetry][3:] if f.scale is not None
+)
+assert TELEMETRY_COUNTS.size == _CODECS[Telemetry].packer.size and len(TELEMETRY_SCALES) == 14
+
+
+class TelemetryCounts(NamedTuple):
+    """A decoded, checked TELEMETRY frame as plain integers (:meth:`FrameDecoder.feed_fast`).
+
+    ``counts``: see :data:`TELEMETRY_COUNTS` (``mode`` already checked against
+    :class:`Mode`; -32768 is "no value"); ``rejected_before`` as in :class:`Frame`.
+    """
+
+    seq: int
+    counts: tuple[int, ...]
+    rejected_before: int = 0
+
+
+def telemetry_from_counts(counts: tuple[int, ...]) -> Telemetry:
+    """The :class:`Telemetry` of a fast-path frame (the same values :func:`decode_payload`
+    gives: count x scale, -32768 as NaN)."""
+    scaled = [
+        math.nan if c == NO_VALUE else c * scale
+        for c, scale in zip(counts[3:], TELEMETRY_SCALES, strict=True)
+    ]
+    return Telemetry(counts[0], counts[1], counts[2], *scaled)
+
+
 def payload_size(msg_type: type[Message]) -> int:
     """Payload bytes of a message type."""
     return _CODECS[msg_type].packer.size
@@ -571,6 +603,8 @@ class FrameDecoder:
         self.errors = [0] * len(DecodeError)
         #: frames rejected since the last good frame (for :class:`SequenceTracker`)
         self.rejected_since_good = 0
+        #: rejected frames, all causes (the running sum of :attr:`errors`)
+        self.rejected_total = 0
 
     @property
     def frames_bad(self) -> int:
@@ -579,8 +613,18 @@ class FrameDecoder:
 
     def feed(self, data: bytes) -> list[Frame]:
         """Consume ``data``; return the complete, valid frames it finished, in order."""
+        return self._feed(data, False)  # type: ignore[return-value]
+
+    def feed_fast(self, data: bytes) -> list[Frame | TelemetryCounts]:
+        """Like :meth:`feed`, with the same checks and counting, but a TELEMETRY frame comes
+        as a :class:`TelemetryCounts` (plain integers: no message object is built)."""
+        return self._feed(data, True)
+
+    def _feed(self, data: bytes, fast: bool) -> list[Frame | TelemetryCounts]:
+        if fast and not self._buffer and not self._discarding:
+            return self._feed_whole(data)
         self.bytes_in += len(data)
-        out: list[Frame] = []
+        out: list[Frame | TelemetryCounts] = []
         start = 0
         while True:
             end = data.find(0, start)
@@ -591,11 +635,51 @@ class FrameDecoder:
             if self._discarding:
                 self._discarding = False
             elif self._buffer:
-                frame = self._decode(bytes(self._buffer))
+                frame = self._decode(bytes(self._buffer), fast)
                 if frame is not None:
                     out.append(frame)
             self._buffer.clear()
             start = end + 1
+
+    def _feed_whole(self, data: bytes) -> list[Frame | TelemetryCounts]:
+        """:meth:`_feed` when no partial frame is pending (the usual case): split at the
+        delimiters at once. The same checks in the same order, so the same counts."""
+        self.bytes_in += len(data)
+        parts = data.split(b"\x00")
+        rest = parts.pop()
+        out: list[Frame | TelemetryCounts] = []
+        decode = self._decode
+        tel_ok = _TELEMETRY_ID in self._accepts
+        for part in parts:
+            if not part:
+                continue  # idle fill
+            if len(part) == _TELEMETRY_ENCODED and tel_ok:
+                # a TELEMETRY-sized frame: the checks of _decode, inline, in its order
+                try:
+                    raw = _cobs_decode(part)
+                except cobs.DecodeError:
+                    raw = b""
+                if (
+                    len(raw) == _TELEMETRY_RAW
+                    and raw[1] == _TELEMETRY_ID
+                    and raw[0] == PROTOCOL_VERSION
+                    and zlib.crc32(raw[:-4]) == int.from_bytes(raw[-4:], "little")
+                ):
+                    counts = TELEMETRY_COUNTS.unpack_from(raw, 3)
+                    if counts[1] <= _MODE_MAX:
+                        self.frames_good += 1
+                        rejected, self.rejected_since_good = self.rejected_since_good, 0
+                        out.append(TelemetryCounts(raw[2], counts, rejected))
+                        continue
+            if len(part) > MAX_ENCODED_FRAME:
+                self._reject(DecodeError.OVERRUN)
+                continue
+            frame = decode(part, True)  # anything else, or a bad one: counted by cause
+            if frame is not None:
+                out.append(frame)
+        if rest:
+            self._append(rest)
+        return out
 
     def _append(self, chunk: bytes) -> None:
         if self._discarding or not chunk:
@@ -609,8 +693,9 @@ class FrameDecoder:
     def _reject(self, cause: DecodeError) -> None:
         self.errors[cause] += 1
         self.rejected_since_good += 1
+        self.rejected_total += 1
 
-    def _decode(self, encoded: bytes) -> Frame | None:
+    def _decode(self, encoded: bytes, fast: bool = False) -> Frame | TelemetryCounts | None:
         try:
             raw = cobs.decode(encoded)
         except cobs.DecodeError:
@@ -635,6 +720,14 @@ class FrameDecoder:
         if len(payload) != codec.packer.size:
             self._reject(DecodeError.LENGTH)
             return None
+        if fast and msg_id == _TELEMETRY_ID:
+            counts = TELEMETRY_COUNTS.unpack(payload)
+            if counts[1] > _MODE_MAX:
+                self._reject(DecodeError.FIELD)
+                return None
+            self.frames_good += 1
+            rejected, self.rejected_since_good = self.rejected_since_good, 0
+            return TelemetryCounts(seq, counts, rejected)
         try:
             message = decode_payload(msg_id, payload)
         except ValueError:
@@ -646,6 +739,15 @@ class FrameDecoder:
         self.frames_good += 1
         rejected, self.rejected_since_good = self.rejected_since_good, 0
         return Frame(seq, message, rejected)
+
+
+_TELEMETRY_ID = int(MsgId.TELEMETRY)
+_MODE_MAX = max(Mode)
+assert set(Mode) == set(range(_MODE_MAX + 1))  # the fast path checks mode <= _MODE_MAX
+#: raw and COBS-encoded sizes of a TELEMETRY frame (bytes)
+_TELEMETRY_RAW = HEADER.size + TELEMETRY_COUNTS.size + CRC.size
+_TELEMETRY_ENCODED = _TELEMETRY_RAW + 1
+_cobs_decode = cobs.decode
 
 
 class SequenceTracker:

@@ -40,11 +40,17 @@ from skyhold.mcu_bridge.timesync import StampMapper, TimeSyncEstimator
 from skyhold.schemas import messages as m
 from skyhold.schemas.params import ParamTable, load_params
 from skyhold.schemas.serial_protocol import (
+    ANGLE_LSB,
+    DUTY_LSB,
+    NO_VALUE,
+    RATE_LSB,
+    TRACK_ERR_LSB,
     Ack,
     AckResult,
     Command,
     CommandCode,
     Fault,
+    Frame,
     FrameDecoder,
     FrameEncoder,
     Heartbeat,
@@ -57,7 +63,9 @@ from skyhold.schemas.serial_protocol import (
     Side,
     Status,
     Telemetry,
+    TelemetryCounts,
     TimeSync,
+    telemetry_from_counts,
 )
 
 log = logging.getLogger("skyhold.bridge")
@@ -80,6 +88,11 @@ class BridgeConfig:
     retry_max_s: float = 2.0
     read_timeout_s: float = 0.05
     silence_timeout_s: float = 3.0  #: no valid frame for this long -> reopen the port
+    #: telemetry goes to ``Sinks.telemetry_batch`` in batches spanning at most this long
+    #: (s; 0: one message per frame to ``Sinks.telemetry``); see docs/bridge.md
+    telemetry_batch_s: float = 0.01
+    #: most samples in one batch (a burst after a stall is split)
+    telemetry_batch_max: int = 100
 
 
 @dataclass
@@ -91,6 +104,9 @@ class Sinks:
     ack: Callable[[m.CommandAck], None]
     #: called with (host receive time ns, raw message) for every valid frame (benchmarks)
     on_frame: Callable[[int, Message], None] | None = None
+    #: if set (and ``BridgeConfig.telemetry_batch_s`` > 0), telemetry comes here in order,
+    #: a list of consecutive samples at a time, instead of one by one to ``telemetry``
+    telemetry_batch: Callable[[list[m.McuTelemetry]], None] | None = None
 
 
 @dataclass
@@ -195,6 +211,10 @@ class Bridge:
             spec.id: name for name in commands.LIMIT_PARAMS if (spec := self.params.get(name))
         }
         self._late: dict[int, _Late] = {}
+        #: telemetry in batches (reader thread only): the open batch and when it is due
+        self._batching = sinks.telemetry_batch is not None and config.telemetry_batch_s > 0
+        self._batch: list[m.McuTelemetry] = []
+        self._batch_due = 0.0
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -331,42 +351,94 @@ class Bridge:
             self._close_port(port, error or "closed")
 
     def _read_until_failure(self, port: Port) -> str:
+        try:
+            return self._read_frames(port)
+        finally:
+            self._flush_telemetry()
+
+    def _read_frames(self, port: Port) -> str:
         decoder = FrameDecoder(Side.HOST)
         last_valid = self._mono()
         timeout = self.config.read_timeout_s
+        batch_s = self.config.telemetry_batch_s
         while self._running:
+            wait = timeout
+            if self._batch:  # wake in time to publish the open batch
+                wait = max(0.0, min(timeout, self._batch_due - self._mono()))
             try:
-                data = port.read_some(timeout)
+                data = port.read_some(wait)
             except PortError as exc:
                 return str(exc)
             now = self._mono()
             if not data:
+                if self._batch and now >= self._batch_due:
+                    self._flush_telemetry()
                 if now - last_valid > self.config.silence_timeout_s:
                     return f"no valid frame for {self.config.silence_timeout_s:g} s"
                 continue
             rx_ns = self._now_ns()
-            frames = self.stats.feed(decoder, data)
+            frames = self.stats.feed_fast(decoder, data)
             if frames:
                 last_valid = now
             for frame in frames:
                 try:
-                    self._dispatch(frame.message, rx_ns)
+                    if type(frame) is TelemetryCounts:
+                        self._on_telemetry(frame.counts, rx_ns)
+                    else:
+                        assert isinstance(frame, Frame)
+                        self._dispatch(frame.message, rx_ns)
                 except Exception:  # a sink failure must not kill the reader
-                    log.exception("handling %s failed", type(frame.message).__name__)
+                    log.exception("handling a %s frame failed", type(frame).__name__)
+            if self._batch and (
+                now >= self._batch_due or len(self._batch) >= self.config.telemetry_batch_max
+            ):
+                self._flush_telemetry()
+            elif self._batch and len(self._batch) == 1:
+                self._batch_due = now + batch_s
         return ""
+
+    def _on_telemetry(self, counts: tuple[int, ...], rx_ns: int) -> None:
+        """The fast path of one TELEMETRY frame (plain counts) to the bus message."""
+        if self.sinks.on_frame is not None:
+            self.sinks.on_frame(rx_ns, telemetry_from_counts(counts))
+        if NO_VALUE in counts[3:15]:  # a field that must have a value has none
+            self.telemetry_no_value += 1
+            if self.reject("telemetry", "no_value") == 1:
+                log.warning(
+                    "telemetry without a value where one is required: %s",
+                    telemetry_from_counts(counts),
+                )
+            return
+        stamp = self.stamps.map(self.timesync, counts[0], rx_ns)
+        self._emit(telemetry_message_from_counts(counts, stamp, self._seq_tel, self.pos_cmd))
+
+    def _emit(self, msg: m.McuTelemetry) -> None:
+        self._seq_tel += 1
+        if self._batching:
+            self._batch.append(msg)
+        else:
+            self.sinks.telemetry(msg)
+
+    def _flush_telemetry(self) -> None:
+        """Hand the open telemetry batch to the sink (reader thread)."""
+        batch, self._batch = self._batch, []
+        if batch and self.sinks.telemetry_batch is not None:
+            try:
+                self.sinks.telemetry_batch(batch)
+            except Exception:  # a sink failure must not kill the reader
+                log.exception("publishing a telemetry batch failed")
 
     def _dispatch(self, msg: Message, rx_ns: int) -> None:
         if self.sinks.on_frame is not None:
             self.sinks.on_frame(rx_ns, msg)
-        if isinstance(msg, Telemetry):
+        if isinstance(msg, Telemetry):  # the reader takes the fast path (_on_telemetry)
             if not _has_required_values(msg):
                 self.telemetry_no_value += 1
                 if self.reject("telemetry", "no_value") == 1:
                     log.warning("telemetry without a value where one is required: %s", msg)
                 return
             stamp = self.stamps.map(self.timesync, msg.mcu_time_us, rx_ns)
-            self.sinks.telemetry(telemetry_message(msg, stamp, self._seq_tel, self.pos_cmd))
-            self._seq_tel += 1
+            self._emit(telemetry_message(msg, stamp, self._seq_tel, self.pos_cmd))
         elif isinstance(msg, Status):
             self.last_status = msg
             self.pos_cmd = (msg.pos_cmd_yaw, msg.pos_cmd_pitch)
@@ -655,6 +727,46 @@ def telemetry_message(
         motor_pitch=t.motor_pitch,
         track_err_yaw=_value(t.track_err_yaw),
         track_err_pitch=_value(t.track_err_pitch),
+    )
+
+
+_MODE_BY_ID = tuple(mode_name(i) for i in range(max(_MODE_NAMES) + 1))
+_A, _R, _D, _T = ANGLE_LSB, RATE_LSB, DUTY_LSB, TRACK_ERR_LSB
+
+
+def telemetry_message_from_counts(
+    counts: tuple[int, ...],
+    stamp_ns: int,
+    seq: int,
+    pos_cmd: tuple[float, float] = (math.nan, math.nan),
+) -> m.McuTelemetry:
+    """:func:`telemetry_message` of a fast-path frame
+    (:class:`~skyhold.schemas.serial_protocol.TelemetryCounts` ``.counts``): the same
+    values (count x scale), with no intermediate :class:`Telemetry`. The required fields
+    must have values (the caller checks for -32768); a tracking error of -32768 is null."""
+    t_us, mode, faults, psi, theta, px, py, pz, bx, by, bz, cy, cp, my, mp, ey, ep = counts
+    return m.McuTelemetry(
+        stamp_ns=stamp_ns,
+        seq=seq,
+        mcu_time_us=t_us,
+        mode=_MODE_BY_ID[mode],  # type: ignore[arg-type]
+        faults=faults,
+        psi=psi * _A,
+        theta=theta * _A,
+        rate_px=px * _R,
+        rate_py=py * _R,
+        rate_pz=pz * _R,
+        rate_bx=bx * _R,
+        rate_by=by * _R,
+        rate_bz=bz * _R,
+        rate_cmd_yaw=cy * _R,
+        rate_cmd_pitch=cp * _R,
+        pos_cmd_yaw=_value(pos_cmd[0]),
+        pos_cmd_pitch=_value(pos_cmd[1]),
+        motor_yaw=my * _D,
+        motor_pitch=mp * _D,
+        track_err_yaw=None if ey == NO_VALUE else ey * _T,
+        track_err_pitch=None if ep == NO_VALUE else ep * _T,
     )
 
 

@@ -9,7 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from skyhold.schemas import messages as m
-from skyhold.schemas.serial_protocol import DecodeError, Frame, FrameDecoder, SequenceTracker
+from skyhold.schemas.serial_protocol import (
+    DecodeError,
+    Frame,
+    FrameDecoder,
+    SequenceTracker,
+    TelemetryCounts,
+)
 
 #: Bits per byte on an 8N1 UART (start + 8 data + stop).
 BITS_PER_BYTE = 10
@@ -35,6 +41,9 @@ class LinkStats:
     _last_rx: int = 0
     _last_tx: int = 0
     seq: int = 0
+    #: the decoder :meth:`feed_fast` last saw rejections from, and its counts then
+    _decoder: FrameDecoder | None = None
+    _seen: list[int] = field(default_factory=list)
 
     def on_connect(self) -> None:
         """A port was (re)opened: forget the sequence (the peer may have restarted)."""
@@ -61,6 +70,27 @@ class LinkStats:
         for frame in frames:
             self.frames_good += 1
             self.frames_dropped += self._seq.update(frame.seq, frame.rejected_before)
+        return frames
+
+    def feed_fast(self, decoder: FrameDecoder, data: bytes) -> list[Frame | TelemetryCounts]:
+        """:meth:`feed` through :meth:`FrameDecoder.feed_fast` (TELEMETRY as plain counts),
+        with the same counting; the per-cause copy is taken only when a frame was rejected."""
+        bad = decoder.rejected_total
+        frames = decoder.feed_fast(data)
+        self.bytes_rx += len(data)
+        if decoder.rejected_total != bad:  # rare: copy the per-cause counts only then
+            seen = self._seen if decoder is self._decoder else [0] * len(DecodeError)
+            for i, (now, was) in enumerate(zip(decoder.errors, seen, strict=True)):
+                if now != was:
+                    self.errors[i] += now - was
+                    self.frames_bad += now - was
+            self._decoder, self._seen = decoder, list(decoder.errors)
+        update = self._seq.update
+        dropped = 0
+        for frame in frames:
+            dropped += update(frame.seq, frame.rejected_before)
+        self.frames_good += len(frames)
+        self.frames_dropped += dropped
         return frames
 
     def on_tx(self, nbytes: int) -> None:
