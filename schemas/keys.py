@@ -32,6 +32,9 @@ class Topic:
     schema: str
     kind: Literal["publish", "query"] = "publish"
     reply_schema: str | None = None
+    #: the schema of batches of ``schema`` messages this topic may also carry (one bus
+    #: sample, several messages; :data:`messages.BATCH_OF`), or None
+    batch_schema: str | None = None
 
     @property
     def path(self) -> str:
@@ -72,7 +75,9 @@ VISION_TARGET = Topic("vision", "target", "skyhold.TargetObservation")
 VISION_PREVIEW = Topic("vision", "preview", "foxglove.CompressedImage")
 VISION_STATUS = Topic("vision", "status", "skyhold.VisionStatus")
 VISION_HEARTBEAT = Topic("vision", "heartbeat", "skyhold.Heartbeat")
-BRIDGE_TELEMETRY = Topic("bridge", "telemetry", "skyhold.McuTelemetry")
+BRIDGE_TELEMETRY = Topic(
+    "bridge", "telemetry", "skyhold.McuTelemetry", batch_schema="skyhold.McuTelemetryBatch"
+)
 BRIDGE_MCU_STATUS = Topic("bridge", "mcu_status", "skyhold.McuStatus")
 BRIDGE_LINK = Topic("bridge", "link", "skyhold.LinkStatus")
 BRIDGE_ACKS = Topic("bridge", "acks", "skyhold.CommandAck")

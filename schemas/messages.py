@@ -155,6 +155,23 @@ class McuTelemetry(BusMessage, frozen=True, kw_only=True):
     ]
 
 
+class McuTelemetryBatch(BusMessage, frozen=True, kw_only=True):
+    """Consecutive :class:`McuTelemetry` samples in one bus sample (the bridge, about 100 Hz).
+
+    On ``bridge/telemetry`` beside single ``skyhold.McuTelemetry`` samples (replays, tests):
+    one Zenoh put per ~10 ms instead of one per frame is what keeps the bridge within its
+    CPU budget at 1 kHz (docs/bridge.md). ``skyhold.bus`` hands subscribers one
+    McuTelemetry at a time, and the recorder writes one MCAP message per sample, so
+    readers never see batches. ``stamp_ns`` is the first sample's.
+    """
+
+    seq: Seq
+    samples: Annotated[
+        list[McuTelemetry],
+        Meta(description="Samples in MCU order, each with its own stamp_ns and seq", min_length=1),
+    ]
+
+
 class McuStatus(BusMessage, frozen=True, kw_only=True):
     """The MCU's status frame (10 Hz)."""
 
@@ -435,6 +452,7 @@ class CompressedImage(Struct, kw_only=True, frozen=True, forbid_unknown_fields=T
 MESSAGE_TYPES: dict[str, Any] = {
     "skyhold.TargetObservation": TargetObservation,
     "skyhold.McuTelemetry": McuTelemetry,
+    "skyhold.McuTelemetryBatch": McuTelemetryBatch,
     "skyhold.McuStatus": McuStatus,
     "skyhold.LinkStatus": LinkStatus,
     "skyhold.Command": Command,
@@ -444,6 +462,8 @@ MESSAGE_TYPES: dict[str, Any] = {
     "skyhold.VisionStatus": VisionStatus,
     "foxglove.CompressedImage": CompressedImage,
 }
+#: Batch schema -> the schema of its samples (a batch carries them in ``samples``).
+BATCH_OF: dict[str, str] = {"skyhold.McuTelemetryBatch": "skyhold.McuTelemetry"}
 _NAMES: dict[Any, str] = {t: n for n, t in MESSAGE_TYPES.items()}
 for _cmd in COMMAND_TYPES:
     _NAMES[_cmd] = "skyhold.Command"

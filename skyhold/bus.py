@@ -284,13 +284,45 @@ SERVE_RATE_HZ = 50.0
 SERVE_BURST = 20.0
 
 
-class Codec(Generic[M]):
-    """JSON encoding and validating decoding of one message type."""
+class _RawBatch(msgspec.Struct):
+    """A batch's samples as their JSON text, unparsed (to split a batch cheaply)."""
 
-    def __init__(self, message_type: Any, schema: str) -> None:
+    samples: list[msgspec.Raw]
+
+
+_RAW_BATCH = msgspec.json.Decoder(_RawBatch)
+
+
+def split_batch(payload: bytes) -> list[bytes] | None:
+    """The JSON of each sample of a batch payload (``messages.BATCH_OF``), unvalidated, or
+    None if it is not even a JSON object with a ``samples`` list."""
+    try:
+        return [bytes(raw) for raw in _RAW_BATCH.decode(payload).samples]
+    except msgspec.DecodeError:
+        return None
+
+
+class Codec(Generic[M]):
+    """JSON encoding and validating decoding of one message type (and of its batches)."""
+
+    def __init__(self, message_type: Any, schema: str, batch_schema: str | None = None) -> None:
         self.schema = schema
+        self.batch_schema = batch_schema
         self._decoder: msgspec.json.Decoder[M] = msgspec.json.Decoder(message_type)
         self._encoder = msgspec.json.Encoder()
+        self._batch_decoder: msgspec.json.Decoder[Any] | None = (
+            msgspec.json.Decoder(messages.MESSAGE_TYPES[batch_schema]) if batch_schema else None
+        )
+
+    def decode_all(self, payload: bytes, schema: str | None = None) -> list[M]:
+        """The messages of a payload: one, or every sample of a batch (``schema`` =
+        :attr:`batch_schema`); raises :class:`InvalidMessage` with the reason."""
+        if self._batch_decoder is None or schema != self.batch_schema:
+            return [self.decode(payload, schema)]
+        try:
+            return list(self._batch_decoder.decode(payload).samples)
+        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+            raise InvalidMessage(str(exc)) from exc
 
     def encode(self, message: M) -> bytes:
         """The JSON bytes of ``message``."""
@@ -321,8 +353,9 @@ class Codec(Generic[M]):
 
 def codec_for(topic: keys.Topic, reply: bool = False) -> Codec[Any]:
     """The codec of a topic's payload (or its query reply)."""
-    schema = topic.reply_schema if reply and topic.reply_schema else topic.schema
-    return Codec(messages.MESSAGE_TYPES[schema], schema)
+    if reply and topic.reply_schema:
+        return Codec(messages.MESSAGE_TYPES[topic.reply_schema], topic.reply_schema)
+    return Codec(messages.MESSAGE_TYPES[topic.schema], topic.schema, topic.batch_schema)
 
 
 class Publisher(Generic[M]):
@@ -335,6 +368,28 @@ class Publisher(Generic[M]):
     def put(self, message: M) -> None:
         """Publish one message."""
         self._publisher.put(self._codec.encode(message))
+
+    def undeclare(self) -> None:
+        """Stop publishing."""
+        self._publisher.undeclare()
+
+
+class BatchPublisher(Generic[M]):
+    """Publishes lists of messages of one topic as batches (``Topic.batch_schema``): one
+    Zenoh put per list. Subscribers through this module get the messages one by one."""
+
+    def __init__(self, publisher: zenoh.Publisher, batch_type: Any) -> None:
+        self._publisher = publisher
+        self._type = batch_type
+        self._encoder = msgspec.json.Encoder()
+        self.seq = 0  #: batches published (count)
+
+    def put(self, batch: list[M]) -> None:
+        """Publish ``batch`` (at least one message, in order) as one bus sample."""
+        first: Any = batch[0]
+        message = self._type(stamp_ns=first.stamp_ns, seq=self.seq, samples=batch)
+        self._publisher.put(self._encoder.encode(message))
+        self.seq += 1
 
     def undeclare(self) -> None:
         """Stop publishing."""
@@ -455,6 +510,25 @@ class Bus:
         self._handles.append(pub)
         return Publisher(pub, codec_for(topic))
 
+    def batch_publisher(
+        self, topic: keys.Topic, *, reliable_block: bool = False
+    ) -> BatchPublisher[Any]:
+        """A publisher of batches for a topic with a ``batch_schema`` (see
+        :class:`BatchPublisher`; ``reliable_block`` as in :meth:`publisher`)."""
+        self._check(topic, self.role.publishes, "publish")
+        if not topic.batch_schema:
+            raise ValueError(f"topic {topic.path!r} carries no batches")
+        congestion = (
+            zenoh.CongestionControl.BLOCK if reliable_block else zenoh.CongestionControl.DROP
+        )
+        pub = self.session.declare_publisher(
+            self.key(topic),
+            encoding=encoding_for(topic.batch_schema),
+            congestion_control=congestion,
+        )
+        self._handles.append(pub)
+        return BatchPublisher(pub, messages.MESSAGE_TYPES[topic.batch_schema])
+
     def subscribe(
         self,
         topic: keys.Topic,
@@ -473,14 +547,15 @@ class Bus:
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
-                message = codec.decode(sample.payload.to_bytes(), schema_of(sample.encoding))
+                batch = codec.decode_all(sample.payload.to_bytes(), schema_of(sample.encoding))
             except InvalidMessage as exc:
                 self.count_invalid(str(sample.key_expr), str(exc))
                 return
-            try:
-                callback(message)
-            except Exception:
-                log.exception("subscriber callback for %s failed", key)
+            for message in batch:
+                try:
+                    callback(message)
+                except Exception:
+                    log.exception("subscriber callback for %s failed", key)
 
         self._handles.append(self.session.declare_subscriber(key, on_sample))
 
@@ -556,22 +631,35 @@ class Bus:
         self.subscribe(topic, keep)
         return take
 
-    def subscribe_raw(self, key_expr: str, callback: Callable[[RawSample], None]) -> None:
-        """Every sample matching ``key_expr`` as bytes (for the recorder; wildcard roles only)."""
+    def subscribe_raw(
+        self, key_expr: str, callback: Callable[[RawSample], None], *, unbatch: bool = True
+    ) -> None:
+        """Every sample matching ``key_expr`` as bytes (for the recorder; wildcard roles only).
+
+        ``unbatch``: a batch (a schema in :data:`messages.BATCH_OF`) comes as one sample per
+        message it holds, with the message's schema and JSON (unvalidated), so readers see
+        the same samples as without batching; a batch that cannot be split comes as is.
+        """
         if not self.role.wildcards:
             raise ValueError(f"service {self.role.service!r} has no wildcard subscriptions")
+        batch_of = messages.BATCH_OF if unbatch else {}
 
         def on_sample(sample: zenoh.Sample) -> None:
-            raw = RawSample(
-                key=str(sample.key_expr),
-                payload=sample.payload.to_bytes(),
-                schema=schema_of(sample.encoding),
-                receive_ns=time.time_ns(),
+            key = str(sample.key_expr)
+            payload = sample.payload.to_bytes()
+            schema = schema_of(sample.encoding)
+            now = time.time_ns()
+            parts = split_batch(payload) if schema in batch_of else None
+            raws = (
+                [RawSample(key, payload, schema, now)]
+                if parts is None
+                else [RawSample(key, part, batch_of[schema or ""], now) for part in parts]
             )
-            try:
-                callback(raw)
-            except Exception:
-                log.exception("raw subscriber callback for %s failed", key_expr)
+            for raw in raws:
+                try:
+                    callback(raw)
+                except Exception:
+                    log.exception("raw subscriber callback for %s failed", key_expr)
 
         self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
 

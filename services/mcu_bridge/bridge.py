@@ -360,7 +360,6 @@ class Bridge:
         decoder = FrameDecoder(Side.HOST)
         last_valid = self._mono()
         timeout = self.config.read_timeout_s
-        batch_s = self.config.telemetry_batch_s
         while self._running:
             wait = timeout
             if self._batch:  # wake in time to publish the open batch
@@ -393,8 +392,6 @@ class Bridge:
                 now >= self._batch_due or len(self._batch) >= self.config.telemetry_batch_max
             ):
                 self._flush_telemetry()
-            elif self._batch and len(self._batch) == 1:
-                self._batch_due = now + batch_s
         return ""
 
     def _on_telemetry(self, counts: tuple[int, ...], rx_ns: int) -> None:
@@ -415,6 +412,8 @@ class Bridge:
     def _emit(self, msg: m.McuTelemetry) -> None:
         self._seq_tel += 1
         if self._batching:
+            if not self._batch:  # a new batch: published at most telemetry_batch_s from now
+                self._batch_due = self._mono() + self.config.telemetry_batch_s
             self._batch.append(msg)
         else:
             self.sinks.telemetry(msg)

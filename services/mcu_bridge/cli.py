@@ -76,6 +76,15 @@ def parser() -> cli_args.ArgumentParser:
         help="hold a provisional liveliness token and look for other bridges on the unit "
         "this long before starting (default: %(default)s s)",
     )
+    ap.add_argument(
+        "--telemetry-batch-ms",
+        type=float,
+        default=10.0,
+        metavar="MS",
+        help="publish telemetry in batches spanning at most this long, one bus sample each "
+        "(subscribers still get one message per frame); 0: one sample per frame "
+        "(default: %(default)s ms)",
+    )
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     bus.add_bus_arguments(ap)
     return ap
@@ -96,6 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             "skyhold bridge: error: --heartbeat-hz must be >= 2 and --link-hz >= 1", file=sys.stderr
         )
         return 2
+    if not 0.0 <= args.telemetry_batch_ms <= 1000.0:
+        print("skyhold bridge: error: --telemetry-batch-ms must be in 0..1000", file=sys.stderr)
+        return 2
     try:
         options = bus.options_from_args(args)
     except ValueError as exc:
@@ -109,6 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         target_max_age_s=args.target_max_age,
         retry_max_s=args.retry_max,
         silence_timeout_s=args.silence_timeout,
+        telemetry_batch_s=args.telemetry_batch_ms / 1000.0,
     )
     from skyhold.mcu_bridge import service
 

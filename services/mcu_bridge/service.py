@@ -218,13 +218,22 @@ def run(
                 f"({describe(rivals.outranked_by)}); refusing to start a second one"
             )
         pub_tel = session.publisher(keys.BRIDGE_TELEMETRY)
+        # one put per batch (~10 ms) rather than per frame: the bridge's CPU budget at 1 kHz
+        pub_batch = (
+            session.batch_publisher(keys.BRIDGE_TELEMETRY) if config.telemetry_batch_s > 0 else None
+        )
         pub_status = session.publisher(keys.BRIDGE_MCU_STATUS)
         pub_link = session.publisher(keys.BRIDGE_LINK)
         pub_ack = session.publisher(keys.BRIDGE_ACKS, reliable_block=True)
         pub_hb = session.publisher(keys.BRIDGE_HEARTBEAT)
         engine = Bridge(
             config,
-            Sinks(telemetry=pub_tel.put, status=pub_status.put, ack=pub_ack.put),
+            Sinks(
+                telemetry=pub_tel.put,
+                status=pub_status.put,
+                ack=pub_ack.put,
+                telemetry_batch=pub_batch.put if pub_batch is not None else None,
+            ),
             port_factory=port_factory,
             health=session.health,
         )

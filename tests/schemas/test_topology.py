@@ -19,6 +19,14 @@ def test_topics_in_file_match_keys_module() -> None:
     assert in_file == in_code
 
 
+def test_batched_topics_in_file_match_keys_module() -> None:
+    in_code = {t.path: t.batch_schema for t in keys.TOPICS if t.batch_schema}
+    assert TOPOLOGY["batches"] == in_code
+    for topic in keys.TOPICS:
+        if topic.batch_schema:
+            assert messages.BATCH_OF[topic.batch_schema] == topic.schema
+
+
 def test_every_topic_schema_is_a_bus_message() -> None:
     for topic in keys.TOPICS:
         assert topic.schema in messages.MESSAGE_TYPES
