@@ -47,6 +47,35 @@ def nominal_samples(n: int) -> list[RawSample]:
     return samples
 
 
+def batched(samples: list[RawSample], n: int = 10) -> list[RawSample]:
+    """The same samples as the bridge publishes them: telemetry in batches of ``n``
+    (``skyhold.McuTelemetryBatch``, 10 ms at 1 kHz), everything else as is."""
+    out: list[RawSample] = []
+    group: list[RawSample] = []
+
+    def flush() -> None:
+        if group:
+            body = b",".join(g.payload for g in group)
+            payload = b'{"schema_version":1,"stamp_ns":%d,"seq":0,"samples":[%s]}' % (
+                group[0].recv_ns,
+                body,
+            )
+            out.append(
+                RawSample(group[0].key, payload, "skyhold.McuTelemetryBatch", group[-1].recv_ns)
+            )
+            group.clear()
+
+    for s in samples:
+        if s.schema == "skyhold.McuTelemetry":
+            group.append(s)
+            if len(group) == n:
+                flush()
+        else:
+            out.append(s)
+    flush()
+    return out
+
+
 def core_throughput(samples: list[RawSample], folder: Path) -> tuple[float, float]:
     """(messages per second, compression ratio) of the recorder core with zstd."""
     payload = sum(len(s.payload) for s in samples)
@@ -56,6 +85,7 @@ def core_throughput(samples: list[RawSample], folder: Path) -> tuple[float, floa
         rec.write(s)
     rec.close()
     dt = time.perf_counter() - t
+    assert rec.summary.invalid == 0 and rec.summary.wrong_type == 0
     return rec.summary.messages / dt, payload / (folder / "core.mcap").stat().st_size
 
 
@@ -119,16 +149,22 @@ def end_to_end(seconds: float, folder: Path) -> dict[str, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="end-to-end duration")
-    ap.add_argument("--core-messages", type=int, default=100_000)
+    ap.add_argument("--core-messages", type=int, default=50_000)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         samples = nominal_samples(args.core_messages)
-        bare = bare_writer(samples, Path(tmp))
-        rate, ratio = core_throughput(samples, Path(tmp))
-        print(f"core: {rate:,.0f} msg/s sustained (validate + MCAP + zstd), "
-              f"compression {ratio:.1f}x")  # fmt: skip
-        print(f"bare mcap-python writer, same messages: {bare:,.0f} msg/s; "
-              f"recorder time / bare writer time = {bare / rate:.2f}")  # fmt: skip
+        batches = batched(samples)
+        bare = rate = rate_b = 0.0
+        for _ in range(3):  # interleaved, best of 3 each: the machine's load drifts
+            bare = max(bare, bare_writer(samples, Path(tmp)))
+            r, ratio = core_throughput(samples, Path(tmp))
+            rate = max(rate, r)
+            rate_b = max(rate_b, core_throughput(batches, Path(tmp))[0])
+        print(f"bare mcap-python writer (zstd), the same messages: {bare:,.0f} msg/s")
+        print(f"core, one sample per message: {rate:,.0f} msg/s (validate + MCAP + zstd), "
+              f"compression {ratio:.1f}x; time / bare writer's = {bare / rate:.2f}")  # fmt: skip
+        print(f"core, telemetry in batches of 10 as the bridge sends it: {rate_b:,.0f} msg/s "
+              f"written; time / bare writer's = {bare / rate_b:.2f}")  # fmt: skip
         e = end_to_end(args.seconds, Path(tmp))
         print(
             f"end to end at nominal load ({e['rate_msgs_s']:.0f} msg/s for {args.seconds:g} s): "

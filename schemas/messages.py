@@ -464,6 +464,26 @@ MESSAGE_TYPES: dict[str, Any] = {
 }
 #: Batch schema -> the schema of its samples (a batch carries them in ``samples``).
 BATCH_OF: dict[str, str] = {"skyhold.McuTelemetryBatch": "skyhold.McuTelemetry"}
+
+
+class _RawBatch(Struct):
+    """A batch's samples as their JSON text, unparsed (to split a batch cheaply)."""
+
+    samples: list[msgspec.Raw]
+
+
+_RAW_BATCH = msgspec.json.Decoder(_RawBatch)
+
+
+def split_batch(payload: bytes) -> list[bytes] | None:
+    """The JSON of each sample of a batch payload (a schema in :data:`BATCH_OF`), not yet
+    validated, or None if it is not even a JSON object with a ``samples`` list."""
+    try:
+        return [bytes(raw) for raw in _RAW_BATCH.decode(payload).samples]
+    except msgspec.DecodeError:
+        return None
+
+
 _NAMES: dict[Any, str] = {t: n for n, t in MESSAGE_TYPES.items()}
 for _cmd in COMMAND_TYPES:
     _NAMES[_cmd] = "skyhold.Command"

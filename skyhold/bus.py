@@ -284,24 +284,6 @@ SERVE_RATE_HZ = 50.0
 SERVE_BURST = 20.0
 
 
-class _RawBatch(msgspec.Struct):
-    """A batch's samples as their JSON text, unparsed (to split a batch cheaply)."""
-
-    samples: list[msgspec.Raw]
-
-
-_RAW_BATCH = msgspec.json.Decoder(_RawBatch)
-
-
-def split_batch(payload: bytes) -> list[bytes] | None:
-    """The JSON of each sample of a batch payload (``messages.BATCH_OF``), unvalidated, or
-    None if it is not even a JSON object with a ``samples`` list."""
-    try:
-        return [bytes(raw) for raw in _RAW_BATCH.decode(payload).samples]
-    except msgspec.DecodeError:
-        return None
-
-
 class Codec(Generic[M]):
     """JSON encoding and validating decoding of one message type (and of its batches)."""
 
@@ -649,7 +631,7 @@ class Bus:
             payload = sample.payload.to_bytes()
             schema = schema_of(sample.encoding)
             now = time.time_ns()
-            parts = split_batch(payload) if schema in batch_of else None
+            parts = messages.split_batch(payload) if schema in batch_of else None
             raws = (
                 [RawSample(key, payload, schema, now)]
                 if parts is None

@@ -62,6 +62,7 @@ from skyhold.schemas.serial_protocol import (
     ParamValue,
     Side,
     Status,
+    Target,
     Telemetry,
     TelemetryCounts,
     TimeSync,
@@ -211,6 +212,11 @@ class Bridge:
             spec.id: name for name in commands.LIMIT_PARAMS if (spec := self.params.get(name))
         }
         self._late: dict[int, _Late] = {}
+        #: one writer at a time on the port (the writer thread and the target intake)
+        self._tx_lock = threading.Lock()
+        self._encoder = FrameEncoder()
+        #: the next TARGET frame may go out at this monotonic time (s)
+        self._next_target_s = 0.0
         #: telemetry in batches (reader thread only): the open batch and when it is due
         self._batching = sinks.telemetry_batch is not None and config.telemetry_batch_s > 0
         self._batch: list[m.McuTelemetry] = []
@@ -522,11 +528,44 @@ class Bridge:
             return True
 
     def offer_target(self, obs: m.TargetObservation) -> None:
-        """A vision observation arrived on the bus (any thread; never blocks). Checked
-        first (:func:`~skyhold.mcu_bridge.targets.check`); a refused one is only counted."""
-        if self.targets.offer(obs, self._now_ns()):
-            with self._lock:
+        """A vision observation arrived on the bus (the target intake thread). Checked first
+        (:func:`~skyhold.mcu_bridge.targets.check`); a refused one is only counted.
+
+        An accepted one is written to the port at once from this thread (no hand-off to
+        the writer: that cost ~0.6 ms), unless the previous TARGET frame went out less than
+        :data:`TARGET_MIN_INTERVAL_S` ago: then it waits in the one slot for the writer,
+        which sends the newest one when the interval is over (at most 250 frames/s
+        whatever arrives). Never waits longer than a port write.
+        """
+        if not self.targets.offer(obs, self._now_ns()):
+            return
+        with self._lock:
+            port = self._port
+            direct = port is not None and self._mono() >= self._next_target_s
+            if not direct:
                 self._wake.notify_all()
+                return
+        target = self.targets.take(self._now_ns())
+        if target is not None and port is not None:
+            self._send(port, [target])
+
+    def _send(self, port: Port, msgs: list[Message]) -> None:
+        """Encode and write ``msgs`` in order (any thread: one writer at a time); a port
+        error closes the port."""
+        try:
+            with self._tx_lock:
+                for msg in msgs:
+                    if isinstance(msg, TimeSync) and msg.tc1 == 0:  # stamp as late as possible
+                        msg = TimeSyncEstimator.request(self._now_ns())
+                    frame = self._encoder.encode(msg)
+                    port.write(frame)
+                    self.stats.on_tx(len(frame))
+                    if isinstance(msg, Target):
+                        self._next_target_s = self._mono() + TARGET_MIN_INTERVAL_S
+                    elif isinstance(msg, Heartbeat) and msg.state == HostState.STOPPING:
+                        self._stopping_sent.set()
+        except PortError as exc:
+            self._close_port(port, str(exc))
 
     def target_invalid(self, exc: Exception) -> None:
         """A sample on the target key that is no TargetObservation (no or another schema,
@@ -534,7 +573,6 @@ class Bridge:
         self.reject("target", str(getattr(exc, "kind", "undecodable")))
 
     def _tx_loop(self) -> None:
-        encoder = FrameEncoder()
         hb_period = 1.0 / self.config.heartbeat_hz
         next_hb = next_sync = self._mono()
         while True:
@@ -543,11 +581,14 @@ class Bridge:
                     self._port is None
                     or (
                         not self._outbox
-                        and not self.targets.pending
+                        and not (self.targets.pending and self._mono() >= self._next_target_s)
                         and self._mono() < min(next_hb, next_sync)
                     )
                 ):
-                    wait = min(next_hb, next_sync) - self._mono()
+                    due = min(next_hb, next_sync)
+                    if self.targets.pending:
+                        due = min(due, self._next_target_s)
+                    wait = due - self._mono()
                     self._wake.wait(timeout=0.1 if self._port is None else max(0.0, wait))
                 if not self._running:
                     return
@@ -556,7 +597,7 @@ class Bridge:
                 self._outbox.clear()
                 burst = self._sync_burst
             now = self._mono()
-            if self.targets.pending:
+            if self.targets.pending and now >= self._next_target_s:
                 target = self.targets.take(self._now_ns())
                 if target is not None:
                     out.insert(0, target)
@@ -573,17 +614,7 @@ class Bridge:
                     next_sync = now + 1.0 / self.config.timesync_hz
             if port is None or not out:
                 continue
-            try:
-                for msg in out:
-                    if isinstance(msg, TimeSync) and msg.tc1 == 0:  # stamp as late as possible
-                        msg = TimeSyncEstimator.request(self._now_ns())
-                    frame = encoder.encode(msg)
-                    port.write(frame)
-                    self.stats.on_tx(len(frame))
-                    if isinstance(msg, Heartbeat) and msg.state == HostState.STOPPING:
-                        self._stopping_sent.set()
-            except PortError as exc:
-                self._close_port(port, str(exc))
+            self._send(port, out)
 
     def _heartbeat(self, state: HostState) -> Heartbeat:
         """A host HEARTBEAT: ms since this bridge started (u32, wraps), and ``state``."""
@@ -675,6 +706,10 @@ class Bridge:
                             planned.tag, request, sent, now + LATE_ACK_WINDOW_S
                         )
 
+
+#: Shortest time between two TARGET frames (s): at most 250 a second reach the MCU (7.6 %
+#: of the link) whatever arrives on the bus; vision sends 30-60 a second.
+TARGET_MIN_INTERVAL_S = 0.004
 
 #: Requests of one command that may wait for their replies at the same time (see
 #: :meth:`Bridge.execute`): 4 PARAM_VALUE replies are 104 bytes on the wire.

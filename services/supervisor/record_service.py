@@ -61,7 +61,9 @@ def record(
         def on_raw(raw: bus.RawSample) -> None:
             writer.submit(RawSample(raw.key, raw.payload, raw.schema, raw.receive_ns))
 
-        session.subscribe_raw(keys.unit_wildcard(options.unit), on_raw)
+        # batches stay whole up to the writer thread (one queue item each), which records
+        # one MCAP message per sample
+        session.subscribe_raw(keys.unit_wildcard(options.unit), on_raw, unbatch=False)
         log.info("recording skyhold/%s/** to %s", options.unit, folder)
         if ready is not None:
             ready.set()

@@ -27,9 +27,12 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import IO, Any, Protocol
+from typing import IO, Any, NamedTuple, Protocol
 
+import msgspec
 from mcap.writer import CompressionType, Writer
+
+from skyhold.schemas.messages import BATCH_OF, split_batch
 
 log = logging.getLogger("skyhold.supervisor.recorder")
 
@@ -66,9 +69,8 @@ class RawSample:
     recv_ns: int  #: receive time, ns since the Unix epoch
 
 
-@dataclass(frozen=True, slots=True)
-class Decoded:
-    """A validated message, ready for MCAP."""
+class Decoded(NamedTuple):
+    """A validated message, ready for MCAP (a tuple: built once per recorded message)."""
 
     json_bytes: bytes  #: the message as JSON (MCAP message encoding ``json``)
     stamp_ns: int | None  #: the message's own time, ns since the Unix epoch
@@ -83,6 +85,10 @@ class SchemaCatalog(Protocol):
 
     def decode(self, name: str, payload: bytes) -> Decoded:
         """Validate a payload of that schema; raise ``ValueError`` if it does not conform."""
+
+    def decode_struct(self, name: str, payload: bytes) -> Any:
+        """The typed message of a payload of that schema; ``ValueError`` as :meth:`decode`.
+        (The recorder's fast path: it reads ``stamp_ns`` and ``seq`` itself.)"""
 
 
 #: A forward sequence jump above this many messages (more than 10 s of the 1 kHz
@@ -219,6 +225,7 @@ class McapRecorder:
         self._index = 0
         self._last_flush = clock_ns()
         self._warned: set[str] = set()
+        self._encoder = msgspec.json.Encoder()  # re-encodes the samples of a batch
         self.summary = Summary()
         self._open_next(first_ns=0)
 
@@ -295,53 +302,102 @@ class McapRecorder:
         f.writer.add_message(cid, s.recv_ns, json.dumps(body).encode(), s.recv_ns)
 
     def write(self, s: RawSample) -> None:
-        """Validate and record one sample (or count it as invalid / wrong type)."""
-        self._maybe_split(s.recv_ns)
+        """Validate and record one sample (or count it as invalid / wrong type).
+
+        A batch (a schema in :data:`~skyhold.schemas.messages.BATCH_OF`, e.g. the bridge's
+        ``skyhold.McuTelemetryBatch``) is recorded as one MCAP message per sample on its
+        key, with the samples' schema, exactly as if they had come one by one; a batch that
+        cannot be split is recorded as one invalid sample of that schema.
+        """
+        name = s.schema or ""
+        sample_schema = BATCH_OF.get(name)
+        if sample_schema is None:
+            self._write_one(s.key, s.payload, name, s.recv_ns)
+            return
+        try:  # the usual case: one decode validates every sample
+            batch = self._catalog.decode_struct(name, s.payload)
+        except ValueError:
+            batch = None
+        if batch is not None:
+            encode = self._encoder.encode
+            for sample in batch.samples:
+                self._write_one(s.key, encode(sample), sample_schema, s.recv_ns, valid=sample)
+            return
+        parts = split_batch(s.payload)  # find the invalid samples, record the others
+        if parts is None:
+            self._write_one(s.key, s.payload, sample_schema, s.recv_ns, "not a batch of samples")
+            return
+        for part in parts:
+            self._write_one(s.key, part, sample_schema, s.recv_ns)
+
+    def _write_one(
+        self,
+        key: str,
+        payload: bytes,
+        name: str,
+        recv_ns: int,
+        error: str = "",
+        valid: Any = None,
+    ) -> None:
+        """Record one message (``valid``: its already validated struct, if any)."""
+        if self._split_bytes or self._split_ns:
+            self._maybe_split(recv_ns)
         f = self._file
         assert f is not None
         summ = self.summary
         if summ.first_ns == 0:
-            summ.first_ns = s.recv_ns
-        summ.last_ns = max(summ.last_ns, s.recv_ns)
-        name = s.schema or ""
-        stats = summ.topics.get(s.key)
+            summ.first_ns = recv_ns
+        if recv_ns > summ.last_ns:
+            summ.last_ns = recv_ns
+        stats = summ.topics.get(key)
         if stats is not None and stats.schema != name:
             stats.wrong_type += 1
             summ.wrong_type += 1
             self._warn_once(
-                f"type:{s.key}",
+                f"type:{key}",
                 "refusing %s: topic changed type from %s to %s",
-                s.key,
+                key,
                 stats.schema,
                 name,
             )
             return
         if stats is None:
-            stats = summ.topics[s.key] = TopicStats(schema=name, first_ns=s.recv_ns)
-        schema_text = self._catalog.json_schema(name) if name else None
+            stats = summ.topics[key] = TopicStats(schema=name, first_ns=recv_ns)
+        cid = f.channel_ids.get(key) if not error else None
         try:
-            if schema_text is None:
-                raise ValueError(f"unknown schema {name!r}" if name else "no schema name")
-            msg = self._catalog.decode(name, s.payload)
+            if error or not name:
+                raise ValueError(error or "no schema name")
+            obj = valid if valid is not None else self._catalog.decode_struct(name, payload)
+            stamp = getattr(obj, "stamp_ns", None)
+            seq = getattr(obj, "seq", None)
+            if stamp is None:  # not a skyhold message (foxglove.CompressedImage): its stamp
+                msg = self._catalog.decode(name, payload)
+                stamp, seq = msg.stamp_ns, msg.seq
+            if cid is None:
+                schema_text = self._catalog.json_schema(name) if name else None
+                if schema_text is None:
+                    raise ValueError(f"unknown schema {name!r}" if name else "no schema name")
+                cid = self._channel(f, key, name, schema_text)
         except ValueError as exc:
             stats.invalid += 1
             summ.invalid += 1
-            self._warn_once(f"invalid:{s.key}", "invalid message on %s: %s", s.key, exc)
-            self._write_invalid(s, str(exc))
+            self._warn_once(f"invalid:{key}", "invalid message on %s: %s", key, exc)
+            self._write_invalid(RawSample(key, payload, name or None, recv_ns), str(exc))
             return
-        cid = self._channel(f, s.key, name, schema_text)
-        stamp = msg.stamp_ns if msg.stamp_ns is not None and msg.stamp_ns >= 0 else s.recv_ns
-        f.writer.add_message(cid, s.recv_ns, msg.json_bytes, stamp, sequence=stats.messages)
+        if stamp is None or stamp < 0:
+            stamp = recv_ns
+        f.writer.add_message(cid, recv_ns, payload, stamp, stats.messages)  # valid: as is
         stats.messages += 1
-        stats.last_ns = s.recv_ns
-        if msg.seq is not None:
-            if stats.last_seq is not None and msg.seq > stats.last_seq + 1:
-                gap = msg.seq - stats.last_seq - 1
+        stats.last_ns = recv_ns
+        if seq is not None:
+            last = stats.last_seq
+            if last is not None and seq > last + 1:
+                gap = seq - last - 1
                 if gap > MAX_SEQ_GAP:  # one injected or restarted seq is not 65 M drops
                     stats.seq_resets += 1
                 else:
                     stats.drops += gap
-            stats.last_seq = msg.seq  # a lower number (publisher restart) just resyncs
+            stats.last_seq = seq  # a lower number (publisher restart) just resyncs
 
     def count_overflow(self, n: int = 1) -> None:
         """Account samples the caller lost before they reached the recorder."""
