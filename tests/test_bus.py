@@ -7,6 +7,7 @@ import threading
 import time
 from typing import Any
 
+import msgspec
 import pytest
 import zenoh
 
@@ -375,3 +376,61 @@ def test_liveliness_tokens_carry_the_instance_and_are_counted_and_watched(bus_po
         if b is not None:
             b.close()
         a.close()
+
+
+def test_telemetry_batches_reach_subscribers_one_message_at_a_time(bus_port: int) -> None:
+    """The bridge's McuTelemetryBatch on bridge/telemetry: typed subscribers get each
+    McuTelemetry, raw subscribers one sample per message (or the batch, unbatch=False), and
+    a single McuTelemetry on the same key (a replay) still arrives as before."""
+    talker = Bus.open(
+        listening_options(bus_port), keys.Role("bridge", publishes=(keys.BRIDGE_TELEMETRY,))
+    )
+    listener = Bus.open(
+        connecting_options(bus_port),
+        keys.Role("supervisor", subscribes=(keys.BRIDGE_TELEMETRY,), wildcards=("x",)),
+    )
+    try:
+        typed: list[Any] = []
+        raw: list[busmod.RawSample] = []
+        whole: list[busmod.RawSample] = []
+        listener.subscribe(keys.BRIDGE_TELEMETRY, typed.append)
+        listener.subscribe_raw(keys.unit_wildcard("test"), raw.append)
+        listener.subscribe_raw(keys.unit_wildcard("test"), whole.append, unbatch=False)
+        batch_pub = talker.batch_publisher(keys.BRIDGE_TELEMETRY)
+        single_pub = talker.publisher(keys.BRIDGE_TELEMETRY)
+        samples = [factories.telemetry(k, NOW + k * 1_000_000) for k in range(10)]
+
+        warm = factories.telemetry(10**6, NOW)  # until the routes are up
+
+        def arrived() -> bool:
+            if not typed:
+                batch_pub.put([warm])
+            return bool(typed) and bool(raw) and bool(whole)
+
+        assert wait_for(arrived)
+        time.sleep(0.3)  # warm-up batches still in flight
+        typed.clear(), raw.clear(), whole.clear()
+        batch_pub.put(samples[:7])
+        single_pub.put(samples[7])
+        batch_pub.put(samples[8:])
+        assert wait_for(lambda: len(typed) == 10 and len(raw) == 10 and len(whole) == 3), (
+            len(typed), len(raw), len(whole)
+        )  # fmt: skip
+        assert typed == samples
+        decode = msgspec.json.Decoder(messages.McuTelemetry).decode
+        assert [decode(r.payload) for r in raw] == samples
+        assert {r.schema for r in raw} == {"skyhold.McuTelemetry"}
+        assert [r.schema for r in whole] == [
+            "skyhold.McuTelemetryBatch",
+            "skyhold.McuTelemetry",
+            "skyhold.McuTelemetryBatch",
+        ]
+        # a batch with one bad sample is refused whole and counted, like a bad message
+        key = listener.key(keys.BRIDGE_TELEMETRY)
+        bad = b'{"stamp_ns":1,"seq":0,"samples":[{"seq":"x"}]}'
+        talker.session.put(key, bad, encoding=busmod.encoding_for("skyhold.McuTelemetryBatch"))
+        assert wait_for(lambda: listener.invalid[key] == 1)
+        assert len(typed) == 10
+    finally:
+        talker.close()
+        listener.close()

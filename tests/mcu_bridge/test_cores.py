@@ -19,6 +19,8 @@ from skyhold.mcu_bridge.bridge import (
     fault_names,
     mode_name,
     params_source_name,
+    telemetry_message,
+    telemetry_message_from_counts,
 )
 from skyhold.mcu_bridge.linkstats import LinkStats, utilisation
 from skyhold.mcu_bridge.targets import TargetForwarder
@@ -41,7 +43,9 @@ from skyhold.schemas.serial_protocol import (
     Status,
     Telemetry,
     TimeSync,
+    encode_frame,
     frame_size,
+    telemetry_from_counts,
 )
 from skyhold.supervisor import loadgen
 
@@ -343,3 +347,75 @@ def test_unexpected_enum_values_never_raise() -> None:
     rejected = commands.ack_from_replies(p, [Ack(1, 99, AckResult.STORAGE_ERROR)], 5, 0.5)
     assert rejected.reason == "storage_error" and rejected.reason_code == 8
     assert "code 99: storage_error" in rejected.message
+
+
+# ------------------------------------------------------------------ telemetry fast path, batches
+@pytest.mark.parametrize("count", [-32768, -32767, -1, 0, 1, 12345, 32767])
+def test_the_fast_path_gives_the_same_bus_message(count: int) -> None:
+    counts = (123, 3, 0x21, *([count] * 14))
+    if count == -32768:  # only the tracking errors may be "no value"
+        counts = (*counts[:3], *([7] * 12), count, count)
+    fast = telemetry_message_from_counts(counts, 5, 6, (0.25, math.nan))
+    slow = telemetry_message(telemetry_from_counts(counts), 5, 6, (0.25, math.nan))
+    assert fast == slow
+    assert msgspec.json.encode(fast) == msgspec.json.encode(slow)
+
+
+class ScriptedPort:
+    """Returns one telemetry frame per 1 ms of a fake clock, then idles; stops the engine."""
+
+    def __init__(self, engine: Bridge, clock: list[float], frames: int) -> None:
+        self.engine, self.clock = engine, clock
+        self.frames = [encode_frame(_telemetry(1000 * (k + 1)), k & 0xFF) for k in range(frames)]
+        self.waits: list[float] = []
+
+    def read_some(self, timeout_s: float) -> bytes:
+        if self.frames:
+            self.clock[0] += 0.001
+            return self.frames.pop(0)
+        self.waits.append(timeout_s)
+        self.clock[0] += timeout_s
+        if len(self.waits) >= 3:
+            self.engine._running = False
+        return b""
+
+    def write(self, data: bytes) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def test_telemetry_batches_span_at_most_the_batch_time_and_lose_nothing() -> None:
+    clock = [100.0]
+    batches: list[list[m.McuTelemetry]] = []
+    single: list[m.McuTelemetry] = []
+    engine = Bridge(
+        BridgeConfig(port="loop://", telemetry_batch_s=0.01, silence_timeout_s=60.0),
+        Sinks(single.append, lambda s: None, lambda a: None, telemetry_batch=batches.append),
+        monotonic=lambda: clock[0],
+    )
+    port = ScriptedPort(engine, clock, 95)
+    engine._running = True
+    assert engine._read_until_failure(port) == ""  # type: ignore[arg-type]
+    assert not single
+    flat = [t for b in batches for t in b]
+    assert [t.seq for t in flat] == list(range(95))  # in order, none lost
+    assert [t.mcu_time_us for t in flat] == [1000 * (k + 1) for k in range(95)]
+    spans = [b[-1].mcu_time_us - b[0].mcu_time_us for b in batches]
+    assert max(spans) <= 10_000 and len(batches) >= 9  # 1 kHz: ~10 per batch
+    # the last, partial batch went out when it was due, not at the next frame or timeout
+    assert port.waits[0] <= 0.01 + 1e-9 and len(batches[-1]) == 95 - sum(map(len, batches[:-1]))
+
+
+def test_without_a_batch_sink_telemetry_goes_out_one_by_one() -> None:
+    clock = [100.0]
+    single: list[m.McuTelemetry] = []
+    engine = Bridge(
+        BridgeConfig(port="loop://", telemetry_batch_s=0.01, silence_timeout_s=60.0),
+        Sinks(single.append, lambda s: None, lambda a: None),
+        monotonic=lambda: clock[0],
+    )
+    engine._running = True
+    engine._read_until_failure(ScriptedPort(engine, clock, 20))  # type: ignore[arg-type]
+    assert [t.seq for t in single] == list(range(20))

@@ -201,6 +201,33 @@ def test_heartbeats_timesync_and_newest_targets_reach_the_wire(
         peer.close()
 
 
+def test_a_target_flood_is_capped_and_the_newest_target_still_goes_out(
+    engine: tuple[Bridge, Collect], port: int
+) -> None:
+    """Targets go out from the offering thread at once, but at most one per 4 ms: 200
+    offered within ~20 ms reach the MCU as a handful of frames, the newest among them."""
+    bridge, _out = engine
+    peer = McuPeer(port)
+    try:
+        wait(lambda: bridge.connected, 3, "link")
+        t0 = time.monotonic()
+        base = time.time_ns()
+        for k in range(200):
+            bridge.offer_target(loadgen.target(k, base + k * 1000, u=100.0 + k % 300))
+        spent = time.monotonic() - t0
+
+        def sent() -> list[Target]:
+            return [msg for _, msg in list(peer.received) if isinstance(msg, Target)]
+
+        wait(lambda: any(msg.seq == 199 for msg in sent()), 3, "the newest target")
+        seqs = [msg.seq for msg in sent()]
+        assert seqs[0] == 0 and seqs[-1] == 199 and seqs == sorted(seqs)
+        # one now, then one per 4 ms (+1: the writer's last one after the loop)
+        assert len(seqs) <= spent / 0.004 + 2, (len(seqs), spent)
+    finally:
+        peer.close()
+
+
 def test_a_silent_mcu_gives_a_timeout_not_an_accept(
     engine: tuple[Bridge, Collect], port: int
 ) -> None:

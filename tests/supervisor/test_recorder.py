@@ -6,6 +6,7 @@ import json
 import os
 from pathlib import Path
 
+import msgspec
 import pytest
 from mcap.reader import make_reader
 
@@ -168,3 +169,34 @@ def test_unwritable_folder_fails_before_start(tmp_path: Path) -> None:
                 check_writable(ro)
     finally:
         os.chmod(ro, 0o700)
+
+
+def test_a_telemetry_batch_is_recorded_as_one_message_per_sample(tmp_path: Path) -> None:
+    """The bridge's McuTelemetryBatch: the MCAP holds the same per-sample McuTelemetry
+    channel as without batching (Foxglove and analyze read it unchanged); a bad sample in a
+    batch goes to /_invalid and its neighbours are kept; gaps still count as drops."""
+    batch_schema = "skyhold.McuTelemetryBatch"
+
+    def batch(seqs: list[int], *extra: bytes) -> RawSample:
+        parts = [msgspec.json.encode(telemetry(i, T0 + i * 1_000_000)) for i in seqs]
+        body = b",".join([*parts, *extra])
+        payload = b'{"stamp_ns":%d,"seq":0,"samples":[%s]}' % (T0, body)
+        return RawSample(KEY, payload, batch_schema, T0 + seqs[-1] * 1_000_000 + 500)
+
+    rec = McapRecorder(tmp_path, "batch", MessageCatalog())
+    rec.write(batch(list(range(10))))
+    rec.write(sample(KEY, telemetry(10, T0 + 10_000_000), T0 + 10_000_100))  # a single one
+    rec.write(batch([11, 12], b'{"seq": "not a number"}'))
+    rec.write(batch([15, 16]))  # 13, 14 missing
+    rec.write(RawSample(KEY, b"[1, 2", batch_schema, T0 + 20_000_000))  # not even a batch
+    s = rec.close()
+    rows = _read(tmp_path / "batch.mcap")
+    tel = [r for r in rows if r[0] == KEY]
+    assert {(r[1], r[2]) for r in tel} == {(TELEMETRY, "jsonschema")}
+    assert [json.loads(r[5])["seq"] for r in tel] == [*range(13), 15, 16]
+    assert [r[4] for r in tel] == [T0 + i * 1_000_000 for i in [*range(13), 15, 16]]
+    assert tel[0][5] == msgspec.json.encode(telemetry(0, T0))  # the sample's own JSON
+    invalid = [json.loads(r[5]) for r in rows if r[0] == INVALID_TOPIC]
+    assert [i["schema"] for i in invalid] == [TELEMETRY, TELEMETRY]
+    t = s.topics[KEY]
+    assert (t.messages, t.invalid, t.drops, t.wrong_type, t.schema) == (15, 2, 2, 0, TELEMETRY)
