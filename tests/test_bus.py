@@ -409,7 +409,8 @@ def test_telemetry_batches_reach_subscribers_one_message_at_a_time(bus_port: int
 
         assert wait_for(arrived)
         time.sleep(0.3)  # warm-up batches still in flight
-        typed.clear(), raw.clear(), whole.clear()
+        for got in (typed, raw, whole):
+            got.clear()
         batch_pub.put(samples[:7])
         single_pub.put(samples[7])
         batch_pub.put(samples[8:])

@@ -397,7 +397,7 @@ def test_telemetry_batches_span_at_most_the_batch_time_and_lose_nothing() -> Non
     )
     port = ScriptedPort(engine, clock, 95)
     engine._running = True
-    assert engine._read_until_failure(port) == ""  # type: ignore[arg-type]
+    assert engine._read_until_failure(port) == ""
     assert not single
     flat = [t for b in batches for t in b]
     assert [t.seq for t in flat] == list(range(95))  # in order, none lost
@@ -417,5 +417,5 @@ def test_without_a_batch_sink_telemetry_goes_out_one_by_one() -> None:
         monotonic=lambda: clock[0],
     )
     engine._running = True
-    engine._read_until_failure(ScriptedPort(engine, clock, 20))  # type: ignore[arg-type]
+    engine._read_until_failure(ScriptedPort(engine, clock, 20))
     assert [t.seq for t in single] == list(range(20))
