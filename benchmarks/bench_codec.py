@@ -119,7 +119,11 @@ def telemetry_to_bus(n: int) -> None:
         sp.crc32(raw[:-4])
         sp.TELEMETRY_COUNTS.unpack_from(raw, 3)
 
-    t_fast, t_slow, t_floor = (per_call_us(f, n) for f in (fast, slow, floor))
+    best = [float("inf")] * 3
+    for _ in range(7):  # interleaved, best of 7: the machine's load comes in bursts
+        for i, f in enumerate((fast, slow, floor)):
+            best[i] = min(best[i], per_call_us(f, max(1, n // 4)))
+    t_fast, t_slow, t_floor = best
     print("telemetry frame -> bus message (McuTelemetry, stamped), us per frame:")
     print(f"  fast path (feed_fast + counts)        {t_fast:6.2f}  ({t_fast / t_floor:.1f}x floor)")
     print(f"  message path (feed + Telemetry)       {t_slow:6.2f}  ({t_slow / t_floor:.1f}x floor)")

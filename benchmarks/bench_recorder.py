@@ -149,13 +149,14 @@ def end_to_end(seconds: float, folder: Path) -> dict[str, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="end-to-end duration")
-    ap.add_argument("--core-messages", type=int, default=50_000)
+    ap.add_argument("--core-messages", type=int, default=30_000)
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved core runs (best of)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         samples = nominal_samples(args.core_messages)
         batches = batched(samples)
         bare = rate = rate_b = 0.0
-        for _ in range(3):  # interleaved, best of 3 each: the machine's load drifts
+        for _ in range(args.rounds):  # interleaved, best of each: the machine's load drifts
             bare = max(bare, bare_writer(samples, Path(tmp)))
             r, ratio = core_throughput(samples, Path(tmp))
             rate = max(rate, r)
