@@ -225,7 +225,7 @@ def main() -> int:
         time.sleep(1.0)  # settle
         n0, r0 = len(got), len(raw_got)
         c0, rc0, w0 = cpu_s(bridge.pid), cpu_s(raw.pid), time.monotonic()
-        k_first = got[-1][0]
+        k_first = got[n0 - 1][0]  # the last one before the window (more may arrive now)
         published: dict[int, int] = {}
         raw_published: dict[int, int] = {}
         seq = 0
@@ -278,6 +278,14 @@ def main() -> int:
         print(f"    put -> bus subscriber  {summary(raw_lat)}")
         print(f"    target hop -> socket   {summary(rt_lat)} "
               f"({len(rt_lat)} of {len(raw_published)})")  # fmt: skip
+        paired = [
+            (mcu.targets[q] - published[q] - relay.targets[q] + raw_published[q]) / 1e3
+            for q in published
+            if q in mcu.targets and q in relay.targets
+        ]
+        if paired:
+            print(f"  per target, bridge minus raw hop (same instant): {summary(paired)}")
+        print(f"  load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
         if t_lat and rt_lat:
             print(f"  bridge CPU / raw publisher CPU: {cpu_bridge / max(cpu_raw, 1e-9):.2f}; "
                   f"target latency added by the bridge: median "
