@@ -319,9 +319,7 @@ class McapRecorder:
         except ValueError:
             batch = None
         if batch is not None:
-            encode = self._encoder.encode
-            for sample in batch.samples:
-                self._write_one(s.key, encode(sample), sample_schema, s.recv_ns, valid=sample)
+            self._write_batch(s.key, sample_schema, batch.samples, s.recv_ns)
             return
         parts = split_batch(s.payload)  # find the invalid samples, record the others
         if parts is None:
@@ -329,6 +327,43 @@ class McapRecorder:
             return
         for part in parts:
             self._write_one(s.key, part, sample_schema, s.recv_ns)
+
+    def _write_batch(self, key: str, name: str, samples: list[Any], recv_ns: int) -> None:
+        """Record validated samples of one batch (``name``: their schema), in order."""
+        if self._split_bytes or self._split_ns:
+            self._maybe_split(recv_ns)
+        f = self._file
+        assert f is not None
+        summ = self.summary
+        stats = summ.topics.get(key)
+        if (stats is not None and stats.schema != name) or not samples:
+            for sample in samples:  # counted one by one, as _write_one does
+                self._write_one(key, self._encoder.encode(sample), name, recv_ns, valid=sample)
+            return
+        if summ.first_ns == 0:
+            summ.first_ns = recv_ns
+        if recv_ns > summ.last_ns:
+            summ.last_ns = recv_ns
+        if stats is None:
+            stats = summ.topics[key] = TopicStats(schema=name, first_ns=recv_ns)
+        cid = f.channel_ids.get(key)
+        if cid is None:
+            schema_text = self._catalog.json_schema(name)
+            assert schema_text is not None, name  # a batch schema's samples are known
+            cid = self._channel(f, key, name, schema_text)
+        add, encode = f.writer.add_message, self._encoder.encode
+        count, last = stats.messages, stats.last_seq
+        for sample in samples:  # skyhold messages: stamp_ns >= 0 and seq are required
+            add(cid, recv_ns, encode(sample), sample.stamp_ns, count)
+            count += 1
+            seq = sample.seq
+            if last is not None and seq > last + 1:
+                if seq - last - 1 > MAX_SEQ_GAP:
+                    stats.seq_resets += 1
+                else:
+                    stats.drops += seq - last - 1
+            last = seq
+        stats.messages, stats.last_seq, stats.last_ns = count, last, recv_ns
 
     def _write_one(
         self,
