@@ -10,6 +10,7 @@ import msgspec
 import pytest
 from mcap.reader import make_reader
 
+from skyhold.supervisor import loadgen
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.mcap_read import TolerantReader
 from skyhold.supervisor.recorder import (
@@ -200,3 +201,13 @@ def test_a_telemetry_batch_is_recorded_as_one_message_per_sample(tmp_path: Path)
     assert [i["schema"] for i in invalid] == [TELEMETRY, TELEMETRY]
     t = s.topics[KEY]
     assert (t.messages, t.invalid, t.drops, t.wrong_type, t.schema) == (15, 2, 2, 0, TELEMETRY)
+
+
+def test_a_batch_on_a_key_of_another_type_is_refused_sample_by_sample(tmp_path: Path) -> None:
+    rec = McapRecorder(tmp_path, "wt", MessageCatalog())
+    rec.write(sample(KEY, loadgen.target(0, T0), T0))  # the key is a target key now
+    parts = b",".join(msgspec.json.encode(telemetry(i, T0 + i)) for i in range(3))
+    payload = b'{"stamp_ns":%d,"seq":0,"samples":[%s]}' % (T0, parts)
+    rec.write(RawSample(KEY, payload, "skyhold.McuTelemetryBatch", T0 + 5))
+    s = rec.close()
+    assert (s.topics[KEY].messages, s.topics[KEY].wrong_type, s.wrong_type) == (1, 3, 3)
