@@ -58,6 +58,7 @@ from skyhold.schemas.serial_protocol import (
     Message,
     Mode,
     ParamGet,
+    ParamSet,
     ParamsSource,
     ParamValue,
     Side,
@@ -94,6 +95,8 @@ class BridgeConfig:
     telemetry_batch_s: float = 0.01
     #: most samples in one batch (a burst after a stall is split)
     telemetry_batch_max: int = 100
+    #: pause between reads while no answer is due (s; 0: read as soon as bytes arrive)
+    read_coalesce_s: float = 0.004
 
 
 @dataclass
@@ -217,6 +220,9 @@ class Bridge:
         self._encoder = FrameEncoder()
         #: the next TARGET frame may go out at this monotonic time (s)
         self._next_target_s = 0.0
+        #: an answer from the MCU is due until this monotonic time (s): read without pause
+        self._reply_due = 0.0
+        self._rx_wake = threading.Event()
         #: telemetry in batches (reader thread only): the open batch and when it is due
         self._batching = sinks.telemetry_batch is not None and config.telemetry_batch_s > 0
         self._batch: list[m.McuTelemetry] = []
@@ -398,7 +404,19 @@ class Bridge:
                 now >= self._batch_due or len(self._batch) >= self.config.telemetry_batch_max
             ):
                 self._flush_telemetry()
+            self._coalesce()
         return ""
+
+    def _coalesce(self) -> None:
+        """Let frames gather for ``read_coalesce_s`` before the next read, unless the MCU's
+        answer to something just sent is due (a TimeSync answer's receive time is part of
+        the clock estimate; acks end a command's wait): one read per few frames instead of
+        one per frame. The writer wakes this at once when it sends such a request."""
+        pause = self.config.read_coalesce_s
+        if pause <= 0 or self._mono() < self._reply_due or self._pending:
+            return
+        self._rx_wake.wait(pause)
+        self._rx_wake.clear()
 
     def _on_telemetry(self, counts: tuple[int, ...], rx_ns: int) -> None:
         """The fast path of one TELEMETRY frame (plain counts) to the bus message."""
@@ -557,6 +575,9 @@ class Bridge:
                 for msg in msgs:
                     if isinstance(msg, TimeSync) and msg.tc1 == 0:  # stamp as late as possible
                         msg = TimeSyncEstimator.request(self._now_ns())
+                    if isinstance(msg, TimeSync | Command | ParamGet | ParamSet):
+                        self._reply_due = self._mono() + REPLY_WINDOW_S  # read it at once
+                        self._rx_wake.set()
                     frame = self._encoder.encode(msg)
                     port.write(frame)
                     self.stats.on_tx(len(frame))
@@ -706,6 +727,10 @@ class Bridge:
                             planned.tag, request, sent, now + LATE_ACK_WINDOW_S
                         )
 
+
+#: After a TimeSync, command or parameter request, the reader reads without pause this
+#: long (s): the MCU answers within a few ms (the command timeout is 0.5 s by default).
+REPLY_WINDOW_S = 0.1
 
 #: Shortest time between two TARGET frames (s): at most 250 a second reach the MCU (7.6 %
 #: of the link) whatever arrives on the bus; vision sends 30-60 a second.
