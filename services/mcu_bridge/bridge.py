@@ -413,8 +413,13 @@ class Bridge:
         the clock estimate; acks end a command's wait): one read per few frames instead of
         one per frame. The writer wakes this at once when it sends such a request."""
         pause = self.config.read_coalesce_s
-        if pause <= 0 or self._mono() < self._reply_due or self._pending:
+        now = self._mono()
+        if pause <= 0 or now < self._reply_due:
             return
+        if self._batch:  # the open batch goes out when due, not a pause later
+            pause = min(pause, self._batch_due - now)
+            if pause <= 0:
+                return
         self._rx_wake.wait(pause)
         self._rx_wake.clear()
 
@@ -729,7 +734,8 @@ class Bridge:
 
 
 #: After a TimeSync, command or parameter request, the reader reads without pause this
-#: long (s): the MCU answers within a few ms (the command timeout is 0.5 s by default).
+#: long (s): the MCU answers within a few ms; a later answer is read at most
+#: ``read_coalesce_s`` after it arrives (the command timeout is 0.5 s by default).
 REPLY_WINDOW_S = 0.1
 
 #: Shortest time between two TARGET frames (s): at most 250 a second reach the MCU (7.6 %
