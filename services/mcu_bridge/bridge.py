@@ -95,7 +95,8 @@ class BridgeConfig:
     telemetry_batch_s: float = 0.01
     #: most samples in one batch (a burst after a stall is split)
     telemetry_batch_max: int = 100
-    #: pause between reads while no answer is due (s; 0: read as soon as bytes arrive)
+    #: with batches, pause between reads while no answer is due (s; 0: read as soon as
+    #: bytes arrive, as without batches)
     read_coalesce_s: float = 0.004
 
 
@@ -414,8 +415,8 @@ class Bridge:
         one per frame. The writer wakes this at once when it sends such a request."""
         pause = self.config.read_coalesce_s
         now = self._mono()
-        if pause <= 0 or now < self._reply_due:
-            return
+        if pause <= 0 or not self._batching or now < self._reply_due:
+            return  # (one message per frame: published as soon as it arrives)
         if self._batch:  # the open batch goes out when due, not a pause later
             pause = min(pause, self._batch_due - now)
             if pause <= 0:
