@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import time
 
 import msgspec
 import pytest
@@ -419,3 +420,24 @@ def test_without_a_batch_sink_telemetry_goes_out_one_by_one() -> None:
     engine._running = True
     engine._read_until_failure(ScriptedPort(engine, clock, 20))
     assert [t.seq for t in single] == list(range(20))
+
+
+def test_the_read_pause_is_skipped_while_an_answer_is_due() -> None:
+    """With batches the reader pauses between reads, except after a TimeSync or command
+    request (its answer's receive time counts), and never past an open batch's due time."""
+    engine = Bridge(
+        BridgeConfig(port="loop://", read_coalesce_s=0.5),
+        Sinks(lambda t: None, lambda s: None, lambda a: None, telemetry_batch=lambda b: None),
+    )
+    t = time.monotonic()
+    engine._coalesce()
+    assert time.monotonic() - t >= 0.45  # nothing due: the pause
+    engine._send(ScriptedPort(engine, [0.0], 0), [TimeSync(tc1=0, ts1=1)])
+    t = time.monotonic()
+    engine._coalesce()
+    assert time.monotonic() - t < 0.25  # a TimeSync answer is due: read at once
+    engine._reply_due = 0.0
+    engine._batch, engine._batch_due = [loadgen.telemetry(0, 1)], time.monotonic() + 0.05
+    t = time.monotonic()
+    engine._coalesce()
+    assert time.monotonic() - t < 0.3  # the open batch is due in 50 ms, not in 0.5 s
