@@ -146,6 +146,16 @@ def end_to_end(seconds: float, folder: Path) -> dict[str, float]:
     }
 
 
+def validation_only(samples: list[RawSample]) -> float:
+    """Messages per second of the validation alone (the typed msgspec decode the recorder
+    does per message): with the bare writer's time, the floor of a validating recorder."""
+    catalog = MessageCatalog()
+    t = time.perf_counter()
+    for s in samples:
+        catalog.decode_struct(s.schema or "", s.payload)
+    return len(samples) / (time.perf_counter() - t)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="end-to-end duration")
@@ -155,13 +165,16 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         samples = nominal_samples(args.core_messages)
         batches = batched(samples)
-        bare = rate = rate_b = 0.0
+        bare = rate = rate_b = valid = 0.0
         for _ in range(args.rounds):  # interleaved, best of each: the machine's load drifts
             bare = max(bare, bare_writer(samples, Path(tmp)))
             r, ratio = core_throughput(samples, Path(tmp))
             rate = max(rate, r)
             rate_b = max(rate_b, core_throughput(batches, Path(tmp))[0])
-        print(f"bare mcap-python writer (zstd), the same messages: {bare:,.0f} msg/s")
+            valid = max(valid, validation_only(samples))
+        print(f"bare mcap-python writer (zstd), the same messages: {bare:,.0f} msg/s; "
+              f"validation alone {valid:,.0f} msg/s, so bare writer + validation = "
+              f"{1 + bare / valid:.2f} x the bare writer's time")  # fmt: skip
         print(f"core, one sample per message: {rate:,.0f} msg/s (validate + MCAP + zstd), "
               f"compression {ratio:.1f}x; time / bare writer's = {bare / rate:.2f}")  # fmt: skip
         print(f"core, telemetry in batches of 10 as the bridge sends it: {rate_b:,.0f} msg/s "

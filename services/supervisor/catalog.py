@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Any
 
 import msgspec
@@ -42,15 +43,20 @@ class MessageCatalog:
 
     def decode_struct(self, name: str, payload: bytes) -> Any:
         """The typed message; ``ValueError`` if it does not conform (or name unknown)."""
+        try:
+            return self.decoder(name)(payload)
+        except msgspec.DecodeError as exc:  # ValidationError is a DecodeError
+            raise ValueError(str(exc)) from exc
+
+    def decoder(self, name: str) -> Callable[[bytes], Any]:
+        """The validating decode function of a known schema (payload -> typed message;
+        raises ``msgspec.DecodeError``, a ``ValueError``); ``ValueError`` if unknown."""
         dec = self._decoders.get(name)
         if dec is None:
             if name not in self._types:
                 raise ValueError(f"unknown schema {name!r}")
             dec = self._decoders[name] = msgspec.json.Decoder(self._types[name])
-        try:
-            return dec.decode(payload)
-        except msgspec.DecodeError as exc:  # ValidationError is a DecodeError
-            raise ValueError(str(exc)) from exc
+        return dec.decode
 
     def decode(self, name: str, payload: bytes) -> Decoded:
         obj = self.decode_struct(name, payload)

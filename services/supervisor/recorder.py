@@ -29,7 +29,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple, Protocol
 
-import msgspec
 from mcap.writer import CompressionType, Writer
 
 from skyhold.schemas.messages import BATCH_OF, split_batch
@@ -89,6 +88,9 @@ class SchemaCatalog(Protocol):
     def decode_struct(self, name: str, payload: bytes) -> Any:
         """The typed message of a payload of that schema; ``ValueError`` as :meth:`decode`.
         (The recorder's fast path: it reads ``stamp_ns`` and ``seq`` itself.)"""
+
+    def decoder(self, name: str) -> Callable[[bytes], Any]:
+        """:meth:`decode_struct` for one known schema, as a function (raises ValueError)."""
 
 
 #: A forward sequence jump above this many messages (more than 10 s of the 1 kHz
@@ -225,7 +227,8 @@ class McapRecorder:
         self._index = 0
         self._last_flush = clock_ns()
         self._warned: set[str] = set()
-        self._encoder = msgspec.json.Encoder()  # re-encodes the samples of a batch
+        #: key -> (schema, decode, channel id, stats) of topics seen valid in this file
+        self._hot: dict[str, tuple[str, Callable[[bytes], Any], int, TopicStats]] = {}
         self.summary = Summary()
         self._open_next(first_ns=0)
 
@@ -246,6 +249,7 @@ class McapRecorder:
         if self._metadata:
             writer.add_metadata("skyhold", self._metadata)
         self._file = _OpenFile(path, stream, writer, opened_ns=first_ns)
+        self._hot.clear()  # channel ids are per file
         self.summary.files.append(str(path))
 
     def _close_file(self) -> None:
@@ -309,61 +313,44 @@ class McapRecorder:
         key, with the samples' schema, exactly as if they had come one by one; a batch that
         cannot be split is recorded as one invalid sample of that schema.
         """
+        if self._split_bytes or self._split_ns:
+            self._maybe_split(s.recv_ns)
+        hot = self._hot.get(s.key)
+        if hot is not None and hot[0] == s.schema:  # a known topic: the short way
+            _, decode, cid, stats = hot
+            try:
+                msg = decode(s.payload)
+            except ValueError:
+                pass  # the long way counts and keeps it
+            else:
+                self._add(cid, stats, s.payload, s.recv_ns, msg.stamp_ns, msg.seq)
+                return
         name = s.schema or ""
         sample_schema = BATCH_OF.get(name)
         if sample_schema is None:
             self._write_one(s.key, s.payload, name, s.recv_ns)
             return
-        try:  # the usual case: one decode validates every sample
-            batch = self._catalog.decode_struct(name, s.payload)
-        except ValueError:
-            batch = None
-        if batch is not None:
-            self._write_batch(s.key, sample_schema, batch.samples, s.recv_ns)
-            return
-        parts = split_batch(s.payload)  # find the invalid samples, record the others
+        parts = split_batch(s.payload)
         if parts is None:
             self._write_one(s.key, s.payload, sample_schema, s.recv_ns, "not a batch of samples")
             return
-        for part in parts:
-            self._write_one(s.key, part, sample_schema, s.recv_ns)
+        self._write_batch(s.key, sample_schema, parts, s.recv_ns)
 
-    def _write_batch(self, key: str, name: str, samples: list[Any], recv_ns: int) -> None:
-        """Record validated samples of one batch (``name``: their schema), in order."""
-        if self._split_bytes or self._split_ns:
-            self._maybe_split(recv_ns)
-        f = self._file
-        assert f is not None
-        summ = self.summary
-        stats = summ.topics.get(key)
-        if (stats is not None and stats.schema != name) or not samples:
-            for sample in samples:  # counted one by one, as _write_one does
-                self._write_one(key, self._encoder.encode(sample), name, recv_ns, valid=sample)
-            return
-        if summ.first_ns == 0:
-            summ.first_ns = recv_ns
-        if recv_ns > summ.last_ns:
-            summ.last_ns = recv_ns
-        if stats is None:
-            stats = summ.topics[key] = TopicStats(schema=name, first_ns=recv_ns)
-        cid = f.channel_ids.get(key)
-        if cid is None:
-            schema_text = self._catalog.json_schema(name)
-            assert schema_text is not None, name  # a batch schema's samples are known
-            cid = self._channel(f, key, name, schema_text)
-        add, encode = f.writer.add_message, self._encoder.encode
-        count, last = stats.messages, stats.last_seq
-        for sample in samples:  # skyhold messages: stamp_ns >= 0 and seq are required
-            add(cid, recv_ns, encode(sample), sample.stamp_ns, count)
-            count += 1
-            seq = sample.seq
-            if last is not None and seq > last + 1:
-                if seq - last - 1 > MAX_SEQ_GAP:
-                    stats.seq_resets += 1
+    def _write_batch(self, key: str, name: str, parts: list[bytes], recv_ns: int) -> None:
+        """Record the samples of one batch (their JSON, ``name``: their schema), in order:
+        each validated on its own and written unchanged, as if they had come one by one."""
+        for part in parts:
+            hot = self._hot.get(key)
+            if hot is not None and hot[0] == name:
+                _, decode, cid, stats = hot
+                try:
+                    msg = decode(part)
+                except ValueError:
+                    pass
                 else:
-                    stats.drops += seq - last - 1
-            last = seq
-        stats.messages, stats.last_seq, stats.last_ns = count, last, recv_ns
+                    self._add(cid, stats, part, recv_ns, msg.stamp_ns, msg.seq)
+                    continue
+            self._write_one(key, part, name, recv_ns)  # the first, or a bad one
 
     def _write_one(
         self,
@@ -372,11 +359,8 @@ class McapRecorder:
         name: str,
         recv_ns: int,
         error: str = "",
-        valid: Any = None,
     ) -> None:
-        """Record one message (``valid``: its already validated struct, if any)."""
-        if self._split_bytes or self._split_ns:
-            self._maybe_split(recv_ns)
+        """Record one message."""
         f = self._file
         assert f is not None
         summ = self.summary
@@ -402,7 +386,7 @@ class McapRecorder:
         try:
             if error or not name:
                 raise ValueError(error or "no schema name")
-            obj = valid if valid is not None else self._catalog.decode_struct(name, payload)
+            obj = self._catalog.decode_struct(name, payload)
             stamp = getattr(obj, "stamp_ns", None)
             seq = getattr(obj, "seq", None)
             if stamp is None:  # not a skyhold message (foxglove.CompressedImage): its stamp
@@ -419,11 +403,32 @@ class McapRecorder:
             self._warn_once(f"invalid:{key}", "invalid message on %s: %s", key, exc)
             self._write_invalid(RawSample(key, payload, name or None, recv_ns), str(exc))
             return
+        if isinstance(getattr(obj, "stamp_ns", None), int) and hasattr(obj, "seq"):
+            # a streaming skyhold message: the next ones on this key take the short way
+            self._hot[key] = (name, self._catalog.decoder(name), cid, stats)
         if stamp is None or stamp < 0:
             stamp = recv_ns
-        f.writer.add_message(cid, recv_ns, payload, stamp, stats.messages)  # valid: as is
+        self._add(cid, stats, payload, recv_ns, stamp, seq)
+
+    def _add(
+        self,
+        cid: int,
+        stats: TopicStats,
+        payload: bytes,
+        recv_ns: int,
+        stamp: int,
+        seq: int | None,
+    ) -> None:
+        """Write one valid message unchanged and count it (gaps in ``seq`` are drops)."""
+        assert self._file is not None
+        self._file.writer.add_message(cid, recv_ns, payload, stamp, stats.messages)
         stats.messages += 1
         stats.last_ns = recv_ns
+        summ = self.summary
+        if summ.first_ns == 0:
+            summ.first_ns = recv_ns
+        if recv_ns > summ.last_ns:
+            summ.last_ns = recv_ns
         if seq is not None:
             last = stats.last_seq
             if last is not None and seq > last + 1:
