@@ -17,7 +17,7 @@ the end are the figures of issue #15: bridge CPU against the raw publisher's, an
 target latency the bridge adds (p99) over the raw hop.
 
 Usage: ``.venv/bin/python benchmarks/bench_bridge.py [--seconds 20] [--rate 1000]
-[--target-hz 50] [--bridge-arg=--telemetry-batch-ms=0 ...]``
+[--target-hz 50] [--bridge-arg=--telemetry-batch=0 ...]``
 """
 
 from __future__ import annotations

@@ -77,13 +77,13 @@ def parser() -> cli_args.ArgumentParser:
         "this long before starting (default: %(default)s s)",
     )
     ap.add_argument(
-        "--telemetry-batch-ms",
+        "--telemetry-batch",
         type=float,
-        default=10.0,
-        metavar="MS",
+        default=0.01,
+        metavar="S",
         help="publish telemetry in batches spanning at most this long, one bus sample each "
         "(subscribers still get one message per frame); 0: one sample per frame "
-        "(default: %(default)s ms)",
+        "(default: %(default)s s)",
     )
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     bus.add_bus_arguments(ap)
@@ -105,8 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "skyhold bridge: error: --heartbeat-hz must be >= 2 and --link-hz >= 1", file=sys.stderr
         )
         return 2
-    if not 0.0 <= args.telemetry_batch_ms <= 1000.0:
-        print("skyhold bridge: error: --telemetry-batch-ms must be in 0..1000", file=sys.stderr)
+    if not 0.0 <= args.telemetry_batch <= 1.0:
+        print("skyhold bridge: error: --telemetry-batch must be in 0..1 s", file=sys.stderr)
         return 2
     try:
         options = bus.options_from_args(args)
@@ -121,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         target_max_age_s=args.target_max_age,
         retry_max_s=args.retry_max,
         silence_timeout_s=args.silence_timeout,
-        telemetry_batch_s=args.telemetry_batch_ms / 1000.0,
+        telemetry_batch_s=args.telemetry_batch,
     )
     from skyhold.mcu_bridge import service
 
