@@ -1,12 +1,17 @@
 """The bridge engine: serial reader and writer threads around the pure cores.
 
 * Reader thread: opens the port (retrying with back-off while it is absent), reads what
-  arrives, decodes frames, maps the MCU clock to host time (slewed, so stamps never go
-  back: :class:`~skyhold.mcu_bridge.timesync.StampMapper`) and hands telemetry and status
-  to the sinks. It never waits on the bus: sinks must not block (Zenoh DROP publishers).
-* Writer thread: sends the newest target as soon as it arrives, queued command requests,
-  heartbeats and time-sync requests. Bus callbacks only fill slots and queues, so they never
-  wait on the port.
+  arrives, decodes frames (TELEMETRY on the fast path: plain counts straight to the bus
+  message), maps the MCU clock to host time (slewed, so stamps never go back:
+  :class:`~skyhold.mcu_bridge.timesync.StampMapper`) and hands telemetry (in batches of
+  at most ``telemetry_batch_s``) and status to the sinks. It never waits on the bus: sinks
+  must not block (Zenoh DROP publishers). With batches it pauses ``read_coalesce_s``
+  between reads while no answer from the MCU is due, so one read takes several frames.
+* Target intake (:meth:`Bridge.offer_target`, the bus's intake thread): checks a target
+  and writes it to the port itself, at most one TARGET frame per
+  :data:`TARGET_MIN_INTERVAL_S`; a newer one meanwhile waits in the one slot.
+* Writer thread: sends a waiting target when its interval is over, queued command
+  requests, heartbeats and time-sync requests. One writer at a time holds the port.
 * :meth:`Bridge.execute`: validate a bus command, send it, wait for the MCU's own answer.
   An answer that comes after the timeout is published on bridge/acks as a *late ack*.
 * Both threads run under a :class:`~skyhold.health.Health`: one that raises (a bug) is a
