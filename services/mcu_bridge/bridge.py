@@ -1,12 +1,17 @@
 """The bridge engine: serial reader and writer threads around the pure cores.
 
 * Reader thread: opens the port (retrying with back-off while it is absent), reads what
-  arrives, decodes frames, maps the MCU clock to host time (slewed, so stamps never go
-  back: :class:`~skyhold.mcu_bridge.timesync.StampMapper`) and hands telemetry and status
-  to the sinks. It never waits on the bus: sinks must not block (Zenoh DROP publishers).
-* Writer thread: sends the newest target as soon as it arrives, queued command requests,
-  heartbeats and time-sync requests. Bus callbacks only fill slots and queues, so they never
-  wait on the port.
+  arrives, decodes frames (TELEMETRY on the fast path: plain counts straight to the bus
+  message), maps the MCU clock to host time (slewed, so stamps never go back:
+  :class:`~skyhold.mcu_bridge.timesync.StampMapper`) and hands telemetry (in batches of
+  at most ``telemetry_batch_s``) and status to the sinks. It never waits on the bus: sinks
+  must not block (Zenoh DROP publishers). With batches it pauses ``read_coalesce_s``
+  between reads while no answer from the MCU is due, so one read takes several frames.
+* Target intake (:meth:`Bridge.offer_target`, the bus's intake thread): checks a target
+  and writes it to the port itself, at most one TARGET frame per
+  :data:`TARGET_MIN_INTERVAL_S`; a newer one meanwhile waits in the one slot.
+* Writer thread: sends a waiting target when its interval is over, queued command
+  requests, heartbeats and time-sync requests. One writer at a time holds the port.
 * :meth:`Bridge.execute`: validate a bus command, send it, wait for the MCU's own answer.
   An answer that comes after the timeout is published on bridge/acks as a *late ack*.
 * Both threads run under a :class:`~skyhold.health.Health`: one that raises (a bug) is a
@@ -40,11 +45,17 @@ from skyhold.mcu_bridge.timesync import StampMapper, TimeSyncEstimator
 from skyhold.schemas import messages as m
 from skyhold.schemas.params import ParamTable, load_params
 from skyhold.schemas.serial_protocol import (
+    ANGLE_LSB,
+    DUTY_LSB,
+    NO_VALUE,
+    RATE_LSB,
+    TRACK_ERR_LSB,
     Ack,
     AckResult,
     Command,
     CommandCode,
     Fault,
+    Frame,
     FrameDecoder,
     FrameEncoder,
     Heartbeat,
@@ -52,12 +63,16 @@ from skyhold.schemas.serial_protocol import (
     Message,
     Mode,
     ParamGet,
+    ParamSet,
     ParamsSource,
     ParamValue,
     Side,
     Status,
+    Target,
     Telemetry,
+    TelemetryCounts,
     TimeSync,
+    telemetry_from_counts,
 )
 
 log = logging.getLogger("skyhold.bridge")
@@ -80,6 +95,14 @@ class BridgeConfig:
     retry_max_s: float = 2.0
     read_timeout_s: float = 0.05
     silence_timeout_s: float = 3.0  #: no valid frame for this long -> reopen the port
+    #: telemetry goes to ``Sinks.telemetry_batch`` in batches spanning at most this long
+    #: (s; 0: one message per frame to ``Sinks.telemetry``); see docs/bridge.md
+    telemetry_batch_s: float = 0.01
+    #: most samples in one batch (a burst after a stall is split)
+    telemetry_batch_max: int = 100
+    #: with batches, pause between reads while no answer is due (s; 0: read as soon as
+    #: bytes arrive, as without batches)
+    read_coalesce_s: float = 0.004
 
 
 @dataclass
@@ -91,6 +114,9 @@ class Sinks:
     ack: Callable[[m.CommandAck], None]
     #: called with (host receive time ns, raw message) for every valid frame (benchmarks)
     on_frame: Callable[[int, Message], None] | None = None
+    #: if set (and ``BridgeConfig.telemetry_batch_s`` > 0), telemetry comes here in order,
+    #: a list of consecutive samples at a time, instead of one by one to ``telemetry``
+    telemetry_batch: Callable[[list[m.McuTelemetry]], None] | None = None
 
 
 @dataclass
@@ -195,6 +221,18 @@ class Bridge:
             spec.id: name for name in commands.LIMIT_PARAMS if (spec := self.params.get(name))
         }
         self._late: dict[int, _Late] = {}
+        #: one writer at a time on the port (the writer thread and the target intake)
+        self._tx_lock = threading.Lock()
+        self._encoder = FrameEncoder()
+        #: the next TARGET frame may go out at this monotonic time (s)
+        self._next_target_s = 0.0
+        #: an answer from the MCU is due until this monotonic time (s): read without pause
+        self._reply_due = 0.0
+        self._rx_wake = threading.Event()
+        #: telemetry in batches (reader thread only): the open batch and when it is due
+        self._batching = sinks.telemetry_batch is not None and config.telemetry_batch_s > 0
+        self._batch: list[m.McuTelemetry] = []
+        self._batch_due = 0.0
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -331,42 +369,110 @@ class Bridge:
             self._close_port(port, error or "closed")
 
     def _read_until_failure(self, port: Port) -> str:
+        try:
+            return self._read_frames(port)
+        finally:
+            self._flush_telemetry()
+
+    def _read_frames(self, port: Port) -> str:
         decoder = FrameDecoder(Side.HOST)
         last_valid = self._mono()
         timeout = self.config.read_timeout_s
         while self._running:
+            wait = timeout
+            if self._batch:  # wake in time to publish the open batch
+                wait = max(0.0, min(timeout, self._batch_due - self._mono()))
             try:
-                data = port.read_some(timeout)
+                data = port.read_some(wait)
             except PortError as exc:
                 return str(exc)
             now = self._mono()
             if not data:
+                if self._batch and now >= self._batch_due:
+                    self._flush_telemetry()
                 if now - last_valid > self.config.silence_timeout_s:
                     return f"no valid frame for {self.config.silence_timeout_s:g} s"
                 continue
             rx_ns = self._now_ns()
-            frames = self.stats.feed(decoder, data)
+            frames = self.stats.feed_fast(decoder, data)
             if frames:
                 last_valid = now
             for frame in frames:
                 try:
-                    self._dispatch(frame.message, rx_ns)
+                    if type(frame) is TelemetryCounts:
+                        self._on_telemetry(frame.counts, rx_ns)
+                    else:
+                        assert isinstance(frame, Frame)
+                        self._dispatch(frame.message, rx_ns)
                 except Exception:  # a sink failure must not kill the reader
-                    log.exception("handling %s failed", type(frame.message).__name__)
+                    log.exception("handling a %s frame failed", type(frame).__name__)
+            if self._batch and (
+                now >= self._batch_due or len(self._batch) >= self.config.telemetry_batch_max
+            ):
+                self._flush_telemetry()
+            self._coalesce()
         return ""
+
+    def _coalesce(self) -> None:
+        """Let frames gather for ``read_coalesce_s`` before the next read, unless the MCU's
+        answer to something just sent is due (a TimeSync answer's receive time is part of
+        the clock estimate; acks end a command's wait): one read per few frames instead of
+        one per frame. The writer wakes this at once when it sends such a request."""
+        pause = self.config.read_coalesce_s
+        now = self._mono()
+        if pause <= 0 or not self._batching or now < self._reply_due:
+            return  # (one message per frame: published as soon as it arrives)
+        if self._batch:  # the open batch goes out when due, not a pause later
+            pause = min(pause, self._batch_due - now)
+            if pause <= 0:
+                return
+        self._rx_wake.wait(pause)
+        self._rx_wake.clear()
+
+    def _on_telemetry(self, counts: tuple[int, ...], rx_ns: int) -> None:
+        """The fast path of one TELEMETRY frame (plain counts) to the bus message."""
+        if self.sinks.on_frame is not None:
+            self.sinks.on_frame(rx_ns, telemetry_from_counts(counts))
+        if NO_VALUE in counts[3:15]:  # a field that must have a value has none
+            self.telemetry_no_value += 1
+            if self.reject("telemetry", "no_value") == 1:
+                log.warning(
+                    "telemetry without a value where one is required: %s",
+                    telemetry_from_counts(counts),
+                )
+            return
+        stamp = self.stamps.map(self.timesync, counts[0], rx_ns)
+        self._emit(telemetry_message_from_counts(counts, stamp, self._seq_tel, self.pos_cmd))
+
+    def _emit(self, msg: m.McuTelemetry) -> None:
+        self._seq_tel += 1
+        if self._batching:
+            if not self._batch:  # a new batch: published at most telemetry_batch_s from now
+                self._batch_due = self._mono() + self.config.telemetry_batch_s
+            self._batch.append(msg)
+        else:
+            self.sinks.telemetry(msg)
+
+    def _flush_telemetry(self) -> None:
+        """Hand the open telemetry batch to the sink (reader thread)."""
+        batch, self._batch = self._batch, []
+        if batch and self.sinks.telemetry_batch is not None:
+            try:
+                self.sinks.telemetry_batch(batch)
+            except Exception:  # a sink failure must not kill the reader
+                log.exception("publishing a telemetry batch failed")
 
     def _dispatch(self, msg: Message, rx_ns: int) -> None:
         if self.sinks.on_frame is not None:
             self.sinks.on_frame(rx_ns, msg)
-        if isinstance(msg, Telemetry):
+        if isinstance(msg, Telemetry):  # the reader takes the fast path (_on_telemetry)
             if not _has_required_values(msg):
                 self.telemetry_no_value += 1
                 if self.reject("telemetry", "no_value") == 1:
                     log.warning("telemetry without a value where one is required: %s", msg)
                 return
             stamp = self.stamps.map(self.timesync, msg.mcu_time_us, rx_ns)
-            self.sinks.telemetry(telemetry_message(msg, stamp, self._seq_tel, self.pos_cmd))
-            self._seq_tel += 1
+            self._emit(telemetry_message(msg, stamp, self._seq_tel, self.pos_cmd))
         elif isinstance(msg, Status):
             self.last_status = msg
             self.pos_cmd = (msg.pos_cmd_yaw, msg.pos_cmd_pitch)
@@ -451,11 +557,47 @@ class Bridge:
             return True
 
     def offer_target(self, obs: m.TargetObservation) -> None:
-        """A vision observation arrived on the bus (any thread; never blocks). Checked
-        first (:func:`~skyhold.mcu_bridge.targets.check`); a refused one is only counted."""
-        if self.targets.offer(obs, self._now_ns()):
-            with self._lock:
+        """A vision observation arrived on the bus (the target intake thread). Checked first
+        (:func:`~skyhold.mcu_bridge.targets.check`); a refused one is only counted.
+
+        An accepted one is written to the port at once from this thread (no hand-off to
+        the writer: that cost ~0.6 ms), unless the previous TARGET frame went out less than
+        :data:`TARGET_MIN_INTERVAL_S` ago: then it waits in the one slot for the writer,
+        which sends the newest one when the interval is over (at most 250 frames/s
+        whatever arrives). Never waits longer than a port write.
+        """
+        if not self.targets.offer(obs, self._now_ns()):
+            return
+        with self._lock:
+            port = self._port
+            direct = port is not None and self._mono() >= self._next_target_s
+            if not direct:
                 self._wake.notify_all()
+                return
+        target = self.targets.take(self._now_ns())
+        if target is not None and port is not None:
+            self._send(port, [target])
+
+    def _send(self, port: Port, msgs: list[Message]) -> None:
+        """Encode and write ``msgs`` in order (any thread: one writer at a time); a port
+        error closes the port."""
+        try:
+            with self._tx_lock:
+                for msg in msgs:
+                    if isinstance(msg, TimeSync) and msg.tc1 == 0:  # stamp as late as possible
+                        msg = TimeSyncEstimator.request(self._now_ns())
+                    if isinstance(msg, TimeSync | Command | ParamGet | ParamSet):
+                        self._reply_due = self._mono() + REPLY_WINDOW_S  # read it at once
+                        self._rx_wake.set()
+                    frame = self._encoder.encode(msg)
+                    port.write(frame)
+                    self.stats.on_tx(len(frame))
+                    if isinstance(msg, Target):
+                        self._next_target_s = self._mono() + TARGET_MIN_INTERVAL_S
+                    elif isinstance(msg, Heartbeat) and msg.state == HostState.STOPPING:
+                        self._stopping_sent.set()
+        except PortError as exc:
+            self._close_port(port, str(exc))
 
     def target_invalid(self, exc: Exception) -> None:
         """A sample on the target key that is no TargetObservation (no or another schema,
@@ -463,7 +605,6 @@ class Bridge:
         self.reject("target", str(getattr(exc, "kind", "undecodable")))
 
     def _tx_loop(self) -> None:
-        encoder = FrameEncoder()
         hb_period = 1.0 / self.config.heartbeat_hz
         next_hb = next_sync = self._mono()
         while True:
@@ -472,11 +613,14 @@ class Bridge:
                     self._port is None
                     or (
                         not self._outbox
-                        and not self.targets.pending
+                        and not (self.targets.pending and self._mono() >= self._next_target_s)
                         and self._mono() < min(next_hb, next_sync)
                     )
                 ):
-                    wait = min(next_hb, next_sync) - self._mono()
+                    due = min(next_hb, next_sync)
+                    if self.targets.pending:
+                        due = min(due, self._next_target_s)
+                    wait = due - self._mono()
                     self._wake.wait(timeout=0.1 if self._port is None else max(0.0, wait))
                 if not self._running:
                     return
@@ -485,7 +629,7 @@ class Bridge:
                 self._outbox.clear()
                 burst = self._sync_burst
             now = self._mono()
-            if self.targets.pending:
+            if self.targets.pending and now >= self._next_target_s:
                 target = self.targets.take(self._now_ns())
                 if target is not None:
                     out.insert(0, target)
@@ -502,17 +646,7 @@ class Bridge:
                     next_sync = now + 1.0 / self.config.timesync_hz
             if port is None or not out:
                 continue
-            try:
-                for msg in out:
-                    if isinstance(msg, TimeSync) and msg.tc1 == 0:  # stamp as late as possible
-                        msg = TimeSyncEstimator.request(self._now_ns())
-                    frame = encoder.encode(msg)
-                    port.write(frame)
-                    self.stats.on_tx(len(frame))
-                    if isinstance(msg, Heartbeat) and msg.state == HostState.STOPPING:
-                        self._stopping_sent.set()
-            except PortError as exc:
-                self._close_port(port, str(exc))
+            self._send(port, out)
 
     def _heartbeat(self, state: HostState) -> Heartbeat:
         """A host HEARTBEAT: ms since this bridge started (u32, wraps), and ``state``."""
@@ -605,6 +739,15 @@ class Bridge:
                         )
 
 
+#: After a TimeSync, command or parameter request, the reader reads without pause this
+#: long (s): the MCU answers within a few ms; a later answer is read at most
+#: ``read_coalesce_s`` after it arrives (the command timeout is 0.5 s by default).
+REPLY_WINDOW_S = 0.1
+
+#: Shortest time between two TARGET frames (s): at most 250 a second reach the MCU (7.6 %
+#: of the link) whatever arrives on the bus; vision sends 30-60 a second.
+TARGET_MIN_INTERVAL_S = 0.004
+
 #: Requests of one command that may wait for their replies at the same time (see
 #: :meth:`Bridge.execute`): 4 PARAM_VALUE replies are 104 bytes on the wire.
 MAX_IN_FLIGHT = 4
@@ -655,6 +798,46 @@ def telemetry_message(
         motor_pitch=t.motor_pitch,
         track_err_yaw=_value(t.track_err_yaw),
         track_err_pitch=_value(t.track_err_pitch),
+    )
+
+
+_MODE_BY_ID = tuple(mode_name(i) for i in range(max(_MODE_NAMES) + 1))
+_A, _R, _D, _T = ANGLE_LSB, RATE_LSB, DUTY_LSB, TRACK_ERR_LSB
+
+
+def telemetry_message_from_counts(
+    counts: tuple[int, ...],
+    stamp_ns: int,
+    seq: int,
+    pos_cmd: tuple[float, float] = (math.nan, math.nan),
+) -> m.McuTelemetry:
+    """:func:`telemetry_message` of a fast-path frame
+    (:class:`~skyhold.schemas.serial_protocol.TelemetryCounts` ``.counts``): the same
+    values (count x scale), with no intermediate :class:`Telemetry`. The required fields
+    must have values (the caller checks for -32768); a tracking error of -32768 is null."""
+    t_us, mode, faults, psi, theta, px, py, pz, bx, by, bz, cy, cp, my, mp, ey, ep = counts
+    return m.McuTelemetry(
+        stamp_ns=stamp_ns,
+        seq=seq,
+        mcu_time_us=t_us,
+        mode=_MODE_BY_ID[mode],  # type: ignore[arg-type]
+        faults=faults,
+        psi=psi * _A,
+        theta=theta * _A,
+        rate_px=px * _R,
+        rate_py=py * _R,
+        rate_pz=pz * _R,
+        rate_bx=bx * _R,
+        rate_by=by * _R,
+        rate_bz=bz * _R,
+        rate_cmd_yaw=cy * _R,
+        rate_cmd_pitch=cp * _R,
+        pos_cmd_yaw=_value(pos_cmd[0]),
+        pos_cmd_pitch=_value(pos_cmd[1]),
+        motor_yaw=my * _D,
+        motor_pitch=mp * _D,
+        track_err_yaw=None if ey == NO_VALUE else ey * _T,
+        track_err_pitch=None if ep == NO_VALUE else ep * _T,
     )
 
 

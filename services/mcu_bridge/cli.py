@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Sequence
 
 from skyhold import bus, cli_args
 from skyhold.mcu_bridge.bridge import DEFAULT_BAUD, DEFAULT_PORT, BridgeConfig
+
+
+def batch_span(text: str) -> float:
+    """``--telemetry-batch``: 0 (off) up to 1 s (a longer batch would starve live views)."""
+    value = cli_args.non_negative_float(text)
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"at most 1 s, got {text}")
+    return value
 
 
 def parser() -> cli_args.ArgumentParser:
@@ -75,6 +84,15 @@ def parser() -> cli_args.ArgumentParser:
         help="hold a provisional liveliness token and look for other bridges on the unit "
         "this long before starting (default: %(default)s s)",
     )
+    ap.add_argument(
+        "--telemetry-batch",
+        type=batch_span,
+        default=0.01,
+        metavar="S",
+        help="publish telemetry in batches spanning at most this long, one bus sample each "
+        "(subscribers still get one message per frame); 0: one sample per frame "
+        "(default: %(default)s s)",
+    )
     cli_args.add_verbosity(ap)
     bus.add_bus_arguments(ap)
     return ap
@@ -92,6 +110,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             "skyhold bridge: error: --heartbeat-hz must be >= 2 and --link-hz >= 1", file=sys.stderr
         )
         return 2
+    if not 0.0 <= args.telemetry_batch <= 1.0:
+        print("skyhold bridge: error: --telemetry-batch must be in 0..1 s", file=sys.stderr)
+        return 2
     try:
         options = bus.options_from_args(args)
     except ValueError as exc:
@@ -105,6 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         target_max_age_s=args.target_max_age,
         retry_max_s=args.retry_max,
         silence_timeout_s=args.silence_timeout,
+        telemetry_batch_s=args.telemetry_batch,
     )
     from skyhold.mcu_bridge import service
 
