@@ -137,6 +137,8 @@ class DetectorConfig:
             below ``low_snr`` noise sigmas (under-exposed: noisier edges).
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
+        step_ramp_edges: a full disc's limb points by :func:`step_ramp_edges` and the
+            circle by :func:`robust_circle` (False: the first-moment edges' circle).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
@@ -165,6 +167,7 @@ class DetectorConfig:
     edge_points_low_snr: int = 300
     low_snr: float = 50.0
     edge_reach_px: float = 6.0
+    step_ramp_edges: bool = True
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
     limb_model_half_arc_deg: float = 60.0
@@ -600,6 +603,193 @@ def subpixel_edges(
     return Edges(np.asarray(pts, dtype=np.float64), np.sqrt(var), inner[rows])
 
 
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+def _ndtr(z: FloatArray) -> FloatArray:
+    """The standard normal CDF (vectorised, via erf: numpy has no erf, so the
+    Abramowitz-Stegun 7.1.26 rational approximation, |error| < 1.5e-7)."""
+    a = np.abs(z) / math.sqrt(2.0)
+    t = 1.0 / (1.0 + 0.3275911 * a)
+    poly = t * (
+        0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))
+    )
+    erf = 1.0 - poly * np.exp(-a * a)
+    return np.asarray(0.5 * (1.0 + np.sign(z) * erf))
+
+
+def step_ramp_edges(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sigma: float,
+    reach: float = 6.0,
+    step: float = 0.5,
+    inside_sigmas: float = 2.0,
+    outside_sigmas: float = 3.0,
+    search_px: float = 1.5,
+    candidates: int = 31,
+) -> Edges:
+    """See :func:`_step_ramp_fit` (the edges only)."""
+    return _step_ramp_fit(
+        image,
+        rays,
+        centre,
+        sigma,
+        reach,
+        step,
+        inside_sigmas,
+        outside_sigmas,
+        search_px,
+        candidates,
+    )[0]
+
+
+def _step_ramp_fit(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sigma: float,
+    reach: float = 6.0,
+    step: float = 0.5,
+    inside_sigmas: float = 2.0,
+    outside_sigmas: float = 3.0,
+    search_px: float = 1.5,
+    candidates: int = 31,
+    window_sigma: float | None = None,
+) -> tuple[Edges, float]:
+    """Sub-pixel limb points by a local model of each ray's profile: the surface
+    brightness just inside the limb as a level plus a linear ramp, cut at the limb
+    ``e`` and blurred by a Gaussian of ``sigma`` px, over a constant (the sky's
+    residual): p(x) = a Phi(z) + b sigma (z Phi(z) + phi(z)) + c, z = (e - x) / sigma
+    (x along the outward ray, px). Fitted on the samples from ``inside_sigmas`` sigma
+    (+1 px) inside to ``outside_sigmas`` sigma (+1 px) outside the steepest fall; (a, b, c) are
+    linear, ``e`` is the best of ``candidates`` positions within max(``search_px``,
+    ``sigma``) of the steepest fall, refined by a parabola through the residuals.
+
+    Why: limb darkening (a Minnaert disc falls as mu^(2k - 1) towards its limb) and
+    maria or cloud just inside the limb make the profile's fall asymmetric; the first
+    moment of the fall (:func:`subpixel_edges`) then moves inward by an amount that
+    changes round the limb (-0.8 to +0.3 px at r = 20 px) and the centre with it. The
+    ramp takes up the inner slope, so only the step at the limb places ``e``.
+    ``sigma`` is the blur measured by :func:`subpixel_edges` on the same limb.
+    Returns the points, ``sigma`` for each, and the step height ``a`` (DN) as ``inner``;
+    rays whose step is not positive or whose best ``e`` is at the search's end are dropped."""
+    cu, cv = centre
+    d = rays - np.array([cu, cv])
+    dist = np.hypot(d[:, 0], d[:, 1])
+    keep = dist > 1.0
+    rays, d, dist = rays[keep], d[keep], dist[keep]
+    empty = np.empty(0)
+    if rays.shape[0] == 0:
+        return Edges(np.empty((0, 2)), empty, empty), math.inf
+    unit = d / dist[:, None]
+    offsets = np.arange(-reach, reach + step / 2, step)
+    xs = (rays[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
+    ys = (rays[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
+    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = prof.astype(np.float64)
+    fall = prof[:, :-1] - prof[:, 1:]
+    e0 = offsets[np.argmax(fall, axis=1)] + 0.5 * step
+    span = max(search_px, sigma)
+    grid = np.linspace(-span, span, candidates)
+    cand = e0[:, None] + grid[None, :]  # (N, K)
+    x = offsets[None, None, :]
+    z = (cand[:, :, None] - x) / sigma  # (N, K, M)
+    big_s = _ndtr(z)
+    ramp = sigma * (z * big_s + np.exp(-0.5 * z * z) / _SQRT_2PI)
+    ws = sigma if window_sigma is None else window_sigma
+    # one window per ray (around the steepest fall), so the candidates' residuals
+    # are sums over the same samples
+    win = (x > e0[:, None, None] - inside_sigmas * ws - 1.0) & (
+        x < e0[:, None, None] + outside_sigmas * ws + 1.0
+    )
+    wf = np.broadcast_to(win, big_s.shape).astype(np.float64)
+    a = np.stack([big_s * wf, wf, ramp * wf], axis=-1)  # (N, K, M, 3)
+    y = prof[:, None, :] * wf
+    ata = np.einsum("nkmp,nkmq->nkpq", a, a)
+    atb = np.einsum("nkmp,nkm->nkp", a, y)
+    ata += 1e-9 * np.eye(3)
+    sol = np.linalg.solve(ata, atb[..., None])[..., 0]
+    sse = (np.einsum("nkm,nkm->nk", y, y) - np.einsum("nkp,nkp->nk", sol, atb)) / np.maximum(
+        wf.sum(axis=2), 1.0
+    )
+    n = np.arange(cand.shape[0])
+    j = np.argmin(sse, axis=1)
+    ok = (j > 0) & (j < candidates - 1)
+    jc = np.clip(j, 1, candidates - 2)
+    lo, mid, hi = sse[n, jc - 1], sse[n, jc], sse[n, jc + 1]
+    den = lo - 2.0 * mid + hi
+    frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
+    e = cand[n, jc] + np.clip(frac, -1.0, 1.0) * (grid[1] - grid[0])
+    height = sol[n, jc, 0]
+    ok &= height > 0
+    pts = rays[ok] + unit[ok] * e[ok, None]
+    edges = Edges(np.asarray(pts, dtype=np.float64), np.full(int(ok.sum()), sigma), height[ok])
+    cost = float(np.mean(sse[n, jc][ok])) if ok.any() else math.inf
+    return edges, cost
+
+
+def step_ramp_sigma(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    measured: float,
+    min_reach: float = 6.0,
+    factors: tuple[float, ...] = (0.3, 0.45, 0.6, 0.8, 1.0, 1.25),
+    floor: float = 0.3,
+    max_rays: int = 32,
+) -> float:
+    """The blur sigma (px) for :func:`step_ramp_edges`, measured by the same model:
+    of max(``floor``, ``measured`` x each of ``factors``) the one whose fits leave the
+    least mean squared residual on the same samples (one window, that of the widest
+    candidate), on up to ``max_rays`` of the rays. ``measured`` is the first-moment
+    edges' second moment, which is not the PSF: limb darkening inside the limb widens
+    it (1.0 px for a 0.23 px blur on a Minnaert disc at r = 20 px)."""
+    sub = rays[:: max(1, math.ceil(rays.shape[0] / max_rays))]
+    sigmas = sorted({max(floor, f * measured) for f in factors})
+    widest = sigmas[-1]
+    reach = max(min_reach, 2.0 + 4.0 * widest)
+    best, best_cost = measured, math.inf
+    for sigma in sigmas:
+        _, cost = _step_ramp_fit(image, sub, centre, sigma, reach, window_sigma=widest)
+        if cost < best_cost:
+            best, best_cost = sigma, cost
+    return best
+
+
+def robust_circle(
+    points: FloatArray, start: tuple[float, float, float], c: float = 4.0, iterations: int = 8
+) -> tuple[float, float, float, NDArray[np.bool_]]:
+    """Circle through ``points`` by iteratively reweighted least squares with Tukey's
+    biweight on the radial residuals (``c`` robust sigmas, 1.4826 x MAD about their
+    median), Gauss-Newton steps on the geometric distances from ``start`` (u, v, r).
+    Edge points pulled by a cloud edge or a mare rim get a small or zero weight
+    instead of a hard in/out decision. Returns (u, v, r, mask of weight > 0)."""
+    cu, cv, r = start
+    sel = np.ones(points.shape[0], dtype=bool)
+    jt = np.empty((3, points.shape[0]))
+    for _ in range(iterations):
+        dx, dy = points[:, 0] - cu, points[:, 1] - cv
+        dist = np.maximum(np.hypot(dx, dy), 1e-9)
+        res = dist - r
+        med = float(np.median(res))
+        s = max(0.02, 1.4826 * float(np.median(np.abs(res - med))))
+        t = (res - med) / (c * s)
+        w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
+        if int(np.count_nonzero(w)) < 8:
+            break
+        sel = w > 0
+        jt[0], jt[1], jt[2] = dx / dist, dy / dist, 1.0
+        sol = _solve3((jt * w) @ jt.T, (jt * w) @ res)
+        if sol is None:
+            break
+        cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
+        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-4:
+            break
+    return cu, cv, r, sel
+
+
 def limb_circle(
     edges: FloatArray, start: tuple[float, float, float], iterations: int = 12
 ) -> tuple[float, float, float, NDArray[np.bool_]]:
@@ -877,6 +1067,26 @@ def _detect_moon(
                 cu, cv, r, used_half = limb_circle(pts[limb_side], (cu, cv, r))
                 n_limb, limb_pts = int(used_half.sum()), pts[limb_side][used_half]
     method = "disc" if full else "limb"
+    if full and cfg.method != "moments" and cfg.step_ramp_edges and snr >= cfg.low_snr:
+        # the disc's limb by the step + ramp profile model (maria, limb darkening and
+        # cloud just inside the limb move the first-moment edges), robust circle
+        sr_sigma = step_ramp_sigma(signal, rays, (cu, cv), blur, cfg.edge_reach_px)
+        sr_edges = step_ramp_edges(
+            signal,
+            rays,
+            (cu, cv),
+            sr_sigma,
+            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * sr_sigma),
+        )
+        if len(sr_edges) >= 8:
+            su, sv, sr, sel = robust_circle(sr_edges.points, (cu, cv, r))
+            # trusted where the model fits most rays (its best edge inside the search)
+            # and moves the centre by less than
+            # the first-moment edges' bias can (< 1 px); else (a blur much wider than
+            # measured: few rays fit) the first-moment circle stays
+            if 2 * len(sr_edges) >= rays.shape[0] and math.hypot(su - cu, sv - cv) <= 1.0:
+                cu, cv, r = su, sv, sr
+                n_limb, limb_pts = int(sel.sum()), sr_edges.points[sel]
     if cfg.method == "moments":
         cu, cv = _intensity_moments(signal, cu, cv, r, noise)
         method = "moments"

@@ -33,19 +33,13 @@ CLASSES = ("maria", "blur", "gradient", "cloud", "light", "over", "under")
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness``, 2026-12-16, these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("maria", "full", "640x480"): 0.14,
-    ("maria", "full", "1296x972"): 0.17,
-    ("maria", "full", "2592x1944"): 0.21,
     ("maria", "half", "640x480"): 1.82,
     ("maria", "half", "1296x972"): 1.31,
     ("maria", "half", "2592x1944"): 0.33,
     ("maria", "crescent", "640x480"): 1.11,
-    ("blur", "full", "640x480"): 0.53,
-    ("blur", "full", "2592x1944"): 0.15,
+    ("blur", "full", "640x480"): 0.22,
     ("blur", "half", "640x480"): 0.64,
     ("gradient", "half", "2592x1944"): 0.49,
-    ("cloud", "full", "640x480"): 0.12,
-    ("cloud", "full", "1296x972"): 0.11,
     ("cloud", "half", "640x480"): 0.34,
     ("over", "half", "2592x1944"): 0.49,
     ("under", "full", "640x480"): 0.11,
