@@ -622,41 +622,13 @@ def step_ramp_edges(
     image: NDArray[np.float32],
     rays: FloatArray,
     centre: tuple[float, float],
-    sigma: float,
+    sigmas: tuple[float, ...],
     reach: float = 6.0,
     step: float = 0.5,
     inside_sigmas: float = 2.0,
     outside_sigmas: float = 3.0,
     search_px: float = 1.5,
-    candidates: int = 31,
-) -> Edges:
-    """See :func:`_step_ramp_fit` (the edges only)."""
-    return _step_ramp_fit(
-        image,
-        rays,
-        centre,
-        sigma,
-        reach,
-        step,
-        inside_sigmas,
-        outside_sigmas,
-        search_px,
-        candidates,
-    )[0]
-
-
-def _step_ramp_fit(
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    sigma: float,
-    reach: float = 6.0,
-    step: float = 0.5,
-    inside_sigmas: float = 2.0,
-    outside_sigmas: float = 3.0,
-    search_px: float = 1.5,
-    candidates: int = 31,
-    window_sigma: float | None = None,
+    search_rays: int = 24,
 ) -> tuple[Edges, float]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -664,98 +636,198 @@ def _step_ramp_fit(
     residual): p(x) = a Phi(z) + b sigma (z Phi(z) + phi(z)) + c, z = (e - x) / sigma
     (x along the outward ray, px). Fitted on the samples from ``inside_sigmas`` sigma
     (+1 px) inside to ``outside_sigmas`` sigma (+1 px) outside the steepest fall; (a, b, c) are
-    linear, ``e`` is the best of ``candidates`` positions within max(``search_px``,
-    ``sigma``) of the steepest fall, refined by a parabola through the residuals.
+    linear, ``e`` is searched within max(``search_px``,
+    ``sigma``) of the steepest fall: 7 positions, then 5 around the best at half
+    the spacing, refined by a parabola through the residuals.
 
     Why: limb darkening (a Minnaert disc falls as mu^(2k - 1) towards its limb) and
     maria or cloud just inside the limb make the profile's fall asymmetric; the first
     moment of the fall (:func:`subpixel_edges`) then moves inward by an amount that
     changes round the limb (-0.8 to +0.3 px at r = 20 px) and the centre with it. The
     ramp takes up the inner slope, so only the step at the limb places ``e``.
-    ``sigma`` is the blur measured by :func:`subpixel_edges` on the same limb.
-    Returns the points, ``sigma`` for each, and the step height ``a`` (DN) as ``inner``;
-    rays whose step is not positive or whose best ``e`` is at the search's end are dropped."""
+    The blur is measured by the same model: of ``sigmas`` (px,
+    :func:`step_ramp_blurs`), the one whose fits leave the least residual on the same
+    samples (the windows are those of the widest), on every k-th ray for about
+    ``search_rays`` of them when there are more than twice that.
+    Returns (edges, that sigma px): the points, the sigma for each, and the step height
+    ``a`` (DN) as ``inner``; rays whose step is not positive or whose best ``e`` is at
+    the search's end are dropped."""
+    args = (reach, step, inside_sigmas, outside_sigmas, search_px)
+    if len(sigmas) > 1 and rays.shape[0] > 2 * search_rays:
+        sub = rays[:: max(1, rays.shape[0] // search_rays)]
+        _, sigma, _ = _step_ramp_fit(image, sub, centre, sigmas, *args)
+        sigmas = (sigma,)
+    edges, sigma, _ = _step_ramp_fit(image, rays, centre, sigmas, *args)
+    return edges, sigma
+
+
+def _cramer_sym3(
+    m: tuple[FloatArray, ...], b: tuple[FloatArray, FloatArray, FloatArray]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x with M x = b for many symmetric 3 x 3 M at once (elementwise arrays
+    m = (m00, m01, m02, m11, m12, m22)), by cofactors; singular -> 0."""
+    m00, m01, m02, m11, m12, m22 = m
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    inv = np.where(np.abs(det) > 1e-12, 1.0 / np.where(det == 0, 1.0, det), 0.0)
+    b0, b1, b2 = b
+    x0 = (c00 * b0 + c01 * b1 + c02 * b2) * inv
+    x1 = (c01 * b0 + c11 * b1 + c12 * b2) * inv
+    x2 = (c02 * b0 + c12 * b1 + c22 * b2) * inv
+    return x0, x1, x2
+
+
+_Z_STEP = 1.0 / 64.0
+_Z_MAX = 12.0
+_Z_GRID = np.arange(-_Z_MAX, _Z_MAX + _Z_STEP / 2, _Z_STEP)
+#: the blurred unit step Phi(z) and the blurred unit ramp z Phi(z) + phi(z) on _Z_GRID
+_STEP_TABLE = _ndtr(_Z_GRID).astype(np.float32)
+_RAMP_TABLE = (_Z_GRID * _ndtr(_Z_GRID) + np.exp(-0.5 * _Z_GRID**2) / _SQRT_2PI).astype(np.float32)
+
+
+def _step_ramp_sse(
+    xw: NDArray[np.float32],
+    yw: NDArray[np.float32],
+    ww: NDArray[np.float32],
+    cand: FloatArray,
+    sigma: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Residual sum of squares and step height of the step + ramp model with its edge
+    at each of ``cand`` (N, K) px and blur ``sigma`` (K,) px, on each ray's window
+    samples (positions ``xw``, values ``yw``, weights 0/1 ``ww``: (N, W)). Phi and
+    the ramp by linear interpolation in 1/64-sigma tables (float32: the sums need
+    ~1e-4 relative)."""
+    sg = np.asarray(sigma, dtype=np.float32)[None, :, None]
+    f = (cand.astype(np.float32)[:, :, None] - xw[:, None, :]) / (sg * np.float32(_Z_STEP))
+    f += np.float32(_Z_MAX / _Z_STEP)
+    np.clip(f, 0.0, _Z_GRID.size - 1.001, out=f)
+    i = f.astype(np.int32)
+    f -= i
+    s0 = _STEP_TABLE[i]
+    st = s0 + f * (_STEP_TABLE[i + 1] - s0)
+    r0 = _RAMP_TABLE[i]
+    rp = (r0 + f * (_RAMP_TABLE[i + 1] - r0)) * sg
+    w = ww[:, None, :]
+    y = (yw * ww)[:, None, :]
+    sw = st * w
+    rw = rp * w
+    shape = cand.shape
+    m = (
+        (sw * st).sum(-1, dtype=np.float64),
+        sw.sum(-1, dtype=np.float64),
+        (sw * rp).sum(-1, dtype=np.float64),
+        np.broadcast_to(ww.sum(-1, dtype=np.float64)[:, None], shape),
+        rw.sum(-1, dtype=np.float64),
+        (rw * rp).sum(-1, dtype=np.float64),
+    )
+    b = (
+        (st * y).sum(-1, dtype=np.float64),
+        np.broadcast_to(y.sum(-1, dtype=np.float64), shape),
+        (rp * y).sum(-1, dtype=np.float64),
+    )
+    x = _cramer_sym3(m, b)
+    yy = (y * y).sum(-1, dtype=np.float64)
+    sse = yy - (x[0] * b[0] + x[1] * b[1] + x[2] * b[2])
+    return np.asarray(sse), np.asarray(x[0])
+
+
+def _step_ramp_fit(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sigmas: tuple[float, ...],
+    reach: float = 6.0,
+    step: float = 0.5,
+    inside_sigmas: float = 2.0,
+    outside_sigmas: float = 3.0,
+    search_px: float = 1.5,
+) -> tuple[Edges, float, list[float]]:
+    """:func:`step_ramp_edges` for each blur of ``sigmas`` at once (windows set by
+    the widest): the edges at the blur whose fits leave the least mean squared
+    residual on those same samples, that blur (px) and each blur's cost (DN^2 per
+    sample, over the rays every blur fits)."""
     cu, cv = centre
     d = rays - np.array([cu, cv])
     dist = np.hypot(d[:, 0], d[:, 1])
     keep = dist > 1.0
     rays, d, dist = rays[keep], d[keep], dist[keep]
     empty = np.empty(0)
-    if rays.shape[0] == 0:
-        return Edges(np.empty((0, 2)), empty, empty), math.inf
+    sg = np.asarray(sigmas, dtype=np.float64)
+    if rays.shape[0] == 0 or sg.size == 0:
+        return Edges(np.empty((0, 2)), empty, empty), float(sg.max(initial=1.0)), []
     unit = d / dist[:, None]
     offsets = np.arange(-reach, reach + step / 2, step)
     xs = (rays[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
     ys = (rays[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
     prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.astype(np.float64)
     fall = prof[:, :-1] - prof[:, 1:]
-    e0 = offsets[np.argmax(fall, axis=1)] + 0.5 * step
-    span = max(search_px, sigma)
-    grid = np.linspace(-span, span, candidates)
-    cand = e0[:, None] + grid[None, :]  # (N, K)
-    x = offsets[None, None, :]
-    z = (cand[:, :, None] - x) / sigma  # (N, K, M)
-    big_s = _ndtr(z)
-    ramp = sigma * (z * big_s + np.exp(-0.5 * z * z) / _SQRT_2PI)
-    ws = sigma if window_sigma is None else window_sigma
+    k0 = np.argmax(fall, axis=1)
+    e0 = offsets[k0] + 0.5 * step
     # one window per ray (around the steepest fall), so the candidates' residuals
     # are sums over the same samples
-    win = (x > e0[:, None, None] - inside_sigmas * ws - 1.0) & (
-        x < e0[:, None, None] + outside_sigmas * ws + 1.0
-    )
-    wf = np.broadcast_to(win, big_s.shape).astype(np.float64)
-    a = np.stack([big_s * wf, wf, ramp * wf], axis=-1)  # (N, K, M, 3)
-    y = prof[:, None, :] * wf
-    ata = np.einsum("nkmp,nkmq->nkpq", a, a)
-    atb = np.einsum("nkmp,nkm->nkp", a, y)
-    ata += 1e-9 * np.eye(3)
-    sol = np.linalg.solve(ata, atb[..., None])[..., 0]
-    sse = (np.einsum("nkm,nkm->nk", y, y) - np.einsum("nkp,nkp->nk", sol, atb)) / np.maximum(
-        wf.sum(axis=2), 1.0
-    )
-    n = np.arange(cand.shape[0])
-    j = np.argmin(sse, axis=1)
-    ok = (j > 0) & (j < candidates - 1)
-    jc = np.clip(j, 1, candidates - 2)
-    lo, mid, hi = sse[n, jc - 1], sse[n, jc], sse[n, jc + 1]
-    den = lo - 2.0 * mid + hi
-    frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
-    e = cand[n, jc] + np.clip(frac, -1.0, 1.0) * (grid[1] - grid[0])
-    height = sol[n, jc, 0]
-    ok &= height > 0
-    pts = rays[ok] + unit[ok] * e[ok, None]
-    edges = Edges(np.asarray(pts, dtype=np.float64), np.full(int(ok.sum()), sigma), height[ok])
-    cost = float(np.mean(sse[n, jc][ok])) if ok.any() else math.inf
-    return edges, cost
+    ws = float(sg.max())
+    n_in = math.ceil((inside_sigmas * ws + 1.0) / step)
+    n_out = math.ceil((outside_sigmas * ws + 1.0) / step) + 1
+    idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
+    m = offsets.size
+    ww = ((idx >= 0) & (idx < m)).astype(np.float32)
+    idx = np.clip(idx, 0, m - 1)
+    rows = np.arange(rays.shape[0])[:, None]
+    xw = offsets[idx].astype(np.float32)
+    yw = np.asarray(prof[rows, idx], dtype=np.float32)
+    nr, ns = rays.shape[0], sg.size
+    n2, s2 = np.arange(nr)[:, None], np.arange(ns)[None, :]
+    centre_e = np.repeat(e0[:, None], ns, axis=1)  # (N, S)
+    half = np.maximum(search_px, sg)  # (S,)
+    ok = np.ones((nr, ns), dtype=bool)
+    e = best_sse = best_h = centre_e
+    for stage, nk in enumerate((7, 5)):
+        base = np.linspace(-1.0, 1.0, nk)
+        cand = centre_e[:, :, None] + half[None, :, None] * base[None, None, :]  # (N,S,K)
+        sse, height = _step_ramp_sse(xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk))
+        sse, height = sse.reshape(nr, ns, nk), height.reshape(nr, ns, nk)
+        j = np.argmin(sse, axis=2)
+        if stage == 0:
+            ok &= (j > 0) & (j < nk - 1)  # the edge is not within the search
+        jc = np.clip(j, 1, nk - 2)
+        spacing = 2.0 * half / (nk - 1)
+        if stage == 1:
+            lo, mid, hi = sse[n2, s2, jc - 1], sse[n2, s2, jc], sse[n2, s2, jc + 1]
+            den = lo - 2.0 * mid + hi
+            frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
+            e = cand[n2, s2, jc] + np.clip(frac, -1.0, 1.0) * spacing[None, :]
+            best_sse, best_h = mid, height[n2, s2, jc]
+        centre_e = cand[n2, s2, jc]
+        half = spacing  # the next stage spans +-1 spacing around the best
+    ok &= best_h > 0
+    common = ok.all(axis=1)
+    samples = max(1.0, float(ww.sum(-1).mean()))
+    if common.any():
+        costs = [float(c) / samples for c in best_sse[common].mean(axis=0)]
+    else:
+        costs = [
+            float(np.mean(best_sse[ok[:, k], k])) / samples if ok[:, k].any() else math.inf
+            for k in range(ns)
+        ]
+    k = int(np.argmin(costs))
+    sel = ok[:, k]
+    pts = rays[sel] + unit[sel] * e[sel, k, None]
+    sigma = float(sg[k])
+    edges = Edges(np.asarray(pts, dtype=np.float64), np.full(int(sel.sum()), sigma), best_h[sel, k])
+    return edges, sigma, costs
 
 
-def step_ramp_sigma(
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    measured: float,
-    min_reach: float = 6.0,
-    factors: tuple[float, ...] = (0.3, 0.45, 0.6, 0.8, 1.0, 1.25),
-    floor: float = 0.3,
-    max_rays: int = 32,
-) -> float:
-    """The blur sigma (px) for :func:`step_ramp_edges`, measured by the same model:
-    of max(``floor``, ``measured`` x each of ``factors``) the one whose fits leave the
-    least mean squared residual on the same samples (one window, that of the widest
-    candidate), on up to ``max_rays`` of the rays. ``measured`` is the first-moment
-    edges' second moment, which is not the PSF: limb darkening inside the limb widens
-    it (1.0 px for a 0.23 px blur on a Minnaert disc at r = 20 px)."""
-    sub = rays[:: max(1, math.ceil(rays.shape[0] / max_rays))]
-    sigmas = sorted({max(floor, f * measured) for f in factors})
-    widest = sigmas[-1]
-    reach = max(min_reach, 2.0 + 4.0 * widest)
-    best, best_cost = measured, math.inf
-    for sigma in sigmas:
-        _, cost = _step_ramp_fit(image, sub, centre, sigma, reach, window_sigma=widest)
-        if cost < best_cost:
-            best, best_cost = sigma, cost
-    return best
+def step_ramp_blurs(measured: float, floor: float = 0.3) -> tuple[float, ...]:
+    """The blurs (px) that :func:`step_ramp_edges` tries for a limb whose first-moment
+    edges measured ``measured`` px: max(floor, measured x 0.3 .. 1.25). That measure
+    is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
+    blur on a Minnaert disc at r = 20 px), the window truncates it."""
+    return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25)}))
 
 
 def robust_circle(
@@ -1070,13 +1142,13 @@ def _detect_moon(
     if full and cfg.method != "moments" and cfg.step_ramp_edges and snr >= cfg.low_snr:
         # the disc's limb by the step + ramp profile model (maria, limb darkening and
         # cloud just inside the limb move the first-moment edges), robust circle
-        sr_sigma = step_ramp_sigma(signal, rays, (cu, cv), blur, cfg.edge_reach_px)
-        sr_edges = step_ramp_edges(
+        widest = step_ramp_blurs(blur)[-1]
+        sr_edges, _ = step_ramp_edges(
             signal,
             rays,
             (cu, cv),
-            sr_sigma,
-            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * sr_sigma),
+            step_ramp_blurs(blur),
+            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * widest),
         )
         if len(sr_edges) >= 8:
             su, sv, sr, sel = robust_circle(sr_edges.points, (cu, cv, r))
