@@ -138,7 +138,9 @@ class DetectorConfig:
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
         step_ramp_edges: a full disc's limb points by :func:`step_ramp_edges` and the
-            circle by :func:`robust_circle` (False: the first-moment edges' circle).
+            circle by :func:`robust_circle` (False: the first-moment edges' circle);
+            for a partial Moon, on the lit limb's rays within ``step_ramp_half_arc_deg``
+            of the lit direction whose model window is lit.
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
@@ -168,6 +170,7 @@ class DetectorConfig:
     low_snr: float = 50.0
     edge_reach_px: float = 6.0
     step_ramp_edges: bool = True
+    step_ramp_half_arc_deg: float = 85.0
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
     limb_model_half_arc_deg: float = 60.0
@@ -830,6 +833,24 @@ def step_ramp_blurs(measured: float, floor: float = 0.3) -> tuple[float, ...]:
     return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25)}))
 
 
+def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
+    """How much a least-squares centre sigma understates the truth when the circle's
+    radial residuals are correlated along the limb: sqrt((1 + rho) / (1 - rho)) for
+    their lag-1 autocorrelation rho in position-angle order (an AR(1) sequence's
+    variance inflation of a mean), between 1 and sqrt(N)."""
+    n = int(points.shape[0])
+    if n < 4:
+        return 1.0
+    order = np.argsort(np.arctan2(points[:, 1] - cv, points[:, 0] - cu))
+    res = np.hypot(points[order, 0] - cu, points[order, 1] - cv) - r
+    res = res - res.mean()
+    den = float(res @ res)
+    if not den > 0:
+        return 1.0
+    rho = min(0.99, max(0.0, float(res[1:] @ res[:-1]) / den))
+    return min(math.sqrt(n), math.sqrt((1.0 + rho) / (1.0 - rho)))
+
+
 def robust_circle(
     points: FloatArray, start: tuple[float, float, float], c: float = 4.0, iterations: int = 8
 ) -> tuple[float, float, float, NDArray[np.bool_]]:
@@ -1182,6 +1203,43 @@ def _detect_moon(
             limb_pts = arc[used_arc]
             if math.hypot(cu - pu, cv - pv) < 0.01 * off:
                 break  # the lit direction would move < 0.6 deg: the same arc again
+    step_ramp_circle = False
+    if method == "limb" and theta is not None and cfg.step_ramp_edges and snr >= cfg.low_snr:
+        # the lit limb's points by the step + ramp model too (maria and limb darkening
+        # move the first-moment edges there as on a full disc), robust circle, on the
+        # whole lit limb (the arc of the first circle leaves its centre uncertain along
+        # the lit direction): every ray within ``step_ramp_half_arc_deg`` of the lit
+        # direction whose model window lies on the lit part (the Moon is lit
+        # ``depth`` px inside the limb along the ray: not near a cusp, where the
+        # terminator closes in)
+        blurs = step_ramp_blurs(blur)
+        depth = 2.0 * blurs[-1] + 3.0
+        dx, dy = rays[:, 0] - cu, rays[:, 1] - cv
+        ang = np.arctan2(dy, dx) - theta
+        ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+        dist = np.maximum(np.hypot(dx, dy), 1e-9)
+        scale = np.maximum(r - depth, 0.0) / dist
+        ix = np.rint(cu + dx * scale).astype(np.int64)
+        iy = np.rint(cv + dy * scale).astype(np.int64)
+        h, w = labels.shape
+        inside_ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        lit_deep = np.zeros(rays.shape[0], dtype=bool)
+        lit_deep[inside_ok] = labels[iy[inside_ok], ix[inside_ok]] == cand.label
+        arc_rays = rays[(np.abs(ang) < math.radians(cfg.step_ramp_half_arc_deg)) & lit_deep]
+        if arc_rays.shape[0] >= 16:
+            arc_edges, _ = step_ramp_edges(
+                signal,
+                arc_rays,
+                (cu, cv),
+                blurs,
+                reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
+            )
+            if 2 * len(arc_edges) >= arc_rays.shape[0]:
+                su, sv, sr, sel = robust_circle(arc_edges.points, (cu, cv, r))
+                if math.hypot(su - cu, sv - cv) <= max(2.0, 0.05 * r) and int(sel.sum()) >= 8:
+                    cu, cv, r = su, sv, sr
+                    n_limb, limb_pts = int(sel.sum()), arc_edges.points[sel]
+                    step_ramp_circle = True
     if method == "limb" and cfg.limb_model and theta is not None:
         prior = None
         if cfg.radius_prior_px is not None:
@@ -1192,6 +1250,7 @@ def _detect_moon(
         su, sv, sr = cu, cv, r
         start_blur = (sig0, 0.3)
         circle, guard = (cu, cv, r), circle_covariance(limb_pts, cu, cv, r)
+        inflation = correlation_inflation(limb_pts, cu, cv, r)
         for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
             fit = fit_limb_model(  # the first's circle
                 signal,
@@ -1209,7 +1268,9 @@ def _detect_moon(
             # the model has no maria and a Gaussian edge: where it moves far from the
             # limb circle (a dark mare across the band, a wide blur) it is not trusted
             # (with a known-radius prior, the crescents' tool, the model is trusted)
-            if fit is None or not _model_agrees(fit, circle, guard, len(limb_pts), cfg, prior):
+            if fit is None or not _model_agrees(
+                fit, circle, guard, len(limb_pts), cfg, prior, step_ramp_circle, inflation
+            ):
                 break
             moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
             su, sv, sr = fit.u, fit.v, fit.radius
@@ -1246,6 +1307,8 @@ def _model_agrees(
     limb_points: int,
     cfg: DetectorConfig,
     prior: tuple[float, float] | None,
+    independent: bool = False,
+    inflation: float = 1.0,
 ) -> bool:
     """Whether the limb-model fit may replace the limb circle it started from.
 
@@ -1264,14 +1327,14 @@ def _model_agrees(
     move = math.hypot(fit.u - cu, fit.v - cv)
     if prior is not None:
         return move <= max(3.0, 0.15 * r)
-    floor = max(cfg.limb_model_max_move_px, 0.015 * r)
+    floor = 0.0 if independent else max(cfg.limb_model_max_move_px, 0.015 * r)
     if move <= floor:
         return True
     pinned = fit.limb_darkening >= LD_MAX - 0.01 or not 0.31 < fit.sigma < SIGMA_MAX - 0.01
     if pinned:
         return False
     worst = float(np.linalg.eigvalsh(circle_cov[:2, :2])[-1])
-    sigma = math.sqrt(max(0.0, worst) * limb_points)
+    sigma = math.sqrt(max(0.0, worst) * (inflation**2 if independent else limb_points))
     return math.isfinite(sigma) and move <= cfg.limb_model_max_move_sigma * sigma
 
 

@@ -64,11 +64,13 @@ def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
 
 
 def test_half_moon_every_frame_within_0p5_px_at_640x480() -> None:
-    # R = 20 px, limb model fit: 0.145 px RMS, 0.37 px max over 40 frames (docs/vision.md)
+    # R = 20 px: 0.114 px RMS, 0.19 px max on these 12 frames (0.135 / 0.29 over 40 of
+    # seed 7; docs/vision.md). The step + ramp limb circle is kept ("limb") where the
+    # limb model moves beyond its centre uncertainty
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25
-    assert methods == {"limb_model"}
+    assert "limb_model" in methods and methods <= {"limb_model", "limb"}
 
 
 def test_half_moon_centre_within_0p5_px_at_full_resolution() -> None:

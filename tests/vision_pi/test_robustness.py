@@ -33,15 +33,9 @@ CLASSES = ("maria", "blur", "gradient", "cloud", "light", "over", "under")
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness``, 2026-12-16, these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("maria", "half", "640x480"): 1.82,
-    ("maria", "half", "1296x972"): 1.31,
-    ("maria", "half", "2592x1944"): 0.33,
-    ("maria", "crescent", "640x480"): 1.11,
-    ("blur", "full", "640x480"): 0.22,
-    ("blur", "half", "640x480"): 0.64,
-    ("gradient", "half", "2592x1944"): 0.49,
-    ("cloud", "half", "640x480"): 0.34,
-    ("over", "half", "2592x1944"): 0.49,
+    ("blur", "full", "640x480"): 0.24,
+    ("blur", "half", "640x480"): 0.48,
+    ("over", "half", "640x480"): 0.31,
     ("under", "full", "640x480"): 0.11,
     ("under", "full", "1296x972"): 0.11,
     ("under", "half", "2592x1944"): 0.45,

@@ -68,7 +68,7 @@ def test_half_moon_centre_on_the_camera_path() -> None:
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2, renderer=_camera_path)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25
-    assert methods == {"limb_model"}
+    assert "limb_model" in methods and methods <= {"limb_model", "limb"}
     errs, methods = _errors("2592x1944", math.pi / 2, 2, seed=2, renderer=_camera_path)
     assert float(errs.max()) < 0.25
     assert methods == {"limb_model"}
