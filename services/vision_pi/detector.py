@@ -827,10 +827,10 @@ def _step_ramp_fit(
 
 def step_ramp_blurs(measured: float, floor: float = 0.3) -> tuple[float, ...]:
     """The blurs (px) that :func:`step_ramp_edges` tries for a limb whose first-moment
-    edges measured ``measured`` px: max(floor, measured x 0.3 .. 1.25). That measure
+    edges measured ``measured`` px: max(floor, measured x 0.3 .. 1.6). That measure
     is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
-    blur on a Minnaert disc at r = 20 px), the window truncates it."""
-    return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25)}))
+    blur on a Minnaert disc at r = 20 px), the window truncates it (1.84 px for 2.84)."""
+    return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.6)}))
 
 
 def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
@@ -1135,13 +1135,38 @@ def _detect_moon(
             edges = edges2
             cu, cv, r, used = limb_circle(edges.points, (cu, cv, r))
             blur = float(np.median(edges.sigma[used]))
+    # the edges by the step + ramp profile model (maria, limb darkening and cloud just
+    # inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
+    # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
+    # noise of its three linear parameters outweighs that bias
+    step_ramp = False
+    fm_points = edges.points
+    if cfg.step_ramp_edges and snr >= cfg.low_snr and len(edges) >= 8:
+        blurs = step_ramp_blurs(blur)
+        sr_edges, _ = step_ramp_edges(
+            signal, rays, (cu, cv), blurs, reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1])
+        )
+        # most limb rays must fit (a blur far wider than measured fits few)
+        if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
+            su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
+            if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
+                fm_points = edges.points
+                edges, used, step_ramp = sr_edges, sr_used, True
+                cu, cv, r = su, sv, sr
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
     on = np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv) - r) < max(1.0, 0.02 * r)
     # full: limb points all round, and the lit part's centroid at the circle's centre
     # (a gibbous Moon's terminator can pass for limb within the on-circle tolerance)
-    full = angular_coverage(pts[on], cu, cv) > cfg.full_disc_coverage and math.hypot(
+    covered = pts[on]
+    if step_ramp:  # a direction where either estimator finds the limb (the model drops
+        # rays it cannot fit: a dim mare at the limb)
+        fm_on = np.abs(np.hypot(fm_points[:, 0] - cu, fm_points[:, 1] - cv) - r) < max(
+            1.0, 0.02 * r
+        )
+        covered = np.concatenate([covered, fm_points[fm_on]])
+    full = angular_coverage(covered, cu, cv) > cfg.full_disc_coverage and math.hypot(
         centroid[0] - cu, centroid[1] - cv
     ) <= max(0.5, 0.02 * r)
     theta: float | None = None
@@ -1160,26 +1185,15 @@ def _detect_moon(
                 cu, cv, r, used_half = limb_circle(pts[limb_side], (cu, cv, r))
                 n_limb, limb_pts = int(used_half.sum()), pts[limb_side][used_half]
     method = "disc" if full else "limb"
-    if full and cfg.method != "moments" and cfg.step_ramp_edges and snr >= cfg.low_snr:
-        # the disc's limb by the step + ramp profile model (maria, limb darkening and
-        # cloud just inside the limb move the first-moment edges), robust circle
-        widest = step_ramp_blurs(blur)[-1]
-        sr_edges, _ = step_ramp_edges(
-            signal,
-            rays,
-            (cu, cv),
-            step_ramp_blurs(blur),
-            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * widest),
-        )
-        if len(sr_edges) >= 8:
-            su, sv, sr, sel = robust_circle(sr_edges.points, (cu, cv, r))
-            # trusted where the model fits most rays (its best edge inside the search)
-            # and moves the centre by less than
-            # the first-moment edges' bias can (< 1 px); else (a blur much wider than
-            # measured: few rays fit) the first-moment circle stays
-            if 2 * len(sr_edges) >= rays.shape[0] and math.hypot(su - cu, sv - cv) <= 1.0:
-                cu, cv, r = su, sv, sr
-                n_limb, limb_pts = int(sel.sum()), sr_edges.points[sel]
+    # the lit part of any phase spans the disc's diameter along the cusps' line (less
+    # only where thin cusps fall below the threshold): no circle may be wider
+    r_max = 0.5 * max(cand.w, cand.h) + 2.0 + 2.0 * blur
+    if full and cfg.method != "moments" and step_ramp:
+        # the disc: a Tukey-weighted circle through all the step + ramp limb points
+        su, sv, sr, sel = robust_circle(pts, (cu, cv, r))
+        if math.hypot(su - cu, sv - cv) <= 1.0:
+            cu, cv, r = su, sv, sr
+            n_limb, limb_pts = int(sel.sum()), pts[sel]
     if cfg.method == "moments":
         cu, cv = _intensity_moments(signal, cu, cv, r, noise)
         method = "moments"
@@ -1198,23 +1212,26 @@ def _detect_moon(
             if arc.shape[0] < 8:
                 break
             pu, pv = cu, cv
-            cu, cv, r, used_arc = limb_circle(arc, (cu, cv, r))
+            au, av, ar, used_arc = limb_circle(arc, (cu, cv, r))
+            if not (ar <= r_max and abs(ar - r) <= 0.15 * r):
+                # wider than the lit part can be, or 15 % off the circle through the
+                # limb points all round (which rejected the terminator): maria or a
+                # cloud edge on the arc, not the limb
+                break
+            cu, cv, r = au, av, ar
             n_limb = int(used_arc.sum())
             limb_pts = arc[used_arc]
             if math.hypot(cu - pu, cv - pv) < 0.01 * off:
                 break  # the lit direction would move < 0.6 deg: the same arc again
     step_ramp_circle = False
-    if method == "limb" and theta is not None and cfg.step_ramp_edges and snr >= cfg.low_snr:
-        # the lit limb's points by the step + ramp model too (maria and limb darkening
-        # move the first-moment edges there as on a full disc), robust circle, on the
-        # whole lit limb (the arc of the first circle leaves its centre uncertain along
-        # the lit direction): every ray within ``step_ramp_half_arc_deg`` of the lit
-        # direction whose model window lies on the lit part (the Moon is lit
-        # ``depth`` px inside the limb along the ray: not near a cusp, where the
-        # terminator closes in)
-        blurs = step_ramp_blurs(blur)
-        depth = 2.0 * blurs[-1] + 3.0
-        dx, dy = rays[:, 0] - cu, rays[:, 1] - cv
+    if method == "limb" and theta is not None and step_ramp:
+        # a partial Moon: a Tukey circle through the step + ramp points of the whole lit
+        # limb (the arc above leaves its centre uncertain along the lit direction):
+        # every point within ``step_ramp_half_arc_deg`` of the lit direction whose
+        # model window lies on the lit part (the Moon lit ``depth`` px inside it
+        # along the ray: not near a cusp, where the terminator closes in)
+        depth = 2.0 * float(edges.sigma.max()) + 3.0
+        dx, dy = pts[:, 0] - cu, pts[:, 1] - cv
         ang = np.arctan2(dy, dx) - theta
         ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
         dist = np.maximum(np.hypot(dx, dy), 1e-9)
@@ -1223,23 +1240,15 @@ def _detect_moon(
         iy = np.rint(cv + dy * scale).astype(np.int64)
         h, w = labels.shape
         inside_ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-        lit_deep = np.zeros(rays.shape[0], dtype=bool)
+        lit_deep = np.zeros(pts.shape[0], dtype=bool)
         lit_deep[inside_ok] = labels[iy[inside_ok], ix[inside_ok]] == cand.label
-        arc_rays = rays[(np.abs(ang) < math.radians(cfg.step_ramp_half_arc_deg)) & lit_deep]
-        if arc_rays.shape[0] >= 16:
-            arc_edges, _ = step_ramp_edges(
-                signal,
-                arc_rays,
-                (cu, cv),
-                blurs,
-                reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
-            )
-            if 2 * len(arc_edges) >= arc_rays.shape[0]:
-                su, sv, sr, sel = robust_circle(arc_edges.points, (cu, cv, r))
-                if math.hypot(su - cu, sv - cv) <= max(2.0, 0.05 * r) and int(sel.sum()) >= 8:
-                    cu, cv, r = su, sv, sr
-                    n_limb, limb_pts = int(sel.sum()), arc_edges.points[sel]
-                    step_ramp_circle = True
+        arc_pts = pts[(np.abs(ang) < math.radians(cfg.step_ramp_half_arc_deg)) & lit_deep]
+        if arc_pts.shape[0] >= 16:
+            su, sv, sr, sel = robust_circle(arc_pts, (cu, cv, r))
+            if math.hypot(su - cu, sv - cv) <= max(2.0, 0.05 * r) and int(sel.sum()) >= 8:
+                cu, cv, r = su, sv, sr
+                n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
+                step_ramp_circle = True
     if method == "limb" and cfg.limb_model and theta is not None:
         prior = None
         if cfg.radius_prior_px is not None:

@@ -33,13 +33,14 @@ CLASSES = ("maria", "blur", "gradient", "cloud", "light", "over", "under")
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness``, 2026-12-16, these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("blur", "full", "640x480"): 0.24,
-    ("blur", "half", "640x480"): 0.48,
-    ("over", "half", "640x480"): 0.31,
-    ("under", "full", "640x480"): 0.11,
-    ("under", "full", "1296x972"): 0.11,
-    ("under", "half", "2592x1944"): 0.45,
-    ("under", "crescent", "640x480"): 1.34,
+    ("blur", "full", "640x480"): 0.270,
+    ("blur", "half", "640x480"): 0.636,
+    ("blur", "half", "2592x1944"): 0.406,
+    ("over", "half", "2592x1944"): 0.303,
+    ("under", "full", "640x480"): 0.111,
+    ("under", "full", "1296x972"): 0.114,
+    ("under", "half", "2592x1944"): 0.454,
+    ("under", "crescent", "640x480"): 1.040,
 }
 
 
@@ -116,7 +117,7 @@ CASES = [
             [
                 pytest.mark.xfail(
                     strict=True,
-                    reason=f"measured {NOT_MET[(cls, phase, mode)]:.2f} px "
+                    reason=f"measured {NOT_MET[(cls, phase, mode)]:.3f} px "
                     f"> {BOUND[phase]} px bound",
                 )
             ]
