@@ -41,6 +41,12 @@ from numpy.typing import NDArray
 
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 
+COMPILED_SEARCH: Any
+try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
+    from skyhold.vision_pi.step_ramp_kernel import step_ramp_search as COMPILED_SEARCH
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    COMPILED_SEARCH = None
+
 Frame = NDArray[np.uint8] | NDArray[np.uint16]
 FloatArray = NDArray[np.float64]
 
@@ -739,6 +745,51 @@ def _step_ramp_sse(
     return np.asarray(sse), np.asarray(x[0])
 
 
+def _step_ramp_search_numpy(
+    xw: NDArray[np.float32],
+    yw: NDArray[np.float32],
+    ww: NDArray[np.float32],
+    e0: FloatArray,
+    sg: FloatArray,
+    search_px: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The step + ramp edge search (numpy; :mod:`skyhold.vision_pi.step_ramp_kernel` is
+    the compiled one): per ray (windows ``xw, yw, ww`` (N, W), steepest fall ``e0``)
+    and blur of ``sg`` (S,): 7 candidates within max(``search_px``, sigma) of ``e0``,
+    5 around the best at half the spacing, a parabola through the residuals.
+    Returns edge px, residual sum of squares, step height and validity, each (N, S)."""
+    nr, ns = xw.shape[0], sg.size
+    n2, s2 = np.arange(nr)[:, None], np.arange(ns)[None, :]
+    centre_e = np.repeat(e0[:, None], ns, axis=1)  # (N, S)
+    half = np.maximum(search_px, sg)  # (S,)
+    ok = np.ones((nr, ns), dtype=bool)
+    e = best_sse = best_h = centre_e
+    for stage, nk in enumerate((7, 5)):
+        base = np.linspace(-1.0, 1.0, nk)
+        cand = centre_e[:, :, None] + half[None, :, None] * base[None, None, :]  # (N,S,K)
+        sse, height = _step_ramp_sse(xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk))
+        sse, height = sse.reshape(nr, ns, nk), height.reshape(nr, ns, nk)
+        j = np.argmin(sse, axis=2)
+        if stage == 0:
+            ok &= (j > 0) & (j < nk - 1)  # the edge is not within the search
+        jc = np.clip(j, 1, nk - 2)
+        spacing = 2.0 * half / (nk - 1)
+        if stage == 1:
+            lo, mid, hi = sse[n2, s2, jc - 1], sse[n2, s2, jc], sse[n2, s2, jc + 1]
+            den = lo - 2.0 * mid + hi
+            frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
+            e = cand[n2, s2, jc] + np.clip(frac, -1.0, 1.0) * spacing[None, :]
+            best_sse, best_h = mid, height[n2, s2, jc]
+        centre_e = cand[n2, s2, jc]
+        half = spacing  # the next stage spans +-1 spacing around the best
+    ok &= best_h > 0
+    return e, best_sse, best_h, ok
+
+
+_SEARCH: Any = COMPILED_SEARCH if COMPILED_SEARCH is not None else _step_ramp_search_numpy
+_WINDOW_DTYPE: Any = np.float64 if COMPILED_SEARCH is not None else np.float32
+
+
 def _step_ramp_fit(
     image: NDArray[np.float32],
     rays: FloatArray,
@@ -778,36 +829,12 @@ def _step_ramp_fit(
     n_out = math.ceil((outside_sigmas * ws + 1.0) / step) + 1
     idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
     m = offsets.size
-    ww = ((idx >= 0) & (idx < m)).astype(np.float32)
+    ww = ((idx >= 0) & (idx < m)).astype(_WINDOW_DTYPE)
     idx = np.clip(idx, 0, m - 1)
     rows = np.arange(rays.shape[0])[:, None]
-    xw = offsets[idx].astype(np.float32)
-    yw = np.asarray(prof[rows, idx], dtype=np.float32)
-    nr, ns = rays.shape[0], sg.size
-    n2, s2 = np.arange(nr)[:, None], np.arange(ns)[None, :]
-    centre_e = np.repeat(e0[:, None], ns, axis=1)  # (N, S)
-    half = np.maximum(search_px, sg)  # (S,)
-    ok = np.ones((nr, ns), dtype=bool)
-    e = best_sse = best_h = centre_e
-    for stage, nk in enumerate((7, 5)):
-        base = np.linspace(-1.0, 1.0, nk)
-        cand = centre_e[:, :, None] + half[None, :, None] * base[None, None, :]  # (N,S,K)
-        sse, height = _step_ramp_sse(xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk))
-        sse, height = sse.reshape(nr, ns, nk), height.reshape(nr, ns, nk)
-        j = np.argmin(sse, axis=2)
-        if stage == 0:
-            ok &= (j > 0) & (j < nk - 1)  # the edge is not within the search
-        jc = np.clip(j, 1, nk - 2)
-        spacing = 2.0 * half / (nk - 1)
-        if stage == 1:
-            lo, mid, hi = sse[n2, s2, jc - 1], sse[n2, s2, jc], sse[n2, s2, jc + 1]
-            den = lo - 2.0 * mid + hi
-            frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
-            e = cand[n2, s2, jc] + np.clip(frac, -1.0, 1.0) * spacing[None, :]
-            best_sse, best_h = mid, height[n2, s2, jc]
-        centre_e = cand[n2, s2, jc]
-        half = spacing  # the next stage spans +-1 spacing around the best
-    ok &= best_h > 0
+    xw = offsets[idx].astype(_WINDOW_DTYPE)
+    yw = np.asarray(prof[rows, idx], dtype=_WINDOW_DTYPE)
+    e, best_sse, best_h, ok = _SEARCH(xw, yw, ww, e0, sg, search_px)
     common = ok.all(axis=1)
     samples = max(1.0, float(ww.sum(-1).mean()))
     if common.any():
@@ -815,7 +842,7 @@ def _step_ramp_fit(
     else:
         costs = [
             float(np.mean(best_sse[ok[:, k], k])) / samples if ok[:, k].any() else math.inf
-            for k in range(ns)
+            for k in range(sg.size)
         ]
     k = int(np.argmin(costs))
     sel = ok[:, k]

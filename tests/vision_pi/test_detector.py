@@ -11,7 +11,17 @@ import numpy as np
 import pytest
 
 from skyhold.camera_model import CameraModel
-from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect, fit_circle
+from skyhold.vision_pi import detector as det_mod
+from skyhold.vision_pi.detector import (
+    DetectorConfig,
+    Reason,
+    Window,
+    detect,
+    fit_circle,
+    robust_circle,
+    step_ramp_blurs,
+    step_ramp_edges,
+)
 from skyhold.vision_pi.synthetic_sky import (
     Image,
     SkyScene,
@@ -236,3 +246,74 @@ def test_fit_limb_model_recovers_the_centre_from_a_1_px_offset_start() -> None:
     assert fit is not None and fit.pixels > 500
     assert math.hypot(fit.u - scene.u, fit.v - scene.v) < 0.1
     assert abs(fit.radius - 40.0) < 0.2 and 0.5 < fit.sigma < 2.0
+
+
+def _limb_darkened_disc(r: float, sigma: float, size: int = 128) -> np.ndarray:
+    """A disc of radius ``r`` px at the image centre, brightness 200 x mu^0.4 (a
+    Minnaert-like limb darkening: steep at the limb) on 0, 8 x 8 supersampled, blurred
+    by a Gaussian of ``sigma`` px; float32, noise-free."""
+    s = 8
+    c = (size - 1) / 2.0
+    g = (np.arange(size * s) + 0.5) / s - 0.5
+    rho2 = ((g[None, :] - c) ** 2 + (g[:, None] - c) ** 2) / (r * r)
+    fine = np.where(rho2 < 1.0, 200.0 * np.clip(1.0 - rho2, 0.0, 1.0) ** 0.2, 0.0)
+    img = fine.reshape(size, s, size, s).mean(axis=(1, 3))
+    return np.asarray(cv2.GaussianBlur(img, (0, 0), sigma), dtype=np.float32)
+
+
+@pytest.mark.parametrize("sigma", [1.2, 2.5])
+def test_step_ramp_edges_find_a_limb_darkened_limb_and_its_blur(sigma: float) -> None:
+    """The first moment of the fall sits inside a steeply limb-darkened limb and
+    measures a wide blur too narrow (its window truncates it); the step + ramp model,
+    started from that blur as the detector does, puts the edge nearer the limb and
+    finds the blur (measured: r 29.70 / 29.34 px against 29.44 / 29.19, blur 1.39 /
+    2.75 px against 1.39 / 1.72; a noise-free r = 30 px disc)."""
+    r = 30.0
+    img = _limb_darkened_disc(r, sigma)
+    c = (img.shape[1] - 1) / 2.0
+    t = np.linspace(0, 2 * math.pi, 64, endpoint=False)
+    rays = np.column_stack([c + (r + 1.0) * np.cos(t), c + (r + 1.0) * np.sin(t)])
+    first = det_mod.subpixel_edges(img, rays, (c, c), reach=8.0)
+    first_blur = float(np.median(first.sigma))
+    edges, found = step_ramp_edges(img, rays, (c, c), step_ramp_blurs(first_blur), reach=8.0)
+    assert len(edges) == 64
+    r_model = float(np.mean(np.hypot(edges.points[:, 0] - c, edges.points[:, 1] - c)))
+    r_first = float(np.mean(np.hypot(first.points[:, 0] - c, first.points[:, 1] - c)))
+    assert r_first + 0.1 < r_model < r
+    assert abs(found - sigma) < 0.2 * sigma + 0.1
+
+
+def test_robust_circle_ignores_outlying_edge_points() -> None:
+    t = np.linspace(0, 2 * math.pi, 80, endpoint=False)
+    rad = np.full(t.size, 25.0)
+    rad[::5] += 2.0  # a cloud edge or a mare rim: 20 % of the points 2 px out
+    pts = np.column_stack([40.0 + rad * np.cos(t), 30.0 + rad * np.sin(t)])
+    u, v, r, sel = robust_circle(pts, (41.0, 29.0, 24.0))
+    assert (u, v, r) == pytest.approx((40.0, 30.0, 25.0), abs=1e-6)
+    assert int(sel.sum()) == 64
+
+
+def test_compiled_and_numpy_step_ramp_searches_agree() -> None:
+    if det_mod.COMPILED_SEARCH is None:
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(3)
+    img = _limb_darkened_disc(30.0, 1.0) + rng.normal(0.0, 2.0, (128, 128)).astype(np.float32)
+    c = 63.5
+    t = np.linspace(0, 2 * math.pi, 48, endpoint=False)
+    rays = np.column_stack([c + 31.0 * np.cos(t), c + 31.0 * np.sin(t)])
+    blurs = step_ramp_blurs(1.3)
+    out = []
+    for search, dtype in (
+        (det_mod.COMPILED_SEARCH, np.float64),
+        (det_mod._step_ramp_search_numpy, np.float32),
+    ):
+        saved = det_mod._SEARCH, det_mod._WINDOW_DTYPE
+        det_mod._SEARCH, det_mod._WINDOW_DTYPE = search, dtype
+        try:
+            out.append(det_mod._step_ramp_fit(img, rays, (c, c), blurs, reach=8.0))
+        finally:
+            det_mod._SEARCH, det_mod._WINDOW_DTYPE = saved
+    (a, sa, ca), (b, sb, cb) = out
+    assert sa == sb and len(a) == len(b) == 48
+    assert float(np.max(np.abs(a.points - b.points))) < 1e-3
+    assert ca == pytest.approx(cb, rel=1e-3)
