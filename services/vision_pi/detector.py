@@ -893,8 +893,8 @@ def robust_circle(
         dx, dy = points[:, 0] - cu, points[:, 1] - cv
         dist = np.maximum(np.hypot(dx, dy), 1e-9)
         res = dist - r
-        med = float(np.median(res))
-        s = max(0.02, 1.4826 * float(np.median(np.abs(res - med))))
+        med = _quantile(res, 0.5)
+        s = max(0.02, 1.4826 * _quantile(np.abs(res - med), 0.5))
         t = (res - med) / (c * s)
         w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
         if int(np.count_nonzero(w)) < 8:
