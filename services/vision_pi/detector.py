@@ -9,17 +9,19 @@ Moon mode (bright object on a dark sky)
     2. threshold at ``background + detect_sigma x noise``, keep the largest connected
        component;
     3. sub-pixel edge points: along rays from the component's centroid through its
-       contour points, the half-way crossing between the inside level and the sky
-       (for a blurred step this is the true edge, whatever the blur);
-    4. the disc: a least-squares circle fitted to the *limb*. The lit part of any phase
-       is bounded by the limb (a half circle from cusp to cusp) and the terminator,
-       which always lies *inside* the disc; so the fit starts from the minimum
-       enclosing circle and iteratively keeps only edge points on or outside the
-       current circle, rejecting the terminator;
-    5. for a full disc (limb points all the way round and background-subtracted
-       intensity moments agreeing with the fit) the centre is the intensity moments,
-       which use every pixel; otherwise the limb fit (the lit-part centroid of a half
-       Moon is off by about 0.4 R).
+       contour points, the first moment of the profile's fall, then (above 50 sigma)
+       a blurred step + inner ramp fitted to each ray (:func:`step_ramp_edges`: limb
+       darkening, maria and cloud just inside the limb do not move it);
+    4. the disc: a circle fitted to the *limb*. The lit part of any phase is bounded
+       by the limb (a half circle from cusp to cusp) and the terminator, which always
+       lies *inside* the disc; so the fit starts from the minimum enclosing circle and
+       iteratively keeps only edge points on or outside the current circle, rejecting
+       the terminator (:func:`limb_circle`);
+    5. for a full disc (limb points all the way round) a Tukey-weighted circle through
+       them all (:func:`robust_circle`); for a partial Moon a Tukey circle through the
+       lit limb's points, refined by the limb-model fit where that agrees with it
+       (the lit-part centroid of a half Moon is off by about 0.4 R). See
+       docs/vision.md for the measured errors.
 
 Colour mode (the paper's laboratory targets): the centroid (binary moments) of the
 largest blob inside a configured HSV range (OpenCV ranges: H 0-179, S and V 0-255; a
