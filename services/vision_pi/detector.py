@@ -789,6 +789,16 @@ def _step_ramp_search_numpy(
 
 
 _SEARCH: Any = COMPILED_SEARCH if COMPILED_SEARCH is not None else _step_ramp_search_numpy
+
+
+def warm_up() -> None:
+    """Load (on a fresh install: compile, ~1.7 s) the compiled step + ramp kernel now
+    rather than on the first frame; a no-op without numba."""
+    if COMPILED_SEARCH is not None:
+        one = np.zeros((1, 4))
+        COMPILED_SEARCH(one, one, one, np.zeros(1), np.ones(1), 1.5)
+
+
 _WINDOW_DTYPE: Any = np.float64 if COMPILED_SEARCH is not None else np.float32
 
 

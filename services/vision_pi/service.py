@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from skyhold import sdnotify
 from skyhold.schemas import keys, messages
 from skyhold.vision_pi.cameras import Camera, CameraError, CapturedFrame, UnreadableFrame
-from skyhold.vision_pi.detector import Detection, Reason
+from skyhold.vision_pi.detector import Detection, Reason, warm_up
 from skyhold.vision_pi.tracker import Tracker
 
 log = logging.getLogger("skyhold.vision")
@@ -447,7 +447,10 @@ class VisionService:
         return msg
 
     def run(self, stop: threading.Event, max_frames: int | None = None) -> None:
-        """Step until ``stop`` is set (or ``max_frames`` observations were published)."""
+        """Step until ``stop`` is set (or ``max_frames`` observations were published).
+        The detector's compiled kernel is loaded (compiled, on a fresh install: ~1.7 s)
+        on a thread meanwhile, so that the camera's open overlaps it."""
+        threading.Thread(target=warm_up, name="vision-warm-up", daemon=True).start()
         try:
             while not stop.is_set() and (max_frames is None or self.seq < max_frames):
                 self.step()
