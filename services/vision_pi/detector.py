@@ -640,6 +640,7 @@ def step_ramp_edges(
     outside_sigmas: float = 3.0,
     search_px: float = 1.5,
     search_rays: int = 24,
+    search_on: FloatArray | None = None,
 ) -> tuple[Edges, float]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -659,13 +660,16 @@ def step_ramp_edges(
     The blur is measured by the same model: of ``sigmas`` (px,
     :func:`step_ramp_blurs`), the one whose fits leave the least residual on the same
     samples (the windows are those of the widest), on every k-th ray for about
-    ``search_rays`` of them when there are more than twice that.
+    ``search_rays`` of them when there are more than twice that, or of ``search_on``
+    (points near the limb, e.g. the first-moment limb points: a terminator's gradual
+    fall, which no blur fits, would otherwise vote).
     Returns (edges, that sigma px): the points, the sigma for each, and the step height
     ``a`` (DN) as ``inner``; rays whose step is not positive or whose best ``e`` is at
     the search's end are dropped."""
     args = (reach, step, inside_sigmas, outside_sigmas, search_px)
-    if len(sigmas) > 1 and rays.shape[0] > 2 * search_rays:
-        sub = rays[:: max(1, rays.shape[0] // search_rays)]
+    pool = rays if search_on is None else search_on
+    if len(sigmas) > 1 and (search_on is not None or rays.shape[0] > 2 * search_rays):
+        sub = pool[:: max(1, pool.shape[0] // search_rays)]
         _, sigma, _ = _step_ramp_fit(image, sub, centre, sigmas, *args)
         sigmas = (sigma,)
     edges, sigma, _ = _step_ramp_fit(image, rays, centre, sigmas, *args)
@@ -1183,7 +1187,12 @@ def _detect_moon(
     if cfg.step_ramp_edges and snr >= cfg.low_snr and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
         sr_edges, _ = step_ramp_edges(
-            signal, rays, (cu, cv), blurs, reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1])
+            signal,
+            rays,
+            (cu, cv),
+            blurs,
+            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
+            search_on=edges.points[used] if int(used.sum()) >= 8 else None,
         )
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):

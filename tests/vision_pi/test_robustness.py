@@ -34,9 +34,8 @@ CLASSES = ("maria", "blur", "gradient", "cloud", "light", "over", "under")
 #: ``python -m tests.vision_pi.test_robustness``, 2026-12-16, these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "640x480"): 0.270,
-    ("blur", "half", "640x480"): 0.636,
-    ("blur", "half", "2592x1944"): 0.406,
-    ("over", "half", "2592x1944"): 0.303,
+    ("blur", "half", "640x480"): 0.496,
+    ("over", "half", "2592x1944"): 0.302,
     ("under", "full", "640x480"): 0.111,
     ("under", "full", "1296x972"): 0.114,
     ("under", "half", "2592x1944"): 0.454,
