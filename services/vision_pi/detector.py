@@ -641,6 +641,7 @@ def step_ramp_edges(
     search_px: float = 1.5,
     search_rays: int = 24,
     search_on: FloatArray | None = None,
+    full_model: bool = True,
 ) -> tuple[Edges, float]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -662,11 +663,12 @@ def step_ramp_edges(
     samples (the windows are those of the widest), on every k-th ray for about
     ``search_rays`` of them when there are more than twice that, or of ``search_on``
     (points near the limb, e.g. the first-moment limb points: a terminator's gradual
-    fall, which no blur fits, would otherwise vote).
+    fall, which no blur fits, would otherwise vote). ``full_model`` False fits the
+    blurred step alone (a = the only parameter): less noise, for a faint limb.
     Returns (edges, that sigma px): the points, the sigma for each, and the step height
     ``a`` (DN) as ``inner``; rays whose step is not positive or whose best ``e`` is at
     the search's end are dropped."""
-    args = (reach, step, inside_sigmas, outside_sigmas, search_px)
+    args = (reach, step, inside_sigmas, outside_sigmas, search_px, full_model)
     pool = rays if search_on is None else search_on
     if len(sigmas) > 1 and (search_on is not None or rays.shape[0] > 2 * search_rays):
         sub = pool[:: max(1, pool.shape[0] // search_rays)]
@@ -711,6 +713,7 @@ def _step_ramp_sse(
     ww: NDArray[np.float32],
     cand: FloatArray,
     sigma: FloatArray,
+    full_model: bool = True,
 ) -> tuple[FloatArray, FloatArray]:
     """Residual sum of squares and step height of the step + ramp model with its edge
     at each of ``cand`` (N, K) px and blur ``sigma`` (K,) px, on each ray's window
@@ -745,8 +748,11 @@ def _step_ramp_sse(
         np.broadcast_to(y.sum(-1, dtype=np.float64), shape),
         (rp * y).sum(-1, dtype=np.float64),
     )
-    x = _cramer_sym3(m, b)
     yy = (y * y).sum(-1, dtype=np.float64)
+    if not full_model:  # the blurred step alone
+        a0 = np.where(m[0] > 1e-12, b[0] / np.where(m[0] > 1e-12, m[0], 1.0), 0.0)
+        return np.asarray(yy - a0 * b[0]), np.asarray(a0)
+    x = _cramer_sym3(m, b)
     sse = yy - (x[0] * b[0] + x[1] * b[1] + x[2] * b[2])
     return np.asarray(sse), np.asarray(x[0])
 
@@ -758,6 +764,7 @@ def _step_ramp_search_numpy(
     e0: FloatArray,
     sg: FloatArray,
     search_px: float,
+    full_model: bool = True,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """The step + ramp edge search (numpy; :mod:`skyhold.vision_pi.step_ramp_kernel` is
     the compiled one): per ray (windows ``xw, yw, ww`` (N, W), steepest fall ``e0``)
@@ -773,7 +780,9 @@ def _step_ramp_search_numpy(
     for stage, nk in enumerate((7, 5)):
         base = np.linspace(-1.0, 1.0, nk)
         cand = centre_e[:, :, None] + half[None, :, None] * base[None, None, :]  # (N,S,K)
-        sse, height = _step_ramp_sse(xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk))
+        sse, height = _step_ramp_sse(
+            xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk), full_model
+        )
         sse, height = sse.reshape(nr, ns, nk), height.reshape(nr, ns, nk)
         j = np.argmin(sse, axis=2)
         if stage == 0:
@@ -800,7 +809,7 @@ def warm_up() -> None:
     rather than on the first frame; a no-op without numba."""
     if COMPILED_SEARCH is not None:
         one = np.zeros((1, 4))
-        COMPILED_SEARCH(one, one, one, np.zeros(1), np.ones(1), 1.5)
+        COMPILED_SEARCH(one, one, one, np.zeros(1), np.ones(1), 1.5, True)
 
 
 _WINDOW_DTYPE: Any = np.float64 if COMPILED_SEARCH is not None else np.float32
@@ -816,6 +825,7 @@ def _step_ramp_fit(
     inside_sigmas: float = 2.0,
     outside_sigmas: float = 3.0,
     search_px: float = 1.5,
+    full_model: bool = True,
 ) -> tuple[Edges, float, list[float]]:
     """:func:`step_ramp_edges` for each blur of ``sigmas`` at once (windows set by
     the widest): the edges at the blur whose fits leave the least mean squared
@@ -850,7 +860,7 @@ def _step_ramp_fit(
     rows = np.arange(rays.shape[0])[:, None]
     xw = offsets[idx].astype(_WINDOW_DTYPE)
     yw = np.asarray(prof[rows, idx], dtype=_WINDOW_DTYPE)
-    e, best_sse, best_h, ok = _SEARCH(xw, yw, ww, e0, sg, search_px)
+    e, best_sse, best_h, ok = _SEARCH(xw, yw, ww, e0, sg, search_px, full_model)
     common = ok.all(axis=1)
     samples = max(1.0, float(ww.sum(-1).mean()))
     if common.any():
@@ -1184,7 +1194,8 @@ def _detect_moon(
     # noise of its three linear parameters outweighs that bias
     step_ramp = False
     fm_points = edges.points
-    if cfg.step_ramp_edges and snr >= cfg.low_snr and len(edges) >= 8:
+    fm_state = (edges, used, cu, cv, r)
+    if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
         sr_edges, _ = step_ramp_edges(
             signal,
@@ -1193,12 +1204,13 @@ def _detect_moon(
             blurs,
             reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             search_on=edges.points[used] if int(used.sum()) >= 8 else None,
+            full_model=snr >= cfg.low_snr,
         )
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
             if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
-                fm_points = edges.points
+                fm_state = (edges, used, cu, cv, r)
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
     pts = edges.points if len(edges) >= 8 else rays
@@ -1217,6 +1229,14 @@ def _detect_moon(
     full = angular_coverage(covered, cu, cv) > cfg.full_disc_coverage and math.hypot(
         centroid[0] - cu, centroid[1] - cv
     ) <= max(0.5, 0.02 * r)
+    if not full and step_ramp and snr < cfg.low_snr:
+        # a faint partial Moon: the limb model (every band pixel) does better than a
+        # circle through the step-only edges (under-exposed half Moons at 640x480:
+        # 0.54 against 0.15 px); back to the first-moment edges and circle
+        edges, used, cu, cv, r = fm_state
+        step_ramp = False
+        pts = edges.points if len(edges) >= 8 else rays
+        n_limb, limb_pts = int(used.sum()), pts[used]
     theta: float | None = None
     if full and cfg.method != "moments":
         # ... and no terminator hidden in the circle: near full phase it lies less

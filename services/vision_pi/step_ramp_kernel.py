@@ -37,9 +37,10 @@ def _sse(
     n: int,
     c: float,
     sigma: float,
+    full_model: bool,
 ) -> tuple[float, float]:
     """(residual sum of squares, step height) of ray ``n``'s window with the edge at
-    ``c`` px and blur ``sigma`` px."""
+    ``c`` px and blur ``sigma`` px (``full_model`` False: the step alone)."""
     m00 = m01 = m02 = m11 = m12 = m22 = 0.0
     b0 = b1 = b2 = yy = 0.0
     scale = 1.0 / (sigma * Z_STEP)
@@ -65,6 +66,10 @@ def _sse(
         b1 += y
         b2 += rp * y
         yy += y * y
+    if not full_model:
+        if m00 <= 1e-12:
+            return yy, 0.0
+        return yy - b0 * b0 / m00, b0 / m00
     c00 = m11 * m22 - m12 * m12
     c01 = m02 * m12 - m01 * m22
     c02 = m01 * m12 - m02 * m11
@@ -88,10 +93,12 @@ def step_ramp_search(
     e0: NDArray[np.float64],
     sigmas: NDArray[np.float64],
     search_px: float,
+    full_model: bool,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Edge (px), residual sum of squares, step height and validity, each (N, S), for
     rays with window samples ``xw, yw, ww`` (N, W), steepest falls ``e0`` (N,) and
-    blurs ``sigmas`` (S,)."""
+    blurs ``sigmas`` (S,); ``full_model`` False fits the blurred step alone (no constant,
+    no ramp: for noisy limbs)."""
     nr, ns = xw.shape[0], sigmas.shape[0]
     e = np.zeros((nr, ns))
     sse_out = np.zeros((nr, ns))
@@ -108,7 +115,7 @@ def step_ramp_search(
             centre = e0[n]
             j = 0
             for q in range(7):
-                s1[q], h1[q] = _sse(xw, yw, ww, n, centre + half * (-1.0 + q / 3.0), sg)
+                s1[q], h1[q] = _sse(xw, yw, ww, n, centre + half * (-1.0 + q / 3.0), sg, full_model)
                 if s1[q] < s1[j]:
                     j = q
             valid = 0 < j < 6
@@ -117,7 +124,7 @@ def step_ramp_search(
             half = spacing
             j = 0
             for q in range(5):
-                s2[q], h2[q] = _sse(xw, yw, ww, n, centre + half * (-1.0 + q / 2.0), sg)
+                s2[q], h2[q] = _sse(xw, yw, ww, n, centre + half * (-1.0 + q / 2.0), sg, full_model)
                 if s2[q] < s2[j]:
                     j = q
             jc = min(max(j, 1), 3)

@@ -36,8 +36,6 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "640x480"): 0.270,
     ("blur", "half", "640x480"): 0.496,
     ("over", "half", "2592x1944"): 0.302,
-    ("under", "full", "640x480"): 0.111,
-    ("under", "full", "1296x972"): 0.114,
     ("under", "half", "2592x1944"): 0.454,
     ("under", "crescent", "640x480"): 1.040,
 }
