@@ -145,10 +145,11 @@ class DetectorConfig:
             below ``low_snr`` noise sigmas (under-exposed: noisier edges).
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
-        step_ramp_edges: a full disc's limb points by :func:`step_ramp_edges` and the
-            circle by :func:`robust_circle` (False: the first-moment edges' circle);
-            for a partial Moon, on the lit limb's rays within ``step_ramp_half_arc_deg``
-            of the lit direction whose model window is lit.
+        step_ramp_edges: the limb points by :func:`step_ramp_edges` after the
+            first-moment passes (the step alone below ``low_snr``), a full disc's
+            circle by :func:`robust_circle` through them, a partial Moon's (above
+            ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
+            direction whose model window is lit (False: the first-moment edges only).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
@@ -617,18 +618,6 @@ def subpixel_edges(
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
 
-def _ndtr(z: FloatArray) -> FloatArray:
-    """The standard normal CDF (vectorised, via erf: numpy has no erf, so the
-    Abramowitz-Stegun 7.1.26 rational approximation, |error| < 1.5e-7)."""
-    a = np.abs(z) / math.sqrt(2.0)
-    t = 1.0 / (1.0 + 0.3275911 * a)
-    poly = t * (
-        0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))
-    )
-    erf = 1.0 - poly * np.exp(-a * a)
-    return np.asarray(0.5 * (1.0 + np.sign(z) * erf))
-
-
 def step_ramp_edges(
     image: NDArray[np.float32],
     rays: FloatArray,
@@ -703,8 +692,9 @@ _Z_STEP = 1.0 / 64.0
 _Z_MAX = 12.0
 _Z_GRID = np.arange(-_Z_MAX, _Z_MAX + _Z_STEP / 2, _Z_STEP)
 #: the blurred unit step Phi(z) and the blurred unit ramp z Phi(z) + phi(z) on _Z_GRID
-_STEP_TABLE = _ndtr(_Z_GRID).astype(np.float32)
-_RAMP_TABLE = (_Z_GRID * _ndtr(_Z_GRID) + np.exp(-0.5 * _Z_GRID**2) / _SQRT_2PI).astype(np.float32)
+_PHI = 0.5 * (1.0 + np.array([math.erf(z / math.sqrt(2.0)) for z in _Z_GRID]))
+_STEP_TABLE = _PHI.astype(np.float32)
+_RAMP_TABLE = (_Z_GRID * _PHI + np.exp(-0.5 * _Z_GRID**2) / _SQRT_2PI).astype(np.float32)
 
 
 def _step_ramp_sse(
