@@ -352,7 +352,7 @@ def _ring_drift(gray: Frame, surface: NDArray[np.float32], step: int = 3) -> flo
             (gray[::step, -2:] - surface[::step, -2:]).ravel(),
         ]
     )
-    return float(np.median(ring))
+    return _median(ring)
 
 
 def fit_sky(
@@ -392,15 +392,15 @@ def fit_sky(
         a = np.column_stack([np.ones(n), gx, gy])
     else:
         a = np.ones((n, 1))
-    ok = mad <= 2.5 * max(float(np.median(mad)), 0.5)
+    ok = mad <= 2.5 * max(_median(mad), 0.5)
     if int(ok.sum()) < a.shape[1]:
         ok = np.ones(n, dtype=bool)
     coef = np.zeros(a.shape[1])
     for _ in range(3):
         coef, *_ = np.linalg.lstsq(a[ok], med[ok], rcond=None)
         res = med - a @ coef
-        s = 1.4826 * float(np.median(np.abs(res[ok])))
-        s = max(s, 0.5 * 1.4826 * float(np.median(mad[ok])) / ts, 0.25)
+        s = 1.4826 * _median(np.abs(res[ok]))
+        s = max(s, 0.5 * 1.4826 * _median(mad[ok]) / ts, 0.25)
         keep = ok & (np.abs(res) < 3.0 * s)
         if int(keep.sum()) < a.shape[1] or bool(np.array_equal(keep, ok)):
             break
@@ -408,7 +408,7 @@ def fit_sky(
     full = np.zeros(6)
     full[: coef.size] = coef
     out = full if coef.size == 6 else full[:3]
-    noise = 1.4826 * float(np.median(mad[ok]))
+    noise = 1.4826 * _median(mad[ok])
     return SkyModel(out, w, h, noise, n, int(ok.sum()))
 
 
@@ -438,6 +438,19 @@ def _quantile(values: FloatArray, q: float) -> float:
         return math.nan
     k = min(n - 1, max(0, int(q * (n - 1) + 0.5)))
     return float(np.partition(values, k)[k])
+
+
+def _median(values: FloatArray) -> float:
+    """np.median of a 1-D array (the mean of the two middle values for an even count),
+    by a partition: the same value at a fraction of np.median's per-call cost."""
+    n = int(values.size)
+    if n == 0:
+        return math.nan
+    k = n // 2
+    if n % 2:
+        return float(np.partition(values, k)[k])
+    part = np.partition(values, (k - 1, k))
+    return 0.5 * (float(part[k - 1]) + float(part[k]))
 
 
 def fit_circle(points: FloatArray) -> tuple[float, float, float]:
@@ -952,7 +965,7 @@ def limb_circle(
         used = edges[sel]
         res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
         if it >= 1:
-            tol = max(0.25, 3.0 * 1.4826 * float(np.median(np.abs(res_used))))
+            tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
         if moved < 1e-3 and it >= 2:
             break
     return cu, cv, r, sel
@@ -1160,7 +1173,7 @@ def _detect_moon(
     # reach and window follow the blur measured on the limb
     blur = 1.0
     if len(edges) >= 8:
-        blur = float(np.median(edges.sigma[used]))
+        blur = _median(edges.sigma[used])
     reach = max(cfg.edge_reach_px, 2.0 + 4.0 * blur)
     # ... unless the first pass already had them: rays from a centroid at the circle's
     # centre (a full disc) and a reach and window the blur fits in
@@ -1177,7 +1190,7 @@ def _detect_moon(
         if len(edges2) >= 8:
             edges = edges2
             cu, cv, r, used = limb_circle(edges.points, (cu, cv, r))
-            blur = float(np.median(edges.sigma[used]))
+            blur = _median(edges.sigma[used])
     # the edges by the step + ramp profile model (maria, limb darkening and cloud just
     # inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
     # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
