@@ -1,6 +1,8 @@
 """Vision benchmark: the synthetic camera's cost, then the detector's, one core.
 
-Run: ``.venv/bin/python benchmarks/bench_vision.py [--frames N] [--camera-only]``.
+Run: ``.venv/bin/python benchmarks/bench_vision.py [--frames N] [--camera-only]``
+(``--roi-speed [--also REV]``: 2592x1944 with the ROI against the threshold + contours
++ moments anchor; ``--cpu [--also REV]``: CPU time per detect, less load-sensitive).
 
 Camera: ``SyntheticCamera.open()`` and ``read()`` (unpaced, a full and a half Moon moving
 by up to ~2 px a frame) at 640x480 and 2592x1944, median ms, next to the previous
@@ -283,6 +285,38 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
             )
 
 
+def cpu_table(frames: int, also: tuple[str, ...] = ()) -> None:
+    """CPU time (``time.process_time``) per ``detect()`` on the true ROI, the least of 3
+    passes over the same frames, this detector and the one at each of ``also``, at
+    640x480 and 2592x1944: on a machine shared with other jobs wall-clock medians move
+    with the load (x2 between runs here), CPU time much less."""
+    others = [(r, _detector_at(r)) for r in also]
+    print(f"CPU ms per detect() on the true ROI, least of 3 passes of {frames} frames")
+    print(f"{'phase':>5} {'mode':>10} " + " ".join(f"{r[:9]:>9}" for r, _ in others) + "       now")
+    for name, phase in (("full", 0.0), ("half", math.pi / 2)):
+        for mode in CAMERA_MODES:
+            cam = CameraModel.for_mode(mode)
+            images, truth = moving_moon(cam, phase, frames, 0)
+            wins = [
+                Window.around(u, v, 2.0 * cam.moon_radius_px, cam.width, cam.height)
+                for u, v in truth
+            ]
+            cells = []
+            for mod in [m for _, m in others] + [None]:
+                best = math.inf
+                for _ in range(3):
+                    t0 = time.process_time()
+                    for img, win in zip(images, wins, strict=True):
+                        if mod is None:
+                            detect(img, DetectorConfig(), win, cam.moon_radius_px)
+                        else:
+                            w = mod.Window(win.x0, win.y0, win.x1, win.y1)
+                            mod.detect(img, mod.DetectorConfig(), w, cam.moon_radius_px)
+                    best = min(best, (time.process_time() - t0) / len(images))
+                cells.append(f"{1e3 * best:9.2f}")
+            print(f"{name:>5} {mode:>10} " + " ".join(cells))
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=60, help="frames per case (default 60)")
@@ -299,8 +333,16 @@ def main() -> int:
         metavar="REV",
         help="with --roi-speed: also time the detector at this git revision",
     )
+    p.add_argument(
+        "--cpu",
+        action="store_true",
+        help="only the CPU time per detect() on the true ROI (with --also REV: also REV's)",
+    )
     args = p.parse_args()
     cv2.setNumThreads(1)
+    if args.cpu:
+        cpu_table(min(args.frames, 20), also=tuple(args.also))
+        return 0
     if args.roi_speed:
         roi_speed(args.frames, also=tuple(args.also))
         return 0
