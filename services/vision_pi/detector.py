@@ -1194,7 +1194,7 @@ def _detect_moon(
     # the edges by the step + ramp profile model (maria, limb darkening and cloud just
     # inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
     # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
-    # noise of its three linear parameters outweighs that bias
+    # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
@@ -1213,7 +1213,6 @@ def _detect_moon(
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
             if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
-                fm_state = (edges, used, cu, cv, r)
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
     pts = edges.points if len(edges) >= 8 else rays
