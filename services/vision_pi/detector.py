@@ -9,17 +9,19 @@ Moon mode (bright object on a dark sky)
     2. threshold at ``background + detect_sigma x noise``, keep the largest connected
        component;
     3. sub-pixel edge points: along rays from the component's centroid through its
-       contour points, the half-way crossing between the inside level and the sky
-       (for a blurred step this is the true edge, whatever the blur);
-    4. the disc: a least-squares circle fitted to the *limb*. The lit part of any phase
-       is bounded by the limb (a half circle from cusp to cusp) and the terminator,
-       which always lies *inside* the disc; so the fit starts from the minimum
-       enclosing circle and iteratively keeps only edge points on or outside the
-       current circle, rejecting the terminator;
-    5. for a full disc (limb points all the way round and background-subtracted
-       intensity moments agreeing with the fit) the centre is the intensity moments,
-       which use every pixel; otherwise the limb fit (the lit-part centroid of a half
-       Moon is off by about 0.4 R).
+       contour points, the first moment of the profile's fall, then (above 50 sigma)
+       a blurred step + inner ramp fitted to each ray (:func:`step_ramp_edges`: limb
+       darkening, maria and cloud just inside the limb do not move it);
+    4. the disc: a circle fitted to the *limb*. The lit part of any phase is bounded
+       by the limb (a half circle from cusp to cusp) and the terminator, which always
+       lies *inside* the disc; so the fit starts from the minimum enclosing circle and
+       iteratively keeps only edge points on or outside the current circle, rejecting
+       the terminator (:func:`limb_circle`);
+    5. for a full disc (limb points all the way round) a Tukey-weighted circle through
+       them all (:func:`robust_circle`); for a partial Moon a Tukey circle through the
+       lit limb's points, refined by the limb-model fit where that agrees with it
+       (the lit-part centroid of a half Moon is off by about 0.4 R). See
+       docs/vision.md for the measured errors.
 
 Colour mode (the paper's laboratory targets): the centroid (binary moments) of the
 largest blob inside a configured HSV range (OpenCV ranges: H 0-179, S and V 0-255; a
@@ -40,6 +42,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
+
+COMPILED_SEARCH: Any
+try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
+    from skyhold.vision_pi.step_ramp_kernel import step_ramp_search as COMPILED_SEARCH
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    COMPILED_SEARCH = None
 
 Frame = NDArray[np.uint8] | NDArray[np.uint16]
 FloatArray = NDArray[np.float64]
@@ -137,6 +145,11 @@ class DetectorConfig:
             below ``low_snr`` noise sigmas (under-exposed: noisier edges).
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
+        step_ramp_edges: the limb points by :func:`step_ramp_edges` after the
+            first-moment passes (the step alone below ``low_snr``), a full disc's
+            circle by :func:`robust_circle` through them, a partial Moon's (above
+            ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
+            direction whose model window is lit (False: the first-moment edges only).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
@@ -165,6 +178,8 @@ class DetectorConfig:
     edge_points_low_snr: int = 300
     low_snr: float = 50.0
     edge_reach_px: float = 6.0
+    step_ramp_edges: bool = True
+    step_ramp_half_arc_deg: float = 85.0
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
     limb_model_half_arc_deg: float = 60.0
@@ -337,7 +352,7 @@ def _ring_drift(gray: Frame, surface: NDArray[np.float32], step: int = 3) -> flo
             (gray[::step, -2:] - surface[::step, -2:]).ravel(),
         ]
     )
-    return float(np.median(ring))
+    return _median(ring)
 
 
 def fit_sky(
@@ -377,15 +392,15 @@ def fit_sky(
         a = np.column_stack([np.ones(n), gx, gy])
     else:
         a = np.ones((n, 1))
-    ok = mad <= 2.5 * max(float(np.median(mad)), 0.5)
+    ok = mad <= 2.5 * max(_median(mad), 0.5)
     if int(ok.sum()) < a.shape[1]:
         ok = np.ones(n, dtype=bool)
     coef = np.zeros(a.shape[1])
     for _ in range(3):
         coef, *_ = np.linalg.lstsq(a[ok], med[ok], rcond=None)
         res = med - a @ coef
-        s = 1.4826 * float(np.median(np.abs(res[ok])))
-        s = max(s, 0.5 * 1.4826 * float(np.median(mad[ok])) / ts, 0.25)
+        s = 1.4826 * _median(np.abs(res[ok]))
+        s = max(s, 0.5 * 1.4826 * _median(mad[ok]) / ts, 0.25)
         keep = ok & (np.abs(res) < 3.0 * s)
         if int(keep.sum()) < a.shape[1] or bool(np.array_equal(keep, ok)):
             break
@@ -393,7 +408,7 @@ def fit_sky(
     full = np.zeros(6)
     full[: coef.size] = coef
     out = full if coef.size == 6 else full[:3]
-    noise = 1.4826 * float(np.median(mad[ok]))
+    noise = 1.4826 * _median(mad[ok])
     return SkyModel(out, w, h, noise, n, int(ok.sum()))
 
 
@@ -423,6 +438,19 @@ def _quantile(values: FloatArray, q: float) -> float:
         return math.nan
     k = min(n - 1, max(0, int(q * (n - 1) + 0.5)))
     return float(np.partition(values, k)[k])
+
+
+def _median(values: FloatArray) -> float:
+    """np.median of a 1-D array (the mean of the two middle values for an even count),
+    by a partition: the same value at a fraction of np.median's per-call cost."""
+    n = int(values.size)
+    if n == 0:
+        return math.nan
+    k = n // 2
+    if n % 2:
+        return float(np.partition(values, k)[k])
+    part = np.partition(values, (k - 1, k))
+    return 0.5 * (float(part[k - 1]) + float(part[k]))
 
 
 def fit_circle(points: FloatArray) -> tuple[float, float, float]:
@@ -600,6 +628,317 @@ def subpixel_edges(
     return Edges(np.asarray(pts, dtype=np.float64), np.sqrt(var), inner[rows])
 
 
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+def step_ramp_edges(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sigmas: tuple[float, ...],
+    reach: float = 6.0,
+    step: float = 0.5,
+    inside_sigmas: float = 2.0,
+    outside_sigmas: float = 3.0,
+    search_px: float = 1.5,
+    search_rays: int = 24,
+    search_on: FloatArray | None = None,
+    full_model: bool = True,
+) -> tuple[Edges, float]:
+    """Sub-pixel limb points by a local model of each ray's profile: the surface
+    brightness just inside the limb as a level plus a linear ramp, cut at the limb
+    ``e`` and blurred by a Gaussian of ``sigma`` px, over a constant (the sky's
+    residual): p(x) = a Phi(z) + b sigma (z Phi(z) + phi(z)) + c, z = (e - x) / sigma
+    (x along the outward ray, px). Fitted on the samples from ``inside_sigmas`` sigma
+    (+1 px) inside to ``outside_sigmas`` sigma (+1 px) outside the steepest fall; (a, b, c) are
+    linear, ``e`` is searched within max(``search_px``,
+    ``sigma``) of the steepest fall: 7 positions, then 5 around the best at half
+    the spacing, refined by a parabola through the residuals.
+
+    Why: limb darkening (a Minnaert disc falls as mu^(2k - 1) towards its limb) and
+    maria or cloud just inside the limb make the profile's fall asymmetric; the first
+    moment of the fall (:func:`subpixel_edges`) then moves inward by an amount that
+    changes round the limb (-0.8 to +0.3 px at r = 20 px) and the centre with it. The
+    ramp takes up the inner slope, so only the step at the limb places ``e``.
+    The blur is measured by the same model: of ``sigmas`` (px,
+    :func:`step_ramp_blurs`), the one whose fits leave the least residual on the same
+    samples (the windows are those of the widest), on every k-th ray for about
+    ``search_rays`` of them when there are more than twice that, or of ``search_on``
+    (points near the limb, e.g. the first-moment limb points: a terminator's gradual
+    fall, which no blur fits, would otherwise vote). ``full_model`` False fits the
+    blurred step alone (a = the only parameter): less noise, for a faint limb.
+    Returns (edges, that sigma px): the points, the sigma for each, and the step height
+    ``a`` (DN) as ``inner``; rays whose step is not positive or whose best ``e`` is at
+    the search's end are dropped."""
+    args = (reach, step, inside_sigmas, outside_sigmas, search_px, full_model)
+    pool = rays if search_on is None else search_on
+    if len(sigmas) > 1 and (search_on is not None or rays.shape[0] > 2 * search_rays):
+        sub = pool[:: max(1, pool.shape[0] // search_rays)]
+        _, sigma, _ = _step_ramp_fit(image, sub, centre, sigmas, *args)
+        sigmas = (sigma,)
+    edges, sigma, _ = _step_ramp_fit(image, rays, centre, sigmas, *args)
+    return edges, sigma
+
+
+def _cramer_sym3(
+    m: tuple[FloatArray, ...], b: tuple[FloatArray, FloatArray, FloatArray]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x with M x = b for many symmetric 3 x 3 M at once (elementwise arrays
+    m = (m00, m01, m02, m11, m12, m22)), by cofactors; singular -> 0."""
+    m00, m01, m02, m11, m12, m22 = m
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    inv = np.where(np.abs(det) > 1e-12, 1.0 / np.where(det == 0, 1.0, det), 0.0)
+    b0, b1, b2 = b
+    x0 = (c00 * b0 + c01 * b1 + c02 * b2) * inv
+    x1 = (c01 * b0 + c11 * b1 + c12 * b2) * inv
+    x2 = (c02 * b0 + c12 * b1 + c22 * b2) * inv
+    return x0, x1, x2
+
+
+_Z_STEP = 1.0 / 64.0
+_Z_MAX = 12.0
+_Z_GRID = np.arange(-_Z_MAX, _Z_MAX + _Z_STEP / 2, _Z_STEP)
+#: the blurred unit step Phi(z) and the blurred unit ramp z Phi(z) + phi(z) on _Z_GRID
+_PHI = 0.5 * (1.0 + np.array([math.erf(z / math.sqrt(2.0)) for z in _Z_GRID]))
+_STEP_TABLE = _PHI.astype(np.float32)
+_RAMP_TABLE = (_Z_GRID * _PHI + np.exp(-0.5 * _Z_GRID**2) / _SQRT_2PI).astype(np.float32)
+
+
+def _step_ramp_sse(
+    xw: NDArray[np.float32],
+    yw: NDArray[np.float32],
+    ww: NDArray[np.float32],
+    cand: FloatArray,
+    sigma: FloatArray,
+    full_model: bool = True,
+) -> tuple[FloatArray, FloatArray]:
+    """Residual sum of squares and step height of the step + ramp model with its edge
+    at each of ``cand`` (N, K) px and blur ``sigma`` (K,) px, on each ray's window
+    samples (positions ``xw``, values ``yw``, weights 0/1 ``ww``: (N, W)). Phi and
+    the ramp by linear interpolation in 1/64-sigma tables (float32: the sums need
+    ~1e-4 relative)."""
+    sg = np.asarray(sigma, dtype=np.float32)[None, :, None]
+    f = (cand.astype(np.float32)[:, :, None] - xw[:, None, :]) / (sg * np.float32(_Z_STEP))
+    f += np.float32(_Z_MAX / _Z_STEP)
+    np.clip(f, 0.0, _Z_GRID.size - 1.001, out=f)
+    i = f.astype(np.int32)
+    f -= i
+    s0 = _STEP_TABLE[i]
+    st = s0 + f * (_STEP_TABLE[i + 1] - s0)
+    r0 = _RAMP_TABLE[i]
+    rp = (r0 + f * (_RAMP_TABLE[i + 1] - r0)) * sg
+    w = ww[:, None, :]
+    y = (yw * ww)[:, None, :]
+    sw = st * w
+    rw = rp * w
+    shape = cand.shape
+    m = (
+        (sw * st).sum(-1, dtype=np.float64),
+        sw.sum(-1, dtype=np.float64),
+        (sw * rp).sum(-1, dtype=np.float64),
+        np.broadcast_to(ww.sum(-1, dtype=np.float64)[:, None], shape),
+        rw.sum(-1, dtype=np.float64),
+        (rw * rp).sum(-1, dtype=np.float64),
+    )
+    b = (
+        (st * y).sum(-1, dtype=np.float64),
+        np.broadcast_to(y.sum(-1, dtype=np.float64), shape),
+        (rp * y).sum(-1, dtype=np.float64),
+    )
+    yy = (y * y).sum(-1, dtype=np.float64)
+    if not full_model:  # the blurred step alone
+        a0 = np.where(m[0] > 1e-12, b[0] / np.where(m[0] > 1e-12, m[0], 1.0), 0.0)
+        return np.asarray(yy - a0 * b[0]), np.asarray(a0)
+    x = _cramer_sym3(m, b)
+    sse = yy - (x[0] * b[0] + x[1] * b[1] + x[2] * b[2])
+    return np.asarray(sse), np.asarray(x[0])
+
+
+def _step_ramp_search_numpy(
+    xw: NDArray[np.float32],
+    yw: NDArray[np.float32],
+    ww: NDArray[np.float32],
+    e0: FloatArray,
+    sg: FloatArray,
+    search_px: float,
+    full_model: bool = True,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The step + ramp edge search (numpy; :mod:`skyhold.vision_pi.step_ramp_kernel` is
+    the compiled one): per ray (windows ``xw, yw, ww`` (N, W), steepest fall ``e0``)
+    and blur of ``sg`` (S,): 7 candidates within max(``search_px``, sigma) of ``e0``,
+    5 around the best at half the spacing, a parabola through the residuals.
+    Returns edge px, residual sum of squares, step height and validity, each (N, S)."""
+    nr, ns = xw.shape[0], sg.size
+    n2, s2 = np.arange(nr)[:, None], np.arange(ns)[None, :]
+    centre_e = np.repeat(e0[:, None], ns, axis=1)  # (N, S)
+    half = np.maximum(search_px, sg)  # (S,)
+    ok = np.ones((nr, ns), dtype=bool)
+    e = best_sse = best_h = centre_e
+    for stage, nk in enumerate((7, 5)):
+        base = np.linspace(-1.0, 1.0, nk)
+        cand = centre_e[:, :, None] + half[None, :, None] * base[None, None, :]  # (N,S,K)
+        sse, height = _step_ramp_sse(
+            xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk), full_model
+        )
+        sse, height = sse.reshape(nr, ns, nk), height.reshape(nr, ns, nk)
+        j = np.argmin(sse, axis=2)
+        if stage == 0:
+            ok &= (j > 0) & (j < nk - 1)  # the edge is not within the search
+        jc = np.clip(j, 1, nk - 2)
+        spacing = 2.0 * half / (nk - 1)
+        if stage == 1:
+            lo, mid, hi = sse[n2, s2, jc - 1], sse[n2, s2, jc], sse[n2, s2, jc + 1]
+            den = lo - 2.0 * mid + hi
+            frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
+            e = cand[n2, s2, jc] + np.clip(frac, -1.0, 1.0) * spacing[None, :]
+            best_sse, best_h = mid, height[n2, s2, jc]
+        centre_e = cand[n2, s2, jc]
+        half = spacing  # the next stage spans +-1 spacing around the best
+    ok &= best_h > 0
+    return e, best_sse, best_h, ok
+
+
+_SEARCH: Any = COMPILED_SEARCH if COMPILED_SEARCH is not None else _step_ramp_search_numpy
+
+
+def warm_up() -> None:
+    """Load (on a fresh install: compile, ~1.7 s) the compiled step + ramp kernel now
+    rather than on the first frame; a no-op without numba."""
+    if COMPILED_SEARCH is not None:
+        one = np.zeros((1, 4))
+        COMPILED_SEARCH(one, one, one, np.zeros(1), np.ones(1), 1.5, True)
+
+
+_WINDOW_DTYPE: Any = np.float64 if COMPILED_SEARCH is not None else np.float32
+
+
+def _step_ramp_fit(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sigmas: tuple[float, ...],
+    reach: float = 6.0,
+    step: float = 0.5,
+    inside_sigmas: float = 2.0,
+    outside_sigmas: float = 3.0,
+    search_px: float = 1.5,
+    full_model: bool = True,
+) -> tuple[Edges, float, list[float]]:
+    """:func:`step_ramp_edges` for each blur of ``sigmas`` at once (windows set by
+    the widest): the edges at the blur whose fits leave the least mean squared
+    residual on those same samples, that blur (px) and each blur's cost (DN^2 per
+    sample, over the rays every blur fits)."""
+    cu, cv = centre
+    d = rays - np.array([cu, cv])
+    dist = np.hypot(d[:, 0], d[:, 1])
+    keep = dist > 1.0
+    rays, d, dist = rays[keep], d[keep], dist[keep]
+    empty = np.empty(0)
+    sg = np.asarray(sigmas, dtype=np.float64)
+    if rays.shape[0] == 0 or sg.size == 0:
+        return Edges(np.empty((0, 2)), empty, empty), float(sg.max(initial=1.0)), []
+    unit = d / dist[:, None]
+    offsets = np.arange(-reach, reach + step / 2, step)
+    xs = (rays[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
+    ys = (rays[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
+    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    fall = prof[:, :-1] - prof[:, 1:]
+    k0 = np.argmax(fall, axis=1)
+    e0 = offsets[k0] + 0.5 * step
+    # one window per ray (around the steepest fall), so the candidates' residuals
+    # are sums over the same samples
+    ws = float(sg.max())
+    n_in = math.ceil((inside_sigmas * ws + 1.0) / step)
+    n_out = math.ceil((outside_sigmas * ws + 1.0) / step) + 1
+    idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
+    m = offsets.size
+    ww = ((idx >= 0) & (idx < m)).astype(_WINDOW_DTYPE)
+    idx = np.clip(idx, 0, m - 1)
+    rows = np.arange(rays.shape[0])[:, None]
+    xw = offsets[idx].astype(_WINDOW_DTYPE)
+    yw = np.asarray(prof[rows, idx], dtype=_WINDOW_DTYPE)
+    e, best_sse, best_h, ok = _SEARCH(xw, yw, ww, e0, sg, search_px, full_model)
+    common = ok.all(axis=1)
+    samples = max(1.0, float(ww.sum(-1).mean()))
+    if common.any():
+        costs = [float(c) / samples for c in best_sse[common].mean(axis=0)]
+    else:
+        costs = [
+            float(np.mean(best_sse[ok[:, k], k])) / samples if ok[:, k].any() else math.inf
+            for k in range(sg.size)
+        ]
+    k = int(np.argmin(costs))
+    sel = ok[:, k]
+    pts = rays[sel] + unit[sel] * e[sel, k, None]
+    sigma = float(sg[k])
+    edges = Edges(np.asarray(pts, dtype=np.float64), np.full(int(sel.sum()), sigma), best_h[sel, k])
+    return edges, sigma, costs
+
+
+def step_ramp_blurs(measured: float, floor: float = 0.3) -> tuple[float, ...]:
+    """The blurs (px) that :func:`step_ramp_edges` tries for a limb whose first-moment
+    edges measured ``measured`` px: max(floor, measured x 0.3 .. 1.6). That measure
+    is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
+    blur on a Minnaert disc at r = 20 px), the window truncates it (1.84 px for 2.84)."""
+    return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.6)}))
+
+
+def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
+    """How much a least-squares centre sigma understates the truth when the circle's
+    radial residuals are correlated along the limb: sqrt((1 + rho) / (1 - rho)) for
+    their lag-1 autocorrelation rho in position-angle order (an AR(1) sequence's
+    variance inflation of a mean), between 1 and sqrt(N)."""
+    n = int(points.shape[0])
+    if n < 4:
+        return 1.0
+    order = np.argsort(np.arctan2(points[:, 1] - cv, points[:, 0] - cu))
+    res = np.hypot(points[order, 0] - cu, points[order, 1] - cv) - r
+    res = res - res.mean()
+    den = float(res @ res)
+    if not den > 0:
+        return 1.0
+    rho = min(0.99, max(0.0, float(res[1:] @ res[:-1]) / den))
+    return min(math.sqrt(n), math.sqrt((1.0 + rho) / (1.0 - rho)))
+
+
+def robust_circle(
+    points: FloatArray, start: tuple[float, float, float], c: float = 4.0, iterations: int = 8
+) -> tuple[float, float, float, NDArray[np.bool_]]:
+    """Circle through ``points`` by iteratively reweighted least squares with Tukey's
+    biweight on the radial residuals (``c`` robust sigmas, 1.4826 x MAD about their
+    median), Gauss-Newton steps on the geometric distances from ``start`` (u, v, r).
+    Edge points pulled by a cloud edge or a mare rim get a small or zero weight
+    instead of a hard in/out decision. Returns (u, v, r, mask of weight > 0)."""
+    cu, cv, r = start
+    sel = np.ones(points.shape[0], dtype=bool)
+    jt = np.empty((3, points.shape[0]))
+    for _ in range(iterations):
+        dx, dy = points[:, 0] - cu, points[:, 1] - cv
+        dist = np.maximum(np.hypot(dx, dy), 1e-9)
+        res = dist - r
+        med = _quantile(res, 0.5)
+        s = max(0.02, 1.4826 * _quantile(np.abs(res - med), 0.5))
+        t = (res - med) / (c * s)
+        w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
+        if int(np.count_nonzero(w)) < 8:
+            break
+        sel = w > 0
+        jt[0], jt[1], jt[2] = dx / dist, dy / dist, 1.0
+        sol = _solve3((jt * w) @ jt.T, (jt * w) @ res)
+        if sol is None:
+            break
+        cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
+        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-4:
+            break
+    return cu, cv, r, sel
+
+
 def limb_circle(
     edges: FloatArray, start: tuple[float, float, float], iterations: int = 12
 ) -> tuple[float, float, float, NDArray[np.bool_]]:
@@ -626,7 +965,7 @@ def limb_circle(
         used = edges[sel]
         res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
         if it >= 1:
-            tol = max(0.25, 3.0 * 1.4826 * float(np.median(np.abs(res_used))))
+            tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
         if moved < 1e-3 and it >= 2:
             break
     return cu, cv, r, sel
@@ -834,7 +1173,7 @@ def _detect_moon(
     # reach and window follow the blur measured on the limb
     blur = 1.0
     if len(edges) >= 8:
-        blur = float(np.median(edges.sigma[used]))
+        blur = _median(edges.sigma[used])
     reach = max(cfg.edge_reach_px, 2.0 + 4.0 * blur)
     # ... unless the first pass already had them: rays from a centroid at the circle's
     # centre (a full disc) and a reach and window the blur fits in
@@ -851,16 +1190,55 @@ def _detect_moon(
         if len(edges2) >= 8:
             edges = edges2
             cu, cv, r, used = limb_circle(edges.points, (cu, cv, r))
-            blur = float(np.median(edges.sigma[used]))
+            blur = _median(edges.sigma[used])
+    # the edges by the step + ramp profile model (maria, limb darkening and cloud just
+    # inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
+    # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
+    # step alone (the noise of three linear parameters outweighs that bias there)
+    step_ramp = False
+    fm_points = edges.points
+    fm_state = (edges, used, cu, cv, r)
+    if cfg.step_ramp_edges and len(edges) >= 8:
+        blurs = step_ramp_blurs(blur)
+        sr_edges, _ = step_ramp_edges(
+            signal,
+            rays,
+            (cu, cv),
+            blurs,
+            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
+            search_on=edges.points[used] if int(used.sum()) >= 8 else None,
+            full_model=snr >= cfg.low_snr,
+        )
+        # most limb rays must fit (a blur far wider than measured fits few)
+        if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
+            su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
+            if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
+                edges, used, step_ramp = sr_edges, sr_used, True
+                cu, cv, r = su, sv, sr
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
     on = np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv) - r) < max(1.0, 0.02 * r)
     # full: limb points all round, and the lit part's centroid at the circle's centre
     # (a gibbous Moon's terminator can pass for limb within the on-circle tolerance)
-    full = angular_coverage(pts[on], cu, cv) > cfg.full_disc_coverage and math.hypot(
+    covered = pts[on]
+    if step_ramp:  # a direction where either estimator finds the limb (the model drops
+        # rays it cannot fit: a dim mare at the limb)
+        fm_on = np.abs(np.hypot(fm_points[:, 0] - cu, fm_points[:, 1] - cv) - r) < max(
+            1.0, 0.02 * r
+        )
+        covered = np.concatenate([covered, fm_points[fm_on]])
+    full = angular_coverage(covered, cu, cv) > cfg.full_disc_coverage and math.hypot(
         centroid[0] - cu, centroid[1] - cv
     ) <= max(0.5, 0.02 * r)
+    if not full and step_ramp and snr < cfg.low_snr:
+        # a faint partial Moon: the limb model (every band pixel) does better than a
+        # circle through the step-only edges (under-exposed half Moons at 640x480:
+        # 0.54 against 0.15 px); back to the first-moment edges and circle
+        edges, used, cu, cv, r = fm_state
+        step_ramp = False
+        pts = edges.points if len(edges) >= 8 else rays
+        n_limb, limb_pts = int(used.sum()), pts[used]
     theta: float | None = None
     if full and cfg.method != "moments":
         # ... and no terminator hidden in the circle: near full phase it lies less
@@ -877,6 +1255,15 @@ def _detect_moon(
                 cu, cv, r, used_half = limb_circle(pts[limb_side], (cu, cv, r))
                 n_limb, limb_pts = int(used_half.sum()), pts[limb_side][used_half]
     method = "disc" if full else "limb"
+    # the lit part of any phase spans the disc's diameter along the cusps' line (less
+    # only where thin cusps fall below the threshold): no circle may be wider
+    r_max = 0.5 * max(cand.w, cand.h) + 2.0 + 2.0 * blur
+    if full and cfg.method != "moments" and step_ramp:
+        # the disc: a Tukey-weighted circle through all the step + ramp limb points
+        su, sv, sr, sel = robust_circle(pts, (cu, cv, r))
+        if math.hypot(su - cu, sv - cv) <= 1.0:
+            cu, cv, r = su, sv, sr
+            n_limb, limb_pts = int(sel.sum()), pts[sel]
     if cfg.method == "moments":
         cu, cv = _intensity_moments(signal, cu, cv, r, noise)
         method = "moments"
@@ -895,11 +1282,43 @@ def _detect_moon(
             if arc.shape[0] < 8:
                 break
             pu, pv = cu, cv
-            cu, cv, r, used_arc = limb_circle(arc, (cu, cv, r))
+            au, av, ar, used_arc = limb_circle(arc, (cu, cv, r))
+            if not (ar <= r_max and abs(ar - r) <= 0.15 * r):
+                # wider than the lit part can be, or 15 % off the circle through the
+                # limb points all round (which rejected the terminator): maria or a
+                # cloud edge on the arc, not the limb
+                break
+            cu, cv, r = au, av, ar
             n_limb = int(used_arc.sum())
             limb_pts = arc[used_arc]
             if math.hypot(cu - pu, cv - pv) < 0.01 * off:
                 break  # the lit direction would move < 0.6 deg: the same arc again
+    step_ramp_circle = False
+    if method == "limb" and theta is not None and step_ramp:
+        # a partial Moon: a Tukey circle through the step + ramp points of the whole lit
+        # limb (the arc above leaves its centre uncertain along the lit direction):
+        # every point within ``step_ramp_half_arc_deg`` of the lit direction whose
+        # model window lies on the lit part (the Moon lit ``depth`` px inside it
+        # along the ray: not near a cusp, where the terminator closes in)
+        depth = 2.0 * float(edges.sigma.max()) + 3.0
+        dx, dy = pts[:, 0] - cu, pts[:, 1] - cv
+        ang = np.arctan2(dy, dx) - theta
+        ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+        dist = np.maximum(np.hypot(dx, dy), 1e-9)
+        scale = np.maximum(r - depth, 0.0) / dist
+        ix = np.rint(cu + dx * scale).astype(np.int64)
+        iy = np.rint(cv + dy * scale).astype(np.int64)
+        h, w = labels.shape
+        inside_ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        lit_deep = np.zeros(pts.shape[0], dtype=bool)
+        lit_deep[inside_ok] = labels[iy[inside_ok], ix[inside_ok]] == cand.label
+        arc_pts = pts[(np.abs(ang) < math.radians(cfg.step_ramp_half_arc_deg)) & lit_deep]
+        if arc_pts.shape[0] >= 16:
+            su, sv, sr, sel = robust_circle(arc_pts, (cu, cv, r))
+            if math.hypot(su - cu, sv - cv) <= max(2.0, 0.05 * r) and int(sel.sum()) >= 8:
+                cu, cv, r = su, sv, sr
+                n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
+                step_ramp_circle = True
     if method == "limb" and cfg.limb_model and theta is not None:
         prior = None
         if cfg.radius_prior_px is not None:
@@ -910,6 +1329,7 @@ def _detect_moon(
         su, sv, sr = cu, cv, r
         start_blur = (sig0, 0.3)
         circle, guard = (cu, cv, r), circle_covariance(limb_pts, cu, cv, r)
+        inflation = correlation_inflation(limb_pts, cu, cv, r)
         for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
             fit = fit_limb_model(  # the first's circle
                 signal,
@@ -927,7 +1347,9 @@ def _detect_moon(
             # the model has no maria and a Gaussian edge: where it moves far from the
             # limb circle (a dark mare across the band, a wide blur) it is not trusted
             # (with a known-radius prior, the crescents' tool, the model is trusted)
-            if fit is None or not _model_agrees(fit, circle, guard, len(limb_pts), cfg, prior):
+            if fit is None or not _model_agrees(
+                fit, circle, guard, len(limb_pts), cfg, prior, step_ramp_circle, inflation
+            ):
                 break
             moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
             su, sv, sr = fit.u, fit.v, fit.radius
@@ -964,6 +1386,8 @@ def _model_agrees(
     limb_points: int,
     cfg: DetectorConfig,
     prior: tuple[float, float] | None,
+    independent: bool = False,
+    inflation: float = 1.0,
 ) -> bool:
     """Whether the limb-model fit may replace the limb circle it started from.
 
@@ -982,14 +1406,14 @@ def _model_agrees(
     move = math.hypot(fit.u - cu, fit.v - cv)
     if prior is not None:
         return move <= max(3.0, 0.15 * r)
-    floor = max(cfg.limb_model_max_move_px, 0.015 * r)
+    floor = 0.0 if independent else max(cfg.limb_model_max_move_px, 0.015 * r)
     if move <= floor:
         return True
     pinned = fit.limb_darkening >= LD_MAX - 0.01 or not 0.31 < fit.sigma < SIGMA_MAX - 0.01
     if pinned:
         return False
     worst = float(np.linalg.eigvalsh(circle_cov[:2, :2])[-1])
-    sigma = math.sqrt(max(0.0, worst) * limb_points)
+    sigma = math.sqrt(max(0.0, worst) * (inflation**2 if independent else limb_points))
     return math.isfinite(sigma) and move <= cfg.limb_model_max_move_sigma * sigma
 
 
