@@ -167,7 +167,11 @@ def _bmi(tel: dict[str, Array], active: NDArray[np.bool_]) -> dict[str, Any]:
     rms = {ax: float(np.std(v)) for ax, v in base.items()}
     axis = max(rms, key=lambda a: rms[a])
     if rms[axis] < BASE_MIN_RATE:
-        return {"available": False, "reason": f"no base motion (max RMS {rms[axis]:.4f} rad/s)"}
+        return {
+            "available": False,
+            "reason": f"base motion {rms[axis]:.4f} rad/s RMS at most, under "
+            f"{BASE_MIN_RATE:g}: the gyros' noise would set the figure (a demo: --base rough)",
+        }
     t, wb, wpy, wpz = unique_time(t, base[axis], tel["rate_py"][active], tel["rate_pz"][active])
     try:
         res = metrics.bmi_by_axis(t, wb, {"pitch": wpy, "yaw": wpz})

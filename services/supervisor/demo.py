@@ -187,7 +187,9 @@ def build_parser() -> cli_args.ArgumentParser:
     p.add_argument(
         "--base",
         default="car",
-        help="emulator base motion: car, none, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: %(default)s)",
+        help="emulator base motion: car (a road, ~0.005 rad/s), rough (a rough road, 0.05 rad/s "
+        "peak: enough for a BMI figure), ship, none, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: "
+        "%(default)s)",
     )
     p.add_argument("--seed", type=int, default=1, help="emulator noise/base-motion seed")
     p.add_argument(

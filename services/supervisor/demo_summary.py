@@ -36,6 +36,8 @@ def figures(result: dict[str, Any]) -> dict[str, Any]:
             for name, ax in bmi["axes"].items()
         }
         out["bmi_base_axis"] = bmi["base_axis"]
+    elif bmi.get("reason"):
+        out["bmi_unavailable"] = bmi["reason"]
     jit = result.get("jitter", {})
     if jit.get("available"):
         out["jitter_mrad"] = {
@@ -145,7 +147,8 @@ def summary_text(summary: dict[str, Any]) -> str:
                 "rad/s: `skyhold sim paper`)"
             )
     else:
-        lines.append("BMI: not available")
+        why = fig.get("bmi_unavailable")
+        lines.append(f"BMI: not available ({why})" if why else "BMI: not available")
     for key, what in (
         ("jitter_mrad", "stabilise + track, with the acquisition slew"),
         ("jitter_settled_mrad", "track from {after_s:g} s"),

@@ -110,6 +110,8 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
                 str(PSI_DEG),
                 "--theta",
                 str(THETA_DEG),
+                "--profile",
+                "paper",  # the paper's loops: a BMI well above the gyros' noise floor
                 "--base",
                 f"sine:y:{FREQ}:{AMP!r}",
                 "--base-start",
@@ -207,6 +209,8 @@ def test_bmi_of_a_realtime_recording_matches_the_batch_run(tmp_path: Path) -> No
             str(THETA_DEG),
             "--fw-mode",
             "stabilise",
+            "--profile",
+            "paper",
             "--duration",
             str(SHAKE_S),
             "--json",

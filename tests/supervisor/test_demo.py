@@ -92,11 +92,14 @@ def _assert_nothing_left(summary: dict[str, Any]) -> None:
 
 @pytest.mark.timeout(120)
 def test_demo_end_to_end(tmp_path: Path) -> None:
-    """An 8 s demo on the moving car: track reached, MCAP reads back, counts match."""
+    """An 8 s demo on a rough road (the car's motion at the paper's 0.05 rad/s peak, enough
+    base motion for a BMI): track reached, MCAP reads back, counts match."""
     out = tmp_path / "demo-out"
     duration = 8.0
     t0 = time.monotonic()
-    code, console = _run_demo(out, "--duration", str(duration), "--progress", "2", timeout=100)
+    code, console = _run_demo(
+        out, "--duration", str(duration), "--base", "rough", "--progress", "2", timeout=100
+    )
     wall = time.monotonic() - t0
     assert code == 0, console
     summary = json.loads((out / "summary.json").read_text())
