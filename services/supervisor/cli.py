@@ -12,6 +12,7 @@ from typing import Any
 from skyhold import bus, cli_args
 from skyhold.cli_args import output_dir, positive_float
 from skyhold.schemas import messages as m
+from skyhold.schemas.profiles import PROFILES
 from skyhold.supervisor import commands
 
 DEFAULT_TIMEOUT_S = 2.0
@@ -89,13 +90,25 @@ def build_parser() -> cli_args.ArgumentParser:
         _ACK,
     )
     pp = _action(sub, "param", "read, write or save firmware parameters", [])
-    psub = pp.add_subparsers(dest="param_action", required=True, metavar="get|set|list|save")
+    psub = pp.add_subparsers(dest="param_action", required=True, metavar="get|set|list|save|apply")
     g = _action(psub, "get", "read one parameter", [busp, cmdp], _ACK)
     g.add_argument("name")
     s = _action(psub, "set", "write one parameter (bounds checked)", [busp, cmdp], _ACK)
     s.add_argument("name")
     s.add_argument("value", type=float, help="new value, in the parameter's unit")
     _action(psub, "list", "read every parameter", [busp, cmdp], _ACK)
+    ap_ = _action(
+        psub,
+        "apply",
+        "put the firmware on a control profile (paper or skyhold)",
+        [busp, cmdp],
+        "Sets every parameter a control profile names (schemas/profiles.toml), one "
+        "acknowledged SET each, in an order that never runs the aided tracking gains "
+        "without gyro aiding; stops at the first refusal. RAM only: `param save` (in "
+        "idle) keeps them over a reset. Best done in idle or stabilise. Exit 0 when every "
+        "SET was accepted.",
+    )
+    ap_.add_argument("profile", choices=PROFILES, help="control profile")
     _action(
         psub,
         "save",
@@ -232,8 +245,41 @@ def _command(args: argparse.Namespace, stamp_ns: int) -> m.BusMessage:
     raise ValueError(f"not a command: {action}")
 
 
+def _run_apply(args: argparse.Namespace, options: bus.BusOptions) -> int:
+    """``param apply PROFILE``: one acknowledged SET per parameter, stop at a refusal."""
+    from skyhold.supervisor import command_client
+
+    stamp = m.now_ns()
+    batch: list[m.BusMessage] = [
+        commands.param_set(n, v, stamp) for n, v in commands.profile_settings(args.profile)
+    ]
+    outcomes = command_client.send_all(options, batch, args.timeout)
+    code = outcomes[-1].exit_code if outcomes else commands.EXIT_OK
+    record = {
+        "unit": options.unit,
+        "profile": args.profile,
+        "applied": sum(o.exit_code == commands.EXIT_OK for o in outcomes),
+        "of": len(batch),
+        "results": [o.record for o in outcomes],
+    }
+    if not cli_args.is_stdout(args.json):
+        for o in outcomes:
+            print(o.text, file=sys.stdout if o.exit_code == commands.EXIT_OK else sys.stderr)
+        done = f"profile {args.profile}: {record['applied']} of {len(batch)} parameters set"
+        print(done, file=sys.stdout if code == commands.EXIT_OK else sys.stderr)
+    try:
+        cli_args.json_output(args.json, record, indent=None if cli_args.is_stdout(args.json) else 2)
+    except OSError as exc:
+        print(f"skyhold supervisor: cannot write {args.json}: {exc.strerror}", file=sys.stderr)
+        return 1
+    return code
+
+
 def _run_command(args: argparse.Namespace, options: bus.BusOptions) -> int:
     from skyhold.supervisor import command_client
+
+    if getattr(args, "param_action", None) == "apply":
+        return _run_apply(args, options)
 
     try:
         command = _command(args, m.now_ns())

@@ -38,3 +38,34 @@ def send(options: bus.BusOptions, command: m.BusMessage, timeout_s: float) -> co
             time.sleep(min(RETRY_PAUSE_S, max(0.0, deadline - time.monotonic())))
     key = keys.BRIDGE_COMMAND.key(options.unit)
     return commands.from_timeout(options.unit, command, key, timeout_s)
+
+
+def send_all(
+    options: bus.BusOptions, batch: list[m.BusMessage], timeout_s: float
+) -> list[commands.Outcome]:
+    """Send ``batch`` in order over one session, each with ``timeout_s`` for its ack;
+    stops at the first command that is not accepted (its outcome is the last one)."""
+    outcomes: list[commands.Outcome] = []
+    try:
+        opened = bus.Bus.open(options, ROLE, wait_s=timeout_s)
+    except bus.BusUnavailable:
+        key = keys.BRIDGE_COMMAND.key(options.unit)
+        return [commands.from_timeout(options.unit, batch[0], key, timeout_s)] if batch else []
+    with opened as session:
+        for command in batch:
+            deadline = time.monotonic() + timeout_s
+            ack = None
+            while ack is None and time.monotonic() < deadline:
+                ack = session.query(
+                    keys.BRIDGE_COMMAND, command, timeout_s=deadline - time.monotonic()
+                )
+                if ack is None:
+                    time.sleep(min(RETRY_PAUSE_S, max(0.0, deadline - time.monotonic())))
+            if ack is None:
+                key = keys.BRIDGE_COMMAND.key(options.unit)
+                outcomes.append(commands.from_timeout(options.unit, command, key, timeout_s))
+                break
+            outcomes.append(commands.from_ack(options.unit, command, ack))
+            if outcomes[-1].exit_code != commands.EXIT_OK:
+                break
+    return outcomes

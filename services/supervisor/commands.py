@@ -65,6 +65,29 @@ def param_set(name: str, value: float, stamp_ns: int) -> m.ParamSetCommand:
     return validated(m.ParamSetCommand(stamp_ns=stamp_ns, name=name, value=value))
 
 
+def profile_settings(name: str) -> list[tuple[str, float]]:
+    """(parameter, value) pairs that put the firmware on control profile ``name``
+    (``schemas/profiles.toml``): every parameter any profile names, at this profile's value,
+    in an order that never runs the aided tracking gains on the unaided loop: switching
+    gyro aiding on comes first (then the gains rise, the integral last); switching it off
+    comes last (after the integral and the gains are down). :class:`ProfileError` for an
+    unknown profile."""
+    from skyhold.schemas.profiles import load_profile, load_profiles
+
+    target = load_profile(name).firmware_params()
+    names = sorted({n for p in load_profiles().values() for n in p.params})
+
+    def rank(n: str) -> int:
+        aid_on = target.get("gyro_aid", 0.0) != 0.0
+        if n == "gyro_aid":
+            return 0 if aid_on else 3
+        if "_ki" in n:
+            return 2 if aid_on else 0
+        return 1
+
+    return [(n, target[n]) for n in sorted(names, key=lambda n: (rank(n), names.index(n)))]
+
+
 def param_list(stamp_ns: int) -> m.ParamListCommand:
     return m.ParamListCommand(stamp_ns=stamp_ns)
 

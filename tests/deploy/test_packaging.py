@@ -26,7 +26,9 @@ SUBPACKAGES = ("schemas", "vision_pi", "mcu_bridge", "supervisor", "plant_emulat
 #: what only the laptop (supervisor) and the emulator import: never needed on a Pi
 LAPTOP_AND_EMULATOR = ("matplotlib", "numba", "llvmlite", "foxglove", "mcap", "zstandard")
 #: the laptop's own modules under skyhold/ (imported lazily by the commands that plot)
-LAPTOP_MODULES = ("skyhold.plot_style",)
+#: modules only the laptop/emulator extras use, or an optional accelerator whose user
+#: falls back without it (the detector's numba edge search: detector.COMPILED_SEARCH)
+LAPTOP_MODULES = ("skyhold.plot_style", "skyhold.vision_pi.step_ramp_kernel")
 
 #: a child that makes LAPTOP_AND_EMULATOR unimportable, then runs the given code
 BLOCKED = f"""
@@ -82,6 +84,26 @@ print(len(done)); [print(b) for b in bad]
     count, *bad = out.stdout.splitlines()
     assert bad == [], bad
     assert int(count) >= 25, out.stdout  # the walk really found the modules
+
+
+@pytest.mark.timeout(150)
+def test_the_detector_falls_back_to_numpy_without_numba() -> None:
+    """On a Pi with no numba (no 32-bit ARM wheels) the detector finds a Moon all the same,
+    on its numpy edge search."""
+    out = _blocked(
+        """
+import numpy as np
+from skyhold.vision_pi import detector
+from skyhold.vision_pi.synthetic_sky import SkyScene, render
+assert detector.COMPILED_SEARCH is None
+scene = SkyScene(u=300.3, v=250.7, radius=40.0, phase_angle=1.2)  # gibbous: the limb fit
+d = detector.detect(render(scene, np.random.default_rng(1)))
+assert d.found and abs(d.u - 300.3) < 0.3 and abs(d.v - 250.7) < 0.3, d
+print("ok")
+"""
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
 
 
 @pytest.mark.timeout(150)

@@ -101,3 +101,46 @@ def test_out_of_range_setpoint_is_a_usage_error(capsys: Any) -> None:
     rc = cli.main(["rate", "10", "0", "--unit", "t1", "--connect", "tcp/127.0.0.1:9"])
     assert rc == commands.EXIT_USAGE
     assert "skyhold supervisor" in capsys.readouterr().err
+
+
+def test_profile_settings_order_keeps_the_aided_gains_off_the_unaided_loop() -> None:
+    """Off: the integral first, gyro aid last; on: gyro aid first, the integral last."""
+    from skyhold.schemas.profiles import load_profile
+
+    for name in ("paper", "skyhold"):
+        pairs = commands.profile_settings(name)
+        names = [n for n, _ in pairs]
+        target = load_profile(name).firmware_params()
+        assert dict(pairs) == {n: target[n] for n in names}  # this profile's values
+        assert {"gyro_aid", "track_yaw_kp", "track_yaw_ki"} <= set(names)
+        ki = [i for i, n in enumerate(names) if "_ki" in n]
+        if target["gyro_aid"]:
+            assert names[0] == "gyro_aid" and min(ki) > names.index("track_yaw_kp")
+        else:
+            assert names[-1] == "gyro_aid" and max(ki) < names.index("track_yaw_kp")
+
+
+def test_param_apply_sets_each_parameter_and_stops_at_a_refusal(
+    bus_factory: Any, endpoint: str, capsys: Any
+) -> None:
+    refuse = {"name": ""}
+
+    def handler(cmd: Any) -> m.CommandAck:
+        if cmd.name == refuse["name"]:
+            return _ack(cmd, False, "out_of_range")
+        return _ack(cmd)
+
+    seen = _bridge(bus_factory, endpoint, handler)
+    rc = cli.main(["param", "apply", "paper", "--unit", "t1", "--connect", endpoint,
+                   "--json", "-"])  # fmt: skip
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    expected = commands.profile_settings("paper")
+    assert out["applied"] == out["of"] == len(expected)
+    assert [(c.name, c.value) for c in seen] == [(n, pytest.approx(v)) for n, v in expected]
+    refuse["name"] = expected[2][0]
+    seen.clear()
+    rc = cli.main(["param", "apply", "paper", "--unit", "t1", "--connect", endpoint])
+    assert rc == commands.EXIT_REJECTED
+    assert len(seen) == 3  # stopped at the refusal
+    assert f"2 of {len(expected)} parameters set" in capsys.readouterr().err
