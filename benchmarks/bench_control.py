@@ -41,13 +41,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from skyhold import metrics
 from skyhold.plant_emulator import design
 from skyhold.plant_emulator.base_motion import BaseMotion, RandomVehicle, Ship, Still, sine
 from skyhold.plant_emulator.batch import RunConfig, run
-from skyhold.plant_emulator.experiments import analyse_bmi, hand_held
+from skyhold.plant_emulator.experiments import analyse_bmi, hand_held, true_tracking_error
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
 from skyhold.schemas.params import load_params
 from skyhold.schemas.serial_protocol import Mode
@@ -145,10 +142,9 @@ def track_case(
         firmware_params=fw,
     )
     r = run(cfg)
-    w = r.window(cfg.motion_start_s + 2.0)
-    err = np.column_stack([r.col("err_yaw")[w], r.col("err_pitch")[w]])
-    te = metrics.tracking_error(err)
-    out: dict[str, Any] = {"rms": te.rms_mrad, "max": te.max_mrad}
+    te = true_tracking_error(r, 2.0)  # the same figure as `sim bmi --json`'s
+    assert te is not None
+    out: dict[str, Any] = {"rms": te["rms_mrad"], "max": te["max_mrad"]}
     if not isinstance(base, Still):
         bmi = analyse_bmi(r, "y")["bmi"]
         out["bmi_pitch"] = bmi["pitch"]["bmi_db"]
