@@ -120,7 +120,7 @@ def end_to_end(seconds: float, folder: Path) -> dict[str, float]:
     summary = folder / "summary.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "skyhold", "supervisor", "record", "--out", str(folder),
-         "--name", "e2e", "--unit", "bench", "--connect", ep, "--summary-json", str(summary)],
+         "--name", "e2e", "--unit", "bench", "--connect", ep, "--json", str(summary)],
         stdout=subprocess.DEVNULL,
     )  # fmt: skip
     session = bus.Bus.open(bus.BusOptions(listen=[ep], unit="bench"), loadgen.ROLE)

@@ -54,7 +54,7 @@ services:
   supervisor:
     <<: *skyhold
     command: ["supervisor", "record", "--out", "/data", "--name", "${SKYHOLD_RECORDING:-compose}",
-              "--summary-json", "/data/recorder-summary.json"]
+              "--json", "/data/recorder-summary.json"]
     volumes:
       - ${SKYHOLD_DATA:-./data}:/data
     depends_on: [router]

@@ -17,7 +17,7 @@ from tests.supervisor.test_record_process import UNIT, _seqs, _start_recorder, _
 def test_an_injected_large_seq_is_a_reset_not_millions_of_drops(
     bus_factory: Any, endpoint: str, tmp_path: Path
 ) -> None:
-    proc = _start_recorder(tmp_path, endpoint, "--summary-json", str(tmp_path / "s.json"))
+    proc = _start_recorder(tmp_path, endpoint, "--json", str(tmp_path / "s.json"))
     try:
         session = bus_factory.open(loadgen.ROLE, listen=endpoint, unit=UNIT)
         _wait_until_recording(session, tmp_path / "run.mcap")

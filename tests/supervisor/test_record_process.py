@@ -52,7 +52,7 @@ def _seqs(path: Path, topic: str) -> list[int]:
 def test_sigterm_finishes_cleanly_with_no_loss_at_nominal_load(
     bus_factory: Any, endpoint: str, tmp_path: Path
 ) -> None:
-    proc = _start_recorder(tmp_path, endpoint, "--summary-json", str(tmp_path / "s.json"))
+    proc = _start_recorder(tmp_path, endpoint, "--json", str(tmp_path / "s.json"))
     try:
         session = bus_factory.open(loadgen.ROLE, listen=endpoint, unit=UNIT)
         _wait_until_recording(session, tmp_path / "run.mcap")

@@ -91,8 +91,7 @@ def vision(zenoh_port: int, unit: str) -> Proc:
             f"tcp/127.0.0.1:{free_port()}",
             "--unit",
             unit,
-            "--log-level",
-            "WARNING",
+            "-q",
         ]
     )
 
