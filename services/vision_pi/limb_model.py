@@ -32,6 +32,12 @@ class LimbModelFit:
 _GRID = 0.05  # px, the 1-D edge profile's sampling
 LD_MAX = 0.95  # the limb-darkening coefficient's upper bound
 SIGMA_MAX = 4.0  # px, the blur sigma's upper bound (lower: 0.3)
+#: a rejected step whose Gauss-Newton model promised less than this decrease of the
+#: cost, in units of the residual variance (a chi^2 of 0.1: the parameters within ~0.3
+#: standard errors of the minimum along the step), ends the fit: further lam x 10
+#: retries only shrink a step already within the noise (2592x1944 half Moon: 25 %
+#: fewer model evaluations, centre RMS 0.0427 -> 0.0428 px)
+_CHI2_TOL = 0.1
 
 
 def _grid(lo: float, hi: float, sigma: float) -> FloatArray:
@@ -51,16 +57,27 @@ def _edge_tables(
     distance, negative inside): the disc (1 inside), its limb-darkening part (1 - mu
     inside, mu of a sphere of radius ``r``) and the inward ramp (-x inside), each
     blurred by a Gaussian of ``sigma`` px."""
-    s = np.clip(1.0 + np.minimum(x, 0.0) / r, 0.0, 1.0)
-    mu = np.sqrt(np.clip(1.0 - s * s, 0.0, 1.0))
     inside = x < 0.0
+    g, m = _kernel(sigma)
+    disc, ramp = _step_tables(x, inside, g, m)
+    return disc, _dark_table(x, r, g), ramp
+
+
+def _kernel(sigma: float) -> tuple[FloatArray, NDArray[np.int64]]:
+    """The Gaussian of ``sigma`` px sampled on the grid to 5 sigma (unit sum), and its
+    offsets (samples)."""
     n = math.ceil(5.0 * sigma / _GRID)
     m = np.arange(-n, n + 1)
     g = np.exp(-0.5 * (_GRID * m / sigma) ** 2)
-    g /= g.sum()
-    dark = np.convolve(np.where(inside, 1.0 - mu, 0.0), g, mode="same")
-    disc, ramp = _step_tables(x, inside, g, m)
-    return disc, dark, ramp
+    return g / g.sum(), m
+
+
+def _dark_table(x: FloatArray, r: float, g: FloatArray) -> FloatArray:
+    """The limb-darkening part of :func:`_edge_tables` (1 - mu inside a sphere of radius
+    ``r`` px, 0 outside) blurred by the kernel ``g``, on the grid ``x``."""
+    s = np.clip(1.0 + np.minimum(x, 0.0) / r, 0.0, 1.0)
+    mu = np.sqrt(np.clip(1.0 - s * s, 0.0, 1.0))
+    return np.asarray(np.convolve(np.where(x < 0.0, 1.0 - mu, 0.0), g, mode="same"))
 
 
 def _step_tables(
@@ -117,6 +134,27 @@ class _Eval:
     coef: FloatArray
 
 
+def _sector_box(
+    r_in: float, r_out: float, direction: float, half_arc: float
+) -> tuple[float, float, float, float]:
+    """The bounding box (x0, y0, x1, y1) px, relative to the centre and grown by 1 px,
+    of the annulus ``r_in`` to ``r_out`` px within ``half_arc`` rad of ``direction``:
+    every pixel the band selection can keep lies in it (the selection is the same as
+    over the disc's whole box, at a third to a half of the pixels for a half Moon)."""
+    r_in = max(0.0, r_in)
+    if half_arc >= math.pi:
+        return -r_out - 1.0, -r_out - 1.0, r_out + 1.0, r_out + 1.0
+    lo, hi = direction - half_arc, direction + half_arc
+    angles = [lo, hi]
+    k = math.ceil(lo / (0.5 * math.pi))
+    while k * 0.5 * math.pi <= hi:  # the axis crossings within the arc
+        angles.append(k * 0.5 * math.pi)
+        k += 1
+    xs = [rho * math.cos(a) for a in angles for rho in (r_in, r_out)]
+    ys = [rho * math.sin(a) for a in angles for rho in (r_in, r_out)]
+    return min(xs) - 1.0, min(ys) - 1.0, max(xs) + 1.0, max(ys) + 1.0
+
+
 def fit_limb_model(
     image: NDArray[np.float32],
     start: tuple[float, float, float],
@@ -151,9 +189,9 @@ def fit_limb_model(
     """
     cu, cv, r = start
     h, w = image.shape
-    half = r + band_out + 1.0
-    x0, y0 = max(0, math.floor(cu - half)), max(0, math.floor(cv - half))
-    x1, y1 = min(w, math.ceil(cu + half) + 1), min(h, math.ceil(cv + half) + 1)
+    bx0, by0, bx1, by1 = _sector_box(r - band_in, r + band_out, lit_direction, half_arc)
+    x0, y0 = max(0, math.floor(cu + bx0)), max(0, math.floor(cv + by0))
+    x1, y1 = min(w, math.ceil(cu + bx1) + 1), min(h, math.ceil(cv + by1) + 1)
     gx = np.arange(x0, x1, dtype=np.float64) - cu
     gy = np.arange(y0, y1, dtype=np.float64) - cv
     dist = np.hypot(gx[None, :], gy[:, None])
@@ -218,7 +256,7 @@ def fit_limb_model(
         b, c = tt @ coef[1:4], tt @ coef[4:7]
         m_dd = b * lerp.slope(st.ptab) + c * lerp.slope(st.ramp)
         er, es = 1e-3 * rad, 1e-3
-        _, dark_r, _ = _edge_tables(st.grid, rad + er, sig)
+        dark_r = _dark_table(st.grid, rad + er, _kernel(sig)[0])  # disc, ramp: no r
         disc_s, dark_s, ramp_s = _edge_tables(st.grid, rad, sig + es)
         jac = np.empty((n, 5))
         jac[:, 0] = -m_dd * st.dx / st.dst
@@ -275,6 +313,11 @@ def fit_limb_model(
                     step_px = float(np.max(np.abs(cand - p)[:4]))
                     p, (res, st) = cand, ev
                     lam = max(1e-7, 0.1 * lam)
+                    break
+                d = cand - p
+                gain = -float(grad @ d + 0.5 * d @ jtj @ d)  # predicted cost decrease
+                if 0.0 <= gain < _CHI2_TOL * scale * scale:
+                    converged = True  # within the cost's noise of its minimum
                     break
             lam *= 10.0
         else:
