@@ -953,17 +953,24 @@ def limb_circle(
     cu, cv, r = start
     sel = np.ones(edges.shape[0], dtype=bool)
     tol = max(1.0, 0.02 * r)
+    res_used = np.empty(0)
     for it in range(iterations):
         res = np.hypot(edges[:, 0] - cu, edges[:, 1] - cv) - r
         new = (res > -tol) & (res < 3.0 * tol)
         if int(new.sum()) < 8:
             break
-        sel = new
-        ncu, ncv, nr = fit_circle(edges[sel])
-        moved = abs(ncu - cu) + abs(ncv - cv) + abs(nr - r)
-        cu, cv, r = ncu, ncv, nr
-        used = edges[sel]
-        res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
+        if it >= 1 and bool(np.array_equal(new, sel)):
+            # the same points: the fit would return this very circle (moved 0)
+            if it >= 2:
+                break
+            moved = 0.0
+        else:
+            sel = new
+            ncu, ncv, nr = fit_circle(edges[sel])
+            moved = abs(ncu - cu) + abs(ncv - cv) + abs(nr - r)
+            cu, cv, r = ncu, ncv, nr
+            used = edges[sel]
+            res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
         if it >= 1:
             tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
         if moved < 1e-3 and it >= 2:

@@ -75,8 +75,9 @@ def _kernel(sigma: float) -> tuple[FloatArray, NDArray[np.int64]]:
 def _dark_table(x: FloatArray, r: float, g: FloatArray) -> FloatArray:
     """The limb-darkening part of :func:`_edge_tables` (1 - mu inside a sphere of radius
     ``r`` px, 0 outside) blurred by the kernel ``g``, on the grid ``x``."""
-    s = np.clip(1.0 + np.minimum(x, 0.0) / r, 0.0, 1.0)
-    mu = np.sqrt(np.clip(1.0 - s * s, 0.0, 1.0))
+    # (np.minimum / np.maximum, not np.clip: ~9 us of call overhead each, ~50 a frame)
+    s = np.maximum(1.0 + np.minimum(x, 0.0) / r, 0.0)  # <= 1 already
+    mu = np.sqrt(np.minimum(np.maximum(1.0 - s * s, 0.0), 1.0))
     return np.asarray(np.convolve(np.where(x < 0.0, 1.0 - mu, 0.0), g, mode="same"))
 
 
@@ -93,7 +94,7 @@ def _step_tables(
     tail = np.concatenate([np.cumsum(g[::-1])[::-1], [0.0]])
     tail_m = np.concatenate([np.cumsum((m * g)[::-1])[::-1], [0.0]])
     j0 = int(np.count_nonzero(inside))  # x is increasing: inside is a prefix
-    k = np.clip(np.arange(x.size) - j0 + 1 + n, 0, 2 * n + 1)
+    k = np.minimum(np.maximum(np.arange(x.size) - j0 + 1 + n, 0), 2 * n + 1)
     disc = tail[k]
     ramp = -x * disc + _GRID * tail_m[k]
     return np.asarray(disc), np.asarray(ramp)
@@ -105,7 +106,7 @@ class _Lerp:
 
     def __init__(self, x0: float, n: int, q: FloatArray) -> None:
         f = (q - x0) / _GRID
-        i = np.clip(np.floor(f).astype(np.int64), 0, n - 2)
+        i = np.minimum(np.maximum(np.floor(f).astype(np.int64), 0), n - 2)
         self.i, self.w = i, f - i
 
     def value(self, table: FloatArray) -> FloatArray:
@@ -302,7 +303,7 @@ def fit_limb_model(
                 delta = -np.linalg.solve(jtj + lam * np.diag(diag), grad)
             except np.linalg.LinAlgError:
                 return None
-            cand = np.clip(p + delta, lo, hi)
+            cand = np.minimum(np.maximum(p + delta, lo), hi)
             if lam <= 1e-2 and float(np.max(np.abs(cand - p)[:4])) < 0.5 * tol_px:
                 converged = True  # the (nearly Gauss-Newton) step is below the tolerance
                 break
