@@ -222,6 +222,7 @@ class Detection:
         limb_points: edge points used by the circle fit.
         detail: why not found, in words.
         sky: the sky model used (Moon mode), for the next frame's ``detect(sky=)``.
+        blur: the blur found (Moon mode, found), for the next frame's ``detect(blur=)``.
     """
 
     found: bool
@@ -238,6 +239,17 @@ class Detection:
     limb_points: int = 0
     detail: str = field(default="", compare=False)
     sky: SkyModel | None = field(default=None, compare=False, repr=False)
+    blur: BlurHint | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class BlurHint:
+    """The blur found on one frame, for the next frame (a tracker's: the PSF and the
+    seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
+    (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
+    when it lies within their range."""
+
+    edge_sigma: float = math.nan
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
@@ -1068,12 +1080,15 @@ def detect(
     window: Window | None = None,
     expected_radius: float | None = None,
     sky: SkyModel | None = None,
+    blur: BlurHint | None = None,
 ) -> Detection:
     """Find the target in ``frame`` (gray or BGR, uint8/uint16), searching ``window``
     (whole frame if None). ``expected_radius`` (px) enables the size-jump check.
     ``sky``: a sky fitted on an earlier frame (``Detection.sky``), used instead of a
     new fit when it covers the window and its outer ring still fits within
-    ``sky_reuse_drift_sigma`` noise sigmas (else refitted)."""
+    ``sky_reuse_drift_sigma`` noise sigmas (else refitted). ``blur``: the blur of an
+    earlier frame (``Detection.blur``), for the step + ramp edges without a search
+    over blurs."""
     problem = check_frame(frame)
     if problem:
         return not_found(Reason.CAMERA_ERROR, problem)
@@ -1087,7 +1102,9 @@ def detect(
     crop = frame[win.y0 : win.y1, win.x0 : win.x1]
     if config.mode == "colour":
         return _detect_colour(crop, config, win, used_roi, width, height, expected_radius)
-    return _detect_moon(to_gray(crop), config, win, used_roi, width, height, expected_radius, sky)
+    return _detect_moon(
+        to_gray(crop), config, win, used_roi, width, height, expected_radius, sky, blur
+    )
 
 
 def _decimate(contour: FloatArray, n: int) -> FloatArray:
@@ -1107,6 +1124,7 @@ def _detect_moon(
     height: int,
     expected_radius: float | None,
     prior_sky: SkyModel | None = None,
+    prior_blur: BlurHint | None = None,
 ) -> Detection:
     surface: NDArray[np.float32] | None = None
     sky = prior_sky
@@ -1203,15 +1221,19 @@ def _detect_moon(
     # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
+    edge_sigma = math.nan
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
     if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
-        sr_edges, _ = step_ramp_edges(
+        tried = blurs
+        if prior_blur is not None and blurs[0] <= prior_blur.edge_sigma <= blurs[-1]:
+            tried = (prior_blur.edge_sigma,)  # the last frame's: no search over blurs
+        sr_edges, sr_sigma = step_ramp_edges(
             signal,
             rays,
             (cu, cv),
-            blurs,
+            tried,
             reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             search_on=edges.points[used] if int(used.sum()) >= 8 else None,
             full_model=snr >= cfg.low_snr,
@@ -1222,6 +1244,7 @@ def _detect_moon(
             if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
+                edge_sigma = sr_sigma
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1382,6 +1405,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=n_limb,
+        blur=BlurHint(edge_sigma),
         **common,  # type: ignore[arg-type]
     )
 

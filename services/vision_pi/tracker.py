@@ -8,7 +8,10 @@ consecutive misses the tracker forgets it, so a real change of size is accepted.
 
 The sky fitted on a tracking window is reused on the next ones (the detector checks
 that it still covers the window and fits its outer ring) and refitted every
-``sky_refit_every`` frames, after a miss, or when it no longer fits.
+``sky_refit_every`` frames, after a miss, or when it no longer fits. Likewise the blur
+(:class:`BlurHint`: the step + ramp edges' sigma, the limb-model fit's start) is taken
+from the last detection and searched afresh every ``blur_refit_every`` frames and
+after a miss.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.detector import (
+    BlurHint,
     Detection,
     DetectorConfig,
     Reason,
@@ -54,6 +58,7 @@ class Tracker:
         lost_after: int = 3,
         use_roi: bool = True,
         sky_refit_every: int = 8,
+        blur_refit_every: int = 8,
     ) -> None:
         self.config = config
         self.lost_after = lost_after
@@ -62,11 +67,15 @@ class Tracker:
         self.state = TrackState()
         self._sky: SkyModel | None = None
         self._sky_age = 0
+        self.blur_refit_every = blur_refit_every
+        self._blur: BlurHint | None = None
+        self._blur_age = 0
 
     def reset(self) -> None:
         """Forget the target (the next frame is searched whole, any size accepted)."""
         self.state = TrackState()
         self._sky = None
+        self._blur = None
 
     def window(self, width: int, height: int) -> Window | None:
         """The tracking window for a frame of this size, or None (search everything)."""
@@ -84,7 +93,9 @@ class Tracker:
         det: Detection | None = None
         if win is not None:
             sky = self._sky if self._sky_age < self.sky_refit_every else None
-            det = detect(frame, self.config, win, expected, sky)
+            blur = self._blur if self._blur_age < self.blur_refit_every else None
+            det = detect(frame, self.config, win, expected, sky, blur)
+            self._blur_age = self._blur_age + 1 if blur is not None else 0
             if det.sky is not None and det.sky is sky:
                 self._sky_age += 1
             else:
@@ -97,10 +108,12 @@ class Tracker:
         if not det.found:
             return self._miss(det)
         self.state = TrackState(det.u, det.v, det.radius, 0)
+        self._blur = det.blur
         return det
 
     def _miss(self, det: Detection) -> Detection:
         self._sky = None
+        self._blur = None
         self.state.misses += 1
         if self.state.misses >= self.lost_after:
             self.reset()

@@ -317,3 +317,29 @@ def test_compiled_and_numpy_step_ramp_searches_agree() -> None:
     assert sa == sb and len(a) == len(b) == 48
     assert float(np.max(np.abs(a.points - b.points))) < 1e-3
     assert ca == pytest.approx(cb, rel=1e-3)
+
+
+def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPatch) -> None:
+    from skyhold.vision_pi.detector import BlurHint
+
+    rng = np.random.default_rng(12)
+    scene = SkyScene(u=320.3, v=240.6, phase_angle=math.pi / 2, bright_limb_angle=0.4)
+    img = render(scene, rng)
+    tried: list[tuple[float, ...]] = []
+    real = det_mod.step_ramp_edges
+
+    def spy(*a: object, **kw: object) -> object:
+        tried.append(tuple(a[3]))  # type: ignore[arg-type]
+        return real(*a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(det_mod, "step_ramp_edges", spy)
+    searched = detect(img)
+    assert searched.found and searched.blur is not None and len(tried[0]) > 1
+    sigma = searched.blur.edge_sigma
+    assert tried[0][0] <= sigma <= tried[0][-1]
+    hinted = detect(img, blur=BlurHint(sigma))  # the search's own pick: the same answer
+    assert tried[1] == (sigma,) and hinted.blur is not None and hinted.blur.edge_sigma == sigma
+    assert math.hypot(hinted.u - searched.u, hinted.v - searched.v) < 1e-9
+    outside = detect(img, blur=BlurHint(10.0 * sigma))  # not a blur of this limb: searched
+    assert len(tried[2]) > 1 and outside.found
+    assert math.hypot(outside.u - scene.u, outside.v - scene.v) < 0.5

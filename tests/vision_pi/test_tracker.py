@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
+from dataclasses import replace
 
+import numpy as np
+import pytest
+
+from skyhold.vision_pi import detector
 from skyhold.vision_pi.detector import Reason
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
 from skyhold.vision_pi.tracker import Tracker
@@ -48,3 +53,29 @@ def test_sky_is_reused_between_refits_and_refitted_when_it_no_longer_fits() -> N
     bright = render(SkyScene(u=202.5, v=200.0), rng).astype(np.int32) + 20
     d = tr.process(np.clip(bright, 0, 255).astype(np.uint8))
     assert d.found and d.sky is not skies[4] and abs(d.u - 202.5) < 0.1
+
+
+def test_blur_is_reused_between_searches_and_dropped_after_a_miss(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    rng = np.random.default_rng(7)
+    blurs: list[int] = []
+    real = detector.step_ramp_edges
+
+    def spy(*a: object, **kw: object) -> object:
+        blurs.append(len(a[3]))  # type: ignore[arg-type]
+        return real(*a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(detector, "step_ramp_edges", spy)
+    tr = Tracker(blur_refit_every=3)
+    half = SkyScene(u=200.0, v=200.0, phase_angle=math.pi / 2, bright_limb_angle=0.3)
+    assert tr.process(render(half, rng)).found  # lock: whole frame, blurs searched
+    for k in range(5):
+        d = tr.process(render(replace(half, u=200.0 + 0.5 * k), rng))
+        assert d.found and d.used_roi and abs(d.u - (200.0 + 0.5 * k)) < 0.3
+    # searched at the lock, the last blur reused 3 times, searched, reused
+    assert blurs[0] > 1 and blurs[1:4] == [1, 1, 1] and blurs[4] > 1 and blurs[5] == 1
+    assert tr.process(render(SkyScene(radius=0.0), rng)).reason is Reason.NO_CANDIDATE
+    assert tr._blur is None  # a miss forgets it: the next detection searches
+    del blurs[:]
+    assert tr.process(render(half, rng)).found and blurs[0] > 1
