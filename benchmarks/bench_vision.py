@@ -2,7 +2,8 @@
 
 Run: ``.venv/bin/python benchmarks/bench_vision.py [--frames N] [--camera-only]``
 (``--roi-speed [--also REV]``: 2592x1944 with the ROI against the threshold + contours
-+ moments anchor; ``--cpu [--also REV]``: CPU time per detect, less load-sensitive).
++ moments anchor; ``--cpu [--also REV]``: CPU time per detect, less load-sensitive;
+``--no-numba``: the step + ramp search by its numpy fallback, as on a Pi without numba).
 
 Camera: ``SyntheticCamera.open()`` and ``read()`` (unpaced, a full and a half Moon moving
 by up to ~2 px a frame) at 640x480 and 2592x1944, median ms, next to the previous
@@ -35,6 +36,7 @@ import cv2
 import numpy as np
 
 from skyhold.camera_model import SENSOR_MODES, CameraModel
+from skyhold.vision_pi import detector as detector_module
 from skyhold.vision_pi.cameras import SyntheticCamera, yaw_pitch_direction
 from skyhold.vision_pi.detector import DetectorConfig, Window, detect
 from skyhold.vision_pi.synthetic_sky import (
@@ -198,7 +200,10 @@ def _detector_at(rev: str) -> Any:
     if listed:
         _module_at(rev, listed, f"limb_model_{tag}", {})
         imports["from skyhold.vision_pi.limb_model import"] = f"from limb_model_{tag} import"
-    return _module_at(rev, "services/vision_pi/detector.py", f"detector_{tag}", imports)
+    mod = _module_at(rev, "services/vision_pi/detector.py", f"detector_{tag}", imports)
+    if NO_NUMBA[0]:
+        force_numpy_search(mod)
+    return mod
 
 
 def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) -> None:
@@ -285,14 +290,33 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
             )
 
 
+NO_NUMBA = [False]  # --no-numba: also applied to the detectors of --also revisions
+
+
+def force_numpy_search(mod: Any = detector_module) -> None:
+    """Run the detector ``mod`` as where numba is missing (``COMPILED_SEARCH`` None):
+    the numpy step + ramp search on float32 windows (set at import, so patched here;
+    a revision without the compiled kernel is left as it is)."""
+    if not hasattr(mod, "_step_ramp_search_numpy"):
+        return
+    mod.COMPILED_SEARCH = None
+    mod._SEARCH = mod._step_ramp_search_numpy
+    mod._WINDOW_DTYPE = np.float32
+
+
 def cpu_table(frames: int, also: tuple[str, ...] = ()) -> None:
     """CPU time (``time.process_time``) per ``detect()`` on the true ROI, the least of 3
     passes over the same frames, this detector and the one at each of ``also``, at
-    640x480 and 2592x1944: on a machine shared with other jobs wall-clock medians move
-    with the load (x2 between runs here), CPU time much less."""
+    640x480 and 2592x1944, and (``now+trk``) this detector through :class:`Tracker`
+    (after an untimed lock): on a machine shared with other jobs wall-clock medians
+    move with the load (x2 between runs here), CPU time much less."""
     others = [(r, _detector_at(r)) for r in also]
     print(f"CPU ms per detect() on the true ROI, least of 3 passes of {frames} frames")
-    print(f"{'phase':>5} {'mode':>10} " + " ".join(f"{r[:9]:>9}" for r, _ in others) + "       now")
+    print(
+        f"{'phase':>5} {'mode':>10} "
+        + " ".join(f"{r[:9]:>9}" for r, _ in others)
+        + f"{'now':>10}{'now+trk':>10}"
+    )
     for name, phase in (("full", 0.0), ("half", math.pi / 2)):
         for mode in CAMERA_MODES:
             cam = CameraModel.for_mode(mode)
@@ -314,6 +338,15 @@ def cpu_table(frames: int, also: tuple[str, ...] = ()) -> None:
                             mod.detect(img, mod.DetectorConfig(), w, cam.moon_radius_px)
                     best = min(best, (time.process_time() - t0) / len(images))
                 cells.append(f"{1e3 * best:9.2f}")
+            best = math.inf  # now+trk: Tracker.process after an untimed whole-frame lock
+            for _ in range(3):
+                tracker = Tracker(DetectorConfig())
+                tracker.process(images[0])
+                t0 = time.process_time()
+                for img in images:
+                    tracker.process(img)
+                best = min(best, (time.process_time() - t0) / len(images))
+            cells.append(f"{1e3 * best:9.2f}")
             print(f"{name:>5} {mode:>10} " + " ".join(cells))
 
 
@@ -338,8 +371,20 @@ def main() -> int:
         action="store_true",
         help="only the CPU time per detect() on the true ROI (with --also REV: also REV's)",
     )
+    p.add_argument(
+        "--no-numba",
+        action="store_true",
+        help="the numpy step + ramp search (numba absent: the Pi's case)",
+    )
     args = p.parse_args()
     cv2.setNumThreads(1)
+    if args.no_numba:
+        NO_NUMBA[0] = True
+        force_numpy_search()
+    print(
+        "step + ramp search: "
+        + ("numpy (numba absent)" if detector_module.COMPILED_SEARCH is None else "numba")
+    )
     if args.cpu:
         cpu_table(min(args.frames, 20), also=tuple(args.also))
         return 0
