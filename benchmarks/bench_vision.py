@@ -206,11 +206,19 @@ def _detector_at(rev: str) -> Any:
     return mod
 
 
+def _tracker_at(rev: str, detector_mod: Any) -> Any:
+    """The tracker module at ``rev`` on that revision's detector (``_detector_at``)."""
+    tag = rev.replace("~", "_").replace("^", "_")
+    imports = {"from skyhold.vision_pi.detector import": f"from {detector_mod.__name__} import"}
+    return _module_at(rev, "services/vision_pi/tracker.py", f"tracker_{tag}", imports)
+
+
 def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) -> None:
     """2592x1944 with the ROI, one core: this detector, the one at ``rev`` (and at each
     of ``also``), the anchor (threshold + findContours + moments on the same ROI), same
     frames; ``now+trk``: this detector through :class:`Tracker` (its own windows, the
-    sky reused between refits), after one untimed whole-frame lock."""
+    sky reused between refits), after one untimed whole-frame lock; ``REV+trk``: the
+    same with the tracker and detector at each of ``also``."""
     old = _detector_at(rev)
     others = [(r, _detector_at(r)) for r in also]
     mode = "2592x1944"
@@ -281,6 +289,15 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
 
         rows = [("anchor", run(anchor)), ("before", run(before))]
         rows += [(r[:7], run(at(mod))) for r, mod in others]
+        for r, mod in others:  # the revision's own tracker, same frames
+            old_tracker = _tracker_at(r, mod).Tracker(mod.DetectorConfig())
+            old_tracker.process(images[0])
+
+            def old_tracked(img: Image, win: Window, t: Any = old_tracker) -> tuple[float, float]:
+                d = t.process(img)
+                return float(d.u), float(d.v)
+
+            rows.append((f"{r[:4]}+trk", run(old_tracked)))
         rows += [("now", run(new)), ("now+trk", run(tracked))]
         a_ms = rows[0][1][0]
         for what, (ms, fps, err) in rows:
@@ -307,15 +324,18 @@ def force_numpy_search(mod: Any = detector_module) -> None:
 def cpu_table(frames: int, also: tuple[str, ...] = ()) -> None:
     """CPU time (``time.process_time``) per ``detect()`` on the true ROI, the least of 3
     passes over the same frames, this detector and the one at each of ``also``, at
-    640x480 and 2592x1944, and (``now+trk``) this detector through :class:`Tracker`
-    (after an untimed lock): on a machine shared with other jobs wall-clock medians
+    640x480 and 2592x1944, and (``REV+trk``, ``now+trk``) each through its revision's
+    :class:`Tracker` (after an untimed lock): on a machine shared with other jobs wall-clock medians
     move with the load (x2 between runs here), CPU time much less."""
     others = [(r, _detector_at(r)) for r in also]
+    trackers = [_tracker_at(r, mod).Tracker for r, mod in others] + [Tracker]
     print(f"CPU ms per detect() on the true ROI, least of 3 passes of {frames} frames")
     print(
         f"{'phase':>5} {'mode':>10} "
         + " ".join(f"{r[:9]:>9}" for r, _ in others)
-        + f"{'now':>10}{'now+trk':>10}"
+        + f"{'now':>10}"
+        + "".join(f"{r[:4] + '+trk':>10}" for r, _ in others)
+        + f"{'now+trk':>10}"
     )
     for name, phase in (("full", 0.0), ("half", math.pi / 2)):
         for mode in CAMERA_MODES:
@@ -338,15 +358,17 @@ def cpu_table(frames: int, also: tuple[str, ...] = ()) -> None:
                             mod.detect(img, mod.DetectorConfig(), w, cam.moon_radius_px)
                     best = min(best, (time.process_time() - t0) / len(images))
                 cells.append(f"{1e3 * best:9.2f}")
-            best = math.inf  # now+trk: Tracker.process after an untimed whole-frame lock
-            for _ in range(3):
-                tracker = Tracker(DetectorConfig())
-                tracker.process(images[0])
-                t0 = time.process_time()
-                for img in images:
-                    tracker.process(img)
-                best = min(best, (time.process_time() - t0) / len(images))
-            cells.append(f"{1e3 * best:9.2f}")
+            for mod, tracker_cls in zip([m for _, m in others] + [None], trackers, strict=True):
+                cfg = DetectorConfig() if mod is None else mod.DetectorConfig()
+                best = math.inf  # Tracker.process after an untimed whole-frame lock
+                for _ in range(3):
+                    tracker = tracker_cls(cfg)
+                    tracker.process(images[0])
+                    t0 = time.process_time()
+                    for img in images:
+                        tracker.process(img)
+                    best = min(best, (time.process_time() - t0) / len(images))
+                cells.append(f"{1e3 * best:9.2f}")
             print(f"{name:>5} {mode:>10} " + " ".join(cells))
 
 

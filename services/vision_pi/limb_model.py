@@ -35,8 +35,8 @@ SIGMA_MAX = 4.0  # px, the blur sigma's upper bound (lower: 0.3)
 #: a rejected step whose Gauss-Newton model promised less than this decrease of the
 #: cost, in units of the residual variance (a chi^2 of 0.1: the parameters within ~0.3
 #: standard errors of the minimum along the step), ends the fit: further lam x 10
-#: retries only shrink a step already within the noise (2592x1944 half Moon: 25 %
-#: fewer model evaluations, centre RMS 0.0427 -> 0.0428 px)
+#: retries only shrink a step already within the noise (2592x1944 half Moon: 24 %
+#: fewer profile tables, centre RMS 0.0437 -> 0.0439 px over 40 tracked frames)
 _CHI2_TOL = 0.1
 
 
