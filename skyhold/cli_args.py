@@ -66,6 +66,43 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def control_profile(text: str) -> str:
+    """``--profile``: the name of a control profile of ``schemas/profiles.toml``."""
+    from skyhold.schemas.profiles import ProfileError, load_profile
+
+    try:
+        load_profile(text)
+    except ProfileError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def add_profile_argument(
+    parser: argparse.ArgumentParser,
+    help: str,
+    *,
+    positional: bool = False,
+    type: Callable[[str], str] = control_profile,
+) -> None:
+    """The control-profile argument (``--profile``, default the firmware's own, or a
+    positional ``profile``), checked against ``schemas/profiles.toml``. ``type``: a
+    stricter check of the same names (it must accept every profile)."""
+    from skyhold.schemas.profiles import DEFAULT_PROFILE
+
+    if positional:
+        parser.add_argument(
+            "profile", type=type, metavar="PROFILE", help=f"{help}: paper or skyhold"
+        )
+        return
+    parser.add_argument(
+        "--profile",
+        type=type,
+        default=DEFAULT_PROFILE,
+        metavar="paper|skyhold",
+        help=f"{help} (default: %(default)s)",
+    )
+
+
 def positive_int(text: str) -> int:
     """An integer >= 1."""
     try:

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from skyhold import cli_args
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PlantParams, load_preset
+from skyhold.schemas.profiles import PROFILES
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -316,10 +317,6 @@ def robustness(
     return out
 
 
-#: control profiles (schemas/profiles.toml) the design tool has tracking loops for
-PROFILES = ("skyhold", "paper")
-
-
 @dataclass(frozen=True)
 class Design:
     """The loops: rate loops, the paper's tracking loops (camera delay in the loop) and the
@@ -387,11 +384,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--rate-hz", type=float, default=1000.0, help="firmware loop rate (Hz)")
     ap.add_argument("--rate-bw", type=float, default=38.0, help="rate-loop bandwidth target (Hz)")
     ap.add_argument("--track-bw", type=float, default=1.0, help="tracking bandwidth target (Hz)")
-    ap.add_argument(
-        "--profile",
-        choices=PROFILES,
-        default="skyhold",
-        help="tracking loops of --toml: skyhold (gyro-aided, the params.toml defaults) or "
+    cli_args.add_profile_argument(
+        ap,
+        "tracking loops of --toml: skyhold (gyro-aided, the params.toml defaults) or "
         "paper (its [paper.params] in schemas/profiles.toml)",
     )
     ap.add_argument("--toml", action="store_true", help="print params.toml default values")

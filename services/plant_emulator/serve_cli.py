@@ -24,7 +24,7 @@ from skyhold.plant_emulator.plant_params import PRESET_HELP
 from skyhold.plant_emulator.realtime import ROLE, serve
 from skyhold.plant_emulator.serial_server import SerialServer
 from skyhold.plant_emulator.twin import Twin
-from skyhold.schemas.profiles import DEFAULT_PROFILE, ControlProfile, ProfileError, load_profile
+from skyhold.schemas.profiles import load_profile
 from skyhold.stop_signals import stop_on_signals
 
 log = logging.getLogger("skyhold.emulator")
@@ -35,14 +35,6 @@ def _serial_port(text: str) -> int:
     if text.strip() == "-1":
         return -1
     return cli_args.tcp_port(allow_zero=True)(text)
-
-
-def _profile(text: str) -> ControlProfile:
-    """``--profile``: a control profile of ``schemas/profiles.toml``."""
-    try:
-        return load_profile(text)
-    except ProfileError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def parser() -> cli_args.ArgumentParser:
@@ -126,15 +118,11 @@ def parser() -> cli_args.ArgumentParser:
     ap.add_argument("--theta", type=float, default=0.0, help="initial pitch gimbal angle (deg)")
     ap.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
     ap.add_argument("--seed", type=int, default=0, help="noise and base-motion seed")
-    ap.add_argument(
-        "--profile",
-        type=_profile,
-        default=DEFAULT_PROFILE,
-        metavar="paper|skyhold",
-        help="control profile (schemas/profiles.toml): its firmware parameters are set in "
+    cli_args.add_profile_argument(
+        ap,
+        "control profile (schemas/profiles.toml): its firmware parameters are set in "
         "the core at start, over the defaults or the --param-page (the profile's camera "
-        "is the batch camera's; here the camera is the vision service). Default: "
-        "%(default)s",
+        "is the batch camera's; here the camera is the vision service)",
     )
     ap.add_argument(
         "--client-idle",
@@ -204,7 +192,7 @@ def twin_from_args(
         hold_base_until_calibrated=args.base_start == "calibrated",
         base_delay_s=args.base_delay,
         saved_page=saved_page,
-        firmware_params=args.profile.params,
+        firmware_params=load_profile(args.profile).params,
     )
 
 
@@ -225,7 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, KeyError, OSError) as exc:
         print(f"skyhold emulator serve: error: {exc}", file=sys.stderr)
         return 2
-    profile: ControlProfile = args.profile
+    profile = load_profile(args.profile)
     # on the log (stderr): stdout's first line is "serving tcp ..." for the scripts
     log.info(
         "profile %s: %d firmware parameter(s) set%s",

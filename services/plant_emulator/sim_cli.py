@@ -101,26 +101,21 @@ def _add_fw_mode(parser: argparse.ArgumentParser) -> None:
 
 
 def profile_name(text: str) -> str:
-    """``--profile``: a control profile of ``schemas/profiles.toml``."""
-    names = list(load_profiles())
-    if text in names:
-        return text
+    """``--profile``: a control profile; a base-motion name (``--profile``'s old meaning
+    in ``sim bmi``) gets a hint to ``--motion``."""
     if text in MOTIONS:
         raise argparse.ArgumentTypeError(
             f"{text!r} is a base motion: use --motion {text} (--profile is the control "
-            f"profile: {', '.join(names)})"
+            f"profile: {', '.join(load_profiles())})"
         )
-    raise argparse.ArgumentTypeError(f"unknown profile {text!r}; choose one of {', '.join(names)}")
+    return cli_args.control_profile(text)
 
 
 def _add_profile(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--profile",
+    cli_args.add_profile_argument(
+        parser,
+        "control profile: firmware parameters and camera (schemas/profiles.toml)",
         type=profile_name,
-        default=DEFAULT_PROFILE,
-        metavar="paper|skyhold",
-        help="control profile: firmware parameters and camera (schemas/profiles.toml; "
-        "default %(default)s)",
     )
 
 

@@ -12,7 +12,6 @@ from typing import Any
 from skyhold import bus, cli_args
 from skyhold.cli_args import output_dir, positive_float
 from skyhold.schemas import messages as m
-from skyhold.schemas.profiles import PROFILES
 from skyhold.supervisor import commands
 
 DEFAULT_TIMEOUT_S = 2.0
@@ -108,7 +107,7 @@ def build_parser() -> cli_args.ArgumentParser:
         "idle) keeps them over a reset. Best done in idle or stabilise. Exit 0 when every "
         "SET was accepted.",
     )
-    ap_.add_argument("profile", choices=PROFILES, help="control profile")
+    cli_args.add_profile_argument(ap_, "control profile", positional=True)
     _action(
         psub,
         "save",

@@ -34,7 +34,6 @@ from skyhold.cli_args import positive_float
 from skyhold.ports import free_port
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
-from skyhold.schemas.profiles import DEFAULT_PROFILE, PROFILES
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.demo_procs import Child, DemoError, say, stop_children
@@ -192,12 +191,8 @@ def build_parser() -> cli_args.ArgumentParser:
         "%(default)s)",
     )
     p.add_argument("--seed", type=int, default=1, help="emulator noise/base-motion seed")
-    p.add_argument(
-        "--profile",
-        choices=PROFILES,
-        default=DEFAULT_PROFILE,
-        help="control profile the emulator's firmware runs (schemas/profiles.toml; "
-        "default: %(default)s)",
+    cli_args.add_profile_argument(
+        p, "control profile the emulator's firmware runs (schemas/profiles.toml)"
     )
     p.add_argument(
         "--unit",

@@ -43,7 +43,7 @@ def test_the_profile_params_are_set_in_the_core_over_a_saved_page(
     test_profiles = parse_profiles(PROFILES, "test.toml")
     monkeypatch.setattr(serve_cli, "load_profile", lambda name: test_profiles[name])
     args = serve_cli.parser().parse_args(["--profile", "skyhold", "--no-bus"])
-    assert args.profile.name == "skyhold"
+    assert args.profile == "skyhold"
     page_twin = Twin(firmware_params={"track_yaw_kp": 9.0, "pos_kp": 7.0})
     page = page_twin.fw.page_image()
     twin = serve_cli.twin_from_args(args, Still(), (0.0, 0.0), page)
