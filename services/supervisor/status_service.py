@@ -52,6 +52,21 @@ def watch(
             state.update(msg, raw.receive_ns)
         heard.set()
 
+    def show(live: bool) -> None:
+        """Print the state once (``live``: a full-screen refresh) and rewrite the file."""
+        with lock:
+            now = time.time_ns()
+            snapshot = state.to_dict(now)
+            if to_stdout:
+                text = cli_args.json_text(snapshot, indent=None)
+            elif live:
+                text = CLEAR + render(state, now) + "\n(Ctrl-C to quit)"
+            else:
+                text = render(state, now)
+        print(text, file=out, flush=True)
+        if to_file:
+            cli_args.json_output(json_target, snapshot)
+
     try:
         opened = bus.Bus.open(options, ROLE, wait_s=wait_s if once else None)
     except bus.BusUnavailable as exc:
@@ -62,16 +77,7 @@ def watch(
         try:
             if once:
                 stop.wait(wait_s)
-                with lock:
-                    now = time.time_ns()
-                    snapshot = state.to_dict(now)
-                    if to_stdout:
-                        text = cli_args.json_text(snapshot, indent=None)
-                    else:
-                        text = render(state, now)
-                print(text, file=out)
-                if to_file:
-                    cli_args.json_output(json_target, snapshot)
+                show(live=False)
                 if not heard.is_set():
                     print(
                         f"nothing heard from unit {options.unit!r} in {wait_s:g} s",
@@ -81,16 +87,7 @@ def watch(
                 return 0
             period = 1.0 / refresh_hz
             while not stop.is_set():
-                with lock:
-                    now = time.time_ns()
-                    snapshot = state.to_dict(now)
-                    if to_stdout:
-                        text = cli_args.json_text(snapshot, indent=None)
-                    else:
-                        text = CLEAR + render(state, now) + "\n(Ctrl-C to quit)"
-                print(text, file=out, flush=True)
-                if to_file:
-                    cli_args.json_output(json_target, snapshot)
+                show(live=True)
                 stop.wait(period)
         except OSError as exc:
             print(
