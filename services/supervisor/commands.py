@@ -77,15 +77,16 @@ def profile_settings(name: str) -> list[tuple[str, float]]:
     target = load_profile(name).firmware_params()
     names = sorted({n for p in load_profiles().values() for n in p.params})
 
+    aid_on = target.get("gyro_aid", 0.0) != 0.0
+
     def rank(n: str) -> int:
-        aid_on = target.get("gyro_aid", 0.0) != 0.0
         if n == "gyro_aid":
             return 0 if aid_on else 3
         if "_ki" in n:
             return 2 if aid_on else 0
         return 1
 
-    return [(n, target[n]) for n in sorted(names, key=lambda n: (rank(n), names.index(n)))]
+    return [(n, target[n]) for n in sorted(names, key=rank)]  # sorted() is stable
 
 
 def param_list(stamp_ns: int) -> m.ParamListCommand:
