@@ -155,6 +155,11 @@ class McuTelemetry(BusMessage, frozen=True, kw_only=True):
     ]
 
 
+#: most samples in one :class:`McuTelemetryBatch` (the bridge splits a burst after a
+#: stall); a bigger one from a rogue peer is refused at decode, not unpacked
+MAX_BATCH_SAMPLES = 100
+
+
 class McuTelemetryBatch(BusMessage, frozen=True, kw_only=True):
     """Consecutive :class:`McuTelemetry` samples in one bus sample (the bridge, about 100 Hz).
 
@@ -168,7 +173,11 @@ class McuTelemetryBatch(BusMessage, frozen=True, kw_only=True):
     seq: Seq
     samples: Annotated[
         list[McuTelemetry],
-        Meta(description="Samples in MCU order, each with its own stamp_ns and seq", min_length=1),
+        Meta(
+            description="Samples in MCU order, each with its own stamp_ns and seq",
+            min_length=1,
+            max_length=MAX_BATCH_SAMPLES,
+        ),
     ]
 
 
@@ -469,7 +478,7 @@ BATCH_OF: dict[str, str] = {"skyhold.McuTelemetryBatch": "skyhold.McuTelemetry"}
 class _RawBatch(Struct):
     """A batch's samples as their JSON text, unparsed (to split a batch cheaply)."""
 
-    samples: list[msgspec.Raw]
+    samples: Annotated[list[msgspec.Raw], Meta(max_length=MAX_BATCH_SAMPLES)]
 
 
 _RAW_BATCH = msgspec.json.Decoder(_RawBatch)
@@ -477,7 +486,8 @@ _RAW_BATCH = msgspec.json.Decoder(_RawBatch)
 
 def split_batch(payload: bytes) -> list[bytes] | None:
     """The JSON of each sample of a batch payload (a schema in :data:`BATCH_OF`), not yet
-    validated, or None if it is not even a JSON object with a ``samples`` list."""
+    validated, or None if it is not even a JSON object with a ``samples`` list, or holds
+    more than :data:`MAX_BATCH_SAMPLES` of them."""
     try:
         return [bytes(raw) for raw in _RAW_BATCH.decode(payload).samples]
     except msgspec.DecodeError:

@@ -99,7 +99,7 @@ class BridgeConfig:
     #: (s; 0: one message per frame to ``Sinks.telemetry``); see docs/bridge.md
     telemetry_batch_s: float = 0.01
     #: most samples in one batch (a burst after a stall is split)
-    telemetry_batch_max: int = 100
+    telemetry_batch_max: int = m.MAX_BATCH_SAMPLES
     #: with batches, pause between reads while no answer is due (s; 0: read as soon as
     #: bytes arrive, as without batches)
     read_coalesce_s: float = 0.004

@@ -211,3 +211,26 @@ def test_a_batch_on_a_key_of_another_type_is_refused_sample_by_sample(tmp_path: 
     rec.write(RawSample(KEY, payload, "skyhold.McuTelemetryBatch", T0 + 5))
     s = rec.close()
     assert (s.topics[KEY].messages, s.topics[KEY].wrong_type, s.wrong_type) == (1, 3, 3)
+
+
+def test_an_oversized_batch_is_kept_whole_as_invalid_not_unpacked(tmp_path: Path) -> None:
+    """A rogue peer's batch of more than MAX_BATCH_SAMPLES samples: the typed decode refuses
+    it, split_batch does not split it, and the recorder keeps its bytes on /_invalid."""
+    from skyhold.schemas.messages import MAX_BATCH_SAMPLES, McuTelemetryBatch, split_batch
+
+    def payload(n: int) -> bytes:
+        parts = b",".join(msgspec.json.encode(telemetry(i, T0 + i)) for i in range(n))
+        return b'{"stamp_ns":%d,"seq":0,"samples":[%s]}' % (T0, parts)
+
+    full, over = payload(MAX_BATCH_SAMPLES), payload(MAX_BATCH_SAMPLES + 1)
+    assert len(msgspec.json.decode(full, type=McuTelemetryBatch).samples) == MAX_BATCH_SAMPLES
+    assert split_batch(full) is not None and split_batch(over) is None
+    with pytest.raises(msgspec.ValidationError):
+        msgspec.json.decode(over, type=McuTelemetryBatch)
+    rec = McapRecorder(tmp_path, "big", MessageCatalog())
+    rec.write(RawSample(KEY, over, "skyhold.McuTelemetryBatch", T0 + 5))
+    s = rec.close()
+    rows = _read(tmp_path / "big.mcap")
+    assert not [r for r in rows if r[0] == KEY]  # nothing unpacked onto the channel
+    kept = [json.loads(r[5]) for r in rows if r[0] == INVALID_TOPIC]
+    assert len(kept) == 1 and s.topics[KEY].invalid == 1
