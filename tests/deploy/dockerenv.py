@@ -102,9 +102,23 @@ def docker_session() -> Iterator[Docker]:
             except BlockingIOError:
                 pass  # another session still uses the engine
             else:
+                prune_dangling(Docker(env, docker_binary()))
                 if STARTED_MARK.exists():
                     run([script, "down"], timeout=120, check=False)
                     STARTED_MARK.unlink(missing_ok=True)
+
+
+def prune_dangling(docker: Docker) -> None:
+    """Remove untagged images and build cache (only the last session out calls this).
+
+    A test's image is removed by tag, but an image a container still held at that
+    moment stays behind untagged: 1.2 GB each on the vfs driver, which grew the engine's
+    data to tens of GB over weeks of runs on one machine. Best effort: a failure here
+    must not fail the tests that used the engine.
+    """
+    for args in (("image", "prune", "-f"), ("builder", "prune", "-f")):
+        with contextlib.suppress(subprocess.SubprocessError, OSError):
+            docker(*args, timeout=300, check=False)
 
 
 def pi_base_image(docker: Docker) -> str:

@@ -11,12 +11,13 @@ from __future__ import annotations
 import time
 import uuid
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
 from skyhold import __version__
 
-from .dockerenv import BASE_IMAGE, Docker, free_subnet
+from .dockerenv import BASE_IMAGE, Docker, free_subnet, prune_dangling
 from .helpers import ZCLIENT
 
 pytestmark = [pytest.mark.docker, pytest.mark.timeout(2400)]
@@ -38,6 +39,27 @@ def test_engine_and_cached_base_image(docker: Docker) -> None:
         "import sys, venv; print(sys.version_info[:2] >= (3, 11))",
     )
     assert out.stdout.strip() == "True"
+
+
+def test_prune_dangling_removes_untagged_images_only(docker: Docker, tmp_path: Path) -> None:
+    """Rebuilding a tag leaves the old image untagged; the last session out prunes it
+    (what kept the engine's data growing by 1.2 GB per run), and tagged images stay."""
+    tag = f"skyhold:prune-{uuid.uuid4().hex[:8]}"
+    ids = []
+    try:
+        for k in range(2):  # a label only: no layer is copied
+            (tmp_path / "Dockerfile").write_text(f"FROM {BASE_IMAGE}\nLABEL skyhold.k={k}\n")
+            docker("build", "-q", "-t", tag, str(tmp_path), timeout=300)
+            ids.append(docker("image", "inspect", "--format", "{{.Id}}", tag).stdout.strip())
+        assert ids[0] != ids[1]
+        dangling = docker("images", "-q", "--no-trunc", "-f", "dangling=true").stdout.split()
+        assert ids[0] in dangling
+        prune_dangling(docker)
+        assert docker("image", "inspect", ids[0], check=False).returncode != 0
+        assert docker("image", "inspect", "--format", "{{.Id}}", tag).stdout.strip() == ids[1]
+        assert docker("image", "inspect", BASE_IMAGE, check=False).returncode == 0
+    finally:
+        docker("rmi", "-f", tag, *ids, check=False)
 
 
 def test_image_runs_skyhold_version(docker: Docker, skyhold_image: str) -> None:
