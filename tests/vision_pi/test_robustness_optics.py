@@ -1,0 +1,150 @@
+"""Robustness to the optics (issue 14): the detector on frames of
+tests/vision_pi/render_optics.py, a second renderer apart from render.py: crater
+texture over maria, non-Gaussian PSFs (defocus disc, Moffat seeing, motion smear),
+vignetting and JPEG.
+
+Bounds as in test_robustness (px of the frame, every frame): full 0.1, half 0.3,
+crescent (125 deg) 1.0. A case out of bound is an ``xfail(strict=True)`` naming the
+error measured (``python -m tests.vision_pi.test_robustness_optics`` prints them).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from skyhold.camera_model import CameraModel
+from skyhold.vision_pi.detector import detect
+
+from .render_optics import OpticsScene, Psf, psf_kernel, render_optics, textured
+
+MODES = ("640x480", "1296x972", "2592x1944")
+PHASES = {"full": 0.0, "half": 90.0, "crescent": 125.0}
+BOUND = {"full": 0.1, "half": 0.3, "crescent": 1.0}
+PSFS: tuple[Psf, ...] = ("defocus", "moffat", "motion")
+#: PSF size range (px): defocus radius, Moffat alpha (~ FWHM), motion smear length
+SIZES: dict[Psf, tuple[float, float]] = {
+    "defocus": (0.5, 3.0),
+    "moffat": (0.7, 2.5),
+    "motion": (1.0, 6.0),
+}
+FRAMES = 2
+
+#: (psf, phase, mode) -> the worst error measured (px) where the bound is not met:
+#: ``python -m tests.vision_pi.test_robustness_optics``, 2026-12-16, these seeds.
+NOT_MET: dict[tuple[str, str, str], float] = {
+    ("defocus", "full", "2592x1944"): 0.109,
+    ("moffat", "full", "640x480"): 0.102,
+    ("moffat", "half", "640x480"): 0.612,
+    ("motion", "full", "640x480"): 1.485,
+    ("motion", "full", "1296x972"): 0.208,
+    ("motion", "full", "2592x1944"): 0.150,
+    ("motion", "half", "640x480"): 1.692,
+    ("motion", "half", "1296x972"): 2.600,
+    ("motion", "half", "2592x1944"): 0.638,
+    ("motion", "crescent", "640x480"): 2.580,
+    ("motion", "crescent", "1296x972"): 1.426,
+}
+
+
+def scene(mode: str, psf: Psf, phase: str, i: int, rng: np.random.Generator) -> OpticsScene:
+    """Frame ``i``: random position, radius x 0.9-1.8 of the camera model's, bright-limb
+    and smear directions, PSF size; JPEG (quality 85) on every other frame."""
+    cam = CameraModel.for_mode(mode)
+    r = cam.moon_radius_px * rng.uniform(0.9, 1.8)
+    maria, craters = textured(rng)
+    return OpticsScene(
+        width=cam.width,
+        height=cam.height,
+        u=rng.uniform(3.0 * r, cam.width - 3.0 * r),
+        v=rng.uniform(3.0 * r, cam.height - 3.0 * r),
+        radius=r,
+        phase=math.radians(PHASES[phase]),
+        limb_angle=rng.uniform(0.0, 2.0 * math.pi),
+        psf=psf,
+        psf_size=rng.uniform(*SIZES[psf]),
+        psf_angle=rng.uniform(0.0, math.pi),
+        maria=maria,
+        craters=craters,
+        jpeg_quality=85 if i % 2 else None,
+    )
+
+
+def errors(mode: str, psf: Psf, phase: str, n: int = FRAMES) -> list[float]:
+    """Centre errors (px) of the case's frames; inf for a frame not found."""
+    rng = np.random.default_rng(_seed(mode, psf, phase))
+    out = []
+    for i in range(n):
+        sc = scene(mode, psf, phase, i, rng)
+        det = detect(render_optics(sc, rng))
+        out.append(math.hypot(det.u - sc.u, det.v - sc.v) if det.found else math.inf)
+    return out
+
+
+def _seed(*parts: str) -> int:
+    return sum((k + 7) * ord(c) for k, c in enumerate("|".join(parts)))
+
+
+@pytest.mark.parametrize("psf", PSFS)
+def test_psf_is_normalised_and_centre_symmetric(psf: Psf) -> None:
+    """The truth of these tests is the disc's geometric centre: only right if the PSF
+    has its centre of mass (and its symmetry centre) at its middle pixel."""
+    for size in SIZES[psf]:
+        k = psf_kernel(OpticsScene(1, 1, 0.0, 0.0, 1.0, psf=psf, psf_size=size, psf_angle=0.7))
+        assert k.shape[0] % 2 == 1 and k.shape[0] == k.shape[1]
+        assert math.isclose(float(k.sum()), 1.0, rel_tol=1e-9)
+        np.testing.assert_allclose(k, k[::-1, ::-1], atol=1e-12)
+
+
+CASES = [
+    pytest.param(
+        mode,
+        psf,
+        phase,
+        marks=(
+            [
+                pytest.mark.xfail(
+                    strict=True,
+                    reason=f"measured {NOT_MET[(psf, phase, mode)]:.3f} px "
+                    f"> {BOUND[phase]} px bound",
+                )
+            ]
+            if (psf, phase, mode) in NOT_MET
+            else []
+        ),
+        id=f"{psf}-{phase}-{mode}",
+    )
+    for psf in PSFS
+    for phase in PHASES
+    for mode in MODES
+]
+
+
+@pytest.mark.parametrize("mode,psf,phase", CASES)
+def test_optics_case_within_bound_on_every_frame(mode: str, psf: Psf, phase: str) -> None:
+    errs = errors(mode, psf, phase)
+    assert max(errs) <= BOUND[phase], errs
+
+
+def main() -> int:
+    """Print the worst and RMS error per PSF, phase and resolution (argument: frames)."""
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else FRAMES
+    print(f"{'psf':>8} {'phase':>9} {'mode':>10} {'max px':>7} {'rms px':>7} {'bound':>5}")
+    for psf in PSFS:
+        for phase in PHASES:
+            for mode in MODES:
+                e = np.asarray(errors(mode, psf, phase, n))
+                ok = "ok" if e.max() <= BOUND[phase] else "MISS"
+                print(
+                    f"{psf:>8} {phase:>9} {mode:>10} {e.max():7.3f} "
+                    f"{math.sqrt(float(np.mean(e**2))):7.3f} {BOUND[phase]:5.1f} {ok}",
+                    flush=True,
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
