@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 
 COMPILED_SEARCH: Any
@@ -247,9 +248,11 @@ class BlurHint:
     """The blur found on one frame, for the next frame (a tracker's: the PSF and the
     seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
     (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
-    when it lies within their range."""
+    when it lies within their range, and the blur by direction where it was resolved
+    (``directional``: a smear or an astigmatic PSF), then used with it."""
 
     edge_sigma: float = math.nan
+    directional: DirectionalBlur | None = None
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
@@ -656,7 +659,8 @@ def step_ramp_edges(
     search_rays: int = 24,
     search_on: FloatArray | None = None,
     full_model: bool = True,
-) -> tuple[Edges, float]:
+    directional: DirectionalBlur | None = None,
+) -> tuple[Edges, float, DirectionalBlur | None]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
     ``e`` and blurred by a Gaussian of ``sigma`` px, over a constant (the sky's
@@ -679,17 +683,71 @@ def step_ramp_edges(
     (points near the limb, e.g. the first-moment limb points: a terminator's gradual
     fall, which no blur fits, would otherwise vote). ``full_model`` False fits the
     blurred step alone (a = the only parameter): less noise, for a faint limb.
-    Returns (edges, that sigma px): the points, the sigma for each, and the step height
-    ``a`` (DN) as ``inner``; rays whose step is not positive or whose best ``e`` is at
-    the search's end are dropped."""
+    The same search also fits the blur as a function of direction
+    (:mod:`skyhold.vision_pi.edge_blur`: a smear or an astigmatic PSF blurs the limb
+    more in one direction); where that is resolvable, each ray is fitted with its own
+    direction's blur, and ``directional`` (e.g. the last frame's) skips the search.
+    Returns (edges, sigma px, the directional model or None): the points, the sigma
+    for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
+    positive or whose best ``e`` is at the search's end are dropped; sigma is the
+    model's rms blur where the model is used."""
     args = (reach, step, inside_sigmas, outside_sigmas, search_px, full_model)
     pool = rays if search_on is None else search_on
-    if len(sigmas) > 1 and (search_on is not None or rays.shape[0] > 2 * search_rays):
+    lo, hi = min(sigmas), max(sigmas)
+    if (
+        directional is None
+        and len(sigmas) > 1
+        and (search_on is not None or rays.shape[0] > 2 * search_rays)
+    ):
         sub = pool[:: max(1, pool.shape[0] // search_rays)]
-        _, sigma, _ = _step_ramp_fit(image, sub, centre, sigmas, *args)
-        sigmas = (sigma,)
+        found = _step_ramp_search(image, sub, centre, sigmas, *args)
+        model = fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas)
+        if model is not None and model.anisotropy >= ANISOTROPY_MIN:
+            directional = model
+        else:
+            sigmas = (float(found.sigmas[_best_blur(found)[0]]),)
+    if directional is not None:  # its own range (a hint comes with one trial blur)
+        lo = max(_BLUR_FLOOR_PX, min(lo, directional.min_sigma))
+        hi = max(hi, directional.max_sigma)
+        edges = _directional_edges(image, rays, centre, directional, lo, hi, args)
+        return edges, directional.mean_sigma, directional
     edges, sigma, _ = _step_ramp_fit(image, rays, centre, sigmas, *args)
-    return edges, sigma
+    return edges, sigma, None
+
+
+#: ratio between the blurs a directional model's rays are snapped to
+_DIRECTIONAL_GRID_RATIO = 1.1
+
+
+def _directional_edges(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    model: DirectionalBlur,
+    lo: float,
+    hi: float,
+    args: tuple[float, float, float, float, float, bool],
+) -> Edges:
+    """Each ray's step + ramp edge at its own direction's blur (snapped to a grid of
+    ratio 1.1 within [lo, hi] px; one search over the blurs in use, each ray's
+    column taken)."""
+    d = rays - np.array(centre)
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    want = model.sigma(phi, lo, hi)
+    steps = np.rint(np.log(want / lo) / math.log(_DIRECTIONAL_GRID_RATIO))
+    grid, col = np.unique(lo * _DIRECTIONAL_GRID_RATIO**steps, return_inverse=True)
+    found = _step_ramp_search(image, rays, centre, tuple(float(g) for g in grid), *args)
+    # rays within 1 px of the centre were dropped by the search: map columns to its rays
+    col = col[np.hypot(d[:, 0], d[:, 1]) > 1.0]
+    rows = np.arange(found.rays.shape[0])
+    sel = found.ok[rows, col]
+    e = found.e[rows, col]
+    pts = found.rays[sel] + found.unit[sel] * e[sel, None]
+    return Edges(
+        np.asarray(pts, dtype=np.float64),
+        np.asarray(grid[col][sel], dtype=np.float64),
+        np.asarray(found.height[rows, col][sel], dtype=np.float64),
+    )
 
 
 def _cramer_sym3(
@@ -846,15 +904,84 @@ def _step_ramp_fit(
     the widest): the edges at the blur whose fits leave the least mean squared
     residual on those same samples, that blur (px) and each blur's cost (DN^2 per
     sample, over the rays every blur fits)."""
+    found = _step_ramp_search(
+        image, rays, centre, sigmas, reach, step, inside_sigmas, outside_sigmas, search_px,
+        full_model,
+    )  # fmt: skip
+    empty = np.empty(0)
+    if found.rays.shape[0] == 0 or found.sigmas.size == 0:
+        return Edges(np.empty((0, 2)), empty, empty), float(found.sigmas.max(initial=1.0)), []
+    k, costs = _best_blur(found)
+    sel = found.ok[:, k]
+    pts = found.rays[sel] + found.unit[sel] * found.e[sel, k, None]
+    sigma = float(found.sigmas[k])
+    edges = Edges(
+        np.asarray(pts, dtype=np.float64), np.full(int(sel.sum()), sigma), found.height[sel, k]
+    )
+    return edges, sigma, costs
+
+
+@dataclass(frozen=True)
+class _RaySearch:
+    """The step + ramp search on rays for several blurs: the rays kept (N, 2) px (not
+    within 1 px of the centre), their outward unit vectors (N, 2) and directions phi
+    (N,) rad, and per ray and blur of ``sigmas`` (S,) px the edge along the ray
+    ``e``, residual sum of squares ``sse``, step height ``height`` (N, S) and
+    validity ``ok``; ``samples``: mean samples in a window."""
+
+    rays: FloatArray
+    unit: FloatArray
+    phi: FloatArray
+    sigmas: FloatArray
+    e: FloatArray
+    sse: FloatArray
+    height: FloatArray
+    ok: NDArray[np.bool_]
+    samples: float
+
+
+def _best_blur(found: _RaySearch) -> tuple[int, list[float]]:
+    """The blur (index) whose fits leave the least mean squared residual on the rays
+    every blur fits, and each blur's cost (DN^2 per sample)."""
+    ok, best_sse, samples, sg = found.ok, found.sse, found.samples, found.sigmas
+    common = ok.all(axis=1)
+    if common.any():
+        costs = [float(c) / samples for c in best_sse[common].mean(axis=0)]
+    else:
+        costs = [
+            float(np.mean(best_sse[ok[:, k], k])) / samples if ok[:, k].any() else math.inf
+            for k in range(sg.size)
+        ]
+    return int(np.argmin(costs)), costs
+
+
+def _step_ramp_search(
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sigmas: tuple[float, ...],
+    reach: float = 6.0,
+    step: float = 0.5,
+    inside_sigmas: float = 2.0,
+    outside_sigmas: float = 3.0,
+    search_px: float = 1.5,
+    full_model: bool = True,
+) -> _RaySearch:
+    """Sample each ray's profile (one cv2.remap), take one window per ray around its
+    steepest fall (set by the widest blur, so all blurs are compared on the same
+    samples) and run the step + ramp search for every blur."""
     cu, cv = centre
     d = rays - np.array([cu, cv])
     dist = np.hypot(d[:, 0], d[:, 1])
     keep = dist > 1.0
     rays, d, dist = rays[keep], d[keep], dist[keep]
-    empty = np.empty(0)
     sg = np.asarray(sigmas, dtype=np.float64)
     if rays.shape[0] == 0 or sg.size == 0:
-        return Edges(np.empty((0, 2)), empty, empty), float(sg.max(initial=1.0)), []
+        none = np.empty((0, sg.size))
+        return _RaySearch(
+            np.empty((0, 2)), np.empty((0, 2)), np.empty(0), sg, none, none, none,
+            np.empty((0, sg.size), dtype=bool), 1.0,
+        )  # fmt: skip
     unit = d / dist[:, None]
     offsets = np.arange(-reach, reach + step / 2, step)
     xs = (rays[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
@@ -876,24 +1003,15 @@ def _step_ramp_fit(
     xw = offsets[idx].astype(_WINDOW_DTYPE)
     yw = np.asarray(prof[rows, idx], dtype=_WINDOW_DTYPE)
     e, best_sse, best_h, ok = _SEARCH(xw, yw, ww, e0, sg, search_px, full_model)
-    common = ok.all(axis=1)
     samples = max(1.0, float(ww.sum(-1).mean()))
-    if common.any():
-        costs = [float(c) / samples for c in best_sse[common].mean(axis=0)]
-    else:
-        costs = [
-            float(np.mean(best_sse[ok[:, k], k])) / samples if ok[:, k].any() else math.inf
-            for k in range(sg.size)
-        ]
-    k = int(np.argmin(costs))
-    sel = ok[:, k]
-    pts = rays[sel] + unit[sel] * e[sel, k, None]
-    sigma = float(sg[k])
-    edges = Edges(np.asarray(pts, dtype=np.float64), np.full(int(sel.sum()), sigma), best_h[sel, k])
-    return edges, sigma, costs
+    phi = np.arctan2(unit[:, 1], unit[:, 0])
+    return _RaySearch(rays, unit, phi, sg, e, best_sse, best_h, ok, samples)
 
 
-def step_ramp_blurs(measured: float, floor: float = 0.3) -> tuple[float, ...]:
+_BLUR_FLOOR_PX = 0.3
+
+
+def step_ramp_blurs(measured: float, floor: float = _BLUR_FLOOR_PX) -> tuple[float, ...]:
     """The blurs (px) that :func:`step_ramp_edges` tries for a limb whose first-moment
     edges measured ``measured`` px: max(floor, measured x 0.3 .. 1.6). That measure
     is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
@@ -1222,14 +1340,17 @@ def _detect_moon(
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
     edge_sigma = math.nan
+    edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
     if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
         tried = blurs
+        prior_dir = None
         if prior_blur is not None and blurs[0] <= prior_blur.edge_sigma <= blurs[-1]:
             tried = (prior_blur.edge_sigma,)  # the last frame's: no search over blurs
-        sr_edges, sr_sigma = step_ramp_edges(
+            prior_dir = prior_blur.directional
+        sr_edges, sr_sigma, sr_dir = step_ramp_edges(
             signal,
             rays,
             (cu, cv),
@@ -1237,6 +1358,7 @@ def _detect_moon(
             reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             search_on=edges.points[used] if int(used.sum()) >= 8 else None,
             full_model=snr >= cfg.low_snr,
+            directional=prior_dir,
         )
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
@@ -1244,7 +1366,7 @@ def _detect_moon(
             if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
-                edge_sigma = sr_sigma
+                edge_sigma, edge_blur = sr_sigma, sr_dir
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1405,7 +1527,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=n_limb,
-        blur=BlurHint(edge_sigma),
+        blur=BlurHint(edge_sigma, edge_blur),
         **common,  # type: ignore[arg-type]
     )
 

@@ -275,7 +275,10 @@ def test_step_ramp_edges_find_a_limb_darkened_limb_and_its_blur(sigma: float) ->
     rays = np.column_stack([c + (r + 1.0) * np.cos(t), c + (r + 1.0) * np.sin(t)])
     first = det_mod.subpixel_edges(img, rays, (c, c), reach=8.0)
     first_blur = float(np.median(first.sigma))
-    edges, found = step_ramp_edges(img, rays, (c, c), step_ramp_blurs(first_blur), reach=8.0)
+    edges, found, directional = step_ramp_edges(
+        img, rays, (c, c), step_ramp_blurs(first_blur), reach=8.0
+    )
+    assert directional is None  # a round PSF: one blur
     assert len(edges) == 64
     r_model = float(np.mean(np.hypot(edges.points[:, 0] - c, edges.points[:, 1] - c)))
     r_first = float(np.mean(np.hypot(first.points[:, 0] - c, first.points[:, 1] - c)))

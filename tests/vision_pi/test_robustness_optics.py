@@ -39,14 +39,10 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("defocus", "full", "2592x1944"): 0.109,
     ("moffat", "full", "640x480"): 0.102,
     ("moffat", "half", "640x480"): 0.612,
-    ("motion", "full", "640x480"): 1.485,
-    ("motion", "full", "1296x972"): 0.208,
-    ("motion", "full", "2592x1944"): 0.150,
-    ("motion", "half", "640x480"): 1.692,
-    ("motion", "half", "1296x972"): 2.600,
-    ("motion", "half", "2592x1944"): 0.638,
+    ("motion", "full", "640x480"): 0.115,
+    ("motion", "half", "640x480"): 0.429,
+    ("motion", "half", "1296x972"): 2.361,
     ("motion", "crescent", "640x480"): 2.580,
-    ("motion", "crescent", "1296x972"): 1.426,
 }
 
 

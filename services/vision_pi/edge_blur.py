@@ -1,0 +1,117 @@
+"""The limb's blur as a function of direction (pure numpy).
+
+A point spread function with covariance S (px^2) blurs a straight edge whose outward
+normal is n = (cos phi, sin phi) by the variance of its projection on n:
+
+    sigma^2(phi) = n^T S n = a + b cos 2 phi + c sin 2 phi,
+    a = (Sxx + Syy) / 2,  b = (Sxx - Syy) / 2,  c = Sxy.
+
+For a round PSF (focus, seeing) b = c = 0 and one sigma serves the whole limb. A
+motion smear of length L (the platform turning during the exposure) adds L^2 / 12
+along its direction only; an astigmatic or tilted lens does the same in a fixed
+direction. A single sigma then fits the limb across the smear too wide and the limb
+along it too narrow, and with maria or limb darkening inside the limb those misfits
+differ from one side to the other, moving the centre (1.5 px on a full Moon at
+640x480 with a 5 px smear, tests/vision_pi/test_robustness_optics.py).
+
+:func:`fit_directional_blur` takes the step + ramp search's residuals on each ray for
+each trial blur, smooths them over neighbouring directions (modulo pi: opposite limbs
+share the blur), takes each direction's best blur and fits (a, b, c) to their squares
+by least squares. The model is used only when it is resolvable: an anisotropy
+``hypot(b, c) / a`` of at least ``ANISOTROPY_MIN``, that is a blur differing by more
+than the spacing of the trial blurs (x 1.25-1.5) between directions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: sigma_max / sigma_min = sqrt((1 + e) / (1 - e)): 1.44 at e = 0.35, just above the
+#: trial blurs' spacing, so a smaller anisotropy is not resolved by the search
+ANISOTROPY_MIN = 0.35
+#: directions whose residuals are pooled (rad, modulo pi)
+SMOOTH_HALF_WIDTH = math.radians(20.0)
+#: directions with a best blur needed for a fit
+MIN_DIRECTIONS = 12
+#: largest condition number of the (1, cos 2 phi, sin 2 phi) design: a lit limb
+#: spanning too little of the half turn cannot separate a from b and c
+MAX_CONDITION = 8.0
+
+
+@dataclass(frozen=True)
+class DirectionalBlur:
+    """sigma^2(phi) = a + b cos 2 phi + c sin 2 phi (px^2), phi the image angle of
+    the limb's outward normal (rad, +u towards +v)."""
+
+    a: float
+    b: float
+    c: float
+
+    @property
+    def anisotropy(self) -> float:
+        """hypot(b, c) / a: 0 for a round PSF, -> 1 for a pure smear."""
+        return math.hypot(self.b, self.c) / self.a if self.a > 0 else 0.0
+
+    @property
+    def mean_sigma(self) -> float:
+        """sqrt(a) (px): the rms blur over directions."""
+        return math.sqrt(max(self.a, 0.0))
+
+    @property
+    def axis(self) -> float:
+        """Direction of the widest blur (rad, modulo pi): a smear's direction."""
+        return 0.5 * math.atan2(self.c, self.b)
+
+    @property
+    def min_sigma(self) -> float:
+        """The narrowest blur over directions (px)."""
+        return math.sqrt(max(self.a - math.hypot(self.b, self.c), 0.0))
+
+    @property
+    def max_sigma(self) -> float:
+        """The widest blur over directions (px)."""
+        return math.sqrt(max(self.a + math.hypot(self.b, self.c), 0.0))
+
+    def sigma(self, phi: FloatArray, lo: float, hi: float) -> FloatArray:
+        """The blur (px) across the limb in each direction ``phi``, within [lo, hi]."""
+        s2 = self.a + self.b * np.cos(2.0 * phi) + self.c * np.sin(2.0 * phi)
+        return np.asarray(np.sqrt(np.clip(s2, lo * lo, hi * hi)), dtype=np.float64)
+
+
+def fit_directional_blur(
+    phi: FloatArray, sse: FloatArray, ok: NDArray[np.bool_], sigmas: FloatArray
+) -> DirectionalBlur | None:
+    """The blur model from the step + ramp search: ``phi`` (N,) ray directions (rad),
+    ``sse`` (N, S) residual sums of squares of each ray for each trial blur
+    ``sigmas`` (S,) px, ``ok`` (N, S) where that fit is valid. None when too few
+    directions have a best blur or they span too little of the half turn."""
+    if sigmas.size < 2 or phi.size < MIN_DIRECTIONS:
+        return None
+    near = np.abs(np.sin(phi[:, None] - phi[None, :])) <= math.sin(SMOOTH_HALF_WIDTH)
+    w = near.astype(np.float64)
+    valid = ok.astype(np.float64)
+    count = w @ valid  # (N, S): rays pooled for each direction and blur
+    pooled = (w @ np.where(ok, sse, 0.0)) / np.maximum(count, 1.0)
+    # a blur competes in a direction only where it fits most of the pooled rays
+    # (too narrow a blur fails on most and would win on the few it fits)
+    usable = count >= 0.5 * w.sum(axis=1, keepdims=True)
+    pooled = np.where(usable & (count > 0), pooled, np.inf)
+    has = np.isfinite(pooled).any(axis=1)
+    if int(has.sum()) < MIN_DIRECTIONS:
+        return None
+    best = sigmas[np.argmin(pooled[has], axis=1)]
+    p = phi[has]
+    design = np.stack([np.ones_like(p), np.cos(2.0 * p), np.sin(2.0 * p)], axis=1)
+    if np.linalg.cond(design) > MAX_CONDITION:
+        return None
+    coef, *_ = np.linalg.lstsq(design, best * best, rcond=None)
+    a, b, c = (float(x) for x in coef)
+    if not a > 0:
+        return None
+    return DirectionalBlur(a, b, c)
