@@ -370,8 +370,15 @@ def _ring_drift(gray: Frame, surface: NDArray[np.float32], step: int = 3) -> flo
     return _median(ring)
 
 
+#: sky tiles that must remain outside an excluded disc for the exclusion to apply
+_SKY_TILES_MIN = 12
+
+
 def fit_sky(
-    image: NDArray[np.generic], samples: int = 12, quadratic_min_tiles: int = 48
+    image: NDArray[np.generic],
+    samples: int = 12,
+    quadratic_min_tiles: int = 48,
+    exclude: tuple[float, float, float] | None = None,
 ) -> SkyModel:
     """The sky as a smooth surface under ``image`` (gray): the window is cut into square
     tiles of ``samples`` x ``samples`` samples (every k-th pixel, k chosen for about
@@ -380,7 +387,11 @@ def fit_sky(
     tiles with a high spread (an edge, a light, the Moon's limb) or a residual beyond
     3 robust sigmas (the Moon, a light) are dropped, three times. Median tiles follow
     a light-pollution gradient; the Moon covering < 50 % of a tile leaves its median
-    at the sky."""
+    at the sky. ``exclude`` (u, v, radius px in the image): a disc where the Moon is
+    expected (a tracking window's), whose tiles are not sky samples: in a window two
+    diameters wide the disc is a fifth of the tiles, and a faint Moon's flat inner
+    tiles pass the spread test and lift the quadratic under it (an under-exposed full
+    Moon at 2592x1944 then shrank to r = 73 of 81 px, 8.7 px off)."""
     h, w = image.shape[:2]
     k = max(1, round(min(h, w) / (8 * samples)))
     ts = samples
@@ -401,15 +412,26 @@ def fit_sky(
     gx, gy = np.meshgrid(cx, cy)
     gx, gy = gx.ravel(), gy.ravel()
     n = ny * nx
-    if n >= quadratic_min_tiles:
+    sky_tile = np.ones(n, dtype=bool)
+    if exclude is not None:
+        eu, ev, er = exclude
+        tu = gx * max(1.0, w / 2) + w / 2  # tile centres, px
+        tv = gy * max(1.0, h / 2) + h / 2
+        sky_tile = np.hypot(tu - eu, tv - ev) > er + 0.75 * t  # no part of the tile inside
+        if int(sky_tile.sum()) < _SKY_TILES_MIN:  # a small window: too few left
+            sky_tile[:] = True
+        n_sky = int(sky_tile.sum())
+    else:
+        n_sky = n
+    if n_sky >= quadratic_min_tiles:
         a = np.column_stack([np.ones(n), gx, gy, gx * gx, gx * gy, gy * gy])
-    elif n >= 3:
+    elif n_sky >= 3:
         a = np.column_stack([np.ones(n), gx, gy])
     else:
         a = np.ones((n, 1))
-    ok = mad <= 2.5 * max(_median(mad), 0.5)
+    ok = sky_tile & (mad <= 2.5 * max(_median(mad[sky_tile]), 0.5))
     if int(ok.sum()) < a.shape[1]:
-        ok = np.ones(n, dtype=bool)
+        ok = sky_tile.copy()
     coef = np.zeros(a.shape[1])
     for _ in range(3):
         coef, *_ = np.linalg.lstsq(a[ok], med[ok], rcond=None)
@@ -1233,6 +1255,20 @@ def _decimate(contour: FloatArray, n: int) -> FloatArray:
     return contour[idx]
 
 
+def _expected_disc(
+    win: Window, width: int, height: int, expected_radius: float | None
+) -> tuple[float, float, float] | None:
+    """Where a tracking window expects the Moon (u, v, radius px in the window): at its
+    centre (:meth:`Tracker.window` centres it on the last position), within 1.25
+    radii + 4 px (the disc moves and its glow spreads); None when the window was
+    clipped by the frame (its centre is not the last position) or no radius is known."""
+    if expected_radius is None or not expected_radius > 0:
+        return None
+    if win.x0 == 0 or win.y0 == 0 or win.x1 == width or win.y1 == height:
+        return None
+    return ((win.width - 1) / 2.0, (win.height - 1) / 2.0, 1.25 * expected_radius + 4.0)
+
+
 def _detect_moon(
     gray: Frame,
     cfg: DetectorConfig,
@@ -1253,7 +1289,14 @@ def _detect_moon(
             surface = None
     if surface is None or sky is None:
         sky = replace(
-            fit_sky(gray, cfg.sky_tile_samples, cfg.sky_quadratic_min_tiles), x0=win.x0, y0=win.y0
+            fit_sky(
+                gray,
+                cfg.sky_tile_samples,
+                cfg.sky_quadratic_min_tiles,
+                _expected_disc(win, width, height, expected_radius) if used_roi else None,
+            ),
+            x0=win.x0,
+            y0=win.y0,
         )
         surface = sky.surface()
     noise = max(sky.noise, cfg.noise_floor_dn)

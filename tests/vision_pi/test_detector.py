@@ -346,3 +346,26 @@ def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPa
     outside = detect(img, blur=BlurHint(10.0 * sigma))  # not a blur of this limb: searched
     assert len(tried[2]) > 1 and outside.found
     assert math.hypot(outside.u - scene.u, outside.v - scene.v) < 0.5
+
+
+def test_a_tracking_window_keeps_the_expected_disc_out_of_its_sky() -> None:
+    """A faint, flat full Moon fills a fifth of a two-diameter window: its inner tiles
+    pass as sky and lift the quadratic under it, unless the expected disc is left out."""
+    rng = np.random.default_rng(31)
+    size, r = 324, 80.0
+    yy, xx = np.mgrid[0:size, 0:size]
+    c = (size - 1) / 2.0
+    disc = np.hypot(xx - c, yy - c) <= r
+    img = 2.0 + 25.0 * disc + rng.normal(0.0, 1.5, (size, size))
+    img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    plain = det_mod.fit_sky(img)
+    kept_out = det_mod.fit_sky(img, exclude=(c, c, 1.25 * r + 4.0))
+    centre_plain = float(plain.surface()[int(c), int(c)])
+    centre_kept = float(kept_out.surface()[int(c), int(c)])
+    assert centre_plain > 6.0  # the disc's own tiles pulled the sky up
+    assert abs(centre_kept - 2.0) < 1.0
+    # a window too small to leave enough sky tiles outside the disc: no exclusion
+    k = int(c)
+    small = img[k - 60 : k + 60, k - 60 : k + 60]
+    a, b = det_mod.fit_sky(small, exclude=(59.5, 59.5, 100.0)), det_mod.fit_sky(small)
+    assert a.sky_tiles == b.sky_tiles and np.array_equal(a.coef, b.coef)

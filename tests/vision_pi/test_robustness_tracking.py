@@ -1,0 +1,101 @@
+"""The robustness classes through the Tracker, the path the vision service runs:
+each scene locked on a whole-frame search, then followed in its tracking window with
+the sky and the blur carried from frame to frame (tests/vision_pi/render.py scenes of
+test_robustness, new noise on every frame).
+
+Bound on every tracked frame, as in test_robustness (px of the frame): full 0.1,
+half 0.3, crescent 1.0; a frame lost counts as out of bound. A case out of bound is an
+``xfail(strict=True)`` naming the error measured
+(``python -m tests.vision_pi.test_robustness_tracking`` prints them all).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skyhold.vision_pi.tracker import Tracker
+
+from . import test_robustness as rob
+from .render import render
+
+TRACKED = 2  # frames after the lock
+
+#: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
+#: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16, these seeds.
+NOT_MET: dict[tuple[str, str, str], float] = {
+    ("maria", "full", "2592x1944"): 0.105,
+    ("maria", "half", "2592x1944"): 0.401,
+    ("blur", "full", "2592x1944"): 0.673,
+    ("blur", "half", "640x480"): 3.160,
+    ("cloud", "full", "1296x972"): 0.100,
+    ("under", "full", "1296x972"): 0.101,
+    ("under", "half", "1296x972"): 0.463,
+    ("under", "half", "2592x1944"): 0.350,
+}
+
+
+def tracked_errors(mode: str, cls: str, phase: str) -> list[float]:
+    """Centre errors (px) of the tracked frames (inf where not found) of one scene."""
+    rng = np.random.default_rng(rob._seed("tracking", mode, cls, phase))
+    sc = rob.scene(mode, cls, phase, 1, rng)
+    tracker = Tracker()
+    tracker.process(render(sc, rng))
+    out = []
+    for _ in range(TRACKED):
+        det = tracker.process(render(sc, rng))
+        out.append(math.hypot(det.u - sc.u, det.v - sc.v) if det.found else math.inf)
+    return out
+
+
+CASES = [
+    pytest.param(
+        mode,
+        cls,
+        phase,
+        marks=(
+            [
+                pytest.mark.xfail(
+                    strict=True,
+                    reason=f"measured {NOT_MET[(cls, phase, mode)]:.3f} px "
+                    f"> {rob.BOUND[phase]} px bound",
+                )
+            ]
+            if (cls, phase, mode) in NOT_MET
+            else []
+        ),
+        id=f"{cls}-{phase}-{mode}",
+    )
+    for cls in rob.CLASSES
+    for phase in rob.PHASES
+    for mode in rob.MODES
+]
+
+
+@pytest.mark.parametrize("mode,cls,phase", CASES)
+def test_tracked_class_within_bound_on_every_frame(mode: str, cls: str, phase: str) -> None:
+    errs = tracked_errors(mode, cls, phase)
+    assert max(errs) <= rob.BOUND[phase], errs
+
+
+def main() -> int:
+    """Print the worst and RMS error per class, phase and resolution."""
+    print(f"{'class':>9} {'phase':>9} {'mode':>10} {'max px':>7} {'rms px':>7} {'bound':>5}")
+    for cls in rob.CLASSES:
+        for phase in rob.PHASES:
+            for mode in rob.MODES:
+                e = np.asarray(tracked_errors(mode, cls, phase))
+                b = rob.BOUND[phase]
+                ok = "ok" if e.max() <= b else "MISS"
+                rms = math.sqrt(float(np.mean(e**2)))
+                print(
+                    f"{cls:>9} {phase:>9} {mode:>10} {e.max():7.3f} {rms:7.3f} {b:5.1f} {ok}",
+                    flush=True,
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
