@@ -12,6 +12,15 @@ that it still covers the window and fits its outer ring) and refitted every
 (:class:`BlurHint`: the step + ramp edges' sigma, the limb-model fit's start) is taken
 from the last detection and searched afresh every ``blur_refit_every`` frames and
 after a miss.
+
+While locked on a full disc (the detector's method ``"disc"``), the next frames are
+measured by the disc refine (:mod:`skyhold.vision_pi.disc_refine`: rays across the
+predicted limb, the step + ramp edges at the known blur, a Tukey circle; method
+``"disc_refine"``), armed by a refine on the detection's own frame that agrees with it;
+a refine whose checks fail (a phase change, a cloud, a jump, saturation, ...) falls
+back to ``detect()`` on the same frame, and ``detect()`` runs anyway every
+``refine_every`` frames (slow changes: a gibbous Moon, a thin cloud). The sky and blur
+ages count ``detect()`` calls (the refine checks the sky on every frame).
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ from skyhold.vision_pi.detector import (
     Window,
     detect,
 )
+from skyhold.vision_pi.disc_refine import DiscLock, RefineConfig, Refusal, arm, refine_disc
 
 DEFAULT_CONFIG = DetectorConfig()
 
@@ -59,7 +69,11 @@ class Tracker:
         use_roi: bool = True,
         sky_refit_every: int = 8,
         blur_refit_every: int = 8,
+        refine_every: int = 8,
+        refine: RefineConfig | None = None,
     ) -> None:
+        """``refine_every``: ``detect()`` at least every this many frames while the
+        disc refine is armed (0 or 1: no refine); ``refine``: its settings."""
         self.config = config
         self.lost_after = lost_after
         self.use_roi = use_roi
@@ -70,12 +84,19 @@ class Tracker:
         self.blur_refit_every = blur_refit_every
         self._blur: BlurHint | None = None
         self._blur_age = 0
+        self.refine_every = refine_every
+        self.refine = refine if refine is not None else RefineConfig()
+        self._lock: DiscLock | None = None
+        self._refine_age = 0
+        #: why the last refine was refused or the refine not armed (None: it stood)
+        self.last_refusal: Refusal | None = None
 
     def reset(self) -> None:
         """Forget the target (the next frame is searched whole, any size accepted)."""
         self.state = TrackState()
         self._sky = None
         self._blur = None
+        self._lock = None
 
     def window(self, width: int, height: int) -> Window | None:
         """The tracking window for a frame of this size, or None (search everything)."""
@@ -90,6 +111,18 @@ class Tracker:
         expected = s.radius if s.locked else None
         height, width = frame.shape[:2]
         win = self.window(width, height)
+        previous = (s.u, s.v) if s.locked and s.misses == 0 else None
+        if self._lock is not None and win is not None:
+            if self._refine_age + 1 < self.refine_every:
+                out = refine_disc(frame, self._lock, win, self.config, self.refine)
+                if not isinstance(out, Refusal):
+                    refined, self._lock = out
+                    self._refine_age += 1
+                    self.last_refusal = None
+                    self.state = TrackState(refined.u, refined.v, refined.radius, 0)
+                    return refined
+                self.last_refusal = out
+            self._lock = None
         det: Detection | None = None
         if win is not None:
             sky = self._sky if self._sky_age < self.sky_refit_every else None
@@ -109,11 +142,17 @@ class Tracker:
             return self._miss(det)
         self.state = TrackState(det.u, det.v, det.radius, 0)
         self._blur = det.blur
+        if det.method == "disc" and det.used_roi and self.refine_every > 1:
+            lock = arm(frame, det, self.config, self.refine, previous)
+            self._lock, self._refine_age = (None, 0) if isinstance(lock, Refusal) else (lock, 0)
+            if isinstance(lock, Refusal):
+                self.last_refusal = lock
         return det
 
     def _miss(self, det: Detection) -> Detection:
         self._sky = None
         self._blur = None
+        self._lock = None
         self.state.misses += 1
         if self.state.misses >= self.lost_after:
             self.reset()

@@ -39,7 +39,8 @@ def test_size_jump_is_rejected_then_accepted_after_lost_after_misses() -> None:
 
 def test_sky_is_reused_between_refits_and_refitted_when_it_no_longer_fits() -> None:
     rng = np.random.default_rng(6)
-    tr = Tracker(sky_refit_every=3)
+    tr = Tracker(sky_refit_every=3, refine_every=0)  # detect() on every frame (the
+    # disc refine would stand for it on this full Moon: tests/vision_pi/test_disc_refine.py)
     assert tr.process(render(SkyScene(u=200.0, v=200.0), rng)).found  # lock, whole frame
     skies = []
     for k in range(5):

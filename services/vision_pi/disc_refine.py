@@ -1,0 +1,508 @@
+"""Tracking refine of a full disc (pure, no I/O): the next frame of a locked full Moon
+without the detector's search.
+
+While the :class:`~skyhold.vision_pi.tracker.Tracker` is locked on a full disc (the
+detector's method ``"disc"``: known centre, radius, blur and sky), the next frame needs
+no sky fit, threshold, connected components, contour, first-moment pass or blur search.
+:func:`refine_disc` samples ``rays`` rays across the predicted limb (equal position
+angles, from the predicted centre; bilinear, one ``cv2.remap``), fits each ray's
+profile by the detector's own blurred step + inner ramp at the known blur (the same
+search kernel as :func:`~skyhold.vision_pi.detector.step_ramp_edges`, so limb darkening
+and maria just inside the limb do not move the edge; the step alone for a faint Moon,
+as the detector does below ``low_snr``), and fits a Tukey-weighted circle through the limb points
+(:func:`ray_circle`, as :func:`~skyhold.vision_pi.detector.robust_circle`).
+
+The result is checked cheaply, and refused (the tracker then runs the full
+``detect()``) whenever anything is off (:class:`Refusal`): the disc near the frame
+border, too few rays fitted or kept by the circle, a sector of the limb without
+points, the radius changed, the centre moved beyond what the rays can see, the
+residuals spread wider than at the lock, a terminator's inward deficit (a phase
+change, :func:`~skyhold.vision_pi.detector.terminator_deficit`), inside levels changed
+on a part of the limb (a cloud, an exposure change), the sky just outside the limb
+moved (a cloud's glow), saturation inside the disc.
+
+:func:`arm` makes the lock from a full ``detect()`` on the same frame: the refine is
+run there too and must agree with the detector's centre (within max(``agree_px``,
+3 of its own centre sigmas)); its per-ray inside levels, radius and residual spread are
+the references of the checks above. Positions in px of the frame (centre of the
+top-left pixel (0, 0), u right, v down).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from skyhold.vision_pi import detector as _det
+from skyhold.vision_pi.detector import (
+    BlurHint,
+    Detection,
+    DetectorConfig,
+    Reason,
+    SkyModel,
+    Window,
+    check_frame,
+    saturation_level,
+    to_gray,
+)
+
+FloatArray = NDArray[np.float64]
+
+
+class Refusal(StrEnum):
+    """Why a refine was refused (the full detector runs instead)."""
+
+    BAD_FRAME = "bad_frame"
+    NEAR_BORDER = "near_border"
+    FEW_RAYS = "few_rays"
+    GAP = "gap"
+    RADIUS = "radius"
+    MOVED = "moved"
+    SPREAD = "spread"
+    TERMINATOR = "terminator"
+    STEP_CHANGE = "step_change"
+    SKY = "sky"
+    SATURATED = "saturated"
+    DISAGREES = "disagrees"
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Settings of the disc refine (px of the frame).
+
+    Attributes:
+        rays: rays across the limb, at equal position angles; 0: as many as the
+            detector's edge rays (96, 300 below its ``low_snr``: noisier edges).
+        step: sample spacing along a ray (px), as the detector's.
+        motion_px: how far (px) the limb may lie from the predicted circle: the
+            steepest fall is looked for within this of it (the rays reach further by
+            the model's window, 2 + 4 sigma).
+        min_ray_fraction: at least this fraction of the rays fitted and kept by the
+            Tukey circle.
+        sectors, min_sector_fraction: each of ``sectors`` equal sectors of the turn
+            keeps at least this fraction of its rays (no gap in the limb).
+        max_radius_change_px, max_radius_change: the radius within max(px, this
+            fraction of r) of the lock's (the Moon's size changes by < 1e-4 an hour).
+        max_spread_ratio, spread_floor_px: the residuals' robust sigma at most this
+            ratio x the lock's + the floor (px).
+        max_step_change, max_changed_fraction: a ray whose inside level is off the
+            lock's by more than this fraction is changed; refused when more than
+            ``max_changed_fraction`` of the fitted rays are (a cloud, an exposure step).
+        max_sky_drift_sigma: the local sky just outside the limb (per ray) moved from
+            the lock's, in the median over the rays, by more than this many noise
+            sigmas (or 1 DN) is refused (a cloud's glow, a light's halo).
+        max_saturated_fraction: of a grid of pixels inside 0.9 r, more than this
+            fraction at the saturated level is refused (the detector then decides).
+        circle_iterations: the Tukey circle's reweighting steps (it starts within
+            ``motion_px`` of the answer).
+        deficit_directions: the terminator test's directions.
+        agree_px: at the lock, the refine's centre within max(this, 3 of its centre
+            sigmas) of the detector's.
+    """
+
+    rays: int = 0
+    step: float = 0.5
+    motion_px: float = 3.0
+    min_ray_fraction: float = 0.7
+    sectors: int = 8
+    min_sector_fraction: float = 0.5
+    max_radius_change_px: float = 0.3
+    max_radius_change: float = 0.005
+    max_spread_ratio: float = 2.0
+    spread_floor_px: float = 0.05
+    max_step_change: float = 0.3
+    max_changed_fraction: float = 0.1
+    max_sky_drift_sigma: float = 1.0
+    max_saturated_fraction: float = 0.2
+    agree_px: float = 0.05
+    circle_iterations: int = 4
+    deficit_directions: int = 16
+
+    def __post_init__(self) -> None:
+        if not (self.rays == 0 or self.rays >= 16) or self.step <= 0 or self.motion_px <= 0:
+            raise ValueError("rays must be 0 or >= 16, step and motion_px > 0")
+
+    def ray_count(self, snr: float, config: DetectorConfig) -> int:
+        """The rays for a Moon of this snr: ``rays``, or (0) as many as the detector's
+        edge rays (``edge_points``, ``edge_points_low_snr`` below ``low_snr``)."""
+        if self.rays:
+            return self.rays
+        return config.edge_points if snr >= config.low_snr else config.edge_points_low_snr
+
+
+@dataclass(frozen=True)
+class DiscFit:
+    """One refine measurement: the circle (px), the rays' fitted edges and checks."""
+
+    u: float
+    v: float
+    radius: float
+    fitted: NDArray[np.bool_]  # per ray: edge fitted
+    kept: NDArray[np.bool_]  # per ray: fitted and kept by the Tukey circle
+    levels: FloatArray  # per ray: level inside the limb over the local sky (DN), NaN:
+    outside: FloatArray  # not fitted; per ray: the local sky just outside the limb (DN)
+    spread: float  # robust sigma of the kept points' radial residuals (px)
+    centre_sigma: float  # the centre's sigma from that spread (px)
+    deficit: float  # terminator deficit (px) and its sigma
+    deficit_sigma: float
+    saturated: float  # fraction of the inner grid at the saturated level
+
+
+@dataclass(frozen=True)
+class DiscLock:
+    """What the refine needs of the last frame: centre (px), velocity (px/frame),
+    radius (px), blur (px), the sky and noise (DN), the detection's snr, and the
+    references measured at the lock (per ray: the inside level and the sky just outside,
+    DN; radius px, spread px). ``sky`` is only handed on (``Detection.sky``)."""
+
+    u: float
+    v: float
+    du: float
+    dv: float
+    radius: float
+    sigma: float
+    sky: SkyModel
+    noise: float
+    snr: float
+    background: float
+    ref_radius: float
+    ref_spread: float
+    ref_levels: FloatArray = field(repr=False)
+    ref_outside: FloatArray = field(repr=False)
+
+
+_GRID = np.linspace(-0.63, 0.63, 10)  # x r: a 10 x 10 grid inside 0.9 r
+_ANGLES: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+_TEMPLATES: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
+
+
+def _directions(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """cos and sin of ``n`` equal position angles from 0, and the circle's Jacobian
+    rows (cos, sin, 1) at them (3, n)."""
+    if n not in _ANGLES:
+        th = np.arange(n) * (2.0 * math.pi / n)
+        c, s = np.cos(th), np.sin(th)
+        _ANGLES[n] = (c, s, np.stack([c, s, np.ones(n)]))
+    return _ANGLES[n]
+
+
+def ray_circle(
+    points: FloatArray,
+    start: tuple[float, float, float],
+    jac: FloatArray,
+    iterations: int = 4,
+    c: float = 4.0,
+) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
+    """Tukey-weighted circle through limb points on rays from ``start``'s centre: as
+    :func:`~skyhold.vision_pi.detector.robust_circle` (biweight at ``c`` robust sigmas
+    of the radial residuals, 1.4826 x MAD about their median), but each step uses the
+    rays' own directions (``jac``: rows cos, sin, 1 at each point's ray, (3, N)) as
+    the Jacobian: the centre moves by < ``motion_px`` from ``start``, so it is within
+    (move / r) of the exact one and the steps converge to the same circle (the
+    residuals are the exact geometric distances). Returns (u, v, r px, mask of weight
+    > 0, the residuals px)."""
+    cu, cv, r = start
+    px, py = points[:, 0], points[:, 1]
+    res = np.hypot(px - cu, py - cv) - r
+    sel = np.ones(res.size, dtype=bool)
+    for _ in range(iterations):
+        med = _det._quantile(res, 0.5)
+        dev = res - med
+        s = max(0.02, 1.4826 * _det._quantile(np.abs(dev), 0.5))
+        t = dev * (1.0 / (c * s))
+        w = np.maximum(1.0 - t * t, 0.0)
+        w *= w
+        sel = w > 0
+        if int(np.count_nonzero(sel)) < 8:
+            break
+        jw = jac * w
+        sol = _det._solve3(jw @ jac.T, jw @ res)
+        if sol is None:
+            break
+        cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
+        res = np.hypot(px - cu, py - cv) - r
+        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-4:
+            break
+    return cu, cv, r, sel, res
+
+
+def _inv3(m: FloatArray) -> FloatArray | None:
+    """The inverse of a 3 x 3 matrix by cofactors (floats; a numpy call costs more),
+    or None when singular."""
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c00 + b * c01 + c * c02
+    if not abs(det) > 1e-300:
+        return None
+    adj = [
+        [c00, c * h - b * i, b * f - c * e],
+        [c01, a * i - c * g, c * d - a * f],
+        [c02, b * g - a * h, a * e - b * d],
+    ]
+    return np.asarray(np.array(adj) / det, dtype=np.float64)
+
+
+def ray_deficit(
+    res: FloatArray, kept: NDArray[np.bool_], spread: float, directions: int = 16
+) -> tuple[float, float]:
+    """The detector's terminator test (:func:`~skyhold.vision_pi.detector.
+    terminator_deficit`) on equally spaced rays: the residuals (px, 0 where not kept)
+    against d x max(0, cos(phi - theta))^2 made orthogonal to the circle's own
+    correction (cos, sin, 1) on the rays kept, for ``directions`` theta; the best
+    theta's d (px, inward positive) and its sigma from the residuals' robust
+    ``spread`` (px)."""
+    n = res.size
+    key = (n, directions)
+    if key not in _TEMPLATES:
+        c, s, _ = _directions(n)
+        th = np.arange(directions) * (2.0 * math.pi / directions)
+        t = np.clip(np.cos(th)[:, None] * c[None, :] + np.sin(th)[:, None] * s[None, :], 0, None)
+        _TEMPLATES[key] = (t * t, np.stack([c, s, np.ones(n)]))
+    t2, base = _TEMPLATES[key]
+    k = kept.astype(np.float64)
+    b = base * k
+    # the templates less their projection on the circle's correction, on the kept rays
+    inv = _inv3(b @ b.T)
+    if inv is None:
+        return 0.0, math.inf
+    proj = inv @ (b @ t2.T)  # (3, J)
+    tmpl = (t2 - proj.T @ base) * k  # (J, N)
+    norm2 = np.maximum(np.einsum("jn,jn->j", tmpl, tmpl), 1e-12)
+    d = -(tmpl @ res) / norm2
+    j = int(np.argmax(d * np.sqrt(norm2)))
+    return float(d[j]), spread / math.sqrt(float(norm2[j]))
+
+
+def measure_disc(
+    frame: NDArray[np.generic],
+    centre: tuple[float, float],
+    radius: float,
+    sigma: float,
+    snr: float,
+    config: DetectorConfig,
+    rcfg: RefineConfig,
+) -> DiscFit | Refusal:
+    """The refine's measurement on ``frame`` around the predicted circle (``centre``,
+    ``radius`` px) at blur ``sigma`` px, for a Moon of ``snr`` (the step + ramp
+    model at or above the detector's ``low_snr``, the step alone below): rays, step +
+    ramp edges, Tukey circle and the quantities the checks need;
+    :attr:`Refusal.NEAR_BORDER` when the rays would leave the frame,
+    :attr:`Refusal.FEW_RAYS` when fewer than 8 edges fit."""
+    pu, pv = centre
+    full_model = snr >= config.low_snr
+    height, width = frame.shape[:2]
+    sg = max(0.3, sigma)
+    step = rcfg.step
+    reach = rcfg.motion_px + 2.0 + 4.0 * sg
+    outer = radius + reach + 2.0
+    x0, y0 = math.floor(pu - outer), math.floor(pv - outer)
+    x1, y1 = math.ceil(pu + outer) + 2, math.ceil(pv + outer) + 2
+    m = config.edge_margin_px
+    if x0 < m or y0 < m or x1 > width - m or y1 > height - m or radius <= reach:
+        return Refusal.NEAR_BORDER
+    gray = to_gray(frame[y0:y1, x0:x1])
+    image = gray.astype(np.float32)
+    n_rays = rcfg.ray_count(snr, config)
+    cx, cy, jac = _directions(n_rays)
+    offsets = np.arange(-reach, reach + step / 2, step)
+    rad = radius + offsets  # (M,)
+    lu, lv = pu - x0, pv - y0  # the centre in the crop
+    xs = (lu + cx[:, None] * rad[None, :]).astype(np.float32)
+    ys = (lv + cy[:, None] * rad[None, :]).astype(np.float32)
+    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # the steepest fall within motion_px (+ half a step) of the predicted limb
+    fall = prof[:, :-1] - prof[:, 1:]
+    mid = offsets[:-1] + 0.5 * step
+    look = np.abs(mid) <= rcfg.motion_px + 0.5 * step
+    lo = int(np.argmax(look))
+    k0 = np.argmax(fall[:, lo : lo + int(look.sum())], axis=1) + lo
+    e0 = mid[k0]
+    n_in = math.ceil((2.0 * sg + 1.0) / step)
+    n_out = math.ceil((3.0 * sg + 1.0) / step) + 1
+    idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
+    n_off = offsets.size
+    dtype = _det._WINDOW_DTYPE  # looked up now: a benchmark may switch to numpy
+    ww = ((idx >= 0) & (idx < n_off)).astype(dtype)
+    idx = np.minimum(np.maximum(idx, 0), n_off - 1)
+    rows = np.arange(n_rays)[:, None]
+    xw = offsets[idx].astype(dtype)
+    yw = np.asarray(prof[rows, idx], dtype=dtype)
+    search_px = 1.5  # as step_ramp_edges
+    e_all, _, _, ok = _det._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
+    fitted = np.asarray(ok[:, 0], dtype=bool)
+    if int(fitted.sum()) < 8:
+        return Refusal.FEW_RAYS
+    e = np.asarray(e_all[:, 0], dtype=np.float64)
+    dist = radius + e
+    pts = np.column_stack([pu + cx * dist, pv + cy * dist])[fitted]
+    su, sv, sr, sel, res = ray_circle(pts, (pu, pv, radius), jac[:, fitted], rcfg.circle_iterations)
+    kept = np.zeros(n_rays, dtype=bool)
+    kept[np.nonzero(fitted)[0][sel]] = True
+    spread = 1.4826 * _det._median(np.abs(res[sel] - _det._median(res[sel])))
+    n_kept = int(sel.sum())
+    centre_sigma = spread * math.sqrt(2.0 / max(1, n_kept))
+    full_res = np.zeros(n_rays)
+    full_res[kept] = res[sel]
+    deficit, deficit_sigma = ray_deficit(full_res, kept, spread, rcfg.deficit_directions)
+    # per ray, the local sky: the mean of the samples beyond the model's outer window
+    # (not the detector's sky surface: measured here, it needs no model of the
+    # window); the Moon's level: the mean inside its inner window, less that sky
+    inside = offsets[None, :] < (e - (2.0 * sg + 1.0))[:, None]
+    beyond = offsets[None, :] > (e + (3.0 * sg + 1.0))[:, None]
+    n_in_s, n_out_s = inside.sum(axis=1), beyond.sum(axis=1)
+    good = fitted & (n_in_s > 0) & (n_out_s > 0)
+    outside = (prof * beyond).sum(axis=1) / np.maximum(n_out_s, 1)
+    levels = (prof * inside).sum(axis=1) / np.maximum(n_in_s, 1) - outside
+    outside = np.where(good, outside, np.nan)
+    levels = np.where(good, levels, np.nan)
+    # saturation: a grid inside 0.9 r (the detector refuses above its fraction)
+    g = _GRID * radius
+    gu = np.rint(lu + g).astype(np.intp)
+    gv = np.rint(lv + g).astype(np.intp)
+    sat_level = saturation_level(gray.dtype, config)
+    sat = float(np.count_nonzero(gray[gv[:, None], gu[None, :]] >= sat_level)) / float(g.size**2)
+    return DiscFit(
+        su,
+        sv,
+        sr,
+        fitted,
+        kept,
+        levels,
+        outside,
+        spread,
+        centre_sigma,
+        deficit,
+        deficit_sigma,
+        sat,
+    )
+
+
+def check(
+    fit: DiscFit,
+    lock: DiscLock,
+    pred: tuple[float, float],
+    config: DetectorConfig,
+    rcfg: RefineConfig,
+) -> Refusal | None:
+    """The first check ``fit`` fails against ``lock`` (predicted centre ``pred``), or
+    None when the refine may stand for the detector."""
+    n = fit.kept.size
+    if int(fit.kept.sum()) < rcfg.min_ray_fraction * n:
+        return Refusal.FEW_RAYS
+    sector = np.arange(n) * rcfg.sectors // n
+    per = np.bincount(sector, weights=fit.kept, minlength=rcfg.sectors)
+    if bool((per < rcfg.min_sector_fraction * np.bincount(sector)).any()):
+        return Refusal.GAP
+    if abs(fit.radius - lock.ref_radius) > max(
+        rcfg.max_radius_change_px, rcfg.max_radius_change * lock.ref_radius
+    ):
+        return Refusal.RADIUS
+    if math.hypot(fit.u - pred[0], fit.v - pred[1]) > rcfg.motion_px - 0.5:
+        return Refusal.MOVED
+    if not fit.spread <= rcfg.max_spread_ratio * lock.ref_spread + rcfg.spread_floor_px:
+        return Refusal.SPREAD
+    if fit.deficit > max(
+        config.gibbous_min_deficit_px, config.gibbous_deficit_sigma * fit.deficit_sigma
+    ):
+        return Refusal.TERMINATOR
+    both = fit.fitted & np.isfinite(lock.ref_levels) & (lock.ref_levels > 0)
+    if int(both.sum()) < 8:
+        return Refusal.FEW_RAYS
+    change = np.abs(fit.levels[both] / lock.ref_levels[both] - 1.0)
+    if float(np.mean(change > rcfg.max_step_change)) > rcfg.max_changed_fraction:
+        return Refusal.STEP_CHANGE
+    sky = np.isfinite(fit.outside) & np.isfinite(lock.ref_outside)
+    if int(sky.sum()) < 8:
+        return Refusal.FEW_RAYS
+    drift = _det._median(fit.outside[sky] - lock.ref_outside[sky])
+    if not abs(drift) <= max(1.0, rcfg.max_sky_drift_sigma * lock.noise):
+        return Refusal.SKY
+    if fit.saturated > rcfg.max_saturated_fraction:
+        return Refusal.SATURATED
+    return None
+
+
+def arm(
+    frame: NDArray[np.generic],
+    det: Detection,
+    config: DetectorConfig,
+    rcfg: RefineConfig,
+    previous: tuple[float, float] | None = None,
+) -> DiscLock | Refusal:
+    """A lock from a full ``detect()`` of ``frame`` (method ``"disc"``, with its sky and
+    a step + ramp blur), or why not: the refine on the same frame must agree with it
+    and pass the checks that need no reference. ``previous``: the centre (px) of the
+    frame before, for the velocity."""
+    blur = det.blur.edge_sigma if det.blur is not None else math.nan
+    if not (det.found and det.method == "disc" and det.sky is not None and math.isfinite(blur)):
+        return Refusal.BAD_FRAME
+    fit = measure_disc(frame, (det.u, det.v), det.radius, blur, det.snr, config, rcfg)
+    if isinstance(fit, Refusal):
+        return fit
+    du, dv = (det.u - previous[0], det.v - previous[1]) if previous else (0.0, 0.0)
+    lock = DiscLock(
+        det.u,
+        det.v,
+        du,
+        dv,
+        det.radius,
+        blur,
+        det.sky,
+        det.noise,
+        det.snr,
+        det.background,
+        fit.radius,
+        fit.spread,
+        fit.levels,
+        fit.outside,
+    )
+    why = check(fit, lock, (det.u, det.v), config, rcfg)
+    if why is not None:
+        return why
+    if math.hypot(fit.u - det.u, fit.v - det.v) > max(rcfg.agree_px, 3.0 * fit.centre_sigma):
+        return Refusal.DISAGREES
+    return lock
+
+
+def refine_disc(
+    frame: NDArray[np.generic],
+    lock: DiscLock,
+    window: Window,
+    config: DetectorConfig,
+    rcfg: RefineConfig,
+) -> tuple[Detection, DiscLock] | Refusal:
+    """The next frame of a locked full disc: (a normal found :class:`Detection` of
+    method ``"disc_refine"``, the lock moved on) or the :class:`Refusal`. ``window``
+    is the tracking window it stands for (``Detection.window``)."""
+    if check_frame(frame):
+        return Refusal.BAD_FRAME
+    pred = (lock.u + lock.du, lock.v + lock.dv)
+    fit = measure_disc(frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg)
+    if isinstance(fit, Refusal):
+        return fit
+    why = check(fit, lock, pred, config, rcfg)
+    if why is not None:
+        return why
+    det = Detection(
+        found=True,
+        u=fit.u,
+        v=fit.v,
+        radius=fit.radius,
+        reason=Reason.OK,
+        method="disc_refine",
+        snr=lock.snr,
+        background=lock.background,
+        noise=lock.noise,
+        window=window,
+        used_roi=True,
+        limb_points=int(fit.kept.sum()),
+        sky=lock.sky,
+        blur=BlurHint(lock.sigma),
+    )
+    moved = replace(lock, u=fit.u, v=fit.v, du=fit.u - lock.u, dv=fit.v - lock.v, radius=fit.radius)
+    return det, moved
