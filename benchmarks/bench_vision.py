@@ -2,8 +2,9 @@
 
 Run: ``.venv/bin/python benchmarks/bench_vision.py [--frames N] [--camera-only]``
 (``--roi-speed [--also REV]``: 2592x1944 with the ROI against the threshold + contours
-+ moments anchor; ``--cpu [--also REV]``: CPU time per detect, less load-sensitive;
-``--no-numba``: the step + ramp search by its numpy fallback, as on a Pi without numba).
++ moments anchor, the tracker with and without the disc refine; ``--cpu [--also REV]``:
+CPU time per detect, less load-sensitive; ``--no-numba``: the step + ramp search by
+its numpy fallback, as on a Pi without numba).
 
 Camera: ``SyntheticCamera.open()`` and ``read()`` (unpaced, a full and a half Moon moving
 by up to ~2 px a frame) at 640x480 and 2592x1944, median ms, next to the previous
@@ -217,8 +218,11 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
     """2592x1944 with the ROI, one core: this detector, the one at ``rev`` (and at each
     of ``also``), the anchor (threshold + findContours + moments on the same ROI), same
     frames; ``now+trk``: this detector through :class:`Tracker` (its own windows, the
-    sky reused between refits), after one untimed whole-frame lock; ``REV+trk``: the
-    same with the tracker and detector at each of ``also``."""
+    sky reused between refits, the disc refine on a full Moon), after one untimed
+    whole-frame lock; ``trk-nr``: the same without the disc refine (``refine_every=0``:
+    ``detect()`` on every frame); ``REV+trk``: the tracker and detector at each of
+    ``also``. ``x anchor``: the ratio of the medians; ``x (mean)``: of the means (1/fps:
+    the refine's frames and the ``detect()`` frames between them)."""
     old = _detector_at(rev)
     others = [(r, _detector_at(r)) for r in also]
     mode = "2592x1944"
@@ -228,7 +232,7 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
         + "".join(f", {r} = {r}" for r in also)
     )
     print(
-        f"{'phase':>5} {'what':>7} {'median ms':>9} {'fps':>7} {'x anchor':>8} "
+        f"{'phase':>5} {'what':>7} {'median ms':>9} {'fps':>7} {'x anchor':>8} {'x (mean)':>9} "
         f"{'err px':>7} {'Pi 3 B fps (x' + format(PI3_FACTOR, 'g') + ')':>20}"
     )
     for name, phase in (("full", 0.0), ("half", math.pi / 2)):
@@ -282,9 +286,19 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
 
         tracker = Tracker(DetectorConfig())
         tracker.process(images[0])  # lock (whole frame), untimed
+        plain = Tracker(DetectorConfig(), refine_every=0)  # detect() on every frame
+        plain.process(images[0])
+        methods: list[str] = []
 
-        def tracked(img: Image, win: Window, tracker: Tracker = tracker) -> tuple[float, float]:
+        def tracked(
+            img: Image, win: Window, tracker: Tracker = tracker, methods: list[str] = methods
+        ) -> tuple[float, float]:
             d = tracker.process(img)
+            methods.append(d.method)
+            return d.u, d.v
+
+        def tracked_plain(img: Image, win: Window, t: Tracker = plain) -> tuple[float, float]:
+            d = t.process(img)
             return d.u, d.v
 
         rows = [("anchor", run(anchor)), ("before", run(before))]
@@ -298,13 +312,15 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
                 return float(d.u), float(d.v)
 
             rows.append((f"{r[:4]}+trk", run(old_tracked)))
-        rows += [("now", run(new)), ("now+trk", run(tracked))]
-        a_ms = rows[0][1][0]
+        rows += [("now", run(new)), ("trk-nr", run(tracked_plain)), ("now+trk", run(tracked))]
+        a_ms, a_fps = rows[0][1][0], rows[0][1][1]
         for what, (ms, fps, err) in rows:
             print(
-                f"{name:>5} {what:>7} {ms:9.2f} {fps:7.0f} {ms / a_ms:8.1f} {err:7.3f} "
-                f"{fps / PI3_FACTOR:20.0f}"
+                f"{name:>5} {what:>7} {ms:9.2f} {fps:7.0f} {ms / a_ms:8.1f} {a_fps / fps:9.1f} "
+                f"{err:7.3f} {fps / PI3_FACTOR:20.0f}"
             )
+        share = methods.count("disc_refine") / max(1, len(methods))
+        print(f"{name:>5} now+trk: {100 * share:.0f} % of the frames by the disc refine")
 
 
 NO_NUMBA = [False]  # --no-numba: also applied to the detectors of --also revisions

@@ -16,8 +16,10 @@ The result is checked cheaply, and refused (the tracker then runs the full
 ``detect()``) whenever anything is off (:class:`Refusal`): the disc near the frame
 border, too few rays fitted or kept by the circle, a sector of the limb without
 points, the radius changed, the centre moved beyond what the rays can see, the
-residuals spread wider than at the lock, a terminator's inward deficit (a phase
-change, :func:`~skyhold.vision_pi.detector.terminator_deficit`), inside levels changed
+residuals spread wider than at the lock, a terminator's inward deficit in the change
+of the rays' residuals since the lock (a phase change: the detector's gibbous test,
+:func:`~skyhold.vision_pi.detector.terminator_deficit`, with the maria's own
+residuals taken out), inside levels changed
 on a part of the limb (a cloud, an exposure change), the sky just outside the limb
 moved (a cloud's glow), saturation inside the disc.
 
@@ -110,7 +112,7 @@ class RefineConfig:
     motion_px: float = 3.0
     min_ray_fraction: float = 0.7
     sectors: int = 8
-    min_sector_fraction: float = 0.5
+    min_sector_fraction: float = 0.25
     max_radius_change_px: float = 0.3
     max_radius_change: float = 0.005
     max_spread_ratio: float = 2.0
@@ -148,8 +150,7 @@ class DiscFit:
     outside: FloatArray  # not fitted; per ray: the local sky just outside the limb (DN)
     spread: float  # robust sigma of the kept points' radial residuals (px)
     centre_sigma: float  # the centre's sigma from that spread (px)
-    deficit: float  # terminator deficit (px) and its sigma
-    deficit_sigma: float
+    residuals: FloatArray  # per ray: radial residual from the circle (px), 0: not kept
     saturated: float  # fraction of the inner grid at the saturated level
 
 
@@ -158,7 +159,8 @@ class DiscLock:
     """What the refine needs of the last frame: centre (px), velocity (px/frame),
     radius (px), blur (px), the sky and noise (DN), the detection's snr, and the
     references measured at the lock (per ray: the inside level and the sky just outside,
-    DN; radius px, spread px). ``sky`` is only handed on (``Detection.sky``)."""
+    DN, the residual px and whether kept; radius px, spread px). ``sky`` is only
+    handed on (``Detection.sky``)."""
 
     u: float
     v: float
@@ -174,6 +176,8 @@ class DiscLock:
     ref_spread: float
     ref_levels: FloatArray = field(repr=False)
     ref_outside: FloatArray = field(repr=False)
+    ref_residuals: FloatArray = field(repr=False)
+    ref_kept: NDArray[np.bool_] = field(repr=False)
 
 
 _GRID = np.linspace(-0.63, 0.63, 10)  # x r: a 10 x 10 grid inside 0.9 r
@@ -248,14 +252,14 @@ def _inv3(m: FloatArray) -> FloatArray | None:
 
 
 def ray_deficit(
-    res: FloatArray, kept: NDArray[np.bool_], spread: float, directions: int = 16
+    res: FloatArray, kept: NDArray[np.bool_], directions: int = 16
 ) -> tuple[float, float]:
     """The detector's terminator test (:func:`~skyhold.vision_pi.detector.
     terminator_deficit`) on equally spaced rays: the residuals (px, 0 where not kept)
     against d x max(0, cos(phi - theta))^2 made orthogonal to the circle's own
-    correction (cos, sin, 1) on the rays kept, for ``directions`` theta; the best
-    theta's d (px, inward positive) and its sigma from the residuals' robust
-    ``spread`` (px)."""
+    correction (cos, sin, 1) on the rays kept, for ``directions`` theta. Returns the
+    best theta's d (px, inward positive) and its sigma from the robust spread (1.4826
+    x MAD) of what that fit leaves."""
     n = res.size
     key = (n, directions)
     if key not in _TEMPLATES:
@@ -266,15 +270,17 @@ def ray_deficit(
     t2, base = _TEMPLATES[key]
     k = kept.astype(np.float64)
     b = base * k
-    # the templates less their projection on the circle's correction, on the kept rays
     inv = _inv3(b @ b.T)
     if inv is None:
         return 0.0, math.inf
-    proj = inv @ (b @ t2.T)  # (3, J)
-    tmpl = (t2 - proj.T @ base) * k  # (J, N)
+    # the templates less their projection on the circle's correction, on the kept rays
+    tmpl = (t2 - (inv @ (b @ t2.T)).T @ base) * k  # (J, N)
     norm2 = np.maximum(np.einsum("jn,jn->j", tmpl, tmpl), 1e-12)
     d = -(tmpl @ res) / norm2
     j = int(np.argmax(d * np.sqrt(norm2)))
+    # what the circle correction and that deficit leave, on the kept rays
+    left = (res - (inv @ (b @ res)) @ base + d[j] * tmpl[j])[kept]
+    spread = 1.4826 * _det._median(np.abs(left - _det._median(left)))
     return float(d[j]), spread / math.sqrt(float(norm2[j]))
 
 
@@ -348,7 +354,6 @@ def measure_disc(
     centre_sigma = spread * math.sqrt(2.0 / max(1, n_kept))
     full_res = np.zeros(n_rays)
     full_res[kept] = res[sel]
-    deficit, deficit_sigma = ray_deficit(full_res, kept, spread, rcfg.deficit_directions)
     # per ray, the local sky: the mean of the samples beyond the model's outer window
     # (not the detector's sky surface: measured here, it needs no model of the
     # window); the Moon's level: the mean inside its inner window, less that sky
@@ -376,8 +381,7 @@ def measure_disc(
         outside,
         spread,
         centre_sigma,
-        deficit,
-        deficit_sigma,
+        full_res,
         sat,
     )
 
@@ -406,9 +410,14 @@ def check(
         return Refusal.MOVED
     if not fit.spread <= rcfg.max_spread_ratio * lock.ref_spread + rcfg.spread_floor_px:
         return Refusal.SPREAD
-    if fit.deficit > max(
-        config.gibbous_min_deficit_px, config.gibbous_deficit_sigma * fit.deficit_sigma
-    ):
+    # a terminator entering the disc since the lock: the detector's gibbous test on
+    # the change of each ray's residual (the maria's own pattern taken out)
+    same = fit.kept & lock.ref_kept
+    if int(same.sum()) < rcfg.min_ray_fraction * n:
+        return Refusal.FEW_RAYS
+    diff = np.where(same, fit.residuals - lock.ref_residuals, 0.0)
+    deficit, deficit_sigma = ray_deficit(diff, same, rcfg.deficit_directions)
+    if deficit > max(config.gibbous_min_deficit_px, config.gibbous_deficit_sigma * deficit_sigma):
         return Refusal.TERMINATOR
     both = fit.fitted & np.isfinite(lock.ref_levels) & (lock.ref_levels > 0)
     if int(both.sum()) < 8:
@@ -460,6 +469,8 @@ def arm(
         fit.spread,
         fit.levels,
         fit.outside,
+        fit.residuals,
+        fit.kept,
     )
     why = check(fit, lock, (det.u, det.v), config, rcfg)
     if why is not None:
