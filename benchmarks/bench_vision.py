@@ -220,7 +220,8 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
     frames; ``now+trk``: this detector through :class:`Tracker` (its own windows, the
     sky reused between refits, the disc refine on a full Moon), after one untimed
     whole-frame lock; ``trk-nr``: the same without the disc refine (``refine_every=0``:
-    ``detect()`` on every frame); ``REV+trk``: the tracker and detector at each of
+    ``detect()`` on every frame); ``trk-k16``: ``refine_every=16`` (default 8);
+    ``REV+trk``: the tracker and detector at each of
     ``also``. ``x anchor``: the ratio of the medians; ``x (mean)``: of the means (1/fps:
     the refine's frames and the ``detect()`` frames between them)."""
     old = _detector_at(rev)
@@ -301,6 +302,13 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
             d = t.process(img)
             return d.u, d.v
 
+        sparse = Tracker(DetectorConfig(), refine_every=16)  # detect() every 16th frame
+        sparse.process(images[0])
+
+        def tracked_sparse(img: Image, win: Window, t: Tracker = sparse) -> tuple[float, float]:
+            d = t.process(img)
+            return d.u, d.v
+
         rows = [("anchor", run(anchor)), ("before", run(before))]
         rows += [(r[:7], run(at(mod))) for r, mod in others]
         for r, mod in others:  # the revision's own tracker, same frames
@@ -313,6 +321,7 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
 
             rows.append((f"{r[:4]}+trk", run(old_tracked)))
         rows += [("now", run(new)), ("trk-nr", run(tracked_plain)), ("now+trk", run(tracked))]
+        rows += [("trk-k16", run(tracked_sparse))]
         a_ms, a_fps = rows[0][1][0], rows[0][1][1]
         for what, (ms, fps, err) in rows:
             print(

@@ -122,7 +122,7 @@ class RefineConfig:
     max_sky_drift_sigma: float = 1.0
     max_saturated_fraction: float = 0.2
     agree_px: float = 0.05
-    circle_iterations: int = 4
+    circle_iterations: int = 3
     deficit_directions: int = 16
 
     def __post_init__(self) -> None:
@@ -195,6 +195,54 @@ def _directions(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
     return _ANGLES[n]
 
 
+@dataclass(frozen=True)
+class _Geometry:
+    """The rays' sample layout for one (rays, reach, step, blur, motion): offsets along
+    a ray (px), the unit directions and offsets as float32 (N, M) grids, the columns
+    searched for the steepest fall, and the model window's index span."""
+
+    offsets: FloatArray
+    mid: FloatArray
+    dx: NDArray[np.float32]
+    dy: NDArray[np.float32]
+    ox: NDArray[np.float32]
+    oy: NDArray[np.float32]
+    lo: int
+    hi: int
+    span: NDArray[np.intp]
+    rows: NDArray[np.intp]
+
+
+_GEOMETRY: dict[tuple[int, float, float, float, float], _Geometry] = {}
+
+
+def _geometry(n: int, reach: float, step: float, sg: float, motion: float) -> _Geometry:
+    key = (n, reach, step, sg, motion)
+    if key not in _GEOMETRY:
+        if len(_GEOMETRY) > 64:  # the blur changes at each lock: keep the cache small
+            _GEOMETRY.clear()
+        c, s, _ = _directions(n)
+        offsets = np.arange(-reach, reach + step / 2, step)
+        mid = offsets[:-1] + 0.5 * step
+        look = np.nonzero(np.abs(mid) <= motion + 0.5 * step)[0]
+        n_in = math.ceil((2.0 * sg + 1.0) / step)
+        n_out = math.ceil((3.0 * sg + 1.0) / step) + 1
+        ones = np.ones_like(offsets)
+        _GEOMETRY[key] = _Geometry(
+            offsets,
+            mid,
+            (c[:, None] * ones[None, :]).astype(np.float32),
+            (s[:, None] * ones[None, :]).astype(np.float32),
+            (c[:, None] * offsets[None, :]).astype(np.float32),
+            (s[:, None] * offsets[None, :]).astype(np.float32),
+            int(look[0]),
+            int(look[-1]) + 1,
+            np.arange(-n_in + 1, n_out + 1)[None, :],
+            np.arange(n)[:, None],
+        )
+    return _GEOMETRY[key]
+
+
 def ray_circle(
     points: FloatArray,
     start: tuple[float, float, float],
@@ -230,7 +278,7 @@ def ray_circle(
             break
         cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
         res = np.hypot(px - cu, py - cv) - r
-        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-4:
+        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-3:
             break
     return cu, cv, r, sel, res
 
@@ -315,29 +363,23 @@ def measure_disc(
     image = gray.astype(np.float32)
     n_rays = rcfg.ray_count(snr, config)
     cx, cy, jac = _directions(n_rays)
-    offsets = np.arange(-reach, reach + step / 2, step)
-    rad = radius + offsets  # (M,)
+    g = _geometry(n_rays, reach, step, sg, rcfg.motion_px)
     lu, lv = pu - x0, pv - y0  # the centre in the crop
-    xs = (lu + cx[:, None] * rad[None, :]).astype(np.float32)
-    ys = (lv + cy[:, None] * rad[None, :]).astype(np.float32)
+    xs = (lu + g.dx * np.float32(radius)) + g.ox
+    ys = (lv + g.dy * np.float32(radius)) + g.oy
     prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    offsets = g.offsets
     # the steepest fall within motion_px (+ half a step) of the predicted limb
-    fall = prof[:, :-1] - prof[:, 1:]
-    mid = offsets[:-1] + 0.5 * step
-    look = np.abs(mid) <= rcfg.motion_px + 0.5 * step
-    lo = int(np.argmax(look))
-    k0 = np.argmax(fall[:, lo : lo + int(look.sum())], axis=1) + lo
-    e0 = mid[k0]
-    n_in = math.ceil((2.0 * sg + 1.0) / step)
-    n_out = math.ceil((3.0 * sg + 1.0) / step) + 1
-    idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
+    fall = prof[:, g.lo : g.hi] - prof[:, g.lo + 1 : g.hi + 1]
+    k0 = np.argmax(fall, axis=1) + g.lo
+    e0 = g.mid[k0]
+    idx = k0[:, None] + g.span
     n_off = offsets.size
     dtype = _det._WINDOW_DTYPE  # looked up now: a benchmark may switch to numpy
     ww = ((idx >= 0) & (idx < n_off)).astype(dtype)
     idx = np.minimum(np.maximum(idx, 0), n_off - 1)
-    rows = np.arange(n_rays)[:, None]
     xw = offsets[idx].astype(dtype)
-    yw = np.asarray(prof[rows, idx], dtype=dtype)
+    yw = np.asarray(prof[g.rows, idx], dtype=dtype)
     search_px = 1.5  # as step_ramp_edges
     e_all, _, _, ok = _det._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
     fitted = np.asarray(ok[:, 0], dtype=bool)
