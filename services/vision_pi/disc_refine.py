@@ -408,11 +408,11 @@ def measure_disc(
     outside = np.where(good, outside, np.nan)
     levels = np.where(good, levels, np.nan)
     # saturation: a grid inside 0.9 r (the detector refuses above its fraction)
-    g = _GRID * radius
-    gu = np.rint(lu + g).astype(np.intp)
-    gv = np.rint(lv + g).astype(np.intp)
+    grid = _GRID * radius
+    gu = np.rint(lu + grid).astype(np.intp)
+    gv = np.rint(lv + grid).astype(np.intp)
     sat_level = saturation_level(gray.dtype, config)
-    sat = float(np.count_nonzero(gray[gv[:, None], gu[None, :]] >= sat_level)) / float(g.size**2)
+    sat = float(np.count_nonzero(gray[gv[:, None], gu[None, :]] >= sat_level)) / float(grid.size**2)
     return DiscFit(
         su,
         sv,
