@@ -38,6 +38,7 @@ import numpy as np
 
 from skyhold.camera_model import SENSOR_MODES, CameraModel
 from skyhold.vision_pi import detector as detector_module
+from skyhold.vision_pi import disc_refine
 from skyhold.vision_pi.cameras import SyntheticCamera, yaw_pitch_direction
 from skyhold.vision_pi.detector import DetectorConfig, Window, detect
 from skyhold.vision_pi.synthetic_sky import (
@@ -428,6 +429,7 @@ def main() -> int:
     if args.no_numba:
         NO_NUMBA[0] = True
         force_numpy_search()
+        disc_refine.use_numpy()
     print(
         "step + ramp search: "
         + ("numpy (numba absent)" if detector_module.COMPILED_SEARCH is None else "numba")

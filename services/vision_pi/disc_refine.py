@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import Any
 
 import cv2
 import numpy as np
@@ -54,6 +55,21 @@ from skyhold.vision_pi.detector import (
 )
 
 FloatArray = NDArray[np.float64]
+
+_CIRCLE: Any
+_DEFICIT: Any
+try:  # numba has no wheels for 32-bit ARM (a Pi OS armv7l): numpy there
+    from skyhold.vision_pi.disc_refine_kernel import ray_circle_kernel as _CIRCLE
+    from skyhold.vision_pi.disc_refine_kernel import ray_deficit_kernel as _DEFICIT
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    _CIRCLE = _DEFICIT = None
+
+
+def use_numpy() -> None:
+    """Run the Tukey circle and the terminator test by their numpy versions (as where
+    numba is missing; for the benchmark's ``--no-numba``)."""
+    global _CIRCLE, _DEFICIT
+    _CIRCLE = _DEFICIT = None
 
 
 class Refusal(StrEnum):
@@ -243,7 +259,7 @@ def _geometry(n: int, reach: float, step: float, sg: float, motion: float) -> _G
     return _GEOMETRY[key]
 
 
-def ray_circle(
+def _ray_circle_numpy(
     points: FloatArray,
     start: tuple[float, float, float],
     jac: FloatArray,
@@ -283,6 +299,29 @@ def ray_circle(
     return cu, cv, r, sel, res
 
 
+def ray_circle(
+    points: FloatArray,
+    start: tuple[float, float, float],
+    jac: FloatArray,
+    iterations: int = 3,
+    c: float = 4.0,
+) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
+    """The Tukey circle of :func:`_ray_circle_numpy` (its docstring), by the compiled
+    kernel (:mod:`skyhold.vision_pi.disc_refine_kernel`) where numba is installed."""
+    if _CIRCLE is None:
+        return _ray_circle_numpy(points, start, jac, iterations, c)
+    cu, cv, r, sel, res = _CIRCLE(
+        np.ascontiguousarray(points, dtype=np.float64),
+        float(start[0]),
+        float(start[1]),
+        float(start[2]),
+        np.ascontiguousarray(jac, dtype=np.float64),
+        int(iterations),
+        float(c),
+    )
+    return float(cu), float(cv), float(r), sel, res
+
+
 def _inv3(m: FloatArray) -> FloatArray | None:
     """The inverse of a 3 x 3 matrix by cofactors (floats; a numpy call costs more),
     or None when singular."""
@@ -302,20 +341,37 @@ def _inv3(m: FloatArray) -> FloatArray | None:
 def ray_deficit(
     res: FloatArray, kept: NDArray[np.bool_], directions: int = 16
 ) -> tuple[float, float]:
-    """The detector's terminator test (:func:`~skyhold.vision_pi.detector.
-    terminator_deficit`) on equally spaced rays: the residuals (px, 0 where not kept)
-    against d x max(0, cos(phi - theta))^2 made orthogonal to the circle's own
-    correction (cos, sin, 1) on the rays kept, for ``directions`` theta. Returns the
-    best theta's d (px, inward positive) and its sigma from the robust spread (1.4826
-    x MAD) of what that fit leaves."""
-    n = res.size
+    """The terminator test of :func:`_ray_deficit_numpy` (its docstring), by the
+    compiled kernel where numba is installed."""
+    if _DEFICIT is None:
+        return _ray_deficit_numpy(res, kept, directions)
+    t2, base = _templates(res.size, directions)
+    d, sigma = _DEFICIT(np.asarray(res, dtype=np.float64), kept, t2, base)
+    return float(d), float(sigma)
+
+
+def _templates(n: int, directions: int) -> tuple[FloatArray, FloatArray]:
+    """max(0, cos(phi - theta))^2 at ``n`` equal position angles for ``directions``
+    theta (J, N), and the circle basis (cos, sin, 1) (3, N)."""
     key = (n, directions)
     if key not in _TEMPLATES:
         c, s, _ = _directions(n)
         th = np.arange(directions) * (2.0 * math.pi / directions)
         t = np.clip(np.cos(th)[:, None] * c[None, :] + np.sin(th)[:, None] * s[None, :], 0, None)
         _TEMPLATES[key] = (t * t, np.stack([c, s, np.ones(n)]))
-    t2, base = _TEMPLATES[key]
+    return _TEMPLATES[key]
+
+
+def _ray_deficit_numpy(
+    res: FloatArray, kept: NDArray[np.bool_], directions: int = 16
+) -> tuple[float, float]:
+    """The detector's terminator test (:func:`~skyhold.vision_pi.detector.
+    terminator_deficit`) on equally spaced rays: the residuals (px, 0 where not kept)
+    against d x max(0, cos(phi - theta))^2 made orthogonal to the circle's own
+    correction (cos, sin, 1) on the rays kept, for ``directions`` theta. Returns the
+    best theta's d (px, inward positive) and its sigma from the robust spread (1.4826
+    x MAD) of what that fit leaves."""
+    t2, base = _templates(res.size, directions)
     k = kept.astype(np.float64)
     b = base * k
     inv = _inv3(b @ b.T)

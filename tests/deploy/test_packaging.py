@@ -27,8 +27,13 @@ SUBPACKAGES = ("schemas", "vision_pi", "mcu_bridge", "supervisor", "plant_emulat
 LAPTOP_AND_EMULATOR = ("matplotlib", "numba", "llvmlite", "foxglove", "mcap", "zstandard")
 #: the laptop's own modules under skyhold/ (imported lazily by the commands that plot)
 #: modules only the laptop/emulator extras use, or an optional accelerator whose user
-#: falls back without it (the detector's numba edge search: detector.COMPILED_SEARCH)
-LAPTOP_MODULES = ("skyhold.plot_style", "skyhold.vision_pi.step_ramp_kernel")
+#: falls back without it (the detector's numba edge search: detector.COMPILED_SEARCH;
+#: the disc refine's circle and terminator test: disc_refine._CIRCLE, _DEFICIT)
+LAPTOP_MODULES = (
+    "skyhold.plot_style",
+    "skyhold.vision_pi.step_ramp_kernel",
+    "skyhold.vision_pi.disc_refine_kernel",
+)
 
 #: a child that makes LAPTOP_AND_EMULATOR unimportable, then runs the given code
 BLOCKED = f"""

@@ -20,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from skyhold.vision_pi import disc_refine
 from skyhold.vision_pi.detector import (
     DetectorConfig,
     Reason,
@@ -239,6 +240,33 @@ def test_ray_deficit_finds_the_detectors_terminator() -> None:
     assert 0.5 < sigma / sigma_ref < 2.0
     d0, sigma0 = ray_deficit(0.05 * rng.standard_normal(n), kept)
     assert d0 < 5 * sigma0
+
+
+def test_compiled_and_numpy_refine_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The numba circle and terminator test (disc_refine_kernel) and their numpy
+    versions (a Pi without numba) give the same refine."""
+    if disc_refine._CIRCLE is None:
+        pytest.skip("numba missing: only the numpy path exists here")
+    rng = np.random.default_rng(4)
+    base = Scene.for_mode("1296x972", blur=1.2, maria=random_maria(rng))
+    frames = [render(replace(base, u=base.u + 0.7 * k), rng) for k in range(5)]
+    out = []
+    for numpy_only in (False, True):
+        if numpy_only:
+            monkeypatch.setattr(disc_refine, "_CIRCLE", None)
+            monkeypatch.setattr(disc_refine, "_DEFICIT", None)
+        tr = Tracker()
+        out.append([tr.process(f) for f in frames])
+    assert [d.method for d in out[0]] == [d.method for d in out[1]]
+    assert "disc_refine" in [d.method for d in out[0]]
+    for a, b in zip(*out, strict=True):
+        assert abs(a.u - b.u) < 1e-9 and abs(a.v - b.v) < 1e-9 and abs(a.radius - b.radius) < 1e-9
+    res = 0.05 * rng.standard_normal(96)
+    kept = rng.random(96) > 0.1
+    res[~kept] = 0.0
+    d1, s1 = disc_refine.ray_deficit(res, kept)
+    d2, s2 = disc_refine._ray_deficit_numpy(res, kept)
+    assert abs(d1 - d2) < 1e-12 and abs(s1 - s2) < 1e-12
 
 
 def test_config_is_checked() -> None:
