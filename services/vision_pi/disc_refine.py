@@ -65,6 +65,17 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
     _CIRCLE = _DEFICIT = None
 
 
+def warm_up() -> None:
+    """Load (on a fresh install: compile) the compiled circle and terminator test now
+    rather than on the first refined frame (~0.5 s from numba's cache here); a no-op
+    without numba."""
+    if _CIRCLE is None or _DEFICIT is None:
+        return
+    c, s, jac = _directions(16)
+    ray_circle(np.column_stack([c, s]) * 10.0, (0.0, 0.0, 10.0), jac)
+    ray_deficit(np.zeros(16), np.ones(16, dtype=bool), 4)
+
+
 def use_numpy() -> None:
     """Run the Tukey circle and the terminator test by their numpy versions (as where
     numba is missing; for the benchmark's ``--no-numba``)."""

@@ -104,36 +104,69 @@ def ray_deficit_kernel(
     base: NDArray[np.float64],
 ) -> tuple[float, float]:  # pragma: no cover - compiled
     """:func:`skyhold.vision_pi.disc_refine.ray_deficit` on its templates ``t2`` (J, N)
-    and circle basis ``base`` (3, N), compiled: (d px, its sigma px)."""
-    n_dir = t2.shape[0]
-    k = kept.astype(np.float64)
-    b = base * k
-    mm = b @ b.T
-    a, bb, c = mm[0, 0], mm[0, 1], mm[0, 2]
-    d, e, f = mm[1, 0], mm[1, 1], mm[1, 2]
-    g, h, i = mm[2, 0], mm[2, 1], mm[2, 2]
-    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * c00 + bb * c01 + c * c02
+    and circle basis ``base`` (3, N), compiled: (d px, its sigma px). Plain loops (no
+    matrix products: numba's need SciPy's BLAS)."""
+    n_dir, n = t2.shape
+    mm = np.zeros((3, 3))
+    for k in range(n):
+        if kept[k]:
+            for a in range(3):
+                for b in range(3):
+                    mm[a, b] += base[a, k] * base[b, k]
+    a0, b0, c0 = mm[0, 0], mm[0, 1], mm[0, 2]
+    d0, e0, f0 = mm[1, 0], mm[1, 1], mm[1, 2]
+    g0, h0, i0 = mm[2, 0], mm[2, 1], mm[2, 2]
+    k00, k01, k02 = e0 * i0 - f0 * h0, f0 * g0 - d0 * i0, d0 * h0 - e0 * g0
+    det = a0 * k00 + b0 * k01 + c0 * k02
     if not abs(det) > 1e-300:
         return 0.0, math.inf
     inv = np.empty((3, 3))
-    inv[0, 0], inv[0, 1], inv[0, 2] = c00, c * h - bb * i, bb * f - c * e
-    inv[1, 0], inv[1, 1], inv[1, 2] = c01, a * i - c * g, c * d - a * f
-    inv[2, 0], inv[2, 1], inv[2, 2] = c02, bb * g - a * h, a * e - bb * d
+    inv[0, 0], inv[0, 1], inv[0, 2] = k00, c0 * h0 - b0 * i0, b0 * f0 - c0 * e0
+    inv[1, 0], inv[1, 1], inv[1, 2] = k01, a0 * i0 - c0 * g0, c0 * d0 - a0 * f0
+    inv[2, 0], inv[2, 1], inv[2, 2] = k02, b0 * g0 - a0 * h0, a0 * e0 - b0 * d0
     inv /= det
-    tmpl = (t2 - (inv @ (b @ t2.T)).T @ base) * k
-    best, best_j = -math.inf, 0
-    depth = np.empty(n_dir)
-    norm2 = np.empty(n_dir)
+    # per direction: the template less its projection on the basis, on the kept rays
+    best, best_j, best_d, best_n2 = -math.inf, 0, 0.0, 1.0
+    tj = np.empty(n)
+    proj = np.empty(3)
     for j in range(n_dir):
-        nn = max(float(np.sum(tmpl[j] * tmpl[j])), 1e-12)
-        norm2[j] = nn
-        depth[j] = -float(np.sum(tmpl[j] * res)) / nn
-        score = depth[j] * math.sqrt(nn)
+        bt = np.zeros(3)
+        for k in range(n):
+            if kept[k]:
+                for a in range(3):
+                    bt[a] += base[a, k] * t2[j, k]
+        for a in range(3):
+            proj[a] = inv[a, 0] * bt[0] + inv[a, 1] * bt[1] + inv[a, 2] * bt[2]
+        nn, tr = 0.0, 0.0
+        for k in range(n):
+            if kept[k]:
+                t = t2[j, k] - (proj[0] * base[0, k] + proj[1] * base[1, k] + proj[2] * base[2, k])
+                nn += t * t
+                tr += t * res[k]
+        nn = max(nn, 1e-12)
+        d = -tr / nn
+        score = d * math.sqrt(nn)
         if score > best:
-            best, best_j = score, j
-    coef = inv @ (b @ res)
-    left_all = res - coef @ base + depth[best_j] * tmpl[best_j]
-    left = left_all[kept]
+            best, best_j, best_d, best_n2 = score, j, d, nn
+    # what the circle correction and that deficit leave, on the kept rays
+    br = np.zeros(3)
+    bt = np.zeros(3)
+    for k in range(n):
+        if kept[k]:
+            for a in range(3):
+                br[a] += base[a, k] * res[k]
+                bt[a] += base[a, k] * t2[best_j, k]
+    coef = np.empty(3)
+    for a in range(3):
+        coef[a] = inv[a, 0] * br[0] + inv[a, 1] * br[1] + inv[a, 2] * br[2]
+        proj[a] = inv[a, 0] * bt[0] + inv[a, 1] * bt[1] + inv[a, 2] * bt[2]
+    m = 0
+    for k in range(n):
+        if kept[k]:
+            fit = coef[0] * base[0, k] + coef[1] * base[1, k] + coef[2] * base[2, k]
+            t = t2[best_j, k] - (proj[0] * base[0, k] + proj[1] * base[1, k] + proj[2] * base[2, k])
+            tj[m] = res[k] - fit + best_d * t
+            m += 1
+    left = tj[:m]
     spread = 1.4826 * np.median(np.abs(left - np.median(left)))
-    return float(depth[best_j]), float(spread) / math.sqrt(norm2[best_j])
+    return best_d, float(spread) / math.sqrt(best_n2)

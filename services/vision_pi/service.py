@@ -38,6 +38,7 @@ from skyhold import sdnotify
 from skyhold.schemas import keys, messages
 from skyhold.vision_pi.cameras import Camera, CameraError, CapturedFrame, UnreadableFrame
 from skyhold.vision_pi.detector import Detection, Reason, warm_up
+from skyhold.vision_pi.disc_refine import warm_up as warm_up_refine
 from skyhold.vision_pi.tracker import Tracker
 
 log = logging.getLogger("skyhold.vision")
@@ -111,6 +112,12 @@ def _wait_for(done: threading.Event, timeout_s: float, wait: Callable[[], None])
             return False
         wait()
     return True
+
+
+def _warm_up() -> None:
+    """Load the compiled kernels (the detector's edge search, the disc refine's circle)."""
+    warm_up()
+    warm_up_refine()
 
 
 class CaptureThread:
@@ -448,9 +455,10 @@ class VisionService:
 
     def run(self, stop: threading.Event, max_frames: int | None = None) -> None:
         """Step until ``stop`` is set (or ``max_frames`` observations were published).
-        The detector's compiled kernel is loaded (compiled, on a fresh install: ~1.7 s)
-        on a thread meanwhile, so that the camera's open overlaps it."""
-        threading.Thread(target=warm_up, name="vision-warm-up", daemon=True).start()
+        The detector's and the disc refine's compiled kernels are loaded (compiled, on a
+        fresh install: a few s) on a thread meanwhile, so that the camera's open
+        overlaps it."""
+        threading.Thread(target=_warm_up, name="vision-warm-up", daemon=True).start()
         try:
             while not stop.is_set() and (max_frames is None or self.seq < max_frames):
                 self.step()
