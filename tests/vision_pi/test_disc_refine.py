@@ -192,6 +192,24 @@ def test_detect_runs_every_refine_every_frames_and_half_moons_are_not_refined() 
     assert tr.last_refusal is None or tr.last_refusal is Refusal.BAD_FRAME
 
 
+def test_ten_bit_and_colour_frames_are_refined_alike() -> None:
+    """A 10-bit frame (uint16, x4) and a BGR one of the same scene: refined like the
+    8-bit gray frame (the BGR one to the same centres), within the bound."""
+    rng = np.random.default_rng(13)
+    base = Scene.for_mode("640x480", blur=1.0)
+    trackers = (Tracker(), Tracker(), Tracker())
+    for k in range(5):
+        sc = replace(base, u=base.u + 0.4 * k)
+        img = render(sc, rng)
+        bgr = np.repeat(img[:, :, None], 3, axis=2)
+        frames = (img, img.astype(np.uint16) * 4, bgr)
+        dets = [t.process(f) for t, f in zip(trackers, frames, strict=True)]
+        assert len({d.method for d in dets}) == 1, dets
+        assert abs(dets[2].u - dets[0].u) < 1e-9 and abs(dets[2].v - dets[0].v) < 1e-9
+        assert all(math.hypot(d.u - sc.u, d.v - sc.v) <= BOUND for d in dets), dets
+    assert dets[0].method == "disc_refine"
+
+
 def test_refine_off_is_the_plain_tracker() -> None:
     rng = np.random.default_rng(12)
     base = Scene.for_mode("640x480", blur=1.0)
