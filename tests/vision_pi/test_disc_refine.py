@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from skyhold.vision_pi import disc_refine
 from skyhold.vision_pi.detector import (
@@ -202,7 +203,7 @@ def test_ten_bit_and_colour_frames_are_refined_alike() -> None:
         sc = replace(base, u=base.u + 0.4 * k)
         img = render(sc, rng)
         bgr = np.repeat(img[:, :, None], 3, axis=2)
-        frames = (img, img.astype(np.uint16) * 4, bgr)
+        frames: list[NDArray[np.generic]] = [img, img.astype(np.uint16) * 4, bgr]
         dets = [t.process(f) for t, f in zip(trackers, frames, strict=True)]
         assert len({d.method for d in dets}) == 1, dets
         assert abs(dets[2].u - dets[0].u) < 1e-9 and abs(dets[2].v - dets[0].v) < 1e-9
