@@ -430,6 +430,10 @@ def main() -> int:
         NO_NUMBA[0] = True
         force_numpy_search()
         disc_refine.use_numpy()
+    # the compiled kernels loaded before timing, as the vision service does at start
+    # (else the first refined frame carries numba's cache load, ~30 ms)
+    detector_module.warm_up()
+    disc_refine.warm_up()
     print(
         "step + ramp search: "
         + ("numpy (numba absent)" if detector_module.COMPILED_SEARCH is None else "numba")
