@@ -94,7 +94,7 @@ class Refusal(StrEnum):
     MOVED = "moved"
     SPREAD = "spread"
     TERMINATOR = "terminator"
-    STEP_CHANGE = "step_change"
+    LEVEL_CHANGE = "level_change"
     SKY = "sky"
     SATURATED = "saturated"
     DISAGREES = "disagrees"
@@ -116,10 +116,11 @@ class RefineConfig:
         sectors, min_sector_fraction: each of ``sectors`` equal sectors of the turn
             keeps at least this fraction of its rays (no gap in the limb).
         max_radius_change_px, max_radius_change: the radius within max(px, this
-            fraction of r) of the lock's (the Moon's size changes by < 1e-4 an hour).
+            fraction of r) of the lock's (the Moon's apparent size changes by < 0.3 %
+            an hour: distance and altitude).
         max_spread_ratio, spread_floor_px: the residuals' robust sigma at most this
             ratio x the lock's + the floor (px).
-        max_step_change, max_changed_fraction: a ray whose inside level is off the
+        max_level_change, max_changed_fraction: a ray whose inside level is off the
             lock's by more than this fraction is changed; refused when more than
             ``max_changed_fraction`` of the fitted rays are (a cloud, an exposure step).
         max_sky_drift_sigma: the local sky just outside the limb (per ray) moved from
@@ -144,7 +145,7 @@ class RefineConfig:
     max_radius_change: float = 0.005
     max_spread_ratio: float = 2.0
     spread_floor_px: float = 0.05
-    max_step_change: float = 0.3
+    max_level_change: float = 0.3
     max_changed_fraction: float = 0.1
     max_sky_drift_sigma: float = 1.0
     max_saturated_fraction: float = 0.2
@@ -173,8 +174,8 @@ class DiscFit:
     radius: float
     fitted: NDArray[np.bool_]  # per ray: edge fitted
     kept: NDArray[np.bool_]  # per ray: fitted and kept by the Tukey circle
-    levels: FloatArray  # per ray: level inside the limb over the local sky (DN), NaN:
-    outside: FloatArray  # not fitted; per ray: the local sky just outside the limb (DN)
+    levels: FloatArray  # per ray: level inside the limb over the local sky (DN)
+    outside: FloatArray  # per ray: the local sky just outside the limb (DN); NaN: none
     spread: float  # robust sigma of the kept points' radial residuals (px)
     centre_sigma: float  # the centre's sigma from that spread (px)
     residuals: FloatArray  # per ray: radial residual from the circle (px), 0: not kept
@@ -281,10 +282,11 @@ def _ray_circle_numpy(
     :func:`~skyhold.vision_pi.detector.robust_circle` (biweight at ``c`` robust sigmas
     of the radial residuals, 1.4826 x MAD about their median), but each step uses the
     rays' own directions (``jac``: rows cos, sin, 1 at each point's ray, (3, N)) as
-    the Jacobian: the centre moves by < ``motion_px`` from ``start``, so it is within
-    (move / r) of the exact one and the steps converge to the same circle (the
-    residuals are the exact geometric distances). Returns (u, v, r px, mask of weight
-    > 0, the residuals px)."""
+    the Jacobian: the centre moves by < ``motion_px`` from ``start``, so that
+    Jacobian's directions are within (move / r) rad of the exact ones; the residuals
+    are the exact geometric distances, so the steps stop at the same circle up to
+    (move / r) x the residuals' size (2e-3 px for a 1.5 px move at r = 20 px: test).
+    Returns (u, v, r px, mask of weight > 0, the residuals px)."""
     cu, cv, r = start
     px, py = points[:, 0], points[:, 1]
     res = np.hypot(px - cu, py - cv) - r
@@ -532,8 +534,8 @@ def check(
     if int(both.sum()) < 8:
         return Refusal.FEW_RAYS
     change = np.abs(fit.levels[both] / lock.ref_levels[both] - 1.0)
-    if float(np.mean(change > rcfg.max_step_change)) > rcfg.max_changed_fraction:
-        return Refusal.STEP_CHANGE
+    if float(np.mean(change > rcfg.max_level_change)) > rcfg.max_changed_fraction:
+        return Refusal.LEVEL_CHANGE
     sky = np.isfinite(fit.outside) & np.isfinite(lock.ref_outside)
     if int(sky.sum()) < 8:
         return Refusal.FEW_RAYS
