@@ -98,6 +98,8 @@ class Refusal(StrEnum):
     SKY = "sky"
     SATURATED = "saturated"
     DISAGREES = "disagrees"
+    #: the limb's blur differs by direction (a smear): the refine fits one blur
+    DIRECTIONAL_BLUR = "directional_blur"
 
 
 @dataclass(frozen=True)
@@ -561,6 +563,8 @@ def arm(
     blur = det.blur.edge_sigma if det.blur is not None else math.nan
     if not (det.found and det.method == "disc" and det.sky is not None and math.isfinite(blur)):
         return Refusal.BAD_FRAME
+    if det.blur is not None and det.blur.directional is not None:
+        return Refusal.DIRECTIONAL_BLUR
     fit = measure_disc(frame, (det.u, det.v), det.radius, blur, det.snr, config, rcfg)
     if isinstance(fit, Refusal):
         return fit

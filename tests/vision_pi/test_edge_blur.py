@@ -154,3 +154,16 @@ def test_a_round_hint_on_a_smeared_moon_keeps_one_blur() -> None:
     assert searched.blur is not None and searched.blur.directional is not None
     hinted = detect(img, blur=BlurHint(searched.blur.edge_sigma))
     assert hinted.found and hinted.blur is not None and hinted.blur.directional is None
+
+
+def test_a_smeared_moon_is_not_armed_for_the_one_blur_refine() -> None:
+    """The tracker's disc refine fits one blur: a smear keeps the full detector."""
+    from skyhold.vision_pi.detector import DetectorConfig
+    from skyhold.vision_pi.disc_refine import RefineConfig, Refusal, arm
+
+    rng = np.random.default_rng(14)
+    sc = replace(_smeared("1296x972", 2, rng), psf_size=4.0)
+    img = render_optics(sc, rng)
+    det = detect(img)
+    assert det.found and det.blur is not None and det.blur.directional is not None
+    assert arm(img, det, DetectorConfig(), RefineConfig()) is Refusal.DIRECTIONAL_BLUR
