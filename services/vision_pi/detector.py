@@ -133,6 +133,9 @@ class DetectorConfig:
             centre sigmas (else the circle is the result; :func:`_model_agrees`).
         full_disc_coverage: a disc whose limb points cover more than this fraction of
             the turn (36 bins) is full: its centre is the circle through all of them.
+        full_disc_fill: ... or whose lit part fills more than this fraction of it
+            (:func:`disc_fill`; a Moon 25 deg from full fills 0.95), with its lit
+            centroid at the centre in either case.
         gibbous_deficit_sigma, gibbous_min_deficit_px: a disc with limb points all
             round is still gibbous when its edge points dip inside the circle as a
             terminator does (:func:`terminator_deficit`) by more than max(this px,
@@ -150,6 +153,9 @@ class DetectorConfig:
             circle by :func:`robust_circle` through them, a partial Moon's (above
             ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
             direction whose model window is lit (False: the first-moment edges only).
+        phase_mismatch_max: a circle whose lit part's centroid lies more than this
+            fraction of r nearer its centre than the lit area implies
+            (:func:`phase_mismatch`) is refused (``no_candidate``).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
@@ -189,6 +195,8 @@ class DetectorConfig:
     limb_model_repass_px: float = 0.3
     limb_model_max_move_px: float = 1.0
     limb_model_max_move_sigma: float = 3.0
+    phase_mismatch_max: float = 0.25
+    full_disc_fill: float = 0.95
     radius_prior_px: float | None = None
     radius_prior_sigma_px: float = 0.2
     hsv_low: tuple[int, int, int] = (35, 80, 80)
@@ -558,6 +566,45 @@ def terminator_deficit(
         return 0.0, math.inf, 0.0, np.zeros(3)
     corr: FloatArray = np.asarray(sol[k, :3], dtype=np.float64).copy()
     return float(sol[k, 3]), math.sqrt(max(var, 0.0)), float(th[k]), corr
+
+
+def phase_mismatch(contour: FloatArray, cu: float, cv: float, r: float) -> tuple[float, float]:
+    """How far the lit part's centroid lies from where a circle (cu, cv, r) puts it.
+
+    A disc of radius r lit at phase angle a (cos a = c) shows a lit area
+    (1 + c) pi r^2 / 2 whose centroid lies 4 r (1 - c) / (3 pi) from the disc's
+    centre towards the lit limb (the limb's half disc and the terminator's half
+    ellipse in closed form): with the lit fraction f = A / (pi r^2), at
+    d = 8 r (1 - f) / (3 pi) whatever the phase. ``contour`` is the lit part's outer
+    contour (px). The threshold's contour lies outside the limb (the blur's reach),
+    which makes f larger and d smaller, and the terminator's shading falls below the
+    threshold before the terminator, which moves the centroid outwards: both make
+    the returned difference larger, so a clearly negative one means a circle that is
+    not the Moon's (one through a crescent's own arc: the centroid 4 px from its
+    centre where the lit area puts it at 14 px).
+
+    Returns (|centroid - centre| - d px, d px)."""
+    m = cv2.moments(contour.astype(np.float32))
+    area = abs(float(m["m00"]))
+    if area <= 0.0 or not r > 0.0:
+        return math.inf, math.nan
+    gu, gv = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    f = min(1.0, area / (math.pi * r * r))
+    d = 8.0 * r * (1.0 - f) / (3.0 * math.pi)
+    return math.hypot(gu - cu, gv - cv) - d, d
+
+
+def disc_fill(contour: FloatArray, cu: float, cv: float, r: float) -> float:
+    """The lit part's area over the disc's, pi (r + g)^2 (0-1 and a little above for
+    noise), ``contour`` the lit part's outer contour (px) and g how far it lies
+    outside the limb circle (cu, cv, r) (the blur's reach at the threshold: the
+    contour's upper quartile of radial distances, on the limb at any phase past a
+    crescent's), so the threshold's growth does not count as lit area. A full Moon
+    fills its circle (f ~ 1), a Moon at phase angle a fills (1 + cos a) / 2."""
+    m = cv2.moments(contour.astype(np.float32))
+    grow = max(0.0, _quantile(np.hypot(contour[:, 0] - cu, contour[:, 1] - cv) - r, 0.75))
+    big = max(r + grow, 1e-6)
+    return abs(float(m["m00"])) / (math.pi * big * big)
 
 
 def angular_coverage(points: FloatArray, cu: float, cv: float, bins: int = 36) -> float:
@@ -1258,9 +1305,14 @@ def _detect_moon(
             1.0, 0.02 * r
         )
         covered = np.concatenate([covered, fm_points[fm_on]])
-    full = angular_coverage(covered, cu, cv) > cfg.full_disc_coverage and math.hypot(
-        centroid[0] - cu, centroid[1] - cv
-    ) <= max(0.5, 0.02 * r)
+    # ... or the lit part fills the circle (a dim mare on the limb leaves a gap in
+    # the limb points, not in the lit area; a gibbous Moon near full that passes is
+    # then found by its terminator's deficit below)
+    lit_fraction = disc_fill(contour, cu, cv, r)
+    full = (
+        angular_coverage(covered, cu, cv) > cfg.full_disc_coverage
+        or lit_fraction >= cfg.full_disc_fill
+    ) and math.hypot(centroid[0] - cu, centroid[1] - cv) <= max(0.5, 0.02 * r)
     if not full and step_ramp and snr < cfg.low_snr:
         # a faint partial Moon: the limb model (every band pixel) does better than a
         # circle through the step-only edges (under-exposed half Moons at 640x480:
@@ -1391,6 +1443,18 @@ def _detect_moon(
         return not_found(Reason.NO_CANDIDATE, "circle fit failed", **common)
     if r < cfg.min_radius_px:
         return not_found(Reason.TOO_SMALL, f"radius {r:.2f} px", **common)
+    mismatch, d_lit = phase_mismatch(contour, cu, cv, r)
+    if method != "moments" and mismatch < -cfg.phase_mismatch_max * r:
+        # the lit part's centroid much nearer the centre than its area allows (the
+        # threshold's growth and the terminator's shading only move it outwards): not
+        # the Moon's circle; a refused frame is safer than one 10 px off (not for
+        # ``method="moments"``, asked for, which is no circle fit)
+        return not_found(
+            Reason.NO_CANDIDATE,
+            f"circle at odds with the lit part: centroid {d_lit + mismatch:.1f} px from "
+            f"the centre, {d_lit:.1f} px expected",
+            **common,
+        )
     if expected_radius is not None and expected_radius > 0:
         jump = abs(r - expected_radius) / expected_radius
         if jump > cfg.size_jump_ratio:

@@ -17,7 +17,9 @@ from skyhold.vision_pi.detector import (
     Reason,
     Window,
     detect,
+    disc_fill,
     fit_circle,
+    phase_mismatch,
     robust_circle,
     step_ramp_blurs,
     step_ramp_edges,
@@ -343,3 +345,33 @@ def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPa
     outside = detect(img, blur=BlurHint(10.0 * sigma))  # not a blur of this limb: searched
     assert len(tried[2]) > 1 and outside.found
     assert math.hypot(outside.u - scene.u, outside.v - scene.v) < 0.5
+
+
+def _lit_contour(r: float, cos_phase: float, n: int = 720) -> np.ndarray:
+    """Outer contour of a disc (centre 0, 0, radius r) lit at phase angle a (cos a =
+    ``cos_phase``) from +u: the limb's half circle and the terminator's half ellipse."""
+    t = np.linspace(-math.pi / 2, math.pi / 2, n // 2)
+    limb = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    term = np.column_stack([-cos_phase * r * np.cos(t[::-1]), r * np.sin(t[::-1])])
+    return np.vstack([limb, term])
+
+
+@pytest.mark.parametrize("cos_phase", [1.0, 0.7, 0.0, -0.64])
+def test_phase_mismatch_is_zero_for_the_moons_circle_at_any_phase(cos_phase: float) -> None:
+    mismatch, d = phase_mismatch(_lit_contour(30.0, cos_phase), 0.0, 0.0, 30.0)
+    assert d == pytest.approx(4 * 30.0 * (1 - cos_phase) / (3 * math.pi), rel=0.01, abs=0.01)
+    assert abs(mismatch) < 0.02 * 30.0
+
+
+def test_phase_mismatch_flags_a_circle_round_a_crescents_own_arc() -> None:
+    # a crescent (130 deg) and a circle of about its radius centred in the lit part
+    contour = _lit_contour(20.0, -0.64)
+    mismatch, d = phase_mismatch(contour, 16.0, 0.0, 21.0)
+    assert mismatch < -0.25 * 21.0 and d > 10.0
+
+
+@pytest.mark.parametrize("cos_phase", [1.0, 0.0, -0.64])
+def test_disc_fill_is_the_lit_fraction(cos_phase: float) -> None:
+    # a contour grown 2 px outside the limb (the threshold's reach) does not count
+    contour = _lit_contour(32.0, cos_phase)
+    assert disc_fill(contour, 0.0, 0.0, 30.0) == pytest.approx((1 + cos_phase) / 2, abs=0.03)
