@@ -607,6 +607,15 @@ def disc_fill(contour: FloatArray, cu: float, cv: float, r: float) -> float:
     return abs(float(m["m00"])) / (math.pi * big * big)
 
 
+def centroid_tolerance(r: float, blur: float) -> float:
+    """How far (px) a full disc's binary centroid may lie from its limb circle's
+    centre: max(0.5 px, 2 % r) for the pixels, plus 0.25 ``blur`` (px) for maria on
+    the limb: the threshold's contour (at ~10 % of the limb's level) moves in by
+    sigma [Phi^-1(0.9) - Phi^-1(1 - 0.1 / 0.45)] ~ 0.5 sigma along a mare of albedo 0.45,
+    and a mare over a quarter of the limb moves the centroid by 0.45 of that."""
+    return max(0.5, 0.02 * r) + 0.25 * blur
+
+
 def angular_coverage(points: FloatArray, cu: float, cv: float, bins: int = 36) -> float:
     """Fraction of the full turn around (cu, cv) covered by the points (0-1)."""
     ang = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
@@ -1309,10 +1318,11 @@ def _detect_moon(
     # the limb points, not in the lit area; a gibbous Moon near full that passes is
     # then found by its terminator's deficit below)
     lit_fraction = disc_fill(contour, cu, cv, r)
+    blur_px = edge_sigma if math.isfinite(edge_sigma) else blur
     full = (
         angular_coverage(covered, cu, cv) > cfg.full_disc_coverage
         or lit_fraction >= cfg.full_disc_fill
-    ) and math.hypot(centroid[0] - cu, centroid[1] - cv) <= max(0.5, 0.02 * r)
+    ) and math.hypot(centroid[0] - cu, centroid[1] - cv) <= centroid_tolerance(r, blur_px)
     if not full and step_ramp and snr < cfg.low_snr:
         # a faint partial Moon: the limb model (every band pixel) does better than a
         # circle through the step-only edges (under-exposed half Moons at 640x480:
