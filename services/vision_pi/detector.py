@@ -1285,15 +1285,20 @@ def _detect_moon(
         tried = blurs
         if prior_blur is not None and blurs[0] <= prior_blur.edge_sigma <= blurs[-1]:
             tried = (prior_blur.edge_sigma,)  # the last frame's: no search over blurs
-        sr_edges, sr_sigma = step_ramp_edges(
-            signal,
-            rays,
-            (cu, cv),
-            tried,
-            reach=max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
-            search_on=edges.points[used] if int(used.sum()) >= 8 else None,
-            full_model=snr >= cfg.low_snr,
-        )
+        sr_args = {
+            "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
+            "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
+            "full_model": snr >= cfg.low_snr,
+        }
+        sr_edges, sr_sigma = step_ramp_edges(signal, rays, (cu, cv), tried, **sr_args)  # type: ignore[arg-type]
+        wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
+        if 2 * len(sr_edges) < int(used.sum()) and wider:
+            # most rays failed at the blur that fitted the search's rays best: a blur
+            # narrower than the limb's (maria and the Lommel-Seeliger rim sharpen a few
+            # profiles; 1.1 px chosen for 2.4, 12 of 64 rays fitted); the first
+            # moment's width is a lower bound of the blur (the window truncates it),
+            # so search again at or above it
+            sr_edges, sr_sigma = step_ramp_edges(signal, rays, (cu, cv), wider, **sr_args)  # type: ignore[arg-type]
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
