@@ -4,9 +4,13 @@ Gaussian blur 0-3 px, sky gradients, thin cloud, street lights and planets, expo
 
 Bound on every frame, in px of the frame: full Moon 0.1, half Moon 0.3, crescent
 (130 deg) 1.0 (the issue states them at 2592x1944; here they are also held at 640x480
-and 1296x972 in those frames' pixels). A class x phase x resolution that misses its
-bound is an ``xfail(strict=True)`` naming the error measured
-(``python -m tests.vision_pi.test_robustness`` prints them all), not a looser bound.
+and 1296x972 in those frames' pixels); a gibbous Moon (45 deg, "maria at every
+phase") is held to the half Moon's 0.3. ``combined`` stacks maria, 0-3 px blur and a
+3x sky gradient on one frame; ``combined_large`` is the same at 1.78x the radius (an
+independent renderer's 143.4 px at 2592x1944 against the 80.7 px of these scenes).
+A class x phase x resolution that misses its bound is an ``xfail(strict=True)`` naming
+the error measured (``python -m tests.vision_pi.test_robustness`` prints them all), not
+a looser bound.
 
 Run alone: ``.venv/bin/python -m pytest tests/vision_pi/test_robustness.py -q``.
 """
@@ -25,33 +29,71 @@ from skyhold.vision_pi.detector import Detection, Reason, detect
 from .render import Cloud, Light, Scene, random_maria, render
 
 MODES = ("640x480", "1296x972", "2592x1944")
-PHASES = {"full": 0.0, "half": 90.0, "crescent": 130.0}
-BOUND = {"full": 0.1, "half": 0.3, "crescent": 1.0}
-FRAMES = {"640x480": 3, "1296x972": 2, "2592x1944": 2}
-CLASSES = ("maria", "blur", "gradient", "cloud", "light", "over", "under")
+PHASES = {"full": 0.0, "gibbous": 45.0, "half": 90.0, "crescent": 130.0}
+BOUND = {"full": 0.1, "gibbous": 0.3, "half": 0.3, "crescent": 1.0}
+FRAMES = {"640x480": 6, "1296x972": 4, "2592x1944": 3}
+CLASSES = (
+    "maria",
+    "blur",
+    "gradient",
+    "cloud",
+    "light",
+    "over",
+    "under",
+    "combined",
+    "combined_large",
+)
+#: the radius of a class's scenes over :meth:`Scene.for_mode`'s
+RADIUS_SCALE = {"combined_large": 1.78}
 
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
-#: ``python -m tests.vision_pi.test_robustness``, 2026-12-16, these seeds.
+#: ``python -m tests.vision_pi.test_robustness``, 2026-12-16 (session 6), these seeds and
+#: frames per case.
 NOT_MET: dict[tuple[str, str, str], float] = {
+    ("maria", "gibbous", "640x480"): 0.494,
     ("blur", "full", "640x480"): 0.270,
+    ("blur", "full", "2592x1944"): 0.130,
+    ("blur", "gibbous", "640x480"): 0.304,
+    ("blur", "gibbous", "1296x972"): 0.599,
+    ("blur", "gibbous", "2592x1944"): 0.358,
     ("blur", "half", "640x480"): 0.496,
+    ("blur", "half", "1296x972"): 0.421,
+    ("blur", "crescent", "640x480"): 1.074,
+    ("light", "half", "640x480"): 0.387,
+    ("light", "half", "1296x972"): 0.373,
     ("over", "half", "2592x1944"): 0.302,
+    ("under", "gibbous", "640x480"): 0.391,
+    ("under", "half", "640x480"): 0.974,
+    ("under", "half", "1296x972"): 0.439,
     ("under", "half", "2592x1944"): 0.454,
-    ("under", "crescent", "640x480"): 1.040,
+    ("under", "crescent", "640x480"): 1.794,
+    ("combined", "full", "640x480"): 0.290,
+    ("combined", "full", "2592x1944"): 0.138,
+    ("combined", "gibbous", "640x480"): 0.454,
+    ("combined", "gibbous", "1296x972"): 0.735,
+    ("combined", "half", "640x480"): 1.411,
+    ("combined", "half", "1296x972"): 0.557,
+    ("combined", "crescent", "640x480"): 2.723,
+    ("combined", "crescent", "1296x972"): 1.242,
+    ("combined_large", "full", "640x480"): 0.116,
+    ("combined_large", "gibbous", "640x480"): 0.393,
+    ("combined_large", "half", "640x480"): 0.492,
+    ("combined_large", "crescent", "640x480"): 1.221,
 }
 
 
 def scene(mode: str, cls: str, phase: str, i: int, rng: np.random.Generator) -> Scene:
     """Frame ``i`` of a class: random position, bright-limb angle, shading law (the two
-    laws alternate) and 0.7-1.5 px blur, then the class's own difficulty."""
+    laws alternate) and 0.7-1.5 px blur, then the class's own difficulty (and radius)."""
     base = Scene.for_mode(mode)
-    r = base.radius
+    r = base.radius * RADIUS_SCALE.get(cls, 1.0)
     u = rng.uniform(3.2 * r, base.width - 3.2 * r)
     v = rng.uniform(3.2 * r, base.height - 3.2 * r)
     law = "minnaert" if i % 2 else "lunar_lambert"
     k = rng.uniform(0.6, 0.8) if law == "minnaert" else rng.uniform(0.5, 1.0)
     sc = replace(
         base,
+        radius=r,
         u=u,
         v=v,
         phase=math.radians(PHASES[phase]),
@@ -64,6 +106,15 @@ def scene(mode: str, cls: str, phase: str, i: int, rng: np.random.Generator) -> 
         return replace(sc, maria=random_maria(rng))
     if cls == "blur":  # 0-3 px, with maria
         return replace(sc, blur=rng.uniform(0.0, 3.0), maria=random_maria(rng))
+    if cls in ("combined", "combined_large"):  # maria, 0-3 px blur and a sky gradient
+        return replace(
+            sc,
+            maria=random_maria(rng),
+            blur=rng.uniform(0.0, 3.0),
+            sky_dn=20.0,
+            sky_ratio=3.0,
+            sky_angle=rng.uniform(0, 2 * math.pi),
+        )
     if cls == "gradient":  # light pollution: sky 20 -> 60 DN across the frame, Moon 200
         return replace(sc, sky_dn=20.0, sky_ratio=3.0, sky_angle=rng.uniform(0, 2 * math.pi))
     if cls == "cloud":  # a band dimming the disc by 30-60 %, with a glow on the sky
