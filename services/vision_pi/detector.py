@@ -1008,14 +1008,19 @@ def robust_circle(
 
 
 def limb_circle(
-    edges: FloatArray, start: tuple[float, float, float], iterations: int = 12
+    edges: FloatArray,
+    start: tuple[float, float, float],
+    iterations: int = 12,
+    shrink_only: bool = False,
 ) -> tuple[float, float, float, NDArray[np.bool_]]:
     """Circle through the limb, rejecting the terminator (edge points inside the disc).
 
     From ``start``, keep the points no more than a tolerance inside (and three
     tolerances outside) the current circle and refit. The tolerance starts at
     max(1 px, 2 % of r) and then shrinks to three times the robust sigma of the
-    residuals of the points used (the terminator is always inward).
+    residuals of the points used (the terminator is always inward); ``shrink_only``:
+    never above the last (on noisy edges a growing tolerance lets a gibbous Moon's
+    terminator in, and the circle settles between limb and terminator).
     Returns (u, v, r, mask of the points used).
     """
     cu, cv, r = start
@@ -1040,7 +1045,8 @@ def limb_circle(
             used = edges[sel]
             res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
         if it >= 1:
-            tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
+            new_tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
+            tol = min(tol, new_tol) if shrink_only else new_tol
         if moved < 1e-3 and it >= 2:
             break
     return cu, cv, r, sel
@@ -1364,6 +1370,21 @@ def _detect_moon(
     if cfg.method == "moments":
         cu, cv = _intensity_moments(signal, cu, cv, r, noise)
         method = "moments"
+    if (
+        not full
+        and theta is None
+        and cfg.method != "moments"
+        and math.hypot(centroid[0] - cu, centroid[1] - cv) < 0.05 * r
+    ):
+        # a partial Moon's lit centroid lies >= 0.05 r from its centre (> 21 deg from
+        # full; nearer full the disc test above takes it): at the centre, the circle is
+        # one between limb and terminator (a 45 deg gibbous Moon under 2 px blur: r 18.2
+        # for 20.2, its lit direction then noise, 8.4 px off); refit from the enclosing
+        # circle with a tolerance that only shrinks
+        su, sv, sr, s_used = limb_circle(pts, (float(eu), float(ev), er), shrink_only=True)
+        if int(s_used.sum()) >= 8:
+            cu, cv, r = su, sv, sr
+            n_limb, limb_pts = int(s_used.sum()), pts[s_used]
     if not full and theta is None and cfg.method != "moments":
         # the lit limb is the half circle centred on the direction of the lit part's
         # centroid; beyond +-90 deg lies the terminator (close to the limb for a
