@@ -1376,11 +1376,12 @@ def _detect_moon(
         and cfg.method != "moments"
         and math.hypot(centroid[0] - cu, centroid[1] - cv) < 0.05 * r
     ):
-        # a partial Moon's lit centroid lies >= 0.05 r from its centre (> 21 deg from
-        # full; nearer full the disc test above takes it): at the centre, the circle is
-        # one between limb and terminator (a 45 deg gibbous Moon under 2 px blur: r 18.2
-        # for 20.2, its lit direction then noise, 8.4 px off); refit from the enclosing
-        # circle with a tolerance that only shrinks
+        # a partial Moon's lit centroid lies >= 0.05 r from its centre beyond 28 deg
+        # from full (4 r (1 - cos a) / (3 pi); within 25 deg the disc test above takes
+        # it): a centroid at the centre means a circle between limb and terminator (a
+        # 45 deg gibbous Moon under 2 px blur: r 18.2 for 20.2, its lit direction then
+        # noise, 8.4 px off); refit from the enclosing circle with a tolerance that only
+        # shrinks
         su, sv, sr, s_used = limb_circle(pts, (float(eu), float(ev), er), shrink_only=True)
         if int(s_used.sum()) >= 8:
             cu, cv, r = su, sv, sr
