@@ -19,6 +19,7 @@ from skyhold.vision_pi.detector import (
     detect,
     disc_fill,
     fit_circle,
+    limb_circle,
     phase_mismatch,
     robust_circle,
     step_ramp_blurs,
@@ -375,3 +376,20 @@ def test_disc_fill_is_the_lit_fraction(cos_phase: float) -> None:
     # a contour grown 2 px outside the limb (the threshold's reach) does not count
     contour = _lit_contour(32.0, cos_phase)
     assert disc_fill(contour, 0.0, 0.0, 30.0) == pytest.approx((1 + cos_phase) / 2, abs=0.03)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_limb_circle_shrink_only_keeps_a_gibbous_terminator_out(seed: int) -> None:
+    """A 45 deg gibbous Moon's limb (lit from +u, 0.9 px edge noise) and terminator
+    from the true circle: the tolerance that follows the residuals grows and the
+    circle settles between limb and terminator; one that only shrinks does not."""
+    rng = np.random.default_rng(seed)
+    r = 20.0
+    t = np.linspace(-math.pi / 2, math.pi / 2, 48)
+    limb = np.column_stack([np.cos(t), np.sin(t)]) * (r + rng.normal(0, 0.9, 48))[:, None]
+    term = np.column_stack([-math.cos(math.pi / 4) * r * np.cos(t), r * np.sin(t)])
+    pts = np.vstack([limb, term]) + rng.normal(0, 0.3, (96, 2))
+    grown = limb_circle(pts, (0.0, 0.0, r))
+    shrunk = limb_circle(pts, (0.0, 0.0, r), shrink_only=True)
+    assert math.hypot(grown[0], grown[1]) > 2.0 and int(grown[3][48:].sum()) == 48
+    assert math.hypot(shrunk[0], shrunk[1]) < 1.5 and int(shrunk[3][48:].sum()) < 24
