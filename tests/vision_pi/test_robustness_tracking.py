@@ -28,12 +28,24 @@ TRACKED = 2  # frames after the lock
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("maria", "full", "2592x1944"): 0.105,
     ("maria", "half", "2592x1944"): 0.401,
-    ("blur", "full", "2592x1944"): 0.673,
-    ("blur", "half", "640x480"): 3.160,
+    ("blur", "full", "2592x1944"): 0.194,
+    ("blur", "gibbous", "640x480"): 1.682,
+    ("blur", "half", "640x480"): 0.346,
     ("cloud", "full", "1296x972"): 0.100,
-    ("under", "full", "1296x972"): 0.101,
+    ("over", "gibbous", "1296x972"): 0.327,
+    ("under", "gibbous", "640x480"): 0.618,
+    ("under", "gibbous", "1296x972"): 0.891,
     ("under", "half", "1296x972"): 0.463,
     ("under", "half", "2592x1944"): 0.350,
+    ("combined", "full", "1296x972"): 0.175,
+    ("combined", "gibbous", "640x480"): 0.828,
+    ("combined", "gibbous", "2592x1944"): 0.475,
+    ("combined", "half", "1296x972"): 0.418,
+    ("combined", "half", "2592x1944"): 0.350,
+    ("combined", "crescent", "1296x972"): 1.646,
+    ("combined_large", "full", "640x480"): 0.169,
+    ("combined_large", "gibbous", "1296x972"): 0.630,
+    ("combined_large", "half", "640x480"): 0.341,
 }
 
 
