@@ -957,13 +957,26 @@ _SEARCH: Any = COMPILED_SEARCH if COMPILED_SEARCH is not None else _step_ramp_se
 
 def warm_up() -> None:
     """Load (on a fresh install: compile, ~1.7 s) the compiled step + ramp kernel now
-    rather than on the first frame; a no-op without numba."""
+    rather than on the first frame; a no-op without numba. Compiles the kernel itself,
+    whichever search :func:`use_search` chose."""
     if COMPILED_SEARCH is not None:
         one = np.zeros((1, 4))
         COMPILED_SEARCH(one, one, one, np.zeros(1), np.ones(1), 1.5, True)
 
 
 _WINDOW_DTYPE: Any = np.float64 if COMPILED_SEARCH is not None else np.float32
+
+
+def use_search(compiled: bool) -> None:
+    """The step + ramp search by the compiled kernel (when numba has it) or by numpy
+    (same edges within 1e-3 px). A service runs numpy while the kernel compiles on
+    another thread (a call to a kernel being compiled waits for the whole compile:
+    seconds on a fresh install), and switches between frames on its own thread."""
+    global _SEARCH, _WINDOW_DTYPE
+    if compiled and COMPILED_SEARCH is not None:
+        _SEARCH, _WINDOW_DTYPE = COMPILED_SEARCH, np.float64
+    else:
+        _SEARCH, _WINDOW_DTYPE = _step_ramp_search_numpy, np.float32
 
 
 def _step_ramp_fit(

@@ -58,29 +58,39 @@ FloatArray = NDArray[np.float64]
 
 _CIRCLE: Any
 _DEFICIT: Any
+_COMPILED: tuple[Any, Any] | None
 try:  # numba has no wheels for 32-bit ARM (a Pi OS armv7l): numpy there
     from skyhold.vision_pi.disc_refine_kernel import ray_circle_kernel as _CIRCLE
     from skyhold.vision_pi.disc_refine_kernel import ray_deficit_kernel as _DEFICIT
+
+    _COMPILED = (_CIRCLE, _DEFICIT)
 except ImportError:  # pragma: no cover - exercised where numba is missing
-    _CIRCLE = _DEFICIT = None
+    _CIRCLE = _DEFICIT = _COMPILED = None
 
 
 def warm_up() -> None:
     """Load (on a fresh install: compile) the compiled circle and terminator test now
     rather than on the first refined frame (~0.5 s from numba's cache here); a no-op
-    without numba."""
-    if _CIRCLE is None or _DEFICIT is None:
+    without numba. Compiles the kernels themselves, whichever :func:`use_kernels` chose
+    (another thread may be refining by numpy meanwhile)."""
+    if _COMPILED is None:
         return
     c, s, jac = _directions(16)
-    ray_circle(np.column_stack([c, s]) * 10.0, (0.0, 0.0, 10.0), jac)
-    ray_deficit(np.zeros(16), np.ones(16, dtype=bool), 4)
+    ray_circle(np.column_stack([c, s]) * 10.0, (0.0, 0.0, 10.0), jac, kernel=_COMPILED[0])
+    ray_deficit(np.zeros(16), np.ones(16, dtype=bool), 4, kernel=_COMPILED[1])
+
+
+def use_kernels(compiled: bool) -> None:
+    """The Tukey circle and the terminator test by their compiled kernels (when numba
+    has them) or by numpy (as where numba is missing; for the benchmark's
+    ``--no-numba``, and while a service's kernels compile on another thread)."""
+    global _CIRCLE, _DEFICIT
+    _CIRCLE, _DEFICIT = _COMPILED if compiled and _COMPILED is not None else (None, None)
 
 
 def use_numpy() -> None:
-    """Run the Tukey circle and the terminator test by their numpy versions (as where
-    numba is missing; for the benchmark's ``--no-numba``)."""
-    global _CIRCLE, _DEFICIT
-    _CIRCLE = _DEFICIT = None
+    """:func:`use_kernels` (False)."""
+    use_kernels(False)
 
 
 class Refusal(StrEnum):
@@ -320,12 +330,15 @@ def ray_circle(
     jac: FloatArray,
     iterations: int = 3,
     c: float = 4.0,
+    kernel: Any = None,
 ) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
     """The Tukey circle of :func:`_ray_circle_numpy` (its docstring), by the compiled
-    kernel (:mod:`skyhold.vision_pi.disc_refine_kernel`) where numba is installed."""
-    if _CIRCLE is None:
+    kernel (:mod:`skyhold.vision_pi.disc_refine_kernel`) where numba is installed and
+    :func:`use_kernels` chose it (``kernel``: that one instead)."""
+    kernel = kernel if kernel is not None else _CIRCLE
+    if kernel is None:
         return _ray_circle_numpy(points, start, jac, iterations, c)
-    cu, cv, r, sel, res = _CIRCLE(
+    cu, cv, r, sel, res = kernel(
         np.ascontiguousarray(points, dtype=np.float64),
         float(start[0]),
         float(start[1]),
@@ -354,14 +367,16 @@ def _inv3(m: FloatArray) -> FloatArray | None:
 
 
 def ray_deficit(
-    res: FloatArray, kept: NDArray[np.bool_], directions: int = 16
+    res: FloatArray, kept: NDArray[np.bool_], directions: int = 16, kernel: Any = None
 ) -> tuple[float, float]:
     """The terminator test of :func:`_ray_deficit_numpy` (its docstring), by the
-    compiled kernel where numba is installed."""
-    if _DEFICIT is None:
+    compiled kernel where numba is installed and :func:`use_kernels` chose it
+    (``kernel``: that one instead)."""
+    kernel = kernel if kernel is not None else _DEFICIT
+    if kernel is None:
         return _ray_deficit_numpy(res, kept, directions)
     t2, base = _templates(res.size, directions)
-    d, sigma = _DEFICIT(np.asarray(res, dtype=np.float64), kept, t2, base)
+    d, sigma = kernel(np.asarray(res, dtype=np.float64), kept, t2, base)
     return float(d), float(sigma)
 
 

@@ -36,9 +36,9 @@ from numpy.typing import NDArray
 
 from skyhold import sdnotify
 from skyhold.schemas import keys, messages
+from skyhold.vision_pi import detector, disc_refine
 from skyhold.vision_pi.cameras import Camera, CameraError, CapturedFrame, UnreadableFrame
-from skyhold.vision_pi.detector import Detection, Reason, warm_up
-from skyhold.vision_pi.disc_refine import warm_up as warm_up_refine
+from skyhold.vision_pi.detector import Detection, Reason
 from skyhold.vision_pi.tracker import Tracker
 
 log = logging.getLogger("skyhold.vision")
@@ -114,10 +114,22 @@ def _wait_for(done: threading.Event, timeout_s: float, wait: Callable[[], None])
     return True
 
 
-def _warm_up() -> None:
-    """Load the compiled kernels (the detector's edge search, the disc refine's circle)."""
-    warm_up()
-    warm_up_refine()
+def _warm_up(done: threading.Event) -> None:
+    """Load the compiled kernels (the detector's edge search, the disc refine's circle
+    and terminator test), then set ``done``."""
+    try:
+        detector.warm_up()
+        disc_refine.warm_up()
+    except Exception:  # a kernel that does not compile: numpy stays (same results)
+        log.exception("compiled kernels unavailable; the numpy versions stay")
+    else:
+        done.set()
+
+
+def use_kernels(compiled: bool) -> None:
+    """The detector's and the refine's compiled kernels, or their numpy versions."""
+    detector.use_search(compiled)
+    disc_refine.use_kernels(compiled)
 
 
 class CaptureThread:
@@ -456,13 +468,25 @@ class VisionService:
     def run(self, stop: threading.Event, max_frames: int | None = None) -> None:
         """Step until ``stop`` is set (or ``max_frames`` observations were published).
         The detector's and the disc refine's compiled kernels are loaded (compiled, on a
-        fresh install: a few s) on a thread meanwhile, so that the camera's open
-        overlaps it."""
-        threading.Thread(target=_warm_up, name="vision-warm-up", daemon=True).start()
+        fresh install: a few s, 7 s here) on a thread meanwhile, so that the camera's
+        open overlaps it; until they are, frames go through their numpy versions (a
+        call to a kernel being compiled would wait for the whole compile, and the loop's
+        heartbeat and watchdog with it), and the loop switches between two frames."""
+        compiled = threading.Event()
+        use_kernels(False)
+        threading.Thread(
+            target=_warm_up, args=(compiled,), name="vision-warm-up", daemon=True
+        ).start()
+        switched = False
         try:
             while not stop.is_set() and (max_frames is None or self.seq < max_frames):
+                if not switched and compiled.is_set():
+                    use_kernels(True)
+                    switched = True
+                    log.debug("compiled kernels in use")
                 self.step()
         finally:
+            use_kernels(True)  # the import-time default, for whoever runs next here
             if self._open:
                 self._close_camera()
                 self._open = False

@@ -10,6 +10,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pytest
 
 from skyhold import bus
 from skyhold.camera_model import CameraModel
@@ -552,3 +553,53 @@ def test_a_camera_that_opened_late_but_was_not_yet_adopted_is_closed_at_shutdown
     stop.set()
     svc.run(stop)  # stops at once; the late-opened camera must not stay open
     assert cam.closes == 1 and cam.opens == 1
+
+
+def test_frames_go_through_numpy_while_the_kernels_compile(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A call to a numba kernel that another thread is compiling waits for the whole
+    compile (7 s here on a fresh install, longer than the 10 s watchdog on a slow
+    board): until the warm-up is done the loop uses the numpy versions, then it
+    switches, between frames, on its own thread."""
+    from skyhold.vision_pi import detector, disc_refine
+
+    if detector.COMPILED_SEARCH is None:
+        pytest.skip("numba is not installed: numpy throughout")
+    release = threading.Event()
+    compiling: list[bool] = []
+    real_warm_up = detector.warm_up
+
+    def slow_warm_up() -> None:
+        release.wait(10.0)  # the test decides when "compiling" ends
+        real_warm_up()
+
+    warmed = threading.Event()
+    real_refine_warm_up = disc_refine.warm_up
+
+    def refine_warm_up() -> None:
+        real_refine_warm_up()
+        warmed.set()
+
+    monkeypatch.setattr(detector, "warm_up", slow_warm_up)
+    monkeypatch.setattr(disc_refine, "warm_up", refine_warm_up)
+    real_process = Tracker.process
+
+    def spy(self: Tracker, frame: Any) -> Any:
+        compiling.append(detector._SEARCH is not detector.COMPILED_SEARCH)
+        if len(compiling) == 5:
+            release.set()
+        if len(compiling) == 6:
+            assert warmed.wait(30.0)  # the warm-up is done before the next frames
+        return real_process(self, frame)
+
+    monkeypatch.setattr(Tracker, "process", spy)
+    sent: list[tuple[str, Any]] = []
+    svc = VisionService(_centred_moon(3), Tracker(), lambda t, m: sent.append((t.path, m)))
+    svc.run(threading.Event(), max_frames=12)
+    found = [m.found for p, m in sent if p == keys.VISION_TARGET.path]
+    assert len(found) == 12 and all(found)
+    assert compiling[:5] == [True] * 5  # numpy while the warm-up ran
+    assert compiling[-1] is False, compiling  # the compiled kernel once it was done
+    assert detector._SEARCH is detector.COMPILED_SEARCH  # restored for what runs next
+    assert disc_refine._CIRCLE is not None
