@@ -164,6 +164,7 @@ def test_stack_across_hosts_loses_and_recovers_the_target(
     netns_hosts.cut("pi", up=True)
     t_up = time.time()
     time.sleep(15.0)
+    t_end = time.time()  # vision stops first below: the firmware then loses the target
     for p in reversed(procs.all[1:]):
         if p is not rec:
             p.stop()
@@ -183,8 +184,8 @@ def test_stack_across_hosts_loses_and_recovers_the_target(
     # short TARGET_LOST blips happen when 2 cores run the whole stack; the cut is a block
     assert lost_fraction(t_track + 3.0, t_cut) < 0.05, "the target was lost before the cut"
     assert lost_fraction(t_cut + 1.0, t_up) > 0.95, "no TARGET_LOST while the Pi was cut off"
-    assert lost_fraction(t_up + 3.0, float("inf")) < 0.05, "TARGET_LOST did not clear"
-    recovered = window(tel, t_up + 3.0)
+    assert lost_fraction(t_up + 3.0, t_end) < 0.05, "TARGET_LOST did not clear"
+    recovered = window(tel, t_up + 3.0, t_end)
     assert recovered[-1][0] - t_up > 10.0, "too little recorded after the cut"
     assert not recovered[-1][1]["faults"] & TARGET_LOST_BIT
     assert all(m["mode"] == "track" for _, m in recovered), "left track after the cut"
