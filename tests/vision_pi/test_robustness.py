@@ -27,6 +27,7 @@ import pytest
 from skyhold.vision_pi.detector import Detection, Reason, detect
 
 from .render import Cloud, Light, Scene, random_maria, render
+from .robustness_cases import case_params, print_table
 
 MODES = ("640x480", "1296x972", "2592x1944")
 PHASES = {"full": 0.0, "gibbous": 45.0, "half": 90.0, "crescent": 130.0}
@@ -156,28 +157,7 @@ def _seed(*parts: str) -> int:
     return sum((k + 1) * ord(c) for k, c in enumerate("/".join(parts)))
 
 
-CASES = [
-    pytest.param(
-        mode,
-        cls,
-        phase,
-        marks=(
-            [
-                pytest.mark.xfail(
-                    strict=True,
-                    reason=f"measured {NOT_MET[(cls, phase, mode)]:.3f} px "
-                    f"> {BOUND[phase]} px bound",
-                )
-            ]
-            if (cls, phase, mode) in NOT_MET
-            else []
-        ),
-        id=f"{cls}-{phase}-{mode}",
-    )
-    for cls in CLASSES
-    for phase in PHASES
-    for mode in MODES
-]
+CASES = case_params(CLASSES, list(PHASES), MODES, BOUND, NOT_MET)
 
 
 @pytest.mark.parametrize("mode,cls,phase", CASES)
@@ -215,17 +195,7 @@ def main() -> int:
     """Print the worst and RMS error per class, phase and resolution (argument: frames
     per case; default the tests' own)."""
     n = int(sys.argv[1]) if len(sys.argv) > 1 else None
-    print(f"{'class':>9} {'phase':>9} {'mode':>10} {'max px':>7} {'rms px':>7} {'bound':>5}")
-    for cls in CLASSES:
-        for phase in PHASES:
-            for mode in MODES:
-                e = np.asarray(errors(mode, cls, phase, n))
-                ok = "ok" if e.max() <= BOUND[phase] else "MISS"
-                print(
-                    f"{cls:>9} {phase:>9} {mode:>10} {e.max():7.3f} "
-                    f"{math.sqrt(float(np.mean(e**2))):7.3f} {BOUND[phase]:5.1f} {ok}",
-                    flush=True,
-                )
+    print_table("class", CLASSES, list(PHASES), MODES, BOUND, lambda m, c, p: errors(m, c, p, n))
     return 0
 
 

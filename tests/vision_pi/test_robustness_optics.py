@@ -20,6 +20,7 @@ from skyhold.camera_model import CameraModel
 from skyhold.vision_pi.detector import detect
 
 from .render_optics import OpticsScene, Psf, psf_kernel, render_optics, textured
+from .robustness_cases import case_params, print_table
 
 MODES = ("640x480", "1296x972", "2592x1944")
 PHASES = {"full": 0.0, "half": 90.0, "crescent": 125.0}
@@ -95,28 +96,7 @@ def test_psf_is_normalised_and_centre_symmetric(psf: Psf) -> None:
         np.testing.assert_allclose(k, k[::-1, ::-1], atol=1e-12)
 
 
-CASES = [
-    pytest.param(
-        mode,
-        psf,
-        phase,
-        marks=(
-            [
-                pytest.mark.xfail(
-                    strict=True,
-                    reason=f"measured {NOT_MET[(psf, phase, mode)]:.3f} px "
-                    f"> {BOUND[phase]} px bound",
-                )
-            ]
-            if (psf, phase, mode) in NOT_MET
-            else []
-        ),
-        id=f"{psf}-{phase}-{mode}",
-    )
-    for psf in PSFS
-    for phase in PHASES
-    for mode in MODES
-]
+CASES = case_params(PSFS, list(PHASES), MODES, BOUND, NOT_MET)
 
 
 @pytest.mark.parametrize("mode,psf,phase", CASES)
@@ -128,17 +108,7 @@ def test_optics_case_within_bound_on_every_frame(mode: str, psf: Psf, phase: str
 def main() -> int:
     """Print the worst and RMS error per PSF, phase and resolution (argument: frames)."""
     n = int(sys.argv[1]) if len(sys.argv) > 1 else FRAMES
-    print(f"{'psf':>8} {'phase':>9} {'mode':>10} {'max px':>7} {'rms px':>7} {'bound':>5}")
-    for psf in PSFS:
-        for phase in PHASES:
-            for mode in MODES:
-                e = np.asarray(errors(mode, psf, phase, n))
-                ok = "ok" if e.max() <= BOUND[phase] else "MISS"
-                print(
-                    f"{psf:>8} {phase:>9} {mode:>10} {e.max():7.3f} "
-                    f"{math.sqrt(float(np.mean(e**2))):7.3f} {BOUND[phase]:5.1f} {ok}",
-                    flush=True,
-                )
+    print_table("psf", PSFS, list(PHASES), MODES, BOUND, lambda m, k, p: errors(m, k, p, n))  # type: ignore[arg-type]
     return 0
 
 

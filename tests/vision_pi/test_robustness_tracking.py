@@ -20,6 +20,7 @@ from skyhold.vision_pi.tracker import Tracker
 
 from . import test_robustness as rob
 from .render import render
+from .robustness_cases import case_params, print_table
 
 TRACKED = 2  # frames after the lock
 
@@ -62,28 +63,7 @@ def tracked_errors(mode: str, cls: str, phase: str) -> list[float]:
     return out
 
 
-CASES = [
-    pytest.param(
-        mode,
-        cls,
-        phase,
-        marks=(
-            [
-                pytest.mark.xfail(
-                    strict=True,
-                    reason=f"measured {NOT_MET[(cls, phase, mode)]:.3f} px "
-                    f"> {rob.BOUND[phase]} px bound",
-                )
-            ]
-            if (cls, phase, mode) in NOT_MET
-            else []
-        ),
-        id=f"{cls}-{phase}-{mode}",
-    )
-    for cls in rob.CLASSES
-    for phase in rob.PHASES
-    for mode in rob.MODES
-]
+CASES = case_params(rob.CLASSES, list(rob.PHASES), rob.MODES, rob.BOUND, NOT_MET)
 
 
 @pytest.mark.parametrize("mode,cls,phase", CASES)
@@ -94,18 +74,7 @@ def test_tracked_class_within_bound_on_every_frame(mode: str, cls: str, phase: s
 
 def main() -> int:
     """Print the worst and RMS error per class, phase and resolution."""
-    print(f"{'class':>9} {'phase':>9} {'mode':>10} {'max px':>7} {'rms px':>7} {'bound':>5}")
-    for cls in rob.CLASSES:
-        for phase in rob.PHASES:
-            for mode in rob.MODES:
-                e = np.asarray(tracked_errors(mode, cls, phase))
-                b = rob.BOUND[phase]
-                ok = "ok" if e.max() <= b else "MISS"
-                rms = math.sqrt(float(np.mean(e**2)))
-                print(
-                    f"{cls:>9} {phase:>9} {mode:>10} {e.max():7.3f} {rms:7.3f} {b:5.1f} {ok}",
-                    flush=True,
-                )
+    print_table("class", rob.CLASSES, list(rob.PHASES), rob.MODES, rob.BOUND, tracked_errors)
     return 0
 
 
