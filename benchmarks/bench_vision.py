@@ -221,7 +221,8 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
     frames; ``now+trk``: this detector through :class:`Tracker` (its own windows, the
     sky reused between refits, the disc refine on a full Moon), after one untimed
     whole-frame lock; ``trk-nr``: the same without the disc refine (``refine_every=0``:
-    ``detect()`` on every frame); ``trk-k16``: ``refine_every=16`` (default 8);
+    ``detect()`` on every frame); ``trk-k8``: ``refine_every=8`` (the default is 32);
+    ``trk-ng``: the default without the refine's global check (``global_every=0``);
     ``REV+trk``: the tracker and detector at each of
     ``also``. ``x anchor``: the ratio of the medians; ``x (mean)``: of the means (1/fps:
     the refine's frames and the ``detect()`` frames between them)."""
@@ -291,24 +292,36 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
         plain = Tracker(DetectorConfig(), refine_every=0)  # detect() on every frame
         plain.process(images[0])
         methods: list[str] = []
+        refusals: list[str] = []
 
         def tracked(
-            img: Image, win: Window, tracker: Tracker = tracker, methods: list[str] = methods
+            img: Image,
+            win: Window,
+            tracker: Tracker = tracker,
+            methods: list[str] = methods,
+            refusals: list[str] = refusals,
         ) -> tuple[float, float]:
             d = tracker.process(img)
             methods.append(d.method)
+            if d.method != "disc_refine" and tracker.last_refusal is not None:
+                refusals.append(str(tracker.last_refusal))
             return d.u, d.v
 
         def tracked_plain(img: Image, win: Window, t: Tracker = plain) -> tuple[float, float]:
             d = t.process(img)
             return d.u, d.v
 
-        sparse = Tracker(DetectorConfig(), refine_every=16)  # detect() every 16th frame
-        sparse.process(images[0])
+        dense = Tracker(DetectorConfig(), refine_every=8)  # detect() every 8th frame
+        dense.process(images[0])
+        no_global = Tracker(DetectorConfig(), global_every=0)  # no global check
+        no_global.process(images[0])
 
-        def tracked_sparse(img: Image, win: Window, t: Tracker = sparse) -> tuple[float, float]:
-            d = t.process(img)
-            return d.u, d.v
+        def tracked_by(t: Tracker) -> Callable[[Image, Window], tuple[float, float]]:
+            def fn(img: Image, win: Window) -> tuple[float, float]:
+                d = t.process(img)
+                return d.u, d.v
+
+            return fn
 
         rows = [("anchor", run(anchor)), ("before", run(before))]
         rows += [(r[:7], run(at(mod))) for r, mod in others]
@@ -322,7 +335,7 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
 
             rows.append((f"{r[:4]}+trk", run(old_tracked)))
         rows += [("now", run(new)), ("trk-nr", run(tracked_plain)), ("now+trk", run(tracked))]
-        rows += [("trk-k16", run(tracked_sparse))]
+        rows += [("trk-k8", run(tracked_by(dense))), ("trk-ng", run(tracked_by(no_global)))]
         a_ms, a_fps = rows[0][1][0], rows[0][1][1]
         for what, (ms, fps, err) in rows:
             print(
@@ -330,7 +343,23 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
                 f"{err:7.3f} {fps / PI3_FACTOR:20.0f}"
             )
         share = methods.count("disc_refine") / max(1, len(methods))
-        print(f"{name:>5} now+trk: {100 * share:.0f} % of the frames by the disc refine")
+        why = ", ".join(f"{r} {refusals.count(r)}" for r in sorted(set(refusals))) or "none"
+        print(
+            f"{name:>5} now+trk: {100 * share:.0f} % of the frames by the disc refine, "
+            f"{methods.count('disc')} detect() frames; refusals: {why}"
+        )
+        lock = tracker._lock
+        if lock is not None:  # the global check's own cost, on the last frame
+            hs = int(lock.radius + 12)
+            col, row = int(lock.u), int(lock.v)
+            box: Image = images[-1][row - hs : row + hs, col - hs : col + hs]
+            thr = lock.global_threshold
+
+            def one(b: Image = box, t: float = thr) -> None:
+                disc_refine.binary_disc(b, t)
+
+            best = min(_median_ms(one, 50) for _ in range(3))
+            print(f"{name:>5} global check (binary_disc on a {2 * hs} px box): {best:.3f} ms")
 
 
 NO_NUMBA = [False]  # --no-numba: also applied to the detectors of --also revisions

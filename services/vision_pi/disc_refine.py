@@ -100,6 +100,12 @@ class Refusal(StrEnum):
     DISAGREES = "disagrees"
     #: the limb's blur differs by direction (a smear): the refine fits one blur
     DIRECTIONAL_BLUR = "directional_blur"
+    #: the global check: the thresholded area changed since the lock (a cloud, an
+    #: occlusion, a phase change, an exposure step)
+    AREA = "area"
+    #: the global check: the binary centroid moved off the refine's centre since the
+    #: lock (a phase change, an occlusion)
+    CENTROID = "centroid"
 
 
 @dataclass(frozen=True)
@@ -135,6 +141,22 @@ class RefineConfig:
         deficit_directions: the terminator test's directions.
         agree_px: at the lock, the refine's centre within max(this, 3 of its centre
             sigmas) of the detector's.
+        global_level: the global check's threshold: the sky just outside the limb +
+            this fraction of the Moon's level inside it (medians over the rays, at the
+            lock; 0.25: a mare of albedo 0.45 on the limb stays above it).
+        global_phase: the global check's phase angle (rad): a full disc turning
+            gibbous at phase angle a loses (1 - cos a) / 2 of its area and moves its
+            binary centroid by 4 r (1 - cos a) / (3 pi) towards the lit limb; a change
+            since the lock beyond that of this phase (or the floors) is refused.
+            5 deg: the detector's own full-disc limit.
+        global_area_floor, global_centroid_floor_px: the least tolerances of the
+            global check (fraction of the area; px), ~4 sigmas of their scatter
+            from frame to frame on the refined frames of the test classes' moving
+            full Moons (the pixels' phase, the noise and, in the centroid's offset,
+            the refine's own centre noise): the area's sigma 0.2-0.3 % at r = 20 px
+            (max 0.8 %), < 0.1 % at r = 80 px; the offset's 0.03-0.065 px (max 0.16)
+            at normal exposure, 0.06-0.08 px (max 0.24) under-exposed (snr ~22;
+            2026-12-16, ``tests/vision_pi/test_disc_refine.py``'s sequences).
     """
 
     rays: int = 0
@@ -154,6 +176,10 @@ class RefineConfig:
     agree_px: float = 0.05
     circle_iterations: int = 3
     deficit_directions: int = 16
+    global_level: float = 0.25
+    global_phase: float = math.radians(5.0)
+    global_area_floor: float = 0.015
+    global_centroid_floor_px: float = 0.3
 
     def __post_init__(self) -> None:
         if not (self.rays == 0 or self.rays >= 16) or self.step <= 0 or self.motion_px <= 0:
@@ -182,6 +208,10 @@ class DiscFit:
     centre_sigma: float  # the centre's sigma from that spread (px)
     residuals: FloatArray  # per ray: radial residual from the circle (px), 0: not kept
     saturated: float  # fraction of the inner grid at the saturated level
+    threshold: float = math.nan  # the global check's threshold (DN); NaN: not measured
+    area: float = math.nan  # the thresholded area of the disc's box (px^2)
+    gu: float = math.nan  # its binary centroid (px of the frame)
+    gv: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -208,6 +238,11 @@ class DiscLock:
     ref_outside: FloatArray = field(repr=False)
     ref_residuals: FloatArray = field(repr=False)
     ref_kept: NDArray[np.bool_] = field(repr=False)
+    #: the global check's references at the lock: threshold (DN), thresholded area
+    #: (px^2) and the binary centroid's offset from the refine's centre (px)
+    global_threshold: float = math.nan
+    ref_area: float = math.nan
+    ref_offset: tuple[float, float] = (math.nan, math.nan)
 
 
 _GRID = np.linspace(-0.63, 0.63, 10)  # x r: a 10 x 10 grid inside 0.9 r
@@ -411,13 +446,18 @@ def measure_disc(
     snr: float,
     config: DetectorConfig,
     rcfg: RefineConfig,
+    global_threshold: float | None = None,
 ) -> DiscFit | Refusal:
     """The refine's measurement on ``frame`` around the predicted circle (``centre``,
     ``radius`` px) at blur ``sigma`` px, for a Moon of ``snr`` (the step + ramp
     model at or above the detector's ``low_snr``, the step alone below): rays, step +
     ramp edges, Tukey circle and the quantities the checks need;
     :attr:`Refusal.NEAR_BORDER` when the rays would leave the frame,
-    :attr:`Refusal.FEW_RAYS` when fewer than 8 edges fit."""
+    :attr:`Refusal.FEW_RAYS` when fewer than 8 edges fit.
+
+    ``global_threshold`` (DN): also the global check's measurement (:func:`binary_disc`
+    on the disc's box, the rays' own crop) at this threshold; NaN: at the threshold
+    this fit's levels give (the lock's); None: not measured."""
     pu, pv = centre
     full_model = snr >= config.low_snr
     height, width = frame.shape[:2]
@@ -484,6 +524,16 @@ def measure_disc(
     gv = np.rint(lv + grid).astype(np.intp)
     sat_level = saturation_level(gray.dtype, config)
     sat = float(np.count_nonzero(gray[gv[:, None], gu[None, :]] >= sat_level)) / float(grid.size**2)
+    thr = area = cu = cv = math.nan
+    if global_threshold is not None:
+        thr = global_threshold
+        if not math.isfinite(thr) and bool(good.any()):
+            thr = float(np.median(outside[good])) + rcfg.global_level * float(
+                np.median(levels[good])
+            )
+        if math.isfinite(thr):
+            area, cu, cv = binary_disc(gray, thr)
+            cu, cv = cu + x0, cv + y0
     return DiscFit(
         su,
         sv,
@@ -496,7 +546,64 @@ def measure_disc(
         centre_sigma,
         full_res,
         sat,
+        thr,
+        area,
+        cu,
+        cv,
     )
+
+
+def binary_disc(gray: NDArray[np.generic], threshold: float) -> tuple[float, float, float]:
+    """The global check's measurement: the area (px^2) of the pixels of ``gray`` above
+    ``threshold`` (DN) and their binary centroid (px of ``gray``): the anchor's
+    threshold and binary moments, the moments by the mask's row and column sums
+    (``cv2.reduce``: 0.02 ms on a 184 px box here against 0.06 for ``cv2.moments``);
+    no contours: a mask broken by a cloud or an occlusion shows in its area and
+    centroid. (0, NaN, NaN) when empty."""
+    if gray.dtype == np.uint8:
+        _, mask = cv2.threshold(np.ascontiguousarray(gray), threshold, 1, cv2.THRESH_BINARY)
+    else:
+        mask = np.ascontiguousarray(np.greater(gray, threshold).view(np.uint8))
+    cols = cv2.reduce(mask, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+    area = int(cols.sum())
+    if area <= 0:
+        return 0.0, math.nan, math.nan
+    rows = cv2.reduce(mask, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+    gu = float(cols @ np.arange(cols.size, dtype=np.float64)) / area
+    gv = float(rows @ np.arange(rows.size, dtype=np.float64)) / area
+    return float(area), gu, gv
+
+
+def global_tolerances(radius: float, rcfg: RefineConfig) -> tuple[float, float]:
+    """The global check's tolerances for a disc of ``radius`` px: (the area's relative
+    change, the centroid's move px), each the larger of its floor and what a phase
+    change from full to ``global_phase`` does to a sharp disc ((1 - cos a) / 2 of the
+    area, 4 r (1 - cos a) / (3 pi) px). At the threshold the terminator's shading
+    falls below it before the terminator, so a real gibbous Moon's binary centroid
+    moves several times further (5 deg: 0.11 / 0.24 / 0.33 px at r = 20 / 40 / 80
+    px, against 0.03 / 0.05 / 0.11 px for the sharp disc)."""
+    c = 1.0 - math.cos(rcfg.global_phase)
+    area = max(rcfg.global_area_floor, 0.5 * c)
+    centroid = max(rcfg.global_centroid_floor_px, 4.0 * max(radius, 0.0) * c / (3.0 * math.pi))
+    return area, centroid
+
+
+def check_global(fit: DiscFit, lock: DiscLock, rcfg: RefineConfig) -> Refusal | None:
+    """The global check of ``fit`` (measured at the lock's threshold) against the
+    lock: :attr:`Refusal.AREA` when the thresholded area changed by more than its
+    tolerance (:func:`global_tolerances`), :attr:`Refusal.CENTROID` when the binary
+    centroid's offset from the refine's centre moved by more than its; None when it
+    holds or was not measured."""
+    if not (math.isfinite(fit.threshold) and lock.ref_area > 0):
+        return None
+    area_tol, centroid_tol = global_tolerances(lock.ref_radius, rcfg)
+    if not abs(fit.area / lock.ref_area - 1.0) <= area_tol:
+        return Refusal.AREA
+    du = fit.gu - fit.u - lock.ref_offset[0]
+    dv = fit.gv - fit.v - lock.ref_offset[1]
+    if not math.hypot(du, dv) <= centroid_tol:
+        return Refusal.CENTROID
+    return None
 
 
 def check(
@@ -546,7 +653,7 @@ def check(
         return Refusal.SKY
     if fit.saturated > rcfg.max_saturated_fraction:
         return Refusal.SATURATED
-    return None
+    return check_global(fit, lock, rcfg)
 
 
 def arm(
@@ -565,7 +672,7 @@ def arm(
         return Refusal.BAD_FRAME
     if det.blur is not None and det.blur.directional is not None:
         return Refusal.DIRECTIONAL_BLUR
-    fit = measure_disc(frame, (det.u, det.v), det.radius, blur, det.snr, config, rcfg)
+    fit = measure_disc(frame, (det.u, det.v), det.radius, blur, det.snr, config, rcfg, math.nan)
     if isinstance(fit, Refusal):
         return fit
     du, dv = (det.u - previous[0], det.v - previous[1]) if previous else (0.0, 0.0)
@@ -586,6 +693,9 @@ def arm(
         fit.outside,
         fit.residuals,
         fit.kept,
+        fit.threshold,
+        fit.area,
+        (fit.gu - fit.u, fit.gv - fit.v),
     )
     why = check(fit, lock, (det.u, det.v), config, rcfg)
     if why is not None:
@@ -601,14 +711,17 @@ def refine_disc(
     window: Window,
     config: DetectorConfig,
     rcfg: RefineConfig,
+    global_check: bool = True,
 ) -> tuple[Detection, DiscLock] | Refusal:
     """The next frame of a locked full disc: (a normal found :class:`Detection` of
     method ``"disc_refine"``, the lock moved on) or the :class:`Refusal`. ``window``
-    is the tracking window it stands for (``Detection.window``)."""
+    is the tracking window it stands for (``Detection.window``); ``global_check``:
+    with the global check (:func:`check_global`) at the lock's threshold."""
     if check_frame(frame):
         return Refusal.BAD_FRAME
     pred = (lock.u + lock.du, lock.v + lock.dv)
-    fit = measure_disc(frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg)
+    thr = lock.global_threshold if global_check and math.isfinite(lock.global_threshold) else None
+    fit = measure_disc(frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg, thr)
     if isinstance(fit, Refusal):
         return fit
     why = check(fit, lock, pred, config, rcfg)

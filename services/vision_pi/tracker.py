@@ -18,9 +18,15 @@ measured by the disc refine (:mod:`skyhold.vision_pi.disc_refine`: rays across t
 predicted limb, the step + ramp edges at the known blur, a Tukey circle; method
 ``"disc_refine"``), armed by a refine on the detection's own frame that agrees with it;
 a refine whose checks fail (a phase change, a cloud, a jump, saturation, ...) falls
-back to ``detect()`` on the same frame, and ``detect()`` runs anyway every
-``refine_every`` frames (slow changes: a gibbous Moon, a thin cloud). The sky and blur
-ages count ``detect()`` calls (the refine checks the sky on every frame).
+back to ``detect()`` on the same frame. Every ``global_every`` refined frames the
+refine also runs its global check (:func:`~skyhold.vision_pi.disc_refine.check_global`:
+the thresholded area and binary centroid of the disc against the lock's: a cloud or
+an occlusion inside the disc, a phase change, an exposure step; ~0.08 ms at r = 80
+px). ``detect()`` runs anyway every ``refine_every`` frames, for what neither sees:
+the blur the refine holds fixed (seeing and focus drift over seconds) and the lock's
+references (the phase changes by ~0.5 deg an hour, the Moon's apparent size by < 0.3
+% an hour): 32 frames is ~1 s at the camera's 30 Hz. The sky and blur ages count
+``detect()`` calls (the refine checks the sky on every frame).
 """
 
 from __future__ import annotations
@@ -69,11 +75,14 @@ class Tracker:
         use_roi: bool = True,
         sky_refit_every: int = 8,
         blur_refit_every: int = 8,
-        refine_every: int = 8,
+        refine_every: int = 32,
         refine: RefineConfig | None = None,
+        global_every: int = 1,
     ) -> None:
         """``refine_every``: ``detect()`` at least every this many frames while the
-        disc refine is armed (0 or 1: no refine); ``refine``: its settings."""
+        disc refine is armed (0 or 1: no refine; 32: ~1 s at 30 Hz, the module's
+        docstring); ``refine``: its settings; ``global_every``: the refine's global
+        check on every this many refined frames (0: never)."""
         self.config = config
         self.lost_after = lost_after
         self.use_roi = use_roi
@@ -85,6 +94,7 @@ class Tracker:
         self._blur: BlurHint | None = None
         self._blur_age = 0
         self.refine_every = refine_every
+        self.global_every = global_every
         self.refine = refine if refine is not None else RefineConfig()
         self._lock: DiscLock | None = None
         self._refine_age = 0
@@ -114,7 +124,9 @@ class Tracker:
         previous = (s.u, s.v) if s.locked and s.misses == 0 else None
         if self._lock is not None and win is not None:
             if self._refine_age + 1 < self.refine_every:
-                out = refine_disc(frame, self._lock, win, self.config, self.refine)
+                k = self.global_every
+                full = k > 0 and (self._refine_age + 1) % k == 0
+                out = refine_disc(frame, self._lock, win, self.config, self.refine, full)
                 if not isinstance(out, Refusal):
                     refined, self._lock = out
                     self._refine_age += 1

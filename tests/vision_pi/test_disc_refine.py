@@ -47,10 +47,10 @@ BOUND = 0.1
 
 #: (class, mode) -> (the refine's worst error, detect()'s worst on the same frames) px,
 #: where the bound is missed: ``python -m tests.vision_pi.test_disc_refine``,
-#: 2026-12-16, these seeds.
-NOT_MET: dict[tuple[str, str], tuple[float, float]] = {
-    ("under", "1296x972"): (0.107, 0.145),
-}
+#: 2026-12-16, these seeds. None now: the under-exposed 1296x972 case (0.107 px with
+#: ``detect()`` every 8th frame) was its frame 9's ``detect()`` (0.145 px); with
+#: ``detect()`` every 32nd that frame is refined, 0.069 px at worst.
+NOT_MET: dict[tuple[str, str], tuple[float, float]] = {}
 #: detect() itself, through the tracker's ROI, loses the under-exposed 2592x1944 full
 #: Moon (a 'limb' fit 8.5 px off, then size_jump; the whole frame finds it within 0.1
 #: px): the refine is never armed there, so this case tests the detector only.
@@ -106,8 +106,9 @@ def test_refine_holds_the_bound_on_moving_full_moons(mode: str, cls: str) -> Non
     errs, ref_errs, _ = run(mode, cls)
     refined = len(ref_errs)
     # frame 0 is the whole-frame lock, frame 1 the first ROI detect (arms the refine),
-    # then detect() every 8th frame: 7 of the 10 can be refined
-    assert refined >= 6, (refined, errs)
+    # then detect() every 32nd frame: 8 of the 10 can be refined (the global check
+    # refusing none of them: its tolerances are ~4 sigmas of its scatter here)
+    assert refined >= 7, (refined, errs)
     assert max(errs) <= BOUND, errs
 
 
@@ -187,6 +188,68 @@ def test_cloud_jump_and_exposure_fall_back_to_detect(mode: str) -> None:
         assert math.hypot(d.u - sc.u, d.v - sc.v) <= BOUND, (name, d)
 
 
+def _occluded(sc: Scene, rng: np.random.Generator) -> NDArray[np.uint8]:
+    """The scene's frame with a dark silhouette (sky level) over the middle of the disc,
+    0.3 r across, clear of the limb (a bird or an aircraft crossing the Moon)."""
+    img = render(sc, rng)
+    yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
+    img[(xx - sc.u) ** 2 + (yy - sc.v) ** 2 <= (0.3 * sc.radius) ** 2] = int(sc.sky_dn)
+    return img
+
+
+#: what the global check must see between two full detects, at each mode: a
+#: silhouette over the middle of the disc (no limb ray crosses it) and a 10 deg
+#: gibbous (the limb's checks let it pass at 640x480 and 1296x972, 0.25 / 0.40 px off)
+GLOBAL_CASES: dict[str, Callable[[Scene, np.random.Generator], NDArray[np.uint8]]] = {
+    "occlusion": _occluded,
+    "gibbous": lambda s, rng: render(replace(s, phase=math.radians(10.0)), rng),
+}
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("case", list(GLOBAL_CASES))
+def test_global_check_fires_between_full_detects(mode: str, case: str) -> None:
+    """Locked on a refined full Moon, the change comes on a frame between two full
+    ``detect()`` frames: refused (by the global check wherever the limb's checks pass,
+    as the same refine without it shows), and the result is ``detect()``'s on that
+    frame, never a refine."""
+    tr, sc, rng = _locked(mode)
+    win, lock = tr.window(sc.width, sc.height), tr._lock
+    assert win is not None and lock is not None
+    assert tr._refine_age + 1 < tr.refine_every  # the next frame is not a full detect
+    img = GLOBAL_CASES[case](sc, rng)
+    blind = disc_refine.refine_disc(img, lock, win, tr.config, tr.refine, global_check=False)
+    d = tr.process(img)
+    assert tr.last_refusal is not None and d.method != "disc_refine", (case, d)
+    if not isinstance(blind, Refusal):  # the limb's checks alone let it pass
+        assert tr.last_refusal in (Refusal.AREA, Refusal.CENTROID), tr.last_refusal
+    if case == "occlusion":  # the limb is whole: detect()'s disc within the bound
+        assert blind is not None and not isinstance(blind, Refusal), blind
+        assert tr.last_refusal is Refusal.AREA
+        assert d.found and math.hypot(d.u - sc.u, d.v - sc.v) <= BOUND, d
+    else:  # detect()'s own accuracy on a 10 deg gibbous is test_robustness's
+        assert d.found and math.hypot(d.u - sc.u, d.v - sc.v) <= 0.5, d
+
+
+def test_global_check_tolerances_follow_the_phase() -> None:
+    """The tolerances: the floors for a small disc, a sharp disc's phase shift
+    4 r (1 - cos a) / (3 pi) for a large one; the measurement on a drawn disc."""
+    rcfg = RefineConfig()
+    assert disc_refine.global_tolerances(20.0, rcfg) == (0.015, 0.3)
+    c = 1.0 - math.cos(rcfg.global_phase)
+    big = 4.0 * 400.0 * c / (3.0 * math.pi)
+    assert disc_refine.global_tolerances(400.0, rcfg)[1] == pytest.approx(big)
+    img = np.zeros((100, 120), dtype=np.uint8)
+    yy, xx = np.mgrid[0:100, 0:120]
+    img[(xx - 70.0) ** 2 + (yy - 40.0) ** 2 <= 20.0**2] = 200
+    area, gu, gv = disc_refine.binary_disc(img, 100.0)
+    assert abs(area - math.pi * 400.0) < 0.01 * math.pi * 400.0
+    assert abs(gu - 70.0) < 1e-9 and abs(gv - 40.0) < 1e-9
+    a16, u16, v16 = disc_refine.binary_disc(img.astype(np.uint16) * 4, 400.0)
+    assert (a16, u16, v16) == (area, gu, gv)
+    assert disc_refine.binary_disc(img, 250.0)[0] == 0.0
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_saturation_gives_the_detectors_verdict(mode: str) -> None:
     tr, sc, rng = _locked(mode)
@@ -199,6 +262,7 @@ def test_detect_runs_every_refine_every_frames_and_half_moons_are_not_refined() 
     rng = np.random.default_rng(11)
     base = Scene.for_mode("640x480", blur=1.0)
     tr = Tracker(refine_every=4)
+    assert Tracker().refine_every == 32  # ~1 s at 30 Hz: the tracker's docstring
     methods = [tr.process(render(replace(base, u=base.u + 0.3 * k), rng)).method for k in range(11)]
     # whole frame, ROI detect (arms), 3 refines, detect (re-arms), 3 refines, ...
     assert methods == ["disc", "disc"] + ["disc_refine"] * 3 + ["disc"] + ["disc_refine"] * 3 + [
