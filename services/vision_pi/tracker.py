@@ -21,7 +21,7 @@ a refine whose checks fail (a phase change, a cloud, a jump, saturation, ...) fa
 back to ``detect()`` on the same frame. Every ``global_every`` refined frames the
 refine also runs its global check (:func:`~skyhold.vision_pi.disc_refine.check_global`:
 the thresholded area and binary centroid of the disc against the lock's: a cloud or
-an occlusion inside the disc, a phase change, an exposure step; ~0.08 ms at r = 80
+an occlusion inside the disc, a phase change, an exposure step; ~0.03 ms at r = 80
 px). ``detect()`` runs anyway every ``refine_every`` frames, for what neither sees:
 the blur the refine holds fixed (seeing and focus drift over seconds) and the lock's
 references (the phase changes by ~0.5 deg an hour, the Moon's apparent size by < 0.3
