@@ -231,6 +231,18 @@ def test_global_check_fires_between_full_detects(mode: str, case: str) -> None:
         assert d.found and math.hypot(d.u - sc.u, d.v - sc.v) <= 0.5, d
 
 
+def test_global_every_zero_leaves_the_limb_checks_alone() -> None:
+    """``Tracker(global_every=0)``: no global check, so the silhouette over the middle
+    of the disc (invisible to the rays) is refined; the default refuses it."""
+    methods = []
+    for every in (0, 1):
+        tr, sc, rng = _locked("1296x972")
+        tr.global_every = every
+        d = tr.process(_occluded(sc, rng))
+        methods.append((d.method, tr.last_refusal))
+    assert methods == [("disc_refine", None), ("disc", Refusal.AREA)], methods
+
+
 def test_global_check_tolerances_follow_the_phase() -> None:
     """The tolerances: the floors for a small disc, a sharp disc's phase shift
     4 r (1 - cos a) / (3 pi) for a large one; the measurement on a drawn disc."""
