@@ -22,3 +22,17 @@ def connecting_options(port: int, unit: str = "test") -> BusOptions:
 def bus_port() -> int:
     """A free port for one test's Zenoh endpoint."""
     return free_port()
+
+
+#: the skyhold firmware elements switched off (friction and dead-time compensation,
+#: base-rate feed-forward, gyro-aided tracking and its integral), the skyhold gains
+#: kept: the linear control laws alone, for tests that check them or one element
+ELEMENTS_OFF: dict[str, float] = {
+    "fric_comp_yaw_duty": 0.0,
+    "fric_comp_pitch_duty": 0.0,
+    "deadtime_comp_duty": 0.0,
+    "base_ff_gain": 0.0,
+    "gyro_aid": 0,
+    "track_yaw_ki": 0.0,
+    "track_pitch_ki": 0.0,
+}

@@ -23,23 +23,14 @@ from skyhold.schemas.serial_protocol import (
     Target,
     encode_frame,
 )
+from tests.conftest import ELEMENTS_OFF
 
 K = math.radians(1 / 131)  # rad/s per gyro LSB
 W, H = 2592, 1944
-#: every element off but the one a test switches on
-OFF = {
-    "fric_comp_yaw_duty": 0.0,
-    "fric_comp_pitch_duty": 0.0,
-    "deadtime_comp_duty": 0.0,
-    "base_ff_gain": 0.0,
-    "gyro_aid": 0,
-    "track_yaw_ki": 0.0,
-    "track_pitch_ki": 0.0,
-}
 
 
 def _core(params: dict[str, float], mode: Mode) -> FirmwareCore:
-    fw = FirmwareCore({**OFF, "gyro_cal_ms": 10, **params}, 1000.0)
+    fw = FirmwareCore({**ELEMENTS_OFF, "gyro_cal_ms": 10, **params}, 1000.0)
     for _ in range(11):
         fw.step_counts(0, 0, 0, 0, 0, 0, 2048, 2048)
     fw.feed(encode_frame(Heartbeat(0, 0), 0))

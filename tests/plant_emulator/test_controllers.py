@@ -23,6 +23,7 @@ from skyhold.schemas.serial_protocol import (
     Mode,
     Target,
 )
+from tests.conftest import ELEMENTS_OFF
 
 T = 1e-3
 
@@ -31,23 +32,10 @@ STILL = SensorFrame((0, 0, 0), (0, 0, 0), 2048, 2048)
 RAD_PER_LSB = math.radians(1.0 / 131.0)
 
 
-#: the skyhold feed-forwards, gyro aid and tracking integral off: the linear laws alone
-#: (with the skyhold gains); each element has its own tests
-LINEAR = {
-    "fric_comp_yaw_duty": 0.0,
-    "fric_comp_pitch_duty": 0.0,
-    "deadtime_comp_duty": 0.0,
-    "base_ff_gain": 0.0,
-    "gyro_aid": 0,
-    "track_yaw_ki": 0.0,
-    "track_pitch_ki": 0.0,
-}
-
-
 def _core_in(mode: Mode, params: dict[str, float] | None = None) -> FirmwareCore:
     """The C core, calibrated on zero gyro counts (bias 0), link up, in ``mode``; the
     linear laws alone unless ``params`` says otherwise."""
-    fw = FirmwareCore({**LINEAR, "gyro_cal_ms": 10, **(params or {})}, 1000.0)
+    fw = FirmwareCore({**ELEMENTS_OFF, "gyro_cal_ms": 10, **(params or {})}, 1000.0)
     for _ in range(20):
         fw.step(STILL)
     fw.receive(Heartbeat(0, 0))
