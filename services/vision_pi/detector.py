@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.disc_limb import limb_weights
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 
@@ -1129,13 +1130,19 @@ def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) ->
 
 
 def robust_circle(
-    points: FloatArray, start: tuple[float, float, float], c: float = 4.0, iterations: int = 8
+    points: FloatArray,
+    start: tuple[float, float, float],
+    c: float = 4.0,
+    iterations: int = 8,
+    prior: FloatArray | None = None,
 ) -> tuple[float, float, float, NDArray[np.bool_]]:
     """Circle through ``points`` by iteratively reweighted least squares with Tukey's
     biweight on the radial residuals (``c`` robust sigmas, 1.4826 x MAD about their
     median), Gauss-Newton steps on the geometric distances from ``start`` (u, v, r).
     Edge points pulled by a cloud edge or a mare rim get a small or zero weight
-    instead of a hard in/out decision. Returns (u, v, r, mask of weight > 0)."""
+    instead of a hard in/out decision. ``prior``: per point weights (>= 0) the
+    biweight's multiply (:func:`~skyhold.vision_pi.disc_limb.limb_weights`).
+    Returns (u, v, r, mask of weight > 0)."""
     cu, cv, r = start
     sel = np.ones(points.shape[0], dtype=bool)
     jt = np.empty((3, points.shape[0]))
@@ -1147,6 +1154,8 @@ def robust_circle(
         s = max(0.02, 1.4826 * _quantile(np.abs(res - med), 0.5))
         t = (res - med) / (c * s)
         w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
+        if prior is not None:
+            w = w * prior
         if int(np.count_nonzero(w)) < 8:
             break
         sel = w > 0
@@ -1552,8 +1561,10 @@ def _detect_moon(
     # only where thin cusps fall below the threshold): no circle may be wider
     r_max = 0.5 * max(cand.w, cand.h) + 2.0 + 2.0 * blur
     if full and cfg.method != "moments" and step_ramp:
-        # the disc: a Tukey-weighted circle through all the step + ramp limb points
-        su, sv, sr, sel = robust_circle(pts, (cu, cv, r))
+        # the disc: a Tukey-weighted circle through all the step + ramp limb points,
+        # each also weighted by its squared step height (inverse variance; a mare at
+        # or just inside the limb lowers the step and biases the edge outward)
+        su, sv, sr, sel = robust_circle(pts, (cu, cv, r), prior=limb_weights(edges.inner))
         if math.hypot(su - cu, sv - cv) <= 1.0:
             cu, cv, r = su, sv, sr
             n_limb, limb_pts = int(sel.sum()), pts[sel]

@@ -53,6 +53,7 @@ from skyhold.vision_pi.detector import (
     saturation_level,
     to_gray,
 )
+from skyhold.vision_pi.disc_limb import limb_weights
 
 FloatArray = NDArray[np.float64]
 
@@ -324,6 +325,7 @@ def _ray_circle_numpy(
     jac: FloatArray,
     iterations: int = 4,
     c: float = 4.0,
+    prior: FloatArray | None = None,
 ) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
     """Tukey-weighted circle through limb points on rays from ``start``'s centre: as
     :func:`~skyhold.vision_pi.detector.robust_circle` (biweight at ``c`` robust sigmas
@@ -333,6 +335,8 @@ def _ray_circle_numpy(
     Jacobian's directions are within (move / r) rad of the exact ones; the residuals
     are the exact geometric distances, so the steps stop at the same circle up to
     (move / r) x the residuals' size (2e-3 px for a 1.5 px move at r = 20 px: test).
+    ``prior``: per point weights the biweight's multiply (the detector's
+    :func:`~skyhold.vision_pi.disc_limb.limb_weights`; None: equals).
     Returns (u, v, r px, mask of weight > 0, the residuals px)."""
     cu, cv, r = start
     px, py = points[:, 0], points[:, 1]
@@ -345,6 +349,8 @@ def _ray_circle_numpy(
         t = dev * (1.0 / (c * s))
         w = np.maximum(1.0 - t * t, 0.0)
         w *= w
+        if prior is not None:
+            w *= prior
         sel = w > 0
         if int(np.count_nonzero(sel)) < 8:
             break
@@ -366,13 +372,15 @@ def ray_circle(
     iterations: int = 3,
     c: float = 4.0,
     kernel: Any = None,
+    prior: FloatArray | None = None,
 ) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
     """The Tukey circle of :func:`_ray_circle_numpy` (its docstring), by the compiled
     kernel (:mod:`skyhold.vision_pi.disc_refine_kernel`) where numba is installed and
     :func:`use_kernels` chose it (``kernel``: that one instead)."""
     kernel = kernel if kernel is not None else _CIRCLE
     if kernel is None:
-        return _ray_circle_numpy(points, start, jac, iterations, c)
+        return _ray_circle_numpy(points, start, jac, iterations, c, prior)
+    weights = np.ones(points.shape[0]) if prior is None else prior
     cu, cv, r, sel, res = kernel(
         np.ascontiguousarray(points, dtype=np.float64),
         float(start[0]),
@@ -381,6 +389,7 @@ def ray_circle(
         np.ascontiguousarray(jac, dtype=np.float64),
         int(iterations),
         float(c),
+        np.ascontiguousarray(weights, dtype=np.float64),
     )
     return float(cu), float(cv), float(r), sel, res
 
@@ -507,14 +516,18 @@ def measure_disc(
     xw = offsets[idx].astype(dtype)
     yw = np.asarray(prof[g.rows, idx], dtype=dtype)
     search_px = 1.5  # as step_ramp_edges
-    e_all, _, _, ok = _det._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
+    e_all, _, h_all, ok = _det._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
     fitted = np.asarray(ok[:, 0], dtype=bool)
     if int(fitted.sum()) < 8:
         return Refusal.FEW_RAYS
     e = np.asarray(e_all[:, 0], dtype=np.float64)
     dist = radius + e
     pts = np.column_stack([pu + cx * dist, pv + cy * dist])[fitted]
-    su, sv, sr, sel, res = ray_circle(pts, (pu, pv, radius), jac[:, fitted], rcfg.circle_iterations)
+    # each limb point weighted by its squared step height, as the detector's disc
+    prior = limb_weights(np.asarray(h_all[:, 0], dtype=np.float64)[fitted])
+    su, sv, sr, sel, res = ray_circle(
+        pts, (pu, pv, radius), jac[:, fitted], rcfg.circle_iterations, prior=prior
+    )
     kept = np.zeros(n_rays, dtype=bool)
     kept[np.nonzero(fitted)[0][sel]] = True
     spread = 1.4826 * _det._median(np.abs(res[sel] - _det._median(res[sel])))

@@ -52,10 +52,12 @@ def ray_circle_kernel(
     jac: NDArray[np.float64],
     iterations: int,
     c: float,
+    prior: NDArray[np.float64],
 ) -> tuple[
     float, float, float, NDArray[np.bool_], NDArray[np.float64]
 ]:  # pragma: no cover - compiled
-    """:func:`skyhold.vision_pi.disc_refine.ray_circle`, compiled."""
+    """:func:`skyhold.vision_pi.disc_refine.ray_circle`, compiled (``prior``: the
+    points' weights the biweight's multiply, ones for none)."""
     n = points.shape[0]
     res = np.empty(n)
     for k in range(n):
@@ -72,7 +74,7 @@ def ray_circle_kernel(
         for k in range(n):
             t = (res[k] - med) * scale
             u = max(1.0 - t * t, 0.0)
-            w[k] = u * u
+            w[k] = u * u * prior[k]
             sel[k] = w[k] > 0
             count += sel[k]
         if count < 8:
