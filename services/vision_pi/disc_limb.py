@@ -33,10 +33,13 @@ def limb_weights(heights: FloatArray) -> FloatArray | None:
     the highlands' ``a_ref`` (the heights' upper quartile); None when fewer than 8
     points or no positive reference (then the points are equals)."""
     h = np.asarray(heights, dtype=np.float64)
-    if h.size < 8:
+    n = int(h.size)
+    if n < 8:
         return None
-    ref = float(np.quantile(h, HIGHLAND_QUANTILE))
+    k = min(n - 1, int(HIGHLAND_QUANTILE * (n - 1) + 0.5))  # nearest rank (a partition:
+    ref = float(np.partition(h, k)[k])  # np.quantile costs ~10x more on ~100 values)
     if not ref > 0:
         return None
-    q = np.clip(h / ref, 0.0, 1.0)
-    return np.asarray(q * q)
+    q = np.minimum(np.maximum(h * (1.0 / ref), 0.0), 1.0)
+    q *= q
+    return q
