@@ -337,6 +337,13 @@ def test_ray_circle_matches_robust_circle() -> None:
     assert abs(u1 - u2) < 2e-3 and abs(v1 - v2) < 2e-3 and abs(r1 - r2) < 2e-3
     assert math.hypot(u1 - true[0], v1 - true[1]) < 0.03
     assert not sel1[::17].any() and bool(np.array_equal(sel1, sel2))
+    # with per-point weights (the limb points' squared step heights): the same circle
+    prior = 0.2 + 0.8 * rng.random(n)
+    u1, v1, r1, sel1, _ = ray_circle(pts, start, jac, iterations=8, prior=prior)
+    u2, v2, r2, sel2 = robust_circle(pts, start, prior=prior)
+    assert abs(u1 - u2) < 2e-3 and abs(v1 - v2) < 2e-3 and abs(r1 - r2) < 2e-3
+    u3, v3, r3, _, _ = disc_refine._ray_circle_numpy(pts, start, jac, 8, 4.0, prior)
+    assert abs(u1 - u3) < 1e-9 and abs(v1 - v3) < 1e-9 and abs(r1 - r3) < 1e-9
 
 
 def test_ray_deficit_finds_the_detectors_terminator() -> None:
