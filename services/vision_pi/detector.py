@@ -738,6 +738,7 @@ def step_ramp_edges(
     search_on: FloatArray | None = None,
     full_model: bool = True,
     directional: DirectionalBlur | None = None,
+    search_window_sigma: float | None = None,
 ) -> tuple[Edges, float, DirectionalBlur | None]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -765,6 +766,8 @@ def step_ramp_edges(
     (:mod:`skyhold.vision_pi.edge_blur`: a smear or an astigmatic PSF blurs the limb
     more in one direction); where that is resolvable, each ray is fitted with its own
     direction's blur, and ``directional`` (e.g. the last frame's) skips the search.
+    ``search_window_sigma`` (px): the blur that sets the search's windows, if wider
+    than ``sigmas``' widest (a few blurs then compare as they would among more).
     Returns (edges, sigma px, the directional model or None): the points, the sigma
     for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
     positive or whose best ``e`` is at the search's end are dropped; sigma is the
@@ -778,7 +781,7 @@ def step_ramp_edges(
         and (search_on is not None or rays.shape[0] > 2 * search_rays)
     ):
         sub = pool[:: max(1, pool.shape[0] // search_rays)]
-        found = _step_ramp_search(image, sub, centre, sigmas, *args)
+        found = _step_ramp_search(image, sub, centre, sigmas, *args, search_window_sigma)
         model = fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas)
         if model is not None and model.anisotropy >= ANISOTROPY_MIN:
             directional = model
@@ -1057,10 +1060,12 @@ def _step_ramp_search(
     outside_sigmas: float = 3.0,
     search_px: float = 1.5,
     full_model: bool = True,
+    window_sigma: float | None = None,
 ) -> _RaySearch:
     """Sample each ray's profile (one cv2.remap), take one window per ray around its
     steepest fall (set by the widest blur, so all blurs are compared on the same
-    samples) and run the step + ramp search for every blur."""
+    samples; ``window_sigma`` px, if wider, sets them instead) and run the step + ramp
+    search for every blur."""
     cu, cv = centre
     d = rays - np.array([cu, cv])
     dist = np.hypot(d[:, 0], d[:, 1])
@@ -1083,7 +1088,7 @@ def _step_ramp_search(
     e0 = offsets[k0] + 0.5 * step
     # one window per ray (around the steepest fall), so the candidates' residuals
     # are sums over the same samples
-    ws = float(sg.max())
+    ws = max(float(sg.max()), window_sigma or 0.0)
     n_in = math.ceil((inside_sigmas * ws + 1.0) / step)
     n_out = math.ceil((outside_sigmas * ws + 1.0) / step) + 1
     idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
@@ -1108,6 +1113,49 @@ def step_ramp_blurs(measured: float, floor: float = _BLUR_FLOOR_PX) -> tuple[flo
     is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
     blur on a Minnaert disc at r = 20 px), the window truncates it (1.84 px for 2.84)."""
     return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.6)}))
+
+
+#: ratio between a carried blur and its two neighbours tried on the next frame (the
+#: finer spacing of :func:`step_ramp_blurs`)
+_BLUR_BRACKET = 1.25
+
+
+def _blur_trials(
+    prior: BlurHint | None, blurs: tuple[float, ...]
+) -> tuple[tuple[float, ...], DirectionalBlur | None]:
+    """The blurs (px) the step + ramp edges try on a frame, and the directional model
+    they use, given the blur carried from the last frame (a tracker's) and this
+    frame's range ``blurs`` (:func:`step_ramp_blurs`).
+
+    The PSF changes over seconds (seeing, focus), so the carried blur is close to
+    this frame's, but it must be checked against this frame, not trusted: one
+    measurement can be off (a mare on the limb fits 0.31 px on a 1.04 px limb; a
+    clipped limb 1.04 for 0.81), and echoed back unchecked it holds the error for
+    every frame until the next full search. So the carried sigma and its neighbours
+    x / 1.25 are tried (a 3-blur search on the search's rays, not the 7 of the whole
+    range); a best blur at either end means the minimum lies beyond them and the
+    caller searches the whole range (:func:`_off_bracket`). A directional model is
+    used as carried (its search needs the whole range); none carried, or one outside
+    this frame's range: the whole range."""
+    if prior is None or not blurs[0] <= prior.edge_sigma <= blurs[-1]:
+        return blurs, None
+    if prior.directional is not None:
+        return (prior.edge_sigma,), prior.directional
+    s = prior.edge_sigma
+    lo = max(_BLUR_FLOOR_PX, s / _BLUR_BRACKET)
+    return tuple(sorted({lo, s, s * _BLUR_BRACKET})), None
+
+
+def _off_bracket(tried: tuple[float, ...], sigma: float, directional: object) -> bool:
+    """Whether the step + ramp search over a carried blur's bracket ``tried`` ended
+    at one of its ends (or resolved a directional blur, which a 3-blur bracket
+    cannot range): the best blur may lie beyond, so the whole range is searched.
+    The floor (:data:`_BLUR_FLOOR_PX`) is a true end, not a bracket's."""
+    if directional is not None:
+        return True
+    if len(tried) < 2:
+        return False
+    return sigma >= tried[-1] or (sigma <= tried[0] and tried[0] > _BLUR_FLOOR_PX)
 
 
 def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
@@ -1463,11 +1511,7 @@ def _detect_moon(
     fm_state = (edges, used, cu, cv, r)
     if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
-        tried = blurs
-        prior_dir = None
-        if prior_blur is not None and blurs[0] <= prior_blur.edge_sigma <= blurs[-1]:
-            tried = (prior_blur.edge_sigma,)  # the last frame's: no search over blurs
-            prior_dir = prior_blur.directional
+        tried, prior_dir = _blur_trials(prior_blur, blurs)
         sr_args = {
             "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
@@ -1479,8 +1523,18 @@ def _detect_moon(
             (cu, cv),
             tried,
             directional=prior_dir,
+            search_window_sigma=blurs[-1],  # the windows of a search over all ``blurs``
             **sr_args,  # type: ignore[arg-type]
         )
+        if tried is not blurs and prior_dir is None and _off_bracket(tried, sr_sigma, sr_dir):
+            # the carried blur is not this frame's: search the whole range afresh
+            sr_edges, sr_sigma, sr_dir = step_ramp_edges(
+                signal,
+                rays,
+                (cu, cv),
+                blurs,
+                **sr_args,  # type: ignore[arg-type]
+            )
         wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
         if 2 * len(sr_edges) < int(used.sum()) and wider:
             # most rays failed at the blur that fitted the search's rays best: a blur

@@ -74,9 +74,36 @@ def test_blur_is_reused_between_searches_and_dropped_after_a_miss(
     for k in range(5):
         d = tr.process(render(replace(half, u=200.0 + 0.5 * k), rng))
         assert d.found and d.used_roi and abs(d.u - (200.0 + 0.5 * k)) < 0.3
-    # searched at the lock, the last blur reused 3 times, searched, reused
-    assert blurs[0] > 1 and blurs[1:4] == [1, 1, 1] and blurs[4] > 1 and blurs[5] == 1
+    # searched at the lock (the 7 blurs), the last blur checked 3 times by its bracket
+    # (itself and x / 1.25: 3 blurs), searched, checked (a bracket that ends at its
+    # edge adds a whole search: more than 6 calls)
+    assert blurs[0] == 7 and blurs[1:4] == [3, 3, 3] and blurs[4] == 7 and blurs[5] == 3
+    assert len(blurs) == 6
     assert tr.process(render(SkyScene(radius=0.0), rng)).reason is Reason.NO_CANDIDATE
     assert tr._blur is None  # a miss forgets it: the next detection searches
     del blurs[:]
     assert tr.process(render(half, rng)).found and blurs[0] > 1
+
+
+def test_a_carried_blur_is_checked_against_the_frame_and_a_wrong_one_replaced() -> None:
+    """A blur carried from the last frame is a hint, not a fact: one that does not fit
+    this frame's limb (here 0.7 px on a 1.5 px limb, within the range searched: a
+    mare on the limb once measured 0.31 on 1.04) is searched afresh on this frame, not
+    echoed back (echoed: 0.59 px off on the next frame, and held)."""
+    rng = np.random.default_rng(8)
+    tr = Tracker(blur_refit_every=100)
+    half = SkyScene(u=200.0, v=200.0, radius=40.0, phase_angle=math.pi / 2, blur_sigma=1.5)
+    assert tr.process(render(half, rng)).found
+    right = tr._blur
+    assert right is not None and 1.0 < right.edge_sigma < 2.0
+    tr._blur = detector.BlurHint(0.7)
+    d = tr.process(render(half, rng))
+    assert d.found and d.used_roi and math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
+    assert d.blur is not None and abs(d.blur.edge_sigma - right.edge_sigma) < 0.3
+    # the right blur carried on: kept within its bracket, frame after frame
+    for _ in range(3):
+        prev = tr._blur
+        assert prev is not None
+        d = tr.process(render(half, rng))
+        assert d.found and d.blur is not None
+        assert prev.edge_sigma / 1.3 < d.blur.edge_sigma < 1.3 * prev.edge_sigma
