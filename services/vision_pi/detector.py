@@ -257,10 +257,16 @@ class BlurHint:
     seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
     (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
     when it lies within their range, and the blur by direction where it was resolved
-    (``directional``: a smear or an astigmatic PSF), then used with it."""
+    (``directional``: a smear or an astigmatic PSF), then used with it. ``checked``:
+    the sigma was carried to this frame and its check (:func:`_blur_trials`) kept it,
+    so it is one measurement confirmed on a second frame's noise: the next frame uses
+    it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
+    that drifted); a sigma found by a search or changed by a check is checked on the
+    next frame."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None
+    checked: bool = False
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
@@ -738,7 +744,6 @@ def step_ramp_edges(
     search_on: FloatArray | None = None,
     full_model: bool = True,
     directional: DirectionalBlur | None = None,
-    search_window_sigma: float | None = None,
 ) -> tuple[Edges, float, DirectionalBlur | None]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -766,8 +771,6 @@ def step_ramp_edges(
     (:mod:`skyhold.vision_pi.edge_blur`: a smear or an astigmatic PSF blurs the limb
     more in one direction); where that is resolvable, each ray is fitted with its own
     direction's blur, and ``directional`` (e.g. the last frame's) skips the search.
-    ``search_window_sigma`` (px): the blur that sets the search's windows, if wider
-    than ``sigmas``' widest (a few blurs then compare as they would among more).
     Returns (edges, sigma px, the directional model or None): the points, the sigma
     for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
     positive or whose best ``e`` is at the search's end are dropped; sigma is the
@@ -781,7 +784,7 @@ def step_ramp_edges(
         and (search_on is not None or rays.shape[0] > 2 * search_rays)
     ):
         sub = pool[:: max(1, pool.shape[0] // search_rays)]
-        found = _step_ramp_search(image, sub, centre, sigmas, *args, search_window_sigma)
+        found = _step_ramp_search(image, sub, centre, sigmas, *args)
         model = fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas)
         if model is not None and model.anisotropy >= ANISOTROPY_MIN:
             directional = model
@@ -1118,44 +1121,62 @@ def step_ramp_blurs(measured: float, floor: float = _BLUR_FLOOR_PX) -> tuple[flo
 #: ratio between a carried blur and its two neighbours tried on the next frame (the
 #: finer spacing of :func:`step_ramp_blurs`)
 _BLUR_BRACKET = 1.25
+#: rays of a carried blur's check (as many as :func:`step_ramp_edges`' search)
+_BLUR_CHECK_RAYS = 24
 
 
 def _blur_trials(
-    prior: BlurHint | None, blurs: tuple[float, ...]
+    prior: BlurHint | None,
+    blurs: tuple[float, ...],
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sr_args: dict[str, object],
 ) -> tuple[tuple[float, ...], DirectionalBlur | None]:
-    """The blurs (px) the step + ramp edges try on a frame, and the directional model
-    they use, given the blur carried from the last frame (a tracker's) and this
-    frame's range ``blurs`` (:func:`step_ramp_blurs`).
+    """The blurs (px) for this frame's :func:`step_ramp_edges` (one: no search) and the
+    directional model it is to use, given the blur carried from the last frame (a
+    tracker's, None: none) and this frame's range ``blurs`` (:func:`step_ramp_blurs`);
+    ``rays``, ``centre`` and ``sr_args`` (reach, search_on, full_model) as that call's.
 
     The PSF changes over seconds (seeing, focus), so the carried blur is close to
-    this frame's, but it must be checked against this frame, not trusted: one
-    measurement can be off (a mare on the limb fits 0.31 px on a 1.04 px limb; a
-    clipped limb 1.04 for 0.81), and echoed back unchecked it holds the error for
-    every frame until the next full search. So the carried sigma and its neighbours
-    x / 1.25 are tried (a 3-blur search on the search's rays, not the 7 of the whole
-    range); a best blur at either end means the minimum lies beyond them and the
-    caller searches the whole range (:func:`_off_bracket`). A directional model is
-    used as carried (its search needs the whole range); none carried, or one outside
-    this frame's range: the whole range."""
+    this frame's, but one measurement can be off (a mare on the limb fitted 0.31 px on
+    a 1.04 px limb at a lock) and, echoed back unchecked, it held that error on every
+    tracked frame until the next full search (0.40 px on a half Moon at 2592x1944,
+    0.04-0.10 re-measured). So it is checked against this frame: the step + ramp
+    search at it and its neighbours x / 1.25 (the search's rays, on the windows of a
+    search over all of ``blurs``, so the blurs compare as they would there); the best
+    of the three is this frame's blur, unless it is an end of the bracket (not the
+    floor): the minimum may lie beyond, so the whole range is searched. No directional
+    fit on the bracket (three blurs cannot range the 1.44 ratio it resolves; a round
+    blur carried means the last search resolved none): a smear is found by the whole
+    search, as before. A directional model is used as carried, as is a blur already
+    checked (:attr:`BlurHint.checked`: this costs a 3-blur search, ~0.3 ms at
+    2592x1944, 4 % of a tracked half Moon, once per blur found); a blur without the
+    step + ramp fit (NaN) or outside this frame's range: the whole range."""
     if prior is None or not blurs[0] <= prior.edge_sigma <= blurs[-1]:
         return blurs, None
     if prior.directional is not None:
         return (prior.edge_sigma,), prior.directional
     s = prior.edge_sigma
-    lo = max(_BLUR_FLOOR_PX, s / _BLUR_BRACKET)
-    return tuple(sorted({lo, s, s * _BLUR_BRACKET})), None
-
-
-def _off_bracket(tried: tuple[float, ...], sigma: float, directional: object) -> bool:
-    """Whether the step + ramp search over a carried blur's bracket ``tried`` ended
-    at one of its ends (or resolved a directional blur, which a 3-blur bracket
-    cannot range): the best blur may lie beyond, so the whole range is searched.
-    The floor (:data:`_BLUR_FLOOR_PX`) is a true end, not a bracket's."""
-    if directional is not None:
-        return True
-    if len(tried) < 2:
-        return False
-    return sigma >= tried[-1] or (sigma <= tried[0] and tried[0] > _BLUR_FLOOR_PX)
+    if prior.checked:
+        return (s,), None  # confirmed on the frame it was carried to
+    bracket = tuple(sorted({max(_BLUR_FLOOR_PX, s / _BLUR_BRACKET), s, s * _BLUR_BRACKET}))
+    search_on = sr_args.get("search_on")
+    pool = search_on if isinstance(search_on, np.ndarray) else rays
+    sub = pool[:: max(1, pool.shape[0] // _BLUR_CHECK_RAYS)]
+    found = _step_ramp_search(
+        image,
+        sub,
+        centre,
+        bracket,
+        reach=float(sr_args["reach"]),  # type: ignore[arg-type]
+        full_model=bool(sr_args["full_model"]),
+        window_sigma=blurs[-1],
+    )
+    k = _best_blur(found)[0]
+    if k == len(bracket) - 1 or (k == 0 and bracket[0] > _BLUR_FLOOR_PX):
+        return blurs, None  # the best blur may lie beyond the bracket: search them all
+    return (bracket[k],), None
 
 
 def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
@@ -1505,36 +1526,30 @@ def _detect_moon(
     # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
+    blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
     if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
-        tried, prior_dir = _blur_trials(prior_blur, blurs)
         sr_args = {
             "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
             "full_model": snr >= cfg.low_snr,
         }
+        tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
+        prior_kept = (
+            prior_blur is not None and prior_dir is None and tried == (prior_blur.edge_sigma,)
+        )
         sr_edges, sr_sigma, sr_dir = step_ramp_edges(
             signal,
             rays,
             (cu, cv),
             tried,
             directional=prior_dir,
-            search_window_sigma=blurs[-1],  # the windows of a search over all ``blurs``
             **sr_args,  # type: ignore[arg-type]
         )
-        if tried is not blurs and prior_dir is None and _off_bracket(tried, sr_sigma, sr_dir):
-            # the carried blur is not this frame's: search the whole range afresh
-            sr_edges, sr_sigma, sr_dir = step_ramp_edges(
-                signal,
-                rays,
-                (cu, cv),
-                blurs,
-                **sr_args,  # type: ignore[arg-type]
-            )
         wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
         if 2 * len(sr_edges) < int(used.sum()) and wider:
             # most rays failed at the blur that fitted the search's rays best: a blur
@@ -1556,6 +1571,7 @@ def _detect_moon(
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
                 edge_sigma, edge_blur = sr_sigma, sr_dir
+                blur_checked = prior_kept and sr_sigma == tried[0]
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1750,7 +1766,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=n_limb,
-        blur=BlurHint(edge_sigma, edge_blur),
+        blur=BlurHint(edge_sigma, edge_blur, blur_checked),
         **common,  # type: ignore[arg-type]
     )
 

@@ -74,11 +74,9 @@ def test_blur_is_reused_between_searches_and_dropped_after_a_miss(
     for k in range(5):
         d = tr.process(render(replace(half, u=200.0 + 0.5 * k), rng))
         assert d.found and d.used_roi and abs(d.u - (200.0 + 0.5 * k)) < 0.3
-    # searched at the lock (the 7 blurs), the last blur checked 3 times by its bracket
-    # (itself and x / 1.25: 3 blurs), searched, checked (a bracket that ends at its
-    # edge adds a whole search: more than 6 calls)
-    assert blurs[0] == 7 and blurs[1:4] == [3, 3, 3] and blurs[4] == 7 and blurs[5] == 3
-    assert len(blurs) == 6
+    # searched at the lock, the last blur reused 3 times (checked on each frame first:
+    # the next test), searched, reused
+    assert blurs[0] > 1 and blurs[1:4] == [1, 1, 1] and blurs[4] > 1 and blurs[5] == 1
     assert tr.process(render(SkyScene(radius=0.0), rng)).reason is Reason.NO_CANDIDATE
     assert tr._blur is None  # a miss forgets it: the next detection searches
     del blurs[:]
@@ -100,10 +98,11 @@ def test_a_carried_blur_is_checked_against_the_frame_and_a_wrong_one_replaced() 
     d = tr.process(render(half, rng))
     assert d.found and d.used_roi and math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
     assert d.blur is not None and abs(d.blur.edge_sigma - right.edge_sigma) < 0.3
-    # the right blur carried on: kept within its bracket, frame after frame
-    for _ in range(3):
-        prev = tr._blur
-        assert prev is not None
+    assert not d.blur.checked  # a fresh search's: checked on the next frame
+    d = tr.process(render(half, rng))
+    assert d.found and d.blur is not None and d.blur.checked  # kept by its check
+    kept = d.blur.edge_sigma
+    for _ in range(2):  # then carried as it is (until the tracker's refit)
         d = tr.process(render(half, rng))
-        assert d.found and d.blur is not None
-        assert prev.edge_sigma / 1.3 < d.blur.edge_sigma < 1.3 * prev.edge_sigma
+        assert d.found and d.blur is not None and d.blur.checked
+        assert d.blur.edge_sigma == kept and math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
