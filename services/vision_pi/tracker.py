@@ -11,7 +11,14 @@ that it still covers the window and fits its outer ring) and refitted every
 ``sky_refit_every`` frames, after a miss, or when it no longer fits. Likewise the blur
 (:class:`BlurHint`: the step + ramp edges' sigma, the limb-model fit's start) is taken
 from the last detection and searched afresh every ``blur_refit_every`` frames and
-after a miss.
+after a miss. A blur found by a search is one measurement (a mare on the limb once
+gave 0.31 px on a 1.04 px limb at a lock, and tracked frames held it: 0.40 px off a
+half Moon, 0.10 re-measured): the detector checks it on the next frame against its
+neighbours x / 1.25 and searches afresh where it does not fit (``BlurHint.checked``).
+No radius is carried as a prior: the lock's radius of a partial Moon is biased (+0.27
+px mean, up to +2.3 px, on the tracking suite's scenes), and even the true radius as
+a prior (sigma 0.2 px) put 22 of 81 tracked partial-Moon cases out of bound against
+14 without (the limb-model fit trusted with a prior: 6 px on a blurred crescent).
 
 While locked on a full disc (the detector's method ``"disc"``), the next frames are
 measured by the disc refine (:mod:`skyhold.vision_pi.disc_refine`: rays across the

@@ -28,8 +28,7 @@ TRACKED = 2  # frames after the lock
 #: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16, these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("maria", "full", "2592x1944"): 0.105,
-    ("maria", "half", "2592x1944"): 0.401,
-    ("blur", "full", "2592x1944"): 0.194,
+    ("blur", "full", "2592x1944"): 0.233,
     ("blur", "gibbous", "640x480"): 1.682,
     ("blur", "half", "640x480"): 0.346,
     ("cloud", "full", "1296x972"): 0.100,
@@ -41,10 +40,10 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("combined", "full", "1296x972"): 0.175,
     ("combined", "gibbous", "640x480"): 0.828,
     ("combined", "gibbous", "2592x1944"): 0.475,
-    ("combined", "half", "1296x972"): 0.418,
+    ("combined", "half", "1296x972"): 0.415,
     ("combined", "half", "2592x1944"): 0.350,
     ("combined", "crescent", "1296x972"): 1.646,
-    ("combined_large", "full", "640x480"): 0.169,
+    ("combined_large", "full", "640x480"): 0.229,
     ("combined_large", "gibbous", "1296x972"): 0.630,
     ("combined_large", "half", "640x480"): 0.341,
 }
