@@ -33,6 +33,7 @@ Not-found reasons follow PHD2's rejection codes (:class:`Reason`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any, Literal
@@ -1131,7 +1132,7 @@ def _blur_trials(
     image: NDArray[np.float32],
     rays: FloatArray,
     centre: tuple[float, float],
-    sr_args: dict[str, object],
+    sr_args: Mapping[str, object],
 ) -> tuple[tuple[float, ...], DirectionalBlur | None]:
     """The blurs (px) for this frame's :func:`step_ramp_edges` (one: no search) and the
     directional model it is to use, given the blur carried from the last frame (a
