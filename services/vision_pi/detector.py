@@ -33,6 +33,7 @@ Not-found reasons follow PHD2's rejection codes (:class:`Reason`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any, Literal
@@ -258,10 +259,16 @@ class BlurHint:
     seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
     (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
     when it lies within their range, and the blur by direction where it was resolved
-    (``directional``: a smear or an astigmatic PSF), then used with it."""
+    (``directional``: a smear or an astigmatic PSF), then used with it. ``checked``:
+    the sigma was carried to this frame and its check (:func:`_blur_trials`) kept it,
+    so it is one measurement confirmed on a second frame's noise: the next frame uses
+    it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
+    that drifted); a sigma found by a search or changed by a check is checked on the
+    next frame."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None
+    checked: bool = False
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
@@ -1058,10 +1065,12 @@ def _step_ramp_search(
     outside_sigmas: float = 3.0,
     search_px: float = 1.5,
     full_model: bool = True,
+    window_sigma: float | None = None,
 ) -> _RaySearch:
     """Sample each ray's profile (one cv2.remap), take one window per ray around its
     steepest fall (set by the widest blur, so all blurs are compared on the same
-    samples) and run the step + ramp search for every blur."""
+    samples; ``window_sigma`` px, if wider, sets them instead) and run the step + ramp
+    search for every blur."""
     cu, cv = centre
     d = rays - np.array([cu, cv])
     dist = np.hypot(d[:, 0], d[:, 1])
@@ -1084,7 +1093,7 @@ def _step_ramp_search(
     e0 = offsets[k0] + 0.5 * step
     # one window per ray (around the steepest fall), so the candidates' residuals
     # are sums over the same samples
-    ws = float(sg.max())
+    ws = max(float(sg.max()), window_sigma or 0.0)
     n_in = math.ceil((inside_sigmas * ws + 1.0) / step)
     n_out = math.ceil((outside_sigmas * ws + 1.0) / step) + 1
     idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
@@ -1109,6 +1118,67 @@ def step_ramp_blurs(measured: float, floor: float = _BLUR_FLOOR_PX) -> tuple[flo
     is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
     blur on a Minnaert disc at r = 20 px), the window truncates it (1.84 px for 2.84)."""
     return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.6)}))
+
+
+#: ratio between a carried blur and its two neighbours tried on the next frame (the
+#: finer spacing of :func:`step_ramp_blurs`)
+_BLUR_BRACKET = 1.25
+#: rays of a carried blur's check (as many as :func:`step_ramp_edges`' search)
+_BLUR_CHECK_RAYS = 24
+
+
+def _blur_trials(
+    prior: BlurHint | None,
+    blurs: tuple[float, ...],
+    image: NDArray[np.float32],
+    rays: FloatArray,
+    centre: tuple[float, float],
+    sr_args: Mapping[str, object],
+) -> tuple[tuple[float, ...], DirectionalBlur | None]:
+    """The blurs (px) for this frame's :func:`step_ramp_edges` (one: no search) and the
+    directional model it is to use, given the blur carried from the last frame (a
+    tracker's, None: none) and this frame's range ``blurs`` (:func:`step_ramp_blurs`);
+    ``rays``, ``centre`` and ``sr_args`` (reach, search_on, full_model) as that call's.
+
+    The PSF changes over seconds (seeing, focus), so the carried blur is close to
+    this frame's, but one measurement can be off (a mare on the limb fitted 0.31 px on
+    a 1.04 px limb at a lock) and, echoed back unchecked, it held that error on every
+    tracked frame until the next full search (0.40 px on a half Moon at 2592x1944,
+    0.04-0.10 re-measured). So it is checked against this frame: the step + ramp
+    search at it and its neighbours x / 1.25 (the search's rays, on the windows of a
+    search over all of ``blurs``, so the blurs compare as they would there); the best
+    of the three is this frame's blur, unless it is an end of the bracket (not the
+    floor): the minimum may lie beyond, so the whole range is searched. No directional
+    fit on the bracket (three blurs cannot range the 1.44 ratio it resolves; a round
+    blur carried means the last search resolved none): a smear is found by the whole
+    search, as before. A directional model is used as carried, as is a blur already
+    checked (:attr:`BlurHint.checked`: this costs a 3-blur search, ~0.3 ms at
+    2592x1944, 4 % of a tracked half Moon, once per blur found); a blur without the
+    step + ramp fit (NaN) or outside this frame's range: the whole range."""
+    if prior is None or not blurs[0] <= prior.edge_sigma <= blurs[-1]:
+        return blurs, None
+    if prior.directional is not None:
+        return (prior.edge_sigma,), prior.directional
+    s = prior.edge_sigma
+    if prior.checked:
+        return (s,), None  # confirmed on the frame it was carried to
+    bracket = tuple(sorted({max(_BLUR_FLOOR_PX, s / _BLUR_BRACKET), s, s * _BLUR_BRACKET}))
+    search_on = sr_args.get("search_on")
+    pool = search_on if isinstance(search_on, np.ndarray) else rays
+    sub = pool[:: max(1, pool.shape[0] // _BLUR_CHECK_RAYS)]
+    found = _step_ramp_search(
+        image,
+        sub,
+        centre,
+        bracket,
+        reach=float(sr_args["reach"]),  # type: ignore[arg-type]
+        full_model=bool(sr_args["full_model"]),
+        window_sigma=blurs[-1],
+    )
+    k = _best_blur(found)[0]
+    if k == len(bracket) - 1 or (k == 0 and bracket[0] > _BLUR_FLOOR_PX):
+        return blurs, None  # the best blur may lie beyond the bracket: search them all
+    return (bracket[k],), None
 
 
 def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
@@ -1466,22 +1536,22 @@ def _detect_moon(
     # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
+    blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
     if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
-        tried = blurs
-        prior_dir = None
-        if prior_blur is not None and blurs[0] <= prior_blur.edge_sigma <= blurs[-1]:
-            tried = (prior_blur.edge_sigma,)  # the last frame's: no search over blurs
-            prior_dir = prior_blur.directional
         sr_args = {
             "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
             "full_model": snr >= cfg.low_snr,
         }
+        tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
+        prior_kept = (
+            prior_blur is not None and prior_dir is None and tried == (prior_blur.edge_sigma,)
+        )
         sr_edges, sr_sigma, sr_dir = step_ramp_edges(
             signal,
             rays,
@@ -1511,6 +1581,7 @@ def _detect_moon(
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
                 edge_sigma, edge_blur = sr_sigma, sr_dir
+                blur_checked = prior_kept and sr_sigma == tried[0]
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1707,7 +1778,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=n_limb,
-        blur=BlurHint(edge_sigma, edge_blur),
+        blur=BlurHint(edge_sigma, edge_blur, blur_checked),
         **common,  # type: ignore[arg-type]
     )
 

@@ -74,9 +74,35 @@ def test_blur_is_reused_between_searches_and_dropped_after_a_miss(
     for k in range(5):
         d = tr.process(render(replace(half, u=200.0 + 0.5 * k), rng))
         assert d.found and d.used_roi and abs(d.u - (200.0 + 0.5 * k)) < 0.3
-    # searched at the lock, the last blur reused 3 times, searched, reused
+    # searched at the lock, the last blur reused 3 times (checked on each frame first:
+    # the next test), searched, reused
     assert blurs[0] > 1 and blurs[1:4] == [1, 1, 1] and blurs[4] > 1 and blurs[5] == 1
     assert tr.process(render(SkyScene(radius=0.0), rng)).reason is Reason.NO_CANDIDATE
     assert tr._blur is None  # a miss forgets it: the next detection searches
     del blurs[:]
     assert tr.process(render(half, rng)).found and blurs[0] > 1
+
+
+def test_a_carried_blur_is_checked_against_the_frame_and_a_wrong_one_replaced() -> None:
+    """A blur carried from the last frame is a hint, not a fact: one that does not fit
+    this frame's limb (here 0.7 px on a 1.5 px limb, within the range searched: a
+    mare on the limb once measured 0.31 on 1.04) is searched afresh on this frame, not
+    echoed back (echoed: 0.59 px off on the next frame, and held)."""
+    rng = np.random.default_rng(8)
+    tr = Tracker(blur_refit_every=100)
+    half = SkyScene(u=200.0, v=200.0, radius=40.0, phase_angle=math.pi / 2, blur_sigma=1.5)
+    assert tr.process(render(half, rng)).found
+    right = tr._blur
+    assert right is not None and 1.0 < right.edge_sigma < 2.0
+    tr._blur = detector.BlurHint(0.7)
+    d = tr.process(render(half, rng))
+    assert d.found and d.used_roi and math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
+    assert d.blur is not None and abs(d.blur.edge_sigma - right.edge_sigma) < 0.3
+    assert not d.blur.checked  # a fresh search's: checked on the next frame
+    d = tr.process(render(half, rng))
+    assert d.found and d.blur is not None and d.blur.checked  # kept by its check
+    kept = d.blur.edge_sigma
+    for _ in range(2):  # then carried as it is (until the tracker's refit)
+        d = tr.process(render(half, rng))
+        assert d.found and d.blur is not None and d.blur.checked
+        assert d.blur.edge_sigma == kept and math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
