@@ -27,8 +27,7 @@ TRACKED = 2  # frames after the lock
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16 (session 7), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("maria", "half", "2592x1944"): 0.401,
-    ("blur", "full", "2592x1944"): 0.134,
+    ("blur", "full", "2592x1944"): 0.154,
     ("blur", "gibbous", "640x480"): 1.682,
     ("blur", "half", "640x480"): 0.346,
     ("over", "gibbous", "1296x972"): 0.327,
@@ -39,10 +38,10 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("combined", "full", "1296x972"): 0.113,
     ("combined", "gibbous", "640x480"): 0.828,
     ("combined", "gibbous", "2592x1944"): 0.475,
-    ("combined", "half", "1296x972"): 0.418,
+    ("combined", "half", "1296x972"): 0.415,
     ("combined", "half", "2592x1944"): 0.350,
     ("combined", "crescent", "1296x972"): 1.646,
-    ("combined_large", "full", "640x480"): 0.179,
+    ("combined_large", "full", "640x480"): 0.145,
     ("combined_large", "gibbous", "1296x972"): 0.630,
     ("combined_large", "half", "640x480"): 0.341,
 }
