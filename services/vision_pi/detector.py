@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi.disc_limb import limb_weights
+from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 
@@ -142,7 +142,9 @@ class DetectorConfig:
         gibbous_deficit_sigma, gibbous_min_deficit_px: a disc with limb points all
             round is still gibbous when its edge points dip inside the circle as a
             terminator does (:func:`terminator_deficit`) by more than max(this px,
-            this many sigmas).
+            this many sigmas), and its limb points' step heights fall towards the
+            deficit by more than ``gibbous_shading_sigma`` of their own fit's sigma
+            (:func:`~skyhold.vision_pi.disc_limb.shading_fall`).
         sky_tile_samples, sky_quadratic_min_tiles: :func:`fit_sky`'s tiles.
         sky_reuse_drift_sigma: a sky passed to :func:`detect` is refitted when the
             window's outer ring is off it by more than this many noise sigmas.
@@ -180,6 +182,7 @@ class DetectorConfig:
     full_disc_coverage: float = 0.85
     gibbous_deficit_sigma: float = 10.0
     gibbous_min_deficit_px: float = 0.3
+    gibbous_shading_sigma: float = 3.0
     sky_tile_samples: int = 12
     sky_reuse_drift_sigma: float = 0.5
     sky_quadratic_min_tiles: int = 48
@@ -1619,7 +1622,14 @@ def _detect_moon(
         # 20 deg, r = 40 px); found as a significant inward cos^2 deficit (10 sigma:
         # maria at the limb of a full Moon reach 9 sigma, either sign)
         d, d_sigma, dark, _ = terminator_deficit(pts[on], cu, cv, r)
-        if d > max(cfg.gibbous_min_deficit_px, cfg.gibbous_deficit_sigma * d_sigma):
+        gibbous = d > max(cfg.gibbous_min_deficit_px, cfg.gibbous_deficit_sigma * d_sigma)
+        if gibbous and len(edges) >= 8:
+            # ... with the step heights falling towards it, as at a terminator (cos i
+            # -> 0 there under any law; maria that move limb points inward do not
+            # lower the heights in the terminator's cos^2 shape: disc_limb.shading_fall)
+            fall, fall_sigma = shading_fall(edges.inner[on], pts[on], cu, cv, dark)
+            gibbous = fall > cfg.gibbous_shading_sigma * fall_sigma
+        if gibbous:
             full = False
             theta = dark + math.pi
             ang = np.arctan2(pts[:, 1] - cv, pts[:, 0] - cu) - dark

@@ -43,3 +43,42 @@ def limb_weights(heights: FloatArray) -> FloatArray | None:
     q = np.minimum(np.maximum(h * (1.0 / ref), 0.0), 1.0)
     q *= q
     return q
+
+
+def shading_fall(
+    heights: FloatArray, points: FloatArray, cu: float, cv: float, dark: float
+) -> tuple[float, float]:
+    """How much the step heights fall towards direction ``dark`` (rad) on a disc centred
+    at (cu, cv) px: the least-squares c1 (and its standard error) of
+    q = c0 - c1 max(0, cos(phi - dark))^2, q = min(a / a_ref, 1) the heights over the
+    highlands' reference (as :func:`limb_weights`) and phi each point's position angle.
+
+    A terminator near full phase lies r (1 - cos a) cos^2(phi - dark) inside the limb,
+    and at it the incidence angle is 90 deg: the surface brightness there is cos i -> 0
+    under every scattering law, rising inward as x / (r sin a) at x px inside (2.9 px
+    at r = 20 px, 8 deg). The step fitted at a terminator is therefore lower than the
+    lit limb's, by more where the terminator lies deeper (the same cos^2 shape): c1 > 0.
+    Maria that move limb points inward sit on the limb's highland level or lower it
+    only where they are (they do not follow the terminator's shape over the dark half),
+    so their c1 scatters about 0. Returns (0, inf) for fewer than 8 points."""
+    h = np.asarray(heights, dtype=np.float64)
+    n = int(h.size)
+    if n < 8:
+        return 0.0, float("inf")
+    k = min(n - 1, int(HIGHLAND_QUANTILE * (n - 1) + 0.5))
+    ref = float(np.partition(h, k)[k])
+    if not ref > 0:
+        return 0.0, float("inf")
+    q = np.minimum(np.maximum(h / ref, 0.0), 1.0)
+    phi = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
+    t = np.maximum(np.cos(phi - dark), 0.0)
+    a = np.column_stack([np.ones(n), -(t * t)])
+    ata = a.T @ a
+    try:
+        inv = np.linalg.inv(ata)
+    except np.linalg.LinAlgError:
+        return 0.0, float("inf")
+    sol = inv @ (a.T @ q)
+    res = q - a @ sol
+    s2 = float(res @ res) / max(1, n - 2)
+    return float(sol[1]), float(np.sqrt(max(float(inv[1, 1]) * s2, 0.0)))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from skyhold.vision_pi.detector import robust_circle
-from skyhold.vision_pi.disc_limb import limb_weights
+from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 
 
 def test_weights_are_the_squared_height_against_the_highlands() -> None:
@@ -42,3 +42,41 @@ def test_a_dim_biased_stretch_of_the_limb_moves_the_weighted_circle_less() -> No
     assert sel0[mare].all()  # the biweight alone does not reject them
     e0, e1 = math.hypot(u0 - cu, v0 - cv), math.hypot(u1 - cu, v1 - cv)
     assert e1 < 0.5 * e0, (e0, e1)
+
+
+def _ring(n: int = 72) -> tuple[np.ndarray, np.ndarray]:
+    phi = np.arange(n) * (2 * math.pi / n)
+    return phi, np.column_stack([30.0 + 20.0 * np.cos(phi), 40.0 + 20.0 * np.sin(phi)])
+
+
+def test_a_terminator_lowers_the_heights_in_its_cos2_shape() -> None:
+    """Heights falling to 0.4 of the highlands' where a terminator (dark side at 1 rad)
+    lies deepest, as cos i -> 0 there: a clear positive fall, tens of sigmas."""
+    rng = np.random.default_rng(3)
+    phi, pts = _ring()
+    t2 = np.maximum(np.cos(phi - 1.0), 0.0) ** 2
+    h = 180.0 * (1.0 - 0.6 * t2) + 6.0 * rng.standard_normal(phi.size)
+    fall, sigma = shading_fall(h, pts, 30.0, 40.0, 1.0)
+    assert 0.5 < fall < 0.7 and fall > 10 * sigma, (fall, sigma)
+    # the opposite direction: the heights rise there, no fall
+    fall_b, _ = shading_fall(h, pts, 30.0, 40.0, 1.0 + math.pi)
+    assert fall_b < 0.1
+
+
+def test_maria_on_the_highlands_level_or_elsewhere_give_no_fall() -> None:
+    """A mare at 0.5 of the highlands' step 100-150 deg away from the deficit's
+    direction, and heights above the highlands (noise) where the deficit is: no
+    significant fall towards it."""
+    rng = np.random.default_rng(4)
+    phi, pts = _ring()
+    rel = np.abs(((phi - 1.0 + math.pi) % (2 * math.pi)) - math.pi)
+    mare = (rel > math.radians(100)) & (rel < math.radians(150))
+    h = np.where(mare, 90.0, 180.0) + 6.0 * rng.standard_normal(phi.size)
+    h[rel < math.radians(40)] *= 1.2
+    fall, sigma = shading_fall(h, pts, 30.0, 40.0, 1.0)
+    assert fall < 3.0 * sigma, (fall, sigma)
+
+
+def test_shading_fall_needs_eight_points() -> None:
+    _, pts = _ring(7)
+    assert shading_fall(np.ones(7), pts, 30.0, 40.0, 0.0) == (0.0, math.inf)
