@@ -419,3 +419,29 @@ def test_limb_circle_shrink_only_keeps_a_gibbous_terminator_out(seed: int) -> No
     shrunk = limb_circle(pts, (0.0, 0.0, r), shrink_only=True)
     assert math.hypot(grown[0], grown[1]) > 2.0 and int(grown[3][48:].sum()) == 48
     assert math.hypot(shrunk[0], shrunk[1]) < 1.5 and int(shrunk[3][48:].sum()) < 24
+
+
+@pytest.mark.parametrize("law", ["lunar_lambert", "minnaert"])
+@pytest.mark.parametrize("radius", [20.0, 40.0])
+def test_a_gibbous_moon_near_full_is_found_by_its_terminator(law: str, radius: float) -> None:
+    """20 deg from full, the lit part fills (1 + cos 20) / 2 = 0.97 of the disc: taken as
+    full, then as gibbous by its terminator's inward deficit and the step heights that
+    fall towards it (cos i -> 0 there). With the heights' test made impossible to pass
+    the same frames are discs: that decision is what finds them."""
+    from .render import Scene as IndependentScene
+    from .render import render as render_independent
+
+    for s in range(3):
+        sc = IndependentScene(
+            radius=radius,
+            phase=math.radians(20.0),
+            limb_angle=0.7 + s,
+            law=law,  # type: ignore[arg-type]
+            blur=1.0,
+        )
+        img = render_independent(sc, np.random.default_rng(s))
+        det = detect(img)
+        assert det.found and det.method.startswith("limb"), (s, det.method)
+        assert math.hypot(det.u - sc.u, det.v - sc.v) <= 0.3
+        blind = detect(img, DetectorConfig(gibbous_shading_sigma=math.inf))
+        assert blind.method == "disc", (s, blind.method)
