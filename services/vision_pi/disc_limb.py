@@ -1,4 +1,5 @@
-"""Weights of a full disc's limb points by their step heights (pure).
+"""A full disc's limb points by their step heights (pure): their weights, and the
+heights' fall towards a terminator (:func:`shading_fall`).
 
 A limb point's edge position, fitted to a blurred step of height ``a`` over noise of
 sigma ``n`` (DN), has a standard error proportional to ``n / a``: its inverse-variance
@@ -11,10 +12,15 @@ blur: rays at 0.25-0.7 of the highlands' height lie 0.2-1.0 px outside the true 
 rays at the full height 0.4 px inside it, uniformly). Weighting each point by its
 squared height is the inverse-variance weight and takes these points down with it.
 
-Heights above the highlands' level are noise (nothing on a full Moon is brighter than
-its highlands): the reference is the upper quartile of the heights (maria reach up to
-half the limb, at 0.45-0.6 of the highlands' albedo) and a height above it counts as
-the reference, not more.
+The reference is the upper quartile of the heights (maria reach up to half the limb,
+at 0.45-0.6 of the highlands' albedo). Nothing on a full Moon is brighter than its
+highlands, so a step fitted above their height is a profile the step + ramp model does
+not fit either: two levels within its window (a mare on the limb with the highlands a
+blur width inside, whose steeper inner step the model places as the edge, inward:
+measured on a maria full Moon at 640x480, r = 20 px, 0.85 px blur, 0.8-1.0 px inside
+at 1.1-1.3 of the highlands' height over 60 deg of the limb). Such a point is weighted as a
+deficit of the same ratio: (a_ref / a)^2 for a > a_ref (the weight is symmetric in
+log a / a_ref), so a clean limb's heights (within the noise of a_ref) keep ~1.
 """
 
 from __future__ import annotations
@@ -29,9 +35,9 @@ HIGHLAND_QUANTILE = 0.75
 
 
 def limb_weights(heights: FloatArray) -> FloatArray | None:
-    """Per limb point, (min(a, a_ref) / a_ref)^2 for its step height ``a`` (DN) and
-    the highlands' ``a_ref`` (the heights' upper quartile); None when fewer than 8
-    points or no positive reference (then the points are equals)."""
+    """Per limb point, min(a / a_ref, a_ref / a)^2 for its step height ``a`` (DN) and
+    the highlands' ``a_ref`` (the heights' upper quartile), 0 for a <= 0; None when
+    fewer than 8 points or no positive reference (then the points are equals)."""
     h = np.asarray(heights, dtype=np.float64)
     n = int(h.size)
     if n < 8:
@@ -40,7 +46,8 @@ def limb_weights(heights: FloatArray) -> FloatArray | None:
     ref = float(np.partition(h, k)[k])  # np.quantile costs ~10x more on ~100 values)
     if not ref > 0:
         return None
-    q = np.minimum(np.maximum(h * (1.0 / ref), 0.0), 1.0)
+    q = np.maximum(h * (1.0 / ref), 0.0)
+    q = np.minimum(q, 1.0 / np.maximum(q, 1e-9))
     q *= q
     return q
 

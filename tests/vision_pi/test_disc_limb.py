@@ -10,12 +10,13 @@ from skyhold.vision_pi.detector import robust_circle
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 
 
-def test_weights_are_the_squared_height_against_the_highlands() -> None:
+def test_weights_are_the_squared_height_ratio_to_the_highlands_either_way() -> None:
     h = np.array([100.0] * 12 + [50.0, 25.0, 130.0, 0.0])
     w = limb_weights(h)
     assert w is not None
-    # the upper quartile is the highlands' 100: a height above it counts as 100
-    assert np.allclose(w[:12], 1.0) and math.isclose(w[14], 1.0)
+    # the upper quartile is the highlands' 100: a height above it is a misfit of the
+    # same ratio (130 -> (100 / 130)^2)
+    assert np.allclose(w[:12], 1.0) and math.isclose(w[14], (100.0 / 130.0) ** 2)
     assert math.isclose(w[12], 0.25) and math.isclose(w[13], 0.0625) and w[15] == 0.0
 
 

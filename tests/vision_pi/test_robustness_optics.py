@@ -38,7 +38,7 @@ FRAMES = 2
 #: ``python -m tests.vision_pi.test_robustness_optics``, 2026-12-16 (session 7), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("moffat", "half", "640x480"): 0.612,
-    ("motion", "full", "640x480"): 0.110,
+    ("motion", "full", "640x480"): 0.115,
     ("motion", "half", "640x480"): 0.429,
     ("motion", "half", "1296x972"): 2.361,
     ("motion", "crescent", "640x480"): 2.580,

@@ -27,7 +27,7 @@ TRACKED = 2  # frames after the lock
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16 (session 7), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("blur", "full", "2592x1944"): 0.154,
+    ("blur", "full", "2592x1944"): 0.149,
     ("blur", "gibbous", "640x480"): 1.682,
     ("blur", "half", "640x480"): 0.346,
     ("over", "gibbous", "1296x972"): 0.327,
@@ -35,13 +35,13 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("under", "gibbous", "1296x972"): 0.891,
     ("under", "half", "1296x972"): 0.463,
     ("under", "half", "2592x1944"): 0.350,
-    ("combined", "full", "1296x972"): 0.113,
+    ("combined", "full", "1296x972"): 0.114,
     ("combined", "gibbous", "640x480"): 0.828,
     ("combined", "gibbous", "2592x1944"): 0.475,
     ("combined", "half", "1296x972"): 0.415,
     ("combined", "half", "2592x1944"): 0.350,
     ("combined", "crescent", "1296x972"): 1.646,
-    ("combined_large", "full", "640x480"): 0.145,
+    ("combined_large", "full", "640x480"): 0.129,
     ("combined_large", "gibbous", "1296x972"): 0.630,
     ("combined_large", "half", "640x480"): 0.341,
 }
