@@ -92,9 +92,10 @@ def test_a_smeared_full_moon_is_fitted_by_direction(
     mode: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A 4 px smear: the model is resolved along the smear (on 3 frames of 4 at
-    least), and the centre is 3x
-    closer (RMS) than with one blur for every direction, within 0.15 px on every frame
-    (one blur: 1.0-1.6 px max on these frames)."""
+    least), and the centre is within 0.15 px on every frame. With one blur for every
+    direction the frames are discs within 0.15 px too: the smear's asymmetric limb
+    points once passed the terminator test (1.1-1.6 px off as gibbous) but their step
+    heights do not fall towards the deficit as at a terminator."""
     errs: dict[str, list[float]] = {}
     resolved = 0
     for name, threshold in (("one", math.inf), ("directional", ANISOTROPY_MIN)):
@@ -105,6 +106,7 @@ def test_a_smeared_full_moon_is_fitted_by_direction(
             sc = replace(_smeared(mode, i, rng), psf_size=4.0)
             det = detect(render_optics(sc, rng))
             assert det.found and det.blur is not None, det
+            assert det.method == "disc", (name, i, det.method)
             errs[name].append(math.hypot(det.u - sc.u, det.v - sc.v))
             model = det.blur.directional
             if name == "directional" and model is not None:
@@ -114,10 +116,9 @@ def test_a_smeared_full_moon_is_fitted_by_direction(
                 assert abs(math.degrees(off)) < 20.0  # trial blurs x 1.25-1.5 apart
             elif name == "one":
                 assert model is None
-    rms = {k: math.sqrt(float(np.mean(np.square(v)))) for k, v in errs.items()}
     assert resolved >= 3  # a 4 px smear: anisotropy ~0.7 expected, 0.35 needed
-    assert rms["directional"] * 3.0 <= rms["one"], errs
     assert max(errs["directional"]) <= 0.15, errs
+    assert max(errs["one"]) <= 0.15, errs
 
 
 def test_the_tracker_carries_the_directional_blur_to_the_next_frames(
