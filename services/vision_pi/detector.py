@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
+from skyhold.vision_pi.phase_bias import corrected_points, lit_disc, phase_from_fill, radial_bias
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -123,6 +124,10 @@ class DetectorConfig:
             of the lit limb's direction (90 deg = cusp to cusp).
         limb_model: for a partial Moon, refine the limb circle by :func:`fit_limb_model`
             (False: the limb circle fit only, ``--limb-fit fast``).
+        phase_bias: for a partial Moon (no radius prior), the circle through the step +
+            ramp limb points corrected by their bias on a noise-free model of the lit
+            part (:func:`_phase_corrected_circle`), method ``"limb_phase"``, instead of
+            the limb model (False: as before).
         limb_model_half_arc_deg: the model fit's arc around the lit limb's direction.
         limb_model_max_pixels: > 0 fits an evenly spread subset of that many band pixels.
         limb_model_tol_px: the fit stops when a step moves centre, radius and sigma less.
@@ -189,6 +194,7 @@ class DetectorConfig:
     step_ramp_half_arc_deg: float = 85.0
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
+    phase_bias: bool = True
     limb_model_half_arc_deg: float = 60.0
     limb_model_max_pixels: int = 0
     limb_model_tol_px: float = 0.005
@@ -1628,6 +1634,37 @@ def _detect_moon(
                 cu, cv, r = su, sv, sr
                 n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
                 step_ramp_circle = True
+    if (
+        method == "limb"
+        and theta is not None
+        and cfg.phase_bias
+        and cfg.method != "moments"
+        and cfg.radius_prior_px is None  # the known-radius limb model: the crescents' tool
+    ):
+        # a partial Moon: its circle through step + ramp limb points corrected for the
+        # blur's bias on each ray, measured by the same estimator on a noise-free model
+        # of the lit part (module phase_bias: the strip between limb and terminator)
+        blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+        pc = _phase_corrected_circle(
+            signal,
+            rays,
+            (cu, cv, r),
+            theta,
+            phase_from_fill(lit_fraction),
+            blur_e,
+            max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e),
+            snr >= cfg.low_snr,
+            math.radians(cfg.step_ramp_half_arc_deg),
+            (
+                float(cand.area),
+                _quantile(signal[box][inside].astype(np.float64), 0.9),
+                cfg.detect_sigma * noise,
+            ),
+        )
+        if pc is not None:
+            cu, cv, r, limb_pts = pc
+            n_limb = int(limb_pts.shape[0])
+            method = "limb_phase"  # the limb model (no terminator, no maria) not after it
     if method == "limb" and cfg.limb_model and theta is not None:
         prior = None
         if cfg.radius_prior_px is not None:
@@ -1699,6 +1736,66 @@ def _detect_moon(
         blur=BlurHint(edge_sigma, edge_blur),
         **common,  # type: ignore[arg-type]
     )
+
+
+def _phase_corrected_circle(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    edge_sigma: float,
+    reach: float,
+    full_model: bool,
+    half_arc: float,
+    lit: tuple[float, float, float] | None = None,
+    passes: int = 2,
+) -> tuple[float, float, float, FloatArray] | None:
+    """A partial Moon's circle through its step + ramp limb points corrected for the
+    blur's bias (:mod:`skyhold.vision_pi.phase_bias`): on each pass the same estimator
+    runs, on the same rays from the current centre, on the data and on a noise-free
+    rendering of the lit disc (this circle, lit direction ``theta`` rad, ``phase`` rad,
+    the PSF of the measured edge width ``edge_sigma`` px less the pixel's box); each
+    data point is moved by the model's radial error on its ray, and a Tukey circle is
+    fitted to those within ``half_arc`` rad of the lit direction. Returns (u, v, r,
+    the corrected points used) or None (too few points)."""
+    cu, cv, r = circle
+    psf = math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
+    out = None
+    for _ in range(passes):
+        model = lit_disc(signal.shape, (cu, cv, r), theta, phase, psf)
+        if lit is not None:
+            # the phase from the lit area, through the same threshold on the model: the
+            # threshold's cut of the blurred limb and of the terminator's shading moves
+            # the data's area as much as the model's (f = (1 + cos a) / 2)
+            area, level, thr = lit
+            for _ in range(2):
+                mod = model[model > 0.1 * float(model.max())]
+                if mod.size == 0:
+                    break
+                scale = level / _quantile(mod.astype(np.float64), 0.9)
+                m_area = float(np.count_nonzero(model * np.float32(scale) > thr))
+                c = math.cos(phase) + 2.0 * (area - m_area) / (math.pi * r * r)
+                phase = math.acos(min(1.0, max(-1.0, c)))
+                model = lit_disc(signal.shape, (cu, cv, r), theta, phase, psf)
+        args = {"reach": reach, "full_model": full_model}
+        data, _, _ = step_ramp_edges(signal, rays, (cu, cv), (edge_sigma,), **args)  # type: ignore[arg-type]
+        ref, _, _ = step_ramp_edges(model, rays, (cu, cv), (edge_sigma,), **args)  # type: ignore[arg-type]
+        if len(data) < 8:
+            return out
+        bias, ok = radial_bias(data.points, ref.points, (cu, cv), r)
+        ang = np.arctan2(data.points[:, 1] - cv, data.points[:, 0] - cu) - theta
+        ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+        sel = ok & (np.abs(ang) < half_arc)
+        if int(sel.sum()) < 16:
+            return out
+        pts = corrected_points(data.points[sel], bias[sel], (cu, cv))
+        su, sv, sr, used = robust_circle(pts, (cu, cv, r))
+        if not (math.isfinite(su) and math.isfinite(sv) and math.isfinite(sr)):
+            return out
+        cu, cv, r = su, sv, sr
+        out = (cu, cv, r, pts[used])
+    return out
 
 
 def _model_agrees(

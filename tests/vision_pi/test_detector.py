@@ -83,13 +83,13 @@ def test_half_moon_every_frame_within_0p5_px_at_640x480() -> None:
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25
-    assert "limb_model" in methods and methods <= {"limb_model", "limb"}
+    assert methods == {"limb_phase"}
 
 
 def test_half_moon_centre_within_0p5_px_at_full_resolution() -> None:
     errs, methods = _errors("2592x1944", math.pi / 2, 2, seed=2)
     assert float(errs.max()) < 0.25
-    assert methods == {"limb_model"}
+    assert methods == {"limb_phase"}
 
 
 @pytest.mark.parametrize(
@@ -158,7 +158,7 @@ def test_half_moon_with_albedo_texture() -> None:
         sky = np.full((scene.height, scene.width), scene.sky_level, np.float32)
         sky[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] += patch * albedo
         det = detect(quantise(expose(sky, scene, rng, exact=True), scene))
-        assert det.found and det.method in ("limb_model", "limb"), det
+        assert det.found and det.method == "limb_phase", det
         errs.append(math.hypot(det.u - u, det.v - v))
     assert float(np.median(errs)) < 0.5
     assert sum(e < 0.75 for e in errs) >= 12
@@ -339,15 +339,17 @@ def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPa
         return real(*a, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(det_mod, "step_ramp_edges", spy)
-    searched = detect(img)
+    searched = detect(img)  # (the phase-bias circle's own calls follow each detect's first)
     assert searched.found and searched.blur is not None and len(tried[0]) > 1
     sigma = searched.blur.edge_sigma
     assert tried[0][0] <= sigma <= tried[0][-1]
+    tried.clear()
     hinted = detect(img, blur=BlurHint(sigma))  # the search's own pick: the same answer
-    assert tried[1] == (sigma,) and hinted.blur is not None and hinted.blur.edge_sigma == sigma
+    assert tried[0] == (sigma,) and hinted.blur is not None and hinted.blur.edge_sigma == sigma
     assert math.hypot(hinted.u - searched.u, hinted.v - searched.v) < 1e-9
+    tried.clear()
     outside = detect(img, blur=BlurHint(10.0 * sigma))  # not a blur of this limb: searched
-    assert len(tried[2]) > 1 and outside.found
+    assert len(tried[0]) > 1 and outside.found
     assert math.hypot(outside.u - scene.u, outside.v - scene.v) < 0.5
 
 

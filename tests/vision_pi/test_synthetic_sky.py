@@ -68,10 +68,10 @@ def test_half_moon_centre_on_the_camera_path() -> None:
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2, renderer=_camera_path)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25
-    assert "limb_model" in methods and methods <= {"limb_model", "limb"}
+    assert methods == {"limb_phase"}
     errs, methods = _errors("2592x1944", math.pi / 2, 2, seed=2, renderer=_camera_path)
     assert float(errs.max()) < 0.25
-    assert methods == {"limb_model"}
+    assert methods == {"limb_phase"}
 
 
 @pytest.mark.parametrize("level", [0.04, 0.5, 0.001])
