@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -421,3 +422,37 @@ def test_limb_circle_shrink_only_keeps_a_gibbous_terminator_out(seed: int) -> No
     shrunk = limb_circle(pts, (0.0, 0.0, r), shrink_only=True)
     assert math.hypot(grown[0], grown[1]) > 2.0 and int(grown[3][48:].sum()) == 48
     assert math.hypot(shrunk[0], shrunk[1]) < 1.5 and int(shrunk[3][48:].sum()) < 24
+
+
+@pytest.mark.parametrize("law", ["minnaert", "lunar_lambert"])
+@pytest.mark.parametrize("phase_deg,plain_min", [(90.0, 0.0), (130.0, 0.8)])
+def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
+    law: str, phase_deg: float, plain_min: float
+) -> None:
+    """A noise-free crescent under 2.2 px blur (r = 20.2 px, the independent renderer's
+    shading laws, not the model's): the Tukey circle through its step + ramp points is
+    1.06 / 1.20 px off (Minnaert / lunar-Lambert; half Moon 0.11 / 0.27), the corrected
+    one 0.13 / 0.03 (half 0.16 / 0.09), started 0.5 px off."""
+    from .render import Scene, moon_signal
+
+    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
+    sc = replace(sc, phase=math.radians(phase_deg), limb_angle=0.5, law=law)  # type: ignore[arg-type]
+    x0, y0, patch = moon_signal(sc)
+    img = np.zeros((160, 160), np.float32)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    mask = (img > 0.05 * img.max()).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    start = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
+    es = math.sqrt(2.2**2 + 1.0 / 12.0)  # the edge's width: PSF and pixel
+    edges, _, _ = step_ramp_edges(img, rays, start[:2], (es,), reach=2.0 + 4.0 * es)
+    d = edges.points - np.array(start[:2])
+    ang = (np.arctan2(d[:, 1], d[:, 0]) - 0.5 + math.pi) % (2.0 * math.pi) - math.pi
+    plain = robust_circle(edges.points[np.abs(ang) < math.radians(85.0)], start)
+    out = det_mod._phase_corrected_circle(
+        img, rays, start, 0.5, sc.phase, es, 2.0 + 4.0 * es, True, math.radians(85.0)
+    )
+    assert out is not None
+    assert math.hypot(plain[0] - sc.u, plain[1] - sc.v) >= plain_min
+    assert math.hypot(out[0] - sc.u, out[1] - sc.v) < 0.25
+    assert abs(out[2] - sc.radius) < 0.25
