@@ -1660,6 +1660,7 @@ def _detect_moon(
                 _quantile(signal[box][inside].astype(np.float64), 0.9),
                 cfg.detect_sigma * noise,
             ),
+            edge_blur,
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1738,6 +1739,55 @@ def _detect_moon(
     )
 
 
+def _arc_median(edges: Edges, centre: tuple[float, float], theta: float, half_arc: float) -> float:
+    """The median edge width (px) of the ``edges`` within ``half_arc`` rad of
+    ``theta`` seen from ``centre`` (nan if none)."""
+    d = edges.points - np.array(centre)
+    ang = (np.arctan2(d[:, 1], d[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
+    sel = np.abs(ang) < half_arc
+    return _median(edges.sigma[sel]) if bool(sel.any()) else math.nan
+
+
+def _psf_anisotropy(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    measured: DirectionalBlur,
+    reach: float,
+    full_model: bool,
+    search_rays: int = 24,
+) -> DirectionalBlur | None:
+    """The PSF's blur by direction, from the ``measured`` one less what the lit part's
+    shape adds: on a partial Moon the step + ramp blur widens towards the cusps (the
+    lit strip narrows), which the directional fit takes for an astigmatic PSF (0.45 on
+    a 130 deg crescent under a round 2.3 px blur). The same search and fit run on the
+    data and on the noise-free lit disc under the round PSF of the measured rms blur;
+    the model's apparent (a, b, c) less its true (sigma^2, 0, 0) is the shape's part.
+    Returns the corrected model, or None where it is round (anisotropy below
+    ``ANISOTROPY_MIN``) or not resolvable."""
+    cu, cv, _ = circle
+    sig = measured.mean_sigma
+    psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    model = lit_disc(shape, circle, theta, phase, psf)
+    blurs = step_ramp_blurs(sig)
+    sub = rays[:: max(1, rays.shape[0] // search_rays)]
+    fits = []
+    for img in (signal, model):
+        found = _step_ramp_search(img, sub, (cu, cv), blurs, reach=reach, full_model=full_model)
+        fits.append(fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas))
+    data, ref = fits
+    if data is None or ref is None:
+        return measured if data is None else None
+    a = data.a - (ref.a - sig * sig)
+    out = DirectionalBlur(a, data.b - ref.b, data.c - ref.c)
+    if not a > 0 or out.anisotropy < ANISOTROPY_MIN:
+        return None
+    return out
+
+
 def _phase_corrected_circle(
     signal: NDArray[np.float32],
     rays: FloatArray,
@@ -1749,21 +1799,54 @@ def _phase_corrected_circle(
     full_model: bool,
     half_arc: float,
     lit: tuple[float, float, float] | None = None,
+    directional: DirectionalBlur | None = None,
     passes: int = 2,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): on each pass the same estimator
     runs, on the same rays from the current centre, on the data and on a noise-free
     rendering of the lit disc (this circle, lit direction ``theta`` rad, ``phase`` rad,
-    the PSF of the measured edge width ``edge_sigma`` px less the pixel's box); each
-    data point is moved by the model's radial error on its ray, and a Tukey circle is
-    fitted to those within ``half_arc`` rad of the lit direction. Returns (u, v, r,
-    the corrected points used) or None (too few points)."""
+    the PSF of the measured edge width ``edge_sigma`` px less the pixel's box, or of the
+    ``directional`` blur); each data point is moved by the model's radial error on its
+    ray, and a Tukey circle is fitted to those within ``half_arc`` rad of the lit
+    direction. ``lit`` = (area px, level DN, threshold DN): the lit part's area above the
+    detection threshold and its 90th-percentile level, to refine ``phase`` through the
+    same threshold on the model. Returns (u, v, r, the corrected points used) or None
+    (too few points)."""
     cu, cv, r = circle
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    if directional is not None:
+        directional = _psf_anisotropy(
+            signal, rays, (cu, cv, r), theta, phase, directional, reach, full_model
+        )
+        if directional is not None:
+            edge_sigma = directional.mean_sigma
     psf = math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
+    cov = None
+    if directional is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
+        d = directional
+        cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
     out = None
-    for _ in range(passes):
-        model = lit_disc(signal.shape, (cu, cv, r), theta, phase, psf)
+    for k in range(passes):
+        model = lit_disc(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+        if k == 0 and cov is None:
+            # the PSF by the same estimator on both: the first-moment fall's width along
+            # the lit limb (limb darkening, the rim and the window make it differ from
+            # the PSF, alike on data and model); the step + ramp fit's own pick of the
+            # blur comes from a grid (ratios 1.25) and under-measures a limb whose
+            # profile it does not describe (1.4 px for 2.1 on a 130 deg crescent)
+            hw = max(3.0, 2.5 * edge_sigma)
+            fm_d = subpixel_edges(signal, rays, (cu, cv), reach=reach, half_window=hw)
+            for _ in range(2):
+                fm_m = subpixel_edges(model, rays, (cu, cv), reach=reach, half_window=hw)
+                sd, sm = (
+                    _arc_median(fm_d, (cu, cv), theta, half_arc),
+                    _arc_median(fm_m, (cu, cv), theta, half_arc),
+                )
+                if not (math.isfinite(sd) and math.isfinite(sm)):
+                    break
+                psf = math.sqrt(max(0.09, psf * psf + sd * sd - sm * sm))
+                model = lit_disc(shape, (cu, cv, r), theta, phase, psf, cov=cov)
         if lit is not None:
             # the phase from the lit area, through the same threshold on the model: the
             # threshold's cut of the blurred limb and of the terminator's shading moves
@@ -1777,10 +1860,25 @@ def _phase_corrected_circle(
                 m_area = float(np.count_nonzero(model * np.float32(scale) > thr))
                 c = math.cos(phase) + 2.0 * (area - m_area) / (math.pi * r * r)
                 phase = math.acos(min(1.0, max(-1.0, c)))
-                model = lit_disc(signal.shape, (cu, cv, r), theta, phase, psf)
-        args = {"reach": reach, "full_model": full_model}
-        data, _, _ = step_ramp_edges(signal, rays, (cu, cv), (edge_sigma,), **args)  # type: ignore[arg-type]
-        ref, _, _ = step_ramp_edges(model, rays, (cu, cv), (edge_sigma,), **args)  # type: ignore[arg-type]
+                model = lit_disc(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+        data, _, _ = step_ramp_edges(
+            signal,
+            rays,
+            (cu, cv),
+            (edge_sigma,),
+            reach=reach,
+            full_model=full_model,
+            directional=directional,
+        )
+        ref, _, _ = step_ramp_edges(
+            model,
+            rays,
+            (cu, cv),
+            (edge_sigma,),
+            reach=reach,
+            full_model=full_model,
+            directional=directional,
+        )
         if len(data) < 8:
             return out
         bias, ok = radial_bias(data.points, ref.points, (cu, cv), r)

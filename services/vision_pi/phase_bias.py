@@ -49,15 +49,21 @@ def lit_disc(
     phase: float,
     sigma: float,
     law_l: float = LUNAR_LAMBERT_L,
+    cov: tuple[float, float, float] | None = None,
 ) -> NDArray[np.float32]:
     """Noise-free image (``shape`` = (h, w)) of a sphere's lit disc: centre (u, v) and
     radius r px, bright limb towards ``lit_direction`` (rad, image angle), phase angle
     ``phase`` (rad), shading I = L 2 mu0 / (mu0 + mu) + (1 - L) mu0 (1 at the sub-solar
     point's normal view), each pixel averaged over ``SUPERSAMPLE``^2 samples, then blurred
-    by a Gaussian of ``sigma`` px (the PSF, without the pixel's own box)."""
+    by a Gaussian of ``sigma`` px (the PSF, without the pixel's own box), or by the
+    elliptical Gaussian of covariance ``cov`` = (s_uu, s_uv, s_vv) px^2 if given (a
+    smear or an astigmatic PSF: :class:`~skyhold.vision_pi.edge_blur.DirectionalBlur`'s
+    sigma^2(phi) = n(phi)^T cov n(phi))."""
     h, w = shape
     cu, cv, r = circle
     out = np.zeros((h, w), dtype=np.float32)
+    if cov is not None:
+        sigma = math.sqrt(max(cov[0], cov[2], 0.0))
     m = math.ceil(4.0 * sigma) + 3
     x0, y0 = max(0, math.floor(cu - r) - m), max(0, math.floor(cv - r) - m)
     x1, y1 = min(w, math.ceil(cu + r) + m + 1), min(h, math.ceil(cv + r) + m + 1)
@@ -78,10 +84,28 @@ def lit_disc(
     val = law_l * 2.0 * mu0 / np.maximum(mu0 + mu, 1e-9) + (1.0 - law_l) * mu0
     val = np.where(lit, val, 0.0)
     patch = val.reshape(y1 - y0, s, x1 - x0, s).mean(axis=(1, 3))
-    if sigma > 0:
+    if cov is not None:
+        patch = cv2.filter2D(patch, -1, gaussian_kernel(cov), borderType=cv2.BORDER_CONSTANT)
+    elif sigma > 0:
         patch = cv2.GaussianBlur(patch, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
     out[y0:y1, x0:x1] = patch
     return out
+
+
+def gaussian_kernel(cov: tuple[float, float, float]) -> FloatArray:
+    """The elliptical Gaussian of covariance ``cov`` = (s_uu, s_uv, s_vv) px^2 sampled
+    on the pixel grid to 4 sigma of its widest axis (rows v, columns u; unit sum); its
+    eigenvalues are held at >= 0.01 px^2 (a smear's narrow axis)."""
+    suu, suv, svv = cov
+    m = np.array([[suu, suv], [suv, svv]], dtype=np.float64)
+    vals, vecs = np.linalg.eigh(m)
+    vals = np.maximum(vals, 0.01)
+    inv = vecs @ np.diag(1.0 / vals) @ vecs.T
+    n = max(1, math.ceil(4.0 * math.sqrt(float(vals.max()))))
+    g = np.arange(-n, n + 1, dtype=np.float64)
+    x, y = g[None, :], g[:, None]
+    k = np.exp(-0.5 * (inv[0, 0] * x * x + 2.0 * inv[0, 1] * x * y + inv[1, 1] * y * y))
+    return np.asarray(k / k.sum(), dtype=np.float64)
 
 
 def radial_bias(
