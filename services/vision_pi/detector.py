@@ -43,7 +43,12 @@ from numpy.typing import NDArray
 
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
-from skyhold.vision_pi.phase_bias import corrected_points, lit_disc, phase_from_fill, radial_bias
+from skyhold.vision_pi.phase_bias import (
+    corrected_points,
+    lit_disc_patch,
+    phase_from_fill,
+    radial_bias,
+)
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -1739,15 +1744,6 @@ def _detect_moon(
     )
 
 
-def _arc_median(edges: Edges, centre: tuple[float, float], theta: float, half_arc: float) -> float:
-    """The median edge width (px) of the ``edges`` within ``half_arc`` rad of
-    ``theta`` seen from ``centre`` (nan if none)."""
-    d = edges.points - np.array(centre)
-    ang = (np.arctan2(d[:, 1], d[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
-    sel = np.abs(ang) < half_arc
-    return _median(edges.sigma[sel]) if bool(sel.any()) else math.nan
-
-
 def _psf_anisotropy(
     signal: NDArray[np.float32],
     rays: FloatArray,
@@ -1771,12 +1767,19 @@ def _psf_anisotropy(
     sig = measured.mean_sigma
     psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
     shape = (int(signal.shape[0]), int(signal.shape[1]))
-    model = lit_disc(shape, circle, theta, phase, psf)
+    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf)
     blurs = step_ramp_blurs(sig)
     sub = rays[:: max(1, rays.shape[0] // search_rays)]
     fits = []
-    for img in (signal, model):
-        found = _step_ramp_search(img, sub, (cu, cv), blurs, reach=reach, full_model=full_model)
+    for img, dx, dy in ((signal, 0, 0), (model, mx, my)):
+        found = _step_ramp_search(
+            img,
+            sub - np.array([dx, dy]),
+            (cu - dx, cv - dy),
+            blurs,
+            reach=reach,
+            full_model=full_model,
+        )
         fits.append(fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas))
     data, ref = fits
     if data is None or ref is None:
@@ -1826,41 +1829,33 @@ def _phase_corrected_circle(
     if directional is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
         d = directional
         cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
+    if lit is not None:
+        # the phase from the lit area, through the same threshold on the model: the
+        # threshold's cut of the blurred limb and of the terminator's shading moves
+        # the data's area as much as the model's (f = (1 + cos a) / 2)
+        # (two Newton steps: at a low snr the threshold's share is large, one leaves
+        # under-exposed half Moons at 640x480 0.94 px off against 0.73)
+        area, level, thr = lit
+        for _ in range(2):
+            _, _, model = lit_disc_patch(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+            mod = model[model > 0.1 * float(model.max())] if model.size else model
+            if not mod.size:
+                break
+            scale = level / _quantile(mod.astype(np.float64), 0.9)
+            m_area = float(np.count_nonzero(model * np.float32(scale) > thr))
+            c = math.cos(phase) + 2.0 * (area - m_area) / (math.pi * r * r)
+            phase = math.acos(min(1.0, max(-1.0, c)))
+    # the estimator's samples lie within ``reach`` of the rays' contour points, which
+    # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
+    margin = reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
     out = None
-    for k in range(passes):
-        model = lit_disc(shape, (cu, cv, r), theta, phase, psf, cov=cov)
-        if k == 0 and cov is None:
-            # the PSF by the same estimator on both: the first-moment fall's width along
-            # the lit limb (limb darkening, the rim and the window make it differ from
-            # the PSF, alike on data and model); the step + ramp fit's own pick of the
-            # blur comes from a grid (ratios 1.25) and under-measures a limb whose
-            # profile it does not describe (1.4 px for 2.1 on a 130 deg crescent)
-            hw = max(3.0, 2.5 * edge_sigma)
-            fm_d = subpixel_edges(signal, rays, (cu, cv), reach=reach, half_window=hw)
-            for _ in range(2):
-                fm_m = subpixel_edges(model, rays, (cu, cv), reach=reach, half_window=hw)
-                sd, sm = (
-                    _arc_median(fm_d, (cu, cv), theta, half_arc),
-                    _arc_median(fm_m, (cu, cv), theta, half_arc),
-                )
-                if not (math.isfinite(sd) and math.isfinite(sm)):
-                    break
-                psf = math.sqrt(max(0.09, psf * psf + sd * sd - sm * sm))
-                model = lit_disc(shape, (cu, cv, r), theta, phase, psf, cov=cov)
-        if lit is not None:
-            # the phase from the lit area, through the same threshold on the model: the
-            # threshold's cut of the blurred limb and of the terminator's shading moves
-            # the data's area as much as the model's (f = (1 + cos a) / 2)
-            area, level, thr = lit
-            for _ in range(2):
-                mod = model[model > 0.1 * float(model.max())]
-                if mod.size == 0:
-                    break
-                scale = level / _quantile(mod.astype(np.float64), 0.9)
-                m_area = float(np.count_nonzero(model * np.float32(scale) > thr))
-                c = math.cos(phase) + 2.0 * (area - m_area) / (math.pi * r * r)
-                phase = math.acos(min(1.0, max(-1.0, c)))
-                model = lit_disc(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+    for _ in range(passes):
+        mx, my, model = lit_disc_patch(
+            shape, (cu, cv, r), theta, phase, psf, cov=cov, band=(r - margin, r + margin)
+        )
+        if model.size == 0:
+            return out
+        shift = np.array([mx, my], dtype=np.float64)
         data, _, _ = step_ramp_edges(
             signal,
             rays,
@@ -1870,10 +1865,10 @@ def _phase_corrected_circle(
             full_model=full_model,
             directional=directional,
         )
-        ref, _, _ = step_ramp_edges(
+        ref, _, _ = step_ramp_edges(  # on the model's patch: rays and centre shifted
             model,
-            rays,
-            (cu, cv),
+            rays - shift,
+            (cu - mx, cv - my),
             (edge_sigma,),
             reach=reach,
             full_model=full_model,
@@ -1881,7 +1876,7 @@ def _phase_corrected_circle(
         )
         if len(data) < 8:
             return out
-        bias, ok = radial_bias(data.points, ref.points, (cu, cv), r)
+        bias, ok = radial_bias(data.points, ref.points + shift, (cu, cv), r)
         ang = np.arctan2(data.points[:, 1] - cv, data.points[:, 0] - cu) - theta
         ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
         sel = ok & (np.abs(ang) < half_arc)

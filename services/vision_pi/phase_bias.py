@@ -22,6 +22,7 @@ photometry between a Lommel-Seeliger rim and a Lambert disc); maria are not mode
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import numpy as np
@@ -42,6 +43,85 @@ def phase_from_fill(fill: float) -> float:
     return math.acos(min(1.0, max(-1.0, 2.0 * fill - 1.0)))
 
 
+def shading(
+    x: FloatArray, y: FloatArray, lit_direction: float, phase: float, law_l: float
+) -> FloatArray:
+    """Lunar-Lambert brightness L 2 mu0 / (mu0 + mu) + (1 - L) mu0 at normalised disc
+    coordinates (x, y) (broadcast; 0 off the disc and on its night side)."""
+    rho2 = x * x + y * y
+    mu = np.sqrt(np.maximum(1.0 - rho2, 0.0))
+    sa = math.sin(phase)
+    mu0 = x * (sa * math.cos(lit_direction)) + y * (sa * math.sin(lit_direction))
+    mu0 = mu0 + mu * math.cos(phase)
+    lit = (rho2 < 1.0) & (mu0 > 0.0)
+    mu0 = np.where(lit, mu0, 0.0)
+    val = law_l * 2.0 * mu0 / np.maximum(mu0 + mu, 1e-9) + (1.0 - law_l) * mu0
+    return np.asarray(np.where(lit, val, 0.0), dtype=np.float64)
+
+
+def lit_disc_patch(
+    shape: tuple[int, int],
+    circle: tuple[float, float, float],
+    lit_direction: float,
+    phase: float,
+    sigma: float,
+    law_l: float = LUNAR_LAMBERT_L,
+    cov: tuple[float, float, float] | None = None,
+    band: tuple[float, float] | None = None,
+) -> tuple[int, int, NDArray[np.float32]]:
+    """Noise-free image of a sphere's lit disc on its box within ``shape`` = (h, w):
+    (x0, y0, patch), the patch's top-left pixel in the frame: centre (u, v) and
+    radius r px, bright limb towards ``lit_direction`` (rad, image angle), phase angle
+    ``phase`` (rad), :func:`shading` (1 at the sub-solar point's normal view), then
+    blurred by a Gaussian of ``sigma`` px (the PSF, without the pixel's own box), or by
+    the elliptical Gaussian of covariance ``cov`` = (s_uu, s_uv, s_vv) px^2 if given (a
+    smear or an astigmatic PSF: :class:`~skyhold.vision_pi.edge_blur.DirectionalBlur`'s
+    sigma^2(phi) = n(phi)^T cov n(phi)).
+
+    Each pixel is the shading at its centre, except within 1.5 px of the limb (the
+    shading's one step, and the lunar-Lambert rim just inside it) where it is the mean
+    of ``SUPERSAMPLE``^2 samples over the pixel. ``band`` = (inner, outer) px renders
+    only the pixels at those distances from the centre (0 elsewhere; the blur then
+    holds within inner + 4 sigma .. outer - 4 sigma)."""
+    h, w = shape
+    cu, cv, r = circle
+    empty = np.zeros((0, 0), dtype=np.float32)
+    if cov is not None:
+        sigma = math.sqrt(max(cov[0], cov[2], 0.0))
+    m = math.ceil(4.0 * sigma) + 3
+    x0, y0 = max(0, math.floor(cu - r) - m), max(0, math.floor(cv - r) - m)
+    x1, y1 = min(w, math.ceil(cu + r) + m + 1), min(h, math.ceil(cv + r) + m + 1)
+    if x1 <= x0 or y1 <= y0 or not r > 0:
+        return 0, 0, empty
+    px = (np.arange(x0, x1) - cu).astype(np.float32)[None, :]
+    py = (np.arange(y0, y1) - cv).astype(np.float32)[:, None]
+    rho = np.sqrt(px * px + py * py)
+    # the night side: where the lit direction's coordinate is below min(0, -r cos a)
+    # (the terminator's extreme, or the cusps' line) nothing is lit
+    along = px * math.cos(lit_direction) + py * math.sin(lit_direction)
+    take = (rho < r + 1.0) & (along > min(0.0, -r * math.cos(phase)) - 1.5)
+    if band is not None:
+        take &= (rho >= band[0]) & (rho <= band[1])
+    iy, ix = np.nonzero(take)
+    dx, dy = px[0, ix].astype(np.float64), py[iy, 0].astype(np.float64)
+    val = shading(dx / r, dy / r, lit_direction, phase, law_l)
+    rim = np.abs(rho[iy, ix] - r) < 1.5
+    if rim.any():
+        s = SUPERSAMPLE
+        sub = (np.arange(s) + 0.5) / s - 0.5
+        sx = (dx[rim, None] + np.tile(sub, s)[None, :]) / r
+        sy = (dy[rim, None] + np.repeat(sub, s)[None, :]) / r
+        val[rim] = shading(sx, sy, lit_direction, phase, law_l).mean(axis=1)
+    patch: NDArray[Any] = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
+    patch[iy, ix] = val
+    if cov is not None:
+        kernel = gaussian_kernel(cov).astype(np.float32)
+        patch = cv2.filter2D(patch, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    elif sigma > 0:
+        patch = cv2.GaussianBlur(patch, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+    return x0, y0, np.asarray(patch, dtype=np.float32)
+
+
 def lit_disc(
     shape: tuple[int, int],
     circle: tuple[float, float, float],
@@ -50,45 +130,12 @@ def lit_disc(
     sigma: float,
     law_l: float = LUNAR_LAMBERT_L,
     cov: tuple[float, float, float] | None = None,
+    band: tuple[float, float] | None = None,
 ) -> NDArray[np.float32]:
-    """Noise-free image (``shape`` = (h, w)) of a sphere's lit disc: centre (u, v) and
-    radius r px, bright limb towards ``lit_direction`` (rad, image angle), phase angle
-    ``phase`` (rad), shading I = L 2 mu0 / (mu0 + mu) + (1 - L) mu0 (1 at the sub-solar
-    point's normal view), each pixel averaged over ``SUPERSAMPLE``^2 samples, then blurred
-    by a Gaussian of ``sigma`` px (the PSF, without the pixel's own box), or by the
-    elliptical Gaussian of covariance ``cov`` = (s_uu, s_uv, s_vv) px^2 if given (a
-    smear or an astigmatic PSF: :class:`~skyhold.vision_pi.edge_blur.DirectionalBlur`'s
-    sigma^2(phi) = n(phi)^T cov n(phi))."""
-    h, w = shape
-    cu, cv, r = circle
-    out = np.zeros((h, w), dtype=np.float32)
-    if cov is not None:
-        sigma = math.sqrt(max(cov[0], cov[2], 0.0))
-    m = math.ceil(4.0 * sigma) + 3
-    x0, y0 = max(0, math.floor(cu - r) - m), max(0, math.floor(cv - r) - m)
-    x1, y1 = min(w, math.ceil(cu + r) + m + 1), min(h, math.ceil(cv + r) + m + 1)
-    if x1 <= x0 or y1 <= y0 or not r > 0:
-        return out
-    s = SUPERSAMPLE
-    sub = (np.arange(s) + 0.5) / s - 0.5
-    xs = ((np.arange(x0, x1)[:, None] + sub[None, :]).ravel() - cu) / r
-    ys = ((np.arange(y0, y1)[:, None] + sub[None, :]).ravel() - cv) / r
-    x, y = xs[None, :], ys[:, None]
-    mu = np.sqrt(np.maximum(1.0 - x * x - y * y, 0.0))
-    on = x * x + y * y < 1.0
-    sa = math.sin(phase)
-    mu0 = x * (sa * math.cos(lit_direction)) + y * (sa * math.sin(lit_direction))
-    mu0 = mu0 + mu * math.cos(phase)
-    lit = on & (mu0 > 0.0)
-    mu0 = np.where(lit, mu0, 0.0)
-    val = law_l * 2.0 * mu0 / np.maximum(mu0 + mu, 1e-9) + (1.0 - law_l) * mu0
-    val = np.where(lit, val, 0.0)
-    patch = val.reshape(y1 - y0, s, x1 - x0, s).mean(axis=(1, 3))
-    if cov is not None:
-        patch = cv2.filter2D(patch, -1, gaussian_kernel(cov), borderType=cv2.BORDER_CONSTANT)
-    elif sigma > 0:
-        patch = cv2.GaussianBlur(patch, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
-    out[y0:y1, x0:x1] = patch
+    """:func:`lit_disc_patch` placed on a (h, w) = ``shape`` frame of zeros."""
+    out = np.zeros(shape, dtype=np.float32)
+    x0, y0, patch = lit_disc_patch(shape, circle, lit_direction, phase, sigma, law_l, cov, band)
+    out[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
     return out
 
 
