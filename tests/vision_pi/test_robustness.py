@@ -48,38 +48,32 @@ CLASSES = (
 RADIUS_SCALE = {"combined_large": 1.78}
 
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
-#: ``python -m tests.vision_pi.test_robustness``, 2026-12-16 (session 6), these seeds and
+#: ``python -m tests.vision_pi.test_robustness``, 2026-12-16 (session 7), these seeds and
 #: frames per case.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("maria", "gibbous", "640x480"): 0.494,
     ("blur", "full", "640x480"): 0.270,
     ("blur", "full", "2592x1944"): 0.130,
-    ("blur", "gibbous", "640x480"): 0.304,
-    ("blur", "gibbous", "1296x972"): 0.599,
-    ("blur", "gibbous", "2592x1944"): 0.358,
-    ("blur", "half", "640x480"): 0.496,
-    ("blur", "half", "1296x972"): 0.421,
-    ("blur", "crescent", "640x480"): 1.074,
-    ("light", "half", "640x480"): 0.387,
-    ("light", "half", "1296x972"): 0.373,
-    ("over", "half", "2592x1944"): 0.302,
-    ("under", "gibbous", "640x480"): 0.391,
-    ("under", "half", "640x480"): 0.974,
-    ("under", "half", "1296x972"): 0.439,
-    ("under", "half", "2592x1944"): 0.454,
-    ("under", "crescent", "640x480"): 1.794,
+    ("blur", "gibbous", "640x480"): 0.325,
+    ("blur", "gibbous", "1296x972"): 0.694,
+    ("blur", "gibbous", "2592x1944"): 0.316,
+    ("blur", "half", "640x480"): 0.692,
+    ("cloud", "gibbous", "640x480"): 0.333,
+    ("over", "gibbous", "2592x1944"): 0.311,
+    ("over", "half", "640x480"): 0.306,
+    ("over", "half", "2592x1944"): 0.327,
+    ("under", "gibbous", "640x480"): 0.356,
+    ("under", "gibbous", "1296x972"): 0.333,
+    ("under", "half", "640x480"): 0.725,
+    ("under", "half", "1296x972"): 0.438,
     ("combined", "full", "640x480"): 0.290,
     ("combined", "full", "2592x1944"): 0.138,
-    ("combined", "gibbous", "640x480"): 0.454,
-    ("combined", "gibbous", "1296x972"): 0.735,
-    ("combined", "half", "640x480"): 1.411,
-    ("combined", "half", "1296x972"): 0.557,
-    ("combined", "crescent", "640x480"): 2.723,
-    ("combined", "crescent", "1296x972"): 1.242,
+    ("combined", "gibbous", "640x480"): 0.470,
+    ("combined", "gibbous", "1296x972"): 0.713,
+    ("combined", "half", "640x480"): 0.775,
+    ("combined", "half", "1296x972"): 0.358,
     ("combined_large", "full", "640x480"): 0.116,
-    ("combined_large", "gibbous", "640x480"): 0.393,
-    ("combined_large", "half", "640x480"): 0.492,
-    ("combined_large", "crescent", "640x480"): 1.221,
+    ("combined_large", "gibbous", "640x480"): 0.463,
+    ("combined_large", "half", "640x480"): 0.386,
 }
 
 

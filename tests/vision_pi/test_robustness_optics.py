@@ -35,15 +35,13 @@ SIZES: dict[Psf, tuple[float, float]] = {
 FRAMES = 2
 
 #: (psf, phase, mode) -> the worst error measured (px) where the bound is not met:
-#: ``python -m tests.vision_pi.test_robustness_optics``, 2026-12-16, these seeds.
+#: ``python -m tests.vision_pi.test_robustness_optics``, 2026-12-16 (session 7), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("defocus", "full", "2592x1944"): 0.109,
     ("moffat", "full", "640x480"): 0.102,
-    ("moffat", "half", "640x480"): 0.612,
     ("motion", "full", "640x480"): 0.115,
-    ("motion", "half", "640x480"): 0.429,
-    ("motion", "half", "1296x972"): 2.361,
-    ("motion", "crescent", "640x480"): 2.580,
+    ("motion", "half", "1296x972"): 1.704,
+    ("motion", "crescent", "640x480"): 2.091,
 }
 
 

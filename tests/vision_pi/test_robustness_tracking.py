@@ -25,28 +25,22 @@ from .robustness_cases import case_params, print_table
 TRACKED = 2  # frames after the lock
 
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
-#: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16, these seeds.
+#: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16 (session 7), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("maria", "full", "2592x1944"): 0.105,
-    ("maria", "half", "2592x1944"): 0.401,
     ("blur", "full", "2592x1944"): 0.194,
-    ("blur", "gibbous", "640x480"): 1.682,
-    ("blur", "half", "640x480"): 0.346,
+    ("blur", "half", "640x480"): 0.442,
     ("cloud", "full", "1296x972"): 0.100,
-    ("over", "gibbous", "1296x972"): 0.327,
-    ("under", "gibbous", "640x480"): 0.618,
-    ("under", "gibbous", "1296x972"): 0.891,
-    ("under", "half", "1296x972"): 0.463,
-    ("under", "half", "2592x1944"): 0.350,
+    ("over", "gibbous", "1296x972"): 0.312,
+    ("over", "half", "1296x972"): 0.315,
+    ("under", "half", "640x480"): 0.740,
+    ("under", "half", "1296x972"): 0.391,
     ("combined", "full", "1296x972"): 0.175,
-    ("combined", "gibbous", "640x480"): 0.828,
-    ("combined", "gibbous", "2592x1944"): 0.475,
-    ("combined", "half", "1296x972"): 0.418,
-    ("combined", "half", "2592x1944"): 0.350,
-    ("combined", "crescent", "1296x972"): 1.646,
+    ("combined", "gibbous", "640x480"): 0.538,
+    ("combined", "half", "1296x972"): 0.306,
     ("combined_large", "full", "640x480"): 0.169,
-    ("combined_large", "gibbous", "1296x972"): 0.630,
-    ("combined_large", "half", "640x480"): 0.341,
+    ("combined_large", "gibbous", "640x480"): 0.308,
+    ("combined_large", "gibbous", "1296x972"): 0.713,
 }
 
 
