@@ -78,9 +78,9 @@ def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
 
 
 def test_half_moon_every_frame_within_0p5_px_at_640x480() -> None:
-    # R = 20 px: 0.114 px RMS, 0.19 px max on these 12 frames (0.135 / 0.29 over 40 of
-    # seed 7; docs/vision.md). The step + ramp limb circle is kept ("limb") where the
-    # limb model moves beyond its centre uncertainty
+    # R = 20 px: 0.072 px RMS, 0.11 px max on these 12 frames (0.085 / 0.21 over 40 of
+    # seed 7; with the limb model instead of the phase-bias circle 0.125 / 0.22 and
+    # 0.123 / 0.29; docs/vision.md)
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25

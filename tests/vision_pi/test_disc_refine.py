@@ -168,7 +168,7 @@ def test_phase_change_falls_back_to_detect(mode: str, phase: float) -> None:
     tr, sc, rng = _locked(mode)
     sc = replace(sc, phase=math.radians(phase))
     d = tr.process(render(sc, rng))
-    assert tr.last_refusal is not None and d.method in ("limb", "limb_model"), d
+    assert tr.last_refusal is not None and d.method in ("limb", "limb_model", "limb_phase"), d
     assert math.hypot(d.u - sc.u, d.v - sc.v) <= 0.5, d
 
 

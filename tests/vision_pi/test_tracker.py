@@ -64,7 +64,8 @@ def test_blur_is_reused_between_searches_and_dropped_after_a_miss(
     real = detector.step_ramp_edges
 
     def spy(*a: object, **kw: object) -> object:
-        blurs.append(len(a[3]))  # type: ignore[arg-type]
+        if "search_on" in kw:  # the limb's edges (not the phase-bias circle's re-fits)
+            blurs.append(len(a[3]))  # type: ignore[arg-type]
         return real(*a, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(detector, "step_ramp_edges", spy)
