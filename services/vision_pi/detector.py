@@ -1468,6 +1468,7 @@ def _detect_moon(
     # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
+    sr_estimate: EdgeEstimate | None = None
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
@@ -1492,6 +1493,7 @@ def _detect_moon(
             directional=prior_dir,
             **sr_args,  # type: ignore[arg-type]
         )
+        sr_call = (tried, (cu, cv))
         wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
         if 2 * len(sr_edges) < int(used.sum()) and wider:
             # most rays failed at the blur that fitted the search's rays best: a blur
@@ -1506,6 +1508,7 @@ def _detect_moon(
                 wider,
                 **sr_args,  # type: ignore[arg-type]
             )
+            sr_call = (wider, (cu, cv))
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
@@ -1513,6 +1516,14 @@ def _detect_moon(
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
                 edge_sigma, edge_blur = sr_sigma, sr_dir
+                sr_estimate = EdgeEstimate(  # the blur it chose, or the directional's range
+                    (sr_sigma,) if sr_dir is None else sr_call[0],
+                    float(sr_args["reach"]),  # type: ignore[arg-type]
+                    bool(sr_args["full_model"]),
+                    sr_dir,
+                    sr_edges,
+                    sr_call[1],
+                )
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1649,23 +1660,24 @@ def _detect_moon(
         # a partial Moon: its circle through step + ramp limb points corrected for the
         # blur's bias on each ray, measured by the same estimator on a noise-free model
         # of the lit part (module phase_bias: the strip between limb and terminator)
-        blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+        if sr_estimate is None:  # no step + ramp limb: its edges from this circle
+            blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+            sr_estimate = EdgeEstimate(
+                (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
+            )
         pc = _phase_corrected_circle(
             signal,
             rays,
             (cu, cv, r),
             theta,
             phase_from_fill(lit_fraction),
-            blur_e,
-            max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e),
-            snr >= cfg.low_snr,
+            sr_estimate,
             math.radians(cfg.step_ramp_half_arc_deg),
             (
                 float(cand.area),
                 _quantile(signal[box][inside].astype(np.float64), 0.9),
                 cfg.detect_sigma * noise,
             ),
-            edge_blur,
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1791,44 +1803,77 @@ def _psf_anisotropy(
     return out
 
 
+@dataclass(frozen=True)
+class EdgeEstimate:
+    """How the step + ramp limb points were (or are to be) measured, for the same
+    estimator on a model: the trial blurs ``sigmas`` (px), ``reach`` (px),
+    ``full_model``, the ``directional`` blur used, and the points ``edges`` with the
+    rays' ``centre`` (u, v) px (None: to be measured from the circle's centre)."""
+
+    sigmas: tuple[float, ...]
+    reach: float
+    full_model: bool
+    directional: DirectionalBlur | None = None
+    edges: Edges | None = None
+    centre: tuple[float, float] | None = None
+
+    def on(
+        self, image: NDArray[np.float32], rays: FloatArray, centre: tuple[float, float]
+    ) -> Edges:
+        """The estimator's points on ``image`` along ``rays`` from ``centre``."""
+        edges, _, _ = step_ramp_edges(
+            image,
+            rays,
+            centre,
+            self.sigmas,
+            reach=self.reach,
+            full_model=self.full_model,
+            directional=self.directional,
+        )
+        return edges
+
+
 def _phase_corrected_circle(
     signal: NDArray[np.float32],
     rays: FloatArray,
     circle: tuple[float, float, float],
     theta: float,
     phase: float,
-    edge_sigma: float,
-    reach: float,
-    full_model: bool,
+    est: EdgeEstimate,
     half_arc: float,
     lit: tuple[float, float, float] | None = None,
-    directional: DirectionalBlur | None = None,
     passes: int = 2,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
-    blur's bias (:mod:`skyhold.vision_pi.phase_bias`): on each pass the same estimator
-    runs, on the same rays from the current centre, on the data and on a noise-free
-    rendering of the lit disc (this circle, lit direction ``theta`` rad, ``phase`` rad,
-    the PSF of the measured edge width ``edge_sigma`` px less the pixel's box, or of the
-    ``directional`` blur); each data point is moved by the model's radial error on its
-    ray, and a Tukey circle is fitted to those within ``half_arc`` rad of the lit
-    direction. ``lit`` = (area px, level DN, threshold DN): the lit part's area above the
-    detection threshold and its 90th-percentile level, to refine ``phase`` through the
-    same threshold on the model. Returns (u, v, r, the corrected points used) or None
-    (too few points)."""
+    blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
+    points, or measured here from the circle's centre) runs on the same rays from the
+    same centre on a noise-free rendering of the lit disc (this circle, lit direction
+    ``theta`` rad, ``phase`` rad, the PSF of the estimator's blur less the pixel's box,
+    a directional one less the lit part's shape: :func:`_psf_anisotropy`); each data
+    point is moved along its ray by the model's radial error there, and a Tukey circle
+    is fitted to those within ``half_arc`` rad of the lit direction; a second pass
+    renders the model at that circle. ``lit`` = (area px, level DN, threshold DN): the
+    lit part's area above the detection threshold and its 90th-percentile level, to
+    refine ``phase`` through the same threshold on the model. Returns (u, v, r, the
+    corrected points used) or None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
-    if directional is not None:
-        directional = _psf_anisotropy(
-            signal, rays, (cu, cv, r), theta, phase, directional, reach, full_model
-        )
-        if directional is not None:
-            edge_sigma = directional.mean_sigma
-    psf = math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
+    if est.edges is not None and est.centre is not None:
+        data, rc = est.edges, est.centre
+    else:
+        data, rc = est.on(signal, rays, (cu, cv)), (cu, cv)
+    if len(data) < 8:
+        return None
+    sig = est.directional.mean_sigma if est.directional is not None else est.sigmas[0]
+    psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
     cov = None
-    if directional is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
-        d = directional
-        cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
+    if est.directional is not None:
+        shape_free = _psf_anisotropy(
+            signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
+        )
+        if shape_free is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
+            d = shape_free
+            cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
     if lit is not None:
         # the phase from the lit area, through the same threshold on the model: the
         # threshold's cut of the blurred limb and of the terminator's shading moves
@@ -1847,7 +1892,10 @@ def _phase_corrected_circle(
             phase = math.acos(min(1.0, max(-1.0, c)))
     # the estimator's samples lie within ``reach`` of the rays' contour points, which
     # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
-    margin = reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
+    margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
+    d = data.points - np.array(rc)
+    ang = (np.arctan2(d[:, 1], d[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
+    on_arc = np.abs(ang) < half_arc
     out = None
     for _ in range(passes):
         mx, my, model = lit_disc_patch(
@@ -1856,33 +1904,13 @@ def _phase_corrected_circle(
         if model.size == 0:
             return out
         shift = np.array([mx, my], dtype=np.float64)
-        data, _, _ = step_ramp_edges(
-            signal,
-            rays,
-            (cu, cv),
-            (edge_sigma,),
-            reach=reach,
-            full_model=full_model,
-            directional=directional,
-        )
-        ref, _, _ = step_ramp_edges(  # on the model's patch: rays and centre shifted
-            model,
-            rays - shift,
-            (cu - mx, cv - my),
-            (edge_sigma,),
-            reach=reach,
-            full_model=full_model,
-            directional=directional,
-        )
-        if len(data) < 8:
-            return out
-        bias, ok = radial_bias(data.points, ref.points + shift, (cu, cv), r)
-        ang = np.arctan2(data.points[:, 1] - cv, data.points[:, 0] - cu) - theta
-        ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
-        sel = ok & (np.abs(ang) < half_arc)
+        # on the model's patch: rays and centre shifted
+        ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
+        bias, ok = radial_bias(data.points, ref.points + shift, rc, (cu, cv, r))
+        sel = ok & on_arc
         if int(sel.sum()) < 16:
             return out
-        pts = corrected_points(data.points[sel], bias[sel], (cu, cv))
+        pts = corrected_points(data.points[sel], bias[sel], rc)
         su, sv, sr, used = robust_circle(pts, (cu, cv, r))
         if not (math.isfinite(su) and math.isfinite(sv) and math.isfinite(sr)):
             return out

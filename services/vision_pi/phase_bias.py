@@ -159,12 +159,12 @@ def radial_bias(
     measured: FloatArray,
     model: FloatArray,
     centre: tuple[float, float],
-    r: float,
+    circle: tuple[float, float, float],
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Per ``measured`` point (N, 2) px, the ``model`` estimator's radial error on the
-    same ray (its point at the same position angle from ``centre``, within 1e-6 rad; the
-    model's true radius ``r``), and the mask of the points whose ray the model also
-    fitted."""
+    same ray: its point at the same position angle from the rays' ``centre`` (within
+    1e-6 rad), its distance from the model's true ``circle`` (u, v, r) centre less r;
+    and the mask of the points whose ray the model also fitted."""
     cu, cv = centre
     am = np.arctan2(measured[:, 1] - cv, measured[:, 0] - cu)
     bias = np.zeros(measured.shape[0])
@@ -174,7 +174,8 @@ def radial_bias(
     ao = np.arctan2(model[:, 1] - cv, model[:, 0] - cu)
     order = np.argsort(ao)
     ao_s = ao[order]
-    rho = np.hypot(model[order, 0] - cu, model[order, 1] - cv) - r
+    mu, mv, r = circle
+    rho = np.hypot(model[order, 0] - mu, model[order, 1] - mv) - r
     k = np.clip(np.searchsorted(ao_s, am), 0, ao_s.size - 1)
     for shift in (0, -1):
         kk = np.clip(k + shift, 0, ao_s.size - 1)

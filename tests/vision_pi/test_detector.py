@@ -449,9 +449,8 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
     d = edges.points - np.array(start[:2])
     ang = (np.arctan2(d[:, 1], d[:, 0]) - 0.5 + math.pi) % (2.0 * math.pi) - math.pi
     plain = robust_circle(edges.points[np.abs(ang) < math.radians(85.0)], start)
-    out = det_mod._phase_corrected_circle(
-        img, rays, start, 0.5, sc.phase, es, 2.0 + 4.0 * es, True, math.radians(85.0)
-    )
+    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)  # measured from ``start``
+    out = det_mod._phase_corrected_circle(img, rays, start, 0.5, sc.phase, est, math.radians(85.0))
     assert out is not None
     assert math.hypot(plain[0] - sc.u, plain[1] - sc.v) >= plain_min
     assert math.hypot(out[0] - sc.u, out[1] - sc.v) < 0.25

@@ -60,7 +60,7 @@ def test_radial_bias_pairs_points_on_the_same_ray() -> None:
 
     model = on(r + np.array([0.5, -0.2, 1.0]), ang[:3])  # no model point at 75 deg
     measured = on(np.full(4, r + 2.0), ang)
-    bias, ok = radial_bias(measured, model, centre, r)
+    bias, ok = radial_bias(measured, model, centre, (*centre, r))
     assert ok.tolist() == [True, True, True, False]
     assert bias[:3] == pytest.approx([0.5, -0.2, 1.0])
     moved = corrected_points(measured[ok], bias[ok], centre)
@@ -71,5 +71,5 @@ def test_radial_bias_pairs_points_on_the_same_ray() -> None:
 
 
 def test_radial_bias_of_an_empty_model_marks_no_point() -> None:
-    bias, ok = radial_bias(np.ones((3, 2)), np.empty((0, 2)), (0.0, 0.0), 1.0)
+    bias, ok = radial_bias(np.ones((3, 2)), np.empty((0, 2)), (0.0, 0.0), (0.0, 0.0, 1.0))
     assert not ok.any() and (bias == 0).all()
