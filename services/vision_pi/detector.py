@@ -1912,7 +1912,14 @@ def _phase_corrected_circle(
             return out
         pts = corrected_points(data.points[sel], bias[sel], rc)
         su, sv, sr, used = robust_circle(pts, (cu, cv, r))
-        if not (math.isfinite(su) and math.isfinite(sv) and math.isfinite(sr)):
+        # the correction moves points by the model's bias, a few blurs at most: a
+        # circle further from the one it started at than the step + ramp circle's
+        # own trust bound (max(2 px, 5 % r)) is a failed fit (a short, noisy arc
+        # fitted by a huge circle), not a correction
+        limit = max(2.0, 0.05 * circle[2])
+        if not (
+            math.hypot(su - circle[0], sv - circle[1]) <= limit and abs(sr - circle[2]) <= limit
+        ):
             return out
         cu, cv, r = su, sv, sr
         out = (cu, cv, r, pts[used])

@@ -455,3 +455,25 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
     assert math.hypot(plain[0] - sc.u, plain[1] - sc.v) >= plain_min
     assert math.hypot(out[0] - sc.u, out[1] - sc.v) < 0.25
     assert abs(out[2] - sc.radius) < 0.25
+
+
+def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
+    """A correction is a few blurs at most: from a start 6 px off (r = 20.2 px) the
+    corrected circle would move back further than max(2 px, 5 % r), so none is given
+    (a short noisy arc once gave r = 3e5 px here)."""
+    from .render import Scene, moon_signal
+
+    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
+    sc = replace(sc, phase=math.radians(130.0), limb_angle=0.5)
+    x0, y0, patch = moon_signal(sc)
+    img = np.zeros((160, 160), np.float32)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    mask = (img > 0.05 * img.max()).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    es = math.sqrt(2.2**2 + 1.0 / 12.0)
+    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)
+    near = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
+    far = (sc.u - 6.0 * math.cos(0.5), sc.v - 6.0 * math.sin(0.5), sc.radius + 6.0)
+    assert det_mod._phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
+    assert det_mod._phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None

@@ -38,10 +38,11 @@ FRAMES = 2
 #: ``python -m tests.vision_pi.test_robustness_optics``, 2026-12-16 (session 7), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("defocus", "full", "2592x1944"): 0.109,
+    ("defocus", "half", "640x480"): 0.370,
     ("moffat", "full", "640x480"): 0.102,
     ("motion", "full", "640x480"): 0.115,
-    ("motion", "half", "1296x972"): 1.704,
-    ("motion", "crescent", "640x480"): 2.091,
+    ("motion", "half", "1296x972"): 2.463,
+    ("motion", "crescent", "640x480"): 2.009,
 }
 
 

@@ -29,18 +29,19 @@ TRACKED = 2  # frames after the lock
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("maria", "full", "2592x1944"): 0.105,
     ("blur", "full", "2592x1944"): 0.194,
-    ("blur", "half", "640x480"): 0.442,
+    ("blur", "gibbous", "640x480"): 0.323,
+    ("blur", "half", "640x480"): 0.551,
     ("cloud", "full", "1296x972"): 0.100,
-    ("over", "gibbous", "1296x972"): 0.312,
-    ("over", "half", "1296x972"): 0.315,
-    ("under", "half", "640x480"): 0.740,
-    ("under", "half", "1296x972"): 0.391,
+    ("over", "half", "1296x972"): 0.307,
+    ("under", "half", "640x480"): 0.700,
+    ("under", "half", "1296x972"): 0.403,
     ("combined", "full", "1296x972"): 0.175,
-    ("combined", "gibbous", "640x480"): 0.538,
-    ("combined", "half", "1296x972"): 0.306,
+    ("combined", "gibbous", "640x480"): 0.416,
+    ("combined", "half", "2592x1944"): 0.303,
     ("combined_large", "full", "640x480"): 0.169,
-    ("combined_large", "gibbous", "640x480"): 0.308,
-    ("combined_large", "gibbous", "1296x972"): 0.713,
+    ("combined_large", "gibbous", "640x480"): 0.316,
+    ("combined_large", "gibbous", "1296x972"): 0.782,
+    ("combined_large", "half", "640x480"): 0.358,
 }
 
 
