@@ -1912,11 +1912,12 @@ def _phase_corrected_circle(
             return out
         pts = corrected_points(data.points[sel], bias[sel], rc)
         su, sv, sr, used = robust_circle(pts, (cu, cv, r))
-        # the correction moves points by the model's bias, a few blurs at most: a
-        # circle further from the one it started at than the step + ramp circle's
-        # own trust bound (max(2 px, 5 % r)) is a failed fit (a short, noisy arc
-        # fitted by a huge circle), not a correction
-        limit = max(2.0, 0.05 * circle[2])
+        # the correction moves each point by the model's bias on its ray; through an
+        # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
+        # their largest (centre along the lit direction against radius): a circle
+        # further from the one it started at than 1 px + 3x that is a failed fit (a
+        # short, noisy arc fitted by a huge circle: r = 3e5 px once), not a correction
+        limit = 1.0 + 3.0 * float(np.abs(bias[sel]).max())
         if not (
             math.hypot(su - circle[0], sv - circle[1]) <= limit and abs(sr - circle[2]) <= limit
         ):

@@ -432,7 +432,7 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
     """A noise-free crescent under 2.2 px blur (r = 20.2 px, the independent renderer's
     shading laws, not the model's): the Tukey circle through its step + ramp points is
     1.06 / 1.20 px off (Minnaert / lunar-Lambert; half Moon 0.11 / 0.27), the corrected
-    one 0.13 / 0.01 (half 0.15 / 0.04), started 0.5 px off."""
+    one 0.19 / 0.05 (half 0.16 / 0.08), started 0.5 px off."""
     from .render import Scene, moon_signal
 
     sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
@@ -458,9 +458,9 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
 
 
 def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
-    """A correction is a few blurs at most: from a start 6 px off (r = 20.2 px) the
-    corrected circle would move back further than max(2 px, 5 % r), so none is given
-    (a short noisy arc once gave r = 3e5 px here)."""
+    """From a start 6 px off (r = 20.2 px) the corrected circle would move back about
+    5 px, more than 1 px + 3x the largest correction (model bias) applied: none is
+    given (a short noisy arc once gave r = 3e5 px in detect())."""
     from .render import Scene, moon_signal
 
     sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
