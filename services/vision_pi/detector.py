@@ -1915,11 +1915,18 @@ def _phase_corrected_circle(
         # the correction moves each point by the model's bias on its ray; through an
         # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
         # their largest (centre along the lit direction against radius): a circle
-        # further from the one it started at than 1 px + 3x that is a failed fit (a
+        # further than 1 px + 3x that from the Tukey circle through the same points
+        # uncorrected, or a quarter of the radius from the start (the lit part's
+        # extent: the same bound as the final centroid test), is a failed fit (a
         # short, noisy arc fitted by a huge circle: r = 3e5 px once), not a correction
+        nu, nv, nr, _ = robust_circle(data.points[sel], (cu, cv, r))
         limit = 1.0 + 3.0 * float(np.abs(bias[sel]).max())
+        far = 0.25 * circle[2]
         if not (
-            math.hypot(su - circle[0], sv - circle[1]) <= limit and abs(sr - circle[2]) <= limit
+            math.hypot(su - nu, sv - nv) <= limit
+            and abs(sr - nr) <= limit
+            and math.hypot(su - circle[0], sv - circle[1]) <= far
+            and abs(sr - circle[2]) <= far
         ):
             return out
         cu, cv, r = su, sv, sr

@@ -458,9 +458,9 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
 
 
 def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
-    """From a start 6 px off (r = 20.2 px) the corrected circle would move back about
-    5 px, more than 1 px + 3x the largest correction (model bias) applied: none is
-    given (a short noisy arc once gave r = 3e5 px in detect())."""
+    """From a start 9 px off (r = 20.2 px) the corrected circle would move back about
+    8 px, more than r / 4 of the start: none is given (a short noisy arc once gave r = 3e5 px in
+    detect())."""
     from .render import Scene, moon_signal
 
     sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
@@ -474,6 +474,6 @@ def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
     es = math.sqrt(2.2**2 + 1.0 / 12.0)
     est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)
     near = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
-    far = (sc.u - 6.0 * math.cos(0.5), sc.v - 6.0 * math.sin(0.5), sc.radius + 6.0)
+    far = (sc.u - 9.0 * math.cos(0.5), sc.v - 9.0 * math.sin(0.5), sc.radius + 9.0)
     assert det_mod._phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
     assert det_mod._phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None

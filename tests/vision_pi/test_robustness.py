@@ -68,7 +68,6 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("combined", "gibbous", "1296x972"): 0.694,
     ("combined", "half", "640x480"): 0.605,
     ("combined", "half", "1296x972"): 0.323,
-    ("combined", "crescent", "640x480"): 2.723,
     ("combined_large", "full", "640x480"): 0.116,
     ("combined_large", "gibbous", "640x480"): 0.382,
     ("combined_large", "half", "640x480"): 0.532,
