@@ -45,6 +45,12 @@ from numpy.typing import NDArray
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
+from skyhold.vision_pi.phase_bias import (
+    corrected_points,
+    lit_disc_patch,
+    phase_from_fill,
+    radial_bias,
+)
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -125,6 +131,10 @@ class DetectorConfig:
             of the lit limb's direction (90 deg = cusp to cusp).
         limb_model: for a partial Moon, refine the limb circle by :func:`fit_limb_model`
             (False: the limb circle fit only, ``--limb-fit fast``).
+        phase_bias: for a partial Moon (no radius prior), the circle through the step +
+            ramp limb points corrected by their bias on a noise-free model of the lit
+            part (:func:`_phase_corrected_circle`), method ``"limb_phase"``, instead of
+            the limb model (False: as before).
         limb_model_half_arc_deg: the model fit's arc around the lit limb's direction.
         limb_model_max_pixels: > 0 fits an evenly spread subset of that many band pixels.
         limb_model_tol_px: the fit stops when a step moves centre, radius and sigma less.
@@ -194,6 +204,7 @@ class DetectorConfig:
     step_ramp_half_arc_deg: float = 85.0
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
+    phase_bias: bool = True
     limb_model_half_arc_deg: float = 60.0
     limb_model_max_pixels: int = 0
     limb_model_tol_px: float = 0.005
@@ -1540,6 +1551,7 @@ def _detect_moon(
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
     blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
+    sr_estimate: EdgeEstimate | None = None
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
@@ -1563,6 +1575,7 @@ def _detect_moon(
             directional=prior_dir,
             **sr_args,  # type: ignore[arg-type]
         )
+        sr_call = (tried, (cu, cv))
         wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
         if 2 * len(sr_edges) < int(used.sum()) and wider:
             # most rays failed at the blur that fitted the search's rays best: a blur
@@ -1577,6 +1590,7 @@ def _detect_moon(
                 wider,
                 **sr_args,  # type: ignore[arg-type]
             )
+            sr_call = (wider, (cu, cv))
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
@@ -1585,6 +1599,14 @@ def _detect_moon(
                 cu, cv, r = su, sv, sr
                 edge_sigma, edge_blur = sr_sigma, sr_dir
                 blur_checked = prior_kept and sr_sigma == tried[0]
+                sr_estimate = EdgeEstimate(  # the blur it chose, or the directional's range
+                    (sr_sigma,) if sr_dir is None else sr_call[0],
+                    float(sr_args["reach"]),  # type: ignore[arg-type]
+                    bool(sr_args["full_model"]),
+                    sr_dir,
+                    sr_edges,
+                    sr_call[1],
+                )
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1720,6 +1742,39 @@ def _detect_moon(
                 cu, cv, r = su, sv, sr
                 n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
                 step_ramp_circle = True
+    if (
+        method == "limb"
+        and theta is not None
+        and cfg.phase_bias
+        and cfg.method != "moments"
+        and cfg.radius_prior_px is None  # the known-radius limb model: the crescents' tool
+    ):
+        # a partial Moon: its circle through step + ramp limb points corrected for the
+        # blur's bias on each ray, measured by the same estimator on a noise-free model
+        # of the lit part (module phase_bias: the strip between limb and terminator)
+        if sr_estimate is None:  # no step + ramp limb: its edges from this circle
+            blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+            sr_estimate = EdgeEstimate(
+                (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
+            )
+        pc = _phase_corrected_circle(
+            signal,
+            rays,
+            (cu, cv, r),
+            theta,
+            phase_from_fill(lit_fraction),
+            sr_estimate,
+            math.radians(cfg.step_ramp_half_arc_deg),
+            (
+                float(cand.area),
+                _quantile(signal[box][inside].astype(np.float64), 0.9),
+                cfg.detect_sigma * noise,
+            ),
+        )
+        if pc is not None:
+            cu, cv, r, limb_pts = pc
+            n_limb = int(limb_pts.shape[0])
+            method = "limb_phase"  # the limb model (no terminator, no maria) not after it
     if method == "limb" and cfg.limb_model and theta is not None:
         prior = None
         if cfg.radius_prior_px is not None:
@@ -1791,6 +1846,184 @@ def _detect_moon(
         blur=BlurHint(edge_sigma, edge_blur, blur_checked),
         **common,  # type: ignore[arg-type]
     )
+
+
+def _psf_anisotropy(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    measured: DirectionalBlur,
+    reach: float,
+    full_model: bool,
+    search_rays: int = 24,
+) -> DirectionalBlur | None:
+    """The PSF's blur by direction, from the ``measured`` one less what the lit part's
+    shape adds: on a partial Moon the step + ramp blur widens towards the cusps (the
+    lit strip narrows), which the directional fit takes for an astigmatic PSF (0.45 on
+    a 130 deg crescent under a round 2.3 px blur). The same search and fit run on the
+    data and on the noise-free lit disc under the round PSF of the measured rms blur;
+    the model's apparent (a, b, c) less its true (sigma^2, 0, 0) is the shape's part.
+    Returns the corrected model, or None where it is round (anisotropy below
+    ``ANISOTROPY_MIN``) or not resolvable."""
+    cu, cv, _ = circle
+    sig = measured.mean_sigma
+    psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf)
+    blurs = step_ramp_blurs(sig)
+    sub = rays[:: max(1, rays.shape[0] // search_rays)]
+    fits = []
+    for img, dx, dy in ((signal, 0, 0), (model, mx, my)):
+        found = _step_ramp_search(
+            img,
+            sub - np.array([dx, dy]),
+            (cu - dx, cv - dy),
+            blurs,
+            reach=reach,
+            full_model=full_model,
+        )
+        fits.append(fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas))
+    data, ref = fits
+    if data is None or ref is None:
+        return measured if data is None else None
+    a = data.a - (ref.a - sig * sig)
+    out = DirectionalBlur(a, data.b - ref.b, data.c - ref.c)
+    if not a > 0 or out.anisotropy < ANISOTROPY_MIN:
+        return None
+    return out
+
+
+@dataclass(frozen=True)
+class EdgeEstimate:
+    """How the step + ramp limb points were (or are to be) measured, for the same
+    estimator on a model: the trial blurs ``sigmas`` (px), ``reach`` (px),
+    ``full_model``, the ``directional`` blur used, and the points ``edges`` with the
+    rays' ``centre`` (u, v) px (None: to be measured from the circle's centre)."""
+
+    sigmas: tuple[float, ...]
+    reach: float
+    full_model: bool
+    directional: DirectionalBlur | None = None
+    edges: Edges | None = None
+    centre: tuple[float, float] | None = None
+
+    def on(
+        self, image: NDArray[np.float32], rays: FloatArray, centre: tuple[float, float]
+    ) -> Edges:
+        """The estimator's points on ``image`` along ``rays`` from ``centre``."""
+        edges, _, _ = step_ramp_edges(
+            image,
+            rays,
+            centre,
+            self.sigmas,
+            reach=self.reach,
+            full_model=self.full_model,
+            directional=self.directional,
+        )
+        return edges
+
+
+def _phase_corrected_circle(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    est: EdgeEstimate,
+    half_arc: float,
+    lit: tuple[float, float, float] | None = None,
+    passes: int = 2,
+) -> tuple[float, float, float, FloatArray] | None:
+    """A partial Moon's circle through its step + ramp limb points corrected for the
+    blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
+    points, or measured here from the circle's centre) runs on the same rays from the
+    same centre on a noise-free rendering of the lit disc (this circle, lit direction
+    ``theta`` rad, ``phase`` rad, the PSF of the estimator's blur less the pixel's box,
+    a directional one less the lit part's shape: :func:`_psf_anisotropy`); each data
+    point is moved along its ray by the model's radial error there, and a Tukey circle
+    is fitted to those within ``half_arc`` rad of the lit direction; a second pass
+    renders the model at that circle. ``lit`` = (area px, level DN, threshold DN): the
+    lit part's area above the detection threshold and its 90th-percentile level, to
+    refine ``phase`` through the same threshold on the model. Returns (u, v, r, the
+    corrected points used) or None (too few points)."""
+    cu, cv, r = circle
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    if est.edges is not None and est.centre is not None:
+        data, rc = est.edges, est.centre
+    else:
+        data, rc = est.on(signal, rays, (cu, cv)), (cu, cv)
+    if len(data) < 8:
+        return None
+    sig = est.directional.mean_sigma if est.directional is not None else est.sigmas[0]
+    psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
+    cov = None
+    if est.directional is not None:
+        shape_free = _psf_anisotropy(
+            signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
+        )
+        if shape_free is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
+            d = shape_free
+            cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
+    if lit is not None:
+        # the phase from the lit area, through the same threshold on the model: the
+        # threshold's cut of the blurred limb and of the terminator's shading moves
+        # the data's area as much as the model's (f = (1 + cos a) / 2)
+        # (two Newton steps: at a low snr the threshold's share is large, one leaves
+        # under-exposed half Moons at 640x480 0.94 px off against 0.73)
+        area, level, thr = lit
+        for _ in range(2):
+            _, _, model = lit_disc_patch(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+            mod = model[model > 0.1 * float(model.max())] if model.size else model
+            if not mod.size:
+                break
+            scale = level / _quantile(mod.astype(np.float64), 0.9)
+            m_area = float(np.count_nonzero(model * np.float32(scale) > thr))
+            c = math.cos(phase) + 2.0 * (area - m_area) / (math.pi * r * r)
+            phase = math.acos(min(1.0, max(-1.0, c)))
+    # the estimator's samples lie within ``reach`` of the rays' contour points, which
+    # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
+    margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
+    d = data.points - np.array(rc)
+    ang = (np.arctan2(d[:, 1], d[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
+    on_arc = np.abs(ang) < half_arc
+    out = None
+    for _ in range(passes):
+        mx, my, model = lit_disc_patch(
+            shape, (cu, cv, r), theta, phase, psf, cov=cov, band=(r - margin, r + margin)
+        )
+        if model.size == 0:
+            return out
+        shift = np.array([mx, my], dtype=np.float64)
+        # on the model's patch: rays and centre shifted
+        ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
+        bias, ok = radial_bias(data.points, ref.points + shift, rc, (cu, cv, r))
+        sel = ok & on_arc
+        if int(sel.sum()) < 16:
+            return out
+        pts = corrected_points(data.points[sel], bias[sel], rc)
+        su, sv, sr, used = robust_circle(pts, (cu, cv, r))
+        # the correction moves each point by the model's bias on its ray; through an
+        # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
+        # their largest (centre along the lit direction against radius): a circle
+        # further than 1 px + 3x that from the Tukey circle through the same points
+        # uncorrected, or a quarter of the radius from the start (the lit part's
+        # extent: the same bound as the final centroid test), is a failed fit (a
+        # short, noisy arc fitted by a huge circle: r = 3e5 px once), not a correction
+        nu, nv, nr, _ = robust_circle(data.points[sel], (cu, cv, r))
+        limit = 1.0 + 3.0 * float(np.abs(bias[sel]).max())
+        far = 0.25 * circle[2]
+        if not (
+            math.hypot(su - nu, sv - nv) <= limit
+            and abs(sr - nr) <= limit
+            and math.hypot(su - circle[0], sv - circle[1]) <= far
+            and abs(sr - circle[2]) <= far
+        ):
+            return out
+        cu, cv, r = su, sv, sr
+        out = (cu, cv, r, pts[used])
+    return out
 
 
 def _model_agrees(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -77,19 +78,19 @@ def test_full_moon_centre_within_0p1_px_rms(mode: str, n: int) -> None:
 
 
 def test_half_moon_every_frame_within_0p5_px_at_640x480() -> None:
-    # R = 20 px: 0.114 px RMS, 0.19 px max on these 12 frames (0.135 / 0.29 over 40 of
-    # seed 7; docs/vision.md). The step + ramp limb circle is kept ("limb") where the
-    # limb model moves beyond its centre uncertainty
+    # R = 20 px: 0.072 px RMS, 0.11 px max on these 12 frames (0.085 / 0.21 over 40 of
+    # seed 7; with the limb model instead of the phase-bias circle 0.125 / 0.22 and
+    # 0.123 / 0.29; docs/vision.md)
     errs, methods = _errors("640x480", math.pi / 2, 12, seed=2)
     assert float(errs.max()) < 0.5
     assert float(np.sqrt(np.mean(errs**2))) < 0.25
-    assert "limb_model" in methods and methods <= {"limb_model", "limb"}
+    assert methods == {"limb_phase"}
 
 
 def test_half_moon_centre_within_0p5_px_at_full_resolution() -> None:
     errs, methods = _errors("2592x1944", math.pi / 2, 2, seed=2)
     assert float(errs.max()) < 0.25
-    assert methods == {"limb_model"}
+    assert methods == {"limb_phase"}
 
 
 @pytest.mark.parametrize(
@@ -158,7 +159,7 @@ def test_half_moon_with_albedo_texture() -> None:
         sky = np.full((scene.height, scene.width), scene.sky_level, np.float32)
         sky[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] += patch * albedo
         det = detect(quantise(expose(sky, scene, rng, exact=True), scene))
-        assert det.found and det.method in ("limb_model", "limb"), det
+        assert det.found and det.method == "limb_phase", det
         errs.append(math.hypot(det.u - u, det.v - v))
     assert float(np.median(errs)) < 0.5
     assert sum(e < 0.75 for e in errs) >= 12
@@ -339,15 +340,17 @@ def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPa
         return real(*a, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(det_mod, "step_ramp_edges", spy)
-    searched = detect(img)
+    searched = detect(img)  # (the phase-bias circle's own calls follow each detect's first)
     assert searched.found and searched.blur is not None and len(tried[0]) > 1
     sigma = searched.blur.edge_sigma
     assert tried[0][0] <= sigma <= tried[0][-1]
+    tried.clear()
     hinted = detect(img, blur=BlurHint(sigma))  # the search's own pick: the same answer
-    assert tried[1] == (sigma,) and hinted.blur is not None and hinted.blur.edge_sigma == sigma
+    assert tried[0] == (sigma,) and hinted.blur is not None and hinted.blur.edge_sigma == sigma
     assert math.hypot(hinted.u - searched.u, hinted.v - searched.v) < 1e-9
+    tried.clear()
     outside = detect(img, blur=BlurHint(10.0 * sigma))  # not a blur of this limb: searched
-    assert len(tried[2]) > 1 and outside.found
+    assert len(tried[0]) > 1 and outside.found
     assert math.hypot(outside.u - scene.u, outside.v - scene.v) < 0.5
 
 
@@ -445,3 +448,58 @@ def test_a_gibbous_moon_near_full_is_found_by_its_terminator(law: str, radius: f
         assert math.hypot(det.u - sc.u, det.v - sc.v) <= 0.3
         blind = detect(img, DetectorConfig(gibbous_shading_sigma=math.inf))
         assert blind.method == "disc", (s, blind.method)
+
+
+@pytest.mark.parametrize("law", ["minnaert", "lunar_lambert"])
+@pytest.mark.parametrize("phase_deg,plain_min", [(90.0, 0.0), (130.0, 0.8)])
+def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
+    law: str, phase_deg: float, plain_min: float
+) -> None:
+    """A noise-free crescent under 2.2 px blur (r = 20.2 px, the independent renderer's
+    shading laws, not the model's): the Tukey circle through its step + ramp points is
+    1.06 / 1.20 px off (Minnaert / lunar-Lambert; half Moon 0.11 / 0.27), the corrected
+    one 0.19 / 0.05 (half 0.16 / 0.08), started 0.5 px off."""
+    from .render import Scene, moon_signal
+
+    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
+    sc = replace(sc, phase=math.radians(phase_deg), limb_angle=0.5, law=law)  # type: ignore[arg-type]
+    x0, y0, patch = moon_signal(sc)
+    img = np.zeros((160, 160), np.float32)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    mask = (img > 0.05 * img.max()).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    start = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
+    es = math.sqrt(2.2**2 + 1.0 / 12.0)  # the edge's width: PSF and pixel
+    edges, _, _ = step_ramp_edges(img, rays, start[:2], (es,), reach=2.0 + 4.0 * es)
+    d = edges.points - np.array(start[:2])
+    ang = (np.arctan2(d[:, 1], d[:, 0]) - 0.5 + math.pi) % (2.0 * math.pi) - math.pi
+    plain = robust_circle(edges.points[np.abs(ang) < math.radians(85.0)], start)
+    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)  # measured from ``start``
+    out = det_mod._phase_corrected_circle(img, rays, start, 0.5, sc.phase, est, math.radians(85.0))
+    assert out is not None
+    assert math.hypot(plain[0] - sc.u, plain[1] - sc.v) >= plain_min
+    assert math.hypot(out[0] - sc.u, out[1] - sc.v) < 0.25
+    assert abs(out[2] - sc.radius) < 0.25
+
+
+def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
+    """From a start 9 px off (r = 20.2 px) the corrected circle would move back about
+    8 px, more than r / 4 of the start: none is given (a short noisy arc once gave r = 3e5 px in
+    detect())."""
+    from .render import Scene, moon_signal
+
+    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
+    sc = replace(sc, phase=math.radians(130.0), limb_angle=0.5)
+    x0, y0, patch = moon_signal(sc)
+    img = np.zeros((160, 160), np.float32)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    mask = (img > 0.05 * img.max()).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    es = math.sqrt(2.2**2 + 1.0 / 12.0)
+    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)
+    near = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
+    far = (sc.u - 9.0 * math.cos(0.5), sc.v - 9.0 * math.sin(0.5), sc.radius + 9.0)
+    assert det_mod._phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
+    assert det_mod._phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None
