@@ -10,6 +10,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
@@ -34,6 +35,8 @@ from skyhold.vision_pi.synthetic_sky import (
     quantise,
     render,
 )
+
+from .render import Scene as IndependentScene
 
 Renderer = Callable[[SkyScene, np.random.Generator], Image]
 
@@ -431,7 +434,6 @@ def test_a_gibbous_moon_near_full_is_found_by_its_terminator(law: str, radius: f
     full, then as gibbous by its terminator's inward deficit and the step heights that
     fall towards it (cos i -> 0 there). With the heights' test made impossible to pass
     the same frames are discs: that decision is what finds them."""
-    from .render import Scene as IndependentScene
     from .render import render as render_independent
 
     for s in range(3):
@@ -450,15 +452,11 @@ def test_a_gibbous_moon_near_full_is_found_by_its_terminator(law: str, radius: f
         assert blind.method == "disc", (s, blind.method)
 
 
-@pytest.mark.parametrize("law", ["minnaert", "lunar_lambert"])
-@pytest.mark.parametrize("phase_deg,plain_min", [(90.0, 0.0), (130.0, 0.8)])
-def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
-    law: str, phase_deg: float, plain_min: float
-) -> None:
-    """A noise-free crescent under 2.2 px blur (r = 20.2 px, the independent renderer's
-    shading laws, not the model's): the Tukey circle through its step + ramp points is
-    1.06 / 1.20 px off (Minnaert / lunar-Lambert; half Moon 0.11 / 0.27), the corrected
-    one 0.19 / 0.05 (half 0.16 / 0.08), started 0.5 px off."""
+def _noise_free_partial_moon(
+    phase_deg: float, law: str
+) -> tuple[IndependentScene, NDArray[np.float32], NDArray[np.float64]]:
+    """A noise-free partial Moon of the independent renderer (r = 20.2 px, 2.2 px blur,
+    lit towards 0.5 rad) on a 160 x 160 frame: (scene, image, 96 rays on its contour)."""
     from .render import Scene, moon_signal
 
     sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
@@ -469,6 +467,19 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
     mask = (img > 0.05 * img.max()).astype(np.uint8)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    return sc, img, rays
+
+
+@pytest.mark.parametrize("law", ["minnaert", "lunar_lambert"])
+@pytest.mark.parametrize("phase_deg,plain_min", [(90.0, 0.0), (130.0, 0.8)])
+def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
+    law: str, phase_deg: float, plain_min: float
+) -> None:
+    """A noise-free crescent under 2.2 px blur (r = 20.2 px, the independent renderer's
+    shading laws, not the model's): the Tukey circle through its step + ramp points is
+    1.06 / 1.20 px off (Minnaert / lunar-Lambert; half Moon 0.11 / 0.27), the corrected
+    one 0.19 / 0.05 (half 0.16 / 0.08), started 0.5 px off."""
+    sc, img, rays = _noise_free_partial_moon(phase_deg, law)
     start = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
     es = math.sqrt(2.2**2 + 1.0 / 12.0)  # the edge's width: PSF and pixel
     edges, _, _ = step_ramp_edges(img, rays, start[:2], (es,), reach=2.0 + 4.0 * es)
@@ -487,16 +498,7 @@ def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
     """From a start 9 px off (r = 20.2 px) the corrected circle would move back about
     8 px, more than r / 4 of the start: none is given (a short noisy arc once gave r = 3e5 px in
     detect())."""
-    from .render import Scene, moon_signal
-
-    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
-    sc = replace(sc, phase=math.radians(130.0), limb_angle=0.5)
-    x0, y0, patch = moon_signal(sc)
-    img = np.zeros((160, 160), np.float32)
-    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
-    mask = (img > 0.05 * img.max()).astype(np.uint8)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    sc, img, rays = _noise_free_partial_moon(130.0, "lunar_lambert")
     es = math.sqrt(2.2**2 + 1.0 / 12.0)
     est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)
     near = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
