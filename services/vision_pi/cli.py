@@ -17,6 +17,9 @@ from skyhold.vision_pi.detector import DetectorConfig, Reason, detect
 
 log = logging.getLogger("skyhold.vision")
 
+#: ``--limb-fit`` choices, for a partial Moon (see ``--help``)
+LIMB_FITS = ("phase", "model", "fast")
+
 
 def _hsv(text: str) -> tuple[int, int, int]:
     parts = [int(x) for x in text.split(",")]
@@ -54,11 +57,14 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--limb-fit",
-        choices=("model", "fast"),
-        default="model",
-        help="partial Moon: model = least-squares fit of the blurred, "
-        "limb-darkened edge (accurate, ~3-6 ms here); fast = circle fit "
-        "to the edge points only (~2x the error at 640x480) "
+        choices=LIMB_FITS,
+        default="phase",
+        help="partial Moon: phase = circle through the limb's edge points corrected "
+        "for the blur's bias on a noise-free model of the lit part (best on real "
+        "skies: shading laws, maria and blur the fit does not assume); model = "
+        "least-squares fit of a blurred Lommel-Seeliger edge with linear limb "
+        "darkening (best when the sky follows that law, e.g. the synthetic camera); "
+        "fast = circle through the edge points only (largest error under blur) "
         "(default: %(default)s)",
     )
     g.add_argument(
@@ -117,10 +123,10 @@ def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespa
         if args.radius_prior_sigma_px is not None:
             p.error("--radius-prior-sigma-px needs --radius-prior-px")
         return
-    if args.target != "moon" or args.limb_fit != "model" or args.method == "moments":
+    if args.target != "moon" or args.limb_fit == "fast" or args.method == "moments":
         p.error(
             "--radius-prior-px acts only on the limb-model fit: it needs --target moon, "
-            "--limb-fit model and --method auto or limb"
+            "--limb-fit phase or model and --method auto or limb"
         )
 
 
@@ -132,7 +138,8 @@ def _config(args: argparse.Namespace) -> DetectorConfig:
         hsv_high=args.hsv_high,
         detect_sigma=args.detect_sigma,
         min_radius_px=args.min_radius,
-        limb_model=args.limb_fit == "model",
+        limb_model=args.limb_fit != "fast",
+        phase_bias=args.limb_fit == "phase",
         radius_prior_px=args.radius_prior_px,
         radius_prior_sigma_px=args.radius_prior_sigma_px or DetectorConfig().radius_prior_sigma_px,
     )

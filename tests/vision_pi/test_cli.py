@@ -75,8 +75,33 @@ def test_limb_fit_choice_sets_the_detector_config() -> None:
 
     p = argparse.ArgumentParser()
     _add_detector_arguments(p)
-    assert _config(p.parse_args([])).limb_model
-    assert not _config(p.parse_args(["--limb-fit", "fast"])).limb_model
+    default = _config(p.parse_args([]))
+    assert default.limb_model and default.phase_bias
+    model = _config(p.parse_args(["--limb-fit", "model"]))
+    assert model.limb_model and not model.phase_bias
+    fast = _config(p.parse_args(["--limb-fit", "fast"]))
+    assert not fast.limb_model and not fast.phase_bias
+
+
+def test_each_limb_fit_choice_finds_a_blurred_half_moon() -> None:
+    """The three partial-Moon fits on one blurred half Moon of the independent
+    renderer: each its own method name, each within the half Moon's 0.3 px."""
+    from skyhold.vision_pi.cli import LIMB_FITS, _add_detector_arguments, _config
+    from skyhold.vision_pi.detector import detect
+
+    from .render import Scene
+    from .render import render as render_independent
+
+    sc = Scene.for_mode("1296x972", phase=math.radians(90.0), limb_angle=0.4, blur=1.2)
+    img = render_independent(sc, np.random.default_rng(3))
+    p = argparse.ArgumentParser()
+    _add_detector_arguments(p)
+    methods = {}
+    for fit in LIMB_FITS:
+        det = detect(img, _config(p.parse_args(["--limb-fit", fit])))
+        assert det.found and math.hypot(det.u - sc.u, det.v - sc.v) <= 0.3, (fit, det)
+        methods[fit] = det.method
+    assert methods == {"phase": "limb_phase", "model": "limb_model", "fast": "limb"}
 
 
 def _detector_parser() -> argparse.ArgumentParser:
