@@ -15,8 +15,10 @@ Detector: Frames are rendered
 once per resolution (full and half Moon at the camera model's radius, noise and 1 px
 blur, the disc moving by up to 2 px per frame); only the detector is timed. Prints the
 median and p95 latency, the fps (1 / mean), the speed ratio to the full-frame search and
-the centre error (RMS). For the half Moon, ``roi-fa`` is the ROI with
-``DetectorConfig(limb_model=False)`` (``--limb-fit fast``: no limb-model fit).
+the centre error (RMS). For the half Moon, ``roi`` is the default phase-corrected circle
+(``--limb-fit phase``), ``roi-mo`` the limb-model fit (``--limb-fit model``:
+``DetectorConfig(phase_bias=False)``) and ``roi-fa`` the plain circle (``--limb-fit fast``:
+``DetectorConfig(limb_model=False, phase_bias=False)``).
 """
 
 from __future__ import annotations
@@ -487,8 +489,10 @@ def main() -> int:
             full = bench(mode, args.frames, False, phase)
             roi = bench(mode, args.frames, True, phase)
             rows = [("full", full), ("roi", roi)]
-            if phase:  # the old limb circle fit, without the limb-model fit (--limb-fit fast)
-                fast = DetectorConfig(limb_model=False)
+            if phase:  # --limb-fit model, then fast (the plain limb circle)
+                model = DetectorConfig(phase_bias=False)
+                rows.append(("roi-mo", bench(mode, args.frames, True, phase, config=model)))
+                fast = DetectorConfig(limb_model=False, phase_bias=False)
                 rows.append(("roi-fa", bench(mode, args.frames, True, phase, config=fast)))
             for name, r in rows:
                 ratio = r["fps"] / full["fps"]
