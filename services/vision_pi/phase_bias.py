@@ -59,26 +59,6 @@ def shading(
     return np.asarray(np.where(lit, val, 0.0), dtype=np.float64)
 
 
-def _shading_fast(
-    x: NDArray[Any], y: NDArray[Any], lit_direction: float, phase: float, law_l: float
-) -> NDArray[Any]:
-    """:func:`shading` in the inputs' own float type (float32 off the limb, float64 on
-    it), with the same terms, L 2 mu0 / (mu0 + mu) + (1 - L) mu0, as mu0 (2 L /
-    (mu0 + mu) + 1 - L), in fewer passes; 0 where mu0 <= 0 or off the disc."""
-    rho2 = x * x + y * y
-    mu = np.sqrt(np.maximum(1.0 - rho2, 0.0))
-    sa = math.sin(phase)
-    mu0 = x * (sa * math.cos(lit_direction))
-    mu0 += y * (sa * math.sin(lit_direction))
-    mu0 += mu * math.cos(phase)
-    off = (rho2 >= 1.0) | (mu0 <= 0.0)
-    mu += mu0
-    np.maximum(mu, 1e-9, out=mu)
-    val = mu0 * ((2.0 * law_l) / mu + (1.0 - law_l))
-    val[off] = 0.0
-    return np.asarray(val)
-
-
 def lit_disc_patch(
     shape: tuple[int, int],
     circle: tuple[float, float, float],
@@ -128,24 +108,22 @@ def lit_disc_patch(
     dx32 = np.broadcast_to(px, take.shape)[take]
     dy32 = np.broadcast_to(py, take.shape)[take]
     rim = np.abs(rho_t - r) < 1.5
-    val = np.zeros(rho_t.size, dtype=np.float32)
-    # the pixels off the rim: the shading at their centres, in float32 (the patch's
-    # own precision; 1 - rho^2 >= ~3 / r there: no cancellation)
+    # float64 as the supersampled rim needs (1 - rho^2 cancels at the limb), and
+    # bitwise the values of a gather by index: the estimator's discrete choices (its
+    # windows' steepest fall, the Tukey weights) turn a last-bit change of the model
+    # into a changed point set (0.05 px on a smeared half Moon)
+    dx, dy = dx32.astype(np.float64), dy32.astype(np.float64)
     inner = ~rim
-    inv_r = np.float32(1.0 / r)
-    val[inner] = _shading_fast(
-        dx32[inner] * inv_r, dy32[inner] * inv_r, lit_direction, phase, law_l
-    )
+    val = np.empty(rho_t.size, dtype=np.float64)
+    # off the rim: the shading at the pixels' centres
+    val[inner] = shading(dx[inner] / r, dy[inner] / r, lit_direction, phase, law_l)
     if rim.any():
-        # within 1.5 px of the limb: the mean of SUPERSAMPLE^2 samples over the pixel,
-        # in float64 (1 - rho^2 cancels there)
-        # (samples along axis 0: the mean is a sum of contiguous rows)
-        dx, dy = dx32[rim].astype(np.float64), dy32[rim].astype(np.float64)
+        # within 1.5 px of the limb: the mean of SUPERSAMPLE^2 samples over the pixel
         s = SUPERSAMPLE
         sub = (np.arange(s) + 0.5) / s - 0.5
-        sx = (dx[None, :] + np.tile(sub, s)[:, None]) / r
-        sy = (dy[None, :] + np.repeat(sub, s)[:, None]) / r
-        val[rim] = _shading_fast(sx, sy, lit_direction, phase, law_l).mean(axis=0)
+        sx = (dx[rim, None] + np.tile(sub, s)[None, :]) / r
+        sy = (dy[rim, None] + np.repeat(sub, s)[None, :]) / r
+        val[rim] = shading(sx, sy, lit_direction, phase, law_l).mean(axis=1)
     patch: NDArray[Any] = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
     patch[take] = val
     if cov is not None:
