@@ -1924,6 +1924,13 @@ class EdgeEstimate:
         )
         return edges
 
+    @property
+    def per_ray(self) -> bool:
+        """Whether each ray's point depends on that ray alone (one trial blur and no
+        directional model: no search over blurs, no grid of blurs set by all rays), so
+        the estimator may run on a subset of the rays with the same points on them."""
+        return self.directional is None and len(self.sigmas) == 1
+
 
 def _phase_corrected_circle(
     signal: NDArray[np.float32],
@@ -1988,6 +1995,14 @@ def _phase_corrected_circle(
     d = data.points - np.array(rc)
     ang = (np.arctan2(d[:, 1], d[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
     on_arc = np.abs(ang) < half_arc
+    model_rays = rays
+    if est.per_ray:
+        # only the on-arc data points are corrected: the model's points are needed on
+        # their rays alone (a point lies on its ray from ``rc``: the same angle, to
+        # float rounding; 1e-3 rad of slack keeps every such ray)
+        dr = rays - np.array(rc)
+        ra = (np.arctan2(dr[:, 1], dr[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
+        model_rays = rays[np.abs(ra) < half_arc + 1e-3]
     out = None
     for _ in range(passes):
         mx, my, model = lit_disc_patch(
@@ -1997,7 +2012,7 @@ def _phase_corrected_circle(
             return out
         shift = np.array([mx, my], dtype=np.float64)
         # on the model's patch: rays and centre shifted
-        ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
+        ref = est.on(model, model_rays - shift, (rc[0] - mx, rc[1] - my))
         bias, ok = radial_bias(data.points, ref.points + shift, rc, (cu, cv, r))
         sel = ok & on_arc
         if int(sel.sum()) < 16:

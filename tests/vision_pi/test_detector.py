@@ -503,3 +503,33 @@ def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
     far = (sc.u - 9.0 * math.cos(0.5), sc.v - 9.0 * math.sin(0.5), sc.radius + 9.0)
     assert det_mod._phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
     assert det_mod._phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None
+
+
+def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> None:
+    """With one trial blur and no directional model each ray's step + ramp point is its
+    own (``EdgeEstimate.per_ray``): on every other ray of a half Moon the points are
+    exactly those of the full set on the same rays (the phase-bias model runs on the
+    on-arc rays alone); with several trial blurs the choice of blur couples the rays."""
+    from .render import Scene, moon_signal
+
+    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=1.5)
+    sc = replace(sc, phase=math.radians(90.0), limb_angle=0.5)
+    x0, y0, patch = moon_signal(sc)
+    img = np.zeros((160, 160), np.float32)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    mask = (img > 0.05 * img.max()).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    centre = (sc.u + 0.4, sc.v - 0.3)
+    est = det_mod.EdgeEstimate((1.6,), 8.4, True)
+    assert est.per_ray
+    assert not det_mod.EdgeEstimate((1.2, 1.6), 8.4, True).per_ray
+    full, half = est.on(img, rays, centre), est.on(img, rays[::2], centre)
+    assert len(half) >= 20
+    # each subset point is the full set's point on the same ray (matched by angle)
+    af = np.arctan2(full.points[:, 1] - centre[1], full.points[:, 0] - centre[0])
+    for p in half.points:
+        a = math.atan2(p[1] - centre[1], p[0] - centre[0])
+        k = int(np.argmin(np.abs(af - a)))
+        assert abs(af[k] - a) < 1e-9
+        assert np.array_equal(full.points[k], p)
