@@ -59,6 +59,31 @@ def shading(
     return np.asarray(np.where(lit, val, 0.0), dtype=np.float64)
 
 
+def _day_box(
+    cu: float, cv: float, r: float, cos_t: float, sin_t: float, cut: float
+) -> tuple[int, int, int, int]:
+    """Pixel box (x0, y0, x1, y1), ends exclusive, holding the part of the disc of
+    centre (cu, cv) and radius ``r`` px where x cos_t + y sin_t > ``cut`` px (x, y
+    from the centre): that convex part's extremes along x and y are the disc's own
+    extremes where they lie on that side, else the chord's ends."""
+    if cut <= -r:
+        xs, ys = [-r, r], [-r, r]
+    elif cut >= r:
+        return 0, 0, 0, 0
+    else:
+        h = math.sqrt(r * r - cut * cut)
+        xs = [cut * cos_t - h * sin_t, cut * cos_t + h * sin_t]
+        ys = [cut * sin_t + h * cos_t, cut * sin_t - h * cos_t]
+        xs += [e for e in (-r, r) if e * cos_t > cut]
+        ys += [e for e in (-r, r) if e * sin_t > cut]
+    return (
+        math.floor(cu + min(xs)) - 1,
+        math.floor(cv + min(ys)) - 1,
+        math.ceil(cu + max(xs)) + 2,
+        math.ceil(cv + max(ys)) + 2,
+    )
+
+
 def lit_disc_patch(
     shape: tuple[int, int],
     circle: tuple[float, float, float],
@@ -93,13 +118,22 @@ def lit_disc_patch(
     x1, y1 = min(w, math.ceil(cu + r) + m + 1), min(h, math.ceil(cv + r) + m + 1)
     if x1 <= x0 or y1 <= y0 or not r > 0:
         return 0, 0, empty
-    px = (np.arange(x0, x1) - cu).astype(np.float32)[None, :]
-    py = (np.arange(y0, y1) - cv).astype(np.float32)[:, None]
-    rho = np.sqrt(px * px + py * py)
     # the night side: where the lit direction's coordinate is below min(0, -r cos a)
     # (the terminator's extreme, or the cusps' line) nothing is lit
-    along = px * math.cos(lit_direction) + py * math.sin(lit_direction)
-    take = (rho < r + 1.0) & (along > min(0.0, -r * math.cos(phase)) - 1.5)
+    cos_t, sin_t = math.cos(lit_direction), math.sin(lit_direction)
+    cut = min(0.0, -r * math.cos(phase)) - 1.5
+    # only the box of the disc's part on the day side of that line is looked at (with
+    # 2 px of slack: the same pixels taken, in less of the window)
+    bx0, by0, bx1, by1 = _day_box(cu, cv, r + 3.0, cos_t, sin_t, cut - 2.0)
+    bx0, by0, bx1, by1 = max(x0, bx0), max(y0, by0), min(x1, bx1), min(y1, by1)
+    patch: NDArray[Any] = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
+    if bx1 <= bx0 or by1 <= by0:
+        return x0, y0, patch
+    px = (np.arange(bx0, bx1) - cu).astype(np.float32)[None, :]
+    py = (np.arange(by0, by1) - cv).astype(np.float32)[:, None]
+    rho = np.sqrt(px * px + py * py)
+    along = px * cos_t + py * sin_t
+    take = (rho < r + 1.0) & (along > cut)
     if band is not None:
         take &= (rho >= band[0]) & (rho <= band[1])
     # boolean-mask gathers and scatter (row-major, the same pixels in the same order
@@ -124,8 +158,7 @@ def lit_disc_patch(
         sx = (dx[rim, None] + np.tile(sub, s)[None, :]) / r
         sy = (dy[rim, None] + np.repeat(sub, s)[None, :]) / r
         val[rim] = shading(sx, sy, lit_direction, phase, law_l).mean(axis=1)
-    patch: NDArray[Any] = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
-    patch[take] = val
+    patch[by0 - y0 : by1 - y0, bx0 - x0 : bx1 - x0][take] = val
     if cov is not None:
         kernel = gaussian_kernel(cov).astype(np.float32)
         patch = cv2.filter2D(patch, -1, kernel, borderType=cv2.BORDER_CONSTANT)
