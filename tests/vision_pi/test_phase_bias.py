@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from skyhold.vision_pi.phase_bias import (
+    _day_box,
     corrected_points,
     lit_disc,
     phase_from_fill,
@@ -73,3 +74,24 @@ def test_radial_bias_pairs_points_on_the_same_ray() -> None:
 def test_radial_bias_of_an_empty_model_marks_no_point() -> None:
     bias, ok = radial_bias(np.ones((3, 2)), np.empty((0, 2)), (0.0, 0.0), (0.0, 0.0, 1.0))
     assert not ok.any() and (bias == 0).all()
+
+
+def test_day_box_holds_every_pixel_of_the_disc_on_the_day_side() -> None:
+    """The box lit_disc_patch looks at holds every pixel within r of the centre on the
+    day side of the cut (brute force over a fine grid, random geometries), and is no
+    larger than the disc's box."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        cu, cv, r = rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(1, 60)
+        t = rng.uniform(-math.pi, math.pi)
+        cut = rng.uniform(-1.2 * r, 1.2 * r)
+        x0, y0, x1, y1 = _day_box(cu, cv, r, math.cos(t), math.sin(t), cut)
+        g = np.linspace(-r, r, 161)
+        x, y = np.meshgrid(g, g)
+        on = (x * x + y * y <= r * r) & (x * math.cos(t) + y * math.sin(t) > cut)
+        if not on.any():
+            continue
+        u, v = cu + x[on], cv + y[on]
+        assert x0 <= u.min() and u.max() < x1 and y0 <= v.min() and v.max() < y1
+        assert x0 >= math.floor(cu - r) - 1 and x1 <= math.ceil(cu + r) + 2
+        assert y0 >= math.floor(cv - r) - 1 and y1 <= math.ceil(cv + r) + 2
