@@ -453,13 +453,13 @@ def test_a_gibbous_moon_near_full_is_found_by_its_terminator(law: str, radius: f
 
 
 def _noise_free_partial_moon(
-    phase_deg: float, law: str
+    phase_deg: float, law: str, blur: float = 2.2
 ) -> tuple[IndependentScene, NDArray[np.float32], NDArray[np.float64]]:
-    """A noise-free partial Moon of the independent renderer (r = 20.2 px, 2.2 px blur,
+    """A noise-free partial Moon of the independent renderer (r = 20.2 px, ``blur`` px,
     lit towards 0.5 rad) on a 160 x 160 frame: (scene, image, 96 rays on its contour)."""
     from .render import Scene, moon_signal
 
-    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=2.2)
+    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=blur)
     sc = replace(sc, phase=math.radians(phase_deg), limb_angle=0.5, law=law)  # type: ignore[arg-type]
     x0, y0, patch = moon_signal(sc)
     img = np.zeros((160, 160), np.float32)
@@ -512,16 +512,7 @@ def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> No
     own (``EdgeEstimate.per_ray``): on every other ray of a half Moon the points are
     exactly those of the full set on the same rays (the phase-bias model runs on the
     on-arc rays alone); with several trial blurs the choice of blur couples the rays."""
-    from .render import Scene, moon_signal
-
-    sc = Scene(width=160, height=160, u=80.3, v=79.6, radius=20.2, blur=1.5)
-    sc = replace(sc, phase=math.radians(90.0), limb_angle=0.5)
-    x0, y0, patch = moon_signal(sc)
-    img = np.zeros((160, 160), np.float32)
-    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
-    mask = (img > 0.05 * img.max()).astype(np.uint8)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    rays = det_mod._decimate(max(contours, key=len).reshape(-1, 2).astype(np.float64), 96)
+    sc, img, rays = _noise_free_partial_moon(90.0, "lunar_lambert", blur=1.5)
     centre = (sc.u + 0.4, sc.v - 0.3)
     est = det_mod.EdgeEstimate((1.6,), 8.4, True)
     assert est.per_ray
