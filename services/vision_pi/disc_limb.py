@@ -34,19 +34,26 @@ FloatArray = NDArray[np.float64]
 HIGHLAND_QUANTILE = 0.75
 
 
-def limb_weights(heights: FloatArray) -> FloatArray | None:
-    """Per limb point, min(a / a_ref, a_ref / a)^2 for its step height ``a`` (DN) and
-    the highlands' ``a_ref`` (the heights' upper quartile), 0 for a <= 0; None when
-    fewer than 8 points or no positive reference (then the points are equals)."""
+def highland_height(heights: FloatArray) -> float | None:
+    """The highlands' step height (DN): the heights' upper quartile by nearest rank;
+    None for fewer than 8 heights or a reference that is not positive."""
     h = np.asarray(heights, dtype=np.float64)
     n = int(h.size)
     if n < 8:
         return None
     k = min(n - 1, int(HIGHLAND_QUANTILE * (n - 1) + 0.5))  # nearest rank (a partition:
     ref = float(np.partition(h, k)[k])  # np.quantile costs ~10x more on ~100 values)
-    if not ref > 0:
+    return ref if ref > 0 else None
+
+
+def limb_weights(heights: FloatArray) -> FloatArray | None:
+    """Per limb point, min(a / a_ref, a_ref / a)^2 for its step height ``a`` (DN) and
+    the highlands' ``a_ref`` (the heights' upper quartile), 0 for a <= 0; None when
+    fewer than 8 points or no positive reference (then the points are equals)."""
+    ref = highland_height(heights)
+    if ref is None:
         return None
-    q = np.maximum(h * (1.0 / ref), 0.0)
+    q = np.maximum(np.asarray(heights, dtype=np.float64) * (1.0 / ref), 0.0)
     q = np.minimum(q, 1.0 / np.maximum(q, 1e-9))
     q *= q
     return q
@@ -68,14 +75,11 @@ def shading_fall(
     Maria that move limb points inward sit on the limb's highland level or lower it
     only where they are (they do not follow the terminator's shape over the dark half),
     so their c1 scatters about 0. Returns (0, inf) for fewer than 8 points."""
+    ref = highland_height(heights)
+    if ref is None:
+        return 0.0, float("inf")
     h = np.asarray(heights, dtype=np.float64)
     n = int(h.size)
-    if n < 8:
-        return 0.0, float("inf")
-    k = min(n - 1, int(HIGHLAND_QUANTILE * (n - 1) + 0.5))
-    ref = float(np.partition(h, k)[k])
-    if not ref > 0:
-        return 0.0, float("inf")
     q = np.minimum(np.maximum(h / ref, 0.0), 1.0)
     phi = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
     t = np.maximum(np.cos(phi - dark), 0.0)

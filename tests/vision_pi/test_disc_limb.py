@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from skyhold.vision_pi.detector import robust_circle
-from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
+from skyhold.vision_pi.disc_limb import highland_height, limb_weights, shading_fall
 
 
 def test_weights_are_the_squared_height_ratio_to_the_highlands_either_way() -> None:
@@ -81,3 +81,10 @@ def test_maria_on_the_highlands_level_or_elsewhere_give_no_fall() -> None:
 def test_shading_fall_needs_eight_points() -> None:
     _, pts = _ring(7)
     assert shading_fall(np.ones(7), pts, 30.0, 40.0, 0.0) == (0.0, math.inf)
+
+
+def test_highland_height_is_the_upper_quartile_by_nearest_rank() -> None:
+    heights = np.arange(1.0, 10.0)  # 9 heights: rank round(0.75 x 8) = 6 -> 7.0
+    assert highland_height(heights) == 7.0
+    assert highland_height(heights[:7]) is None  # fewer than 8
+    assert highland_height(-heights) is None  # no positive reference
