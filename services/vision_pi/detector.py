@@ -1195,6 +1195,21 @@ def _blur_trials(
     return (bracket[k],), None
 
 
+def position_angles(
+    points: FloatArray, centre: tuple[float, float], direction: float
+) -> FloatArray:
+    """Position angles (rad) of ``points`` (N, 2) px about ``centre`` (u, v) px, from
+    ``direction`` (rad, image angle), wrapped to [-pi, pi)."""
+    ang = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0]) - direction
+    return np.asarray((ang + math.pi) % (2.0 * math.pi) - math.pi, dtype=np.float64)
+
+
+def psf_sigma(edge_sigma: float) -> float:
+    """The PSF's Gaussian sigma (px) from a limb edge's fitted width ``edge_sigma`` px:
+    less the pixel's own box (variance 1/12 px^2), at least 0.3 px."""
+    return math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
+
+
 def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
     """How much a least-squares centre sigma understates the truth when the circle's
     radial residuals are correlated along the limb: sqrt((1 + rho) / (1 - rho)) for
@@ -1699,8 +1714,7 @@ def _detect_moon(
             if not off > max(0.05, 0.003 * r):
                 break
             theta = math.atan2(centroid[1] - cv, centroid[0] - cu)
-            ang = np.arctan2(pts[:, 1] - cv, pts[:, 0] - cu) - theta
-            ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+            ang = position_angles(pts, (cu, cv), theta)
             arc = pts[np.abs(ang) < math.radians(cfg.limb_half_arc_deg)]
             if arc.shape[0] < 8:
                 break
@@ -1725,8 +1739,7 @@ def _detect_moon(
         # along the ray: not near a cusp, where the terminator closes in)
         depth = 2.0 * float(edges.sigma.max()) + 3.0
         dx, dy = pts[:, 0] - cu, pts[:, 1] - cv
-        ang = np.arctan2(dy, dx) - theta
-        ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+        ang = position_angles(pts, (cu, cv), theta)
         dist = np.maximum(np.hypot(dx, dy), 1e-9)
         scale = np.maximum(r - depth, 0.0) / dist
         ix = np.rint(cu + dx * scale).astype(np.int64)
@@ -1780,7 +1793,7 @@ def _detect_moon(
         if cfg.radius_prior_px is not None:
             prior = (cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px))
         lit = labels == cand.label
-        sig0 = math.sqrt(max(0.09, blur * blur - 1.0 / 12.0))
+        sig0 = psf_sigma(blur)
         band = max(4.0, 3.0 * sig0)
         su, sv, sr = cu, cv, r
         start_blur = (sig0, 0.3)
@@ -1869,7 +1882,7 @@ def _psf_anisotropy(
     ``ANISOTROPY_MIN``) or not resolvable."""
     cu, cv, _ = circle
     sig = measured.mean_sigma
-    psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
+    psf = psf_sigma(sig)
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf)
     blurs = step_ramp_blurs(sig)
@@ -1964,7 +1977,7 @@ def _phase_corrected_circle(
     if len(data) < 8:
         return None
     sig = est.directional.mean_sigma if est.directional is not None else est.sigmas[0]
-    psf = math.sqrt(max(0.09, sig * sig - 1.0 / 12.0))
+    psf = psf_sigma(sig)
     cov = None
     if est.directional is not None:
         shape_free = _psf_anisotropy(
@@ -1992,17 +2005,13 @@ def _phase_corrected_circle(
     # the estimator's samples lie within ``reach`` of the rays' contour points, which
     # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
     margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
-    d = data.points - np.array(rc)
-    ang = (np.arctan2(d[:, 1], d[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
-    on_arc = np.abs(ang) < half_arc
+    on_arc = np.abs(position_angles(data.points, rc, theta)) < half_arc
     model_rays = rays
     if est.per_ray:
         # only the on-arc data points are corrected: the model's points are needed on
         # their rays alone (a point lies on its ray from ``rc``: the same angle, to
         # float rounding; 1e-3 rad of slack keeps every such ray)
-        dr = rays - np.array(rc)
-        ra = (np.arctan2(dr[:, 1], dr[:, 0]) - theta + math.pi) % (2.0 * math.pi) - math.pi
-        model_rays = rays[np.abs(ra) < half_arc + 1e-3]
+        model_rays = rays[np.abs(position_angles(rays, rc, theta)) < half_arc + 1e-3]
     out = None
     for _ in range(passes):
         mx, my, model = lit_disc_patch(

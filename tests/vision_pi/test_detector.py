@@ -526,3 +526,14 @@ def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> No
         k = int(np.argmin(np.abs(af - a)))
         assert abs(af[k] - a) < 1e-9
         assert np.array_equal(full.points[k], p)
+
+
+def test_position_angles_are_wrapped_about_the_direction() -> None:
+    pts = np.array([[6.0, 7.0], [5.0, 8.0], [4.0, 7.0], [5.0, 6.0]])  # round (5, 7)
+    ang = det_mod.position_angles(pts, (5.0, 7.0), math.pi / 2)
+    assert np.allclose(ang, [-math.pi / 2, 0.0, math.pi / 2, -math.pi])
+
+
+def test_psf_sigma_takes_the_pixel_box_out_of_the_edge_width() -> None:
+    assert det_mod.psf_sigma(math.sqrt(1.0 + 1.0 / 12.0)) == pytest.approx(1.0)
+    assert det_mod.psf_sigma(0.1) == pytest.approx(0.3)  # the floor
