@@ -232,13 +232,14 @@ class FolderCamera:
 
 def read_image(path: str | Path) -> NDArray[Any]:
     """Read an image file as gray or BGR (8 or 16 bit); :class:`UnreadableFrame` if not."""
+    if not Path(path).exists():  # before OpenCV, which warns on stderr of its own
+        raise UnreadableFrame(str(path), "no such file")
     try:
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     except cv2.error as exc:
         raise UnreadableFrame(str(path), str(exc)) from None
     if image is None:
-        reason = "no such file" if not Path(path).exists() else "not a readable image"
-        raise UnreadableFrame(str(path), reason)
+        raise UnreadableFrame(str(path), "not a readable image")
     if image.dtype not in (np.uint8, np.uint16):
         raise UnreadableFrame(str(path), f"unsupported pixel type {image.dtype}")
     return np.asarray(image)

@@ -16,6 +16,18 @@ import pytest
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
 
 
+def test_detect_on_a_missing_file_is_one_line_on_stderr_and_exit_1(tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "skyhold", "vision", "detect", str(missing)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [f"skyhold vision detect: {missing}: no such file"]
+
+
 def test_detect_json_on_png_files_including_an_unreadable_one(tmp_path: Path) -> None:
     rng = np.random.default_rng(9)
     moon = tmp_path / "moon.png"
