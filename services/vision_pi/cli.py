@@ -98,10 +98,13 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
         type=_positive,
         default=None,
         metavar="PX",
-        help="known Moon radius, px: pulls the limb-model fit of a partial Moon "
-        "towards it (no effect on a full disc). Use it for thin crescents "
-        "(beyond ~115 deg phase) with known optics: focal length in px "
-        "(calibrated) times the Moon's angular radius of the night. Not "
+        help="known Moon radius, px: one more observation in a partial Moon's limb "
+        "fit (--limb-fit phase or model; no effect on a full disc): focal length "
+        "in px (calibrated) times the Moon's angular radius of the night. It helps "
+        "where noise limits (an under-exposed crescent at 640x480: 0.65 -> 0.25 px "
+        "worst with the exact radius); where the limb points are biased (maria "
+        "along a blurred limb) it moves that bias into the centre (a half Moon at "
+        "1296x972: 0.32 -> 1.0 px): see docs/vision.md. Not "
         "taken from the camera model: its moon_radius_px assumes the mean "
         "0.518 deg and the nominal focal length, while the Moon's apparent "
         "size varies by -5..+8 %% with its distance, and a prior 1 %% off "
@@ -125,7 +128,7 @@ def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespa
         return
     if args.target != "moon" or args.limb_fit == "fast" or args.method == "moments":
         p.error(
-            "--radius-prior-px acts only on the limb-model fit: it needs --target moon, "
+            "--radius-prior-px acts only on a partial Moon's limb fit: it needs --target moon, "
             "--limb-fit phase or model and --method auto or limb"
         )
 

@@ -1234,6 +1234,7 @@ def robust_circle(
     c: float = 4.0,
     iterations: int = 8,
     prior: FloatArray | None = None,
+    radius_prior: tuple[float, float] | None = None,
 ) -> tuple[float, float, float, NDArray[np.bool_]]:
     """Circle through ``points`` by iteratively reweighted least squares with Tukey's
     biweight on the radial residuals (``c`` robust sigmas, 1.4826 x MAD about their
@@ -1241,6 +1242,9 @@ def robust_circle(
     Edge points pulled by a cloud edge or a mare rim get a small or zero weight
     instead of a hard in/out decision. ``prior``: per point weights (>= 0) the
     biweight's multiply (:func:`~skyhold.vision_pi.disc_limb.limb_weights`).
+    ``radius_prior`` = (r0, sigma) px: one more observation r = r0 of variance
+    sigma^2 (a point of unit weight has the residuals' robust variance s^2, so the
+    prior's weight is s^2 / sigma^2).
     Returns (u, v, r, mask of weight > 0)."""
     cu, cv, r = start
     sel = np.ones(points.shape[0], dtype=bool)
@@ -1259,7 +1263,12 @@ def robust_circle(
             break
         sel = w > 0
         jt[0], jt[1], jt[2] = dx / dist, dy / dist, 1.0
-        sol = _solve3((jt * w) @ jt.T, (jt * w) @ res)
+        normal, rhs = (jt * w) @ jt.T, (jt * w) @ res
+        if radius_prior is not None:
+            wp = (s / max(radius_prior[1], 1e-6)) ** 2
+            normal[2, 2] += wp
+            rhs[2] += wp * (radius_prior[0] - r)
+        sol = _solve3(normal, rhs)
         if sol is None:
             break
         cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
@@ -1755,13 +1764,7 @@ def _detect_moon(
                 cu, cv, r = su, sv, sr
                 n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
                 step_ramp_circle = True
-    if (
-        method == "limb"
-        and theta is not None
-        and cfg.phase_bias
-        and cfg.method != "moments"
-        and cfg.radius_prior_px is None  # the known-radius limb model: the crescents' tool
-    ):
+    if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
         # a partial Moon: its circle through step + ramp limb points corrected for the
         # blur's bias on each ray, measured by the same estimator on a noise-free model
         # of the lit part (module phase_bias: the strip between limb and terminator)
@@ -1783,15 +1786,14 @@ def _detect_moon(
                 _quantile(signal[box][inside].astype(np.float64), 0.9),
                 cfg.detect_sigma * noise,
             ),
+            radius_prior=_radius_prior(cfg),
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
             n_limb = int(limb_pts.shape[0])
             method = "limb_phase"  # the limb model (no terminator, no maria) not after it
     if method == "limb" and cfg.limb_model and theta is not None:
-        prior = None
-        if cfg.radius_prior_px is not None:
-            prior = (cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px))
+        prior = _radius_prior(cfg)
         lit = labels == cand.label
         sig0 = psf_sigma(blur)
         band = max(4.0, 3.0 * sig0)
@@ -1945,6 +1947,13 @@ class EdgeEstimate:
         return self.directional is None and len(self.sigmas) == 1
 
 
+def _radius_prior(cfg: DetectorConfig) -> tuple[float, float] | None:
+    """The known radius and its sigma (px), or None."""
+    if cfg.radius_prior_px is None:
+        return None
+    return cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px)
+
+
 def _phase_corrected_circle(
     signal: NDArray[np.float32],
     rays: FloatArray,
@@ -1955,6 +1964,7 @@ def _phase_corrected_circle(
     half_arc: float,
     lit: tuple[float, float, float] | None = None,
     passes: int = 2,
+    radius_prior: tuple[float, float] | None = None,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -2027,7 +2037,7 @@ def _phase_corrected_circle(
         if int(sel.sum()) < 16:
             return out
         pts = corrected_points(data.points[sel], bias[sel], rc)
-        su, sv, sr, used = robust_circle(pts, (cu, cv, r))
+        su, sv, sr, used = robust_circle(pts, (cu, cv, r), radius_prior=radius_prior)
         # the correction moves each point by the model's bias on its ray; through an
         # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
         # their largest (centre along the lit direction against radius): a circle
@@ -2035,7 +2045,7 @@ def _phase_corrected_circle(
         # uncorrected, or a quarter of the radius from the start (the lit part's
         # extent: the same bound as the final centroid test), is a failed fit (a
         # short, noisy arc fitted by a huge circle: r = 3e5 px once), not a correction
-        nu, nv, nr, _ = robust_circle(data.points[sel], (cu, cv, r))
+        nu, nv, nr, _ = robust_circle(data.points[sel], (cu, cv, r), radius_prior=radius_prior)
         limit = 1.0 + 3.0 * float(np.abs(bias[sel]).max())
         far = 0.25 * circle[2]
         if not (

@@ -146,8 +146,8 @@ def test_radius_prior_flags_reach_the_detector_config() -> None:
         (["--radius-prior-px", "big"], "not a number: 'big'"),
         (["--radius-prior-px", "20", "--radius-prior-sigma-px", "0"], "must be a positive"),
         (["--radius-prior-sigma-px", "0.1"], "--radius-prior-sigma-px needs --radius-prior-px"),
-        (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on the limb-model fit"),
-        (["--radius-prior-px", "20", "--target", "colour"], "acts only on the limb-model fit"),
+        (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on a partial Moon's"),
+        (["--radius-prior-px", "20", "--target", "colour"], "acts only on a partial Moon's"),
     ],
 )
 def test_bad_radius_prior_flags_are_argparse_errors(

@@ -36,7 +36,9 @@ from skyhold.vision_pi.synthetic_sky import (
     render,
 )
 
+from .render import Mare as IndependentMare
 from .render import Scene as IndependentScene
+from .render import render as render_independent
 
 Renderer = Callable[[SkyScene, np.random.Generator], Image]
 
@@ -110,8 +112,9 @@ def test_other_phases_give_the_disc_not_the_lit_part(phase_deg: float) -> None:
 def test_known_radius_prior_holds_a_130_deg_crescent_at_640x480() -> None:
     # free radius: 0.54 px RMS, 1.07 px max (20 frames); prior at the true radius
     # (sigma 0.1 px): 0.20 / 0.33 px; prior 1 % too large: 0.34 / 0.47 px
+    # (the limb-model fit, ``--limb-fit model``: on these frames of its own law)
     r0 = CameraModel.for_mode("640x480").moon_radius_px
-    cfg = DetectorConfig(radius_prior_px=r0, radius_prior_sigma_px=0.1)
+    cfg = DetectorConfig(radius_prior_px=r0, radius_prior_sigma_px=0.1, phase_bias=False)
     errs, methods = _errors("640x480", math.radians(130.0), 5, seed=2, config=cfg)
     assert float(errs.max()) < 0.5
     assert methods == {"limb_model"}
@@ -125,13 +128,60 @@ def test_radius_prior_flags_halve_the_error_on_a_130_deg_crescent() -> None:
     p = argparse.ArgumentParser()
     _add_detector_arguments(p)
     r0 = CameraModel.for_mode("640x480").moon_radius_px
-    prior = _config(p.parse_args(["--radius-prior-px", repr(r0), "--radius-prior-sigma-px", "0.1"]))
-    free, _ = _errors("640x480", math.radians(130.0), 6, seed=2, config=_config(p.parse_args([])))
+    model = ["--limb-fit", "model"]
+    prior = _config(
+        p.parse_args([*model, "--radius-prior-px", repr(r0), "--radius-prior-sigma-px", "0.1"])
+    )
+    free_cfg = _config(p.parse_args(model))
+    free, _ = _errors("640x480", math.radians(130.0), 6, seed=2, config=free_cfg)
     held, methods = _errors("640x480", math.radians(130.0), 6, seed=2, config=prior)
     assert methods == {"limb_model"}
     rms_free, rms_held = (float(np.sqrt(np.mean(e**2))) for e in (free, held))
     assert rms_held < 0.7 * rms_free
     assert float(held.max()) < 0.35
+
+
+def test_radius_prior_keeps_the_phase_corrected_circle_on_a_crescent_with_maria() -> None:
+    """With a known radius the default fit stays the phase-corrected circle, the prior
+    one more observation in its Tukey fit: it used to hand the frame to the limb-model
+    fit, which has no maria (this 130 deg crescent at 1296x972, Minnaert shading, four
+    maria, one on the lit limb: 4.5-4.9 px off on 4 noise draws with the exact radius,
+    0.02-0.11 px without a prior; with it now 0.03-0.11 px)."""
+    mare = IndependentMare
+    sc = IndependentScene.for_mode(
+        "1296x972",
+        u=1097.14, v=614.64, phase=math.radians(130.0), limb_angle=4.906,
+        law="minnaert", law_k=0.616, blur=1.274,
+        maria=(
+            mare((0.4339, -0.6656, 0.6072), 0.4384, 0.505, 0.04),
+            mare((0.4191, -0.8798, 0.2243), 0.3487, 0.454, 0.04),
+            mare((-0.0514, -0.4058, 0.9125), 0.4276, 0.542, 0.04),
+            mare((0.6678, 0.7236, 0.1742), 0.3086, 0.582, 0.04),
+        ),
+    )  # fmt: skip
+    cfg = DetectorConfig(radius_prior_px=sc.radius, radius_prior_sigma_px=0.2)
+    for seed in range(2):
+        d = detect(render_independent(sc, np.random.default_rng(seed)), cfg)
+        assert d.found and d.method == "limb_phase", d
+        assert math.hypot(d.u - sc.u, d.v - sc.v) < 0.3, d
+
+
+def test_robust_circle_radius_prior_is_one_more_observation() -> None:
+    """On a 60 deg arc the centre along the arc's axis trades against the radius; the
+    known radius takes that out. A sigma far above the points' scatter leaves the
+    free fit."""
+    rng = np.random.default_rng(4)
+    t = np.linspace(-math.pi / 6, math.pi / 6, 40)
+    rad = 25.0 + rng.normal(0.0, 0.15, t.size)
+    pts = np.column_stack([40.0 + rad * np.cos(t), 30.0 + rad * np.sin(t)])
+    start = (39.0, 30.5, 24.0)
+    free = robust_circle(pts, start)
+    held = robust_circle(pts, start, radius_prior=(25.0, 0.01))
+    loose = robust_circle(pts, start, radius_prior=(25.0, 1e6))
+    assert abs(held[2] - 25.0) < 0.02
+    err_free, err_held = (math.hypot(c[0] - 40.0, c[1] - 30.0) for c in (free, held))
+    assert err_held < 0.5 * err_free
+    assert loose[:3] == pytest.approx(free[:3], abs=1e-6)
 
 
 def test_half_moon_with_albedo_texture() -> None:
@@ -434,7 +484,6 @@ def test_a_gibbous_moon_near_full_is_found_by_its_terminator(law: str, radius: f
     full, then as gibbous by its terminator's inward deficit and the step heights that
     fall towards it (cos i -> 0 there). With the heights' test made impossible to pass
     the same frames are discs: that decision is what finds them."""
-    from .render import render as render_independent
 
     for s in range(3):
         sc = IndependentScene(
