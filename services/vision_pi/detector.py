@@ -172,6 +172,8 @@ class DetectorConfig:
             fraction of r nearer its centre than the lit area implies
             (:func:`phase_mismatch`) is refused (``no_candidate``).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
+        phase_bias_clip: the phase-bias model clips where the frame's Moon clips
+            (its scale from the count of clipped pixels): a clipped limb's profile.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -215,6 +217,7 @@ class DetectorConfig:
     phase_mismatch_max: float = 0.25
     full_disc_fill: float = 0.95
     radius_prior_px: float | None = None
+    phase_bias_clip: bool = True
     radius_prior_sigma_px: float = 0.2
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
@@ -1787,6 +1790,11 @@ def _detect_moon(
                 cfg.detect_sigma * noise,
             ),
             radius_prior=_radius_prior(cfg),
+            clipped=(
+                (cand.x0, cand.y0, inside & (gray[box] >= sat))
+                if cfg.phase_bias_clip and n_sat
+                else None
+            ),
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1954,6 +1962,62 @@ def _radius_prior(cfg: DetectorConfig) -> tuple[float, float] | None:
     return cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px)
 
 
+def _model_clip(
+    signal: NDArray[np.float32],
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    psf: float,
+    cov: tuple[float, float, float] | None,
+    clipped: tuple[int, int, NDArray[np.bool_]],
+) -> float | None:
+    """The phase-bias model's level (its own units) at which the frame's Moon clips:
+    the median of the model over the clipped region's boundary pixels (clipped, with an
+    unclipped 4-neighbour), where the true brightness crosses the saturated level. Local:
+    neither the Moon's brightness nor the shading law (the model's is not the frame's)
+    enters; a mare inside the clipped band adds a minority of boundary pixels. None if
+    fewer than 8 boundary pixels lie on the model."""
+    mx, my, model = lit_disc_patch(
+        (int(signal.shape[0]), int(signal.shape[1])), circle, theta, phase, psf, cov=cov
+    )
+    if model.size == 0:
+        return None
+    on = np.zeros(model.shape, dtype=bool)
+    _mask_on(on, (mx, my), clipped, True)
+    inner = on.copy()
+    inner[1:, :] &= on[:-1, :]
+    inner[:-1, :] &= on[1:, :]
+    inner[:, 1:] &= on[:, :-1]
+    inner[:, :-1] &= on[:, 1:]
+    edge = on & ~inner
+    if int(np.count_nonzero(edge)) < 8:
+        return None
+    return _quantile(model[edge].astype(np.float64), 0.5)
+
+
+def _mask_on(
+    target: NDArray[np.generic],
+    at: tuple[int, int],
+    clipped: tuple[int, int, NDArray[np.bool_]],
+    value: NDArray[Any] | bool,
+) -> None:
+    """Set ``target`` (its top-left pixel at ``at`` in the frame's window) to ``value``
+    on the pixels of the ``clipped`` mask (x0, y0, mask) it covers, in place; ``value``
+    an array of ``target``'s shape takes its own values there."""
+    (mx, my), (bx, by, mask) = at, clipped
+    h, w = target.shape[:2]
+    x0, y0 = max(mx, bx), max(my, by)
+    x1, y1 = min(mx + w, bx + mask.shape[1]), min(my + h, by + mask.shape[0])
+    if x1 <= x0 or y1 <= y0:
+        return
+    sub = target[y0 - my : y1 - my, x0 - mx : x1 - mx]
+    on = mask[y0 - by : y1 - by, x0 - bx : x1 - bx]
+    if isinstance(value, np.ndarray):
+        sub[on] = value[y0 - my : y1 - my, x0 - mx : x1 - mx][on]
+    else:
+        sub[on] = value
+
+
 def _phase_corrected_circle(
     signal: NDArray[np.float32],
     rays: FloatArray,
@@ -1965,6 +2029,7 @@ def _phase_corrected_circle(
     lit: tuple[float, float, float] | None = None,
     passes: int = 2,
     radius_prior: tuple[float, float] | None = None,
+    clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -1976,7 +2041,13 @@ def _phase_corrected_circle(
     is fitted to those within ``half_arc`` rad of the lit direction; a second pass
     renders the model at that circle. ``lit`` = (area px, level DN, threshold DN): the
     lit part's area above the detection threshold and its 90th-percentile level, to
-    refine ``phase`` through the same threshold on the model. Returns (u, v, r, the
+    refine ``phase`` through the same threshold on the model. ``clipped`` = (x0, y0,
+    mask): the Moon's pixels at the saturated level (a mask on the box at x0, y0 of
+    ``signal``): the sensor clips after the optics' blur, so a clipped limb is a
+    flattened blurred step and the model must clip too: on those pixels (only: a mare
+    on the rim leaves its pixels unclipped in the frame, and the model has no maria)
+    to the model's level at the clipped region's boundary (:func:`_model_clip`);
+    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. Returns (u, v, r, the
     corrected points used) or None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
@@ -2022,6 +2093,11 @@ def _phase_corrected_circle(
         # their rays alone (a point lies on its ray from ``rc``: the same angle, to
         # float rounding; 1e-3 rad of slack keeps every such ray)
         model_rays = rays[np.abs(position_angles(rays, rc, theta)) < half_arc + 1e-3]
+    model_clip = (
+        None
+        if clipped is None
+        else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped)
+    )
     out = None
     for _ in range(passes):
         mx, my, model = lit_disc_patch(
@@ -2029,6 +2105,8 @@ def _phase_corrected_circle(
         )
         if model.size == 0:
             return out
+        if model_clip is not None and clipped is not None:
+            _mask_on(model, (mx, my), clipped, np.minimum(model, np.float32(model_clip)))
         shift = np.array([mx, my], dtype=np.float64)
         # on the model's patch: rays and centre shifted
         ref = est.on(model, model_rays - shift, (rc[0] - mx, rc[1] - my))

@@ -166,6 +166,27 @@ def test_radius_prior_keeps_the_phase_corrected_circle_on_a_crescent_with_maria(
         assert math.hypot(d.u - sc.u, d.v - sc.v) < 0.3, d
 
 
+def test_an_over_exposed_half_moon_is_corrected_with_its_clipped_limb() -> None:
+    """x1.5 exposure: a lunar-Lambert rim (up to 1 + L of the disc's centre) clips over
+    ~500 px along the lit limb at 1296x972. The blurred limb then is a clipped step,
+    which the step + ramp profile puts further out than a blurred one; the phase-bias
+    model clipped on the same pixels measures that. Noise-free, the model's own law:
+    0.04-0.10 px with the clip modelled, 0.24-0.32 without."""
+    for angle in (0.3, 1.2, 2.0, 4.0):
+        sc = IndependentScene.for_mode(
+            "1296x972", phase=math.radians(90.0), limb_angle=angle, law="lunar_lambert",
+            law_k=0.6, blur=1.8, exposure=1.5, read_noise_dn=0.0, electrons_per_dn=1e9,
+        )  # fmt: skip
+        sc = replace(sc, u=sc.u + 0.3, v=sc.v - 0.2)
+        img = render_independent(sc, np.random.default_rng(1))
+        assert int(np.count_nonzero(img == 255)) > 300
+        on = detect(img)
+        off = detect(img, DetectorConfig(phase_bias_clip=False))
+        assert on.method == "limb_phase", on
+        assert math.hypot(on.u - sc.u, on.v - sc.v) < 0.15, on
+        assert math.hypot(off.u - sc.u, off.v - sc.v) > 0.2, off
+
+
 def test_robust_circle_radius_prior_is_one_more_observation() -> None:
     """On a 60 deg arc the centre along the arc's axis trades against the radius; the
     known radius takes that out. A sigma far above the points' scatter leaves the

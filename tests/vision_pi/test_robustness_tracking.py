@@ -30,15 +30,13 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "2592x1944"): 0.149,
     ("blur", "gibbous", "640x480"): 0.323,
     ("blur", "half", "640x480"): 0.551,
-    ("over", "half", "1296x972"): 0.307,
     ("under", "half", "640x480"): 0.700,
     ("under", "half", "1296x972"): 0.403,
     ("combined", "full", "1296x972"): 0.114,
     ("combined", "gibbous", "640x480"): 0.416,
-    ("combined", "half", "2592x1944"): 0.303,
     ("combined_large", "full", "640x480"): 0.129,
-    ("combined_large", "gibbous", "640x480"): 0.316,
-    ("combined_large", "gibbous", "1296x972"): 0.782,
+    ("combined_large", "gibbous", "640x480"): 0.319,
+    ("combined_large", "gibbous", "1296x972"): 0.800,
     ("combined_large", "half", "640x480"): 0.358,
 }
 
