@@ -129,8 +129,9 @@ def _albedo(x: F64, y: F64, z: F64, caps: tuple[Cap, ...], multiply: bool) -> F6
     return a
 
 
-def render_optics(scene: OpticsScene, rng: np.random.Generator) -> NDArray[np.uint8]:
-    """The 8-bit frame: textured Lommel-Seeliger Moon, PSF, sky, vignetting, noise, JPEG."""
+def optics_signal(scene: OpticsScene) -> F64:
+    """The noise-free frame (DN, float): textured Lommel-Seeliger Moon through the PSF,
+    over the sky, vignetted; what :func:`render_optics` adds its noise to."""
     kern = psf_kernel(scene)
     margin = kern.shape[0] // 2 + 3
     x0 = math.floor(scene.u - scene.radius) - margin
@@ -159,6 +160,12 @@ def render_optics(scene: OpticsScene, rng: np.random.Generator) -> NDArray[np.ui
         xs = (np.arange(w) - (w - 1) / 2.0) / (w / 2.0)
         ys = (np.arange(h) - (h - 1) / 2.0) / (h / 2.0)
         img *= 1.0 - scene.vignette * (xs[None, :] ** 2 + ys[:, None] ** 2) / 2.0
+    return img
+
+
+def render_optics(scene: OpticsScene, rng: np.random.Generator) -> NDArray[np.uint8]:
+    """The 8-bit frame: textured Lommel-Seeliger Moon, PSF, sky, vignetting, noise, JPEG."""
+    img = optics_signal(scene)
     var = np.maximum(img, 0.0) / scene.electrons_per_dn + scene.read_noise_dn**2
     img = img + np.sqrt(var) * rng.standard_normal(img.shape)
     out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
