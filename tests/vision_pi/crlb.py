@@ -266,10 +266,21 @@ def _step_list(names_steps: Sequence[tuple[str, float]], scale: float) -> list[S
 
 @dataclass(frozen=True)
 class Bound:
-    """A frame's centre bound: covariance (px^2) and the parameters it marginalised."""
+    """A frame's Fisher matrix over ``names`` (u, v first) and its centre bound."""
 
-    cov: F64
+    fim: F64
     names: tuple[str, ...]
+
+    @property
+    def cov(self) -> F64:
+        """The (u, v) covariance bound (px^2), every nuisance unknown."""
+        return centre_covariance(self.fim)
+
+    def known(self, *names: str) -> F64:
+        """The (u, v) bound with the parameters ``names`` known (not estimated): e.g.
+        the radius from the camera model, which a radius prior gives the detector."""
+        keep = [i for i, n in enumerate(self.names) if n not in names]
+        return centre_covariance(self.fim[np.ix_(keep, keep)])
 
     @property
     def std(self) -> float:
@@ -290,7 +301,7 @@ def _bound(
     fim = fisher(g, info)
     names = tuple(s.name for s in steps)
     fim[names.index("sky"), names.index("sky")] += outside_sky
-    return Bound(centre_covariance(fim), names)
+    return Bound(fim, names)
 
 
 def render_bound(scene: Scene, step_scale: float = 1.0) -> Bound:
@@ -455,6 +466,10 @@ class Row:
     def max_std(self) -> float:
         return max(b.std for b in self.bounds)
 
+    def p_any_known(self, *names: str) -> float:
+        """P(miss) with the parameters ``names`` known on every frame."""
+        return any_miss_probability([b.known(*names) for b in self.bounds], self.bound)
+
     @property
     def verdict(self) -> str:
         noise = self.p_any >= NOISE_LIMITED_P or self.max_std > self.bound / 3.0
@@ -521,9 +536,14 @@ def suites() -> tuple[Suite, ...]:
     )
 
 
+#: the parameters a prior could give the detector: the radius (camera model), the Sun
+KNOWN_R = ("radius",)
+KNOWN_RS = ("radius", "sun_phase", "sun_limb")
+
 HEADER = (
     f"{'suite':>8} {'kind':>14} {'phase':>8} {'mode':>9} {'bound':>5} {'max err':>7} "
-    f"{'crlb@w':>6} {'rms@w':>6} {'err/cr':>6} {'crlbmax':>7} {'P(miss)':>7} {'h/2':>5}  verdict"
+    f"{'crlb@w':>6} {'rms@w':>6} {'err/cr':>6} {'crlbmax':>7} {'P(miss)':>7} {'h/2':>5} "
+    f"{'crlb|r':>6} {'P|r':>7} {'crlb|rs':>7} {'P|rs':>7}  verdict"
 )
 
 
@@ -534,7 +554,9 @@ def format_row(r: Row) -> str:
     return (
         f"{r.suite:>8} {kind:>14} {phase:>8} {mode:>9} {r.bound:5.1f} {max(r.errors):7.3f} "
         f"{b.std:6.3f} {b.rms:6.3f} {max(r.errors) / b.std:6.1f} {r.max_std:7.3f} "
-        f"{r.p_any:7.1e} {r.halved:5.2f}  {r.verdict}"
+        f"{r.p_any:7.1e} {r.halved:5.2f} {worst_axis_std(b.known(*KNOWN_R)):6.3f} "
+        f"{r.p_any_known(*KNOWN_R):7.1e} {worst_axis_std(b.known(*KNOWN_RS)):7.3f} "
+        f"{r.p_any_known(*KNOWN_RS):7.1e}  {r.verdict}"
     )
 
 
@@ -549,7 +571,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "crlb@w: the worst frame's CRLB std (px, worst axis); rms@w: its sqrt(trace); "
         "crlbmax: the largest over the case's frames;\nP(miss): chance an efficient "
         "unbiased estimator misses the bound on >= 1 of the case's frames; h/2: crlb@w "
-        "at half the steps / crlb@w"
+        "at half the steps / crlb@w;\ncrlb|r, P|r: crlb@w and P(miss) with the radius "
+        "known (the camera model's, a radius prior); crlb|rs, P|rs: with the radius and "
+        "the Sun's direction known (the ephemeris);\nverdict: on crlbmax and P(miss), "
+        "every nuisance unknown"
     )
     print(HEADER, flush=True)
     for s in chosen:

@@ -15,6 +15,7 @@ from scipy.optimize import least_squares
 
 from . import test_robustness as rob
 from .crlb import (
+    Bound,
     Step,
     _sun_moved,
     any_miss_probability,
@@ -181,3 +182,13 @@ def test_recording_sees_the_scenes_a_suite_renders() -> None:
     rng = np.random.default_rng(rob._seed("640x480", "under", "half"))
     assert seen[0] == rob.scene("640x480", "under", "half", 0, rng)
     assert vars(rob)["render"] is render  # restored
+
+
+def test_a_known_nuisance_is_left_out_of_the_inverse() -> None:
+    """u couples to r only: with r estimated var(u) = 1 / (F_uu - F_ur^2 / F_rr),
+    with r known 1 / F_uu."""
+    fim = np.array([[4.0, 0.0, 1.5], [0.0, 2.0, 0.0], [1.5, 0.0, 1.0]])
+    b = Bound(fim, ("u", "v", "radius"))
+    assert b.cov[0, 0] == pytest.approx(1.0 / (4.0 - 1.5**2))
+    assert b.known("radius")[0, 0] == pytest.approx(0.25)
+    assert b.known("radius")[1, 1] == pytest.approx(0.5)
