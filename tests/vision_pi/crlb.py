@@ -18,9 +18,10 @@ theta holds the centre (u, v, px) and the nuisances an estimator does not know: 
 tangent angles, rad: ``sun_phase`` along the phase, ``sun_limb`` across it, regular at
 full Moon where the limb angle is not), the law's parameter (``law_k``) and the sky
 level (DN); for the optics frames the PSF's size (and a motion smear's direction)
-instead of blur and law. Maria, craters, cloud, lights, the sky's gradient, vignetting
-are taken as known, JPEG as absent: each only removes information, so the centre bound
-(the (u, v) block of F^-1) stays a LOWER bound for these frames.
+instead of blur and law. Maria, craters, cloud, lights, the sky's gradient and
+vignetting are taken as known and JPEG as absent: knowing a parameter or reading the
+frame before its compression can only add information, so the centre bound (the
+(u, v) block of F^-1) stays a LOWER bound for these frames.
 
 Sampling: the renderers average SUPERSAMPLE^2 = 16 points a pixel, so their expected
 frame moves in jumps as the limb crosses those points, and differences of it are the

@@ -22,12 +22,15 @@ from .crlb import (
     centre_covariance,
     fisher,
     gradients,
+    main,
     miss_probability,
+    optics_bound,
     pixel_information,
     recording,
     render_bound,
 )
 from .render import Scene, moon_signal, render, sky_signal
+from .render_optics import OpticsScene, Psf
 
 SPOT = {"u": 12.3, "v": 11.6, "amp": 40.0, "s": 2.0, "sky": 5.0}  # px, DN, px, DN
 NOISE = 1.5  # DN, constant
@@ -192,3 +195,19 @@ def test_a_known_nuisance_is_left_out_of_the_inverse() -> None:
     assert b.cov[0, 0] == pytest.approx(1.0 / (4.0 - 1.5**2))
     assert b.known("radius")[0, 0] == pytest.approx(0.25)
     assert b.known("radius")[1, 1] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("psf", ["defocus", "motion"])
+def test_optics_bound_does_not_depend_on_the_step(psf: Psf) -> None:
+    """The defocus disc's and the smear's kernels are sampled (area coverage, rounded
+    positions): their size's difference must still be the kernel's, not its jumps."""
+    sc = OpticsScene(640, 480, 300.3, 200.7, 25.0, math.radians(90.0), 0.4, psf, 2.0, 0.7)
+    b1, b2 = optics_bound(sc).std, optics_bound(sc, 0.5).std
+    assert b2 == pytest.approx(b1, rel=0.05)
+    assert 0.0 < b1 < 0.1
+
+
+def test_main_refuses_an_unknown_suite(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: suites are robust, tracking, optics") and err.count("\n") == 1
