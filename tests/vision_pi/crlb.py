@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -58,10 +58,11 @@ from scipy.special import ndtr
 
 from . import render as render_mod
 from . import render_optics as optics_mod
-from .render import Scene, moon_signal, sky_signal
+from .render import Mare, Scene, moon_signal, sky_signal
 from .render_optics import OpticsScene, Psf, optics_signal
 
 F64 = NDArray[np.float64]
+Case = tuple[str, str, str]  # kind, phase, camera mode
 
 #: the finite-difference step of a parameter at step_scale 1 (px, rad or the law's unit)
 SUB_STEP = 0.125
@@ -239,10 +240,58 @@ def _sun_moved(phase: float, limb: float, d_phase: float, d_limb: float) -> tupl
     return math.acos(max(-1.0, min(1.0, float(m[2])))), math.atan2(float(m[1]), float(m[0]))
 
 
+#: the names of mare i's parameters: its centre's two tangent offsets (rad), radius
+#: (rad) and albedo (relative to the highlands)
+MARE_PARAMS = ("a", "b", "radius", "albedo")
+
+
+def mare_names(i: int) -> tuple[str, ...]:
+    """The parameter names of the scene's i-th mare (``mare{i}_a`` ...)."""
+    return tuple(f"mare{i}_{p}" for p in MARE_PARAMS)
+
+
+def _tangent_basis(c: F64) -> tuple[F64, F64]:
+    """Two unit vectors normal to the unit vector ``c`` and to each other (built on the
+    axis least aligned with c: regular at every c, the disc's centre included)."""
+    axis = np.zeros(3)
+    axis[int(np.argmin(np.abs(c)))] = 1.0
+    e1 = np.cross(c, axis)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(c, e1)
+
+
+def _mare_moved(m: Mare, d_a: float, d_b: float, d_r: float, d_alb: float) -> Mare:
+    """The mare with its centre moved by d_a, d_b (rad, along :func:`_tangent_basis`,
+    renormalised), its angular radius by d_r (rad) and its albedo by d_alb. The rim
+    width stays: it is one constant of the renderer's maria family (Mare.rim = 0.04 rad
+    for every mare drawn), and knowing a parameter only adds information, so the bound
+    with it fixed is still a lower bound of the maria-unknown problem."""
+    c = np.asarray(m.centre, dtype=np.float64)
+    e1, e2 = _tangent_basis(c)
+    n = c + d_a * e1 + d_b * e2
+    n /= np.linalg.norm(n)
+    centre = (float(n[0]), float(n[1]), float(n[2]))
+    return replace(m, centre=centre, radius=m.radius + d_r, albedo=m.albedo + d_alb)
+
+
+def _maria_moved(maria: tuple[Mare, ...], delta: Mapping[str, float]) -> tuple[Mare, ...]:
+    out = []
+    for i, m in enumerate(maria):
+        d = [delta.get(n, 0.0) for n in mare_names(i)]
+        out.append(_mare_moved(m, *d) if any(d) else m)
+    return tuple(out)
+
+
 def _moved(scene: Any, delta: Mapping[str, float]) -> Any:
-    """The scene with its parameters moved (sun_* by :func:`_sun_moved`, sky by the
-    caller)."""
-    kw = {k: getattr(scene, k) + d for k, d in delta.items() if not k.startswith(("sun", "sky"))}
+    """The scene with its parameters moved (sun_* by :func:`_sun_moved`, mare*_ by
+    :func:`_mare_moved`, sky by the caller)."""
+    kw = {
+        k: getattr(scene, k) + d
+        for k, d in delta.items()
+        if not k.startswith(("sun", "sky", "mare"))
+    }
+    if any(k.startswith("mare") for k in delta):
+        kw["maria"] = _maria_moved(scene.maria, delta)
     if "sun_phase" in delta or "sun_limb" in delta:
         kw["phase"], kw["limb_angle"] = _sun_moved(
             scene.phase, scene.limb_angle, delta.get("sun_phase", 0.0), delta.get("sun_limb", 0.0)
@@ -305,14 +354,29 @@ def _bound(
     return Bound(fim, names)
 
 
-def render_bound(scene: Scene, step_scale: float = 1.0) -> Bound:
-    """The centre bound of a tests/vision_pi/render.py frame (Minnaert or lunar-Lambert)."""
+def render_bound(scene: Scene, step_scale: float = 1.0, maria_free: bool = False) -> Bound:
+    """The centre bound of a tests/vision_pi/render.py frame (Minnaert or lunar-Lambert);
+    ``maria_free``: every mare's centre, radius and albedo are nuisances too (the
+    estimator does not know the albedo map)."""
     _, _, patch = moon_signal(scene)
     with _supersampled(render_mod, patch.size):
-        return _render_bound(scene, step_scale)
+        return _render_bound(scene, step_scale, maria_free)
 
 
-def _render_bound(scene: Scene, step_scale: float) -> Bound:
+def _mare_steps(scene: Scene, scale: float) -> list[Step]:
+    """The maria's steps: centre offsets and radius by SUB_STEP / radius (rad: the mare's
+    edge moves by 1/8 px at the disc's centre, as u, v do, a few of the FINE samples;
+    less towards the limb, where the blur smooths it), albedo by 0.01 (the frame is
+    linear in it where the mare is the darkest cap)."""
+    ang = SUB_STEP / scene.radius
+    out: list[Step] = []
+    for i in range(len(scene.maria)):
+        a, b, r, alb = mare_names(i)
+        out += _step_list([(a, ang), (b, ang), (r, ang), (alb, 0.01)], scale)
+    return out
+
+
+def _render_bound(scene: Scene, step_scale: float, maria_free: bool = False) -> Bound:
     sky = sky_signal(scene).astype(np.float64)
     x0, y0, patch = moon_signal(scene)
     box = Box.around(x0, y0, patch.shape[1], patch.shape[0], 2, scene.width, scene.height)
@@ -350,6 +414,8 @@ def _render_bound(scene: Scene, step_scale: float) -> Bound:
     )
     hb = wid * step_scale
     steps.append(Step("blur", hb, "central" if scene.blur >= 1.5 * hb else "forward"))
+    if maria_free:
+        steps += _mare_steps(scene, step_scale)
     return _bound(mean, steps, box.crop(j_full), outside)
 
 
@@ -442,6 +508,8 @@ class Suite:
     errors: Callable[[str, str, str], list[float]]
     frame_bound: Callable[[Any, float], Bound]
     context: tuple[tuple[str, str, str], ...]
+    #: the bound with the maria unknown too (None: not built for this renderer)
+    free_bound: Callable[[Any, float], Bound] | None = None
 
 
 @dataclass(frozen=True)
@@ -454,6 +522,9 @@ class Row:
     errors: tuple[float, ...]
     bounds: tuple[Bound, ...]
     halved: float  # the worst frame's worst-axis std at half the steps / at the steps
+    #: with the maria unknown (empty: not computed), and its h/2 ratio on the worst frame
+    free: tuple[Bound, ...] = ()
+    free_halved: float = math.nan
 
     @property
     def worst(self) -> int:
@@ -473,22 +544,69 @@ class Row:
 
     @property
     def verdict(self) -> str:
-        noise = self.p_any >= NOISE_LIMITED_P or self.max_std > self.bound / 3.0
-        return "noise-limited" if noise else "bias"
+        return _verdict(self.p_any, self.max_std, self.bound)
+
+    @property
+    def p_free(self) -> float:
+        """P(miss) with every mare's parameters unknown too."""
+        return any_miss_probability([b.cov for b in self.free], self.bound)
+
+    @property
+    def verdict_free(self) -> str:
+        return _verdict(self.p_free, max(b.std for b in self.free), self.bound)
 
 
-def measure(suite: Suite, case: tuple[str, str, str]) -> Row:
-    """Run the suite's own frames of ``case`` (kind, phase, mode) and bound each."""
+def _verdict(p_any: float, max_std: float, bound: float) -> str:
+    noise = p_any >= NOISE_LIMITED_P or max_std > bound / 3.0
+    return "noise-limited" if noise else "bias"
+
+
+def conditioning(fim: F64) -> float:
+    """The condition number of the Fisher matrix scaled to a unit diagonal (the matrix
+    :func:`centre_covariance` inverts, zero rows dropped)."""
+    d = np.sqrt(np.maximum(np.diag(fim), 0.0))
+    keep = d > 1e-12 * d.max()
+    ev = np.linalg.eigvalsh(fim[np.ix_(keep, keep)] / np.outer(d[keep], d[keep]))
+    return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
+
+
+def case_scenes(suite: Suite, case: tuple[str, str, str]) -> tuple[list[float], list[Any]]:
+    """The suite's errors (px) on its frames of ``case`` (kind, phase, mode) and their
+    scenes."""
     kind, phase, mode = case
     with recording(suite.module, suite.renderer) as scenes:
         errs = suite.errors(mode, kind, phase)
     if len(scenes) < len(errs):
         raise RuntimeError(f"{suite.name} {case}: {len(scenes)} scenes for {len(errs)} errors")
-    scenes = scenes[len(scenes) - len(errs) :]  # the tracker's lock frame is not scored
+    return errs, scenes[len(scenes) - len(errs) :]  # the tracker's lock frame is not scored
+
+
+def measure(suite: Suite, case: tuple[str, str, str]) -> Row:
+    """Run the suite's own frames of ``case`` (kind, phase, mode) and bound each."""
+    errs, scenes = case_scenes(suite, case)
     bounds = tuple(suite.frame_bound(sc, 1.0) for sc in scenes)
     w = int(np.argmax(errs))
     halved = suite.frame_bound(scenes[w], 0.5).std / bounds[w].std
-    return Row(suite.name, case, suite.bound[phase], tuple(errs), bounds, halved)
+    return Row(suite.name, case, suite.bound[case[1]], tuple(errs), bounds, halved)
+
+
+def measure_free(suite: Suite, case: tuple[str, str, str]) -> Row | None:
+    """As :func:`measure` plus the maria-unknown bound of every frame (None: no frame of
+    the case has maria, or the suite's renderer has no maria-free bound). The known
+    bound's h/2 is not recomputed here (nan: the plain table has it)."""
+    errs, scenes = case_scenes(suite, case)
+    if suite.free_bound is None or not any(sc.maria for sc in scenes):
+        return None
+    bounds = tuple(suite.frame_bound(sc, 1.0) for sc in scenes)
+    free = tuple(suite.free_bound(sc, 1.0) for sc in scenes)
+    w = int(np.argmax(errs))
+    free_halved = suite.free_bound(scenes[w], 0.5).std / free[w].std
+    b = suite.bound[case[1]]
+    return Row(suite.name, case, b, tuple(errs), bounds, math.nan, free, free_halved)
+
+
+def _render_free(scene: Scene, step_scale: float) -> Bound:
+    return render_bound(scene, step_scale, maria_free=True)
 
 
 def suites() -> tuple[Suite, ...]:
@@ -513,6 +631,7 @@ def suites() -> tuple[Suite, ...]:
                 ("gradient", "half", "1296x972"),
                 ("maria", "half", "2592x1944"),
             ),
+            _render_free,
         ),
         Suite(
             "tracking",
@@ -523,6 +642,7 @@ def suites() -> tuple[Suite, ...]:
             trk.tracked_errors,
             render_bound,
             (("maria", "half", "640x480"), ("under", "gibbous", "1296x972")),
+            _render_free,
         ),
         Suite(
             "optics",
@@ -561,13 +681,66 @@ def format_row(r: Row) -> str:
     )
 
 
+FREE_HEADER = (
+    f"{'suite':>8} {'kind':>14} {'phase':>8} {'mode':>9} {'bound':>5} {'max err':>7} "
+    f"{'crlb@w':>6} {'crlbmax':>7} {'P(miss)':>7} {'free@w':>6} {'freemax':>7} "
+    f"{'P|free':>7} {'h/2':>5} {'cond':>7}  {'verdict':>13} {'verdict|free':>13}"
+)
+
+
+def format_free_row(r: Row) -> str:
+    """One line of the maria-unknown table (px): the maria-known bound of the worst
+    frame and the case, then the maria-free one, its h/2 ratio on the worst frame and
+    the largest condition number of the frames' scaled Fisher matrices."""
+    w = r.worst
+    kind, phase, mode = r.case
+    free_max = max(b.std for b in r.free)
+    cond = max(conditioning(b.fim) for b in r.free)
+    return (
+        f"{r.suite:>8} {kind:>14} {phase:>8} {mode:>9} {r.bound:5.1f} {max(r.errors):7.3f} "
+        f"{r.bounds[w].std:6.3f} {r.max_std:7.3f} {r.p_any:7.1e} {r.free[w].std:6.3f} "
+        f"{free_max:7.3f} {r.p_free:7.1e} {r.free_halved:5.2f} {cond:7.1e}  "
+        f"{r.verdict:>13} {r.verdict_free:>13}"
+    )
+
+
+USAGE = "usage: crlb [--maria-free] [--modes MODE[,MODE...]] [SUITE...]"
+
+
+def _parse(args: list[str]) -> tuple[bool, set[str] | None, list[str]] | str:
+    """(maria_free, modes or None for all, suite names), or an error line."""
+    free, modes, names = False, None, []
+    it = iter(args)
+    for a in it:
+        if a == "--maria-free":
+            free = True
+        elif a == "--modes" or a.startswith("--modes="):
+            val = a.partition("=")[2] if "=" in a else next(it, "")
+            modes = {m for m in val.split(",") if m}
+            if not modes:
+                return "--modes needs a comma-separated list of modes, e.g. 640x480,1296x972"
+        elif a.startswith("-"):
+            return f"unknown option {a} ({USAGE})"
+        else:
+            names.append(a)
+    return free, modes, names
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print the table for the suites named (default all three)."""
-    args = list(sys.argv[1:] if argv is None else argv)
+    """Print the table for the suites named (default all three); ``--maria-free``: the
+    table with every mare's parameters unknown too (cases with maria only); ``--modes``:
+    only the cases of those camera modes."""
+    parsed = _parse(list(sys.argv[1:] if argv is None else argv))
+    if isinstance(parsed, str):
+        print(f"error: {parsed}", file=sys.stderr)
+        return 2
+    free, modes, args = parsed
     chosen = [s for s in suites() if not args or s.name in args]
     if args and len(chosen) != len(args):
         print(f"error: suites are {', '.join(s.name for s in suites())}", file=sys.stderr)
         return 2
+    if free:
+        return _main_free(chosen, modes)
     print(
         "crlb@w: the worst frame's CRLB std (px, worst axis); rms@w: its sqrt(trace); "
         "crlbmax: the largest over the case's frames;\nP(miss): chance an efficient "
@@ -579,13 +752,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     print(HEADER, flush=True)
     for s in chosen:
-        for case in s.not_met:
+        for case in _cases(s.not_met, modes):
             print(format_row(measure(s, case)), flush=True)
     print("in bound, for context:")
     for s in chosen:
-        for case in s.context:
+        for case in _cases(s.context, modes):
             if case not in s.not_met:
                 print(format_row(measure(s, case)), flush=True)
+    return 0
+
+
+def _cases(cases: Iterable[tuple[str, str, str]], modes: set[str] | None) -> list[Case]:
+    return [c for c in cases if modes is None or c[2] in modes]
+
+
+def _main_free(chosen: Sequence[Suite], modes: set[str] | None) -> int:
+    print(
+        "crlb@w, crlbmax, P(miss): the maria known (as the plain table); free@w, freemax, "
+        "P|free: every mare's centre, radius and albedo unknown too;\nh/2: free@w at half "
+        "the steps / free@w; cond: the largest condition number of the frames' scaled "
+        "Fisher matrices; cases without maria (or the optics suite's caps: not built) "
+        "are left out",
+        flush=True,
+    )
+    print(FREE_HEADER, flush=True)
+    for s in chosen:
+        for case in _cases(s.not_met, modes):
+            row = measure_free(s, case)
+            if row is not None:
+                print(format_free_row(row), flush=True)
+    print("in bound, for context:")
+    for s in chosen:
+        for case in _cases(s.context, modes):
+            row = None if case in s.not_met else measure_free(s, case)
+            if row is not None:
+                print(format_free_row(row), flush=True)
     return 0
 
 
