@@ -20,16 +20,18 @@ from .crlb import (
     _sun_moved,
     any_miss_probability,
     centre_covariance,
+    conditioning,
     fisher,
     gradients,
     main,
+    mare_names,
     miss_probability,
     optics_bound,
     pixel_information,
     recording,
     render_bound,
 )
-from .render import Scene, moon_signal, render, sky_signal
+from .render import Mare, Scene, moon_signal, render, sky_signal
 from .render_optics import OpticsScene, Psf
 
 SPOT = {"u": 12.3, "v": 11.6, "amp": 40.0, "s": 2.0, "sky": 5.0}  # px, DN, px, DN
@@ -211,3 +213,70 @@ def test_main_refuses_an_unknown_suite(capsys: pytest.CaptureFixture[str]) -> No
     assert main(["nope"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: suites are robust, tracking, optics") and err.count("\n") == 1
+
+
+# ------------------------------------------------------------- the maria unknown
+
+#: a small blurred half Moon (r = 15 px, blur 2 px): the maria-free bound's frames
+_HALF = Scene(
+    width=64, height=64, u=31.3, v=32.6, radius=15.0, blur=2.0, law="minnaert", phase=math.pi / 2
+)
+#: a mare whose edge runs one blur width (2 px) inside the limb all round (a cap on the
+#: disc's centre, angular radius asin(13 / 15)), one in the disc's middle (its edge 10 px
+#: = 5 blur widths inside), one on the far side (no pixel sees it)
+_LIMB_MARE = Mare((0.0, 0.0, 1.0), math.asin(13.0 / 15.0), 0.5)
+_MIDDLE_MARE = Mare((0.0, 0.0, 1.0), 0.3, 0.5)
+_FAR_MARE = Mare((0.0, 0.0, -1.0), 0.3, 0.5)
+
+
+@pytest.fixture(scope="module")
+def half_bounds() -> dict[str, Bound]:
+    limb = replace(_HALF, maria=(_LIMB_MARE,))
+    middle = replace(_HALF, maria=(_MIDDLE_MARE, _FAR_MARE))
+    return {
+        "none": render_bound(_HALF),
+        "limb": render_bound(limb),
+        "limb_free": render_bound(limb, maria_free=True),
+        "limb_free_h2": render_bound(limb, 0.5, maria_free=True),
+        "middle_free": render_bound(middle, maria_free=True),
+    }
+
+
+def test_unknown_maria_never_lower_the_bound(half_bounds: dict[str, Bound]) -> None:
+    """More nuisances, less information on the centre: cov(free) - cov(known) is
+    positive semi-definite (not only its worst axis), and the mare's 4 parameters are in."""
+    known, free = half_bounds["limb"], half_bounds["limb_free"]
+    assert free.names[: len(known.names)] == known.names
+    assert free.names[len(known.names) :] == mare_names(0)
+    diff = np.linalg.eigvalsh(free.cov - known.cov)
+    assert diff.min() > -1e-6 * np.linalg.eigvalsh(known.cov).max()
+    assert free.std > known.std
+
+
+def test_a_mare_a_blur_width_inside_the_limb_raises_the_bound(
+    half_bounds: dict[str, Bound],
+) -> None:
+    """Unknown, its edge blurs into the limb's: its radius and centre trade with the
+    Moon's (measured 0.097 px against 0.053 px without the mare); the bound at half the
+    steps is the same."""
+    none, free = half_bounds["none"].std, half_bounds["limb_free"].std
+    assert free > 1.5 * none
+    assert half_bounds["limb_free_h2"].std == pytest.approx(free, rel=0.03)
+
+
+def test_a_mare_in_the_middle_leaves_the_limb_bound(half_bounds: dict[str, Bound]) -> None:
+    """Unknown and 5 blur widths from the limb, the mare's edge tells nothing of the
+    Moon's centre and takes nothing from the limb's: the bound of the frame without
+    maria. The far-side mare's parameters reach no pixel: their zero rows are dropped
+    (a finite bound, not a singular inverse)."""
+    b = half_bounds["middle_free"]
+    assert np.all(np.diag(b.fim)[-4:] == 0.0)  # the far-side mare's rows
+    assert b.std == pytest.approx(half_bounds["none"].std, rel=0.05)
+    assert conditioning(b.fim) < 1e6
+
+
+@pytest.mark.parametrize("argv", [["--maria-free", "--bogus"], ["--modes"], ["--modes=,"]])
+def test_main_refuses_a_bad_option(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
