@@ -59,10 +59,11 @@ from scipy.special import ndtr
 from . import render as render_mod
 from . import render_optics as optics_mod
 from .render import Mare, Scene, moon_signal, sky_signal
-from .render_optics import OpticsScene, Psf, optics_signal
+from .render_optics import Cap, OpticsScene, Psf, optics_signal
 
 F64 = NDArray[np.float64]
 Case = tuple[str, str, str]  # kind, phase, camera mode
+MareLike = Mare | Cap
 
 #: the finite-difference step of a parameter at step_scale 1 (px, rad or the law's unit)
 SUB_STEP = 0.125
@@ -260,21 +261,24 @@ def _tangent_basis(c: F64) -> tuple[F64, F64]:
     return e1, np.cross(c, e1)
 
 
-def _mare_moved(m: Mare, d_a: float, d_b: float, d_r: float, d_alb: float) -> Mare:
-    """The mare with its centre moved by d_a, d_b (rad, along :func:`_tangent_basis`,
-    renormalised), its angular radius by d_r (rad) and its albedo by d_alb. The rim
-    width stays: it is one constant of the renderer's maria family (Mare.rim = 0.04 rad
-    for every mare drawn), and knowing a parameter only adds information, so the bound
-    with it fixed is still a lower bound of the maria-unknown problem."""
+def _mare_moved(m: MareLike, d_a: float, d_b: float, d_r: float, d_alb: float) -> MareLike:
+    """The mare (render.py's Mare, or render_optics.py's Cap: albedo ``factor``) with
+    its centre moved by d_a, d_b (rad, along :func:`_tangent_basis`, renormalised), its
+    angular radius by d_r (rad) and its albedo by d_alb. A Mare's rim width stays: it is
+    one constant of the renderer's maria family (Mare.rim = 0.04 rad for every mare
+    drawn), and knowing a parameter only adds information, so the bound with it fixed is
+    still a lower bound of the maria-unknown problem (a Cap has a hard edge, no rim)."""
     c = np.asarray(m.centre, dtype=np.float64)
     e1, e2 = _tangent_basis(c)
     n = c + d_a * e1 + d_b * e2
     n /= np.linalg.norm(n)
     centre = (float(n[0]), float(n[1]), float(n[2]))
+    if isinstance(m, Cap):
+        return replace(m, centre=centre, radius=m.radius + d_r, factor=m.factor + d_alb)
     return replace(m, centre=centre, radius=m.radius + d_r, albedo=m.albedo + d_alb)
 
 
-def _maria_moved(maria: tuple[Mare, ...], delta: Mapping[str, float]) -> tuple[Mare, ...]:
+def _maria_moved(maria: tuple[MareLike, ...], delta: Mapping[str, float]) -> tuple[MareLike, ...]:
     out = []
     for i, m in enumerate(maria):
         d = [delta.get(n, 0.0) for n in mare_names(i)]
@@ -363,7 +367,7 @@ def render_bound(scene: Scene, step_scale: float = 1.0, maria_free: bool = False
         return _render_bound(scene, step_scale, maria_free)
 
 
-def _mare_steps(scene: Scene, scale: float) -> list[Step]:
+def _mare_steps(scene: Scene | OpticsScene, scale: float) -> list[Step]:
     """The maria's steps: centre offsets and radius by SUB_STEP / radius (rad: the mare's
     edge moves by 1/8 px at the disc's centre, as u, v do, a few of the FINE samples;
     less towards the limb, where the blur smooths it), albedo by 0.01 (the frame is
@@ -419,15 +423,16 @@ def _render_bound(scene: Scene, step_scale: float, maria_free: bool = False) -> 
     return _bound(mean, steps, box.crop(j_full), outside)
 
 
-def optics_bound(scene: OpticsScene, step_scale: float = 1.0) -> Bound:
+def optics_bound(scene: OpticsScene, step_scale: float = 1.0, maria_free: bool = False) -> Bound:
     """The centre bound of a tests/vision_pi/render_optics.py frame (JPEG not modelled:
-    it only loses information)."""
+    it only loses information); ``maria_free``: the 4 maria's centres, radii and albedo
+    factors are nuisances too (the 60 craters stay known: a lower bound still)."""
     n = math.ceil(2.0 * scene.radius) + optics_mod.psf_kernel(scene).shape[0] + 8
     with _supersampled(optics_mod, n * n):
-        return _optics_bound(scene, step_scale)
+        return _optics_bound(scene, step_scale, maria_free)
 
 
-def _optics_bound(scene: OpticsScene, step_scale: float) -> Bound:
+def _optics_bound(scene: OpticsScene, step_scale: float, maria_free: bool = False) -> Bound:
     full = optics_signal(scene)
     kern = optics_mod.psf_kernel(scene).shape[0]
     margin = kern // 2 + 3
@@ -459,6 +464,8 @@ def _optics_bound(scene: OpticsScene, step_scale: float) -> Bound:
         pairs.append(("psf_angle", ang))
     steps = _step_list(pairs, step_scale)
     steps.append(_psf_size_step(scene, wid * step_scale))
+    if maria_free:
+        steps += _mare_steps(scene, step_scale)
     return _bound(mean, steps, box.crop(j_full), outside)
 
 
@@ -609,6 +616,10 @@ def _render_free(scene: Scene, step_scale: float) -> Bound:
     return render_bound(scene, step_scale, maria_free=True)
 
 
+def _optics_free(scene: OpticsScene, step_scale: float) -> Bound:
+    return optics_bound(scene, step_scale, maria_free=True)
+
+
 def suites() -> tuple[Suite, ...]:
     """The three suites (imported here: they import the detector)."""
     from . import test_robustness as rob
@@ -653,6 +664,7 @@ def suites() -> tuple[Suite, ...]:
             lambda m, k, p: opt.errors(m, cast(Psf, k), p),
             optics_bound,
             (("defocus", "full", "640x480"), ("moffat", "half", "640x480")),
+            _optics_free,
         ),
     )
 
@@ -771,8 +783,8 @@ def _main_free(chosen: Sequence[Suite], modes: set[str] | None) -> int:
         "crlb@w, crlbmax, P(miss): the maria known (as the plain table); free@w, freemax, "
         "P|free: every mare's centre, radius and albedo unknown too;\nh/2: free@w at half "
         "the steps / free@w; cond: the largest condition number of the frames' scaled "
-        "Fisher matrices; cases without maria (or the optics suite's caps: not built) "
-        "are left out",
+        "Fisher matrices; cases without maria are left out; optics: its 4 maria "
+        "unknown, its 60 craters known",
         flush=True,
     )
     print(FREE_HEADER, flush=True)
