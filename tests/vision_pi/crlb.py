@@ -21,7 +21,13 @@ level (DN); for the optics frames the PSF's size (and a motion smear's direction
 instead of blur and law. Maria, craters, cloud, lights, the sky's gradient and
 vignetting are taken as known and JPEG as absent: knowing a parameter or reading the
 frame before its compression can only add information, so the centre bound (the
-(u, v) block of F^-1) stays a LOWER bound for these frames.
+(u, v) block of F^-1) stays a LOWER bound for these frames. With ``maria_free`` (CLI
+``--maria-free``) every mare's centre (two tangent angles, rad), angular radius (rad)
+and albedo are nuisances too: the bound of an estimator that does not know the albedo
+map (its rim width, a constant of the family, and the optics frames' craters stay
+known). A mare no pixel sees (far side, night side) has zero rows, dropped by
+:func:`centre_covariance`; the table prints the scaled Fisher matrix's condition
+number (<= ~1e6 on the suites' frames: no pseudo-inverse needed).
 
 Sampling: the renderers average SUPERSAMPLE^2 = 16 points a pixel, so their expected
 frame moves in jumps as the limb crosses those points, and differences of it are the
@@ -35,10 +41,12 @@ by 2e-3, blur and PSF size by 0.02 px. :func:`render_bound` and :func:`optics_bo
 take a ``step_scale``; the table prints the bound at half the steps over the bound (h/2:
 ~1.00 where the steps do not matter).
 
-``python -m tests.vision_pi.crlb [SUITE...]`` prints, for every NOT_MET case of the
-three robustness suites (and a few in-bound cases), the bound, the worst error
-measured, the CRLB and the chance that an efficient unbiased estimator misses the bound
-on at least one of the case's frames.
+``python -m tests.vision_pi.crlb [--maria-free] [--modes MODE,...] [SUITE...]`` prints,
+for every NOT_MET case of the three robustness suites (and a few in-bound cases), the
+bound, the worst error measured, the CRLB and the chance that an efficient unbiased
+estimator misses the bound on at least one of the case's frames; ``--maria-free`` the
+cases with maria only, their bound with the maria known and unknown; ``--modes`` only
+the cases of those camera modes.
 """
 
 from __future__ import annotations
