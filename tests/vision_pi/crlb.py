@@ -27,7 +27,11 @@ and albedo are nuisances too: the bound of an estimator that does not know the a
 map (its rim width, a constant of the family, and the optics frames' craters stay
 known). A mare no pixel sees (far side, night side) has zero rows, dropped by
 :func:`centre_covariance`; the table prints the scaled Fisher matrix's condition
-number (<= ~1e6 on the suites' frames: no pseudo-inverse needed).
+number: up to ~7e7 on the suites' frames, its weakest direction a mare's own radius
+against its centre (a mare of which one edge is seen: a sliver at the limb), with
+~3e-5 of it on the Moon's centre; a pseudo-inverse dropping eigenvalues below 1e-9,
+1e-7 or 1e-6 of the largest gives the same centre bound to 4 digits there (robust blur
+half 640x480), so the plain inverse is kept.
 
 Sampling: the renderers average SUPERSAMPLE^2 = 16 points a pixel, so their expected
 frame moves in jumps as the limb crosses those points, and differences of it are the
