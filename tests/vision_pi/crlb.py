@@ -86,6 +86,15 @@ ANGLE_STEP = 2e-3
 WIDTH_STEP = 0.02
 #: the chance (per run of a case) above which a case counts as noise-limited
 NOISE_LIMITED_P = 0.05
+#: the disc's own parameters and their steps at step_scale 1, in both renderers' bounds
+_DISC_STEPS: tuple[tuple[str, float], ...] = (
+    ("u", SUB_STEP),
+    ("v", SUB_STEP),
+    ("radius", SUB_STEP),
+    ("moon_dn", 1.0),
+    ("sun_phase", ANGLE_STEP),
+    ("sun_limb", ANGLE_STEP),
+)
 
 
 # ----------------------------------------------------------------------------- core
@@ -414,21 +423,8 @@ def _render_bound(scene: Scene, step_scale: float, maria_free: bool = False) -> 
     full[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] += scene.exposure * patch
     j_full = pixel_information(full, scene.electrons_per_dn, scene.read_noise_dn, scene.full_scale)
     outside = float(j_full.sum() - box.crop(j_full).sum())  # d mu / d sky = 1 there
-    sub, ang, wid = SUB_STEP, ANGLE_STEP, WIDTH_STEP
-    steps = _step_list(
-        [
-            ("u", sub),
-            ("v", sub),
-            ("radius", sub),
-            ("moon_dn", 1.0),
-            ("sun_phase", ang),
-            ("sun_limb", ang),
-            ("law_k", ang),
-            ("sky", 1.0),
-        ],
-        step_scale,
-    )
-    hb = wid * step_scale
+    steps = _step_list([*_DISC_STEPS, ("law_k", ANGLE_STEP), ("sky", 1.0)], step_scale)
+    hb = WIDTH_STEP * step_scale
     steps.append(Step("blur", hb, "central" if scene.blur >= 1.5 * hb else "forward"))
     if maria_free:
         steps += _mare_steps(scene, step_scale)
@@ -462,20 +458,11 @@ def _optics_bound(scene: OpticsScene, step_scale: float, maria_free: bool = Fals
     j_full = pixel_information(full, scene.electrons_per_dn, scene.read_noise_dn, 255)
     dsky = optics_signal(replace(scene, sky_dn=scene.sky_dn + 1.0)) - full  # vignetting
     outside = float((j_full * dsky * dsky).sum() - box.crop(j_full * dsky * dsky).sum())
-    sub, ang, wid = SUB_STEP, ANGLE_STEP, WIDTH_STEP
-    pairs = [
-        ("u", sub),
-        ("v", sub),
-        ("radius", sub),
-        ("moon_dn", 1.0),
-        ("sun_phase", ang),
-        ("sun_limb", ang),
-        ("sky", 1.0),
-    ]
+    pairs = [*_DISC_STEPS, ("sky", 1.0)]
     if scene.psf == "motion":
-        pairs.append(("psf_angle", ang))
+        pairs.append(("psf_angle", ANGLE_STEP))
     steps = _step_list(pairs, step_scale)
-    steps.append(_psf_size_step(scene, wid * step_scale))
+    steps.append(_psf_size_step(scene, WIDTH_STEP * step_scale))
     if maria_free:
         steps += _mare_steps(scene, step_scale)
     return _bound(mean, steps, box.crop(j_full), outside)
