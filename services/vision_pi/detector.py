@@ -173,7 +173,8 @@ class DetectorConfig:
             (:func:`phase_mismatch`) is refused (``no_candidate``).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         phase_bias_clip: the phase-bias model clips where the frame's Moon clips
-            (its scale from the count of clipped pixels): a clipped limb's profile.
+            (at its own level on the clipped region's boundary): a clipped limb's
+            profile.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -217,8 +218,8 @@ class DetectorConfig:
     phase_mismatch_max: float = 0.25
     full_disc_fill: float = 0.95
     radius_prior_px: float | None = None
-    phase_bias_clip: bool = True
     radius_prior_sigma_px: float = 0.2
+    phase_bias_clip: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1527,7 +1528,8 @@ def _detect_moon(
         return not_found(Reason.TOUCHING_EDGE, "candidate touches the frame border", **common)
     if on_window_edge:
         return not_found(Reason.TOUCHING_EDGE, "candidate touches the tracking window", **common)
-    n_sat = int(np.count_nonzero(gray[box][inside] >= sat))
+    on_sat = inside & (gray[box] >= sat)  # the Moon's clipped pixels
+    n_sat = int(np.count_nonzero(on_sat))
     if n_sat > cfg.max_saturated_fraction * cand.area:
         return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **common)
     if 0.5 * max(cand.w, cand.h) < cfg.min_radius_px:
@@ -1790,11 +1792,7 @@ def _detect_moon(
                 cfg.detect_sigma * noise,
             ),
             radius_prior=_radius_prior(cfg),
-            clipped=(
-                (cand.x0, cand.y0, inside & (gray[box] >= sat))
-                if cfg.phase_bias_clip and n_sat
-                else None
-            ),
+            clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1982,14 +1980,11 @@ def _model_clip(
     )
     if model.size == 0:
         return None
-    on = np.zeros(model.shape, dtype=bool)
+    on = np.zeros(model.shape, dtype=np.uint8)
     _mask_on(on, (mx, my), clipped, True)
-    inner = on.copy()
-    inner[1:, :] &= on[:-1, :]
-    inner[:-1, :] &= on[1:, :]
-    inner[:, 1:] &= on[:, :-1]
-    inner[:, :-1] &= on[:, 1:]
-    edge = on & ~inner
+    # (erode's default border keeps a pixel on the patch's edge: only the mask's own
+    # unclipped 4-neighbours make a boundary)
+    edge = (on - cv2.erode(on, cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3)))) > 0
     if int(np.count_nonzero(edge)) < 8:
         return None
     return _quantile(model[edge].astype(np.float64), 0.5)
