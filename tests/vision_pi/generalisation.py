@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 
 from skyhold.vision_pi.detector import detect
 
-from .render import Scene, random_maria, render
+from .render import random_maria, render
+from .test_robustness import random_scene
 
 PHASES = {"full": 0.0, "half": 90.0, "crescent": 130.0, "gib45": 45.0}
 BOUND = {"full": 0.1, "half": 0.3, "crescent": 1.0, "gib45": 0.3}
@@ -40,17 +41,7 @@ def errors(
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        base = Scene.for_mode(mode)
-        r = base.radius * rscale
-        u = rng.uniform(3.2 * r, base.width - 3.2 * r)
-        v = rng.uniform(3.2 * r, base.height - 3.2 * r)
-        law = "minnaert" if i % 2 else "lunar_lambert"
-        k = rng.uniform(0.6, 0.8) if law == "minnaert" else rng.uniform(0.5, 1.0)
-        sc = replace(
-            base, radius=r, u=u, v=v, phase=math.radians(PHASES[phase]),
-            limb_angle=rng.uniform(0, 2 * math.pi), law=law, law_k=k,  # type: ignore[arg-type]
-            blur=rng.uniform(0.7, 1.5),
-        )  # fmt: skip
+        sc = random_scene(mode, rscale, PHASES[phase], i, rng)
         if "maria" in mix:
             sc = replace(sc, maria=random_maria(rng))
         if "blur2" in mix:

@@ -71,26 +71,37 @@ NOT_MET: dict[tuple[str, str, str], float] = {
 }
 
 
-def scene(mode: str, cls: str, phase: str, i: int, rng: np.random.Generator) -> Scene:
-    """Frame ``i`` of a class: random position, bright-limb angle, shading law (the two
-    laws alternate) and 0.7-1.5 px blur, then the class's own difficulty (and radius)."""
+def random_scene(
+    mode: str, radius_scale: float, phase_deg: float, i: int, rng: np.random.Generator
+) -> Scene:
+    """Frame ``i``'s base scene at ``mode`` (the camera model's radius x ``radius_scale``,
+    phase ``phase_deg``): random position 3.2 radii clear of the border, bright-limb
+    angle, shading law (Minnaert k 0.6-0.8 on odd frames, lunar-Lambert L 0.5-1.0 on
+    even ones) and 0.7-1.5 px blur."""
     base = Scene.for_mode(mode)
-    r = base.radius * RADIUS_SCALE.get(cls, 1.0)
+    r = base.radius * radius_scale
     u = rng.uniform(3.2 * r, base.width - 3.2 * r)
     v = rng.uniform(3.2 * r, base.height - 3.2 * r)
     law = "minnaert" if i % 2 else "lunar_lambert"
     k = rng.uniform(0.6, 0.8) if law == "minnaert" else rng.uniform(0.5, 1.0)
-    sc = replace(
+    return replace(
         base,
         radius=r,
         u=u,
         v=v,
-        phase=math.radians(PHASES[phase]),
+        phase=math.radians(phase_deg),
         limb_angle=rng.uniform(0, 2 * math.pi),
         law=law,  # type: ignore[arg-type]
         law_k=k,
         blur=rng.uniform(0.7, 1.5),
     )
+
+
+def scene(mode: str, cls: str, phase: str, i: int, rng: np.random.Generator) -> Scene:
+    """Frame ``i`` of a class: random position, bright-limb angle, shading law (the two
+    laws alternate) and 0.7-1.5 px blur, then the class's own difficulty (and radius)."""
+    sc = random_scene(mode, RADIUS_SCALE.get(cls, 1.0), PHASES[phase], i, rng)
+    r, u, v = sc.radius, sc.u, sc.v
     if cls == "maria":  # 4 maria at 0.45-0.6 of the highlands, some at the limb
         return replace(sc, maria=random_maria(rng))
     if cls == "blur":  # 0-3 px, with maria
