@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
+from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.phase_bias import (
     corrected_points,
@@ -175,6 +176,10 @@ class DetectorConfig:
         phase_bias_clip: the phase-bias model clips where the frame's Moon clips
             (at its own level on the clipped region's boundary): a clipped limb's
             profile.
+        phase_bias_law: for a faint partial Moon (below ``low_snr``: limb points by
+            the step alone), the phase-bias model's lunar-Lambert L fitted per sector
+            of position angle to the disc's interior
+            (:mod:`~skyhold.vision_pi.law_sectors`) instead of the fixed 0.6.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -220,6 +225,7 @@ class DetectorConfig:
     radius_prior_px: float | None = None
     radius_prior_sigma_px: float = 0.2
     phase_bias_clip: bool = True
+    phase_bias_law: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1793,6 +1799,7 @@ def _detect_moon(
             ),
             radius_prior=_radius_prior(cfg),
             clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
+            sector_law=cfg.phase_bias_law,
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -2025,6 +2032,7 @@ def _phase_corrected_circle(
     passes: int = 2,
     radius_prior: tuple[float, float] | None = None,
     clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
+    sector_law: bool = False,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -2042,8 +2050,12 @@ def _phase_corrected_circle(
     flattened blurred step and the model must clip too: on those pixels (only: a mare
     on the rim leaves its pixels unclipped in the frame, and the model has no maria)
     to the model's level at the clipped region's boundary (:func:`_model_clip`);
-    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. Returns (u, v, r, the
-    corrected points used) or None (too few points)."""
+    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. ``sector_law``: for
+    the step-alone estimator (``est.full_model`` False) with ``lit`` given, the model's
+    lunar-Lambert L per sector of position angle from the frame's own interior
+    (:func:`~skyhold.vision_pi.law_sectors.fit_sector_law`; the fixed L where that
+    fit is refused). Returns (u, v, r, the corrected points used) or None (too few
+    points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     if est.edges is not None and est.centre is not None:
@@ -2093,11 +2105,27 @@ def _phase_corrected_circle(
         if clipped is None
         else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped)
     )
+    # the step alone (below low_snr) has no inner ramp to take up the limb profile's
+    # shape, so its bias follows the shading law, whose rim changes with the position
+    # angle in a law-dependent way: the model takes the frame's own L per sector
+    # (module law_sectors; the clip level above stays the fixed law's: a faint Moon
+    # does not clip)
+    law = (
+        fit_sector_law(signal, (cu, cv, r), theta, phase, psf, cov)
+        if sector_law and lit is not None and not est.full_model
+        else None
+    )
     out = None
     for _ in range(passes):
-        mx, my, model = lit_disc_patch(
-            shape, (cu, cv, r), theta, phase, psf, cov=cov, band=(r - margin, r + margin)
-        )
+        band = (r - margin, r + margin)
+        if law is not None:
+            mx, my, model = sector_law_patch(
+                shape, (cu, cv, r), theta, phase, psf, law, cov=cov, band=band
+            )
+        else:
+            mx, my, model = lit_disc_patch(
+                shape, (cu, cv, r), theta, phase, psf, cov=cov, band=band
+            )
         if model.size == 0:
             return out
         if model_clip is not None and clipped is not None:

@@ -1,0 +1,162 @@
+"""The frame's own shading law, per sector of position angle, for the phase-bias model
+of a faint partial Moon (pure, no I/O).
+
+Why: below ``DetectorConfig.low_snr`` the limb points are a blurred step alone, with
+no inner ramp to take up the profile's shape just inside the limb; so their outward
+bias depends on that shape, and the shape depends on the shading law and on the
+position angle psi from the lit direction. Under lunar-Lambert shading,
+L 2 mu0 / (mu0 + mu) + (1 - L) mu0, the rim term's share grows towards the cusps (mu0 ->
+0 there while the rim stays 2 L at mu = 0): the limb points move outward towards the
+cusps. A Minnaert disc, mu0^k mu^(k - 1), has the same limb profile at every psi
+(scaled by cos^k psi): its points do not. One fixed law in the model (L = 0.6) then
+over-corrects the cusps of a Minnaert Moon and pulls the centre towards the lit limb
+(under-exposed half Moons at 640x480: +0.24..+0.44 px along the lit direction, the
+lunar-Lambert frames within +-0.03), and under-corrects a Lommel-Seeliger one.
+
+What the frame tells: the model image is linear in L (L times the Lommel-Seeliger disc
+plus (1 - L) times the Lambert disc), so in each sector of psi the least-squares fit
+data = a I_LS + b I_Lambert + c over the disc's interior pixels (inside the limb's
+blur zone, r - 2 sigma - 1 px, so the circle's own error does not enter) gives the
+frame's L there, L = a / (a + b) held to [0, 1]; the sector's scale and the sky's
+residual c are free (a uniform albedo change per sector does not move L). Thousands of
+pixels take part, so even a snr ~12 frame gives L per sector within ~0.1-0.2. The
+model is then rendered with L interpolated in |psi| between the sectors' centres: its
+limb profile follows the frame's at every position angle, whatever the law (a Minnaert
+Moon comes out near L = 1 towards the sub-solar point and 0.1-0.4 towards the cusps;
+lunar-Lambert frames at their own L, within ~0.1). Maria are not modelled: a mare
+covering much of a sector moves that sector's L (the scope is the faint Moon, see
+``DetectorConfig.phase_bias_law``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skyhold.vision_pi.phase_bias import lit_disc_patch
+
+FloatArray = NDArray[np.float64]
+
+#: sector edges in |psi| (deg): three sectors over the lit half, each ~30 deg of the
+#: limb (the rim's share changes smoothly with mu0 = sin(a) cos(psi) at the limb:
+#: 1, 0.87, 0.5 at 0, 30, 60 deg)
+SECTOR_EDGES_DEG = (0.0, 30.0, 60.0, 90.0)
+#: fewest interior pixels for a sector's fit
+MIN_SECTOR_PIXELS = 20
+#: a sector whose fit leaves a residual rms above this many pixel-noise sigmas is not
+#: described by the law family (maria, cloud): no sector law then. A mare of albedo
+#: 0.5 over a tenth of a sector at the under-exposed frames' snr ~12 per pixel gives
+#: ~2; the law family's own misfit on mare-free frames (the circle's and the blur's
+#: errors) reaches 1.25 on the robustness suite's under-exposed Moons.
+MAX_MISFIT = 1.5
+
+
+@dataclass(frozen=True)
+class SectorLaw:
+    """The lunar-Lambert L fitted per sector: the sectors' centres ``psi`` (rad, |psi|
+    from the lit direction, increasing) and their ``law_l`` (in [0, 1])."""
+
+    psi: FloatArray
+    law_l: FloatArray
+
+    def at(self, psi: FloatArray) -> NDArray[np.float32]:
+        """L at position angles ``psi`` (rad from the lit direction, any sign):
+        linear in |psi| between the sectors' centres, constant beyond."""
+        return np.interp(np.abs(psi), self.psi, self.law_l).astype(np.float32)
+
+
+def _psi(
+    x0: int, y0: int, shape: tuple[int, int], circle: tuple[float, float, float], theta: float
+) -> tuple[FloatArray, FloatArray]:
+    """Per pixel of a patch at (x0, y0) of ``shape`` (h, w): the distance from the
+    circle's centre (px) and the position angle from ``theta`` (rad, in [-pi, pi])."""
+    cu, cv, _ = circle
+    yy, xx = np.mgrid[y0 : y0 + shape[0], x0 : x0 + shape[1]]
+    dx, dy = xx - cu, yy - cv
+    psi = np.angle(np.exp(1j * (np.arctan2(dy, dx) - theta)))
+    return np.hypot(dx, dy), np.asarray(psi, dtype=np.float64)
+
+
+def _pixel_noise(data: NDArray[np.float32], sel: NDArray[np.bool_]) -> float:
+    """The pixel noise (DN) within the region ``sel`` of ``data``: 1.4826 MAD of the
+    differences of horizontal neighbours both in it, over sqrt 2 (the disc's smooth
+    shading cancels in a neighbour difference; read and shot noise do not)."""
+    diff = (data[:, 1:] - data[:, :-1])[sel[:, 1:] & sel[:, :-1]].astype(np.float64)
+    if diff.size < 2:
+        return math.inf
+    med = float(np.median(diff))
+    return max(1e-6, 1.4826 * float(np.median(np.abs(diff - med))) / math.sqrt(2.0))
+
+
+def fit_sector_law(
+    signal: NDArray[np.float32],
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    psf: float,
+    cov: tuple[float, float, float] | None = None,
+) -> SectorLaw | None:
+    """The frame's lunar-Lambert L per sector of :data:`SECTOR_EDGES_DEG` from the
+    sky-subtracted ``signal`` (DN): the Lommel-Seeliger (L = 1) and Lambert (L = 0)
+    discs of ``circle`` (u, v, r px), lit direction ``theta`` (rad), ``phase`` (rad),
+    blurred by ``psf`` px or ``cov`` (as :func:`lit_disc_patch`), fitted as
+    a I_LS + b I_Lambert + c to the lit interior pixels (within r - 2 psf - 1 px of the
+    centre) of each sector. None if no sector has :data:`MIN_SECTOR_PIXELS` or a
+    positive brightness, or if any sector's fit leaves more than :data:`MAX_MISFIT`
+    pixel-noise sigmas (:func:`_pixel_noise`) of residual rms."""
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    x0, y0, ls = lit_disc_patch(shape, circle, theta, phase, psf, law_l=1.0, cov=cov)
+    _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov)
+    if ls.size == 0:
+        return None
+    rho, psi = _psi(x0, y0, ls.shape, circle, theta)
+    inner = (rho < circle[2] - 2.0 * psf - 1.0) & ((ls > 0) | (lam > 0))
+    data = signal[y0 : y0 + ls.shape[0], x0 : x0 + ls.shape[1]]
+    apsi = np.abs(psi)
+    centres, laws = [], []
+    for lo, hi in itertools.pairwise(SECTOR_EDGES_DEG):
+        sel = inner & (apsi >= math.radians(lo)) & (apsi < math.radians(hi))
+        n = int(np.count_nonzero(sel))
+        if n < MIN_SECTOR_PIXELS:
+            continue
+        a = np.stack([ls[sel], lam[sel], np.ones(n, dtype=np.float32)], axis=1)
+        d = data[sel].astype(np.float64)
+        coef, *_ = np.linalg.lstsq(a.astype(np.float64), d, rcond=None)
+        misfit = float(np.sqrt(np.mean((d - a.astype(np.float64) @ coef) ** 2)))
+        if misfit > MAX_MISFIT * _pixel_noise(data, sel):
+            return None
+        total = float(coef[0] + coef[1])
+        if not total > 0:
+            continue
+        laws.append(min(1.0, max(0.0, float(coef[0]) / total)))
+        centres.append(math.radians(0.5 * (lo + hi)))
+    if not laws:
+        return None
+    return SectorLaw(np.array(centres), np.array(laws))
+
+
+def sector_law_patch(
+    shape: tuple[int, int],
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    psf: float,
+    law: SectorLaw,
+    cov: tuple[float, float, float] | None = None,
+    band: tuple[float, float] | None = None,
+) -> tuple[int, int, NDArray[np.float32]]:
+    """:func:`lit_disc_patch` with the lunar-Lambert L of ``law`` at each pixel's
+    position angle: L(psi) I_LS + (1 - L(psi)) I_Lambert (both blurred: L varies slowly
+    against the blur, so mixing after the blur is mixing before it, to within the
+    blur's reach over ~30 deg of the limb)."""
+    x0, y0, ls = lit_disc_patch(shape, circle, theta, phase, psf, law_l=1.0, cov=cov, band=band)
+    _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov, band=band)
+    if ls.size == 0:
+        return x0, y0, ls
+    _, psi = _psi(x0, y0, ls.shape, circle, theta)
+    weight = law.at(psi)
+    return x0, y0, np.asarray(weight * ls + (1.0 - weight) * lam, dtype=np.float32)
