@@ -1,0 +1,110 @@
+"""The frame's own shading law per sector (services/vision_pi/law_sectors.py) and its
+use in the detector's phase-bias model of a faint partial Moon."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from skyhold.vision_pi.detector import DetectorConfig, detect
+from skyhold.vision_pi.law_sectors import SectorLaw, fit_sector_law, sector_law_patch
+from skyhold.vision_pi.phase_bias import lit_disc, lit_disc_patch
+
+from .render import Mare, Scene, moon_signal, render
+
+SHAPE = (120, 140)
+CIRCLE = (70.3, 60.6, 30.0)
+THETA, PHASE, PSF = 0.7, math.radians(90.0), 1.2
+
+
+def _noisy(image: np.ndarray, seed: int, noise: float = 2.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.asarray(image + noise * rng.standard_normal(image.shape), dtype=np.float32)
+
+
+@pytest.mark.parametrize("law_l", [0.2, 0.6, 1.0])
+def test_a_lunar_lambert_disc_gives_its_own_l_in_every_sector(law_l: float) -> None:
+    # a 27 DN half Moon (the under-exposed frames' level) with 2 DN of noise
+    img = 27.0 * lit_disc(SHAPE, CIRCLE, THETA, PHASE, PSF, law_l=law_l)
+    law = fit_sector_law(_noisy(img, 1), CIRCLE, THETA, PHASE, PSF)
+    assert law is not None
+    assert law.psi.size == 3
+    assert np.all(np.abs(law.law_l - law_l) <= 0.1), law.law_l
+
+
+def test_a_minnaert_disc_looks_lommel_seeliger_at_the_lit_limb_lambert_at_the_cusps() -> None:
+    # the renderer's Minnaert law (k = 0.7): its limb profile has the same shape at
+    # every position angle, which the lunar-Lambert family has only with L falling
+    # from the sub-solar point towards the cusps
+    sc = Scene(
+        width=SHAPE[1], height=SHAPE[0], u=CIRCLE[0], v=CIRCLE[1], radius=CIRCLE[2],
+        phase=PHASE, limb_angle=THETA, law="minnaert", law_k=0.7, blur=PSF, moon_dn=27.0,
+    )  # fmt: skip
+    x0, y0, patch = moon_signal(sc)
+    img = np.zeros(SHAPE)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    law = fit_sector_law(_noisy(img, 2), CIRCLE, THETA, PHASE, PSF)
+    assert law is not None
+    assert law.law_l[0] > law.law_l[-1] + 0.3, law.law_l
+
+
+def test_a_mare_across_a_sector_refuses_the_fit() -> None:
+    # albedo 0.5 over a cap near the disc's centre: no law of the family fits there
+    sc = Scene(
+        width=SHAPE[1], height=SHAPE[0], u=CIRCLE[0], v=CIRCLE[1], radius=CIRCLE[2],
+        phase=PHASE, limb_angle=THETA, law="lunar_lambert", law_k=0.6, blur=PSF,
+        moon_dn=27.0,
+    )  # fmt: skip
+    direction = (0.5 * math.cos(THETA), 0.5 * math.sin(THETA), math.sqrt(0.75))
+    clear = moon_signal(sc)
+    dark = moon_signal(replace(sc, maria=(Mare(direction, 0.35, 0.5),)))
+    fits = []
+    for x0, y0, patch in (clear, dark):
+        img = np.zeros(SHAPE)
+        img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+        fits.append(fit_sector_law(_noisy(img, 3), CIRCLE, THETA, PHASE, PSF))
+    assert fits[0] is not None
+    assert fits[1] is None
+
+
+def test_a_constant_sector_law_renders_the_fixed_law_model() -> None:
+    law = SectorLaw(np.radians([15.0, 45.0, 75.0]), np.full(3, 0.35))
+    band = (20.0, 40.0)
+    x0, y0, mixed = sector_law_patch(SHAPE, CIRCLE, THETA, PHASE, PSF, law, band=band)
+    x1, y1, fixed = lit_disc_patch(SHAPE, CIRCLE, THETA, PHASE, PSF, law_l=0.35, band=band)
+    assert (x0, y0) == (x1, y1)
+    np.testing.assert_allclose(mixed, fixed, atol=1e-5)
+
+
+def test_the_law_varies_linearly_between_the_sectors_centres() -> None:
+    law = SectorLaw(np.radians([15.0, 45.0, 75.0]), np.array([1.0, 0.5, 0.2]))
+    got = law.at(np.radians([-10.0, 30.0, -60.0, 89.0]))
+    np.testing.assert_allclose(got, [1.0, 0.75, 0.35, 0.2], atol=1e-6)
+
+
+def test_an_under_exposed_minnaert_half_moon_is_not_pulled_towards_its_lit_limb() -> None:
+    """Four under-exposed (x0.15: ~27 DN over a 1.5 DN sky) Minnaert half Moons at
+    640x480: with the fixed L = 0.6 the centre moves towards the lit limb (the model's
+    lunar-Lambert rim over-corrects the cusps); with the frame's own L per sector the
+    mean offset along the lit direction is at least halved."""
+    base = Scene.for_mode("640x480", phase=PHASE, law="minnaert", law_k=0.75, exposure=0.15)
+    along: dict[bool, list[float]] = {True: [], False: []}
+    for i in range(4):
+        rng = np.random.default_rng(40 + i)
+        sc = replace(
+            base,
+            u=base.u + rng.uniform(-40, 40),
+            v=base.v + rng.uniform(-40, 40),
+            limb_angle=rng.uniform(0, 2 * math.pi),
+            blur=rng.uniform(1.0, 1.5),
+        )
+        frame = render(sc, rng)
+        for on in (True, False):
+            det = detect(frame, DetectorConfig(phase_bias_law=on))
+            assert det.found and det.method == "limb_phase", det
+            t = sc.limb_angle
+            along[on].append((det.u - sc.u) * math.cos(t) + (det.v - sc.v) * math.sin(t))
+    assert abs(float(np.mean(along[True]))) <= 0.5 * abs(float(np.mean(along[False]))), along
