@@ -25,13 +25,13 @@ from .robustness_cases import case_params, print_table
 TRACKED = 2  # frames after the lock
 
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
-#: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16 (session 7), these seeds.
+#: ``python -m tests.vision_pi.test_robustness_tracking``, 2026-12-16 (session 7; the
+#: under-exposed half Moon at 640x480 re-measured 2026-12-17, session 9), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "2592x1944"): 0.149,
     ("blur", "gibbous", "640x480"): 0.323,
     ("blur", "half", "640x480"): 0.551,
-    ("under", "half", "640x480"): 0.700,
-    ("under", "half", "1296x972"): 0.403,
+    ("under", "half", "640x480"): 0.348,
     ("combined", "full", "1296x972"): 0.114,
     ("combined", "gibbous", "640x480"): 0.416,
     ("combined_large", "full", "640x480"): 0.129,
