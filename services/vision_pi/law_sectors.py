@@ -69,16 +69,21 @@ class SectorLaw:
         return np.interp(np.abs(psi), self.psi, self.law_l).astype(np.float32)
 
 
-def _psi(
-    x0: int, y0: int, shape: tuple[int, int], circle: tuple[float, float, float], theta: float
+def _offsets(
+    x0: int, y0: int, shape: tuple[int, int], circle: tuple[float, float, float]
 ) -> tuple[FloatArray, FloatArray]:
-    """Per pixel of a patch at (x0, y0) of ``shape`` (h, w): the distance from the
-    circle's centre (px) and the position angle from ``theta`` (rad, in [-pi, pi])."""
+    """Per pixel of a patch at (x0, y0) of ``shape`` (h, w): its offset (dx, dy) px from
+    the circle's centre, as a row and a column that broadcast to ``shape``."""
     cu, cv, _ = circle
-    yy, xx = np.mgrid[y0 : y0 + shape[0], x0 : x0 + shape[1]]
-    dx, dy = xx - cu, yy - cv
-    psi = np.angle(np.exp(1j * (np.arctan2(dy, dx) - theta)))
-    return np.hypot(dx, dy), np.asarray(psi, dtype=np.float64)
+    dx = (np.arange(x0, x0 + shape[1], dtype=np.float64) - cu)[None, :]
+    dy = (np.arange(y0, y0 + shape[0], dtype=np.float64) - cv)[:, None]
+    return dx, dy
+
+
+def _abs_psi(dx: FloatArray, dy: FloatArray, theta: float) -> FloatArray:
+    """|position angle| (rad, in [0, pi]) of the offsets (dx, dy) from ``theta``."""
+    d = np.arctan2(dy, dx) - theta
+    return np.asarray(np.abs(np.remainder(d + math.pi, 2.0 * math.pi) - math.pi))
 
 
 def _pixel_noise(data: NDArray[np.float32], sel: NDArray[np.bool_]) -> float:
@@ -113,10 +118,12 @@ def fit_sector_law(
     _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov)
     if ls.size == 0:
         return None
-    rho, psi = _psi(x0, y0, ls.shape, circle, theta)
-    inner = (rho < circle[2] - 2.0 * psf - 1.0) & ((ls > 0) | (lam > 0))
+    dx, dy = _offsets(x0, y0, ls.shape, circle)
+    inner = (np.hypot(dx, dy) < circle[2] - 2.0 * psf - 1.0) & ((ls > 0) | (lam > 0))
     data = signal[y0 : y0 + ls.shape[0], x0 : x0 + ls.shape[1]]
-    apsi = np.abs(psi)
+    iy, ix = np.nonzero(inner)
+    apsi = np.full(ls.shape, math.inf)
+    apsi[iy, ix] = _abs_psi(dx[0, ix], dy[iy, 0], theta)
     centres, laws = [], []
     for lo, hi in itertools.pairwise(SECTOR_EDGES_DEG):
         sel = inner & (apsi >= math.radians(lo)) & (apsi < math.radians(hi))
@@ -157,6 +164,10 @@ def sector_law_patch(
     _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov, band=band)
     if ls.size == 0:
         return x0, y0, ls
-    _, psi = _psi(x0, y0, ls.shape, circle, theta)
-    weight = law.at(psi)
-    return x0, y0, np.asarray(weight * ls + (1.0 - weight) * lam, dtype=np.float32)
+    out = lam.copy()
+    iy, ix = np.nonzero((ls != 0) | (lam != 0))  # the band's pixels only
+    if iy.size:
+        dx, dy = _offsets(x0, y0, ls.shape, circle)
+        weight = law.at(_abs_psi(dx[0, ix], dy[iy, 0], theta))
+        out[iy, ix] = weight * ls[iy, ix] + (1.0 - weight) * lam[iy, ix]
+    return x0, y0, out
