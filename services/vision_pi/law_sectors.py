@@ -19,11 +19,13 @@ data = a I_LS + b I_Lambert + c over the disc's interior pixels (inside the limb
 blur zone, r - 2 sigma - 1 px, so the circle's own error does not enter) gives the
 frame's L there, L = a / (a + b) held to [0, 1]; the sector's scale and the sky's
 residual c are free (a uniform albedo change per sector does not move L). Thousands of
-pixels take part, so even a snr ~12 frame gives L per sector within ~0.1-0.2. The
-model is then rendered with L interpolated in |psi| between the sectors' centres: its
-limb profile follows the frame's at every position angle, whatever the law (a Minnaert
-Moon comes out near L = 1 towards the sub-solar point and 0.1-0.4 towards the cusps;
-lunar-Lambert frames at their own L, within ~0.1). Maria are not modelled: a mare
+pixels take part (a 27 DN, r = 30 px disc under 2 DN of noise: each sector's L
+within 0.1; the robustness suite's under-exposed r = 20 px frames: 0.1-0.3). The model
+is then rendered with L interpolated in |psi| between the sectors' centres: its limb
+profile follows the frame's at every position angle, whatever the law (the suite's
+Minnaert Moons come out at 0.2-1.0 towards the sub-solar point and 0.0-0.5 towards the
+cusps; lunar-Lambert ones at about their own L in every sector). Maria are not
+modelled: a mare
 covering much of a sector moves that sector's L (the scope is the faint Moon, see
 ``DetectorConfig.phase_bias_law``).
 """
