@@ -1238,6 +1238,30 @@ def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) ->
     return min(math.sqrt(n), math.sqrt((1.0 + rho) / (1.0 - rho)))
 
 
+def arc_weights(points: FloatArray, centre: tuple[float, float], r: float) -> FloatArray:
+    """Per limb point, the length of limb (px, at most 1) it stands for: half the
+    angular gaps to its neighbours in position angle from ``centre``, times ``r``.
+
+    Why: the rays are the contour's points evenly along it, and a partial Moon's
+    contour runs along the terminator too, whose rays from the centre cross the limb
+    near the cusps: there the rays crowd (twice the density of the lit direction's on
+    the under-exposed half Moons at 640x480), their samples share pixels and their
+    errors are correlated, so a circle weighted per ray counts the cusps' pixels twice.
+    One vote per pixel of limb: a point's weight is the arc it covers, capped at the
+    ~1 px across which its ray's (bilinear) samples draw on the image."""
+    n = int(points.shape[0])
+    if n < 2:
+        return np.ones(n)
+    ang = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
+    order = np.argsort(ang)
+    gaps = np.diff(ang[order])
+    left = np.concatenate([gaps[:1], gaps])
+    right = np.concatenate([gaps, gaps[-1:]])
+    out = np.empty(n)
+    out[order] = np.minimum(0.5 * (left + right) * r, 1.0)
+    return out
+
+
 def robust_circle(
     points: FloatArray,
     start: tuple[float, float, float],
@@ -2138,7 +2162,11 @@ def _phase_corrected_circle(
         if int(sel.sum()) < 16:
             return out
         pts = corrected_points(data.points[sel], bias[sel], rc)
-        su, sv, sr, used = robust_circle(pts, (cu, cv, r), radius_prior=radius_prior)
+        # with the frame's own law (faint, no maria), one vote per pixel of limb
+        # (arc_weights: the terminator's rays crowd the cusps); on the frames whose
+        # law fit is refused (maria) it was worse (combined half 640x480 0.61 -> 0.76)
+        weights = arc_weights(data.points[sel], rc, r) if law is not None else None
+        su, sv, sr, used = robust_circle(pts, (cu, cv, r), prior=weights, radius_prior=radius_prior)
         # the correction moves each point by the model's bias on its ray; through an
         # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
         # their largest (centre along the lit direction against radius): a circle
