@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from skyhold.vision_pi.detector import DetectorConfig, detect
+from skyhold.vision_pi.detector import DetectorConfig, arc_weights, detect
 from skyhold.vision_pi.law_sectors import SectorLaw, fit_sector_law, sector_law_patch
 from skyhold.vision_pi.phase_bias import lit_disc, lit_disc_patch
 
@@ -88,8 +88,9 @@ def test_the_law_varies_linearly_between_the_sectors_centres() -> None:
 def test_an_under_exposed_minnaert_half_moon_is_not_pulled_towards_its_lit_limb() -> None:
     """Four under-exposed (x0.15: ~27 DN over a 1.5 DN sky) Minnaert half Moons at
     640x480: with the fixed L = 0.6 the centre moves towards the lit limb (the model's
-    lunar-Lambert rim over-corrects the cusps); with the frame's own L per sector the
-    mean offset along the lit direction is at least halved."""
+    lunar-Lambert rim over-corrects the cusps); with the frame's own L per sector (and
+    the limb points weighted by their arc) the rms offset along the lit direction is at
+    least halved and every frame is within the half Moon's 0.3 px bound."""
     base = Scene.for_mode("640x480", phase=PHASE, law="minnaert", law_k=0.75, exposure=0.15)
     along: dict[bool, list[float]] = {True: [], False: []}
     for i in range(4):
@@ -107,4 +108,19 @@ def test_an_under_exposed_minnaert_half_moon_is_not_pulled_towards_its_lit_limb(
             assert det.found and det.method == "limb_phase", det
             t = sc.limb_angle
             along[on].append((det.u - sc.u) * math.cos(t) + (det.v - sc.v) * math.sin(t))
-    assert abs(float(np.mean(along[True]))) <= 0.5 * abs(float(np.mean(along[False]))), along
+    rms = {on: math.sqrt(float(np.mean(np.square(along[on])))) for on in along}
+    assert rms[True] <= 0.5 * rms[False], along
+    assert max(abs(a) for a in along[True]) <= 0.3, along
+
+
+def test_arc_weights_give_each_pixel_of_limb_one_vote() -> None:
+    # 20 points 2 deg apart on r = 20 px (0.70 px of limb each), then 20 more crowded
+    # into the last 2 deg: the crowded ones stand for 0.035 px each, the spread ones for
+    # their 0.70 px; at r = 60 px the spread ones would cover 2.1 px: capped at 1
+    r = 20.0
+    ang = np.radians(np.concatenate([np.arange(20) * 2.0, 38.0 + np.arange(1, 21) * 0.1]))
+    pts = np.stack([5.0 + r * np.cos(ang), 7.0 + r * np.sin(ang)], axis=1)
+    w = arc_weights(pts, (5.0, 7.0), r)
+    assert w[1:19] == pytest.approx(np.full(18, r * math.radians(2.0)), rel=1e-9)
+    assert w[21:39] == pytest.approx(np.full(18, r * math.radians(0.1)), rel=1e-9)
+    assert arc_weights(pts * 3.0, (15.0, 21.0), 3.0 * r)[5] == 1.0
