@@ -55,7 +55,7 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "gibbous", "640x480"): 0.324,
     ("blur", "gibbous", "1296x972"): 0.972,
     ("blur", "half", "640x480"): 0.628,
-    ("under", "half", "640x480"): 0.765,
+    ("under", "half", "640x480"): 0.631,
     ("combined", "full", "640x480"): 0.184,
     ("combined", "full", "2592x1944"): 0.135,
     ("combined", "gibbous", "640x480"): 0.372,

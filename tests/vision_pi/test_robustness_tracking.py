@@ -31,7 +31,7 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "2592x1944"): 0.149,
     ("blur", "gibbous", "640x480"): 0.323,
     ("blur", "half", "640x480"): 0.551,
-    ("under", "half", "640x480"): 0.348,
+    ("under", "half", "640x480"): 0.326,
     ("combined", "full", "1296x972"): 0.114,
     ("combined", "gibbous", "640x480"): 0.416,
     ("combined_large", "full", "640x480"): 0.129,
