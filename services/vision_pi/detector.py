@@ -43,7 +43,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
-from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
+from skyhold.vision_pi.edge_blur import (
+    ANISOTROPY_MIN,
+    MIN_DIRECTIONS,
+    DirectionalBlur,
+    fit_directional_blur,
+)
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.phase_bias import (
     corrected_points,
@@ -51,6 +56,7 @@ from skyhold.vision_pi.phase_bias import (
     phase_from_fill,
     radial_bias,
 )
+from skyhold.vision_pi.smear_psf import Smear, shape_free_blur
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -175,6 +181,10 @@ class DetectorConfig:
         phase_bias_clip: the phase-bias model clips where the frame's Moon clips
             (at its own level on the clipped region's boundary): a clipped limb's
             profile.
+        smear_psf: the phase-bias model's PSF is a straight smear (a segment over a
+            round Gaussian) measured on the frame's lit limb where its blur differs
+            by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
+            the elliptical Gaussian of the one-step shape correction, as before.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -220,6 +230,7 @@ class DetectorConfig:
     radius_prior_px: float | None = None
     radius_prior_sigma_px: float = 0.2
     phase_bias_clip: bool = True
+    smear_psf: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1793,6 +1804,7 @@ def _detect_moon(
             ),
             radius_prior=_radius_prior(cfg),
             clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
+            smear=cfg.smear_psf,
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1916,6 +1928,74 @@ def _psf_anisotropy(
     return out
 
 
+#: the smear search's trial blurs beyond :func:`step_ramp_blurs`' (x the edge sigma):
+#: a smear's widest direction is sqrt(1 + e) ~ 1.4x the rms blur for an anisotropy e
+#: near 1, and that rms is measured low where the search's top blur cuts it off (the
+#: first-moment edge width truncated by its window), so 1.6x does not hold it
+_SMEAR_TRIAL_EXTRA = (2.0, 2.5)
+
+
+def _smear_psf(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    sig: float,
+    reach: float,
+    full_model: bool,
+    half_arc: float,
+) -> Smear | None:
+    """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
+    None where its blur does not differ by direction (a round PSF: the phase-bias
+    model's Gaussian serves) or is not resolved.
+
+    The blur by direction is measured by the step + ramp search and the directional
+    fit on every ray of the lit limb (within ``half_arc`` rad of ``theta``; the
+    detector's own search takes 24 of the limb rays, which on a half Moon at 1296x972
+    put a 5.7 px smear's axis 22-110 deg off), at the trial blurs of the limb's edge
+    sigma ``sig`` px widened by ``_SMEAR_TRIAL_EXTRA``. Where that is anisotropic
+    (``ANISOTROPY_MIN``), the lit part's shape is taken out by the same measure on the
+    noise-free lit disc (``circle``, ``theta``, ``phase``) under the PSF found so far
+    (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`): a crescent's narrowing
+    cusps widen the step + ramp blur towards them under any PSF."""
+    cu, cv, r = circle
+    lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
+    if lit_rays.shape[0] < MIN_DIRECTIONS:
+        return None
+    blurs = tuple(sorted(set(step_ramp_blurs(sig)) | {f * sig for f in _SMEAR_TRIAL_EXTRA}))
+    reach_w = max(reach, 2.0 + 4.0 * blurs[-1])
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+
+    def measure(img: NDArray[np.float32], dx: int, dy: int) -> DirectionalBlur | None:
+        found = _step_ramp_search(
+            img,
+            lit_rays - np.array([dx, dy], dtype=np.float64),
+            (cu - dx, cv - dy),
+            blurs,
+            reach=reach_w,
+            full_model=full_model,
+        )
+        return fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas, subgrid=True)
+
+    data = measure(signal, 0, 0)
+    if data is None or data.anisotropy < ANISOTROPY_MIN:
+        return None
+
+    def on_model(smear: Smear) -> DirectionalBlur | None:
+        kernel = smear.kernel()
+        margin = reach_w + 2.0 * (kernel.shape[0] // 2) + 4.0
+        mx, my, model = lit_disc_patch(
+            shape, circle, theta, phase, smear.sigma, band=(r - margin, r + margin), kernel=kernel
+        )
+        return measure(model, mx, my) if model.size else None
+
+    free = shape_free_blur(data, on_model)
+    if free is None or free.anisotropy < ANISOTROPY_MIN:
+        return None
+    return Smear.from_blur(free)
+
+
 @dataclass(frozen=True)
 class EdgeEstimate:
     """How the step + ramp limb points were (or are to be) measured, for the same
@@ -1968,6 +2048,7 @@ def _model_clip(
     psf: float,
     cov: tuple[float, float, float] | None,
     clipped: tuple[int, int, NDArray[np.bool_]],
+    kernel: FloatArray | None = None,
 ) -> float | None:
     """The phase-bias model's level (its own units) at which the frame's Moon clips:
     the median of the model over the clipped region's boundary pixels (clipped, with an
@@ -1976,7 +2057,13 @@ def _model_clip(
     enters; a mare inside the clipped band adds a minority of boundary pixels. None if
     fewer than 8 boundary pixels lie on the model."""
     mx, my, model = lit_disc_patch(
-        (int(signal.shape[0]), int(signal.shape[1])), circle, theta, phase, psf, cov=cov
+        (int(signal.shape[0]), int(signal.shape[1])),
+        circle,
+        theta,
+        phase,
+        psf,
+        cov=cov,
+        kernel=kernel,
     )
     if model.size == 0:
         return None
@@ -2025,6 +2112,7 @@ def _phase_corrected_circle(
     passes: int = 2,
     radius_prior: tuple[float, float] | None = None,
     clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
+    smear: bool = False,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -2042,8 +2130,10 @@ def _phase_corrected_circle(
     flattened blurred step and the model must clip too: on those pixels (only: a mare
     on the rim leaves its pixels unclipped in the frame, and the model has no maria)
     to the model's level at the clipped region's boundary (:func:`_model_clip`);
-    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. Returns (u, v, r, the
-    corrected points used) or None (too few points)."""
+    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. ``smear``: the
+    model's PSF is the straight smear :func:`_smear_psf` measures on the frame where
+    it resolves one (else as without). Returns (u, v, r, the corrected points used) or
+    None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     if est.edges is not None and est.centre is not None:
@@ -2055,7 +2145,14 @@ def _phase_corrected_circle(
     sig = est.directional.mean_sigma if est.directional is not None else est.sigmas[0]
     psf = psf_sigma(sig)
     cov = None
-    if est.directional is not None:
+    kernel = None
+    if smear and est.directional is not None:
+        found = _smear_psf(
+            signal, rays, (cu, cv, r), theta, phase, sig, est.reach, est.full_model, half_arc
+        )
+        if found is not None:
+            kernel, psf = found.kernel(), found.sigma
+    if est.directional is not None and kernel is None:
         shape_free = _psf_anisotropy(
             signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
         )
@@ -2070,7 +2167,9 @@ def _phase_corrected_circle(
         # under-exposed half Moons at 640x480 0.94 px off against 0.73)
         area, level, thr = lit
         for _ in range(2):
-            _, _, model = lit_disc_patch(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+            _, _, model = lit_disc_patch(
+                shape, (cu, cv, r), theta, phase, psf, cov=cov, kernel=kernel
+            )
             mod = model[model > 0.1 * float(model.max())] if model.size else model
             if not mod.size:
                 break
@@ -2081,6 +2180,8 @@ def _phase_corrected_circle(
     # the estimator's samples lie within ``reach`` of the rays' contour points, which
     # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
     margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
+    if kernel is not None:
+        margin = est.reach + 2.0 * (kernel.shape[0] // 2) + 4.0
     on_arc = np.abs(position_angles(data.points, rc, theta)) < half_arc
     model_rays = rays
     if est.per_ray:
@@ -2091,12 +2192,19 @@ def _phase_corrected_circle(
     model_clip = (
         None
         if clipped is None
-        else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped)
+        else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped, kernel)
     )
     out = None
     for _ in range(passes):
         mx, my, model = lit_disc_patch(
-            shape, (cu, cv, r), theta, phase, psf, cov=cov, band=(r - margin, r + margin)
+            shape,
+            (cu, cv, r),
+            theta,
+            phase,
+            psf,
+            cov=cov,
+            band=(r - margin, r + margin),
+            kernel=kernel,
         )
         if model.size == 0:
             return out

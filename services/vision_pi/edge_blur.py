@@ -85,12 +85,21 @@ class DirectionalBlur:
 
 
 def fit_directional_blur(
-    phi: FloatArray, sse: FloatArray, ok: NDArray[np.bool_], sigmas: FloatArray
+    phi: FloatArray,
+    sse: FloatArray,
+    ok: NDArray[np.bool_],
+    sigmas: FloatArray,
+    subgrid: bool = False,
 ) -> DirectionalBlur | None:
     """The blur model from the step + ramp search: ``phi`` (N,) ray directions (rad),
     ``sse`` (N, S) residual sums of squares of each ray for each trial blur
     ``sigmas`` (S,) px, ``ok`` (N, S) where that fit is valid. None when too few
-    directions have a best blur or they span too little of the half turn."""
+    directions have a best blur or they span too little of the half turn.
+    ``subgrid``: each direction's best blur is the vertex of the parabola through its
+    pooled residuals at the best trial blur and its two neighbours (in log sigma, held
+    within them) instead of the trial blur itself: a continuous function of the image,
+    for a comparison of two images' blurs (:mod:`skyhold.vision_pi.smear_psf`) finer
+    than the trials' spacing (x 1.25-1.5)."""
     if sigmas.size < 2 or phi.size < MIN_DIRECTIONS:
         return None
     near = np.abs(np.sin(phi[:, None] - phi[None, :])) <= math.sin(SMOOTH_HALF_WIDTH)
@@ -105,7 +114,10 @@ def fit_directional_blur(
     has = np.isfinite(pooled).any(axis=1)
     if int(has.sum()) < MIN_DIRECTIONS:
         return None
-    best = sigmas[np.argmin(pooled[has], axis=1)]
+    k = np.argmin(pooled[has], axis=1)
+    best = sigmas[k]
+    if subgrid and sigmas.size >= 3:
+        best = _vertex(pooled[has], k, sigmas)
     p = phi[has]
     design = np.stack([np.ones_like(p), np.cos(2.0 * p), np.sin(2.0 * p)], axis=1)
     if np.linalg.cond(design) > MAX_CONDITION:
@@ -115,3 +127,24 @@ def fit_directional_blur(
     if not a > 0:
         return None
     return DirectionalBlur(a, b, c)
+
+
+def _vertex(cost: FloatArray, k: NDArray[np.intp], sigmas: FloatArray) -> FloatArray:
+    """Per row of ``cost`` (M, S), the blur at the vertex of the parabola in log sigma
+    through its minimum ``k`` and the two neighbours (the end trials' and rows with a
+    neighbour not finite keep their trial blur); within the neighbours."""
+    x = np.log(sigmas)
+    rows = np.arange(cost.shape[0])
+    km = np.clip(k, 1, sigmas.size - 2)
+    c0, c1, c2 = cost[rows, km - 1], cost[rows, km], cost[rows, km + 1]
+    x0, x1, x2 = x[km - 1], x[km], x[km + 1]
+    inner = (k == km) & np.isfinite(c0) & np.isfinite(c2)
+    c0, c2 = np.where(inner, c0, c1), np.where(inner, c2, c1)
+    # vertex of the parabola through (x0, c0), (x1, c1), (x2, c2): the slopes of the
+    # two chords at their midpoints, the derivative linear between them
+    with np.errstate(invalid="ignore", divide="ignore"):  # rows not inner: inf - inf
+        s0, s2 = (c1 - c0) / (x1 - x0), (c2 - c1) / (x2 - x1)
+        curv = (s2 - s0) / (0.5 * (x2 - x0))
+        xv = 0.5 * (x0 + x1) - s0 / np.where(curv > 0, curv, np.inf)
+    xv = np.where(inner & (curv > 0) & np.isfinite(xv), np.clip(xv, x0, x2), x[k])
+    return np.asarray(np.exp(xv), dtype=np.float64)

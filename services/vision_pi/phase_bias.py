@@ -93,6 +93,7 @@ def lit_disc_patch(
     law_l: float = LUNAR_LAMBERT_L,
     cov: tuple[float, float, float] | None = None,
     band: tuple[float, float] | None = None,
+    kernel: FloatArray | None = None,
 ) -> tuple[int, int, NDArray[np.float32]]:
     """Noise-free image of a sphere's lit disc on its box within ``shape`` = (h, w):
     (x0, y0, patch), the patch's top-left pixel in the frame: centre (u, v) and
@@ -107,13 +108,15 @@ def lit_disc_patch(
     shading's one step, and the lunar-Lambert rim just inside it) where it is the mean
     of ``SUPERSAMPLE``^2 samples over the pixel. ``band`` = (inner, outer) px renders
     only the pixels at those distances from the centre (0 elsewhere; the blur then
-    holds within inner + 4 sigma .. outer - 4 sigma)."""
+    holds within inner + 4 sigma .. outer - 4 sigma). ``kernel`` (odd, unit sum,
+    centre-symmetric; e.g. :meth:`~skyhold.vision_pi.smear_psf.Smear.kernel`), if
+    given, is the PSF instead of either Gaussian."""
     h, w = shape
     cu, cv, r = circle
     empty = np.zeros((0, 0), dtype=np.float32)
     if cov is not None:
         sigma = math.sqrt(max(cov[0], cov[2], 0.0))
-    m = math.ceil(4.0 * sigma) + 3
+    m = math.ceil(4.0 * sigma) + 3 if kernel is None else kernel.shape[0] // 2 + 3
     x0, y0 = max(0, math.floor(cu - r) - m), max(0, math.floor(cv - r) - m)
     x1, y1 = min(w, math.ceil(cu + r) + m + 1), min(h, math.ceil(cv + r) + m + 1)
     if x1 <= x0 or y1 <= y0 or not r > 0:
@@ -159,7 +162,9 @@ def lit_disc_patch(
         sy = (dy[rim, None] + np.repeat(sub, s)[None, :]) / r
         val[rim] = shading(sx, sy, lit_direction, phase, law_l).mean(axis=1)
     patch[by0 - y0 : by1 - y0, bx0 - x0 : bx1 - x0][take] = val
-    if cov is not None:
+    if kernel is not None:
+        patch = cv2.filter2D(patch, -1, kernel.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
+    elif cov is not None:
         kernel = gaussian_kernel(cov).astype(np.float32)
         patch = cv2.filter2D(patch, -1, kernel, borderType=cv2.BORDER_CONSTANT)
     elif sigma > 0:

@@ -1,0 +1,116 @@
+"""The motion smear's PSF and its shape-free estimate (services/vision_pi/smear_psf.py),
+and the phase-bias model under it on a smeared half Moon."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skyhold.vision_pi.detector import DetectorConfig, detect
+from skyhold.vision_pi.edge_blur import DirectionalBlur
+from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE, Smear, shape_free_blur
+
+from .render_optics import OpticsScene, optics_signal
+
+
+def _moments(k: np.ndarray) -> tuple[float, float, float, float, float]:
+    n = k.shape[0] // 2
+    g = np.arange(-n, n + 1, dtype=np.float64)
+    x, y = g[None, :], g[:, None]
+    return (
+        float((k * x).sum()),
+        float((k * y).sum()),
+        float((k * x * x).sum()),
+        float((k * x * y).sum()),
+        float((k * y * y).sum()),
+    )
+
+
+@pytest.mark.parametrize("length,axis", [(0.0, 0.0), (2.0, 0.3), (5.5, 2.1)])
+def test_kernel_is_a_segment_over_a_gaussian(length: float, axis: float) -> None:
+    """Unit sum, centre-symmetric, centred, and the covariance s^2 I + (L^2/12) d d^T."""
+    s = 0.6
+    k = Smear(length, axis, s).kernel()
+    assert k.shape[0] % 2 == 1 and k.shape[0] == k.shape[1]
+    assert math.isclose(float(k.sum()), 1.0, rel_tol=1e-12)
+    np.testing.assert_allclose(k, k[::-1, ::-1], atol=1e-12)
+    mx, my, sxx, sxy, syy = _moments(k)
+    assert abs(mx) < 1e-9 and abs(my) < 1e-9
+    # a box sampled at SAMPLES_PER_PX midpoints: variance L^2/12 (1 - 1/n^2)
+    n = max(1, math.ceil(length * 4))
+    along = length * length / 12.0 * (1.0 - 1.0 / (n * n))
+    c, d = math.cos(axis), math.sin(axis)
+    want = (s * s + along * c * c, along * c * d, s * s + along * d * d)
+    np.testing.assert_allclose((sxx, sxy, syy), want, atol=0.01)
+
+
+def test_from_blur_inverts_the_covariance_of_a_smear() -> None:
+    """The directional blur (with the pixel's box) of a smear gives that smear back."""
+    length, axis, s = 4.5, -1.1, 0.55
+    along = length * length / 12.0
+    c, d = math.cos(axis), math.sin(axis)
+    suu = s * s + along * c * c + PIXEL_VARIANCE
+    svv = s * s + along * d * d + PIXEL_VARIANCE
+    suv = along * c * d
+    got = Smear.from_blur(DirectionalBlur((suu + svv) / 2, (suu - svv) / 2, suv))
+    assert got.length == pytest.approx(length, abs=1e-9)
+    assert got.sigma == pytest.approx(s, abs=1e-9)
+    assert (got.axis - axis) % math.pi == pytest.approx(0.0, abs=1e-9)
+
+
+def test_shape_free_blur_finds_the_psf_of_a_steep_measure() -> None:
+    """A measure that adds a shape share and moves twice as fast as the PSF (where a
+    full step would swing between two PSFs) is matched within the tolerance."""
+    truth = np.array([1.6, -0.4, -0.9])
+    share = np.array([0.2, 0.3, -0.1])
+
+    def on_model(smear: Smear) -> DirectionalBlur:
+        c, d = math.cos(smear.axis), math.sin(smear.axis)
+        along = smear.length**2 / 12.0
+        lo = smear.sigma**2 + PIXEL_VARIANCE
+        p = np.array([lo + along / 2, along / 2 * (c * c - d * d), along * c * d])
+        m = 2.0 * p - truth + share  # slope 2 about the truth
+        return DirectionalBlur(*(float(x) for x in m))
+
+    data = DirectionalBlur(*(float(x) for x in truth + share))
+    got = shape_free_blur(data, on_model, iterations=12, tol=1e-4)
+    assert got is not None
+    np.testing.assert_allclose((got.a, got.b, got.c), truth, atol=5e-3)
+
+
+def test_shape_free_blur_is_none_when_the_model_is_not_resolved() -> None:
+    assert shape_free_blur(DirectionalBlur(1.0, 0.5, 0.0), lambda _: None) is None
+
+
+def _smeared_half_moon() -> OpticsScene:
+    """A half Moon (no texture, no vignetting) smeared 5.5 px along its cusps' line:
+    the limb blurs most where the lit strip narrows."""
+    limb = 0.5
+    return OpticsScene(
+        width=320,
+        height=240,
+        u=160.3,
+        v=119.6,
+        radius=37.0,
+        phase=math.pi / 2.0,
+        limb_angle=limb,
+        psf="motion",
+        psf_size=5.5,
+        psf_angle=limb + math.pi / 2.0,
+        vignette=0.0,
+    )
+
+
+def test_the_smear_psf_corrects_a_smeared_half_moon() -> None:
+    """Noise-free: the phase-bias model under the smear measured on the frame against
+    the elliptical Gaussian of the one-step shape correction (before this model)."""
+    sc = _smeared_half_moon()
+    img = np.clip(np.rint(optics_signal(sc)), 0, 255).astype(np.uint8)
+    err = {}
+    for on in (True, False):
+        det = detect(img, DetectorConfig(smear_psf=on))
+        assert det.found and det.method == "limb_phase"
+        err[on] = math.hypot(det.u - sc.u, det.v - sc.v)
+    assert err[True] < 0.3 < err[False], err
