@@ -1979,7 +1979,11 @@ def _smear_psf(
         return fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas, subgrid=True)
 
     data = measure(signal, 0, 0)
-    if data is None or data.anisotropy < ANISOTROPY_MIN:
+    if data is None or data.anisotropy < ANISOTROPY_MIN or data.min_sigma**2 < 1.0 / 12.0:
+        # round, or no blur at all: a narrowest edge sharper than the pixel's own box
+        # (an anisotropy near or above 1) is the maria's or a short arc's pattern in
+        # the search's best blurs, not a PSF (a 130 deg crescent at r = 20 px under a
+        # round 2.2 px blur: 1.06, read as an 11.6 px smear)
         return None
 
     def on_model(smear: Smear) -> DirectionalBlur | None:
@@ -2146,12 +2150,14 @@ def _phase_corrected_circle(
     psf = psf_sigma(sig)
     cov = None
     kernel = None
+    kernel_alt = None  # the smear one length error longer: each correction's uncertainty
     if smear and est.directional is not None:
         found = _smear_psf(
             signal, rays, (cu, cv, r), theta, phase, sig, est.reach, est.full_model, half_arc
         )
         if found is not None:
             kernel, psf = found.kernel(), found.sigma
+            kernel_alt = replace(found, length=found.length + SMEAR_LENGTH_SIGMA_PX).kernel()
     if est.directional is not None and kernel is None:
         shape_free = _psf_anisotropy(
             signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
@@ -2180,8 +2186,8 @@ def _phase_corrected_circle(
     # the estimator's samples lie within ``reach`` of the rays' contour points, which
     # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
     margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
-    if kernel is not None:
-        margin = est.reach + 2.0 * (kernel.shape[0] // 2) + 4.0
+    if kernel_alt is not None:
+        margin = est.reach + 2.0 * (kernel_alt.shape[0] // 2) + 4.0
     on_arc = np.abs(position_angles(data.points, rc, theta)) < half_arc
     model_rays = rays
     if est.per_ray:
@@ -2214,11 +2220,21 @@ def _phase_corrected_circle(
         # on the model's patch: rays and centre shifted
         ref = est.on(model, model_rays - shift, (rc[0] - mx, rc[1] - my))
         bias, ok = radial_bias(data.points, ref.points + shift, rc, (cu, cv, r))
+        weight = None
+        if kernel_alt is not None:
+            alt = _alt_bias(
+                signal, est, data.points, model_rays, rc, (cu, cv, r), theta, phase, psf,
+                (r - margin, r + margin), kernel_alt, model_clip, clipped,
+            )  # fmt: skip
+            ok &= np.isfinite(alt)
+            spread = np.where(ok, alt - bias, 0.0)
         sel = ok & on_arc
         if int(sel.sum()) < 16:
             return out
         pts = corrected_points(data.points[sel], bias[sel], rc)
-        su, sv, sr, used = robust_circle(pts, (cu, cv, r), radius_prior=radius_prior)
+        if kernel_alt is not None:
+            weight = _correction_weights(pts, (cu, cv, r), spread[sel])
+        su, sv, sr, used = robust_circle(pts, (cu, cv, r), prior=weight, radius_prior=radius_prior)
         # the correction moves each point by the model's bias on its ray; through an
         # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
         # their largest (centre along the lit direction against radius): a circle
@@ -2239,6 +2255,59 @@ def _phase_corrected_circle(
         cu, cv, r = su, sv, sr
         out = (cu, cv, r, pts[used])
     return out
+
+
+#: the smear length's measurement error (px, rms): the phase-bias model's correction of
+#: each limb point is also taken at a smear this much longer, and a point whose
+#: correction changes by more than the points' scatter counts for less
+SMEAR_LENGTH_SIGMA_PX = 0.35
+
+
+def _alt_bias(
+    signal: NDArray[np.float32],
+    est: EdgeEstimate,
+    points: FloatArray,
+    rays: FloatArray,
+    rc: tuple[float, float],
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    psf: float,
+    band: tuple[float, float],
+    kernel: FloatArray,
+    model_clip: float | None,
+    clipped: tuple[int, int, NDArray[np.bool_]] | None,
+) -> FloatArray:
+    """The model's radial bias on each of ``points`` (NaN where its ray is not
+    fitted) under the PSF ``kernel``: :func:`_phase_corrected_circle`'s pass, at
+    another PSF."""
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf, band=band, kernel=kernel)
+    if model.size == 0:
+        return np.full(points.shape[0], np.nan)
+    if model_clip is not None and clipped is not None:
+        _mask_on(model, (mx, my), clipped, np.minimum(model, np.float32(model_clip)))
+    shift = np.array([mx, my], dtype=np.float64)
+    ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
+    bias, ok = radial_bias(points, ref.points + shift, rc, circle)
+    return np.where(ok, bias, np.nan)
+
+
+def _correction_weights(
+    points: FloatArray, circle: tuple[float, float, float], spread: FloatArray
+) -> FloatArray:
+    """Weights 1 / (1 + (spread / s)^2) of corrected limb points: ``spread`` px = how
+    far each one's correction moves when the PSF is off by its measurement error, s =
+    the points' own scatter about ``circle`` (1.4826 x the median absolute difference
+    of neighbours along the limb over sqrt 2: noise, not the smooth pattern of a
+    bias). A point whose correction is uncertain beyond its noise is a point of that
+    larger variance (inverse-variance weight)."""
+    cu, cv, r = circle
+    ang = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
+    res = np.hypot(points[:, 0] - cu, points[:, 1] - cv) - r
+    res = res[np.argsort(ang)]
+    s = max(0.02, 1.4826 * _median(np.abs(np.diff(res))) / math.sqrt(2.0))
+    return np.asarray(1.0 / (1.0 + (spread / s) ** 2), dtype=np.float64)
 
 
 def _model_agrees(

@@ -81,6 +81,7 @@ def shape_free_blur(
     on_model: Callable[[Smear], DirectionalBlur | None],
     iterations: int = 5,
     tol: float = 0.02,
+    accept: float = 0.28,
 ) -> DirectionalBlur | None:
     """The blur by direction (with the pixel's box, as ``measured``) of the PSF whose
     noise-free model the estimator measures as it measured the frame: ``measured`` =
@@ -94,9 +95,14 @@ def shape_free_blur(
     full step would swing between two PSFs), the gain held in [0.25, 1]. At most
     ``iterations`` models; stops when the residual is < ``tol`` px^2 in each term.
     Returns the PSF whose model's measure came closest to ``measured`` (the residual's
-    norm), or None when the first model is not resolved or no PSF had a positive rms
-    variance (a narrowest variance below the pixel's is held at it by
-    :meth:`Smear.from_blur`)."""
+    norm) among those physically possible (the narrowest direction's variance at
+    least the pixel's box: a larger anisotropy is the shape's or the maria's pattern
+    read as a PSF), if its residual's norm is within ``accept`` x the measured rms
+    variance ``a`` (the measure's resolution: half the trial blurs' spacing in
+    variance, (1.25^2 - 1) / 2; a model that cannot come closer is not the frame's
+    profile under some PSF: on a 640x480 crescent with maria under a round blur the
+    round model measured 0.33 px^2 for the frame's 2.06, and the smears tried after
+    never reached it); else None, as when the first model is not resolved."""
     target = np.array([measured.a, measured.b, measured.c])
     cur = np.array([measured.a, 0.0, 0.0])
     best: tuple[float, DirectionalBlur] | None = None
@@ -109,8 +115,8 @@ def shape_free_blur(
         m = np.array([got.a, got.b, got.c])
         resid = target - m
         err = float(np.linalg.norm(resid))
-        if best is None or err < best[0]:
-            best = (err, blur)
+        if (best is None or err < best[0]) and blur.min_sigma**2 >= PIXEL_VARIANCE:
+            best = (err, blur)  # (no PSF is narrower than the pixel's box anywhere)
         if float(np.abs(resid).max()) < tol:
             break
         gain = 1.0
@@ -122,4 +128,6 @@ def shape_free_blur(
         cur = cur + gain * resid
         if not cur[0] > 0:
             break
-    return None if best is None else best[1]
+    if best is None or best[0] > accept * measured.a:
+        return None
+    return best[1]

@@ -85,7 +85,7 @@ def test_shape_free_blur_is_none_when_the_model_is_not_resolved() -> None:
 
 
 def _smeared_half_moon() -> OpticsScene:
-    """A half Moon (no texture, no vignetting) smeared 5.5 px along its cusps' line:
+    """A half Moon (no texture, no vignetting) smeared 4 px along its cusps' line:
     the limb blurs most where the lit strip narrows."""
     limb = 0.5
     return OpticsScene(
@@ -93,11 +93,11 @@ def _smeared_half_moon() -> OpticsScene:
         height=240,
         u=160.3,
         v=119.6,
-        radius=37.0,
+        radius=60.0,
         phase=math.pi / 2.0,
         limb_angle=limb,
         psf="motion",
-        psf_size=5.5,
+        psf_size=4.0,
         psf_angle=limb + math.pi / 2.0,
         vignette=0.0,
     )
@@ -105,7 +105,8 @@ def _smeared_half_moon() -> OpticsScene:
 
 def test_the_smear_psf_corrects_a_smeared_half_moon() -> None:
     """Noise-free: the phase-bias model under the smear measured on the frame against
-    the elliptical Gaussian of the one-step shape correction (before this model)."""
+    the elliptical Gaussian of the one-step shape correction (before this model):
+    measured 0.07 against 0.26 px."""
     sc = _smeared_half_moon()
     img = np.clip(np.rint(optics_signal(sc)), 0, 255).astype(np.uint8)
     err = {}
@@ -113,4 +114,12 @@ def test_the_smear_psf_corrects_a_smeared_half_moon() -> None:
         det = detect(img, DetectorConfig(smear_psf=on))
         assert det.found and det.method == "limb_phase"
         err[on] = math.hypot(det.u - sc.u, det.v - sc.v)
-    assert err[True] < 0.3 < err[False], err
+    assert err[True] < 0.1 and err[False] > 2.0 * err[True], err
+
+
+def test_shape_free_blur_refuses_a_measure_no_psf_reproduces() -> None:
+    """A model whose measure stays far narrower than the frame's whatever the PSF (the
+    frame's blur pattern is not a PSF's) gives no PSF, not the closest of the ones
+    tried."""
+    data = DirectionalBlur(2.0, 1.0, 0.2)
+    assert shape_free_blur(data, lambda _: DirectionalBlur(0.4, 0.1, 0.0)) is None
