@@ -293,11 +293,15 @@ class BlurHint:
     so it is one measurement confirmed on a second frame's noise: the next frame uses
     it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
     that drifted); a sigma found by a search or changed by a check is checked on the
-    next frame."""
+    next frame. ``smear``: the straight smear the phase-bias model measured with that
+    directional blur (:func:`_smear_psf`), carried with it (its estimate costs five
+    model renders and searches, ~10-40 ms; the directional blur it goes with is
+    carried as measured until the refit too)."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None
     checked: bool = False
+    smear: Smear | None = None
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
@@ -1592,6 +1596,8 @@ def _detect_moon(
     step_ramp = False
     blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
     sr_estimate: EdgeEstimate | None = None
+    prior_dir: DirectionalBlur | None = None
+    smear: Smear | None = None
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
@@ -1789,6 +1795,23 @@ def _detect_moon(
             sr_estimate = EdgeEstimate(
                 (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
             )
+        if cfg.smear_psf and sr_estimate.directional is not None:
+            # the phase-bias model's PSF as a straight smear where the blur differs by
+            # direction: carried with a carried directional blur, else measured
+            if prior_blur is not None and prior_dir is not None:
+                smear = prior_blur.smear
+            else:
+                smear = _smear_psf(
+                    signal,
+                    rays,
+                    (cu, cv, r),
+                    theta,
+                    phase_from_fill(lit_fraction),
+                    sr_estimate.directional.mean_sigma,
+                    sr_estimate.reach,
+                    sr_estimate.full_model,
+                    math.radians(cfg.step_ramp_half_arc_deg),
+                )
         pc = _phase_corrected_circle(
             signal,
             rays,
@@ -1804,7 +1827,7 @@ def _detect_moon(
             ),
             radius_prior=_radius_prior(cfg),
             clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
-            smear=cfg.smear_psf,
+            smear=smear,
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1876,7 +1899,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=n_limb,
-        blur=BlurHint(edge_sigma, edge_blur, blur_checked),
+        blur=BlurHint(edge_sigma, edge_blur, blur_checked, smear),
         **common,  # type: ignore[arg-type]
     )
 
@@ -2116,7 +2139,7 @@ def _phase_corrected_circle(
     passes: int = 2,
     radius_prior: tuple[float, float] | None = None,
     clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
-    smear: bool = False,
+    smear: Smear | None = None,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -2134,9 +2157,9 @@ def _phase_corrected_circle(
     flattened blurred step and the model must clip too: on those pixels (only: a mare
     on the rim leaves its pixels unclipped in the frame, and the model has no maria)
     to the model's level at the clipped region's boundary (:func:`_model_clip`);
-    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. ``smear``: the
-    model's PSF is the straight smear :func:`_smear_psf` measures on the frame where
-    it resolves one (else as without). Returns (u, v, r, the corrected points used) or
+    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. ``smear``: with a
+    directional ``est``, the model's PSF is this straight smear (:func:`_smear_psf`)
+    instead of the elliptical Gaussian. Returns (u, v, r, the corrected points used) or
     None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
@@ -2151,13 +2174,9 @@ def _phase_corrected_circle(
     cov = None
     kernel = None
     kernel_alt = None  # the smear one length error longer: each correction's uncertainty
-    if smear and est.directional is not None:
-        found = _smear_psf(
-            signal, rays, (cu, cv, r), theta, phase, sig, est.reach, est.full_model, half_arc
-        )
-        if found is not None:
-            kernel, psf = found.kernel(), found.sigma
-            kernel_alt = replace(found, length=found.length + SMEAR_LENGTH_SIGMA_PX).kernel()
+    if smear is not None and est.directional is not None:
+        kernel, psf = smear.kernel(), smear.sigma
+        kernel_alt = replace(smear, length=smear.length + SMEAR_LENGTH_SIGMA_PX).kernel()
     if est.directional is not None and kernel is None:
         shape_free = _psf_anisotropy(
             signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model

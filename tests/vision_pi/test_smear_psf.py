@@ -123,3 +123,29 @@ def test_shape_free_blur_refuses_a_measure_no_psf_reproduces() -> None:
     tried."""
     data = DirectionalBlur(2.0, 1.0, 0.2)
     assert shape_free_blur(data, lambda _: DirectionalBlur(0.4, 0.1, 0.0)) is None
+
+
+def test_the_smear_is_carried_with_its_directional_blur(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tracker's next frame (``detect(blur=)`` with the last frame's hint) uses the
+    smear measured with the directional blur it carries, without measuring it again;
+    on the same frame its centre is the first's within 0.05 px (the carried
+    directional blur skips the blur search: 0.013 px apart here)."""
+    from skyhold.vision_pi import detector
+
+    sc = _smeared_half_moon()
+    img = np.clip(np.rint(optics_signal(sc)), 0, 255).astype(np.uint8)
+    first = detect(img)
+    assert first.blur is not None and first.blur.directional is not None
+    assert first.blur.smear is not None
+    calls = []
+    real = detector._smear_psf
+
+    def counted(*args: object, **kw: object) -> Smear | None:
+        calls.append(1)
+        return real(*args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(detector, "_smear_psf", counted)
+    again = detect(img, blur=first.blur)
+    assert not calls
+    assert again.blur is not None and again.blur.smear == first.blur.smear
+    assert math.hypot(again.u - first.u, again.v - first.v) < 0.05
