@@ -56,7 +56,7 @@ from skyhold.vision_pi.phase_bias import (
     phase_from_fill,
     radial_bias,
 )
-from skyhold.vision_pi.smear_psf import Smear, shape_free_blur
+from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE, Smear, shape_free_blur
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -1976,12 +1976,13 @@ def _smear_psf(
     The blur by direction is measured by the step + ramp search and the directional
     fit on every ray of the lit limb (within ``half_arc`` rad of ``theta``; the
     detector's own search takes 24 of the limb rays, which on a half Moon at 1296x972
-    put a 5.7 px smear's axis 22-110 deg off), at the trial blurs of the limb's edge
-    sigma ``sig`` px widened by ``_SMEAR_TRIAL_EXTRA``. Where that is anisotropic
-    (``ANISOTROPY_MIN``), the lit part's shape is taken out by the same measure on the
-    noise-free lit disc (``circle``, ``theta``, ``phase``) under the PSF found so far
-    (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`): a crescent's narrowing
-    cusps widen the step + ramp blur towards them under any PSF."""
+    put a 5.7 px smear's axis 22 and 68 deg off in two searches of one frame), at the
+    trial blurs of the limb's edge sigma ``sig`` px widened by ``_SMEAR_TRIAL_EXTRA``.
+    Where that is anisotropic (``ANISOTROPY_MIN``), the lit part's shape is taken out
+    by the same measure on the noise-free lit disc (``circle``, ``theta``, ``phase``)
+    under the PSF found so far (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`):
+    a crescent's narrowing cusps widen the step + ramp blur towards them under any
+    PSF."""
     cu, cv, r = circle
     lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
     if lit_rays.shape[0] < MIN_DIRECTIONS:
@@ -2002,7 +2003,7 @@ def _smear_psf(
         return fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas, subgrid=True)
 
     data = measure(signal, 0, 0)
-    if data is None or data.anisotropy < ANISOTROPY_MIN or data.min_sigma**2 < 1.0 / 12.0:
+    if data is None or data.anisotropy < ANISOTROPY_MIN or data.min_sigma**2 < PIXEL_VARIANCE:
         # round, or no blur at all: a narrowest edge sharper than the pixel's own box
         # (an anisotropy near or above 1) is the maria's or a short arc's pattern in
         # the search's best blurs, not a PSF (a 130 deg crescent at r = 20 px under a
@@ -2276,9 +2277,11 @@ def _phase_corrected_circle(
     return out
 
 
-#: the smear length's measurement error (px, rms): the phase-bias model's correction of
-#: each limb point is also taken at a smear this much longer, and a point whose
-#: correction changes by more than the points' scatter counts for less
+#: the smear length's measurement error (px): the phase-bias model's correction of each
+#: limb point is also taken at a smear this much longer, and a point whose correction
+#: changes by more than the points' scatter counts for less (1.4826 x MAD of the
+#: estimated less the true length on 42 smeared partial Moons of the optics renderer,
+#: seed 555, not the suite's: 0.35 px; mean -0.09, RMS with outliers 0.65)
 SMEAR_LENGTH_SIGMA_PX = 0.35
 
 
