@@ -43,7 +43,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
-from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
+from skyhold.vision_pi.edge_blur import (
+    ANISOTROPY_MIN,
+    MIN_DIRECTIONS,
+    DirectionalBlur,
+    fit_directional_blur,
+)
 from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.phase_bias import (
@@ -52,6 +57,7 @@ from skyhold.vision_pi.phase_bias import (
     phase_from_fill,
     radial_bias,
 )
+from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE, Smear, shape_free_blur
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -180,6 +186,10 @@ class DetectorConfig:
             the step alone), the phase-bias model's lunar-Lambert L fitted per sector
             of position angle to the disc's interior
             (:mod:`~skyhold.vision_pi.law_sectors`) instead of the fixed 0.6.
+        smear_psf: the phase-bias model's PSF is a straight smear (a segment over a
+            round Gaussian) measured on the frame's lit limb where its blur differs
+            by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
+            the elliptical Gaussian of the one-step shape correction, as before.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -226,6 +236,7 @@ class DetectorConfig:
     radius_prior_sigma_px: float = 0.2
     phase_bias_clip: bool = True
     phase_bias_law: bool = True
+    smear_psf: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -288,11 +299,15 @@ class BlurHint:
     so it is one measurement confirmed on a second frame's noise: the next frame uses
     it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
     that drifted); a sigma found by a search or changed by a check is checked on the
-    next frame."""
+    next frame. ``smear``: the straight smear the phase-bias model measured with that
+    directional blur (:func:`_smear_psf`), carried with it (its estimate costs five
+    model renders and searches, ~10-40 ms; the directional blur it goes with is
+    carried as measured until the refit too)."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None
     checked: bool = False
+    smear: Smear | None = None
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
@@ -1611,6 +1626,8 @@ def _detect_moon(
     step_ramp = False
     blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
     sr_estimate: EdgeEstimate | None = None
+    prior_dir: DirectionalBlur | None = None
+    smear: Smear | None = None
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
@@ -1808,6 +1825,23 @@ def _detect_moon(
             sr_estimate = EdgeEstimate(
                 (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
             )
+        if cfg.smear_psf and sr_estimate.directional is not None:
+            # the phase-bias model's PSF as a straight smear where the blur differs by
+            # direction: carried with a carried directional blur, else measured
+            if prior_blur is not None and prior_dir is not None:
+                smear = prior_blur.smear
+            else:
+                smear = _smear_psf(
+                    signal,
+                    rays,
+                    (cu, cv, r),
+                    theta,
+                    phase_from_fill(lit_fraction),
+                    sr_estimate.directional.mean_sigma,
+                    sr_estimate.reach,
+                    sr_estimate.full_model,
+                    math.radians(cfg.step_ramp_half_arc_deg),
+                )
         pc = _phase_corrected_circle(
             signal,
             rays,
@@ -1824,6 +1858,7 @@ def _detect_moon(
             radius_prior=_radius_prior(cfg),
             clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
             sector_law=cfg.phase_bias_law,
+            smear=smear,
         )
         if pc is not None:
             cu, cv, r, limb_pts = pc
@@ -1895,7 +1930,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=n_limb,
-        blur=BlurHint(edge_sigma, edge_blur, blur_checked),
+        blur=BlurHint(edge_sigma, edge_blur, blur_checked, smear),
         **common,  # type: ignore[arg-type]
     )
 
@@ -1945,6 +1980,79 @@ def _psf_anisotropy(
     if not a > 0 or out.anisotropy < ANISOTROPY_MIN:
         return None
     return out
+
+
+#: the smear search's trial blurs beyond :func:`step_ramp_blurs`' (x the edge sigma):
+#: a smear's widest direction is sqrt(1 + e) ~ 1.4x the rms blur for an anisotropy e
+#: near 1, and that rms is measured low where the search's top blur cuts it off (the
+#: first-moment edge width truncated by its window), so 1.6x does not hold it
+_SMEAR_TRIAL_EXTRA = (2.0, 2.5)
+
+
+def _smear_psf(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    sig: float,
+    reach: float,
+    full_model: bool,
+    half_arc: float,
+) -> Smear | None:
+    """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
+    None where its blur does not differ by direction (a round PSF: the phase-bias
+    model's Gaussian serves) or is not resolved.
+
+    The blur by direction is measured by the step + ramp search and the directional
+    fit on every ray of the lit limb (within ``half_arc`` rad of ``theta``; the
+    detector's own search takes 24 of the limb rays, which on a half Moon at 1296x972
+    put a 5.7 px smear's axis 22 and 68 deg off in two searches of one frame), at the
+    trial blurs of the limb's edge sigma ``sig`` px widened by ``_SMEAR_TRIAL_EXTRA``.
+    Where that is anisotropic (``ANISOTROPY_MIN``), the lit part's shape is taken out
+    by the same measure on the noise-free lit disc (``circle``, ``theta``, ``phase``)
+    under the PSF found so far (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`):
+    a crescent's narrowing cusps widen the step + ramp blur towards them under any
+    PSF."""
+    cu, cv, r = circle
+    lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
+    if lit_rays.shape[0] < MIN_DIRECTIONS:
+        return None
+    blurs = tuple(sorted(set(step_ramp_blurs(sig)) | {f * sig for f in _SMEAR_TRIAL_EXTRA}))
+    reach_w = max(reach, 2.0 + 4.0 * blurs[-1])
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+
+    def measure(img: NDArray[np.float32], dx: int, dy: int) -> DirectionalBlur | None:
+        found = _step_ramp_search(
+            img,
+            lit_rays - np.array([dx, dy], dtype=np.float64),
+            (cu - dx, cv - dy),
+            blurs,
+            reach=reach_w,
+            full_model=full_model,
+        )
+        return fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas, subgrid=True)
+
+    data = measure(signal, 0, 0)
+    if data is None or data.anisotropy < ANISOTROPY_MIN or data.min_sigma**2 < PIXEL_VARIANCE:
+        # round, or no blur at all: a narrowest edge sharper than the pixel's own box
+        # (an anisotropy near or above 1) is the maria's or a short arc's pattern in
+        # the search's best blurs, not a PSF (a 130 deg crescent at r = 20 px under a
+        # round 2.2 px blur: 1.06, read as an 11.6 px smear)
+        return None
+
+    def on_model(smear: Smear) -> DirectionalBlur | None:
+        kernel = smear.kernel()
+        margin = reach_w + 2.0 * (kernel.shape[0] // 2) + 4.0
+        mx, my, model = lit_disc_patch(
+            shape, circle, theta, phase, smear.sigma, band=(r - margin, r + margin), kernel=kernel
+        )
+        return measure(model, mx, my) if model.size else None
+
+    free = shape_free_blur(data, on_model)
+    if free is None or free.anisotropy < ANISOTROPY_MIN:
+        return None
+    return Smear.from_blur(free)
 
 
 @dataclass(frozen=True)
@@ -1999,6 +2107,7 @@ def _model_clip(
     psf: float,
     cov: tuple[float, float, float] | None,
     clipped: tuple[int, int, NDArray[np.bool_]],
+    kernel: FloatArray | None = None,
 ) -> float | None:
     """The phase-bias model's level (its own units) at which the frame's Moon clips:
     the median of the model over the clipped region's boundary pixels (clipped, with an
@@ -2007,7 +2116,13 @@ def _model_clip(
     enters; a mare inside the clipped band adds a minority of boundary pixels. None if
     fewer than 8 boundary pixels lie on the model."""
     mx, my, model = lit_disc_patch(
-        (int(signal.shape[0]), int(signal.shape[1])), circle, theta, phase, psf, cov=cov
+        (int(signal.shape[0]), int(signal.shape[1])),
+        circle,
+        theta,
+        phase,
+        psf,
+        cov=cov,
+        kernel=kernel,
     )
     if model.size == 0:
         return None
@@ -2057,6 +2172,7 @@ def _phase_corrected_circle(
     radius_prior: tuple[float, float] | None = None,
     clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
     sector_law: bool = False,
+    smear: Smear | None = None,
 ) -> tuple[float, float, float, FloatArray] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -2078,8 +2194,9 @@ def _phase_corrected_circle(
     the step-alone estimator (``est.full_model`` False) with ``lit`` given, the model's
     lunar-Lambert L per sector of position angle from the frame's own interior
     (:func:`~skyhold.vision_pi.law_sectors.fit_sector_law`; the fixed L where that
-    fit is refused). Returns (u, v, r, the corrected points used) or None (too few
-    points)."""
+    fit is refused). ``smear``: with a directional ``est``, the model's PSF is this
+    straight smear (:func:`_smear_psf`) instead of the elliptical Gaussian. Returns
+    (u, v, r, the corrected points used) or None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     if est.edges is not None and est.centre is not None:
@@ -2091,7 +2208,12 @@ def _phase_corrected_circle(
     sig = est.directional.mean_sigma if est.directional is not None else est.sigmas[0]
     psf = psf_sigma(sig)
     cov = None
-    if est.directional is not None:
+    kernel = None
+    kernel_alt = None  # the smear one length error longer: each correction's uncertainty
+    if smear is not None and est.directional is not None:
+        kernel, psf = smear.kernel(), smear.sigma
+        kernel_alt = replace(smear, length=smear.length + SMEAR_LENGTH_SIGMA_PX).kernel()
+    if est.directional is not None and kernel is None:
         shape_free = _psf_anisotropy(
             signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
         )
@@ -2106,7 +2228,9 @@ def _phase_corrected_circle(
         # under-exposed half Moons at 640x480 0.94 px off against 0.73)
         area, level, thr = lit
         for _ in range(2):
-            _, _, model = lit_disc_patch(shape, (cu, cv, r), theta, phase, psf, cov=cov)
+            _, _, model = lit_disc_patch(
+                shape, (cu, cv, r), theta, phase, psf, cov=cov, kernel=kernel
+            )
             mod = model[model > 0.1 * float(model.max())] if model.size else model
             if not mod.size:
                 break
@@ -2117,6 +2241,8 @@ def _phase_corrected_circle(
     # the estimator's samples lie within ``reach`` of the rays' contour points, which
     # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
     margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
+    if kernel_alt is not None:
+        margin = est.reach + 2.0 * (kernel_alt.shape[0] // 2) + 4.0
     on_arc = np.abs(position_angles(data.points, rc, theta)) < half_arc
     model_rays = rays
     if est.per_ray:
@@ -2127,7 +2253,7 @@ def _phase_corrected_circle(
     model_clip = (
         None
         if clipped is None
-        else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped)
+        else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped, kernel)
     )
     # the step alone (below low_snr) has no inner ramp to take up the limb profile's
     # shape, so its bias follows the shading law, whose rim changes with the position
@@ -2135,7 +2261,7 @@ def _phase_corrected_circle(
     # (module law_sectors; the clip level above stays the fixed law's: a faint Moon
     # does not clip)
     law = (
-        fit_sector_law(signal, (cu, cv, r), theta, phase, psf, cov)
+        fit_sector_law(signal, (cu, cv, r), theta, phase, psf, cov, kernel)
         if sector_law and lit is not None and not est.full_model
         else None
     )
@@ -2144,11 +2270,11 @@ def _phase_corrected_circle(
         band = (r - margin, r + margin)
         if law is not None:
             mx, my, model = sector_law_patch(
-                shape, (cu, cv, r), theta, phase, psf, law, cov=cov, band=band
+                shape, (cu, cv, r), theta, phase, psf, law, cov=cov, band=band, kernel=kernel
             )
         else:
             mx, my, model = lit_disc_patch(
-                shape, (cu, cv, r), theta, phase, psf, cov=cov, band=band
+                shape, (cu, cv, r), theta, phase, psf, cov=cov, band=band, kernel=kernel
             )
         if model.size == 0:
             return out
@@ -2158,15 +2284,28 @@ def _phase_corrected_circle(
         # on the model's patch: rays and centre shifted
         ref = est.on(model, model_rays - shift, (rc[0] - mx, rc[1] - my))
         bias, ok = radial_bias(data.points, ref.points + shift, rc, (cu, cv, r))
+        weight = None
+        if kernel_alt is not None:
+            alt = _alt_bias(
+                signal, est, data.points, model_rays, rc, (cu, cv, r), theta, phase, psf,
+                (r - margin, r + margin), kernel_alt, model_clip, clipped,
+            )  # fmt: skip
+            ok &= np.isfinite(alt)
+            spread = np.where(ok, alt - bias, 0.0)
         sel = ok & on_arc
         if int(sel.sum()) < 16:
             return out
         pts = corrected_points(data.points[sel], bias[sel], rc)
         # with the frame's own law (faint, no maria), one vote per pixel of limb
         # (arc_weights: the terminator's rays crowd the cusps); on the frames whose
-        # law fit is refused (maria) it was worse (combined half 640x480 0.61 -> 0.76)
-        weights = arc_weights(data.points[sel], rc, r) if law is not None else None
-        su, sv, sr, used = robust_circle(pts, (cu, cv, r), prior=weights, radius_prior=radius_prior)
+        # law fit is refused (maria) it was worse (combined half 640x480 0.61 -> 0.76);
+        # with a smear, each point's weight also falls with its correction's spread
+        if law is not None:
+            weight = arc_weights(data.points[sel], rc, r)
+        if kernel_alt is not None:
+            smear_w = _correction_weights(pts, (cu, cv, r), spread[sel])
+            weight = smear_w if weight is None else weight * smear_w
+        su, sv, sr, used = robust_circle(pts, (cu, cv, r), prior=weight, radius_prior=radius_prior)
         # the correction moves each point by the model's bias on its ray; through an
         # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
         # their largest (centre along the lit direction against radius): a circle
@@ -2187,6 +2326,61 @@ def _phase_corrected_circle(
         cu, cv, r = su, sv, sr
         out = (cu, cv, r, pts[used])
     return out
+
+
+#: the smear length's measurement error (px): the phase-bias model's correction of each
+#: limb point is also taken at a smear this much longer, and a point whose correction
+#: changes by more than the points' scatter counts for less (1.4826 x MAD of the
+#: estimated less the true length on 42 smeared partial Moons of the optics renderer,
+#: seed 555, not the suite's: 0.35 px; mean -0.09, RMS with outliers 0.65)
+SMEAR_LENGTH_SIGMA_PX = 0.35
+
+
+def _alt_bias(
+    signal: NDArray[np.float32],
+    est: EdgeEstimate,
+    points: FloatArray,
+    rays: FloatArray,
+    rc: tuple[float, float],
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    psf: float,
+    band: tuple[float, float],
+    kernel: FloatArray,
+    model_clip: float | None,
+    clipped: tuple[int, int, NDArray[np.bool_]] | None,
+) -> FloatArray:
+    """The model's radial bias on each of ``points`` (NaN where its ray is not
+    fitted) under the PSF ``kernel``: :func:`_phase_corrected_circle`'s pass, at
+    another PSF."""
+    shape = (int(signal.shape[0]), int(signal.shape[1]))
+    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf, band=band, kernel=kernel)
+    if model.size == 0:
+        return np.full(points.shape[0], np.nan)
+    if model_clip is not None and clipped is not None:
+        _mask_on(model, (mx, my), clipped, np.minimum(model, np.float32(model_clip)))
+    shift = np.array([mx, my], dtype=np.float64)
+    ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
+    bias, ok = radial_bias(points, ref.points + shift, rc, circle)
+    return np.where(ok, bias, np.nan)
+
+
+def _correction_weights(
+    points: FloatArray, circle: tuple[float, float, float], spread: FloatArray
+) -> FloatArray:
+    """Weights 1 / (1 + (spread / s)^2) of corrected limb points: ``spread`` px = how
+    far each one's correction moves when the PSF is off by its measurement error, s =
+    the points' own scatter about ``circle`` (1.4826 x the median absolute difference
+    of neighbours along the limb over sqrt 2: noise, not the smooth pattern of a
+    bias). A point whose correction is uncertain beyond its noise is a point of that
+    larger variance (inverse-variance weight)."""
+    cu, cv, r = circle
+    ang = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
+    res = np.hypot(points[:, 0] - cu, points[:, 1] - cv) - r
+    res = res[np.argsort(ang)]
+    s = max(0.02, 1.4826 * _median(np.abs(np.diff(res))) / math.sqrt(2.0))
+    return np.asarray(1.0 / (1.0 + (spread / s) ** 2), dtype=np.float64)
 
 
 def _model_agrees(

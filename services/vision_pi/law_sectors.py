@@ -106,18 +106,19 @@ def fit_sector_law(
     phase: float,
     psf: float,
     cov: tuple[float, float, float] | None = None,
+    kernel: FloatArray | None = None,
 ) -> SectorLaw | None:
     """The frame's lunar-Lambert L per sector of :data:`SECTOR_EDGES_DEG` from the
     sky-subtracted ``signal`` (DN): the Lommel-Seeliger (L = 1) and Lambert (L = 0)
     discs of ``circle`` (u, v, r px), lit direction ``theta`` (rad), ``phase`` (rad),
-    blurred by ``psf`` px or ``cov`` (as :func:`lit_disc_patch`), fitted as
+    blurred by ``psf`` px, ``cov`` or ``kernel`` (as :func:`lit_disc_patch`), fitted as
     a I_LS + b I_Lambert + c to the lit interior pixels (within r - 2 psf - 1 px of the
     centre) of each sector. None if no sector has :data:`MIN_SECTOR_PIXELS` or a
     positive brightness, or if any sector's fit leaves more than :data:`MAX_MISFIT`
     pixel-noise sigmas (:func:`_pixel_noise`) of residual rms."""
     shape = (int(signal.shape[0]), int(signal.shape[1]))
-    x0, y0, ls = lit_disc_patch(shape, circle, theta, phase, psf, law_l=1.0, cov=cov)
-    _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov)
+    x0, y0, ls = lit_disc_patch(shape, circle, theta, phase, psf, law_l=1.0, cov=cov, kernel=kernel)
+    _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov, kernel=kernel)
     if ls.size == 0:
         return None
     dx, dy = _offsets(x0, y0, ls.shape, circle)
@@ -157,13 +158,18 @@ def sector_law_patch(
     law: SectorLaw,
     cov: tuple[float, float, float] | None = None,
     band: tuple[float, float] | None = None,
+    kernel: FloatArray | None = None,
 ) -> tuple[int, int, NDArray[np.float32]]:
     """:func:`lit_disc_patch` with the lunar-Lambert L of ``law`` at each pixel's
     position angle: L(psi) I_LS + (1 - L(psi)) I_Lambert (both blurred: L varies slowly
     against the blur, so mixing after the blur is mixing before it, to within the
     blur's reach over ~30 deg of the limb)."""
-    x0, y0, ls = lit_disc_patch(shape, circle, theta, phase, psf, law_l=1.0, cov=cov, band=band)
-    _, _, lam = lit_disc_patch(shape, circle, theta, phase, psf, law_l=0.0, cov=cov, band=band)
+    x0, y0, ls = lit_disc_patch(
+        shape, circle, theta, phase, psf, law_l=1.0, cov=cov, band=band, kernel=kernel
+    )
+    _, _, lam = lit_disc_patch(
+        shape, circle, theta, phase, psf, law_l=0.0, cov=cov, band=band, kernel=kernel
+    )
     if ls.size == 0:
         return x0, y0, ls
     out = lam.copy()
