@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.blur_median import median_blur
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import (
     ANISOTROPY_MIN,
@@ -175,6 +176,11 @@ class DetectorConfig:
             circle by :func:`robust_circle` through them, a partial Moon's (above
             ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
             direction whose model window is lit (False: the first-moment edges only).
+        blur_median: the step + ramp search's blur is the one most rays fit best
+            (the median over rays of each ray's residual relative to its least:
+            :mod:`skyhold.vision_pi.blur_median`);
+            False: the least residual summed over the rays (a few rays with a mare
+            within a blur width of the limb then choose it).
         phase_mismatch_max: a circle whose lit part's centroid lies more than this
             fraction of r nearer its centre than the lit area implies
             (:func:`phase_mismatch`) is refused (``no_candidate``).
@@ -220,6 +226,7 @@ class DetectorConfig:
     edge_reach_px: float = 6.0
     step_ramp_edges: bool = True
     step_ramp_half_arc_deg: float = 85.0
+    blur_median: bool = True
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
     phase_bias: bool = True
@@ -785,6 +792,7 @@ def step_ramp_edges(
     search_on: FloatArray | None = None,
     full_model: bool = True,
     directional: DirectionalBlur | None = None,
+    median_choice: bool = False,
 ) -> tuple[Edges, float, DirectionalBlur | None]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -812,6 +820,9 @@ def step_ramp_edges(
     (:mod:`skyhold.vision_pi.edge_blur`: a smear or an astigmatic PSF blurs the limb
     more in one direction); where that is resolvable, each ray is fitted with its own
     direction's blur, and ``directional`` (e.g. the last frame's) skips the search.
+    ``median_choice``: the round blur is the one most rays fit best
+    (:func:`skyhold.vision_pi.blur_median.median_blur`: with the least summed
+    residual, a few rays with a mare in the blur zone choose it).
     Returns (edges, sigma px, the directional model or None): the points, the sigma
     for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
     positive or whose best ``e`` is at the search's end are dropped; sigma is the
@@ -830,7 +841,8 @@ def step_ramp_edges(
         if model is not None and model.anisotropy >= ANISOTROPY_MIN:
             directional = model
         else:
-            sigmas = (float(found.sigmas[_best_blur(found)[0]]),)
+            k = median_blur(found.sse, found.ok) if median_choice else None
+            sigmas = (float(found.sigmas[_best_blur(found)[0] if k is None else k]),)
     if directional is not None:  # its own range (a hint comes with one trial blur)
         lo = max(_BLUR_FLOOR_PX, min(lo, directional.min_sigma))
         hi = max(hi, directional.max_sigma)
@@ -1214,7 +1226,10 @@ def _blur_trials(
         full_model=bool(sr_args["full_model"]),
         window_sigma=blurs[-1],
     )
-    k = _best_blur(found)[0]
+    # the same rule as the search's (median_choice: the blur most rays fit best), on
+    # the bracket's grid (a carried blur stays the one carried unless another fits)
+    choice = median_blur(found.sse, found.ok) if sr_args.get("median_choice") else None
+    k = _best_blur(found)[0] if choice is None else choice
     if k == len(bracket) - 1 or (k == 0 and bracket[0] > _BLUR_FLOOR_PX):
         return blurs, None  # the best blur may lie beyond the bracket: search them all
     return (bracket[k],), None
@@ -1638,6 +1653,7 @@ def _detect_moon(
             "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
             "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
             "full_model": snr >= cfg.low_snr,
+            "median_choice": cfg.blur_median,
         }
         tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
         prior_kept = (

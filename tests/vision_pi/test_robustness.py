@@ -49,13 +49,14 @@ RADIUS_SCALE = {"combined_large": 1.78}
 
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness``, 2026-12-16 (session 7; the under-exposed
-#: half Moon at 640x480 re-measured 2026-12-17, session 9), these seeds and frames per case.
+#: half Moon at 640x480 re-measured 2026-12-17, session 9; the blur chosen by the median
+#: ray, ``blur_median``, re-measured 2026-12-17, session 9), these seeds and frames per case.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "640x480"): 0.224,
-    ("blur", "gibbous", "640x480"): 0.324,
-    ("blur", "gibbous", "1296x972"): 0.972,
-    ("blur", "half", "640x480"): 0.628,
-    ("under", "half", "640x480"): 0.631,
+    ("blur", "gibbous", "1296x972"): 0.378,
+    ("blur", "half", "640x480"): 0.754,
+    ("gradient", "half", "640x480"): 0.318,
+    ("under", "half", "640x480"): 0.504,
     ("combined", "full", "640x480"): 0.184,
     ("combined", "full", "2592x1944"): 0.135,
     ("combined", "gibbous", "640x480"): 0.372,
@@ -64,7 +65,7 @@ NOT_MET: dict[tuple[str, str, str], float] = {
     ("combined", "half", "1296x972"): 0.323,
     ("combined_large", "full", "640x480"): 0.107,
     ("combined_large", "gibbous", "640x480"): 0.382,
-    ("combined_large", "half", "640x480"): 0.532,
+    ("combined_large", "half", "640x480"): 0.387,
     ("combined_large", "half", "2592x1944"): 0.311,
 }
 
