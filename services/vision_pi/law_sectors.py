@@ -55,6 +55,76 @@ MIN_SECTOR_PIXELS = 20
 #: ~2; the law family's own misfit on mare-free frames (the circle's and the blur's
 #: errors) reaches 1.25 on the robustness suite's under-exposed Moons.
 MAX_MISFIT = 1.5
+#: side (px) of the square blocks over which the residual is averaged to find maria: a
+#: mare of angular radius 0.25-0.5 rad is >= 0.5 r across face-on (8 px at the smallest
+#: radii, r ~ 16 px), so it fills whole 4 x 4 blocks, whose mean residual has a
+#: quarter of a pixel's noise (foreshortened near the limb it is narrower: there its
+#: edge blocks are partly filled and only the deeper part is found)
+BLOCK_PX = 4
+#: a block whose mean residual lies more than this many of its own noise sigmas
+#: (pixel noise / sqrt(pixels in it)) BELOW the fit is taken for a mare and left out of
+#: the sector's fit; one-sided, as maria (albedo 0.45-0.6 of the highlands, and real
+#: ones ~0.5-0.7) are only darker, so the brighter highlands set the law. Pure noise
+#: reaches -4 sigma in 3e-5 of the blocks
+MARE_SIGMAS = 4.0
+#: refits with the maria left out (the first fit is pulled down by them; each refit
+#: finds more of the mare's faint part)
+MARE_PASSES = 3
+#: blocks next to a mare's taken for it too (this many rings): its edge (the rim's
+#: 0.04 rad and the blocks it crosses) leaves the edge blocks only partly dark, a
+#: fringe below the threshold yet darker than the law
+MARE_DILATE = 1
+#: a sector whose highland pixels (maria left out) leave L uncertain by more than this
+#: (1 sigma from the pixel noise) is dropped, as one with too few pixels is: L spans
+#: [0, 1], so +-0.5 says nothing of the law (a mare over the sector's limb leaves its
+#: interior, where the Lommel-Seeliger and Lambert discs differ by little more than
+#: a scale: sigma 1-2.5 there; whole 30 deg sectors of the r = 30 px disc at 27 DN: 0.1-0.2)
+MAX_LAW_SIGMA = 0.5
+
+
+def _highland_pixels(
+    a: FloatArray, d: FloatArray, by: NDArray[np.intp], bx: NDArray[np.intp], noise: float
+) -> NDArray[np.bool_]:
+    """The pixels of a sector's fit (design ``a``, data ``d`` DN) that are not in a
+    mare: those of blocks (ids ``by``, ``bx`` per pixel) whose mean residual is not
+    :data:`MARE_SIGMAS` block-noise sigmas below the fit to the pixels kept so far
+    (:data:`MARE_PASSES` refits). Why blocks: a mare's albedo step at the faint
+    Moon's snr ~12-25 per pixel, times its shading (small towards the terminator),
+    hides in a pixel's noise yet moves the sector's L; it is a large coherent area, so
+    the mean over a block lifts it above the noise by sqrt(block pixels). A mare
+    covering a whole sector is a uniform albedo change there, which the free scale
+    takes up: the law is only moved by a partial one, whose edge the fit sees."""
+    keep = np.ones(d.size, dtype=bool)
+    if not math.isfinite(noise):
+        return keep
+    by = by - by.min()
+    bx = bx - bx.min()
+    grid = (int(by.max()) + 1, int(bx.max()) + 1)
+    block = by * grid[1] + bx
+    count = np.bincount(block, minlength=grid[0] * grid[1]).astype(np.float64)
+    for _ in range(MARE_PASSES):
+        coef, *_ = np.linalg.lstsq(a[keep], d[keep], rcond=None)
+        total = np.bincount(block, weights=d - a @ coef, minlength=count.size)
+        dark = (total < -MARE_SIGMAS * noise * np.sqrt(count)).reshape(grid)
+        for _ in range(MARE_DILATE):
+            pad = np.pad(dark, 1)
+            dark = np.zeros_like(dark)
+            for oy, ox in itertools.product(range(3), range(3)):
+                dark |= pad[oy : oy + grid[0], ox : ox + grid[1]]
+        new = ~dark.reshape(-1)[block]
+        if np.array_equal(new, keep) or int(np.count_nonzero(new)) < MIN_SECTOR_PIXELS:
+            break
+        keep = new
+    return keep
+
+
+def _law_sigma(a: FloatArray, coef: NDArray[np.floating], noise: float) -> float:
+    """The 1-sigma uncertainty of L = a0 / (a0 + a1) from the fit ``coef`` of design
+    ``a`` under ``noise`` DN of white pixel noise (the fit's covariance propagated)."""
+    total = float(coef[0] + coef[1])
+    grad = np.array([coef[1], -coef[0], 0.0]) / total**2
+    cov = np.linalg.pinv(a.T @ a) * noise**2
+    return float(np.sqrt(max(0.0, float(grad @ cov @ grad))))
 
 
 @dataclass(frozen=True)
@@ -133,15 +203,27 @@ def fit_sector_law(
         n = int(np.count_nonzero(sel))
         if n < MIN_SECTOR_PIXELS:
             continue
-        a = np.stack([ls[sel], lam[sel], np.ones(n, dtype=np.float32)], axis=1)
+        sy, sx = np.nonzero(sel)
+        a = np.stack([ls[sel], lam[sel], np.ones(n, dtype=np.float32)], axis=1).astype(np.float64)
         d = data[sel].astype(np.float64)
-        coef, *_ = np.linalg.lstsq(a.astype(np.float64), d, rcond=None)
-        misfit = float(np.sqrt(np.mean((d - a.astype(np.float64) @ coef) ** 2)))
-        if misfit > MAX_MISFIT * _pixel_noise(data, sel):
+        noise = _pixel_noise(data, sel)
+        coef, *_ = np.linalg.lstsq(a, d, rcond=None)
+        misfit = float(np.sqrt(np.mean((d - a @ coef) ** 2)))
+        if misfit > MAX_MISFIT * noise:
             return None
+        if not float(coef[0] + coef[1]) > 0:
+            continue
+        # the guards above are on all the sector's pixels (a frame or a sector they
+        # refuse stays refused); below them a mare still moves L: L from the pixels
+        # outside maria, if these still determine it
+        keep = _highland_pixels(a, d, sy // BLOCK_PX, sx // BLOCK_PX, noise)
+        if not keep.all():
+            coef, *_ = np.linalg.lstsq(a[keep], d[keep], rcond=None)
         total = float(coef[0] + coef[1])
         if not total > 0:
             continue
+        if not keep.all() and _law_sigma(a[keep], coef, noise) > MAX_LAW_SIGMA:
+            continue  # the highlands left do not determine L: no law from this sector
         laws.append(min(1.0, max(0.0, float(coef[0]) / total)))
         centres.append(math.radians(0.5 * (lo + hi)))
     if not laws:

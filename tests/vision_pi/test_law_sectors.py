@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from skyhold.vision_pi import law_sectors
 from skyhold.vision_pi.detector import DetectorConfig, arc_weights, detect
 from skyhold.vision_pi.law_sectors import SectorLaw, fit_sector_law, sector_law_patch
 from skyhold.vision_pi.phase_bias import lit_disc, lit_disc_patch
@@ -124,3 +125,82 @@ def test_arc_weights_give_each_pixel_of_limb_one_vote() -> None:
     assert w[1:19] == pytest.approx(np.full(18, r * math.radians(2.0)), rel=1e-9)
     assert w[21:39] == pytest.approx(np.full(18, r * math.radians(0.1)), rel=1e-9)
     assert arc_weights(pts * 3.0, (15.0, 21.0), 3.0 * r)[5] == 1.0
+
+
+def _mare_frame(psi_deg: float, rho: float, radius: float, albedo: float) -> np.ndarray:
+    """The 27 DN lunar-Lambert (L = 0.6) half Moon of these tests with one mare centred
+    ``psi_deg`` from the lit direction, ``rho`` (of the radius) off the disc's centre."""
+    sc = Scene(
+        width=SHAPE[1], height=SHAPE[0], u=CIRCLE[0], v=CIRCLE[1], radius=CIRCLE[2],
+        phase=PHASE, limb_angle=THETA, law="lunar_lambert", law_k=0.6, blur=PSF,
+        moon_dn=27.0,
+    )  # fmt: skip
+    a = THETA + math.radians(psi_deg)
+    centre = (rho * math.cos(a), rho * math.sin(a), math.sqrt(1.0 - rho * rho))
+    x0, y0, patch = moon_signal(replace(sc, maria=(Mare(centre, radius, albedo),)))
+    img = np.zeros(SHAPE)
+    img[y0 : y0 + patch.shape[0], x0 : x0 + patch.shape[1]] = patch
+    return img
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_mare_in_a_sector_is_left_out_of_its_law(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a mare (albedo 0.55, 0.3 rad) towards a cusp, inside the 60-90 deg sector: it
+    # darkens the sector's inner part, where the Lambert disc is brightest against the
+    # Lommel-Seeliger one, so the fit over all its pixels takes it for L = 1; with the
+    # mare's blocks left out the sector gives the Moon's own L = 0.6
+    img = _noisy(_mare_frame(75.0, 0.4, 0.3, 0.55), seed)
+    law = fit_sector_law(img, CIRCLE, THETA, PHASE, PSF)
+    monkeypatch.setattr(law_sectors, "MARE_PASSES", 0)  # no mare rejection
+    plain = fit_sector_law(img, CIRCLE, THETA, PHASE, PSF)
+    assert law is not None and plain is not None
+    assert law.psi.size == plain.psi.size == 3
+    assert plain.law_l[2] >= 0.85, plain.law_l
+    assert abs(law.law_l[2] - 0.6) <= 0.15, law.law_l
+    assert law.law_l[0] == pytest.approx(plain.law_l[0], abs=0.02)  # the mare-free sector
+
+
+@pytest.mark.parametrize("law_l", [0.2, 0.6, 1.0])
+def test_a_mare_free_disc_keeps_all_its_pixels(
+    law_l: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    img = _noisy(27.0 * lit_disc(SHAPE, CIRCLE, THETA, PHASE, PSF, law_l=law_l), 1)
+    law = fit_sector_law(img, CIRCLE, THETA, PHASE, PSF)
+    monkeypatch.setattr(law_sectors, "MARE_PASSES", 0)
+    plain = fit_sector_law(img, CIRCLE, THETA, PHASE, PSF)
+    assert law is not None and plain is not None
+    np.testing.assert_allclose(law.law_l, plain.law_l, atol=0.02)
+
+
+def test_pure_noise_leaves_out_no_more_blocks_than_chance(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # 40 sectors of 64 x 64 px (256 blocks each) of exact law plus 2 DN of white noise:
+    # a block's mean falls 4 sigma below the fit in 3e-5 of the blocks, 0.3 expected
+    # over the 10240; at 3 sigma (1.35e-3) ~14
+    monkeypatch.setattr(law_sectors, "MARE_DILATE", 0)  # count the blocks themselves
+    yy, xx = np.mgrid[0:64, 0:64]
+    by, bx = (yy // law_sectors.BLOCK_PX).ravel(), (xx // law_sectors.BLOCK_PX).ravel()
+    ls = 20.0 + 0.2 * xx.ravel() + 0.001 * (yy.ravel() - 32.0) ** 2
+    a = np.stack([ls, 0.8 * ls - 0.1 * yy.ravel(), np.ones(ls.size)], axis=1)
+    exact = a @ np.array([0.6, 0.4, 1.5])
+    left_out = {4.0: 0, 3.0: 0}
+    for seed in range(40):
+        d = exact + 2.0 * np.random.default_rng(100 + seed).standard_normal(ls.size)
+        for sigmas in left_out:
+            monkeypatch.setattr(law_sectors, "MARE_SIGMAS", sigmas)
+            keep = law_sectors._highland_pixels(a, d, by, bx, 2.0)
+            left_out[sigmas] += int(np.count_nonzero(~keep)) // 16
+    assert left_out[4.0] <= 2, left_out
+    assert 4 <= left_out[3.0] <= 30, left_out
+
+
+def test_a_sector_whose_highlands_do_not_fix_l_is_dropped() -> None:
+    # a mare on the sub-solar limb fills most of the 0-30 deg sector: the interior
+    # left hardly tells the Lommel-Seeliger disc from the Lambert one (L's sigma > 1):
+    # that sector gives no law, the others theirs
+    law = fit_sector_law(_noisy(_mare_frame(0.0, 0.7, 0.2, 0.5), 0), CIRCLE, THETA, PHASE, PSF)
+    assert law is not None
+    np.testing.assert_allclose(law.psi, np.radians([45.0, 75.0]))
