@@ -25,8 +25,10 @@ is then rendered with L interpolated in |psi| between the sectors' centres: its 
 profile follows the frame's at every position angle, whatever the law (the suite's
 Minnaert Moons come out at 0.2-1.0 towards the sub-solar point and 0.0-0.5 towards the
 cusps; lunar-Lambert ones at about their own L in every sector). Maria are not
-modelled: a mare
-covering much of a sector moves that sector's L (the scope is the faint Moon, see
+modelled, but a mare covering part of a sector (which the free scale cannot take up)
+is left out of its fit when it is seen: blocks of the residual darker than the noise
+allows, and their neighbours (:func:`_highland_pixels`); a frame whose sectors' fits
+over all their pixels misfit stays refused (the scope is the faint Moon, see
 ``DetectorConfig.phase_bias_law``).
 """
 
