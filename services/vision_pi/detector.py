@@ -181,6 +181,16 @@ class DetectorConfig:
             :mod:`skyhold.vision_pi.blur_median`);
             False: the least residual summed over the rays (a few rays with a mare
             within a blur width of the limb then choose it).
+        step_ramp_recheck, step_ramp_recheck_px, step_ramp_recheck_passes: a
+            partial Moon whose phase-bias correction declined (method ``limb`` or
+            ``limb_model``) after its step + ramp circle was refused for lying more
+            than max(1 px, 0.05 r) from the first-moment circle is fitted again from
+            the step + ramp circle: its edges measured again on rays from its own
+            centre (up to ``step_ramp_recheck_passes`` times) and kept once it moves
+            by at most ``step_ramp_recheck_px`` (the first-moment circle was the one
+            off: a window truncating a wide blur, a faint crescent's noise); below
+            ``low_snr`` the first-moment edges are then measured from its centre
+            (False: that frame's uncorrected circle, as before session 10).
         phase_mismatch_max: a circle whose lit part's centroid lies more than this
             fraction of r nearer its centre than the lit area implies
             (:func:`phase_mismatch`) is refused (``no_candidate``).
@@ -227,6 +237,9 @@ class DetectorConfig:
     step_ramp_edges: bool = True
     step_ramp_half_arc_deg: float = 85.0
     blur_median: bool = True
+    step_ramp_recheck: bool = True
+    step_ramp_recheck_px: float = 0.25
+    step_ramp_recheck_passes: int = 3
     limb_half_arc_deg: float = 50.0
     limb_model: bool = True
     phase_bias: bool = True
@@ -1535,6 +1548,7 @@ def _detect_moon(
     expected_radius: float | None,
     prior_sky: SkyModel | None = None,
     prior_blur: BlurHint | None = None,
+    recentre: bool = False,
 ) -> Detection:
     surface: NDArray[np.float32] | None = None
     sky = prior_sky
@@ -1647,6 +1661,8 @@ def _detect_moon(
     edge_blur: DirectionalBlur | None = None
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
+    recentred = False  # the step + ramp circle kept against the first moment's (recheck)
+    disagreed = False  # ... which it disagreed with
     if cfg.step_ramp_edges and len(edges) >= 8:
         blurs = step_ramp_blurs(blur)
         sr_args = {
@@ -1686,7 +1702,42 @@ def _detect_moon(
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
-            if math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r):
+            agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
+            disagreed = not agrees
+            if not agrees and recentre:
+                # the two circles disagree, and the first moment's can be the one off
+                # (its window truncates a wide blur: 2.8 px off on a gibbous Moon under
+                # 2.9 px, the step + ramp's 0.8; a faint crescent's noisy first moments:
+                # 6.6 px off, 0.4): the rays' directions follow the first-moment centre,
+                # so the step + ramp edges again on rays from their own circle's centre,
+                # at the blur chosen, until the circle comes back to itself (two or
+                # three passes: it moved 0.73, then 0.02 px); one that keeps moving with
+                # its rays' centre, or loses most rays, is not the limb's. Only on the
+                # frame's second fit (``recentre``, below): at the gibbous phase both
+                # circles (through limb and terminator) are often 1-6 px off here and
+                # the phase-bias correction recovers from the first moment's; keeping
+                # the step + ramp circle on every disagreement moved 11 held-out frames
+                # both ways (2 into their bound, 3 out of it)
+                for _ in range(cfg.step_ramp_recheck_passes):
+                    re_edges, _, _ = step_ramp_edges(
+                        signal,
+                        rays,
+                        (su, sv),
+                        (sr_sigma,) if sr_dir is None else sr_call[0],
+                        directional=sr_dir,
+                        **sr_args,  # type: ignore[arg-type]
+                    )
+                    if len(re_edges) < 8 or 2 * len(re_edges) < int(used.sum()):
+                        break
+                    qu, qv, qr, q_used = limb_circle(re_edges.points, (su, sv, sr))
+                    moved = math.hypot(qu - su, qv - sv)
+                    sr_call = (sr_call[0], (su, sv))
+                    sr_edges, sr_used = re_edges, q_used
+                    su, sv, sr = qu, qv, qr
+                    if moved <= cfg.step_ramp_recheck_px:
+                        agrees = recentred = True
+                        break
+            if agrees:
                 edges, used, step_ramp = sr_edges, sr_used, True
                 cu, cv, r = su, sv, sr
                 edge_sigma, edge_blur = sr_sigma, sr_dir
@@ -1725,6 +1776,15 @@ def _detect_moon(
         # a faint partial Moon: the limb model (every band pixel) does better than a
         # circle through the step-only edges (under-exposed half Moons at 640x480:
         # 0.54 against 0.15 px); back to the first-moment edges and circle
+        if recentred:
+            # ... not the first-moment circle found off above: its edges again, on rays
+            # from the step + ramp circle's centre
+            fm_edges = subpixel_edges(
+                signal, rays, (cu, cv), reach=reach, half_window=max(3.0, 2.5 * blur)
+            )
+            if len(fm_edges) >= 8:
+                fu, fv, fr, f_used = limb_circle(fm_edges.points, (cu, cv, r))
+                fm_state = (fm_edges, f_used, fu, fv, fr)
         edges, used, cu, cv, r = fm_state
         step_ramp = False
         pts = edges.points if len(edges) >= 8 else rays
@@ -1938,6 +1998,13 @@ def _detect_moon(
             return not_found(
                 Reason.SIZE_JUMP, f"radius {r:.1f} px, expected {expected_radius:.1f}", **common
             )
+    if disagreed and not recentre and cfg.step_ramp_recheck and method in ("limb", "limb_model"):
+        # a partial Moon whose phase-bias correction declined, from a first-moment circle
+        # the step + ramp one disagreed with: the frame again from the step + ramp circle
+        # re-measured on its own centre (``step_ramp_recheck``)
+        return _detect_moon(
+            gray, cfg, win, used_roi, width, height, expected_radius, prior_sky, prior_blur, True
+        )
     return Detection(
         found=True,
         u=cu + win.x0,
