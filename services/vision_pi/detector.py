@@ -206,6 +206,11 @@ class DetectorConfig:
             round Gaussian) measured on the frame's lit limb where its blur differs
             by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
             the elliptical Gaussian of the one-step shape correction, as before.
+        directional_low_snr: the step + ramp search also fits the blur by direction
+            below ``low_snr`` (the step alone); False (session 10, ``cres``): a round
+            blur there (the noise of the per-direction blurs reads a round PSF as
+            anisotropic on faint crescents, and the phase-bias model's smear from it
+            moved their circles 3-5 px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -257,6 +262,7 @@ class DetectorConfig:
     phase_bias_clip: bool = True
     phase_bias_law: bool = True
     smear_psf: bool = True
+    directional_low_snr: bool = False
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -806,6 +812,7 @@ def step_ramp_edges(
     full_model: bool = True,
     directional: DirectionalBlur | None = None,
     median_choice: bool = False,
+    directional_fit: bool = True,
 ) -> tuple[Edges, float, DirectionalBlur | None]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -836,6 +843,7 @@ def step_ramp_edges(
     ``median_choice``: the round blur is the one most rays fit best
     (:func:`skyhold.vision_pi.blur_median.median_blur`: with the least summed
     residual, a few rays with a mare in the blur zone choose it).
+    ``directional_fit`` False: a round blur only (no directional fit on the search).
     Returns (edges, sigma px, the directional model or None): the points, the sigma
     for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
     positive or whose best ``e`` is at the search's end are dropped; sigma is the
@@ -850,7 +858,11 @@ def step_ramp_edges(
     ):
         sub = pool[:: max(1, pool.shape[0] // search_rays)]
         found = _step_ramp_search(image, sub, centre, sigmas, *args)
-        model = fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas)
+        model = (
+            fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas)
+            if directional_fit
+            else None
+        )
         if model is not None and model.anisotropy >= ANISOTROPY_MIN:
             directional = model
         else:
@@ -1670,6 +1682,11 @@ def _detect_moon(
             "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
             "full_model": snr >= cfg.low_snr,
             "median_choice": cfg.blur_median,
+            # below low_snr the step alone's per-direction best blurs scatter by a
+            # trial step or more with the noise: a round PSF reads as anisotropic
+            # (0.4-0.7 on faint crescents under a round 1.9-2.9 px blur), and the
+            # smear or ellipse it implies moves the phase-bias correction by 3-5 px
+            "directional_fit": snr >= cfg.low_snr or cfg.directional_low_snr,
         }
         tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
         prior_kept = (
