@@ -2378,12 +2378,9 @@ def _phase_corrected_circle(
             )
         if model.size == 0:
             return out
-        if model_clip is not None and clipped is not None:
-            _mask_on(model, (mx, my), clipped, np.minimum(model, np.float32(model_clip)))
-        shift = np.array([mx, my], dtype=np.float64)
-        # on the model's patch: rays and centre shifted
-        ref = est.on(model, model_rays - shift, (rc[0] - mx, rc[1] - my))
-        bias, ok = radial_bias(data.points, ref.points + shift, rc, (cu, cv, r))
+        bias, ok = _model_bias(
+            est, data.points, model_rays, rc, (cu, cv, r), (mx, my, model), model_clip, clipped
+        )
         weight = None
         if kernel_alt is not None:
             alt = _alt_bias(
@@ -2455,15 +2452,33 @@ def _alt_bias(
     fitted) under the PSF ``kernel``: :func:`_phase_corrected_circle`'s pass, at
     another PSF."""
     shape = (int(signal.shape[0]), int(signal.shape[1]))
-    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf, band=band, kernel=kernel)
-    if model.size == 0:
+    patch = lit_disc_patch(shape, circle, theta, phase, psf, band=band, kernel=kernel)
+    if patch[2].size == 0:
         return np.full(points.shape[0], np.nan)
+    bias, ok = _model_bias(est, points, rays, rc, circle, patch, model_clip, clipped)
+    return np.where(ok, bias, np.nan)
+
+
+def _model_bias(
+    est: EdgeEstimate,
+    points: FloatArray,
+    rays: FloatArray,
+    rc: tuple[float, float],
+    circle: tuple[float, float, float],
+    patch: tuple[int, int, NDArray[np.float32]],
+    model_clip: float | None,
+    clipped: tuple[int, int, NDArray[np.bool_]] | None,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The estimator ``est``'s radial bias on each of the frame's ``points`` (and
+    where it is valid) on the noise-free model ``patch`` = (x0, y0, image) of
+    ``circle``: clipped at ``model_clip`` on the frame's clipped pixels (in place), the
+    estimator run on the patch with ``rays`` and centre ``rc`` shifted onto it."""
+    mx, my, model = patch
     if model_clip is not None and clipped is not None:
         _mask_on(model, (mx, my), clipped, np.minimum(model, np.float32(model_clip)))
     shift = np.array([mx, my], dtype=np.float64)
     ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
-    bias, ok = radial_bias(points, ref.points + shift, rc, circle)
-    return np.where(ok, bias, np.nan)
+    return radial_bias(points, ref.points + shift, rc, circle)
 
 
 def _correction_weights(
