@@ -38,6 +38,7 @@ import itertools
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -76,6 +77,7 @@ MARE_PASSES = 3
 #: 0.04 rad and the blocks it crosses) leaves the edge blocks only partly dark, a
 #: fringe below the threshold yet darker than the law
 MARE_DILATE = 1
+_RING = np.ones((3, 3), dtype=np.uint8)
 #: a sector whose highland pixels (maria left out) leave L uncertain by more than this
 #: (1 sigma from the pixel noise) is dropped, as one with too few pixels is: L spans
 #: [0, 1], so +-0.5 says nothing of the law (a mare over the sector's limb leaves its
@@ -107,13 +109,10 @@ def _highland_pixels(
     for _ in range(MARE_PASSES):
         coef, *_ = np.linalg.lstsq(a[keep], d[keep], rcond=None)
         total = np.bincount(block, weights=d - a @ coef, minlength=count.size)
-        dark = (total < -MARE_SIGMAS * noise * np.sqrt(count)).reshape(grid)
-        for _ in range(MARE_DILATE):
-            pad = np.pad(dark, 1)
-            dark = np.zeros_like(dark)
-            for oy, ox in itertools.product(range(3), range(3)):
-                dark |= pad[oy : oy + grid[0], ox : ox + grid[1]]
-        new = ~dark.reshape(-1)[block]
+        dark = (total < -MARE_SIGMAS * noise * np.sqrt(count)).reshape(grid).astype(np.uint8)
+        # with its 8 neighbours, MARE_DILATE rings (beyond the grid: nothing dark)
+        mare = cv2.dilate(dark, _RING, iterations=MARE_DILATE, borderType=cv2.BORDER_CONSTANT)
+        new = np.asarray(mare).reshape(-1)[block] == 0
         if np.array_equal(new, keep) or int(np.count_nonzero(new)) < MIN_SECTOR_PIXELS:
             break
         keep = new
