@@ -162,11 +162,10 @@ def lit_disc_patch(
         sy = (dy[rim, None] + np.repeat(sub, s)[None, :]) / r
         val[rim] = shading(sx, sy, lit_direction, phase, law_l).mean(axis=1)
     patch[by0 - y0 : by1 - y0, bx0 - x0 : bx1 - x0][take] = val
+    if kernel is None and cov is not None:
+        kernel = gaussian_kernel(cov)
     if kernel is not None:
         patch = cv2.filter2D(patch, -1, kernel.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
-    elif cov is not None:
-        kernel = gaussian_kernel(cov).astype(np.float32)
-        patch = cv2.filter2D(patch, -1, kernel, borderType=cv2.BORDER_CONSTANT)
     elif sigma > 0:
         patch = cv2.GaussianBlur(patch, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
     return x0, y0, np.asarray(patch, dtype=np.float32)
