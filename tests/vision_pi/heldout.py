@@ -30,7 +30,7 @@ from skyhold.vision_pi.detector import detect
 
 from . import test_robustness as robust
 from . import test_robustness_optics as optics
-from .render import random_maria, render
+from .render import Scene, random_maria, render
 from .render_optics import render_optics
 
 SETS = ("robust", "optics", "faint_maria")
@@ -43,8 +43,8 @@ Frame = Callable[[str, str, str, int, np.random.Generator], tuple[float, float, 
 def _robust_frame(
     mode: str, kind: str, phase: str, i: int, rng: np.random.Generator
 ) -> tuple[float, float, np.ndarray]:
-    sc = robust.scene(mode, kind, phase, i, rng)
-    return sc.u, sc.v, render(sc, rng)
+    sc, img = _robust_scene_frame(mode, kind, phase, i, rng)
+    return sc.u, sc.v, img
 
 
 def _optics_frame(
@@ -89,6 +89,24 @@ def errors(name: str, mode: str, kind: str, phase: str, frames: int, offset: int
         det = detect(img)
         out.append(math.hypot(det.u - u, det.v - v) if det.found else math.inf)
     return out
+
+
+def robust_frame(
+    mode: str, cls: str, phase: str, k: int, offset: int = DEFAULT_OFFSET
+) -> tuple[Scene, np.ndarray]:
+    """Frame ``k`` of a ``robust`` case's held-out draw and its scene: frames 0..k drawn
+    in order, as :func:`errors` draws them (for a test of one traced frame)."""
+    rng = np.random.default_rng(_seed("robust", mode, cls, phase) + offset)
+    for i in range(k + 1):
+        sc, img = _robust_scene_frame(mode, cls, phase, i, rng)
+    return sc, img
+
+
+def _robust_scene_frame(
+    mode: str, cls: str, phase: str, i: int, rng: np.random.Generator
+) -> tuple[Scene, np.ndarray]:
+    sc = robust.scene(mode, cls, phase, i, rng)
+    return sc, render(sc, rng)
 
 
 def _parser() -> argparse.ArgumentParser:

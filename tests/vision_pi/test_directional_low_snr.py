@@ -13,19 +13,16 @@ import numpy as np
 
 from skyhold.vision_pi.detector import DetectorConfig, detect, step_ramp_edges
 
+from . import heldout
 from . import test_robustness as rob
-from .render import Scene, render
+from .render import Scene
 
 HELD_OUT = 104729
 
 
 def _frame(mode: str, cls: str, phase: str, k: int) -> tuple[Scene, np.ndarray]:
-    """Frame ``k`` of a class's held-out draw (frames 0..k drawn in order)."""
-    rng = np.random.default_rng(rob._seed(mode, cls, phase) + HELD_OUT)
-    for i in range(k + 1):
-        sc = rob.scene(mode, cls, phase, i, rng)
-        img = render(sc, rng)
-    return sc, img
+    """Frame ``k`` of a class's held-out draw at :data:`HELD_OUT`."""
+    return heldout.robust_frame(mode, cls, phase, k, HELD_OUT)
 
 
 def _err(sc: Scene, img: np.ndarray, directional: bool) -> tuple[float, str, float]:

@@ -1,7 +1,7 @@
 """The step + ramp circle re-measured from its own centre where it disagrees with the
 first-moment circle (DetectorConfig.step_ramp_recheck; docs/vision.md, session 10,
 branch gross): on held-out frames of test_robustness (seed offset 7919, the seeds of
-/work/scratch/heldout.py, which no suite uses) the first-moment circle was the one off,
+``python -m tests.vision_pi.heldout``, which no suite uses) the first-moment circle was the one off,
 and the step + ramp circle, refused for disagreeing with it, was near the truth."""
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import numpy as np
 
 from skyhold.vision_pi.detector import DetectorConfig, detect
 
+from . import heldout
 from . import test_robustness as rob
 from .render import Scene, render
 
@@ -19,12 +20,8 @@ HELD_OUT = 7919
 
 
 def _frame(mode: str, cls: str, phase: str, k: int) -> tuple[Scene, np.ndarray]:
-    """Frame ``k`` of a class's held-out draw (frames 0..k drawn in order)."""
-    rng = np.random.default_rng(rob._seed(mode, cls, phase) + HELD_OUT)
-    for i in range(k + 1):
-        sc = rob.scene(mode, cls, phase, i, rng)
-        img = render(sc, rng)
-    return sc, img
+    """Frame ``k`` of a class's held-out draw at :data:`HELD_OUT`."""
+    return heldout.robust_frame(mode, cls, phase, k, HELD_OUT)
 
 
 def _err(sc: Scene, img: np.ndarray, recheck: bool) -> tuple[float, str]:
