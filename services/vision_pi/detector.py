@@ -206,6 +206,10 @@ class DetectorConfig:
             round Gaussian) measured on the frame's lit limb where its blur differs
             by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
             the elliptical Gaussian of the one-step shape correction, as before.
+        smear_robust: the smear measure's harmonic a + b cos 2 phi + c sin 2 phi is
+            fitted to the per-direction blurs robustly (Tukey's biweight,
+            :func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`; session 11,
+            ``moth``), on the frame and on each model alike; False: least squares.
         directional_low_snr: the step + ramp search also fits the blur by direction
             below ``low_snr`` (the step alone); False (session 10, ``cres``): a round
             blur there (the noise of the per-direction blurs reads a round PSF as
@@ -262,6 +266,7 @@ class DetectorConfig:
     phase_bias_clip: bool = True
     phase_bias_law: bool = True
     smear_psf: bool = True
+    smear_robust: bool = True
     directional_low_snr: bool = False
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
@@ -1934,6 +1939,7 @@ def _detect_moon(
                     sr_estimate.reach,
                     sr_estimate.full_model,
                     math.radians(cfg.step_ramp_half_arc_deg),
+                    robust=cfg.smear_robust,
                 )
         pc = _phase_corrected_circle(
             signal,
@@ -2099,6 +2105,7 @@ def _smear_psf(
     reach: float,
     full_model: bool,
     half_arc: float,
+    robust: bool = False,
 ) -> Smear | None:
     """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
     None where its blur does not differ by direction (a round PSF: the phase-bias
@@ -2122,7 +2129,9 @@ def _smear_psf(
     reach_w = max(reach, 2.0 + 4.0 * blurs[-1])
     shape = (int(signal.shape[0]), int(signal.shape[1]))
 
-    def measure(img: NDArray[np.float32], dx: int, dy: int) -> DirectionalBlur | None:
+    def measure(
+        img: NDArray[np.float32], dx: int, dy: int, weights: FloatArray | None = None
+    ) -> DirectionalBlur | None:
         found = _step_ramp_search(
             img,
             lit_rays - np.array([dx, dy], dtype=np.float64),
@@ -2131,7 +2140,15 @@ def _smear_psf(
             reach=reach_w,
             full_model=full_model,
         )
-        return fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas, subgrid=True)
+        return fit_directional_blur(
+            found.phi,
+            found.sse,
+            found.ok,
+            found.sigmas,
+            subgrid=True,
+            robust=robust and weights is None,
+            weights=weights,
+        )
 
     data = measure(signal, 0, 0)
     if data is None or data.anisotropy < ANISOTROPY_MIN or data.min_sigma**2 < PIXEL_VARIANCE:
@@ -2147,7 +2164,7 @@ def _smear_psf(
         mx, my, model = lit_disc_patch(
             shape, circle, theta, phase, smear.sigma, band=(r - margin, r + margin), kernel=kernel
         )
-        return measure(model, mx, my) if model.size else None
+        return measure(model, mx, my, data.weights) if model.size else None
 
     free = shape_free_blur(data, on_model)
     if free is None or free.anisotropy < ANISOTROPY_MIN:

@@ -25,7 +25,7 @@ than the spacing of the trial blurs (x 1.25-1.5) between directions.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +52,9 @@ class DirectionalBlur:
     a: float
     b: float
     c: float
+    #: each ray's weight in the fit (N,) when it was fitted robustly (0: left out or
+    #: no best blur), for the same fit on a model's rays (:func:`fit_directional_blur`)
+    weights: FloatArray | None = field(default=None, compare=False, repr=False, kw_only=True)
 
     @property
     def anisotropy(self) -> float:
@@ -90,6 +93,8 @@ def fit_directional_blur(
     ok: NDArray[np.bool_],
     sigmas: FloatArray,
     subgrid: bool = False,
+    robust: bool = False,
+    weights: FloatArray | None = None,
 ) -> DirectionalBlur | None:
     """The blur model from the step + ramp search: ``phi`` (N,) ray directions (rad),
     ``sse`` (N, S) residual sums of squares of each ray for each trial blur
@@ -99,7 +104,16 @@ def fit_directional_blur(
     pooled residuals at the best trial blur and its two neighbours (in log sigma, held
     within them) instead of the trial blur itself: a continuous function of the image,
     for a comparison of two images' blurs (:mod:`skyhold.vision_pi.smear_psf`) finer
-    than the trials' spacing (x 1.25-1.5)."""
+    than the trials' spacing (x 1.25-1.5).
+    ``robust``: (a, b, c) by :func:`robust_harmonic_fit` instead of least squares:
+    a PSF blurs every stretch of the limb by one broad a + b cos 2 phi + c sin 2 phi,
+    while a mare or crater edge at the limb (or a few noisy rays at an end of the arc)
+    gives an isolated bump of the per-direction blurs, which least squares turns into
+    a smear along it; the result carries each ray's weight. ``weights`` (N,): the
+    harmonic fitted by least squares with these weights (those of a robust fit on
+    another image along the same rays: a model's blurs over the frame's directions,
+    so that both are measured alike); None if fewer than ``MIN_DIRECTIONS`` of the
+    weighted directions have a best blur here or they are ill-conditioned."""
     if sigmas.size < 2 or phi.size < MIN_DIRECTIONS:
         return None
     near = np.abs(np.sin(phi[:, None] - phi[None, :])) <= math.sin(SMOOTH_HALF_WIDTH)
@@ -122,11 +136,70 @@ def fit_directional_blur(
     design = np.stack([np.ones_like(p), np.cos(2.0 * p), np.sin(2.0 * p)], axis=1)
     if np.linalg.cond(design) > MAX_CONDITION:
         return None
-    coef, *_ = np.linalg.lstsq(design, best * best, rcond=None)
+    ray_w: FloatArray | None = None
+    if weights is not None:
+        wd = weights[has]
+        on = wd > 0
+        if int(on.sum()) < MIN_DIRECTIONS or np.linalg.cond(design[on]) > MAX_CONDITION:
+            return None
+        sw = np.sqrt(wd)
+        coef, *_ = np.linalg.lstsq(design * sw[:, None], best * best * sw, rcond=None)
+    elif robust:
+        coef, wd = robust_harmonic_fit(design, best)
+        ray_w = np.zeros(phi.size, dtype=np.float64)
+        ray_w[has] = wd
+    else:
+        coef, *_ = np.linalg.lstsq(design, best * best, rcond=None)
     a, b, c = (float(x) for x in coef)
     if not a > 0:
         return None
-    return DirectionalBlur(a, b, c)
+    return DirectionalBlur(a, b, c, weights=ray_w)
+
+
+#: Tukey's biweight constant (x the residuals' robust scale): 95 % efficiency on
+#: Gaussian residuals, a residual beyond it has no weight
+TUKEY_C = 4.685
+#: the smallest robust scale of the per-direction blurs' residuals (px): about the
+#: sub-grid vertex's own resolution, so that a fit that passes through most of the
+#: directions does not call their noise an outlier
+ROBUST_SCALE_MIN = 0.03
+#: the share of the directions a robust fit must keep (weight > 0): else the blurs do
+#: not follow one harmonic at all and least squares' answer is kept
+ROBUST_KEEP_MIN = 0.6
+
+
+def robust_harmonic_fit(
+    design: FloatArray, best: FloatArray, iterations: int = 10
+) -> tuple[FloatArray, FloatArray]:
+    """(a, b, c) of sigma^2 = a + b cos 2 phi + c sin 2 phi fitted to the per-direction
+    blurs ``best`` (M,) px (``design`` (M, 3) = 1, cos 2 phi, sin 2 phi) by iteratively
+    reweighted least squares with Tukey's biweight on the residuals in sigma (px; the
+    scale 1.4826 x their median absolute value, at least ``ROBUST_SCALE_MIN``). A
+    direction whose blur is off the broad harmonic by more than ``TUKEY_C`` scales
+    (an isolated bump: a mare edge, a crater, the noisy rays at an end of the arc)
+    is left out. Falls back to least squares where fewer than ``ROBUST_KEEP_MIN`` of
+    the directions keep a weight or the weighted design is ill-conditioned.
+    Returns (a, b, c) and each direction's weight (all 1 for least squares)."""
+    y = best * best
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    ls = (np.asarray(coef, dtype=np.float64), np.ones(best.size, dtype=np.float64))
+    w = ls[1]
+    for _ in range(iterations):
+        model = np.sqrt(np.maximum(design @ coef, 1e-6))
+        res = best - model
+        scale = max(1.4826 * float(np.median(np.abs(res))), ROBUST_SCALE_MIN)
+        u = res / (TUKEY_C * scale)
+        w = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+        keep = w > 0
+        if keep.mean() < ROBUST_KEEP_MIN or np.linalg.cond(design[keep]) > MAX_CONDITION:
+            return ls
+        sw = np.sqrt(w)
+        new, *_ = np.linalg.lstsq(design * sw[:, None], y * sw, rcond=None)
+        done = bool(np.allclose(new, coef, atol=1e-4))
+        coef = new
+        if done:
+            break
+    return np.asarray(coef, dtype=np.float64), np.asarray(w, dtype=np.float64)
 
 
 def _vertex(cost: FloatArray, k: NDArray[np.intp], sigmas: FloatArray) -> FloatArray:
