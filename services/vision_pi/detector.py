@@ -2120,7 +2120,12 @@ def _smear_psf(
     by the same measure on the noise-free lit disc (``circle``, ``theta``, ``phase``)
     under the PSF found so far (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`):
     a crescent's narrowing cusps widen the step + ramp blur towards them under any
-    PSF."""
+    PSF. ``robust``: the frame's harmonic is fitted robustly to its per-direction blurs
+    (:func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`: a mare edge or a crater
+    at the limb, or a few noisy rays at an end of the arc, give an isolated bump of
+    the blurs, which least squares read as a smear along it: a held-out 1296x972 half
+    Moon's 5.25 px smear at 129 deg became 7.7 px at 104 deg, 2.87 px off), and each
+    model's over the frame's weights (the same directions left out on both)."""
     cu, cv, r = circle
     lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
     if lit_rays.shape[0] < MIN_DIRECTIONS:

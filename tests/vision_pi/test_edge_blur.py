@@ -12,7 +12,12 @@ import pytest
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
 from skyhold.vision_pi.detector import BlurHint, detect
-from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
+from skyhold.vision_pi.edge_blur import (
+    ANISOTROPY_MIN,
+    DirectionalBlur,
+    fit_directional_blur,
+    robust_harmonic_fit,
+)
 from skyhold.vision_pi.tracker import Tracker
 
 from .render_optics import OpticsScene, render_optics, textured
@@ -67,6 +72,54 @@ def test_a_round_blur_stays_round_and_a_short_arc_is_refused() -> None:
     assert fit_directional_blur(arc, sse, np.ones_like(sse, dtype=bool), SIGMAS) is None
     few = fit_directional_blur(phi[:8], sse[:8], np.ones((8, 7), bool), SIGMAS)
     assert few is None
+
+
+def test_the_robust_fit_leaves_out_a_bump_at_the_limb() -> None:
+    """Session 11 (``moth``): a held-out 1296x972 smeared half Moon (5.25 px along 129
+    deg) had three directions at an end of the lit arc measured at the search's top
+    blur (2.66 px for ~0.73 around them), and least squares turned them into a 7.7 px
+    smear along 104 deg (2.87 px off). A smear's sigma^2 is one broad harmonic; the
+    robust fit leaves such a bump out and finds the smear's axis and size."""
+    truth = DirectionalBlur(1.4, -0.3, -1.1)
+    phi = np.linspace(math.radians(87.0), math.radians(257.0), 60)
+    best = truth.sigma(phi, 0.1, 10.0) + np.random.default_rng(5).normal(0.0, 0.02, phi.size)
+    bump = np.abs(phi - math.radians(248.0)) < math.radians(10.0)
+    best[bump] = 2.66
+    design = np.stack([np.ones_like(phi), np.cos(2.0 * phi), np.sin(2.0 * phi)], axis=1)
+    ls, *_ = np.linalg.lstsq(design, best * best, rcond=None)
+    (a, b, c), w = robust_harmonic_fit(design, best)
+    got, plain = DirectionalBlur(a, b, c), DirectionalBlur(*(float(x) for x in ls))
+    assert math.degrees(abs(got.axis - truth.axis)) < 2.0
+    assert math.degrees(abs(plain.axis - truth.axis)) > 10.0
+    np.testing.assert_allclose((a, b, c), (truth.a, truth.b, truth.c), atol=0.05)
+    assert np.all(w[bump] == 0.0) and np.all(w[~bump] > 0.5)
+    # without a bump it is least squares' fit
+    clean = truth.sigma(phi, 0.1, 10.0)
+    (a2, b2, c2), _ = robust_harmonic_fit(design, clean)
+    np.testing.assert_allclose((a2, b2, c2), (truth.a, truth.b, truth.c), atol=1e-6)
+
+
+def test_a_robust_fit_carries_its_weights_to_a_model_fitted_alike() -> None:
+    """fit_directional_blur(robust=True) returns each ray's weight; a model's blurs
+    fitted with those weights leave out the same rays (the frame and its model are
+    measured over the same directions)."""
+    rng = np.random.default_rng(6)
+    truth = DirectionalBlur(1.6, 0.9, -0.5)
+    phi = np.linspace(0.0, math.pi, 48, endpoint=False) + 0.3
+    sse = _residuals(phi, truth, rng)
+    ok = np.ones_like(sse, dtype=bool)
+    fit = fit_directional_blur(phi, sse, ok, SIGMAS, subgrid=True, robust=True)
+    assert fit is not None and fit.weights is not None and fit.weights.shape == phi.shape
+    again = fit_directional_blur(phi, sse, ok, SIGMAS, subgrid=True, weights=fit.weights)
+    assert again is not None
+    np.testing.assert_allclose((again.a, again.b, again.c), (fit.a, fit.b, fit.c), atol=1e-9)
+    assert again.weights is None
+    none = np.zeros_like(phi)
+    assert fit_directional_blur(phi, sse, ok, SIGMAS, subgrid=True, weights=none) is None
+
+
+def test_the_detector_fits_the_smear_robustly_by_default() -> None:
+    assert det_mod.DetectorConfig().smear_robust
 
 
 def _smeared(mode: str, i: int, rng: np.random.Generator) -> OpticsScene:
