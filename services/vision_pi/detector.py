@@ -211,6 +211,12 @@ class DetectorConfig:
             blur there (the noise of the per-direction blurs reads a round PSF as
             anisotropic on faint crescents, and the phase-bias model's smear from it
             moved their circles 3-5 px).
+        directional_pixel_floor: the step + ramp search's blur by direction is used only
+            where its narrowest edge is at least the pixel's own box (variance 1/12
+            px^2): a narrower one is no PSF but the maria's pattern in the per-direction
+            best blurs (wider where a mare's rim lies in the window; session 11, a full
+            Moon under 0.26 px blur read as a 1.4 px smear, 0.64 px off), and the round
+            blur is used (False: any anisotropy above ``ANISOTROPY_MIN``, as before).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -263,6 +269,7 @@ class DetectorConfig:
     phase_bias_law: bool = True
     smear_psf: bool = True
     directional_low_snr: bool = False
+    directional_pixel_floor: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -813,6 +820,7 @@ def step_ramp_edges(
     directional: DirectionalBlur | None = None,
     median_choice: bool = False,
     directional_fit: bool = True,
+    pixel_floor: bool = False,
 ) -> tuple[Edges, float, DirectionalBlur | None]:
     """Sub-pixel limb points by a local model of each ray's profile: the surface
     brightness just inside the limb as a level plus a linear ramp, cut at the limb
@@ -844,6 +852,10 @@ def step_ramp_edges(
     (:func:`skyhold.vision_pi.blur_median.median_blur`: with the least summed
     residual, a few rays with a mare in the blur zone choose it).
     ``directional_fit`` False: a round blur only (no directional fit on the search).
+    ``pixel_floor``: a directional model whose narrowest edge is sharper than the
+    pixel's own box (sigma^2 < ``PIXEL_VARIANCE`` in some direction) is not a PSF (the
+    maria's pattern in the best blurs: wider where a mare's rim lies in the window) and
+    is not used: the round blur instead.
     Returns (edges, sigma px, the directional model or None): the points, the sigma
     for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
     positive or whose best ``e`` is at the search's end are dropped; sigma is the
@@ -863,7 +875,11 @@ def step_ramp_edges(
             if directional_fit
             else None
         )
-        if model is not None and model.anisotropy >= ANISOTROPY_MIN:
+        if (
+            model is not None
+            and model.anisotropy >= ANISOTROPY_MIN
+            and not (pixel_floor and model.min_sigma**2 < PIXEL_VARIANCE)
+        ):
             directional = model
         else:
             k = median_blur(found.sse, found.ok) if median_choice else None
@@ -1687,6 +1703,7 @@ def _detect_moon(
             # (0.4-0.7 on faint crescents under a round 1.9-2.9 px blur), and the
             # smear or ellipse it implies moves the phase-bias correction by 3-5 px
             "directional_fit": snr >= cfg.low_snr or cfg.directional_low_snr,
+            "pixel_floor": cfg.directional_pixel_floor,
         }
         tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
         prior_kept = (
