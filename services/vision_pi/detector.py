@@ -211,6 +211,14 @@ class DetectorConfig:
             blur there (the noise of the per-direction blurs reads a round PSF as
             anisotropic on faint crescents, and the phase-bias model's smear from it
             moved their circles 3-5 px).
+        crescent_smear: on a crescent (phase from the lit fill beyond
+            ``crescent_smear_phase_deg``) at or above ``low_snr`` whose step + ramp
+            search resolved no directional blur, the smear is still measured by
+            :func:`_smear_psf` (its own wide search on every lit-limb ray, with its
+            refusals) and, where found, the phase-bias model uses it and the limb
+            points are measured again with its blur by direction (session 11,
+            ``motc``: the detector's ~24-ray search reads 0.23-0.31 anisotropy on
+            crescents under 4.5-6 px smears that the wide search reads 0.56-0.82).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -263,6 +271,8 @@ class DetectorConfig:
     phase_bias_law: bool = True
     smear_psf: bool = True
     directional_low_snr: bool = False
+    crescent_smear: bool = True
+    crescent_smear_phase_deg: float = 105.0
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1935,6 +1945,16 @@ def _detect_moon(
                     sr_estimate.full_model,
                     math.radians(cfg.step_ramp_half_arc_deg),
                 )
+        elif (
+            cfg.smear_psf
+            and cfg.crescent_smear
+            and sr_estimate.full_model
+            and phase_from_fill(lit_fraction) > math.radians(cfg.crescent_smear_phase_deg)
+        ):
+            sr_estimate, smear = _crescent_smear(
+                signal, rays, (cu, cv, r), theta, phase_from_fill(lit_fraction), sr_estimate,
+                math.radians(cfg.step_ramp_half_arc_deg),
+            )  # fmt: skip
         pc = _phase_corrected_circle(
             signal,
             rays,
@@ -2153,6 +2173,39 @@ def _smear_psf(
     if free is None or free.anisotropy < ANISOTROPY_MIN:
         return None
     return Smear.from_blur(free)
+
+
+def _crescent_smear(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    est: EdgeEstimate,
+    half_arc: float,
+) -> tuple[EdgeEstimate, Smear | None]:
+    """A crescent's smear where the detector's own step + ramp search resolved none
+    (``est`` round): :func:`_smear_psf` on every lit-limb ray at its wider trial blurs,
+    with all its refusals (a narrowest blur below the pixel's box, a model that cannot
+    reproduce the frame's measure). Where a smear is found, the estimate is the same
+    but with that smear's blur by direction (:meth:`Smear.blur`) and its points to be
+    measured again with it (the phase-bias model runs the same estimator on the model);
+    else ``est`` unchanged and None.
+
+    Why: on a crescent the ~24 rays of the search (every k-th first-moment limb point,
+    trial blurs up to 1.6x the first-moment width) read a 4.5-6 px smear as 0.23-0.31
+    anisotropic, below ``ANISOTROPY_MIN``, while every lit-limb ray at trials up to
+    2.5x reads 0.56-0.82 (held-out optics, offset 104729: 640x480 crescents #4 / #5,
+    1296x972 #4; the optics suite's 640x480 crescent #0), and the Gaussian model's
+    correction then leaves 1.4-2.0 px (0.12-0.46 with the true smear)."""
+    if est.directional is not None or not est.sigmas:
+        return est, None
+    smear = _smear_psf(
+        signal, rays, circle, theta, phase, est.sigmas[0], est.reach, est.full_model, half_arc
+    )
+    if smear is None:
+        return est, None
+    return replace(est, directional=smear.blur(), edges=None, centre=None), smear
 
 
 @dataclass(frozen=True)

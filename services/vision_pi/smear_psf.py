@@ -60,6 +60,17 @@ class Smear:
         hi = max(blur.max_sigma**2 - PIXEL_VARIANCE, lo)
         return Smear(math.sqrt(12.0 * (hi - lo)), blur.axis, math.sqrt(lo))
 
+    def blur(self) -> DirectionalBlur:
+        """The blur by direction (with the pixel's box) of this PSF: its covariance
+        sigma^2 I + (L^2 / 12) d d^T plus the pixel's, the inverse of :meth:`from_blur`
+        (for sigma >= ``MIN_SIGMA``)."""
+        half = self.length**2 / 24.0
+        return DirectionalBlur(
+            self.sigma**2 + PIXEL_VARIANCE + half,
+            half * math.cos(2.0 * self.axis),
+            half * math.sin(2.0 * self.axis),
+        )
+
     def kernel(self) -> FloatArray:
         """The PSF on the pixel grid (rows v, columns u; odd size, unit sum, centre
         at its middle; centre-symmetric): the mean of Gaussians of ``sigma`` at
