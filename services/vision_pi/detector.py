@@ -47,6 +47,7 @@ from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import (
     ANISOTROPY_MIN,
     MIN_DIRECTIONS,
+    SMOOTH_HALF_WIDTH,
     DirectionalBlur,
     fit_directional_blur,
 )
@@ -2119,6 +2120,7 @@ def _smear_psf(
     reach: float,
     full_model: bool,
     half_arc: float,
+    off_lit_axis: bool = False,
 ) -> Smear | None:
     """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
     None where its blur does not differ by direction (a round PSF: the phase-bias
@@ -2133,7 +2135,9 @@ def _smear_psf(
     by the same measure on the noise-free lit disc (``circle``, ``theta``, ``phase``)
     under the PSF found so far (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`):
     a crescent's narrowing cusps widen the step + ramp blur towards them under any
-    PSF."""
+    PSF. ``off_lit_axis``: a frame measure whose widest blur lies within the
+    directional pooling's half-width (``SMOOTH_HALF_WIDTH``) of the lit direction is
+    refused too (:func:`_crescent_smear`: without the 24-ray search's gate)."""
     cu, cv, r = circle
     lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
     if lit_rays.shape[0] < MIN_DIRECTIONS:
@@ -2159,6 +2163,13 @@ def _smear_psf(
         # (an anisotropy near or above 1) is the maria's or a short arc's pattern in
         # the search's best blurs, not a PSF (a 130 deg crescent at r = 20 px under a
         # round 2.2 px blur: 1.06, read as an 11.6 px smear)
+        return None
+    if off_lit_axis and abs(math.sin(data.axis - theta)) < math.sin(SMOOTH_HALF_WIDTH):
+        # the lit limb's middle is where the model's law and phase (from the lit fill)
+        # and the texture misfit the limb, symmetrically about the lit direction: a
+        # pattern of axis theta, which a smear along it cannot be told from (round
+        # PSFs on held-out crescents read 9-14 deg off it, as 1.3-5.6 px smears that
+        # moved them 0.02-0.08 -> 0.17-0.80 px)
         return None
 
     def on_model(smear: Smear) -> DirectionalBlur | None:
@@ -2201,7 +2212,16 @@ def _crescent_smear(
     if est.directional is not None or not est.sigmas:
         return est, None
     smear = _smear_psf(
-        signal, rays, circle, theta, phase, est.sigmas[0], est.reach, est.full_model, half_arc
+        signal,
+        rays,
+        circle,
+        theta,
+        phase,
+        est.sigmas[0],
+        est.reach,
+        est.full_model,
+        half_arc,
+        off_lit_axis=True,
     )
     if smear is None:
         return est, None

@@ -36,12 +36,13 @@ FRAMES = 2
 
 #: (psf, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness_optics``, 2026-12-16 (session 7), these seeds;
-#: motion half 1296 re-measured 2026-12-17 (session 9, the smear PSF: 2.463 before).
+#: motion half 1296 re-measured 2026-12-17 (session 9, the smear PSF: 2.463 before);
+#: motion crescent 640 left 2026-12-17 (session 11, branch motc, crescent_smear: 2.009
+#: -> 0.565, within its 1 px bound).
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("defocus", "half", "640x480"): 0.370,
     ("motion", "full", "640x480"): 0.115,
     ("motion", "half", "1296x972"): 0.514,
-    ("motion", "crescent", "640x480"): 2.009,
 }
 
 
