@@ -219,7 +219,10 @@ class DetectorConfig:
             refusals) and, where found, the phase-bias model uses it and the limb
             points are measured again with its blur by direction (session 11,
             ``motc``: the detector's ~24-ray search reads 0.23-0.31 anisotropy on
-            crescents under 4.5-6 px smears that the wide search reads 0.56-0.82).
+            crescents under 4.5-6 px smears that the wide search reads 0.56-0.82); a
+            wide measure along the lit direction is refused (``_smear_psf``'s
+            ``off_lit_axis``). Not on a frame whose carried round blur was used as it
+            came (no search ran there either); the smear found is not carried.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -1677,6 +1680,7 @@ def _detect_moon(
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
     blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
+    prior_kept = False  # the carried round blur used as it came (no search on this frame)
     sr_estimate: EdgeEstimate | None = None
     prior_dir: DirectionalBlur | None = None
     smear: Smear | None = None
@@ -1950,6 +1954,7 @@ def _detect_moon(
             cfg.smear_psf
             and cfg.crescent_smear
             and sr_estimate.full_model
+            and not prior_kept  # the frame's own search ran (not a carried round blur)
             and phase_from_fill(lit_fraction) > math.radians(cfg.crescent_smear_phase_deg)
         ):
             sr_estimate, smear = _crescent_smear(
