@@ -2213,7 +2213,7 @@ def _crescent_smear(
     anisotropic, below ``ANISOTROPY_MIN``, while every lit-limb ray at trials up to
     2.5x reads 0.56-0.82 (held-out optics, offset 104729: 640x480 crescents #4 / #5,
     1296x972 #4; the optics suite's 640x480 crescent #0), and the Gaussian model's
-    correction then leaves 1.4-2.0 px (0.12-0.46 with the true smear)."""
+    correction then leaves 1.4-2.0 px (0.06-0.46 with the true smear)."""
     if est.directional is not None or not est.sigmas:
         return est, None
     smear = _smear_psf(
