@@ -47,6 +47,7 @@ from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import (
     ANISOTROPY_MIN,
     MIN_DIRECTIONS,
+    SMOOTH_HALF_WIDTH,
     DirectionalBlur,
     fit_directional_blur,
 )
@@ -221,6 +222,17 @@ class DetectorConfig:
             best blurs (wider where a mare's rim lies in the window; session 11, a full
             Moon under 0.26 px blur read as a 1.4 px smear, 0.64 px off), and the round
             blur is used (False: any anisotropy above ``ANISOTROPY_MIN``, as before).
+        crescent_smear: on a crescent (phase from the lit fill beyond
+            ``crescent_smear_phase_deg``) at or above ``low_snr`` whose step + ramp
+            search resolved no directional blur, the smear is still measured by
+            :func:`_smear_psf` (its own wide search on every lit-limb ray, with its
+            refusals) and, where found, the phase-bias model uses it and the limb
+            points are measured again with its blur by direction (session 11,
+            ``motc``: the detector's ~24-ray search reads 0.23-0.31 anisotropy on
+            crescents under 4.5-6 px smears that the wide search reads 0.56-0.82); a
+            wide measure along the lit direction is refused (``_smear_psf``'s
+            ``off_lit_axis``). Not on a frame whose carried round blur was used as it
+            came (no search ran there either); the smear found is not carried.
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -275,6 +287,8 @@ class DetectorConfig:
     smear_robust: bool = True
     directional_low_snr: bool = False
     directional_pixel_floor: bool = True
+    crescent_smear: bool = True
+    crescent_smear_phase_deg: float = 105.0
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1687,6 +1701,7 @@ def _detect_moon(
     # step alone (the noise of three linear parameters outweighs that bias there)
     step_ramp = False
     blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
+    prior_kept = False  # the carried round blur used as it came (no search on this frame)
     sr_estimate: EdgeEstimate | None = None
     prior_dir: DirectionalBlur | None = None
     smear: Smear | None = None
@@ -1958,6 +1973,17 @@ def _detect_moon(
                     math.radians(cfg.step_ramp_half_arc_deg),
                     robust=cfg.smear_robust,
                 )
+        elif (
+            cfg.smear_psf
+            and cfg.crescent_smear
+            and sr_estimate.full_model
+            and not prior_kept  # the frame's own search ran (not a carried round blur)
+            and phase_from_fill(lit_fraction) > math.radians(cfg.crescent_smear_phase_deg)
+        ):
+            sr_estimate, smear = _crescent_smear(
+                signal, rays, (cu, cv, r), theta, phase_from_fill(lit_fraction), sr_estimate,
+                math.radians(cfg.step_ramp_half_arc_deg), robust=cfg.smear_robust,
+            )  # fmt: skip
         pc = _phase_corrected_circle(
             signal,
             rays,
@@ -2123,6 +2149,7 @@ def _smear_psf(
     full_model: bool,
     half_arc: float,
     robust: bool = False,
+    off_lit_axis: bool = False,
 ) -> Smear | None:
     """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
     None where its blur does not differ by direction (a round PSF: the phase-bias
@@ -2142,7 +2169,10 @@ def _smear_psf(
     at the limb, or a few noisy rays at an end of the arc, give an isolated bump of
     the blurs, which least squares read as a smear along it: a held-out 1296x972 half
     Moon's 5.25 px smear at 129 deg became 7.7 px at 104 deg, 2.87 px off), and each
-    model's over the frame's weights (the same directions left out on both)."""
+    model's over the frame's weights (the same directions left out on both).
+    ``off_lit_axis``: a frame measure whose widest blur lies within the
+    directional pooling's half-width (``SMOOTH_HALF_WIDTH``) of the lit direction is
+    refused too (:func:`_crescent_smear`: without the 24-ray search's gate)."""
     cu, cv, r = circle
     lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
     if lit_rays.shape[0] < MIN_DIRECTIONS:
@@ -2179,6 +2209,13 @@ def _smear_psf(
         # the search's best blurs, not a PSF (a 130 deg crescent at r = 20 px under a
         # round 2.2 px blur: 1.06, read as an 11.6 px smear)
         return None
+    if off_lit_axis and abs(math.sin(data.axis - theta)) < math.sin(SMOOTH_HALF_WIDTH):
+        # the lit limb's middle is where the model's law and phase (from the lit fill)
+        # and the texture misfit the limb, symmetrically about the lit direction: a
+        # pattern of axis theta, which a smear along it cannot be told from (round
+        # PSFs on held-out crescents read 9-14 deg off it, as 1.3-5.6 px smears that
+        # moved them 0.02-0.08 -> 0.17-0.80 px)
+        return None
 
     def on_model(smear: Smear) -> DirectionalBlur | None:
         kernel = smear.kernel()
@@ -2192,6 +2229,51 @@ def _smear_psf(
     if free is None or free.anisotropy < ANISOTROPY_MIN:
         return None
     return Smear.from_blur(free)
+
+
+def _crescent_smear(
+    signal: NDArray[np.float32],
+    rays: FloatArray,
+    circle: tuple[float, float, float],
+    theta: float,
+    phase: float,
+    est: EdgeEstimate,
+    half_arc: float,
+    robust: bool = False,
+) -> tuple[EdgeEstimate, Smear | None]:
+    """A crescent's smear where the detector's own step + ramp search resolved none
+    (``est`` round): :func:`_smear_psf` on every lit-limb ray at its wider trial blurs,
+    with all its refusals (a narrowest blur below the pixel's box, a model that cannot
+    reproduce the frame's measure). Where a smear is found, the estimate is the same
+    but with that smear's blur by direction (:meth:`Smear.blur`) and its points to be
+    measured again with it (the phase-bias model runs the same estimator on the model);
+    else ``est`` unchanged and None.
+
+    Why: on a crescent the ~24 rays of the search (every k-th first-moment limb point,
+    trial blurs up to 1.6x the first-moment width) read a 4.5-6 px smear as 0.23-0.31
+    anisotropic, below ``ANISOTROPY_MIN``, while every lit-limb ray at trials up to
+    2.5x reads 0.56-0.82 (held-out optics, offset 104729: 640x480 crescents #4 / #5,
+    1296x972 #4; the optics suite's 640x480 crescent #0), and the Gaussian model's
+    correction then leaves 1.4-2.0 px (0.06-0.46 with the true smear). ``robust``:
+    as :func:`_smear_psf`'s."""
+    if est.directional is not None or not est.sigmas:
+        return est, None
+    smear = _smear_psf(
+        signal,
+        rays,
+        circle,
+        theta,
+        phase,
+        est.sigmas[0],
+        est.reach,
+        est.full_model,
+        half_arc,
+        robust=robust,
+        off_lit_axis=True,
+    )
+    if smear is None:
+        return est, None
+    return replace(est, directional=smear.blur(), edges=None, centre=None), smear
 
 
 @dataclass(frozen=True)
