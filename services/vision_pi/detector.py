@@ -1982,7 +1982,7 @@ def _detect_moon(
         ):
             sr_estimate, smear = _crescent_smear(
                 signal, rays, (cu, cv, r), theta, phase_from_fill(lit_fraction), sr_estimate,
-                math.radians(cfg.step_ramp_half_arc_deg), robust=cfg.smear_robust,
+                math.radians(cfg.step_ramp_half_arc_deg),
             )  # fmt: skip
         pc = _phase_corrected_circle(
             signal,
@@ -2239,7 +2239,6 @@ def _crescent_smear(
     phase: float,
     est: EdgeEstimate,
     half_arc: float,
-    robust: bool = False,
 ) -> tuple[EdgeEstimate, Smear | None]:
     """A crescent's smear where the detector's own step + ramp search resolved none
     (``est`` round): :func:`_smear_psf` on every lit-limb ray at its wider trial blurs,
@@ -2254,8 +2253,11 @@ def _crescent_smear(
     anisotropic, below ``ANISOTROPY_MIN``, while every lit-limb ray at trials up to
     2.5x reads 0.56-0.82 (held-out optics, offset 104729: 640x480 crescents #4 / #5,
     1296x972 #4; the optics suite's 640x480 crescent #0), and the Gaussian model's
-    correction then leaves 1.4-2.0 px (0.06-0.46 with the true smear). ``robust``:
-    as :func:`_smear_psf`'s."""
+    correction then leaves 1.4-2.0 px (0.06-0.46 with the true smear). Least squares
+    on its per-direction blurs (not ``smear_robust``): with the robust fit a round-PSF
+    crescent (held-out optics +104729, 2592x1944 defocus #0) left its off-axis
+    directions out, passed the lit-axis refusal and went 0.429 -> 0.908 px, and no
+    frame was better."""
     if est.directional is not None or not est.sigmas:
         return est, None
     smear = _smear_psf(
@@ -2268,7 +2270,6 @@ def _crescent_smear(
         est.reach,
         est.full_model,
         half_arc,
-        robust=robust,
         off_lit_axis=True,
     )
     if smear is None:
