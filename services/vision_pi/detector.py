@@ -210,6 +210,10 @@ class DetectorConfig:
             fitted to the per-direction blurs robustly (Tukey's biweight,
             :func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`; session 11,
             ``moth``), on the frame and on each model alike; False: least squares.
+        smear_fall_mid: the smear measure's step + ramp search (frame and models) is
+            centred on each ray's middle of the fall's half-maximum run, not its
+            steepest sample (:func:`_fall_mid`; session 11, ``moth2``: a smear's ramp
+            under sharp optics has its steepest sample at a corner); False: as before.
         directional_low_snr: the step + ramp search also fits the blur by direction
             below ``low_snr`` (the step alone); False (session 10, ``cres``): a round
             blur there (the noise of the per-direction blurs reads a round PSF as
@@ -267,6 +271,7 @@ class DetectorConfig:
     phase_bias_law: bool = True
     smear_psf: bool = True
     smear_robust: bool = True
+    smear_fall_mid: bool = True
     directional_low_snr: bool = False
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
@@ -1147,11 +1152,14 @@ def _step_ramp_search(
     search_px: float = 1.5,
     full_model: bool = True,
     window_sigma: float | None = None,
+    fall_mid: bool = False,
 ) -> _RaySearch:
     """Sample each ray's profile (one cv2.remap), take one window per ray around its
     steepest fall (set by the widest blur, so all blurs are compared on the same
     samples; ``window_sigma`` px, if wider, sets them instead) and run the step + ramp
-    search for every blur."""
+    search for every blur. ``fall_mid``: around the middle of the fall's half-maximum
+    run instead (:func:`_fall_mid`: a smear's edge is a ramp whose fall is flat, the
+    steepest sample anywhere on it)."""
     cu, cv = centre
     d = rays - np.array([cu, cv])
     dist = np.hypot(d[:, 0], d[:, 1])
@@ -1172,6 +1180,10 @@ def _step_ramp_search(
     fall = prof[:, :-1] - prof[:, 1:]
     k0 = np.argmax(fall, axis=1)
     e0 = offsets[k0] + 0.5 * step
+    if fall_mid:
+        mid = _fall_mid(np.asarray(fall, dtype=np.float64), k0)
+        k0 = np.rint(mid).astype(np.intp)
+        e0 = offsets[0] + (mid + 0.5) * step
     # one window per ray (around the steepest fall), so the candidates' residuals
     # are sums over the same samples
     ws = max(float(sg.max()), window_sigma or 0.0)
@@ -1188,6 +1200,27 @@ def _step_ramp_search(
     samples = max(1.0, float(ww.sum(-1).mean()))
     phi = np.arctan2(unit[:, 1], unit[:, 0])
     return _RaySearch(rays, unit, phi, sg, e, best_sse, best_h, ok, samples)
+
+
+def _fall_mid(fall: FloatArray, k0: NDArray[np.intp]) -> FloatArray:
+    """Per row of ``fall`` (N, M) (a profile's fall between samples), the middle
+    (fractional index) of the run of samples around its maximum ``k0`` that fall by at
+    least half that maximum. A Gaussian edge's fall peaks at the edge, and this is its
+    peak. A straight smear's edge is a ramp of the smear's length whose fall is flat
+    (the box's, rounded by the optics' sigma): its largest sample lies anywhere on it,
+    at a corner when the optics are sharp (a 6.4 px ramp under s0 0.3 px), and the
+    step + ramp search, which looks for the edge within max(1.5 px, sigma) of it, then
+    does not reach the ramp's middle (half the box, sqrt(3) sigma away) at the blurs
+    near the smear's own. The middle of the half-maximum run is the ramp's middle for
+    any optics sigma."""
+    n, m = fall.shape
+    rows = np.arange(n)
+    half = 0.5 * fall[rows, k0]
+    below = fall < half[:, None]
+    j = np.arange(m)[None, :]
+    left = np.where(below & (j < k0[:, None]), j, -1).max(axis=1) + 1
+    right = np.where(below & (j > k0[:, None]), j, m).min(axis=1) - 1
+    return np.asarray(0.5 * (left + right), dtype=np.float64)
 
 
 _BLUR_FLOOR_PX = 0.3
@@ -1940,6 +1973,7 @@ def _detect_moon(
                     sr_estimate.full_model,
                     math.radians(cfg.step_ramp_half_arc_deg),
                     robust=cfg.smear_robust,
+                    fall_mid=cfg.smear_fall_mid,
                 )
         pc = _phase_corrected_circle(
             signal,
@@ -2106,6 +2140,7 @@ def _smear_psf(
     full_model: bool,
     half_arc: float,
     robust: bool = False,
+    fall_mid: bool = False,
 ) -> Smear | None:
     """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
     None where its blur does not differ by direction (a round PSF: the phase-bias
@@ -2125,7 +2160,14 @@ def _smear_psf(
     at the limb, or a few noisy rays at an end of the arc, give an isolated bump of
     the blurs, which least squares read as a smear along it: a held-out 1296x972 half
     Moon's 5.25 px smear at 129 deg became 7.7 px at 104 deg, 2.87 px off), and each
-    model's over the frame's weights (the same directions left out on both)."""
+    model's over the frame's weights (the same directions left out on both).
+    ``fall_mid``: each ray's search, on the frame and on the models alike, centred on
+    the middle of its fall's half-maximum run (:func:`_fall_mid`) instead of its
+    steepest sample: on a model with sharp optics (s0 ~0.3 px) the steepest sample of
+    the smear's ramp sits at a corner, the blurs near the smear's own lose their fit
+    on most rays along the smear, and the model measured the widest blur still fitted
+    there (1.1-1.4 px on the optics suite's 1296x972 half Moon for ~1.9 px; 1.8 px
+    at s0 0.45), jumping with s0."""
     cu, cv, r = circle
     lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
     if lit_rays.shape[0] < MIN_DIRECTIONS:
@@ -2144,6 +2186,7 @@ def _smear_psf(
             blurs,
             reach=reach_w,
             full_model=full_model,
+            fall_mid=fall_mid,
         )
         return fit_directional_blur(
             found.phi,

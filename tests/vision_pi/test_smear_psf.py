@@ -149,3 +149,53 @@ def test_the_smear_is_carried_with_its_directional_blur(monkeypatch: pytest.Monk
     assert not calls
     assert again.blur is not None and again.blur.smear == first.blur.smear
     assert math.hypot(again.u - first.u, again.v - first.v) < 0.05
+
+
+def _smeared_edge(length: float, s0: float) -> np.ndarray:
+    """A straight vertical edge at u = 40 (bright for u < 40, with a slight brightening
+    inwards, as a limb's), smeared across it by ``length`` px over optics of ``s0``."""
+    import cv2
+
+    u = np.arange(96, dtype=np.float64)[None, :]
+    sharp = np.where(u < 40.0, 150.0 + 0.2 * (40.0 - u), 10.0) * np.ones((64, 1))
+    k = Smear(length, 0.0, s0).kernel()
+    return np.asarray(cv2.filter2D(sharp, -1, k, borderType=cv2.BORDER_REPLICATE), np.float32)
+
+
+def test_fall_mid_is_a_smear_ramps_middle_and_a_gaussian_edges_peak() -> None:
+    """A smear's ramp under sharp optics falls evenly over its length, its steepest
+    sample anywhere on it; the middle of the half-maximum run is the ramp's middle.
+    On a Gaussian edge it is the peak."""
+    from skyhold.vision_pi.detector import _fall_mid
+
+    x = np.arange(0.0, 30.0, 0.5)
+    ramp = np.clip((20.0 - x) / 6.4, 0.0, 1.0) * 100.0 + 0.3 * (20.0 - x) * (x < 20.0)
+    fall = ramp[:-1] - ramp[1:]
+    k0 = np.argmax(fall[None, :], axis=1)
+    mid = float(_fall_mid(fall[None, :], k0)[0])
+    # fall[k] lies between x[k] and x[k + 1]; the ramp spans 13.6 .. 20
+    assert abs(0.5 * (mid + 0.5) - 16.8) < 0.3, mid
+    assert abs(0.5 * (k0[0] + 0.5) - 16.8) > 2.0  # the steepest sample is at a corner
+    gauss = np.exp(-0.5 * ((x[:-1] + 0.25 - 11.0) / 1.2) ** 2)
+    g0 = np.argmax(gauss[None, :], axis=1)
+    assert abs(float(_fall_mid(gauss[None, :], g0)[0]) - g0[0]) <= 0.5
+
+
+def test_the_search_from_the_fall_mid_fits_a_sharp_smears_own_blur() -> None:
+    """A 6.4 px smear across a straight edge over optics of 0.3 px (the narrowest the
+    smear measure's models take): the step + ramp search from the steepest sample
+    (a corner of the ramp) fails at blurs near the smear's own (1.9 px with the
+    pixel's box) on most rays, so the widest blur still fitted wins; from the middle
+    of the fall every ray fits them, and the least residual is near 1.9 px."""
+    from skyhold.vision_pi.detector import _step_ramp_search
+
+    img = _smeared_edge(6.4, 0.3)
+    rays = np.stack([np.full(24, 40.0), np.linspace(20.0, 44.0, 24)], axis=1)
+    sigmas = (0.6, 0.9, 1.2, 1.5, 1.9, 2.4, 3.0)
+    found = {}
+    for mid in (False, True):
+        found[mid] = _step_ramp_search(img, rays, (-2000.0, 32.0), sigmas, reach=14.0, fall_mid=mid)
+    assert found[False].ok[:, 4].mean() < 0.5
+    assert found[True].ok[:, 2:].all()
+    cost = found[True].sse.mean(axis=0)
+    assert 1.5 <= sigmas[int(np.argmin(cost))] <= 2.4, cost
