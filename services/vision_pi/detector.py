@@ -1181,7 +1181,7 @@ def _step_ramp_search(
     k0 = np.argmax(fall, axis=1)
     e0 = offsets[k0] + 0.5 * step
     if fall_mid:
-        mid = _fall_mid(np.asarray(fall, dtype=np.float64), k0)
+        mid = _fall_mid(np.asarray(fall, dtype=np.float64))
         k0 = np.rint(mid).astype(np.intp)
         e0 = offsets[0] + (mid + 0.5) * step
     # one window per ray (around the steepest fall), so the candidates' residuals
@@ -1202,19 +1202,29 @@ def _step_ramp_search(
     return _RaySearch(rays, unit, phi, sg, e, best_sse, best_h, ok, samples)
 
 
-def _fall_mid(fall: FloatArray, k0: NDArray[np.intp]) -> FloatArray:
+def _fall_mid(fall: FloatArray) -> FloatArray:
     """Per row of ``fall`` (N, M) (a profile's fall between samples), the middle
-    (fractional index) of the run of samples around its maximum ``k0`` that fall by at
-    least half that maximum. A Gaussian edge's fall peaks at the edge, and this is its
+    (fractional index) of the run of samples around its maximum that fall by at least
+    half that maximum. A Gaussian edge's fall peaks at the edge, and this is its
     peak. A straight smear's edge is a ramp of the smear's length whose fall is flat
     (the box's, rounded by the optics' sigma): its largest sample lies anywhere on it,
     at a corner when the optics are sharp (a 6.4 px ramp under s0 0.3 px), and the
     step + ramp search, which looks for the edge within max(1.5 px, sigma) of it, then
     does not reach the ramp's middle (half the box, sqrt(3) sigma away) at the blurs
     near the smear's own. The middle of the half-maximum run is the ramp's middle for
-    any optics sigma."""
+    any optics sigma. The run is that of the fall smoothed over one pixel (a 1-2-1 tent
+    on the half-pixel samples): under sharp optics the image's pixels carry the ramp in
+    pixel-sized lumps (a segment over a 0.3 px Gaussian on the pixel grid is a
+    rasterised line), which broke the run of the raw fall short on some rays and made
+    the models' measure jump below s0 ~0.33 px (1.15 -> 1.62 px^2 from s0 0.30 to
+    0.34 on a 5.5 px smear; smoothed 1.73 -> 1.70)."""
     n, m = fall.shape
     rows = np.arange(n)
+    if m >= 3:
+        sm = fall.copy()
+        sm[:, 1:-1] = 0.25 * fall[:, :-2] + 0.5 * fall[:, 1:-1] + 0.25 * fall[:, 2:]
+        fall = sm
+    k0 = np.argmax(fall, axis=1)
     half = 0.5 * fall[rows, k0]
     below = fall < half[:, None]
     j = np.arange(m)[None, :]

@@ -172,13 +172,13 @@ def test_fall_mid_is_a_smear_ramps_middle_and_a_gaussian_edges_peak() -> None:
     ramp = np.clip((20.0 - x) / 6.4, 0.0, 1.0) * 100.0 + 0.3 * (20.0 - x) * (x < 20.0)
     fall = ramp[:-1] - ramp[1:]
     k0 = np.argmax(fall[None, :], axis=1)
-    mid = float(_fall_mid(fall[None, :], k0)[0])
+    mid = float(_fall_mid(fall[None, :])[0])
     # fall[k] lies between x[k] and x[k + 1]; the ramp spans 13.6 .. 20
     assert abs(0.5 * (mid + 0.5) - 16.8) < 0.3, mid
     assert abs(0.5 * (k0[0] + 0.5) - 16.8) > 2.0  # the steepest sample is at a corner
     gauss = np.exp(-0.5 * ((x[:-1] + 0.25 - 11.0) / 1.2) ** 2)
     g0 = np.argmax(gauss[None, :], axis=1)
-    assert abs(float(_fall_mid(gauss[None, :], g0)[0]) - g0[0]) <= 0.5
+    assert abs(float(_fall_mid(gauss[None, :])[0]) - g0[0]) <= 0.5
 
 
 def test_the_search_from_the_fall_mid_fits_a_sharp_smears_own_blur() -> None:
