@@ -40,11 +40,11 @@ FRAMES = 2
 #: again session 11 (``moth``, the smear's harmonic fitted robustly: 0.514 before, a
 #: lucky draw of a scene whose mean over 8 noise draws is ~1.2 px, docs/vision.md);
 #: again session 11 (``moth2``, the smear measure's search from the middle of each
-#: ray's fall: 1.024 before; mean over its 8 noise draws 1.014 -> 0.630).
+#: ray's fall: 1.024 before; mean over its 8 noise draws 1.014 -> 0.610).
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("defocus", "half", "640x480"): 0.370,
     ("motion", "full", "640x480"): 0.115,
-    ("motion", "half", "1296x972"): 0.635,
+    ("motion", "half", "1296x972"): 0.604,
     ("motion", "crescent", "640x480"): 2.009,
 }
 
