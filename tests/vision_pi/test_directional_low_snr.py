@@ -25,8 +25,10 @@ def _frame(mode: str, cls: str, phase: str, k: int) -> tuple[Scene, np.ndarray]:
     return heldout.robust_frame(mode, cls, phase, k, HELD_OUT)
 
 
-def _err(sc: Scene, img: np.ndarray, directional: bool) -> tuple[float, str, float]:
-    det = detect(img, DetectorConfig(directional_low_snr=directional))
+def _err(
+    sc: Scene, img: np.ndarray, directional: bool, fall_mid: bool = True
+) -> tuple[float, str, float]:
+    det = detect(img, DetectorConfig(directional_low_snr=directional, smear_fall_mid=fall_mid))
     assert det.found
     return math.hypot(det.u - sc.u, det.v - sc.v), det.method, det.snr
 
@@ -34,13 +36,17 @@ def _err(sc: Scene, img: np.ndarray, directional: bool) -> tuple[float, str, flo
 def test_faint_crescent_is_not_pushed_out_by_a_spurious_smear() -> None:
     """640x480 combined_large crescent, frame 0 (r 35.9 px, round 1.85 px blur, maria,
     3x sky gradient): the directional fit read anisotropy 0.64, a 10.7 px smear, and
-    the correction moved the circle from 0.96 to 5.17 px off; with a round blur 0.12."""
+    the correction moved the circle from 0.96 to 5.17 px off; with a round blur 0.12.
+    Session 11 (``moth2``): with the smear measure's search from each ray's fall middle
+    (``smear_fall_mid``) no model reaches that anisotropy, the smear is refused and the
+    directional path is 0.45 px off; the 5.1 px is that of ``smear_fall_mid`` off."""
     sc, img = _frame("640x480", "combined_large", "crescent", 0)
-    before, _, snr = _err(sc, img, True)
+    before, _, snr = _err(sc, img, True, fall_mid=False)
     after, m_after, _ = _err(sc, img, False)
     assert snr < DetectorConfig().low_snr
     assert before > 3.0
     assert after < rob.BOUND["crescent"] and m_after == "limb_phase"
+    assert _err(sc, img, True)[0] < rob.BOUND["crescent"]
 
 
 def test_faint_crescent_without_a_smear_is_not_pushed_out_by_an_ellipse() -> None:
