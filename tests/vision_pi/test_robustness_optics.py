@@ -40,11 +40,13 @@ FRAMES = 2
 #: again session 11 (``moth``, the smear's harmonic fitted robustly: 0.514 before, a
 #: lucky draw of a scene whose mean over 8 noise draws is ~1.2 px, docs/vision.md);
 #: motion crescent 640 left 2026-12-17 (session 11, branch motc, crescent_smear: 2.009
-#: -> 0.565, within its 1 px bound).
+#: -> 0.565, within its 1 px bound); motion half 1296 again session 11 (``moth2``, the
+#: smear measure's search from the middle of each ray's fall: 1.024 before; mean over its
+#: 8 noise draws 1.014 -> 0.610; re-measured merged below).
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("defocus", "half", "640x480"): 0.370,
     ("motion", "full", "640x480"): 0.115,
-    ("motion", "half", "1296x972"): 1.024,
+    ("motion", "half", "1296x972"): 0.604,
 }
 
 
