@@ -2026,7 +2026,7 @@ def _detect_moon(
         ):
             sr_estimate, smear = _crescent_smear(
                 signal, rays, (cu, cv, r), theta, phase_from_fill(lit_fraction), sr_estimate,
-                math.radians(cfg.step_ramp_half_arc_deg),
+                math.radians(cfg.step_ramp_half_arc_deg), fall_mid=cfg.smear_fall_mid,
             )  # fmt: skip
         pc = _phase_corrected_circle(
             signal,
@@ -2292,6 +2292,7 @@ def _crescent_smear(
     phase: float,
     est: EdgeEstimate,
     half_arc: float,
+    fall_mid: bool = False,
 ) -> tuple[EdgeEstimate, Smear | None]:
     """A crescent's smear where the detector's own step + ramp search resolved none
     (``est`` round): :func:`_smear_psf` on every lit-limb ray at its wider trial blurs,
@@ -2324,6 +2325,7 @@ def _crescent_smear(
         est.full_model,
         half_arc,
         off_lit_axis=True,
+        fall_mid=fall_mid,
     )
     if smear is None:
         return est, None
