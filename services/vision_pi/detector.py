@@ -1208,12 +1208,13 @@ def _step_ramp_search(
     ys = (rays[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
     prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     fall = prof[:, :-1] - prof[:, 1:]
-    k0 = np.argmax(fall, axis=1)
-    e0 = offsets[k0] + 0.5 * step
     if fall_mid:
         mid = _fall_mid(np.asarray(fall, dtype=np.float64))
         k0 = np.rint(mid).astype(np.intp)
         e0 = offsets[0] + (mid + 0.5) * step
+    else:
+        k0 = np.argmax(fall, axis=1)
+        e0 = offsets[k0] + 0.5 * step
     # one window per ray (around the steepest fall), so the candidates' residuals
     # are sums over the same samples
     ws = max(float(sg.max()), window_sigma or 0.0)
@@ -1993,6 +1994,7 @@ def _detect_moon(
         # a partial Moon: its circle through step + ramp limb points corrected for the
         # blur's bias on each ray, measured by the same estimator on a noise-free model
         # of the lit part (module phase_bias: the strip between limb and terminator)
+        phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
         if sr_estimate is None:  # no step + ramp limb: its edges from this circle
             blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
             sr_estimate = EdgeEstimate(
@@ -2009,7 +2011,7 @@ def _detect_moon(
                     rays,
                     (cu, cv, r),
                     theta,
-                    phase_from_fill(lit_fraction),
+                    phase,
                     sr_estimate.directional.mean_sigma,
                     sr_estimate.reach,
                     sr_estimate.full_model,
@@ -2022,18 +2024,24 @@ def _detect_moon(
             and cfg.crescent_smear
             and sr_estimate.full_model
             and not prior_kept  # the frame's own search ran (not a carried round blur)
-            and phase_from_fill(lit_fraction) > math.radians(cfg.crescent_smear_phase_deg)
+            and phase > math.radians(cfg.crescent_smear_phase_deg)
         ):
             sr_estimate, smear = _crescent_smear(
-                signal, rays, (cu, cv, r), theta, phase_from_fill(lit_fraction), sr_estimate,
-                math.radians(cfg.step_ramp_half_arc_deg), fall_mid=cfg.smear_fall_mid,
-            )  # fmt: skip
+                signal,
+                rays,
+                (cu, cv, r),
+                theta,
+                phase,
+                sr_estimate,
+                math.radians(cfg.step_ramp_half_arc_deg),
+                fall_mid=cfg.smear_fall_mid,
+            )
         pc = _phase_corrected_circle(
             signal,
             rays,
             (cu, cv, r),
             theta,
-            phase_from_fill(lit_fraction),
+            phase,
             sr_estimate,
             math.radians(cfg.step_ramp_half_arc_deg),
             (
