@@ -236,7 +236,12 @@ class DetectorConfig:
             crescents under 4.5-6 px smears that the wide search reads 0.56-0.82); a
             wide measure along the lit direction is refused (``_smear_psf``'s
             ``off_lit_axis``). Not on a frame whose carried round blur was used as it
-            came (no search ran there either); the smear found is not carried.
+            came (no search ran there either): there the smear carried with it
+            (:attr:`BlurHint.smear`) is used, if ``crescent_smear_carry``.
+        crescent_smear_carry: a tracked crescent's smear found by ``crescent_smear``
+            is carried to the next frames with its round blur, as a directional blur's
+            smear is, until the tracker's refit (session 12, ``trk``: before, the frames
+            whose carried blur was kept by its check dropped the smear).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -294,6 +299,7 @@ class DetectorConfig:
     directional_pixel_floor: bool = True
     crescent_smear: bool = True
     crescent_smear_phase_deg: float = 105.0
+    crescent_smear_carry: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -359,7 +365,9 @@ class BlurHint:
     next frame. ``smear``: the straight smear the phase-bias model measured with that
     directional blur (:func:`_smear_psf`), carried with it (its estimate costs five
     model renders and searches, ~10-40 ms; the directional blur it goes with is
-    carried as measured until the refit too)."""
+    carried as measured until the refit too), or the crescent's smear
+    (``DetectorConfig.crescent_smear``) found with the round sigma, used with it where
+    the next frame's check keeps that sigma (``crescent_smear_carry``)."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None
@@ -2023,19 +2031,24 @@ def _detect_moon(
             cfg.smear_psf
             and cfg.crescent_smear
             and sr_estimate.full_model
-            and not prior_kept  # the frame's own search ran (not a carried round blur)
             and phase > math.radians(cfg.crescent_smear_phase_deg)
         ):
-            sr_estimate, smear = _crescent_smear(
-                signal,
-                rays,
-                (cu, cv, r),
-                theta,
-                phase,
-                sr_estimate,
-                math.radians(cfg.step_ramp_half_arc_deg),
-                fall_mid=cfg.smear_fall_mid,
-            )
+            if not prior_kept:  # the frame's own search ran (not a carried round blur)
+                sr_estimate, smear = _crescent_smear(
+                    signal,
+                    rays,
+                    (cu, cv, r),
+                    theta,
+                    phase,
+                    sr_estimate,
+                    math.radians(cfg.step_ramp_half_arc_deg),
+                    fall_mid=cfg.smear_fall_mid,
+                )
+            elif (
+                cfg.crescent_smear_carry and prior_blur is not None and prior_blur.smear is not None
+            ):
+                # the carried round blur kept: the smear measured with it, carried too
+                sr_estimate, smear = _with_smear(sr_estimate, prior_blur.smear)
         pc = _phase_corrected_circle(
             signal,
             rays,
@@ -2337,6 +2350,11 @@ def _crescent_smear(
     )
     if smear is None:
         return est, None
+    return _with_smear(est, smear)
+
+
+def _with_smear(est: EdgeEstimate, smear: Smear) -> tuple[EdgeEstimate, Smear]:
+    """``est`` with ``smear``'s blur by direction, its points to be measured again."""
     return replace(est, directional=smear.blur(), edges=None, centre=None), smear
 
 

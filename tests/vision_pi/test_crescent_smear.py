@@ -6,6 +6,7 @@ test_robustness_optics's held-out draw at seed offset 104729 (the second draw of
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -67,3 +68,26 @@ def test_smear_blur_inverts_from_blur() -> None:
     assert math.isclose(back.length, sm.length, rel_tol=1e-9)
     assert math.isclose(back.sigma, sm.sigma, rel_tol=1e-9)
     assert math.isclose(back.axis, sm.axis, abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("carry", [False, True])
+def test_carried_crescent_smear_is_used(carry: bool) -> None:
+    """The same frame with the blur a tracker carries from it (its round sigma, kept by
+    the check: ``checked``, and its smear): no search runs, so no smear is measured;
+    the carried smear is used (session 12, ``trk``), as it came, else the Gaussian
+    model's 1.7 px again."""
+    sc, img = _frame("640x480", "motion", "crescent", 4)
+    cfg = DetectorConfig(crescent_smear_carry=carry)
+    lock = detect(img, cfg)
+    assert lock.blur is not None and lock.blur.directional is None
+    assert lock.blur.smear is not None
+    hint = replace(lock.blur, checked=True)
+    det = detect(img, cfg, blur=hint)
+    assert det.found and det.method == "limb_phase" and det.blur is not None
+    err = math.hypot(det.u - sc.u, det.v - sc.v)
+    if carry:
+        assert det.blur.smear is lock.blur.smear
+        assert err < 0.5 * opt.BOUND["crescent"]
+    else:
+        assert det.blur.smear is None
+        assert err > opt.BOUND["crescent"]
