@@ -51,6 +51,7 @@ from skyhold.vision_pi.edge_blur import (
     DirectionalBlur,
     fit_directional_blur,
 )
+from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.phase_bias import (
@@ -237,6 +238,12 @@ class DetectorConfig:
             wide measure along the lit direction is refused (``_smear_psf``'s
             ``off_lit_axis``). Not on a frame whose carried round blur was used as it
             came (no search ran there either); the smear found is not carried.
+        hull_start: where the first limb circle holds fewer than
+            ``hull_start.CUSPS_ONLY_FRACTION`` of the edge points (the cusps alone:
+            a crescent whose lit limb spans under 180 deg has an enclosing circle
+            inside its limb), it is fitted again from the circle through the edge
+            points' convex hull, and that one kept if it holds more points (session
+            12, ``crem``: such frames were refused by the lit-part test or 10 px off).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -294,6 +301,7 @@ class DetectorConfig:
     directional_pixel_floor: bool = True
     crescent_smear: bool = True
     crescent_smear_phase_deg: float = 105.0
+    hull_start: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1717,6 +1725,14 @@ def _detect_moon(
     # 10 % of edge points (noise); the limb is at least half of the edge points
     er = _quantile(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev), 0.9)
     cu, cv, r, used = limb_circle(pts, (float(eu), float(ev), er))
+    if cfg.hull_start and int(used.sum()) < CUSPS_ONLY_FRACTION * pts.shape[0]:
+        # a circle through the cusps alone (a short lit limb's enclosing circle lies
+        # inside it): again from the circle through the edge points' hull (hull_start)
+        start = hull_circle(pts)
+        if start is not None:
+            alt = limb_circle(pts, start)
+            if int(alt[3].sum()) > int(used.sum()):
+                cu, cv, r, used = alt
     # second pass: rays from the disc centre cross the limb at right angles; the
     # reach and window follow the blur measured on the limb
     blur = 1.0
