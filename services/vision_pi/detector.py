@@ -244,6 +244,12 @@ class DetectorConfig:
             inside its limb), it is fitted again from the circle through the edge
             points' convex hull, and that one kept if it holds more points (session
             12, ``crem``: such frames were refused by the lit-part test or 10 px off).
+        disagreed_sr_blur: where the step + ramp circle disagreed with the first
+            moment's and was not kept, the phase-bias correction's step + ramp
+            estimator still uses the round blur that search fitted, not the first
+            moment's width (session 12, ``crem``: on crescents under 2.4-3.0 px
+            blur the first moment's width was 1.55-1.92 px, the search's 2.5-3.1, and
+            the correction left 1.2-1.3 px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -302,6 +308,7 @@ class DetectorConfig:
     crescent_smear: bool = True
     crescent_smear_phase_deg: float = 105.0
     hull_start: bool = True
+    disagreed_sr_blur: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1767,6 +1774,7 @@ def _detect_moon(
     smear: Smear | None = None
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
+    sr_blur = math.nan  # the step + ramp search's round blur, kept or not
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
     recentred = False  # the step + ramp circle kept against the first moment's (recheck)
@@ -1815,6 +1823,8 @@ def _detect_moon(
             sr_call = (wider, (cu, cv))
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
+            if sr_dir is None:
+                sr_blur = sr_sigma
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
             agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
             disagreed = not agrees
@@ -2013,6 +2023,11 @@ def _detect_moon(
         phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
         if sr_estimate is None:  # no step + ramp limb: its edges from this circle
             blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+            if cfg.disagreed_sr_blur and not math.isfinite(edge_sigma) and math.isfinite(sr_blur):
+                # the step + ramp circle disagreed, but its estimator is the one run
+                # here, at the blur its own search fitted (the first moment's width is
+                # truncated by its window: 1.55-1.92 px for 2.4-3.0 on crescents)
+                blur_e = sr_blur
             sr_estimate = EdgeEstimate(
                 (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
             )
