@@ -244,8 +244,10 @@ class DetectorConfig:
             inside its limb), it is fitted again from the circle through the edge
             points' convex hull, and that one kept if it holds more points (session
             12, ``crem``: such frames were refused by the lit-part test or 10 px off).
-        disagreed_sr_blur: where the step + ramp circle disagreed with the first
-            moment's and was not kept, the phase-bias correction's step + ramp
+        disagreed_sr_blur: on a crescent (phase from the lit fill beyond
+            ``crescent_smear_phase_deg``) at or above ``low_snr`` (the full step + ramp
+            model; the step alone's blur is low) whose step + ramp circle disagreed with the
+            first moment's and was not kept, the phase-bias correction's step + ramp
             estimator still uses the round blur that search fitted, not the first
             moment's width (session 12, ``crem``: on crescents under 2.4-3.0 px
             blur the first moment's width was 1.55-1.92 px, the search's 2.5-3.1, and
@@ -2023,10 +2025,20 @@ def _detect_moon(
         phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
         if sr_estimate is None:  # no step + ramp limb: its edges from this circle
             blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
-            if cfg.disagreed_sr_blur and not math.isfinite(edge_sigma) and math.isfinite(sr_blur):
-                # the step + ramp circle disagreed, but its estimator is the one run
-                # here, at the blur its own search fitted (the first moment's width is
-                # truncated by its window: 1.55-1.92 px for 2.4-3.0 on crescents)
+            if (
+                cfg.disagreed_sr_blur
+                and not math.isfinite(edge_sigma)
+                and math.isfinite(sr_blur)
+                and phase > math.radians(cfg.crescent_smear_phase_deg)
+                and snr >= cfg.low_snr
+            ):
+                # a crescent whose step + ramp circle disagreed: that estimator is the
+                # one run here, at the blur its own search fitted (the first moment's
+                # width is truncated by its window on the thin lit band: 1.55-1.92 px
+                # for 2.4-3.0; not on gibbous Moons, whose first moment is not, and
+                # where the search's blur moved 3 held-out frames out of bound; nor
+                # below low_snr, where the search fits the step alone, whose blur is
+                # low: 0.39-0.76 px for 0.86-1.35 on faint crescents, 0.5-1.6 px off)
                 blur_e = sr_blur
             sr_estimate = EdgeEstimate(
                 (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
