@@ -4,10 +4,10 @@
 The detector's first limb circle starts from the lit part's minimum enclosing circle.
 For a crescent whose cusps fall below the threshold (Minnaert's dim cusps, a 2-3 px
 blur, phases near 150 deg) the lit limb spans less than 180 deg; the enclosing circle
-is then the one on the cusps' chord as diameter, 3-7 px inside the limb at its middle
+is then the one on the cusps' chord as diameter, 3-8 px inside the limb at its middle
 and centred on the lit side. The limb circle's tolerance band (1 px in, 3 px out)
 holds only the two cusps' points there (12-15 of 74-109), and a circle through two
-clusters is free along their bisector: it ended 10-38 px from the centre, and the frame
+clusters is free along their bisector: it ended 7-52 px from the centre, and the frame
 was refused by the lit-part test or found 10 px off.
 
 The hull of the edge points is the lit limb and the cusps' chord (a crescent's

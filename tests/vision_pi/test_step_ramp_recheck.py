@@ -24,8 +24,8 @@ def _frame(mode: str, cls: str, phase: str, k: int) -> tuple[Scene, np.ndarray]:
     return heldout.robust_frame(mode, cls, phase, k, HELD_OUT)
 
 
-def _err(sc: Scene, img: np.ndarray, recheck: bool) -> tuple[float, str]:
-    det = detect(img, DetectorConfig(step_ramp_recheck=recheck))
+def _err(sc: Scene, img: np.ndarray, recheck: bool, hull_start: bool = True) -> tuple[float, str]:
+    det = detect(img, DetectorConfig(step_ramp_recheck=recheck, hull_start=hull_start))
     assert det.found
     return math.hypot(det.u - sc.u, det.v - sc.v), det.method
 
@@ -44,12 +44,18 @@ def test_wide_blur_gibbous_moon_keeps_the_step_ramp_circle() -> None:
 def test_faint_crescent_recentres_its_first_moment_edges() -> None:
     """An under-exposed crescent (snr 13): the first-moment circle 6.6 px off, the step
     + ramp one 0.4 px; below low_snr the detector goes back to first-moment edges, now
-    measured from the step + ramp circle's centre (3.76 -> < 1 px, the crescent bound)."""
+    measured from the step + ramp circle's centre (3.76 -> < 1 px, the crescent bound).
+    Its first limb circle held the cusps alone (19 of 65 points): with ``hull_start``
+    (session 12) it starts 1.3 px off and needs no recheck (0.45 px either way), so the
+    failure is reproduced with ``hull_start`` off."""
     sc, img = _frame("640x480", "under", "crescent", 1)
-    before, _ = _err(sc, img, False)
-    after, m_after = _err(sc, img, True)
+    before, _ = _err(sc, img, False, hull_start=False)
+    after, m_after = _err(sc, img, True, hull_start=False)
     assert before > 3.0
     assert after < rob.BOUND["crescent"] and m_after == "limb_phase"
+    for recheck in (False, True):
+        err, method = _err(sc, img, recheck)
+        assert err < rob.BOUND["crescent"] and method == "limb_phase"
 
 
 def test_agreeing_circles_are_not_rechecked() -> None:
