@@ -51,6 +51,7 @@ from skyhold.vision_pi.edge_blur import (
     DirectionalBlur,
     fit_directional_blur,
 )
+from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.phase_bias import (
@@ -242,6 +243,20 @@ class DetectorConfig:
             is carried to the next frames with its round blur, as a directional blur's
             smear is, until the tracker's refit (session 12, ``trk``: before, the frames
             whose carried blur was kept by its check dropped the smear).
+        hull_start: where the first limb circle holds fewer than
+            ``hull_start.CUSPS_ONLY_FRACTION`` of the edge points (the cusps alone:
+            a crescent whose lit limb spans under 180 deg has an enclosing circle
+            inside its limb), it is fitted again from the circle through the edge
+            points' convex hull, and that one kept if it holds more points (session
+            12, ``crem``: such frames were refused by the lit-part test or 10 px off).
+        disagreed_sr_blur: on a crescent (phase from the lit fill beyond
+            ``crescent_smear_phase_deg``) at or above ``low_snr`` (the full step + ramp
+            model; the step alone's blur is low) whose step + ramp circle disagreed with the
+            first moment's and was not kept, the phase-bias correction's step + ramp
+            estimator still uses the round blur that search fitted, not the first
+            moment's width (session 12, ``crem``: on crescents under 2.4-3.0 px
+            blur the first moment's width was 1.55-1.92 px, the search's 2.5-3.1, and
+            the correction left 1.2-1.3 px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
         bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
     """
@@ -300,6 +315,8 @@ class DetectorConfig:
     crescent_smear: bool = True
     crescent_smear_phase_deg: float = 105.0
     crescent_smear_carry: bool = True
+    hull_start: bool = True
+    disagreed_sr_blur: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)
     hsv_high: tuple[int, int, int] = (85, 255, 255)
     bit_depth: int = 10
@@ -1725,6 +1742,14 @@ def _detect_moon(
     # 10 % of edge points (noise); the limb is at least half of the edge points
     er = _quantile(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev), 0.9)
     cu, cv, r, used = limb_circle(pts, (float(eu), float(ev), er))
+    if cfg.hull_start and int(used.sum()) < CUSPS_ONLY_FRACTION * pts.shape[0]:
+        # a circle through the cusps alone (a short lit limb's enclosing circle lies
+        # inside it): again from the circle through the edge points' hull (hull_start)
+        start = hull_circle(pts)
+        if start is not None:
+            alt = limb_circle(pts, start)
+            if int(alt[3].sum()) > int(used.sum()):
+                cu, cv, r, used = alt
     # second pass: rays from the disc centre cross the limb at right angles; the
     # reach and window follow the blur measured on the limb
     blur = 1.0
@@ -1759,6 +1784,7 @@ def _detect_moon(
     smear: Smear | None = None
     edge_sigma = math.nan
     edge_blur: DirectionalBlur | None = None
+    sr_blur = math.nan  # the step + ramp search's round blur, kept or not
     fm_points = edges.points
     fm_state = (edges, used, cu, cv, r)
     recentred = False  # the step + ramp circle kept against the first moment's (recheck)
@@ -1807,6 +1833,8 @@ def _detect_moon(
             sr_call = (wider, (cu, cv))
         # most limb rays must fit (a blur far wider than measured fits few)
         if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
+            if sr_dir is None:
+                sr_blur = sr_sigma
             su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
             agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
             disagreed = not agrees
@@ -2005,6 +2033,21 @@ def _detect_moon(
         phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
         if sr_estimate is None:  # no step + ramp limb: its edges from this circle
             blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+            if (
+                cfg.disagreed_sr_blur
+                and not math.isfinite(edge_sigma)
+                and math.isfinite(sr_blur)
+                and phase > math.radians(cfg.crescent_smear_phase_deg)
+                and snr >= cfg.low_snr
+            ):
+                # a crescent whose step + ramp circle disagreed: that estimator is the
+                # one run here, at the blur its own search fitted (the first moment's
+                # width is truncated by its window on the thin lit band: 1.55-1.92 px
+                # for 2.4-3.0; not on gibbous Moons, whose first moment is not, and
+                # where the search's blur moved 3 held-out frames out of bound; nor
+                # below low_snr, where the search fits the step alone, whose blur is
+                # low: 0.39-0.76 px for 0.86-1.35 on faint crescents, 0.5-1.6 px off)
+                blur_e = sr_blur
             sr_estimate = EdgeEstimate(
                 (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
             )
