@@ -48,6 +48,7 @@ import zenoh
 
 from skyhold.health import Health
 from skyhold.schemas import keys, messages
+from skyhold.steady_clock import steady_wall_ns
 
 log = logging.getLogger("skyhold.bus")
 
@@ -277,7 +278,7 @@ class RawSample:
     key: str
     payload: bytes
     schema: str | None
-    receive_ns: int
+    receive_ns: int  #: ns since the Unix epoch, on the steady clock ``steady_wall_ns``
 
 
 class BusUnavailable(ConnectionError):
@@ -661,7 +662,7 @@ class Bus:
             key = str(sample.key_expr)
             payload = sample.payload.to_bytes()
             schema = schema_of(sample.encoding)
-            now = time.time_ns()
+            now = steady_wall_ns()  # a step of the wall clock does not move it
             parts = messages.split_batch(payload) if schema in batch_of else None
             raws = (
                 [RawSample(key, payload, schema, now)]

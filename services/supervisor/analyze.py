@@ -6,7 +6,10 @@ used. Times come from each message's own ``stamp_ns``, except that the telemetry
 figures (BMI, jitter, steps) run on the MCU clock that sampled them
 (:func:`sample_clock`): a host stamp carries the bus and time-sync delays, and an
 emulator that a loaded machine deschedules pauses its world and its MCU clock, which
-host stamps would turn into a false gap.
+host stamps would turn into a false gap. The run's duration and the vision rate come from
+the recorder's receive times (MCAP ``log_time``), which run on a steady clock: a step of
+a host's wall clock (NTP setting a Pi's clock, which has no RTC) would otherwise read as
+time that passed.
 
 * BMI (paper eq. 4): the disturbed base axis is the base gyro axis with the largest
   rate RMS; the platform's pitch (``rate_py``, about y_p) and yaw (``rate_pz``, about
@@ -15,7 +18,12 @@ host stamps would turn into a false gap.
   the disturbed base axis at zero gimbal angles (y_b -> pitch, z_b -> yaw).
 * Jitter: platform pitch and yaw rates integrated over the same samples.
 * Tracking error: the camera error from telemetry in track mode, and the emulator's true
-  LOS error when ``emulator/truth`` was recorded.
+  LOS error when ``emulator/truth`` was recorded, over the same samples: track mode with a
+  camera error (the loop closed on the camera; until the first fix after entering track
+  the telemetry has none, and the truth there is the acquisition offset, reported
+  apart as ``no_fix_samples``). Each truth sample is matched to the telemetry on the
+  MCU clock, which the emulator's ``sim_time_s`` shares (:func:`truth_telemetry_index`),
+  so a step of the host's wall clock does not move it into another mode.
 * Steps: every jump of a position command by more than :data:`STEP_MIN_RAD`; the gimbal
   angle's response until the next jump (at most :data:`STEP_WINDOW_S`).
 * Settled figures (:func:`settled`): the true LOS error and the jitter over track mode
@@ -59,10 +67,10 @@ class RunData:
     """Column arrays of one run (times in s from the first message)."""
 
     t0_ns: int = 0
-    #: incl. "t", "mode", "mcu_us" and "t_mcu" (:func:`sample_clock`)
+    #: incl. "t", "mode", "mcu_us", "log_t" (receive time, s) and "t_mcu" (:func:`sample_clock`)
     telemetry: dict[str, Array] = field(default_factory=dict)
     truth: dict[str, Array] = field(default_factory=dict)  #: "t", error and rate columns
-    target: dict[str, Array] = field(default_factory=dict)  #: "t", "found"
+    target: dict[str, Array] = field(default_factory=dict)  #: "t", "found", "log_t"
     counts: dict[str, int] = field(default_factory=dict)  #: messages per topic
     skipped: int = 0  #: messages of a known type that failed to decode
 
@@ -70,13 +78,13 @@ class RunData:
 class _Collector:
     def __init__(self) -> None:
         self.tel: dict[str, list[float]] = {
-            k: [] for k in ("t", "mode", "mcu_us", *_TELEMETRY_FIELDS)
+            k: [] for k in ("t", "mode", "mcu_us", "log_t", *_TELEMETRY_FIELDS)
         }
         self.truth: dict[str, list[float]] = {
-            k: [] for k in ("t", "err_yaw", "err_pitch", "wb_x", "wb_y", "wb_z",
-                            "wp_x", "wp_y", "wp_z")
+            k: [] for k in ("t", "sim_t", "log_t", "err_yaw", "err_pitch", "wb_x", "wb_y",
+                            "wb_z", "wp_x", "wp_y", "wp_z")
         }  # fmt: skip
-        self.target: dict[str, list[float]] = {"t": [], "found": []}
+        self.target: dict[str, list[float]] = {"t": [], "found": [], "log_t": []}
         self.counts: dict[str, int] = {}
         self.skipped = 0
         self.dec_tel = msgspec.json.Decoder(m.McuTelemetry)
@@ -91,18 +99,20 @@ class _Collector:
                 self.tel["t"].append(tm.stamp_ns)
                 self.tel["mode"].append(_MODE_CODE[tm.mode])
                 self.tel["mcu_us"].append(tm.mcu_time_us)
+                self.tel["log_t"].append(msg.log_time_ns / 1e9)
                 for k in _TELEMETRY_FIELDS:
                     self.tel[k].append(getattr(tm, k))
             elif msg.schema == "skyhold.GroundTruth":
                 gt = self.dec_truth.decode(msg.data)
-                row = (gt.stamp_ns, gt.los_error_yaw, gt.los_error_pitch,
-                       *gt.base_rate_b, *gt.platform_rate_p)  # fmt: skip
+                row = (gt.stamp_ns, gt.sim_time_s, msg.log_time_ns / 1e9, gt.los_error_yaw,
+                       gt.los_error_pitch, *gt.base_rate_b, *gt.platform_rate_p)  # fmt: skip
                 for k, v in zip(self.truth, row, strict=True):
                     self.truth[k].append(v)
             elif msg.schema == "skyhold.TargetObservation":
                 ob = self.dec_target.decode(msg.data)
                 self.target["t"].append(ob.stamp_ns)
                 self.target["found"].append(1.0 if ob.found else 0.0)
+                self.target["log_t"].append(msg.log_time_ns / 1e9)
         except (msgspec.DecodeError, KeyError):
             self.skipped += 1
 
@@ -151,6 +161,46 @@ def collect(messages: Iterable[McapMessage]) -> RunData:
         counts=c.counts,
         skipped=c.skipped,
     )
+
+
+#: a truth sample is matched on the MCU clock when its sim time is within this of the
+#: unwrapped MCU time of the telemetry received with it (s)
+MCU_MATCH_S = 1.0
+_U32 = 1 << 32
+
+
+def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDArray[np.intp]:
+    """For each truth sample, the index of the telemetry sample in effect at its time.
+
+    The emulator's ``sim_time_s`` and the MCU clock count the same ticks, so the match is
+    made on the MCU clock (the last telemetry sample at or before the truth's sim time,
+    allowing whole wraps of the 32-bit counter). The host stamps are used instead when
+    that clock cannot be trusted: it jumps forward by more than the host interval plus
+    0.5 s (an MCU reset, as :func:`sample_clock`), or the sim times do not fit the MCU
+    clock within :data:`MCU_MATCH_S` when compared at their receive times (a truth source
+    on another clock).
+    """
+    n = tel["t"].shape[0]
+    by_host: NDArray[np.intp] = np.clip(np.searchsorted(tel["t"], truth["t"]), 0, n - 1)
+    if "sim_t" not in truth or n < 2:
+        return by_host
+    raw = tel["mcu_us"].astype(np.int64)
+    d_us = np.mod(np.diff(raw), _U32)
+    if np.any(d_us / 1e6 > np.diff(tel["t"]) + 0.5):
+        return by_host
+    mcu_us = raw[0] + np.concatenate([[0], np.cumsum(d_us)])
+    sim_us = np.round(truth["sim_t"] * 1e6).astype(np.int64)
+    # pair each truth sample with the telemetry received nearest it (receive times are on
+    # the recorder's steady clock) to find the counter's wraps and check the clocks agree
+    order = np.argsort(tel["log_t"], kind="stable")
+    near = order[np.clip(np.searchsorted(tel["log_t"][order], truth["log_t"]), 0, n - 1)]
+    lag = sim_us - mcu_us[near]
+    wraps = int(np.round(np.median(lag) / _U32)) * _U32
+    if np.percentile(np.abs(lag - wraps), 90) > MCU_MATCH_S * 1e6:
+        return by_host
+    idx = np.searchsorted(mcu_us, sim_us - wraps, side="right") - 1
+    out: NDArray[np.intp] = np.clip(idx, 0, n - 1)
+    return out
 
 
 def unique_time(t: Array, *cols: Array) -> tuple[Array, ...]:
@@ -272,8 +322,8 @@ def settled_truth(run: RunData, after_s: float) -> dict[str, Any] | None:
     start = settled_start(run, after_s)
     if start is None or not tr:
         return None
-    idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
-    sel = (tel["mode"][idx] == float(Mode.TRACK)) & (tr["t"] >= start)
+    idx = truth_telemetry_index(tel, tr)
+    sel = (tel["mode"][idx] == float(Mode.TRACK)) & (tel["t"][idx] >= start)
     if sel.sum() < 2:
         return None
     r = np.hypot(tr["err_yaw"][sel], tr["err_pitch"][sel]) * MRAD
@@ -346,7 +396,8 @@ def analyse(run: RunData, settle_s: float | None = None) -> dict[str, Any]:
     else:
         mode = tel["mode"]
         active = np.isin(mode, [_MODE_CODE[x] for x in ACTIVE_MODES])
-        result["duration_s"] = float(tel["t"][-1] - tel["t"][0])
+        # on the recorder's receive clock, which a step of the wall clock does not move
+        result["duration_s"] = float(np.max(tel["log_t"]) - np.min(tel["log_t"]))
         result["bmi"] = _bmi(tel, active)
         result["jitter"] = _jitter(tel, active)
         result["steps"] = _steps(tel)
@@ -358,16 +409,22 @@ def analyse(run: RunData, settle_s: float | None = None) -> dict[str, Any]:
         )
     if run.truth:
         tr = run.truth
-        if tel:  # score the truth over the telemetry's track-mode intervals
-            idx = np.clip(np.searchsorted(tel["t"], tr["t"]), 0, tel["t"].shape[0] - 1)
-            sel = tel["mode"][idx] == float(Mode.TRACK)
+        no_fix = 0
+        if tel:  # the camera's samples: track mode, with a camera error
+            idx = truth_telemetry_index(tel, tr)
+            in_track = tel["mode"][idx] == float(Mode.TRACK)
+            fix = np.isfinite(tel["track_err_yaw"][idx]) & np.isfinite(tel["track_err_pitch"][idx])
+            sel = in_track & fix
+            no_fix = int(np.count_nonzero(in_track & ~fix))
         else:
             sel = np.ones(tr["t"].shape[0], dtype=bool)
         track["truth"] = _tracking(tr["err_yaw"][sel], tr["err_pitch"][sel])
+        if track["truth"]["available"]:
+            track["truth"]["no_fix_samples"] = no_fix
     result["tracking_error"] = track
     if run.target:
         found = run.target["found"]
-        tt = run.target["t"]
+        tt = np.sort(run.target["log_t"])  # receive times: a steady clock (the recorder's)
         dur = float(tt[-1] - tt[0]) if tt.shape[0] > 1 else 0.0
         result["vision"] = {
             "observations": int(found.shape[0]),

@@ -57,9 +57,11 @@ def _summary_lines(result: dict[str, object]) -> list[str]:
     if isinstance(track, dict):
         for src, r in track.items():
             if r.get("available"):
+                skipped = r.get("no_fix_samples", 0)
                 lines.append(
                     f"tracking error ({src}) rms {r['radial']['rms_mrad']:.3f} mrad, "
                     f"max {r['radial']['max_mrad']:.3f} mrad"
+                    + (f" ({skipped} track samples before a camera fix out)" if skipped else "")
                 )
     settled = result.get("settled")
     if isinstance(settled, dict):

@@ -34,6 +34,7 @@ from skyhold.cli_args import positive_float
 from skyhold.ports import free_port
 from skyhold.schemas import keys
 from skyhold.schemas import messages as m
+from skyhold.steady_clock import steady_wall_ns
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.demo_procs import Child, DemoError, say, stop_children
@@ -122,7 +123,7 @@ class Watcher:
 
     def snapshot(self) -> dict[str, Any]:
         with self.lock:
-            return self.status.to_dict(time.time_ns())
+            return self.status.to_dict(steady_wall_ns())
 
 
 def progress_line(t_s: float, d: dict[str, Any]) -> str:

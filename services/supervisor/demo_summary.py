@@ -28,6 +28,8 @@ def figures(result: dict[str, Any]) -> dict[str, Any]:
                 "pitch_rms": r["pitch"]["rms_mrad"],
                 "samples": r["radial"]["samples"],
             }
+            if "no_fix_samples" in r:  # the truth over track mode without a camera fix
+                out[f"tracking_error_{src}_mrad"]["no_fix_samples"] = r["no_fix_samples"]
     bmi = result.get("bmi", {})
     if bmi.get("available"):
         out["bmi_db"] = {name: ax["bmi_db"] for name, ax in bmi["axes"].items()}
@@ -120,8 +122,10 @@ def summary_text(summary: dict[str, Any]) -> str:
         r = fig.get(f"tracking_error_{src}_mrad")
         if r:
             what = "vision (camera)" if src == "camera" else "emulator truth"
+            skipped = r.get("no_fix_samples", 0)
             lines.append(
                 f"tracking error, {what:<16}: rms {r['rms']:.3f} mrad, max {r['max']:.3f} mrad"
+                + (f" (the camera's samples; {skipped} before a fix left out)" if skipped else "")
             )
         else:
             lines.append(f"tracking error, {src}: not available")

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import TextIO
 
 from skyhold import bus, cli_args
 from skyhold.schemas import keys
+from skyhold.steady_clock import steady_wall_ns
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.roles import ROLE
 from skyhold.supervisor.status import UnitStatus, render
@@ -55,7 +55,7 @@ def watch(
     def show(live: bool) -> None:
         """Print the state once (``live``: a full-screen refresh) and rewrite the file."""
         with lock:
-            now = time.time_ns()
+            now = steady_wall_ns()
             snapshot = state.to_dict(now)
             if to_stdout:
                 text = cli_args.json_text(snapshot, indent=None)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from skyhold.schemas import messages as m
-from skyhold.supervisor import cli
+from skyhold.supervisor import cli, demo_summary
 from skyhold.supervisor.analyze import analyse, collect, sample_clock
 from skyhold.supervisor.catalog import MessageCatalog
 from skyhold.supervisor.mcap_read import TolerantReader
@@ -186,3 +186,109 @@ def test_a_stall_in_the_host_stamps_does_not_change_jitter_or_bmi(tmp_path: Path
             still["bmi"]["axes"][ax]["bmi_db"], abs=1e-9
         )
     assert stalled["duration_s"] == pytest.approx(still["duration_s"] + 0.3)
+
+
+def _write_acquisition(
+    folder: Path,
+    *,
+    host_step_at_s: float | None = None,
+    sim_offset_s: float = 0.0,
+    mcu_reset_at_s: float | None = None,
+) -> Path:
+    """4 s at 1 kHz: stabilise to 1 s, then track; the camera's first fix 0.2 s into track.
+    The truth (100 Hz) is 10 mrad off before that fix (the acquisition offset) and 0.1 mrad
+    after it. ``host_step_at_s``: the wall clock steps +24 s there; the truth's and the
+    vision's host stamps take it at once, the telemetry's (time-synced) stamps not at all
+    (the worst slew); the recorder's receive times never do. ``sim_offset_s``: the truth's
+    sim time on another clock. ``mcu_reset_at_s``: the MCU clock restarts from 0 there."""
+    rec = McapRecorder(folder, "run", MessageCatalog())
+    step_ns = 24_000_000_000
+    vision_seq = 0
+    for i in range(4000):
+        t = i / 1000
+        stepped = host_step_at_s is not None and t >= host_step_at_s
+        wall = T0 + i * 1_000_000 + (step_ns if stepped else 0)
+        recv = T0 + i * 1_000_000 + 50_000
+        fix = t >= 1.2
+        mcu_us = (
+            i * 1000
+            if mcu_reset_at_s is None or t < mcu_reset_at_s
+            else ((i - int(mcu_reset_at_s * 1000)) * 1000)
+        )
+        tm = telemetry(
+            i, T0 + i * 1_000_000, mode="track" if t >= 1.0 else "stabilise",
+            mcu_time_us=mcu_us, track_err_yaw=1e-4 if fix else math.nan,
+            track_err_pitch=0.0 if fix else math.nan,
+        )  # fmt: skip
+        rec.write(sample(TEL, tm, recv))
+        if i % 10 == 0:
+            err = 1e-4 if fix else 1e-2
+            gt = m.GroundTruth(
+                seq=i // 10, stamp_ns=wall, sim_time_s=t + sim_offset_s, psi=0.0, theta=0.0,
+                los_i=(1.0, 0.0, 0.0), target_i=(1.0, 0.0, 0.0), target_p=(1.0, 0.0, 0.0),
+                los_error_yaw=err, los_error_pitch=0.0, base_attitude_wxyz=(1.0, 0, 0, 0),
+                base_rate_b=(0.0, 0.0, 0.0), platform_rate_p=(0.0, 0.0, 0.0),
+            )  # fmt: skip
+            rec.write(sample(TRUTH, gt, recv + 10_000))
+        if i % 33 == 0:  # ~30 fps
+            ob = m.TargetObservation(
+                seq=vision_seq, stamp_ns=wall, frame_width=640, frame_height=480, found=True,
+                reason="ok", u=320.0, v=240.0, radius_px=40.0, blob_area_px=5000.0,
+                latency_s=0.01, roi=True,
+            )  # fmt: skip
+            vision_seq += 1
+            rec.write(sample("skyhold/t1/vision/target", ob, recv + 20_000))
+    rec.close()
+    return folder / "run.mcap"
+
+
+def _truth_figure(path: Path) -> dict[str, Any]:
+    r = analyse(collect(TolerantReader(path)))
+    return r
+
+
+def test_the_truth_is_scored_over_the_camera_samples(tmp_path: Path, capsys: Any) -> None:
+    """Until the camera's first fix in track the telemetry has no camera error; the truth
+    there (the acquisition offset) is left out of the truth figure, as the camera figure
+    leaves it out, and counted apart, in the JSON, the demo's figures and the text."""
+    path = _write_acquisition(tmp_path)
+    r = _truth_figure(path)
+    truth, cam = r["tracking_error"]["truth"], r["tracking_error"]["camera"]
+    assert truth["radial"]["samples"] == 280  # 1.2 .. 4 s at 100 Hz
+    assert truth["no_fix_samples"] == 20  # 1.0 .. 1.2 s
+    assert truth["radial"]["max_mrad"] == pytest.approx(0.1)
+    assert cam["radial"]["rms_mrad"] == pytest.approx(truth["radial"]["rms_mrad"])
+    assert demo_summary.figures(r)["tracking_error_truth_mrad"]["no_fix_samples"] == 20
+    assert cli.main(["analyze", str(path)]) == 0
+    assert "(20 track samples before a camera fix out)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("step_at", [0.5, 1.1, 2.0])
+def test_a_wall_clock_step_changes_no_figure(tmp_path: Path, step_at: float) -> None:
+    """NTP stepping the host clock +24 s mid-run: the truth is matched to the telemetry on
+    the MCU clock (the emulator's sim time), and the duration and the vision rate come from
+    the recorder's steady receive times, so every figure is the unstepped run's."""
+    still = _truth_figure(_write_acquisition(tmp_path / "still"))
+    stepped = _truth_figure(_write_acquisition(tmp_path / "step", host_step_at_s=step_at))
+    for key in ("truth", "camera"):
+        assert stepped["tracking_error"][key] == still["tracking_error"][key]
+    assert stepped["duration_s"] == pytest.approx(still["duration_s"]) == pytest.approx(3.999)
+    assert stepped["vision"]["rate_hz"] == pytest.approx(still["vision"]["rate_hz"])
+    assert stepped["vision"]["rate_hz"] == pytest.approx(1000 / 33, rel=1e-6)
+
+
+def test_a_truth_on_another_clock_is_matched_on_host_stamps(tmp_path: Path) -> None:
+    """Sim times that do not fit the MCU clock (another source, here 1000 s apart), or an
+    MCU clock that restarts (a reset): the host stamps match truth to telemetry."""
+    for name, kw in (("offset", {"sim_offset_s": 1000.0}), ("reset", {"mcu_reset_at_s": 2.5})):
+        r = _truth_figure(_write_acquisition(tmp_path / name, **kw))
+        truth = r["tracking_error"]["truth"]
+        assert truth["radial"]["samples"] == 280, name
+        assert truth["no_fix_samples"] == 20, name
+
+
+def test_the_mcu_clock_match_survives_a_counter_wrap(tmp_path: Path) -> None:
+    """A run recorded 2 h after the emulator started: the 32-bit microsecond counter has
+    wrapped once (71.6 min), the truth's sim time has not."""
+    r = _truth_figure(_write_acquisition(tmp_path, sim_offset_s=2.0**32 / 1e6))
+    assert r["tracking_error"]["truth"]["radial"]["samples"] == 280
