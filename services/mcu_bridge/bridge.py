@@ -505,7 +505,14 @@ class Bridge:
             pending.event.set()
         elif isinstance(msg, TimeSync):
             # v2: only the host asks; an MCU answer has tc1 = its 64-bit ns clock (> 0)
+            steps, before = self.timesync.host_steps, self.timesync.offset_s or 0.0
             self.timesync.update(msg, rx_ns)
+            if self.timesync.host_steps != steps:
+                log.warning(
+                    "the host clock stepped %+.3f s: time sync restarted, telemetry stamps "
+                    "follow the new clock",
+                    (self.timesync.offset_s or 0.0) - before,
+                )
         elif isinstance(msg, Heartbeat):
             self.last_mcu_heartbeat = msg
         else:

@@ -10,7 +10,11 @@ The estimator keeps a window of exchanges, discards those whose RTT is well abov
 seen (they were delayed on one leg, so their offset is biased), and fits
 ``offset(mcu) = a + d * (mcu - mcu_ref)`` by least squares once the window spans long enough;
 ``d`` is the drift (the MCU clock runs ``-d`` fast relative to the host). A jump backwards
-of the MCU clock (a reboot) restarts the estimate.
+of the MCU clock (a reboot) restarts the estimate, and so does a step of the host clock
+(NTP setting a Pi's clock, which has no RTC): two exchanges in a row with a round trip as
+short as the best kept, whose offsets agree with each other but miss the fit by more than
+``step_s``, restart it from those two. Without that the fit would take a window of
+exchanges (half a minute) to move across the step, and the stamps with it.
 """
 
 from __future__ import annotations
@@ -37,7 +41,9 @@ class TimeSyncEstimator:
 
     ``window``: exchanges kept; ``min_span_s``: MCU time the kept exchanges must span before
     the drift is fitted (s); ``max_rtt_s``: exchanges slower than this are ignored (s);
-    ``rtt_slack_s``: an exchange is used if its RTT is within this of the best one (s).
+    ``rtt_slack_s``: an exchange is used if its RTT is within this of the best one (s);
+    ``step_s``: a host clock step smaller than this is followed by the fit, a larger one
+    restarts it (s).
     """
 
     def __init__(
@@ -46,11 +52,15 @@ class TimeSyncEstimator:
         min_span_s: float = 2.0,
         max_rtt_s: float = 0.5,
         rtt_slack_s: float = 0.002,
+        step_s: float = 0.05,
     ) -> None:
         self._samples: deque[SyncSample] = deque(maxlen=window)
         self._min_span_ns = int(min_span_s * 1e9)
         self._max_rtt_ns = int(max_rtt_s * 1e9)
         self._slack_ns = int(rtt_slack_s * 1e9)
+        self._step_ns = step_s * 1e9
+        self._stepped: SyncSample | None = None  # a fast exchange off the fit by > step_s
+        self.host_steps = 0  #: restarts after a step of the host clock (count)
         self._ref_mcu_ns = 0
         self._a = 0.0  # offset at _ref_mcu_ns (ns)
         self._d = 0.0  # d(offset)/d(mcu) (dimensionless)
@@ -66,6 +76,7 @@ class TimeSyncEstimator:
     def reset(self) -> None:
         """Forget every exchange (after a reconnect or an MCU reboot)."""
         self._samples.clear()
+        self._stepped = None
         self._a = self._d = 0.0
         self.last_rtt_ns = None
 
@@ -84,10 +95,37 @@ class TimeSyncEstimator:
             self.reset()  # the MCU clock went backwards: it rebooted
             self.resets += 1
         offset = (reply.ts1 + host_rx_ns) / 2.0 - reply.tc1
-        self._samples.append(SyncSample(reply.tc1, offset, rtt))
+        sample = SyncSample(reply.tc1, offset, rtt)
         self.last_rtt_ns = rtt
+        verdict = self._step_check(sample)
+        if verdict == "hold":
+            return False  # kept aside until the next fast exchange confirms or clears it
+        if verdict == "step":
+            first = self._stepped
+            self.reset()
+            self.host_steps += 1
+            if first is not None:
+                self._samples.append(first)
+        self._samples.append(sample)
         self._fit()
         return True
+
+    def _step_check(self, s: SyncSample) -> str:
+        """``"step"`` when ``s`` and the fast exchange held before it agree on a step of the
+        host clock, ``"hold"`` for the first fast exchange off the fit, else ``"use"``."""
+        if not self._samples:
+            return "use"
+        best = min(x.rtt_ns for x in self._samples)
+        if s.rtt_ns > best + max(self._slack_ns, best):
+            return "use"  # slow: the fit gives it no weight, and it says nothing of a step
+        predicted = self._a + self._d * (s.mcu_ns - self._ref_mcu_ns)
+        if abs(s.offset_ns - predicted) <= self._step_ns:
+            self._stepped = None
+            return "use"
+        first, self._stepped = self._stepped, s
+        if first is not None and abs(s.offset_ns - first.offset_ns) <= self._step_ns:
+            return "step"
+        return "hold"
 
     def _fit(self) -> None:
         best = min(s.rtt_ns for s in self._samples)

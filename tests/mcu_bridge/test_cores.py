@@ -289,6 +289,46 @@ def test_telemetry_stamps_stay_increasing_when_the_time_sync_estimate_moves_back
     assert all(abs(s - t) < 5_000 for s, t in zip(stamps[4500:], truth[4500:], strict=True))
 
 
+@pytest.mark.parametrize("step_s", [24.0, 0.2])
+def test_a_host_clock_step_moves_the_telemetry_stamps_once(step_s: float) -> None:
+    """NTP steps the host clock forward 10 s into a run (a Pi has no RTC). Two fast
+    exchanges after it restart the time sync, and the stamps step once by the same
+    amount, then advance 2 ms per 2 ms sample again: no half-minute slew across the step,
+    no stamp out of order."""
+    engine, tel, _ = _bridge()
+    offset = 1_765_000_000 * 10**9  # host minus MCU before the step (ns)
+    step_ns = int(step_s * 1e9)
+    for k in range(10_000):  # 20 s of telemetry, one per 2 ms of MCU time
+        mcu_ns = 10**9 + k * 2_000_000
+        host = mcu_ns + offset + (step_ns if k >= 5000 else 0)
+        if k % 250 == 0:  # a 2 Hz exchange
+            engine._dispatch(TimeSync(tc1=mcu_ns, ts1=host - 100_000), host + 100_000)
+        engine._dispatch(_telemetry(mcu_ns // 1000 & 0xFFFFFFFF), host + 300_000)
+    stamps = [t.stamp_ns for t in tel]
+    truth = [10**9 + k * 2_000_000 + offset + (step_ns if k >= 5000 else 0) for k in range(10_000)]
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert min(gaps) > 0
+    assert engine.timesync.host_steps == 1
+    # once the second exchange after the step is in (0.5 s), every stamp is on the new clock
+    assert all(abs(s - t) < 1_000_000 for s, t in zip(stamps[5300:], truth[5300:], strict=True))
+    assert all(abs(s - t) < 1_000_000 for s, t in zip(stamps[:5000], truth[:5000], strict=True))
+    assert sum(g > 10_000_000 for g in gaps) == 1  # one jump, the step
+
+
+def test_one_stray_exchange_off_the_fit_is_held_and_dropped() -> None:
+    """A single fast exchange that misses the fit by 80 ms (a clock glitch) is not used;
+    the next one on the fit clears it, and the estimate never moved."""
+    est = TimeSyncEstimator()
+    for k in range(10):
+        _exchange(est, 10**9 + k * 5 * 10**8, 10**8, 0.0, 50_000, 50_000)
+    good = est.offset_s
+    assert not est.update(TimeSync(tc1=6 * 10**9 - 10**8 - 80_000_000 + 50_000,
+                                   ts1=6 * 10**9), 6 * 10**9 + 100_000)  # fmt: skip
+    assert est.offset_s == good
+    _exchange(est, 65 * 10**8, 10**8, 0.0, 50_000, 50_000)
+    assert est.offset_s == pytest.approx(good, abs=1e-9) and est.host_steps == 0
+
+
 def test_stamp_mapper_steps_forward_and_restarts_without_going_back() -> None:
     mapper = StampMapper(slew_ppm=1000.0, step_ns=50_000_000)
     assert mapper.stamp(1_000_000, 5_000_000_000) == 5_000_000_000
