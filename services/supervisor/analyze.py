@@ -327,12 +327,13 @@ def settled_truth(run: RunData, after_s: float) -> dict[str, Any] | None:
     if sel.sum() < 2:
         return None
     r = np.hypot(tr["err_yaw"][sel], tr["err_pitch"][sel]) * MRAD
+    t_sel = tel["t_mcu"][idx][sel]  # the matched telemetry's MCU-clock times: steady
     return {
         "after_s": after_s,
         "rms": float(np.sqrt(np.mean(r**2))),
         "max": float(np.max(r)),
-        "yaw_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_yaw"][sel]) * MRAD,
-        "pitch_detrended_rms": _detrended_rms(tr["t"][sel], tr["err_pitch"][sel]) * MRAD,
+        "yaw_detrended_rms": _detrended_rms(t_sel, tr["err_yaw"][sel]) * MRAD,
+        "pitch_detrended_rms": _detrended_rms(t_sel, tr["err_pitch"][sel]) * MRAD,
         "samples": int(sel.sum()),
     }
 

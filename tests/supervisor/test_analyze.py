@@ -243,7 +243,7 @@ def _write_acquisition(
 
 
 def _truth_figure(path: Path) -> dict[str, Any]:
-    r = analyse(collect(TolerantReader(path)))
+    r = analyse(collect(TolerantReader(path)), settle_s=0.5)
     return r
 
 
@@ -272,6 +272,8 @@ def test_a_wall_clock_step_changes_no_figure(tmp_path: Path, step_at: float) -> 
     stepped = _truth_figure(_write_acquisition(tmp_path / "step", host_step_at_s=step_at))
     for key in ("truth", "camera"):
         assert stepped["tracking_error"][key] == still["tracking_error"][key]
+    assert stepped["settled"] == still["settled"]
+    assert still["settled"]["truth"]["samples"] == 250  # 1.5 .. 4 s
     assert stepped["duration_s"] == pytest.approx(still["duration_s"]) == pytest.approx(3.999)
     assert stepped["vision"]["rate_hz"] == pytest.approx(still["vision"]["rate_hz"])
     assert stepped["vision"]["rate_hz"] == pytest.approx(1000 / 33, rel=1e-6)
