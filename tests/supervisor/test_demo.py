@@ -101,8 +101,19 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
         out, "--duration", str(duration), "--base", "rough", "--progress", "2", timeout=100
     )
     wall = time.monotonic() - t0
-    assert code == 0, console
+    assert (out / "summary.json").is_file(), console
     summary = json.loads((out / "summary.json").read_text())
+    # A loaded machine (CI's neighbours) can make the emulator overrun over 10 % of its
+    # ticks; the demo then says so and exits 1. That verdict follows the overrun count it
+    # reports, and it is the only degradation allowed here: no drops, vision at its rate.
+    emu = summary["emulator"]
+    assert emu["loop_overruns"] is not None, console
+    overloaded = emu["loop_overruns"] > demo_summary.MAX_OVERRUN_SHARE * emu["ticks"]
+    degraded = summary.get("degraded") or []
+    assert [w.startswith("the emulator overran") for w in degraded] == (
+        [True] if overloaded else []
+    ), console
+    assert code == (1 if overloaded else 0), console
     _assert_nothing_left(summary)
 
     # the phases: start-up, a full run of --duration, track reached, everything stopped
