@@ -34,15 +34,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from enum import StrEnum
-from typing import Any, Literal
+from dataclasses import dataclass, replace
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.blur_median import median_blur
+from skyhold.vision_pi.detection import BlurHint, Detection, Reason, not_found
+from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import (
     ANISOTROPY_MIN,
@@ -51,16 +52,36 @@ from skyhold.vision_pi.edge_blur import (
     DirectionalBlur,
     fit_directional_blur,
 )
+from skyhold.vision_pi.frame import Frame, Window, check_frame, saturation_level, to_gray
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
+from skyhold.vision_pi.order_stats import _median, _quantile
 from skyhold.vision_pi.phase_bias import (
     corrected_points,
     lit_disc_patch,
     phase_from_fill,
     radial_bias,
 )
+from skyhold.vision_pi.sky_model import SkyModel, _ring_drift, fit_sky
 from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE, Smear, shape_free_blur
+
+#: the detector's public API (the names the vision service, the tracker, the tests and
+#: the benchmarks import from here; each is defined in its own module)
+__all__ = [
+    "COMPILED_SEARCH",
+    "BlurHint",
+    "Detection",
+    "DetectorConfig",
+    "Reason",
+    "SkyModel",
+    "Window",
+    "check_frame",
+    "detect",
+    "not_found",
+    "saturation_level",
+    "to_gray",
+]
 
 COMPILED_SEARCH: Any
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
@@ -68,525 +89,9 @@ try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
 except ImportError:  # pragma: no cover - exercised where numba is missing
     COMPILED_SEARCH = None
 
-Frame = NDArray[np.uint8] | NDArray[np.uint16]
 FloatArray = NDArray[np.float64]
 
-
-class Reason(StrEnum):
-    """Why an observation carries no position (``OK`` when it does); the bus's
-    ``ObservationReason`` values. A frame the detector cannot use is a camera error."""
-
-    OK = "ok"
-    SATURATED = "saturated"
-    TOO_FAINT = "too_faint"
-    TOO_SMALL = "too_small"
-    TOUCHING_EDGE = "touching_edge"
-    SIZE_JUMP = "size_jump"
-    NO_CANDIDATE = "no_candidate"
-    CAMERA_ERROR = "camera_error"
-    UNREADABLE = "unreadable"
-
-
-@dataclass(frozen=True)
-class Window:
-    """A rectangle of the frame: columns ``x0 <= u < x1``, rows ``y0 <= v < y1`` (px)."""
-
-    x0: int
-    y0: int
-    x1: int
-    y1: int
-
-    @property
-    def width(self) -> int:
-        return self.x1 - self.x0
-
-    @property
-    def height(self) -> int:
-        return self.y1 - self.y0
-
-    @staticmethod
-    def around(u: float, v: float, half: float, width: int, height: int) -> Window:
-        """The window of half-size ``half`` px centred on (u, v), clipped to the frame."""
-        return Window(
-            max(0, math.floor(u - half)),
-            max(0, math.floor(v - half)),
-            min(width, math.ceil(u + half) + 1),
-            min(height, math.ceil(v + half) + 1),
-        )
-
-
-@dataclass(frozen=True)
-class DetectorConfig:
-    """Detector settings (pixel quantities in px of the frame being processed).
-
-    Attributes:
-        mode: ``"moon"`` or ``"colour"``.
-        detect_sigma: threshold above the background, in background noise sigmas.
-        min_snr: a candidate whose peak is below ``background + min_snr x noise`` is too faint.
-        min_contrast: ... or whose peak is less than this many DN above the background.
-        noise_floor_dn: lower bound on the noise estimate (DN); quantisation makes MAD 0.
-        min_radius_px: smaller candidates are ``too_small``.
-        min_area_px: components smaller than this are noise, not candidates.
-        edge_margin_px: a candidate within this distance of the frame border is
-            ``touching_edge`` (its centre would be biased).
-        saturation_dn: the saturated level; None = the dtype maximum (255 or 1023/65535).
-        max_saturated_fraction: reject as ``saturated`` above this fraction of the
-            candidate's pixels at the saturated level.
-        size_jump_ratio: with an expected radius, a relative change beyond this is a
-            ``size_jump``.
-        roi_factor: the tracking window's side in disc diameters.
-        method: ``"auto"`` (moments for a full disc, limb fit otherwise), ``"limb"`` or
-            ``"moments"``.
-        limb_half_arc_deg: for a partial Moon, the fit uses edge points within this angle
-            of the lit limb's direction (90 deg = cusp to cusp).
-        limb_model: for a partial Moon, refine the limb circle by :func:`fit_limb_model`
-            (False: the limb circle fit only, ``--limb-fit fast``).
-        phase_bias: for a partial Moon (no radius prior), the circle through the step +
-            ramp limb points corrected by their bias on a noise-free model of the lit
-            part (:func:`_phase_corrected_circle`), method ``"limb_phase"``, instead of
-            the limb model (False: as before).
-        limb_model_half_arc_deg: the model fit's arc around the lit limb's direction.
-        limb_model_max_pixels: > 0 fits an evenly spread subset of that many band pixels.
-        limb_model_tol_px: the fit stops when a step moves centre, radius and sigma less.
-        limb_model_passes: at most this many fits, each on the band around the last circle.
-        limb_model_repass_px: ... a further pass only if the last moved by at least this.
-        limb_model_max_move_px, limb_model_max_move_sigma: the model fit's centre is
-            kept within max(this px, 1.5 % of r) of the limb circle's, or, from a fit
-            not pinned at a bound, within this many of the circle's own (correlated)
-            centre sigmas (else the circle is the result; :func:`_model_agrees`).
-        full_disc_coverage: a disc whose limb points cover more than this fraction of
-            the turn (36 bins) is full: its centre is the circle through all of them.
-        full_disc_fill: ... or whose lit part fills more than this fraction of it
-            (:func:`disc_fill`; a Moon 25 deg from full fills 0.95), with its lit
-            centroid at the centre in either case.
-        gibbous_deficit_sigma, gibbous_min_deficit_px: a disc with limb points all
-            round is still gibbous when its edge points dip inside the circle as a
-            terminator does (:func:`terminator_deficit`) by more than max(this px,
-            this many sigmas), and its limb points' step heights fall towards the
-            deficit by more than ``gibbous_shading_sigma`` of their own fit's sigma
-            (:func:`~skyhold.vision_pi.disc_limb.shading_fall`).
-        sky_tile_samples, sky_quadratic_min_tiles: :func:`fit_sky`'s tiles.
-        sky_reuse_drift_sigma: a sky passed to :func:`detect` is refitted when the
-            window's outer ring is off it by more than this many noise sigmas.
-        edge_points: the contour is decimated to about this many rays for the edge fit.
-        edge_points_low_snr, low_snr: ... and to this many for a Moon whose peak is
-            below ``low_snr`` noise sigmas (under-exposed: noisier edges).
-        edge_reach_px: the rays' half-length (px) on the first pass (the second follows
-            the measured blur).
-        step_ramp_edges: the limb points by :func:`step_ramp_edges` after the
-            first-moment passes (the step alone below ``low_snr``), a full disc's
-            circle by :func:`robust_circle` through them, a partial Moon's (above
-            ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
-            direction whose model window is lit (False: the first-moment edges only).
-        blur_median: the step + ramp search's blur is the one most rays fit best
-            (the median over rays of each ray's residual relative to its least:
-            :mod:`skyhold.vision_pi.blur_median`);
-            False: the least residual summed over the rays (a few rays with a mare
-            within a blur width of the limb then choose it).
-        step_ramp_recheck, step_ramp_recheck_px, step_ramp_recheck_passes: a
-            partial Moon whose phase-bias correction declined (method ``limb`` or
-            ``limb_model``) after its step + ramp circle was refused for lying more
-            than max(1 px, 0.05 r) from the first-moment circle is fitted again from
-            the step + ramp circle: its edges measured again on rays from its own
-            centre (up to ``step_ramp_recheck_passes`` times) and kept once it moves
-            by at most ``step_ramp_recheck_px`` (the first-moment circle was the one
-            off: a window truncating a wide blur, a faint crescent's noise); below
-            ``low_snr`` the first-moment edges are then measured from its centre
-            (False: that frame's uncorrected circle, as before session 10).
-        phase_mismatch_max: a circle whose lit part's centroid lies more than this
-            fraction of r nearer its centre than the lit area implies
-            (:func:`phase_mismatch`) is refused (``no_candidate``).
-        radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
-        phase_bias_clip: the phase-bias model clips where the frame's Moon clips
-            (at its own level on the clipped region's boundary): a clipped limb's
-            profile.
-        phase_bias_law: for a faint partial Moon (below ``low_snr``: limb points by
-            the step alone), the phase-bias model's lunar-Lambert L fitted per sector
-            of position angle to the disc's interior
-            (:mod:`~skyhold.vision_pi.law_sectors`) instead of the fixed 0.6.
-        smear_psf: the phase-bias model's PSF is a straight smear (a segment over a
-            round Gaussian) measured on the frame's lit limb where its blur differs
-            by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
-            the elliptical Gaussian of the one-step shape correction, as before.
-        smear_robust: the smear measure's harmonic a + b cos 2 phi + c sin 2 phi is
-            fitted to the per-direction blurs robustly (Tukey's biweight,
-            :func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`; session 11,
-            ``moth``), on the frame and on each model alike; False: least squares.
-        smear_fall_mid: the smear measure's step + ramp search (frame and models) is
-            centred on each ray's middle of the fall's half-maximum run, not its
-            steepest sample (:func:`_fall_mid`; session 11, ``moth2``: a smear's ramp
-            under sharp optics has its steepest sample at a corner); False: as before.
-        directional_low_snr: the step + ramp search also fits the blur by direction
-            below ``low_snr`` (the step alone); False (session 10, ``cres``): a round
-            blur there (the noise of the per-direction blurs reads a round PSF as
-            anisotropic on faint crescents, and the phase-bias model's smear from it
-            moved their circles 3-5 px).
-        directional_pixel_floor: the step + ramp search's blur by direction is used only
-            where its narrowest edge is at least the pixel's own box (variance 1/12
-            px^2): a narrower one is no PSF but the maria's pattern in the per-direction
-            best blurs (wider where a mare's rim lies in the window; session 11, a full
-            Moon under 0.26 px blur read as a 1.4 px smear, 0.64 px off), and the round
-            blur is used (False: any anisotropy above ``ANISOTROPY_MIN``, as before).
-        crescent_smear: on a crescent (phase from the lit fill beyond
-            ``crescent_smear_phase_deg``) at or above ``low_snr`` whose step + ramp
-            search resolved no directional blur, the smear is still measured by
-            :func:`_smear_psf` (its own wide search on every lit-limb ray, with its
-            refusals) and, where found, the phase-bias model uses it and the limb
-            points are measured again with its blur by direction (session 11,
-            ``motc``: the detector's ~24-ray search reads 0.23-0.31 anisotropy on
-            crescents under 4.5-6 px smears that the wide search reads 0.56-0.82); a
-            wide measure along the lit direction is refused (``_smear_psf``'s
-            ``off_lit_axis``). Not on a frame whose carried round blur was used as it
-            came (no search ran there either): there the smear carried with it
-            (:attr:`BlurHint.smear`) is used, if ``crescent_smear_carry``.
-        crescent_smear_carry: a tracked crescent's smear found by ``crescent_smear``
-            is carried to the next frames with its round blur, as a directional blur's
-            smear is, until the tracker's refit (session 12, ``trk``: before, the frames
-            whose carried blur was kept by its check dropped the smear).
-        hull_start: where the first limb circle holds fewer than
-            ``hull_start.CUSPS_ONLY_FRACTION`` of the edge points (the cusps alone:
-            a crescent whose lit limb spans under 180 deg has an enclosing circle
-            inside its limb), it is fitted again from the circle through the edge
-            points' convex hull, and that one kept if it holds more points (session
-            12, ``crem``: such frames were refused by the lit-part test or 10 px off).
-        disagreed_sr_blur: on a crescent (phase from the lit fill beyond
-            ``crescent_smear_phase_deg``) at or above ``low_snr`` (the full step + ramp
-            model; the step alone's blur is low) whose step + ramp circle disagreed with the
-            first moment's and was not kept, the phase-bias correction's step + ramp
-            estimator still uses the round blur that search fitted, not the first
-            moment's width (session 12, ``crem``: on crescents under 2.4-3.0 px
-            blur the first moment's width was 1.55-1.92 px, the search's 2.5-3.1, and
-            the correction left 1.2-1.3 px).
-        hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
-        bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
-    """
-
-    mode: Literal["moon", "colour"] = "moon"
-    detect_sigma: float = 6.0
-    min_snr: float = 10.0
-    min_contrast: float = 8.0
-    noise_floor_dn: float = 0.5
-    min_radius_px: float = 3.0
-    min_area_px: int = 12
-    edge_margin_px: int = 1
-    saturation_dn: float | None = None
-    max_saturated_fraction: float = 0.5
-    size_jump_ratio: float = 0.3
-    roi_factor: float = 2.0
-    method: Literal["auto", "limb", "moments"] = "auto"
-    full_disc_coverage: float = 0.85
-    gibbous_deficit_sigma: float = 10.0
-    gibbous_min_deficit_px: float = 0.3
-    gibbous_shading_sigma: float = 3.0
-    sky_tile_samples: int = 12
-    sky_reuse_drift_sigma: float = 0.5
-    sky_quadratic_min_tiles: int = 48
-    edge_points: int = 96
-    edge_points_low_snr: int = 300
-    low_snr: float = 50.0
-    edge_reach_px: float = 6.0
-    step_ramp_edges: bool = True
-    step_ramp_half_arc_deg: float = 85.0
-    blur_median: bool = True
-    step_ramp_recheck: bool = True
-    step_ramp_recheck_px: float = 0.25
-    step_ramp_recheck_passes: int = 3
-    limb_half_arc_deg: float = 50.0
-    limb_model: bool = True
-    phase_bias: bool = True
-    limb_model_half_arc_deg: float = 60.0
-    limb_model_max_pixels: int = 0
-    limb_model_tol_px: float = 0.005
-    limb_model_passes: int = 2
-    limb_model_repass_px: float = 0.3
-    limb_model_max_move_px: float = 1.0
-    limb_model_max_move_sigma: float = 3.0
-    phase_mismatch_max: float = 0.25
-    full_disc_fill: float = 0.95
-    radius_prior_px: float | None = None
-    radius_prior_sigma_px: float = 0.2
-    phase_bias_clip: bool = True
-    phase_bias_law: bool = True
-    smear_psf: bool = True
-    smear_robust: bool = True
-    smear_fall_mid: bool = True
-    directional_low_snr: bool = False
-    directional_pixel_floor: bool = True
-    crescent_smear: bool = True
-    crescent_smear_phase_deg: float = 105.0
-    crescent_smear_carry: bool = True
-    hull_start: bool = True
-    disagreed_sr_blur: bool = True
-    hsv_low: tuple[int, int, int] = (35, 80, 80)
-    hsv_high: tuple[int, int, int] = (85, 255, 255)
-    bit_depth: int = 10
-
-    def __post_init__(self) -> None:
-        if self.mode not in ("moon", "colour"):
-            raise ValueError(f"mode must be 'moon' or 'colour', not {self.mode!r}")
-        if self.method not in ("auto", "limb", "moments"):
-            raise ValueError(f"method must be auto, limb or moments, not {self.method!r}")
-        if self.detect_sigma <= 0 or self.roi_factor < 1.0:
-            raise ValueError("detect_sigma must be > 0 and roi_factor >= 1")
-
-
-@dataclass(frozen=True)
-class Detection:
-    """The result for one frame. ``u, v, radius`` are NaN unless ``found``.
-
-    Attributes:
-        found: a target position is given.
-        u, v: disc centre (px).
-        radius: disc radius (px).
-        reason: :class:`Reason` (``OK`` when found).
-        method: ``"moments"``, ``"limb"``, ``"colour"`` or ``""``.
-        snr: candidate peak above background in noise sigmas (0 if none).
-        background: background level (DN).
-        noise: background noise (DN).
-        window: the searched window (the whole frame when not tracking).
-        used_roi: the window was a tracking window, not the whole frame.
-        limb_points: edge points used by the circle fit.
-        detail: why not found, in words.
-        sky: the sky model used (Moon mode), for the next frame's ``detect(sky=)``.
-        blur: the blur found (Moon mode, found), for the next frame's ``detect(blur=)``.
-    """
-
-    found: bool
-    u: float = math.nan
-    v: float = math.nan
-    radius: float = math.nan
-    reason: Reason = Reason.NO_CANDIDATE
-    method: str = ""
-    snr: float = 0.0
-    background: float = math.nan
-    noise: float = math.nan
-    window: Window | None = None
-    used_roi: bool = False
-    limb_points: int = 0
-    detail: str = field(default="", compare=False)
-    sky: SkyModel | None = field(default=None, compare=False, repr=False)
-    blur: BlurHint | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True)
-class BlurHint:
-    """The blur found on one frame, for the next frame (a tracker's: the PSF and the
-    seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
-    (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
-    when it lies within their range, and the blur by direction where it was resolved
-    (``directional``: a smear or an astigmatic PSF), then used with it. ``checked``:
-    the sigma was carried to this frame and its check (:func:`_blur_trials`) kept it,
-    so it is one measurement confirmed on a second frame's noise: the next frame uses
-    it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
-    that drifted); a sigma found by a search or changed by a check is checked on the
-    next frame. ``smear``: the straight smear the phase-bias model measured with that
-    directional blur (:func:`_smear_psf`), carried with it (its estimate costs five
-    model renders and searches, ~10-40 ms; the directional blur it goes with is
-    carried as measured until the refit too), or the crescent's smear
-    (``DetectorConfig.crescent_smear``) found with the round sigma, used with it where
-    the next frame's check keeps that sigma (``crescent_smear_carry``)."""
-
-    edge_sigma: float = math.nan
-    directional: DirectionalBlur | None = None
-    checked: bool = False
-    smear: Smear | None = None
-
-
-def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
-    """A not-found detection with its reason."""
-    return Detection(found=False, reason=reason, detail=detail, **kw)  # type: ignore[arg-type]
-
-
-def to_gray(frame: NDArray[np.generic]) -> Frame:
-    """Gray (H, W) view of a gray or BGR/BGRA frame (uint8 or uint16)."""
-    img: Any = frame
-    if img.ndim == 2:
-        return img  # type: ignore[no-any-return]
-    if img.ndim == 3 and img.shape[2] == 3:
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)  # type: ignore[no-any-return]
-    if img.ndim == 3 and img.shape[2] == 4:
-        return cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)  # type: ignore[no-any-return]
-    if img.ndim == 3 and img.shape[2] == 1:
-        return img[:, :, 0]  # type: ignore[no-any-return]
-    raise ValueError(f"frame must be (H, W) or (H, W, 1|3|4), got shape {frame.shape}")
-
-
-def check_frame(frame: object) -> str:
-    """An error message for a frame the detector cannot use, or ``""``."""
-    if not isinstance(frame, np.ndarray):
-        return f"frame is a {type(frame).__name__}, not a numpy array"
-    if frame.dtype not in (np.uint8, np.uint16):
-        return f"frame dtype must be uint8 or uint16, got {frame.dtype}"
-    if frame.ndim not in (2, 3) or (frame.ndim == 3 and frame.shape[2] not in (1, 3, 4)):
-        return f"frame must be (H, W) or (H, W, 1|3|4), got shape {frame.shape}"
-    if frame.shape[0] < 8 or frame.shape[1] < 8:
-        return f"frame too small: {frame.shape}"
-    return ""
-
-
-def saturation_level(dtype: np.dtype[np.generic], config: DetectorConfig) -> float:
-    """The saturated level (DN) of frames of this dtype."""
-    if config.saturation_dn is not None:
-        return config.saturation_dn
-    return 255.0 if dtype == np.uint8 else float(2**config.bit_depth - 1)
-
-
-# ---------------------------------------------------------------- sky
-
-
-@dataclass(frozen=True)
-class SkyModel:
-    """The sky under a window: a plane or a quadratic in the window's normalised
-    coordinates X = (u - w/2) / (w/2), Y = (v - h/2) / (h/2) (DN), and the pixel noise
-    (DN, 1.4826 x the median absolute deviation inside the sky tiles). ``x0, y0``: the
-    window's top-left pixel in the frame (so a tracker can reuse the sky on the next,
-    slightly moved window: :meth:`covers`, :meth:`surface_on`)."""
-
-    coef: FloatArray
-    width: int
-    height: int
-    noise: float
-    tiles: int
-    sky_tiles: int
-    x0: int = 0
-    y0: int = 0
-
-    def surface(self) -> NDArray[np.float32]:
-        """The sky level at every pixel of the window, (height, width) float32."""
-        return self.surface_on(self.x0, self.y0, self.width, self.height)
-
-    def surface_on(self, x0: int, y0: int, width: int, height: int) -> NDArray[np.float32]:
-        """The sky level on the frame's window at (x0, y0) of ``width`` x ``height``
-        px (the same surface, so extrapolated beyond the fitted window)."""
-        c = self.coef.astype(np.float32)
-        sx, sy = max(1.0, self.width / 2), max(1.0, self.height / 2)
-        x = (np.arange(width, dtype=np.float32) + np.float32(x0 - self.x0 - self.width / 2)) / (
-            np.float32(sx)
-        )
-        y = (np.arange(height, dtype=np.float32) + np.float32(y0 - self.y0 - self.height / 2)) / (
-            np.float32(sy)
-        )
-        col = c[0] + c[1] * x
-        row = c[2] * y
-        if c.size == 6:
-            col = col + c[3] * x * x
-            row = row + c[5] * y * y
-            out = col[None, :] + row[:, None] + c[4] * (y[:, None] * x[None, :])
-        else:
-            out = col[None, :] + row[:, None]
-        return np.asarray(out, dtype=np.float32)
-
-    def covers(self, win: Window, margin: float = 0.1) -> bool:
-        """Whether ``win`` lies within the fitted window grown by ``margin`` of its
-        size on every side (a small extrapolation of the surface)."""
-        mx, my = margin * self.width, margin * self.height
-        return (
-            win.x0 >= self.x0 - mx
-            and win.y0 >= self.y0 - my
-            and win.x1 <= self.x0 + self.width + mx
-            and win.y1 <= self.y0 + self.height + my
-        )
-
-    @property
-    def centre_level(self) -> float:
-        """The sky level at the window's centre (DN)."""
-        return float(self.coef[0])
-
-
-def _ring_drift(gray: Frame, surface: NDArray[np.float32], step: int = 3) -> float:
-    """Median of frame minus sky on the window's outer ring (its two outermost rows
-    and columns, every ``step``-th pixel), DN: a reused sky that no longer fits."""
-    ring = np.concatenate(
-        [
-            (gray[:2, ::step] - surface[:2, ::step]).ravel(),
-            (gray[-2:, ::step] - surface[-2:, ::step]).ravel(),
-            (gray[::step, :2] - surface[::step, :2]).ravel(),
-            (gray[::step, -2:] - surface[::step, -2:]).ravel(),
-        ]
-    )
-    return _median(ring)
-
-
-#: sky tiles that must remain outside an excluded disc for the exclusion to apply
-_SKY_TILES_MIN = 12
-
-
-def fit_sky(
-    image: NDArray[np.generic],
-    samples: int = 12,
-    quadratic_min_tiles: int = 48,
-    exclude: tuple[float, float, float] | None = None,
-) -> SkyModel:
-    """The sky as a smooth surface under ``image`` (gray): the window is cut into square
-    tiles of ``samples`` x ``samples`` samples (every k-th pixel, k chosen for about
-    8 tiles across the shorter side), each tile's median is a sky sample, and a plane
-    (a quadratic from ``quadratic_min_tiles`` tiles on) is fitted to them robustly:
-    tiles with a high spread (an edge, a light, the Moon's limb) or a residual beyond
-    3 robust sigmas (the Moon, a light) are dropped, three times. Median tiles follow
-    a light-pollution gradient; the Moon covering < 50 % of a tile leaves its median
-    at the sky. ``exclude`` (u, v, radius px in the image): a disc where the Moon is
-    expected (a tracking window's), whose tiles are not sky samples: in a window two
-    diameters wide the disc is a fifth of the tiles, and a faint Moon's flat inner
-    tiles pass the spread test and lift the quadratic under it (an under-exposed full
-    Moon at 2592x1944 then shrank to r = 73 of 81 px, 8.7 px off)."""
-    h, w = image.shape[:2]
-    k = max(1, round(min(h, w) / (8 * samples)))
-    ts = samples
-    while ts > 2 and (h // (k * ts) < 2 or w // (k * ts) < 2):
-        ts -= 1
-    t = k * ts
-    ny, nx = max(1, h // t), max(1, w // t)
-    oy, ox = (h - ny * t) // 2, (w - nx * t) // 2
-    sub = image[oy : oy + ny * t : k, ox : ox + nx * t : k]
-    tiles: NDArray[np.float32] = np.asarray(
-        sub.reshape(ny, ts, nx, ts).transpose(0, 2, 1, 3).reshape(ny * nx, ts * ts),
-        dtype=np.float32,
-    )
-    med: FloatArray = np.median(tiles, axis=1).astype(np.float64)
-    mad: FloatArray = np.median(np.abs(tiles - med[:, None]), axis=1).astype(np.float64)
-    cx = (ox + (np.arange(nx) + 0.5) * t - 0.5 - w / 2) / max(1.0, w / 2)
-    cy = (oy + (np.arange(ny) + 0.5) * t - 0.5 - h / 2) / max(1.0, h / 2)
-    gx, gy = np.meshgrid(cx, cy)
-    gx, gy = gx.ravel(), gy.ravel()
-    n = ny * nx
-    sky_tile = np.ones(n, dtype=bool)
-    if exclude is not None:
-        eu, ev, er = exclude
-        tu = gx * max(1.0, w / 2) + w / 2  # tile centres, px
-        tv = gy * max(1.0, h / 2) + h / 2
-        sky_tile = np.hypot(tu - eu, tv - ev) > er + 0.75 * t  # no part of the tile inside
-        if int(sky_tile.sum()) < _SKY_TILES_MIN:  # a small window: too few left
-            sky_tile[:] = True
-        n_sky = int(sky_tile.sum())
-    else:
-        n_sky = n
-    if n_sky >= quadratic_min_tiles:
-        a = np.column_stack([np.ones(n), gx, gy, gx * gx, gx * gy, gy * gy])
-    elif n_sky >= 3:
-        a = np.column_stack([np.ones(n), gx, gy])
-    else:
-        a = np.ones((n, 1))
-    ok = sky_tile & (mad <= 2.5 * max(_median(mad[sky_tile]), 0.5))
-    if int(ok.sum()) < a.shape[1]:
-        ok = sky_tile.copy()
-    coef = np.zeros(a.shape[1])
-    for _ in range(3):
-        coef, *_ = np.linalg.lstsq(a[ok], med[ok], rcond=None)
-        res = med - a @ coef
-        s = 1.4826 * _median(np.abs(res[ok]))
-        s = max(s, 0.5 * 1.4826 * _median(mad[ok]) / ts, 0.25)
-        keep = ok & (np.abs(res) < 3.0 * s)
-        if int(keep.sum()) < a.shape[1] or bool(np.array_equal(keep, ok)):
-            break
-        ok = keep
-    full = np.zeros(6)
-    full[: coef.size] = coef
-    out = full if coef.size == 6 else full[:3]
-    noise = 1.4826 * _median(mad[ok])
-    return SkyModel(out, w, h, noise, n, int(ok.sum()))
-
-
-# ---------------------------------------------------------------- circle geometry
+_DEFAULT_CONFIG = DetectorConfig()
 
 
 def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
@@ -602,29 +107,6 @@ def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
     y = (a * (q * i - f * w) + p * c1 + c * (d * w - q * g)) / det
     z = (a * (e * w - q * h) + b * (q * g - d * w) + p * c2) / det
     return x, y, z
-
-
-def _quantile(values: FloatArray, q: float) -> float:
-    """The ``q`` quantile (0-1) of a 1-D array by the nearest rank below (a partition:
-    np.percentile and np.median cost ~10x more on the few dozen values used here)."""
-    n = int(values.size)
-    if n == 0:
-        return math.nan
-    k = min(n - 1, max(0, int(q * (n - 1) + 0.5)))
-    return float(np.partition(values, k)[k])
-
-
-def _median(values: FloatArray) -> float:
-    """np.median of a 1-D array (the mean of the two middle values for an even count),
-    by a partition: the same value at a fraction of np.median's per-call cost."""
-    n = int(values.size)
-    if n == 0:
-        return math.nan
-    k = n // 2
-    if n % 2:
-        return float(np.partition(values, k)[k])
-    part = np.partition(values, (k - 1, k))
-    return 0.5 * (float(part[k - 1]) + float(part[k]))
 
 
 def fit_circle(points: FloatArray) -> tuple[float, float, float]:
@@ -1601,7 +1083,7 @@ def _touches(c: _Candidate, win: Window, width: int, height: int, margin: int) -
 
 def detect(
     frame: NDArray[np.generic],
-    config: DetectorConfig = DetectorConfig(),
+    config: DetectorConfig = _DEFAULT_CONFIG,
     window: Window | None = None,
     expected_radius: float | None = None,
     sky: SkyModel | None = None,
@@ -2436,13 +1918,6 @@ class EdgeEstimate:
         directional model: no search over blurs, no grid of blurs set by all rays), so
         the estimator may run on a subset of the rays with the same points on them."""
         return self.directional is None and len(self.sigmas) == 1
-
-
-def _radius_prior(cfg: DetectorConfig) -> tuple[float, float] | None:
-    """The known radius and its sigma (px), or None."""
-    if cfg.radius_prior_px is None:
-        return None
-    return cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px)
 
 
 def _model_clip(

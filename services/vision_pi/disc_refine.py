@@ -54,6 +54,7 @@ from skyhold.vision_pi.detector import (
     to_gray,
 )
 from skyhold.vision_pi.disc_limb import limb_weights
+from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
 
@@ -343,9 +344,9 @@ def _ray_circle_numpy(
     res = np.hypot(px - cu, py - cv) - r
     sel = np.ones(res.size, dtype=bool)
     for _ in range(iterations):
-        med = _det._quantile(res, 0.5)
+        med = _quantile(res, 0.5)
         dev = res - med
-        s = max(0.02, 1.4826 * _det._quantile(np.abs(dev), 0.5))
+        s = max(0.02, 1.4826 * _quantile(np.abs(dev), 0.5))
         t = dev * (1.0 / (c * s))
         w = np.maximum(1.0 - t * t, 0.0)
         w *= w
@@ -458,7 +459,7 @@ def _ray_deficit_numpy(
     j = int(np.argmax(d * np.sqrt(norm2)))
     # what the circle correction and that deficit leave, on the kept rays
     left = (res - (inv @ (b @ res)) @ base + d[j] * tmpl[j])[kept]
-    spread = 1.4826 * _det._median(np.abs(left - _det._median(left)))
+    spread = 1.4826 * _median(np.abs(left - _median(left)))
     return float(d[j]), spread / math.sqrt(float(norm2[j]))
 
 
@@ -530,7 +531,7 @@ def measure_disc(
     )
     kept = np.zeros(n_rays, dtype=bool)
     kept[np.nonzero(fitted)[0][sel]] = True
-    spread = 1.4826 * _det._median(np.abs(res[sel] - _det._median(res[sel])))
+    spread = 1.4826 * _median(np.abs(res[sel] - _median(res[sel])))
     n_kept = int(sel.sum())
     centre_sigma = spread * math.sqrt(2.0 / max(1, n_kept))
     full_res = np.zeros(n_rays)
@@ -676,7 +677,7 @@ def check(
     sky = np.isfinite(fit.outside) & np.isfinite(lock.ref_outside)
     if int(sky.sum()) < 8:
         return Refusal.FEW_RAYS
-    drift = _det._median(fit.outside[sky] - lock.ref_outside[sky])
+    drift = _median(fit.outside[sky] - lock.ref_outside[sky])
     if not abs(drift) <= max(1.0, rcfg.max_sky_drift_sigma * lock.noise):
         return Refusal.SKY
     if fit.saturated > rcfg.max_saturated_fraction:

@@ -27,6 +27,7 @@ from skyhold.vision_pi.detector import (
     step_ramp_blurs,
     step_ramp_edges,
 )
+from skyhold.vision_pi.sky_model import fit_sky
 from skyhold.vision_pi.synthetic_sky import (
     Image,
     SkyScene,
@@ -438,8 +439,8 @@ def test_a_tracking_window_keeps_the_expected_disc_out_of_its_sky() -> None:
     disc = np.hypot(xx - c, yy - c) <= r
     img = 2.0 + 25.0 * disc + rng.normal(0.0, 1.5, (size, size))
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    plain = det_mod.fit_sky(img)
-    kept_out = det_mod.fit_sky(img, exclude=(c, c, 1.25 * r + 4.0))
+    plain = fit_sky(img)
+    kept_out = fit_sky(img, exclude=(c, c, 1.25 * r + 4.0))
     centre_plain = float(plain.surface()[int(c), int(c)])
     centre_kept = float(kept_out.surface()[int(c), int(c)])
     assert centre_plain > 6.0  # the disc's own tiles pulled the sky up
@@ -447,7 +448,7 @@ def test_a_tracking_window_keeps_the_expected_disc_out_of_its_sky() -> None:
     # a window too small to leave enough sky tiles outside the disc: no exclusion
     k = int(c)
     small = img[k - 60 : k + 60, k - 60 : k + 60]
-    a, b = det_mod.fit_sky(small, exclude=(59.5, 59.5, 100.0)), det_mod.fit_sky(small)
+    a, b = fit_sky(small, exclude=(59.5, 59.5, 100.0)), fit_sky(small)
     assert a.sky_tiles == b.sky_tiles and np.array_equal(a.coef, b.coef)
 
 
