@@ -42,6 +42,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.blur_median import median_blur
+from skyhold.vision_pi.circle_fit import (
+    angular_coverage,
+    arc_weights,
+    circle_covariance,
+    correlation_inflation,
+    limb_circle,
+    position_angles,
+    robust_circle,
+)
 from skyhold.vision_pi.detection import BlurHint, Detection, Reason, not_found
 from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
@@ -56,6 +65,12 @@ from skyhold.vision_pi.frame import Frame, Window, check_frame, saturation_level
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
+from skyhold.vision_pi.lit_part import (
+    centroid_tolerance,
+    disc_fill,
+    phase_mismatch,
+    terminator_deficit,
+)
 from skyhold.vision_pi.order_stats import _median, _quantile
 from skyhold.vision_pi.phase_bias import (
     corrected_points,
@@ -92,171 +107,6 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
 FloatArray = NDArray[np.float64]
 
 _DEFAULT_CONFIG = DetectorConfig()
-
-
-def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
-    """x with m x = v for a 3 x 3 ``m`` (Cramer's rule in floats: a numpy solve costs
-    more than the fit's arithmetic), or None when singular."""
-    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
-    p, q, w = v.tolist()
-    c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * c0 + b * c1 + c * c2
-    if not abs(det) > 1e-300:
-        return None
-    x = (p * c0 + b * (f * w - q * i) + c * (q * h - e * w)) / det
-    y = (a * (q * i - f * w) + p * c1 + c * (d * w - q * g)) / det
-    z = (a * (e * w - q * h) + b * (q * g - d * w) + p * c2) / det
-    return x, y, z
-
-
-def fit_circle(points: FloatArray) -> tuple[float, float, float]:
-    """Least-squares circle through (N, 2) points: algebraic (Kasa) start, then
-    Gauss-Newton on the geometric distances. Returns (u, v, r) px.
-
-    Both are solved by their 3 x 3 normal equations (not an N-row lstsq: the detector
-    fits a few dozen circles a frame)."""
-    mean = points.mean(axis=0)
-    pc = points - mean
-    u = np.empty((3, pc.shape[0]))
-    u[0], u[1], u[2] = pc[:, 0], pc[:, 1], 1.0
-    b = u[0] * u[0] + u[1] * u[1]
-    m = u @ u.T
-    sol = _solve3(m, u @ b)
-    if sol is None:
-        lsq = np.linalg.lstsq(m, u @ b, rcond=None)[0]
-        sol = (float(lsq[0]), float(lsq[1]), float(lsq[2]))
-    cu, cv = sol[0] / 2.0, sol[1] / 2.0
-    r = math.sqrt(max(sol[2] + cu * cu + cv * cv, 1e-12))
-    for _ in range(5):
-        dx, dy = pc[:, 0] - cu, pc[:, 1] - cv
-        d = np.maximum(np.hypot(dx, dy), 1e-9)
-        u[0], u[1] = dx / d, dy / d  # J = -u^T, so J^T J = u u^T
-        step = _solve3(u @ u.T, u @ (d - r))
-        if step is None:
-            break
-        cu, cv, r = cu + step[0], cv + step[1], r + step[2]
-        if abs(step[0]) + abs(step[1]) + abs(step[2]) < 1e-6:
-            break
-    return float(cu + mean[0]), float(cv + mean[1]), float(abs(r))
-
-
-def circle_covariance(points: FloatArray, cu: float, cv: float, r: float) -> FloatArray:
-    """Covariance (3 x 3, px^2) of a least-squares circle (u, v, r) through ``points``:
-    s^2 (J^T J)^-1, J the geometric distances' Jacobian and s their RMS residual (3 dof
-    taken). On a short arc it is long along the direction that moves the centre towards
-    the arc while shrinking the radius, which the arc hardly constrains."""
-    dx, dy = points[:, 0] - cu, points[:, 1] - cv
-    d = np.maximum(np.hypot(dx, dy), 1e-9)
-    jac = np.column_stack([-dx / d, -dy / d, -np.ones_like(d)])
-    n = points.shape[0]
-    s2 = float(np.sum((d - r) ** 2)) / max(1, n - 3)
-    try:
-        return np.asarray(s2 * np.linalg.inv(jac.T @ jac))
-    except np.linalg.LinAlgError:
-        return np.full((3, 3), np.inf)
-
-
-def terminator_deficit(
-    points: FloatArray, cu: float, cv: float, r: float, directions: int = 36
-) -> tuple[float, float, float, FloatArray]:
-    """A gibbous Moon's terminator hidden in a circle through all its edge points.
-
-    Near full phase the terminator lies only r (1 - cos phase) cos^2(phi - theta)
-    inside the limb (phi the position angle, theta the dark side's direction): less
-    than a pixel, so a circle fit takes it for limb and moves towards the lit side (0.6
-    px at 10 deg for r = 40 px). The residuals from the circle (u, v, r) are fitted,
-    linearised, by a circle correction (du, dv, dr) plus ``d`` x max(0, cos(phi -
-    theta))^2 for each of ``directions`` theta; the best theta is kept.
-
-    Returns (d px, its sigma px, theta rad, the correction (du, dv, dr) px)."""
-    dx, dy = points[:, 0] - cu, points[:, 1] - cv
-    dist = np.maximum(np.hypot(dx, dy), 1e-9)
-    res = dist - r
-    cx, cy = dx / dist, dy / dist
-    n = int(points.shape[0])
-    th = np.arange(directions) * (2.0 * math.pi / directions)
-    t = np.clip(np.cos(th)[:, None] * cx[None, :] + np.sin(th)[:, None] * cy[None, :], 0, None)
-    t2 = t * t  # (K, N): the deficit's shape for each direction
-    # res = du cx + dv cy + dr - d t^2 (du = true u - u, ...): the normal equations of
-    # every direction share the circle block
-    base = np.stack([cx, cy, np.ones(n)])  # (3, N)
-    ata = np.empty((directions, 4, 4))
-    ata[:, :3, :3] = base @ base.T
-    cross = -(t2 @ base.T)  # (K, 3)
-    ata[:, :3, 3] = cross
-    ata[:, 3, :3] = cross
-    ata[:, 3, 3] = np.einsum("kn,kn->k", t2, t2)
-    atb = np.empty((directions, 4))
-    atb[:, :3] = base @ res
-    atb[:, 3] = -(t2 @ res)
-    try:
-        sol = np.linalg.solve(ata, atb[:, :, None])[:, :, 0]
-    except np.linalg.LinAlgError:
-        return 0.0, math.inf, 0.0, np.zeros(3)
-    sse = float(res @ res) - np.einsum("kp,kp->k", sol, atb)
-    k = int(np.argmin(sse))
-    s2 = max(float(sse[k]), 0.0) / max(1, n - 4)
-    try:
-        var = float(np.linalg.inv(ata[k])[3, 3]) * s2
-    except np.linalg.LinAlgError:
-        return 0.0, math.inf, 0.0, np.zeros(3)
-    corr: FloatArray = np.asarray(sol[k, :3], dtype=np.float64).copy()
-    return float(sol[k, 3]), math.sqrt(max(var, 0.0)), float(th[k]), corr
-
-
-def phase_mismatch(contour: FloatArray, cu: float, cv: float, r: float) -> tuple[float, float]:
-    """How far the lit part's centroid lies from where a circle (cu, cv, r) puts it.
-
-    A disc of radius r lit at phase angle a (cos a = c) shows a lit area
-    (1 + c) pi r^2 / 2 whose centroid lies 4 r (1 - c) / (3 pi) from the disc's
-    centre towards the lit limb (the limb's half disc and the terminator's half
-    ellipse in closed form): with the lit fraction f = A / (pi r^2), at
-    d = 8 r (1 - f) / (3 pi) whatever the phase. ``contour`` is the lit part's outer
-    contour (px). The threshold's contour lies outside the limb (the blur's reach),
-    which makes f larger and d smaller, and the terminator's shading falls below the
-    threshold before the terminator, which moves the centroid outwards: both make
-    the returned difference larger, so a clearly negative one means a circle that is
-    not the Moon's (one through a crescent's own arc: the centroid 4 px from its
-    centre where the lit area puts it at 14 px).
-
-    Returns (|centroid - centre| - d px, d px)."""
-    m = cv2.moments(contour.astype(np.float32))
-    area = abs(float(m["m00"]))
-    if area <= 0.0 or not r > 0.0:
-        return math.inf, math.nan
-    gu, gv = m["m10"] / m["m00"], m["m01"] / m["m00"]
-    f = min(1.0, area / (math.pi * r * r))
-    d = 8.0 * r * (1.0 - f) / (3.0 * math.pi)
-    return math.hypot(gu - cu, gv - cv) - d, d
-
-
-def disc_fill(contour: FloatArray, cu: float, cv: float, r: float) -> float:
-    """The lit part's area over the disc's, pi (r + g)^2 (0-1 and a little above for
-    noise), ``contour`` the lit part's outer contour (px) and g how far it lies
-    outside the limb circle (cu, cv, r) (the blur's reach at the threshold: the
-    contour's upper quartile of radial distances, on the limb at any phase past a
-    crescent's), so the threshold's growth does not count as lit area. A full Moon
-    fills its circle (f ~ 1), a Moon at phase angle a fills (1 + cos a) / 2."""
-    m = cv2.moments(contour.astype(np.float32))
-    grow = max(0.0, _quantile(np.hypot(contour[:, 0] - cu, contour[:, 1] - cv) - r, 0.75))
-    big = max(r + grow, 1e-6)
-    return abs(float(m["m00"])) / (math.pi * big * big)
-
-
-def centroid_tolerance(r: float, blur: float) -> float:
-    """How far (px) a full disc's binary centroid may lie from its limb circle's
-    centre: max(0.5 px, 2 % r) for the pixels, plus 0.25 ``blur`` (px) for maria on
-    the limb: the threshold's contour (at ~10 % of the limb's level) moves in by
-    sigma [Phi^-1(0.9) - Phi^-1(1 - 0.1 / 0.45)] ~ 0.5 sigma along a mare of albedo 0.45,
-    and a mare over a quarter of the limb moves the centroid by 0.45 of that."""
-    return max(0.5, 0.02 * r) + 0.25 * blur
-
-
-def angular_coverage(points: FloatArray, cu: float, cv: float, bins: int = 36) -> float:
-    """Fraction of the full turn around (cu, cv) covered by the points (0-1)."""
-    ang = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
-    idx = ((ang + math.pi) / (2 * math.pi) * bins).astype(np.int64) % bins
-    return float(np.unique(idx).size) / bins
 
 
 @dataclass(frozen=True)
@@ -846,155 +696,10 @@ def _blur_trials(
     return (bracket[k],), None
 
 
-def position_angles(
-    points: FloatArray, centre: tuple[float, float], direction: float
-) -> FloatArray:
-    """Position angles (rad) of ``points`` (N, 2) px about ``centre`` (u, v) px, from
-    ``direction`` (rad, image angle), wrapped to [-pi, pi)."""
-    ang = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0]) - direction
-    return np.asarray((ang + math.pi) % (2.0 * math.pi) - math.pi, dtype=np.float64)
-
-
 def psf_sigma(edge_sigma: float) -> float:
     """The PSF's Gaussian sigma (px) from a limb edge's fitted width ``edge_sigma`` px:
     less the pixel's own box (variance 1/12 px^2), at least 0.3 px."""
     return math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
-
-
-def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
-    """How much a least-squares centre sigma understates the truth when the circle's
-    radial residuals are correlated along the limb: sqrt((1 + rho) / (1 - rho)) for
-    their lag-1 autocorrelation rho in position-angle order (an AR(1) sequence's
-    variance inflation of a mean), between 1 and sqrt(N)."""
-    n = int(points.shape[0])
-    if n < 4:
-        return 1.0
-    order = np.argsort(np.arctan2(points[:, 1] - cv, points[:, 0] - cu))
-    res = np.hypot(points[order, 0] - cu, points[order, 1] - cv) - r
-    res = res - res.mean()
-    den = float(res @ res)
-    if not den > 0:
-        return 1.0
-    rho = min(0.99, max(0.0, float(res[1:] @ res[:-1]) / den))
-    return min(math.sqrt(n), math.sqrt((1.0 + rho) / (1.0 - rho)))
-
-
-def arc_weights(points: FloatArray, centre: tuple[float, float], r: float) -> FloatArray:
-    """Per limb point, the length of limb (px, at most 1) it stands for: half the
-    angular gaps to its neighbours in position angle from ``centre``, times ``r``.
-
-    Why: the rays are the contour's points evenly along it, and a partial Moon's
-    contour runs along the terminator too, whose rays from the centre cross the limb
-    near the cusps: there the rays crowd (twice the density of the lit direction's on
-    the under-exposed half Moons at 640x480), their samples share pixels and their
-    errors are correlated, so a circle weighted per ray counts the cusps' pixels twice.
-    One vote per pixel of limb: a point's weight is the arc it covers, capped at the
-    ~1 px across which its ray's (bilinear) samples draw on the image."""
-    n = int(points.shape[0])
-    if n < 2:
-        return np.ones(n)
-    ang = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
-    order = np.argsort(ang)
-    gaps = np.diff(ang[order])
-    left = np.concatenate([gaps[:1], gaps])
-    right = np.concatenate([gaps, gaps[-1:]])
-    out = np.empty(n)
-    out[order] = np.minimum(0.5 * (left + right) * r, 1.0)
-    return out
-
-
-def robust_circle(
-    points: FloatArray,
-    start: tuple[float, float, float],
-    c: float = 4.0,
-    iterations: int = 8,
-    prior: FloatArray | None = None,
-    radius_prior: tuple[float, float] | None = None,
-) -> tuple[float, float, float, NDArray[np.bool_]]:
-    """Circle through ``points`` by iteratively reweighted least squares with Tukey's
-    biweight on the radial residuals (``c`` robust sigmas, 1.4826 x MAD about their
-    median), Gauss-Newton steps on the geometric distances from ``start`` (u, v, r).
-    Edge points pulled by a cloud edge or a mare rim get a small or zero weight
-    instead of a hard in/out decision. ``prior``: per point weights (>= 0) the
-    biweight's multiply (:func:`~skyhold.vision_pi.disc_limb.limb_weights`).
-    ``radius_prior`` = (r0, sigma) px: one more observation r = r0 of variance
-    sigma^2 (a point of unit weight has the residuals' robust variance s^2, so the
-    prior's weight is s^2 / sigma^2).
-    Returns (u, v, r, mask of weight > 0)."""
-    cu, cv, r = start
-    sel = np.ones(points.shape[0], dtype=bool)
-    jt = np.empty((3, points.shape[0]))
-    for _ in range(iterations):
-        dx, dy = points[:, 0] - cu, points[:, 1] - cv
-        dist = np.maximum(np.hypot(dx, dy), 1e-9)
-        res = dist - r
-        med = _quantile(res, 0.5)
-        s = max(0.02, 1.4826 * _quantile(np.abs(res - med), 0.5))
-        t = (res - med) / (c * s)
-        w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
-        if prior is not None:
-            w = w * prior
-        if int(np.count_nonzero(w)) < 8:
-            break
-        sel = w > 0
-        jt[0], jt[1], jt[2] = dx / dist, dy / dist, 1.0
-        normal, rhs = (jt * w) @ jt.T, (jt * w) @ res
-        if radius_prior is not None:
-            wp = (s / max(radius_prior[1], 1e-6)) ** 2
-            normal[2, 2] += wp
-            rhs[2] += wp * (radius_prior[0] - r)
-        sol = _solve3(normal, rhs)
-        if sol is None:
-            break
-        cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
-        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-4:
-            break
-    return cu, cv, r, sel
-
-
-def limb_circle(
-    edges: FloatArray,
-    start: tuple[float, float, float],
-    iterations: int = 12,
-    shrink_only: bool = False,
-) -> tuple[float, float, float, NDArray[np.bool_]]:
-    """Circle through the limb, rejecting the terminator (edge points inside the disc).
-
-    From ``start``, keep the points no more than a tolerance inside (and three
-    tolerances outside) the current circle and refit. The tolerance starts at
-    max(1 px, 2 % of r) and then shrinks to three times the robust sigma of the
-    residuals of the points used (the terminator is always inward); ``shrink_only``:
-    never above the last (on noisy edges a growing tolerance lets a gibbous Moon's
-    terminator in, and the circle settles between limb and terminator).
-    Returns (u, v, r, mask of the points used).
-    """
-    cu, cv, r = start
-    sel = np.ones(edges.shape[0], dtype=bool)
-    tol = max(1.0, 0.02 * r)
-    res_used = np.empty(0)
-    for it in range(iterations):
-        res = np.hypot(edges[:, 0] - cu, edges[:, 1] - cv) - r
-        new = (res > -tol) & (res < 3.0 * tol)
-        if int(new.sum()) < 8:
-            break
-        if it >= 1 and bool(np.array_equal(new, sel)):
-            # the same points: the fit would return this very circle (moved 0)
-            if it >= 2:
-                break
-            moved = 0.0
-        else:
-            sel = new
-            ncu, ncv, nr = fit_circle(edges[sel])
-            moved = abs(ncu - cu) + abs(ncv - cv) + abs(nr - r)
-            cu, cv, r = ncu, ncv, nr
-            used = edges[sel]
-            res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
-        if it >= 1:
-            new_tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
-            tol = min(tol, new_tol) if shrink_only else new_tol
-        if moved < 1e-3 and it >= 2:
-            break
-    return cu, cv, r, sel
 
 
 # ---------------------------------------------------------------- detection

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi import detector as _det
+from skyhold.vision_pi.circle_fit import _solve3
 from skyhold.vision_pi.detector import (
     BlurHint,
     Detection,
@@ -356,7 +357,7 @@ def _ray_circle_numpy(
         if int(np.count_nonzero(sel)) < 8:
             break
         jw = jac * w
-        sol = _det._solve3(jw @ jac.T, jw @ res)
+        sol = _solve3(jw @ jac.T, jw @ res)
         if sol is None:
             break
         cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]

@@ -14,19 +14,16 @@ from numpy.typing import NDArray
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
+from skyhold.vision_pi.circle_fit import fit_circle, limb_circle, position_angles, robust_circle
 from skyhold.vision_pi.detector import (
     DetectorConfig,
     Reason,
     Window,
     detect,
-    disc_fill,
-    fit_circle,
-    limb_circle,
-    phase_mismatch,
-    robust_circle,
     step_ramp_blurs,
     step_ramp_edges,
 )
+from skyhold.vision_pi.lit_part import disc_fill, phase_mismatch
 from skyhold.vision_pi.sky_model import fit_sky
 from skyhold.vision_pi.synthetic_sky import (
     Image,
@@ -601,7 +598,7 @@ def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> No
 
 def test_position_angles_are_wrapped_about_the_direction() -> None:
     pts = np.array([[6.0, 7.0], [5.0, 8.0], [4.0, 7.0], [5.0, 6.0]])  # round (5, 7)
-    ang = det_mod.position_angles(pts, (5.0, 7.0), math.pi / 2)
+    ang = position_angles(pts, (5.0, 7.0), math.pi / 2)
     assert np.allclose(ang, [-math.pi / 2, 0.0, math.pi / 2, -math.pi])
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from skyhold.vision_pi.detector import robust_circle
+from skyhold.vision_pi.circle_fit import robust_circle
 from skyhold.vision_pi.disc_limb import highland_height, limb_weights, shading_fall
 
 

@@ -22,12 +22,8 @@ import pytest
 from numpy.typing import NDArray
 
 from skyhold.vision_pi import disc_refine
-from skyhold.vision_pi.detector import (
-    DetectorConfig,
-    Reason,
-    robust_circle,
-    terminator_deficit,
-)
+from skyhold.vision_pi.circle_fit import robust_circle
+from skyhold.vision_pi.detector import DetectorConfig, Reason
 from skyhold.vision_pi.disc_refine import (
     RefineConfig,
     Refusal,
@@ -35,6 +31,7 @@ from skyhold.vision_pi.disc_refine import (
     ray_circle,
     ray_deficit,
 )
+from skyhold.vision_pi.lit_part import terminator_deficit
 from skyhold.vision_pi.tracker import Tracker
 
 from .render import Cloud, Scene, random_maria, render

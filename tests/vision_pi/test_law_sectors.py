@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from skyhold.vision_pi import law_sectors
-from skyhold.vision_pi.detector import DetectorConfig, arc_weights, detect
+from skyhold.vision_pi.circle_fit import arc_weights
+from skyhold.vision_pi.detector import DetectorConfig, detect
 from skyhold.vision_pi.law_sectors import SectorLaw, fit_sector_law, sector_law_patch
 from skyhold.vision_pi.phase_bias import lit_disc, lit_disc_patch
 
