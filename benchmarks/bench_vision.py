@@ -41,6 +41,7 @@ import numpy as np
 from skyhold.camera_model import SENSOR_MODES, CameraModel
 from skyhold.vision_pi import detector as detector_module
 from skyhold.vision_pi import disc_refine
+from skyhold.vision_pi import step_ramp as step_ramp_module
 from skyhold.vision_pi.cameras import SyntheticCamera, yaw_pitch_direction
 from skyhold.vision_pi.detector import DetectorConfig, Window, detect
 from skyhold.vision_pi.synthetic_sky import (
@@ -367,8 +368,9 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
 NO_NUMBA = [False]  # --no-numba: also applied to the detectors of --also revisions
 
 
-def force_numpy_search(mod: Any = detector_module) -> None:
-    """Run the detector ``mod`` as where numba is missing (``COMPILED_SEARCH`` None):
+def force_numpy_search(mod: Any = step_ramp_module) -> None:
+    """Run the step + ramp search of ``mod`` (this tree's :mod:`step_ramp`, or an older
+    revision's detector) as where numba is missing (``COMPILED_SEARCH`` None):
     the numpy step + ramp search on float32 windows (set at import, so patched here;
     a revision without the compiled kernel is left as it is)."""
     if not hasattr(mod, "_step_ramp_search_numpy"):
@@ -467,7 +469,7 @@ def main() -> int:
     disc_refine.warm_up()
     print(
         "step + ramp search: "
-        + ("numpy (numba absent)" if detector_module.COMPILED_SEARCH is None else "numba")
+        + ("numpy (numba absent)" if step_ramp_module.COMPILED_SEARCH is None else "numba")
     )
     if args.cpu:
         cpu_table(min(args.frames, 20), also=tuple(args.also))

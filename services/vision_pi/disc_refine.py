@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi import detector as _det
+from skyhold.vision_pi import step_ramp as _step_ramp
 from skyhold.vision_pi.circle_fit import _solve3
 from skyhold.vision_pi.detector import (
     BlurHint,
@@ -512,13 +512,13 @@ def measure_disc(
     e0 = g.mid[k0]
     idx = k0[:, None] + g.span
     n_off = offsets.size
-    dtype = _det._WINDOW_DTYPE  # looked up now: a benchmark may switch to numpy
+    dtype = _step_ramp._WINDOW_DTYPE  # looked up now: a benchmark may switch to numpy
     ww = ((idx >= 0) & (idx < n_off)).astype(dtype)
     idx = np.minimum(np.maximum(idx, 0), n_off - 1)
     xw = offsets[idx].astype(dtype)
     yw = np.asarray(prof[g.rows, idx], dtype=dtype)
     search_px = 1.5  # as step_ramp_edges
-    e_all, _, h_all, ok = _det._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
+    e_all, _, h_all, ok = _step_ramp._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
     fitted = np.asarray(ok[:, 0], dtype=bool)
     if int(fitted.sum()) < 8:
         return Refusal.FEW_RAYS

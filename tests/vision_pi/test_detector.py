@@ -14,17 +14,13 @@ from numpy.typing import NDArray
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
+from skyhold.vision_pi import step_ramp as sr_mod
 from skyhold.vision_pi.circle_fit import fit_circle, limb_circle, position_angles, robust_circle
-from skyhold.vision_pi.detector import (
-    DetectorConfig,
-    Reason,
-    Window,
-    detect,
-    step_ramp_blurs,
-    step_ramp_edges,
-)
+from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect
+from skyhold.vision_pi.edge_points import subpixel_edges
 from skyhold.vision_pi.lit_part import disc_fill, phase_mismatch
 from skyhold.vision_pi.sky_model import fit_sky
+from skyhold.vision_pi.step_ramp import psf_sigma, step_ramp_blurs, step_ramp_edges
 from skyhold.vision_pi.synthetic_sky import (
     Image,
     SkyScene,
@@ -349,7 +345,7 @@ def test_step_ramp_edges_find_a_limb_darkened_limb_and_its_blur(sigma: float) ->
     c = (img.shape[1] - 1) / 2.0
     t = np.linspace(0, 2 * math.pi, 64, endpoint=False)
     rays = np.column_stack([c + (r + 1.0) * np.cos(t), c + (r + 1.0) * np.sin(t)])
-    first = det_mod.subpixel_edges(img, rays, (c, c), reach=8.0)
+    first = subpixel_edges(img, rays, (c, c), reach=8.0)
     first_blur = float(np.median(first.sigma))
     edges, found, directional = step_ramp_edges(
         img, rays, (c, c), step_ramp_blurs(first_blur), reach=8.0
@@ -373,7 +369,7 @@ def test_robust_circle_ignores_outlying_edge_points() -> None:
 
 
 def test_compiled_and_numpy_step_ramp_searches_agree() -> None:
-    if det_mod.COMPILED_SEARCH is None:
+    if sr_mod.COMPILED_SEARCH is None:
         pytest.skip("numba not available")
     rng = np.random.default_rng(3)
     img = _limb_darkened_disc(30.0, 1.0) + rng.normal(0.0, 2.0, (128, 128)).astype(np.float32)
@@ -383,15 +379,15 @@ def test_compiled_and_numpy_step_ramp_searches_agree() -> None:
     blurs = step_ramp_blurs(1.3)
     out = []
     for search, dtype in (
-        (det_mod.COMPILED_SEARCH, np.float64),
-        (det_mod._step_ramp_search_numpy, np.float32),
+        (sr_mod.COMPILED_SEARCH, np.float64),
+        (sr_mod._step_ramp_search_numpy, np.float32),
     ):
-        saved = det_mod._SEARCH, det_mod._WINDOW_DTYPE
-        det_mod._SEARCH, det_mod._WINDOW_DTYPE = search, dtype
+        saved = sr_mod._SEARCH, sr_mod._WINDOW_DTYPE
+        sr_mod._SEARCH, sr_mod._WINDOW_DTYPE = search, dtype
         try:
-            out.append(det_mod._step_ramp_fit(img, rays, (c, c), blurs, reach=8.0))
+            out.append(sr_mod._step_ramp_fit(img, rays, (c, c), blurs, reach=8.0))
         finally:
-            det_mod._SEARCH, det_mod._WINDOW_DTYPE = saved
+            sr_mod._SEARCH, sr_mod._WINDOW_DTYPE = saved
     (a, sa, ca), (b, sb, cb) = out
     assert sa == sb and len(a) == len(b) == 48
     assert float(np.max(np.abs(a.points - b.points))) < 1e-3
@@ -603,5 +599,5 @@ def test_position_angles_are_wrapped_about_the_direction() -> None:
 
 
 def test_psf_sigma_takes_the_pixel_box_out_of_the_edge_width() -> None:
-    assert det_mod.psf_sigma(math.sqrt(1.0 + 1.0 / 12.0)) == pytest.approx(1.0)
-    assert det_mod.psf_sigma(0.1) == pytest.approx(0.3)  # the floor
+    assert psf_sigma(math.sqrt(1.0 + 1.0 / 12.0)) == pytest.approx(1.0)
+    assert psf_sigma(0.1) == pytest.approx(0.3)  # the floor

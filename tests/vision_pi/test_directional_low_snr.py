@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from skyhold.vision_pi.detector import DetectorConfig, detect, step_ramp_edges
+from skyhold.vision_pi.detector import DetectorConfig, detect
+from skyhold.vision_pi.step_ramp import step_ramp_edges
 
 from . import heldout
 from . import test_robustness as rob

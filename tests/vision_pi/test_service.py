@@ -562,7 +562,7 @@ def test_frames_go_through_numpy_while_the_kernels_compile(
     compile (7 s here on a fresh install, longer than the 10 s watchdog on a slow
     board): until the warm-up is done the loop uses the numpy versions, then it
     switches, between frames, on its own thread."""
-    from skyhold.vision_pi import detector, disc_refine
+    from skyhold.vision_pi import detector, disc_refine, step_ramp
 
     if detector.COMPILED_SEARCH is None:
         pytest.skip("numba is not installed: numpy throughout")
@@ -586,7 +586,7 @@ def test_frames_go_through_numpy_while_the_kernels_compile(
     real_process = Tracker.process
 
     def spy(self: Tracker, frame: Any) -> Any:
-        compiling.append(detector._SEARCH is not detector.COMPILED_SEARCH)
+        compiling.append(step_ramp._SEARCH is not step_ramp.COMPILED_SEARCH)
         if len(compiling) == 5:
             release.set()
         if len(compiling) == 6:
@@ -601,5 +601,5 @@ def test_frames_go_through_numpy_while_the_kernels_compile(
     assert len(found) == 12 and all(found)
     assert compiling[:5] == [True] * 5  # numpy while the warm-up ran
     assert compiling[-1] is False, compiling  # the compiled kernel once it was done
-    assert detector._SEARCH is detector.COMPILED_SEARCH  # restored for what runs next
+    assert step_ramp._SEARCH is step_ramp.COMPILED_SEARCH  # restored for what runs next
     assert disc_refine._CIRCLE is not None
