@@ -19,7 +19,9 @@ from skyhold.vision_pi.circle_fit import fit_circle, limb_circle, position_angle
 from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect
 from skyhold.vision_pi.edge_points import subpixel_edges
 from skyhold.vision_pi.lit_part import disc_fill, phase_mismatch
+from skyhold.vision_pi.phase_correction import _phase_corrected_circle
 from skyhold.vision_pi.sky_model import fit_sky
+from skyhold.vision_pi.smear_estimate import EdgeEstimate
 from skyhold.vision_pi.step_ramp import psf_sigma, step_ramp_blurs, step_ramp_edges
 from skyhold.vision_pi.synthetic_sky import (
     Image,
@@ -550,8 +552,8 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
     d = edges.points - np.array(start[:2])
     ang = (np.arctan2(d[:, 1], d[:, 0]) - 0.5 + math.pi) % (2.0 * math.pi) - math.pi
     plain = robust_circle(edges.points[np.abs(ang) < math.radians(85.0)], start)
-    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)  # measured from ``start``
-    out = det_mod._phase_corrected_circle(img, rays, start, 0.5, sc.phase, est, math.radians(85.0))
+    est = EdgeEstimate((es,), 2.0 + 4.0 * es, True)  # measured from ``start``
+    out = _phase_corrected_circle(img, rays, start, 0.5, sc.phase, est, math.radians(85.0))
     assert out is not None
     assert math.hypot(plain[0] - sc.u, plain[1] - sc.v) >= plain_min
     assert math.hypot(out[0] - sc.u, out[1] - sc.v) < 0.25
@@ -564,11 +566,11 @@ def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
     detect())."""
     sc, img, rays = _noise_free_partial_moon(130.0, "lunar_lambert")
     es = math.sqrt(2.2**2 + 1.0 / 12.0)
-    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)
+    est = EdgeEstimate((es,), 2.0 + 4.0 * es, True)
     near = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
     far = (sc.u - 9.0 * math.cos(0.5), sc.v - 9.0 * math.sin(0.5), sc.radius + 9.0)
-    assert det_mod._phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
-    assert det_mod._phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None
+    assert _phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
+    assert _phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None
 
 
 def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> None:
@@ -578,9 +580,9 @@ def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> No
     on-arc rays alone); with several trial blurs the choice of blur couples the rays."""
     sc, img, rays = _noise_free_partial_moon(90.0, "lunar_lambert", blur=1.5)
     centre = (sc.u + 0.4, sc.v - 0.3)
-    est = det_mod.EdgeEstimate((1.6,), 8.4, True)
+    est = EdgeEstimate((1.6,), 8.4, True)
     assert est.per_ray
-    assert not det_mod.EdgeEstimate((1.2, 1.6), 8.4, True).per_ray
+    assert not EdgeEstimate((1.2, 1.6), 8.4, True).per_ray
     full, half = est.on(img, rays, centre), est.on(img, rays[::2], centre)
     assert len(half) >= 20
     # each subset point is the full set's point on the same ray (matched by angle)

@@ -11,7 +11,7 @@ import pytest
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
-from skyhold.vision_pi import step_ramp
+from skyhold.vision_pi import smear_estimate, step_ramp
 from skyhold.vision_pi.detector import BlurHint, detect
 from skyhold.vision_pi.edge_blur import (
     ANISOTROPY_MIN,
@@ -153,7 +153,7 @@ def test_a_smeared_full_moon_is_fitted_by_direction(
     errs: dict[str, list[float]] = {}
     resolved = 0
     for name, threshold in (("one", math.inf), ("directional", ANISOTROPY_MIN)):
-        for mod in (step_ramp, det_mod):  # where the directional model is used
+        for mod in (step_ramp, smear_estimate):  # where the directional model is used
             monkeypatch.setattr(mod, "ANISOTROPY_MIN", threshold)
         rng = np.random.default_rng(21)
         errs[name] = []

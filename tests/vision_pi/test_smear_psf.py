@@ -166,7 +166,7 @@ def test_fall_mid_is_a_smear_ramps_middle_and_a_gaussian_edges_peak() -> None:
     """A smear's ramp under sharp optics falls evenly over its length, its steepest
     sample anywhere on it; the middle of the half-maximum run is the ramp's middle.
     On a Gaussian edge it is the peak."""
-    from skyhold.vision_pi.detector import _fall_mid
+    from skyhold.vision_pi.step_ramp import _fall_mid
 
     x = np.arange(0.0, 30.0, 0.5)
     ramp = np.clip((20.0 - x) / 6.4, 0.0, 1.0) * 100.0 + 0.3 * (20.0 - x) * (x < 20.0)
@@ -187,7 +187,7 @@ def test_the_search_from_the_fall_mid_fits_a_sharp_smears_own_blur() -> None:
     (a corner of the ramp) fails at blurs near the smear's own (1.9 px with the
     pixel's box) on most rays, so the widest blur still fitted wins; from the middle
     of the fall every ray fits them, and the least residual is near 1.9 px."""
-    from skyhold.vision_pi.detector import _step_ramp_search
+    from skyhold.vision_pi.step_ramp import _step_ramp_search
 
     img = _smeared_edge(6.4, 0.3)
     rays = np.stack([np.full(24, 40.0), np.linspace(20.0, 44.0, 24)], axis=1)
