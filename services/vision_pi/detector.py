@@ -33,13 +33,13 @@ Not-found reasons follow PHD2's rejection codes (:class:`Reason`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.candidates import _candidates, _pick_moon, _touches
 from skyhold.vision_pi.carried_blur import _blur_trials
 from skyhold.vision_pi.circle_fit import (
     angular_coverage,
@@ -49,12 +49,11 @@ from skyhold.vision_pi.circle_fit import (
     position_angles,
     robust_circle,
 )
+from skyhold.vision_pi.colour_target import _detect_colour
 from skyhold.vision_pi.detection import BlurHint, Detection, Reason, not_found
 from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
-from skyhold.vision_pi.edge_blur import (
-    DirectionalBlur,
-)
+from skyhold.vision_pi.edge_blur import DirectionalBlur
 from skyhold.vision_pi.edge_points import subpixel_edges
 from skyhold.vision_pi.frame import Frame, Window, check_frame, saturation_level, to_gray
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
@@ -66,9 +65,7 @@ from skyhold.vision_pi.lit_part import (
     terminator_deficit,
 )
 from skyhold.vision_pi.order_stats import _median, _quantile
-from skyhold.vision_pi.phase_bias import (
-    phase_from_fill,
-)
+from skyhold.vision_pi.phase_bias import phase_from_fill
 from skyhold.vision_pi.phase_correction import _phase_corrected_circle
 from skyhold.vision_pi.sky_model import SkyModel, _ring_drift, fit_sky
 from skyhold.vision_pi.smear_estimate import EdgeEstimate, _crescent_smear, _smear_psf, _with_smear
@@ -105,90 +102,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 _DEFAULT_CONFIG = DetectorConfig()
-
-
-# ---------------------------------------------------------------- detection
-
-
-@dataclass(frozen=True)
-class _Candidate:
-    label: int
-    x0: int
-    y0: int
-    w: int
-    h: int
-    area: int
-
-
-def _candidates(
-    mask: NDArray[np.uint8], min_area: int
-) -> tuple[NDArray[np.int32], list[_Candidate]]:
-    """Connected components of ``mask`` of at least ``min_area`` px, largest first."""
-    n, labels_any, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    labels: NDArray[np.int32] = np.asarray(labels_any, dtype=np.int32)
-    out = []
-    for k in range(1, n):
-        s = stats[k]
-        if int(s[cv2.CC_STAT_AREA]) >= min_area:
-            out.append(
-                _Candidate(
-                    k,
-                    int(s[cv2.CC_STAT_LEFT]),
-                    int(s[cv2.CC_STAT_TOP]),
-                    int(s[cv2.CC_STAT_WIDTH]),
-                    int(s[cv2.CC_STAT_HEIGHT]),
-                    int(s[cv2.CC_STAT_AREA]),
-                )
-            )
-    out.sort(key=lambda c: -c.area)
-    return labels, out
-
-
-def _largest_component(
-    mask: NDArray[np.uint8], min_area: int
-) -> tuple[NDArray[np.int32], _Candidate | None]:
-    labels, cands = _candidates(mask, min_area)
-    return labels, (cands[0] if cands else None)
-
-
-def _pick_moon(
-    labels: NDArray[np.int32],
-    cands: list[_Candidate],
-    signal: NDArray[np.float32],
-    expected_radius: float | None,
-) -> _Candidate:
-    """The Moon among the components, by size and shape, not brightness: a street
-    light or a planet is small or, with its halo, a bright core in a soft glow, while
-    the Moon's lit part is mostly a plateau with a sharp limb. Score: the area brighter
-    than half the component's 90th-percentile level (its plateau); with an expected
-    radius, components whose extent does not fit the disc are passed over first."""
-    big = [c for c in cands[:4] if c.area >= 0.05 * cands[0].area]
-    if len(big) == 1:
-        return big[0]
-    if expected_radius is not None and expected_radius > 0:
-        fits = [c for c in big if max(c.w, c.h) >= 0.6 * 2.0 * expected_radius]
-        if fits:
-            big = fits
-        if len(big) == 1:
-            return big[0]
-    best, best_score = big[0], -1.0
-    for c in big:
-        sl = (slice(c.y0, c.y0 + c.h), slice(c.x0, c.x0 + c.w))
-        vals = signal[sl][labels[sl] == c.label]
-        p90 = float(np.percentile(vals, 90))
-        score = float(np.count_nonzero(vals > 0.5 * p90))
-        if score > best_score:
-            best, best_score = c, score
-    return best
-
-
-def _touches(c: _Candidate, win: Window, width: int, height: int, margin: int) -> tuple[bool, bool]:
-    """(touches the frame border, touches the window border)."""
-    x0, y0 = win.x0 + c.x0, win.y0 + c.y0
-    x1, y1 = x0 + c.w, y0 + c.h
-    frame = x0 < margin or y0 < margin or x1 > width - margin or y1 > height - margin
-    window = c.x0 == 0 or c.y0 == 0 or c.x0 + c.w >= win.width or c.y0 + c.h >= win.height
-    return frame, window and not frame
 
 
 def detect(
@@ -837,52 +750,3 @@ def _intensity_moments(
     if m["m00"] <= 0:
         return math.nan, math.nan
     return m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0
-
-
-def _detect_colour(
-    crop: NDArray[np.generic],
-    cfg: DetectorConfig,
-    win: Window,
-    used_roi: bool,
-    width: int,
-    height: int,
-    expected_radius: float | None,
-) -> Detection:
-    img: Any = crop[:, :, :3]
-    if img.dtype != np.uint8:
-        img = (img >> max(0, cfg.bit_depth - 8)).clip(0, 255).astype(np.uint8)
-    hsv = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2HSV)
-    lo, hi = cfg.hsv_low, cfg.hsv_high
-    if lo[0] <= hi[0]:
-        mask = cv2.inRange(hsv, np.array(lo), np.array(hi))
-    else:  # hue wraps through red
-        a = cv2.inRange(hsv, np.array(lo), np.array((179, hi[1], hi[2])))
-        b = cv2.inRange(hsv, np.array((0, lo[1], lo[2])), np.array(hi))
-        mask = cv2.bitwise_or(a, b)
-    common: dict[str, object] = {"window": win, "used_roi": used_roi}
-    labels, cand = _largest_component((mask > 0).view(np.uint8), cfg.min_area_px)
-    if cand is None:
-        return not_found(Reason.NO_CANDIDATE, "no pixel in the colour range", **common)
-    on_frame_edge, on_window_edge = _touches(cand, win, width, height, cfg.edge_margin_px)
-    if on_frame_edge or on_window_edge:
-        return not_found(Reason.TOUCHING_EDGE, "blob touches the border", **common)
-    comp = labels[cand.y0 : cand.y0 + cand.h, cand.x0 : cand.x0 + cand.w] == cand.label
-    m = cv2.moments(comp.view(np.uint8), binaryImage=True)
-    r = math.sqrt(cand.area / math.pi)
-    if r < cfg.min_radius_px:
-        return not_found(Reason.TOO_SMALL, f"area {cand.area} px", **common)
-    if expected_radius and abs(r - expected_radius) / expected_radius > cfg.size_jump_ratio:
-        return not_found(
-            Reason.SIZE_JUMP, f"radius {r:.1f} px, expected {expected_radius:.1f}", **common
-        )
-    return Detection(
-        found=True,
-        u=m["m10"] / m["m00"] + cand.x0 + win.x0,
-        v=m["m01"] / m["m00"] + cand.y0 + win.y0,
-        radius=r,
-        reason=Reason.OK,
-        method="colour",
-        snr=math.inf,
-        window=win,
-        used_roi=used_roi,
-    )
