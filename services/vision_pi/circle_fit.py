@@ -9,6 +9,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.biweight import tukey_weights
 from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
@@ -161,8 +162,7 @@ def robust_circle(
         res = dist - r
         med = _quantile(res, 0.5)
         s = max(0.02, 1.4826 * _quantile(np.abs(res - med), 0.5))
-        t = (res - med) / (c * s)
-        w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
+        w = tukey_weights(res - med, c * s)
         if prior is not None:
             w = w * prior
         if int(np.count_nonzero(w)) < 8:

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.biweight import tukey_weights
+
 FloatArray = NDArray[np.float64]
 
 #: sigma_max / sigma_min = sqrt((1 + e) / (1 - e)): 1.44 at e = 0.35, just above the
@@ -188,8 +190,7 @@ def robust_harmonic_fit(
         model = np.sqrt(np.maximum(design @ coef, 1e-6))
         res = best - model
         scale = max(1.4826 * float(np.median(np.abs(res))), ROBUST_SCALE_MIN)
-        u = res / (TUKEY_C * scale)
-        w = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+        w = tukey_weights(res, TUKEY_C * scale)
         keep = w > 0
         if keep.mean() < ROBUST_KEEP_MIN or np.linalg.cond(design[keep]) > MAX_CONDITION:
             return ls
