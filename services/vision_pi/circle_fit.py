@@ -30,14 +30,11 @@ def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
     return x, y, z
 
 
-def fit_circle(points: FloatArray) -> tuple[float, float, float]:
-    """Least-squares circle through (N, 2) points: algebraic (Kasa) start, then
-    Gauss-Newton on the geometric distances. Returns (u, v, r) px.
-
-    Both are solved by their 3 x 3 normal equations (not an N-row lstsq: the detector
-    fits a few dozen circles a frame)."""
-    mean = points.mean(axis=0)
-    pc = points - mean
+def _kasa_centred(pc: FloatArray) -> tuple[float, float, float]:
+    """The algebraic (Kasa) circle through mean-centred (N, 2) points ``pc``: its
+    centre (px, in ``pc``'s coordinates) and squared radius (px^2, not clipped), by the
+    3 x 3 normal equations (least squares on them where Cramer's rule finds them
+    singular)."""
     u = np.empty((3, pc.shape[0]))
     u[0], u[1], u[2] = pc[:, 0], pc[:, 1], 1.0
     b = u[0] * u[0] + u[1] * u[1]
@@ -47,7 +44,33 @@ def fit_circle(points: FloatArray) -> tuple[float, float, float]:
         lsq = np.linalg.lstsq(m, u @ b, rcond=None)[0]
         sol = (float(lsq[0]), float(lsq[1]), float(lsq[2]))
     cu, cv = sol[0] / 2.0, sol[1] / 2.0
-    r = math.sqrt(max(sol[2] + cu * cu + cv * cv, 1e-12))
+    return cu, cv, sol[2] + cu * cu + cv * cv
+
+
+def kasa_circle(points: FloatArray) -> tuple[float, float, float] | None:
+    """Algebraic (Kasa) least-squares circle (u, v, r) px through (N, 2) ``points``
+    (:func:`fit_circle`'s start); None for fewer than 3 points or no real radius."""
+    if points.shape[0] < 3:
+        return None
+    mean = points.mean(axis=0)
+    cu, cv, r2 = _kasa_centred(points - mean)
+    if not r2 > 0.0:
+        return None
+    return cu + float(mean[0]), cv + float(mean[1]), math.sqrt(r2)
+
+
+def fit_circle(points: FloatArray) -> tuple[float, float, float]:
+    """Least-squares circle through (N, 2) points: algebraic (Kasa) start, then
+    Gauss-Newton on the geometric distances. Returns (u, v, r) px.
+
+    Both are solved by their 3 x 3 normal equations (not an N-row lstsq: the detector
+    fits a few dozen circles a frame)."""
+    mean = points.mean(axis=0)
+    pc = points - mean
+    cu, cv, r2 = _kasa_centred(pc)
+    r = math.sqrt(max(r2, 1e-12))
+    u = np.empty((3, pc.shape[0]))
+    u[2] = 1.0
     for _ in range(5):
         dx, dy = pc[:, 0] - cu, pc[:, 1] - cv
         d = np.maximum(np.hypot(dx, dy), 1e-9)
