@@ -33,13 +33,13 @@ Not-found reasons follow PHD2's rejection codes (:class:`Reason`).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi.candidates import _candidates, _pick_moon, _touches
+from skyhold.vision_pi.candidates import _Candidate, _candidates, _pick_moon, _touches
 from skyhold.vision_pi.carried_blur import _blur_trials
 from skyhold.vision_pi.circle_fit import (
     angular_coverage,
@@ -54,7 +54,7 @@ from skyhold.vision_pi.detection import BlurHint, Detection, Reason, not_found
 from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import DirectionalBlur
-from skyhold.vision_pi.edge_points import subpixel_edges
+from skyhold.vision_pi.edge_points import Edges, subpixel_edges
 from skyhold.vision_pi.frame import Frame, Window, check_frame, saturation_level, to_gray
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
@@ -159,6 +159,105 @@ def _expected_disc(
     return ((win.width - 1) / 2.0, (win.height - 1) / 2.0, 1.25 * expected_radius + 4.0)
 
 
+@dataclass(frozen=True)
+class _Blob:
+    """The Moon's candidate in the window: the sky-subtracted window ``signal`` (DN),
+    the components' ``labels`` and the one picked (``cand``), its bounding ``box``
+    (slices of the window) and its pixels there (``inside``), its peak over the noise
+    (``snr``), and its clipped pixels in the box (``on_sat``, ``n_sat`` of them)."""
+
+    signal: NDArray[np.float32]
+    labels: NDArray[np.int32]
+    cand: _Candidate
+    box: tuple[slice, slice]
+    inside: NDArray[np.bool_]
+    snr: float
+    on_sat: NDArray[np.bool_]
+    n_sat: int
+
+
+@dataclass(frozen=True)
+class _FirstMoment:
+    """The first-moment limb: the candidate's outer ``contour`` and binary ``centroid``
+    (px, window), its minimum ``enclosing`` circle's centre with a radius ignoring the
+    outermost 10 % of edge points (the refit's start), the ``rays`` through the
+    decimated contour, the ``edges`` on them and those on the limb circle (``used``),
+    that ``circle`` (u, v, r px), the limb's fall width ``blur`` (px) and the rays'
+    ``reach`` (px) of the second pass."""
+
+    contour: FloatArray
+    centroid: tuple[float, float]
+    enclosing: tuple[float, float, float]
+    rays: FloatArray
+    edges: Edges
+    used: NDArray[np.bool_]
+    circle: tuple[float, float, float]
+    blur: float
+    reach: float
+
+
+@dataclass(frozen=True)
+class _StepRamp:
+    """The limb after the step + ramp edges: ``edges``, ``used`` and ``circle`` are the
+    step + ramp ones where ``kept`` (they agreed with the first moment's), else the
+    first moment's; ``first_moment`` = the first moment's (edges, used, circle) for a
+    faint partial Moon's return to them. ``edge_sigma``, ``edge_blur``: the kept
+    blur (NaN, None: not kept) and ``blur_checked`` (:attr:`BlurHint.checked`);
+    ``prior_kept``: the carried round blur used as it came; ``prior_dir``: the
+    carried directional blur used; ``sr_blur``: the search's round blur, kept or not;
+    ``estimate``: how the kept points were measured; ``recentred``: the circle was kept
+    by the recheck against the first moment's, which ``disagreed``."""
+
+    edges: Edges
+    used: NDArray[np.bool_]
+    circle: tuple[float, float, float]
+    first_moment: tuple[Edges, NDArray[np.bool_], tuple[float, float, float]]
+    kept: bool = False
+    edge_sigma: float = math.nan
+    edge_blur: DirectionalBlur | None = None
+    blur_checked: bool = False
+    prior_kept: bool = False
+    prior_dir: DirectionalBlur | None = None
+    sr_blur: float = math.nan
+    estimate: EdgeEstimate | None = None
+    recentred: bool = False
+    disagreed: bool = False
+
+
+@dataclass(frozen=True)
+class _Limb:
+    """A circle (u, v, r px, window) and the limb points it went through
+    (``limb_pts`` (N, 2) px, ``n_limb`` of them)."""
+
+    u: float
+    v: float
+    r: float
+    n_limb: int
+    limb_pts: FloatArray
+
+    @property
+    def circle(self) -> tuple[float, float, float]:
+        return self.u, self.v, self.r
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """Full disc or partial Moon: ``full``; ``theta`` the lit direction (rad) where a
+    terminator was found in a full-looking disc (else None); ``limb`` the circle;
+    ``pts`` every edge point (N, 2) px and ``edges``, ``used`` the edges in use (the
+    first moment's again for a faint partial Moon: ``step_ramp`` False then);
+    ``lit_fraction``: the lit part's fill of the circle (:func:`disc_fill`)."""
+
+    full: bool
+    theta: float | None
+    limb: _Limb
+    pts: FloatArray
+    edges: Edges
+    used: NDArray[np.bool_]
+    step_ramp: bool
+    lit_fraction: float
+
+
 def _detect_moon(
     gray: Frame,
     cfg: DetectorConfig,
@@ -171,6 +270,74 @@ def _detect_moon(
     prior_blur: BlurHint | None = None,
     recentre: bool = False,
 ) -> Detection:
+    """Moon mode on the gray window (the module's docstring): the sky, the candidate,
+    its first-moment and step + ramp limb, full disc or partial Moon, the lit limb's
+    circle, its phase-bias correction or limb-model fit, then the final checks.
+    ``recentre``: the frame's second fit (``step_ramp_recheck``)."""
+    sky, surface = _window_sky(gray, cfg, win, used_roi, width, height, expected_radius, prior_sky)
+    noise = max(sky.noise, cfg.noise_floor_dn)
+    bg = float(surface[win.height // 2, win.width // 2])
+    common: dict[str, object] = {
+        "background": bg,
+        "noise": noise,
+        "window": win,
+        "used_roi": used_roi,
+        "sky": sky,
+    }
+    blob = _moon_blob(gray, surface, bg, noise, cfg, win, width, height, expected_radius, common)
+    if isinstance(blob, Detection):
+        return blob
+    common["snr"] = blob.snr
+    fm = _first_moment_limb(blob, cfg)
+    sr = _step_ramp_limb(blob, fm, cfg, prior_blur, recentre)
+    shape = _disc_or_partial(blob, fm, sr, cfg)
+    limb, theta, method, sr_circle = _lit_limb_circle(blob, fm, shape, cfg, noise)
+    smear: Smear | None = None
+    if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
+        corrected, smear = _phase_bias_circle(
+            blob, fm, sr, limb, theta, shape.lit_fraction, cfg, noise, prior_blur
+        )
+        if corrected is not None:
+            limb, method = corrected, "limb_phase"  # the limb model not after it
+    if method == "limb" and cfg.limb_model and theta is not None:
+        limb, method = _limb_model_circle(blob, fm, limb, theta, sr_circle, cfg)
+    cu, cv, r = limb.circle
+    refused = _refusal(fm.contour, limb, method, cfg, expected_radius, common)
+    if refused is not None:
+        return refused
+    if sr.disagreed and not recentre and cfg.step_ramp_recheck and method in ("limb", "limb_model"):
+        # a partial Moon whose phase-bias correction declined, from a first-moment circle
+        # the step + ramp one disagreed with: the frame again from the step + ramp circle
+        # re-measured on its own centre (``step_ramp_recheck``)
+        return _detect_moon(
+            gray, cfg, win, used_roi, width, height, expected_radius, prior_sky, prior_blur, True
+        )
+    return Detection(
+        found=True,
+        u=cu + win.x0,
+        v=cv + win.y0,
+        radius=r,
+        reason=Reason.OK,
+        method=method,
+        limb_points=limb.n_limb,
+        blur=BlurHint(sr.edge_sigma, sr.edge_blur, sr.blur_checked, smear),
+        **common,  # type: ignore[arg-type]
+    )
+
+
+def _window_sky(
+    gray: Frame,
+    cfg: DetectorConfig,
+    win: Window,
+    used_roi: bool,
+    width: int,
+    height: int,
+    expected_radius: float | None,
+    prior_sky: SkyModel | None,
+) -> tuple[SkyModel, NDArray[np.float32]]:
+    """The window's sky and its surface (DN): ``prior_sky`` where it covers the window
+    and its outer ring still fits (``sky_reuse_drift_sigma``), else fitted afresh
+    (a tracking window's expected disc left out)."""
     surface: NDArray[np.float32] | None = None
     sky = prior_sky
     if sky is not None and sky.covers(win):
@@ -190,15 +357,25 @@ def _detect_moon(
             y0=win.y0,
         )
         surface = sky.surface()
-    noise = max(sky.noise, cfg.noise_floor_dn)
-    bg = float(surface[win.height // 2, win.width // 2])
-    common: dict[str, object] = {
-        "background": bg,
-        "noise": noise,
-        "window": win,
-        "used_roi": used_roi,
-        "sky": sky,
-    }
+    return sky, surface
+
+
+def _moon_blob(
+    gray: Frame,
+    surface: NDArray[np.float32],
+    bg: float,
+    noise: float,
+    cfg: DetectorConfig,
+    win: Window,
+    width: int,
+    height: int,
+    expected_radius: float | None,
+    common: dict[str, object],
+) -> _Blob | Detection:
+    """The Moon's candidate above ``detect_sigma`` noise sigmas (``bg``, ``noise`` DN),
+    or the not-found :class:`Detection` (with ``common``'s fields) that refuses the
+    frame: a saturated sky, nothing above the threshold, too faint, touching the
+    frame's or the window's border, saturated, too small."""
     sat = saturation_level(gray.dtype, cfg)
     if bg + cfg.detect_sigma * noise >= sat:
         return not_found(Reason.SATURATED, "background at the saturated level", **common)
@@ -215,23 +392,31 @@ def _detect_moon(
     inside = labels[box] == cand.label
     peak = float(signal[box][inside].max())
     snr = peak / noise
-    common["snr"] = snr
+    kw = {**common, "snr": snr}
     if snr < cfg.min_snr or peak < cfg.min_contrast:
-        return not_found(Reason.TOO_FAINT, f"peak {peak:.1f} DN, snr {snr:.1f}", **common)
+        return not_found(Reason.TOO_FAINT, f"peak {peak:.1f} DN, snr {snr:.1f}", **kw)
     on_frame_edge, on_window_edge = _touches(cand, win, width, height, cfg.edge_margin_px)
     if on_frame_edge:
-        return not_found(Reason.TOUCHING_EDGE, "candidate touches the frame border", **common)
+        return not_found(Reason.TOUCHING_EDGE, "candidate touches the frame border", **kw)
     if on_window_edge:
-        return not_found(Reason.TOUCHING_EDGE, "candidate touches the tracking window", **common)
+        return not_found(Reason.TOUCHING_EDGE, "candidate touches the tracking window", **kw)
     on_sat = inside & (gray[box] >= sat)  # the Moon's clipped pixels
     n_sat = int(np.count_nonzero(on_sat))
     if n_sat > cfg.max_saturated_fraction * cand.area:
-        return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **common)
+        return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **kw)
     if 0.5 * max(cand.w, cand.h) < cfg.min_radius_px:
-        return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **common)
+        return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **kw)
+    return _Blob(signal, labels, cand, box, inside, snr, on_sat, n_sat)
 
+
+def _first_moment_limb(blob: _Blob, cfg: DetectorConfig) -> _FirstMoment:
+    """The first-moment limb points on rays through the candidate's contour and the
+    limb circle through them (from the enclosing circle; from the hull's circle where
+    that one holds only the cusps: ``hull_start``), measured again on rays from that
+    circle's centre with a reach and window that follow the limb's blur."""
+    cand, signal, snr = blob.cand, blob.signal, blob.snr
     # sub-pixel centre, in window coordinates, then shifted to the frame
-    comp = inside.view(np.uint8)
+    comp = blob.inside.view(np.uint8)
     contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     contour = max(contours, key=len).reshape(-1, 2).astype(np.float64)
     contour += (cand.x0, cand.y0)
@@ -277,118 +462,147 @@ def _detect_moon(
             edges = edges2
             cu, cv, r, used = limb_circle(edges.points, (cu, cv, r))
             blur = _median(edges.sigma[used])
-    # the edges by the step + ramp profile model (maria, limb darkening and cloud just
-    # inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
-    # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
-    # step alone (the noise of three linear parameters outweighs that bias there)
-    step_ramp = False
-    blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
-    prior_kept = False  # the carried round blur used as it came (no search on this frame)
-    sr_estimate: EdgeEstimate | None = None
-    prior_dir: DirectionalBlur | None = None
-    smear: Smear | None = None
-    edge_sigma = math.nan
-    edge_blur: DirectionalBlur | None = None
+    return _FirstMoment(
+        contour, centroid, (float(eu), float(ev), er), rays, edges, used, (cu, cv, r), blur, reach
+    )
+
+
+def _step_ramp_limb(
+    blob: _Blob,
+    fm: _FirstMoment,
+    cfg: DetectorConfig,
+    prior_blur: BlurHint | None,
+    recentre: bool,
+) -> _StepRamp:
+    """The edges by the step + ramp profile model (maria, limb darkening and cloud just
+    inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
+    r = 20 px), on the same rays from the first moment's circle's centre; below
+    ``low_snr`` the step alone (the noise of three linear parameters outweighs that
+    bias there). Kept where most limb rays fit and their circle agrees with the first
+    moment's (or, on the frame's second fit ``recentre``, comes back to itself when
+    measured again from its own centre)."""
+    signal, snr, rays = blob.signal, blob.snr, fm.rays
+    edges, used, blur = fm.edges, fm.used, fm.blur
+    cu, cv, r = fm.circle
+    out = _StepRamp(edges, used, fm.circle, (edges, used, fm.circle))
+    if not (cfg.step_ramp_edges and len(edges) >= 8):
+        return out
     sr_blur = math.nan  # the step + ramp search's round blur, kept or not
-    fm_points = edges.points
-    fm_state = (edges, used, cu, cv, r)
     recentred = False  # the step + ramp circle kept against the first moment's (recheck)
     disagreed = False  # ... which it disagreed with
-    if cfg.step_ramp_edges and len(edges) >= 8:
-        blurs = step_ramp_blurs(blur)
-        sr_args = {
-            "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
-            "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
-            "full_model": snr >= cfg.low_snr,
-            "median_choice": cfg.blur_median,
-            # below low_snr the step alone's per-direction best blurs scatter by a
-            # trial step or more with the noise: a round PSF reads as anisotropic
-            # (0.4-0.7 on faint crescents under a round 1.9-2.9 px blur), and the
-            # smear or ellipse it implies moves the phase-bias correction by 3-5 px
-            "directional_fit": snr >= cfg.low_snr or cfg.directional_low_snr,
-            "pixel_floor": cfg.directional_pixel_floor,
-        }
-        tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
-        prior_kept = (
-            prior_blur is not None and prior_dir is None and tried == (prior_blur.edge_sigma,)
-        )
+    blurs = step_ramp_blurs(blur)
+    sr_args = {
+        "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
+        "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
+        "full_model": snr >= cfg.low_snr,
+        "median_choice": cfg.blur_median,
+        # below low_snr the step alone's per-direction best blurs scatter by a
+        # trial step or more with the noise: a round PSF reads as anisotropic
+        # (0.4-0.7 on faint crescents under a round 1.9-2.9 px blur), and the
+        # smear or ellipse it implies moves the phase-bias correction by 3-5 px
+        "directional_fit": snr >= cfg.low_snr or cfg.directional_low_snr,
+        "pixel_floor": cfg.directional_pixel_floor,
+    }
+    tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
+    prior_kept = prior_blur is not None and prior_dir is None and tried == (prior_blur.edge_sigma,)
+    out = replace(out, prior_kept=prior_kept, prior_dir=prior_dir)
+    sr_edges, sr_sigma, sr_dir = step_ramp_edges(
+        signal,
+        rays,
+        (cu, cv),
+        tried,
+        directional=prior_dir,
+        **sr_args,  # type: ignore[arg-type]
+    )
+    sr_call = (tried, (cu, cv))
+    wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
+    if 2 * len(sr_edges) < int(used.sum()) and wider:
+        # most rays failed at the blur that fitted the search's rays best: a blur
+        # narrower than the limb's (maria and the Lommel-Seeliger rim sharpen a few
+        # profiles; 1.1 px chosen for 2.4, 12 of 64 rays fitted); the first
+        # moment's width is a lower bound of the blur (the window truncates it),
+        # so search again at or above it
         sr_edges, sr_sigma, sr_dir = step_ramp_edges(
             signal,
             rays,
             (cu, cv),
-            tried,
-            directional=prior_dir,
+            wider,
             **sr_args,  # type: ignore[arg-type]
         )
-        sr_call = (tried, (cu, cv))
-        wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
-        if 2 * len(sr_edges) < int(used.sum()) and wider:
-            # most rays failed at the blur that fitted the search's rays best: a blur
-            # narrower than the limb's (maria and the Lommel-Seeliger rim sharpen a few
-            # profiles; 1.1 px chosen for 2.4, 12 of 64 rays fitted); the first
-            # moment's width is a lower bound of the blur (the window truncates it),
-            # so search again at or above it
-            sr_edges, sr_sigma, sr_dir = step_ramp_edges(
+        sr_call = (wider, (cu, cv))
+    # most limb rays must fit (a blur far wider than measured fits few)
+    if not (len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum())):
+        return out
+    if sr_dir is None:
+        sr_blur = sr_sigma
+    su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
+    agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
+    disagreed = not agrees
+    if not agrees and recentre:
+        # the two circles disagree, and the first moment's can be the one off
+        # (its window truncates a wide blur: 2.8 px off on a gibbous Moon under
+        # 2.9 px, the step + ramp's 0.8; a faint crescent's noisy first moments:
+        # 6.6 px off, 0.4): the rays' directions follow the first-moment centre,
+        # so the step + ramp edges again on rays from their own circle's centre,
+        # at the blur chosen, until the circle comes back to itself (two or
+        # three passes: it moved 0.73, then 0.02 px); one that keeps moving with
+        # its rays' centre, or loses most rays, is not the limb's. Only on the
+        # frame's second fit (``recentre``, below): at the gibbous phase both
+        # circles (through limb and terminator) are often 1-6 px off here and
+        # the phase-bias correction recovers from the first moment's; keeping
+        # the step + ramp circle on every disagreement moved 11 held-out frames
+        # both ways (2 into their bound, 3 out of it)
+        for _ in range(cfg.step_ramp_recheck_passes):
+            re_edges, _, _ = step_ramp_edges(
                 signal,
                 rays,
-                (cu, cv),
-                wider,
+                (su, sv),
+                (sr_sigma,) if sr_dir is None else sr_call[0],
+                directional=sr_dir,
                 **sr_args,  # type: ignore[arg-type]
             )
-            sr_call = (wider, (cu, cv))
-        # most limb rays must fit (a blur far wider than measured fits few)
-        if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
-            if sr_dir is None:
-                sr_blur = sr_sigma
-            su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
-            agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
-            disagreed = not agrees
-            if not agrees and recentre:
-                # the two circles disagree, and the first moment's can be the one off
-                # (its window truncates a wide blur: 2.8 px off on a gibbous Moon under
-                # 2.9 px, the step + ramp's 0.8; a faint crescent's noisy first moments:
-                # 6.6 px off, 0.4): the rays' directions follow the first-moment centre,
-                # so the step + ramp edges again on rays from their own circle's centre,
-                # at the blur chosen, until the circle comes back to itself (two or
-                # three passes: it moved 0.73, then 0.02 px); one that keeps moving with
-                # its rays' centre, or loses most rays, is not the limb's. Only on the
-                # frame's second fit (``recentre``, below): at the gibbous phase both
-                # circles (through limb and terminator) are often 1-6 px off here and
-                # the phase-bias correction recovers from the first moment's; keeping
-                # the step + ramp circle on every disagreement moved 11 held-out frames
-                # both ways (2 into their bound, 3 out of it)
-                for _ in range(cfg.step_ramp_recheck_passes):
-                    re_edges, _, _ = step_ramp_edges(
-                        signal,
-                        rays,
-                        (su, sv),
-                        (sr_sigma,) if sr_dir is None else sr_call[0],
-                        directional=sr_dir,
-                        **sr_args,  # type: ignore[arg-type]
-                    )
-                    if len(re_edges) < 8 or 2 * len(re_edges) < int(used.sum()):
-                        break
-                    qu, qv, qr, q_used = limb_circle(re_edges.points, (su, sv, sr))
-                    moved = math.hypot(qu - su, qv - sv)
-                    sr_call = (sr_call[0], (su, sv))
-                    sr_edges, sr_used = re_edges, q_used
-                    su, sv, sr = qu, qv, qr
-                    if moved <= cfg.step_ramp_recheck_px:
-                        agrees = recentred = True
-                        break
-            if agrees:
-                edges, used, step_ramp = sr_edges, sr_used, True
-                cu, cv, r = su, sv, sr
-                edge_sigma, edge_blur = sr_sigma, sr_dir
-                blur_checked = prior_kept and sr_sigma == tried[0]
-                sr_estimate = EdgeEstimate(  # the blur it chose, or the directional's range
-                    (sr_sigma,) if sr_dir is None else sr_call[0],
-                    float(sr_args["reach"]),  # type: ignore[arg-type]
-                    bool(sr_args["full_model"]),
-                    sr_dir,
-                    sr_edges,
-                    sr_call[1],
-                )
+            if len(re_edges) < 8 or 2 * len(re_edges) < int(used.sum()):
+                break
+            qu, qv, qr, q_used = limb_circle(re_edges.points, (su, sv, sr))
+            moved = math.hypot(qu - su, qv - sv)
+            sr_call = (sr_call[0], (su, sv))
+            sr_edges, sr_used = re_edges, q_used
+            su, sv, sr = qu, qv, qr
+            if moved <= cfg.step_ramp_recheck_px:
+                agrees = recentred = True
+                break
+    out = replace(out, sr_blur=sr_blur, recentred=recentred, disagreed=disagreed)
+    if not agrees:
+        return out
+    return replace(
+        out,
+        edges=sr_edges,
+        used=sr_used,
+        circle=(su, sv, sr),
+        kept=True,
+        edge_sigma=sr_sigma,
+        edge_blur=sr_dir,
+        blur_checked=prior_kept and sr_sigma == tried[0],
+        estimate=EdgeEstimate(  # the blur it chose, or the directional's range
+            (sr_sigma,) if sr_dir is None else sr_call[0],
+            float(sr_args["reach"]),  # type: ignore[arg-type]
+            bool(sr_args["full_model"]),
+            sr_dir,
+            sr_edges,
+            sr_call[1],
+        ),
+    )
+
+
+def _disc_or_partial(blob: _Blob, fm: _FirstMoment, sr: _StepRamp, cfg: DetectorConfig) -> _Shape:
+    """Full disc or partial Moon: limb points all round (either estimator's) or a lit
+    part that fills the circle, with the lit centroid at its centre; a faint partial
+    Moon goes back to its first-moment edges (the limb model does better there); a
+    full-looking disc with a terminator's deficit (and the step heights falling
+    towards it) is gibbous: its circle through the limb side alone."""
+    rays, centroid, blur, snr = fm.rays, fm.centroid, fm.blur, blob.snr
+    edges, used, step_ramp = sr.edges, sr.used, sr.kept
+    cu, cv, r = sr.circle
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -398,6 +612,7 @@ def _detect_moon(
     covered = pts[on]
     if step_ramp:  # a direction where either estimator finds the limb (the model drops
         # rays it cannot fit: a dim mare at the limb)
+        fm_points = sr.first_moment[0].points
         fm_on = np.abs(np.hypot(fm_points[:, 0] - cu, fm_points[:, 1] - cv) - r) < max(
             1.0, 0.02 * r
         )
@@ -405,8 +620,8 @@ def _detect_moon(
     # ... or the lit part fills the circle (a dim mare on the limb leaves a gap in
     # the limb points, not in the lit area; a gibbous Moon near full that passes is
     # then found by its terminator's deficit below)
-    lit_fraction = disc_fill(contour, cu, cv, r)
-    blur_px = edge_sigma if math.isfinite(edge_sigma) else blur
+    lit_fraction = disc_fill(fm.contour, cu, cv, r)
+    blur_px = sr.edge_sigma if math.isfinite(sr.edge_sigma) else blur
     full = (
         angular_coverage(covered, cu, cv) > cfg.full_disc_coverage
         or lit_fraction >= cfg.full_disc_fill
@@ -415,16 +630,17 @@ def _detect_moon(
         # a faint partial Moon: the limb model (every band pixel) does better than a
         # circle through the step-only edges (under-exposed half Moons at 640x480:
         # 0.54 against 0.15 px); back to the first-moment edges and circle
-        if recentred:
+        fm_edges0, fm_used0, fm_circle0 = sr.first_moment
+        if sr.recentred:
             # ... not the first-moment circle found off above: its edges again, on rays
             # from the step + ramp circle's centre
             fm_edges = subpixel_edges(
-                signal, rays, (cu, cv), reach=reach, half_window=max(3.0, 2.5 * blur)
+                blob.signal, rays, (cu, cv), reach=fm.reach, half_window=max(3.0, 2.5 * blur)
             )
             if len(fm_edges) >= 8:
                 fu, fv, fr, f_used = limb_circle(fm_edges.points, (cu, cv, r))
-                fm_state = (fm_edges, f_used, fu, fv, fr)
-        edges, used, cu, cv, r = fm_state
+                fm_edges0, fm_used0, fm_circle0 = fm_edges, f_used, (fu, fv, fr)
+        edges, used, (cu, cv, r) = fm_edges0, fm_used0, fm_circle0
         step_ramp = False
         pts = edges.points if len(edges) >= 8 else rays
         n_limb, limb_pts = int(used.sum()), pts[used]
@@ -450,6 +666,30 @@ def _detect_moon(
             if int(limb_side.sum()) >= 8:
                 cu, cv, r, used_half = limb_circle(pts[limb_side], (cu, cv, r))
                 n_limb, limb_pts = int(used_half.sum()), pts[limb_side][used_half]
+    limb = _Limb(cu, cv, r, n_limb, limb_pts)
+    return _Shape(full, theta, limb, pts, edges, used, step_ramp, lit_fraction)
+
+
+def _lit_limb_circle(
+    blob: _Blob, fm: _FirstMoment, shape: _Shape, cfg: DetectorConfig, noise: float
+) -> tuple[_Limb, float | None, str, bool]:
+    """The circle through the limb: a full disc's Tukey circle through all its step +
+    ramp points (or its intensity moments, ``method="moments"``); a partial Moon's
+    through the lit limb (the half circle towards the lit centroid, refitted from the
+    enclosing circle where the centroid sits at the centre), then its Tukey circle
+    through the step + ramp points of the whole lit limb. Returns (the circle, the lit
+    direction theta rad or None, the method, whether that Tukey circle was kept)."""
+    signal, cand, labels = blob.signal, blob.cand, blob.labels
+    centroid, blur, enclosing = fm.centroid, fm.blur, fm.enclosing
+    full, theta, pts, edges, step_ramp = (
+        shape.full,
+        shape.theta,
+        shape.pts,
+        shape.edges,
+        shape.step_ramp,
+    )
+    cu, cv, r = shape.limb.circle
+    n_limb, limb_pts = shape.limb.n_limb, shape.limb.limb_pts
     method = "disc" if full else "limb"
     # the lit part of any phase spans the disc's diameter along the cusps' line (less
     # only where thin cusps fall below the threshold): no circle may be wider
@@ -477,7 +717,7 @@ def _detect_moon(
         # 45 deg gibbous Moon under 2 px blur: r 18.2 for 20.2, its lit direction then
         # noise, 8.4 px off); refit from the enclosing circle with a tolerance that only
         # shrinks
-        su, sv, sr, s_used = limb_circle(pts, (float(eu), float(ev), er), shrink_only=True)
+        su, sv, sr, s_used = limb_circle(pts, enclosing, shrink_only=True)
         if int(s_used.sum()) >= 8:
             cu, cv, r = su, sv, sr
             n_limb, limb_pts = int(s_used.sum()), pts[s_used]
@@ -531,130 +771,180 @@ def _detect_moon(
                 cu, cv, r = su, sv, sr
                 n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
                 step_ramp_circle = True
-    if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
-        # a partial Moon: its circle through step + ramp limb points corrected for the
-        # blur's bias on each ray, measured by the same estimator on a noise-free model
-        # of the lit part (module phase_bias: the strip between limb and terminator)
-        phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
-        if sr_estimate is None:  # no step + ramp limb: its edges from this circle
-            blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
-            if (
-                cfg.disagreed_sr_blur
-                and not math.isfinite(edge_sigma)
-                and math.isfinite(sr_blur)
-                and phase > math.radians(cfg.crescent_smear_phase_deg)
-                and snr >= cfg.low_snr
-            ):
-                # a crescent whose step + ramp circle disagreed: that estimator is the
-                # one run here, at the blur its own search fitted (the first moment's
-                # width is truncated by its window on the thin lit band: 1.55-1.92 px
-                # for 2.4-3.0; not on gibbous Moons, whose first moment is not, and
-                # where the search's blur moved 3 held-out frames out of bound; nor
-                # below low_snr, where the search fits the step alone, whose blur is
-                # low: 0.39-0.76 px for 0.86-1.35 on faint crescents, 0.5-1.6 px off)
-                blur_e = sr_blur
-            sr_estimate = EdgeEstimate(
-                (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
-            )
-        if cfg.smear_psf and sr_estimate.directional is not None:
-            # the phase-bias model's PSF as a straight smear where the blur differs by
-            # direction: carried with a carried directional blur, else measured
-            if prior_blur is not None and prior_dir is not None:
-                smear = prior_blur.smear
-            else:
-                smear = _smear_psf(
-                    signal,
-                    rays,
-                    (cu, cv, r),
-                    theta,
-                    phase,
-                    sr_estimate.directional.mean_sigma,
-                    sr_estimate.reach,
-                    sr_estimate.full_model,
-                    math.radians(cfg.step_ramp_half_arc_deg),
-                    robust=cfg.smear_robust,
-                    fall_mid=cfg.smear_fall_mid,
-                )
-        elif (
-            cfg.smear_psf
-            and cfg.crescent_smear
-            and sr_estimate.full_model
+    return _Limb(cu, cv, r, n_limb, limb_pts), theta, method, step_ramp_circle
+
+
+def _phase_bias_circle(
+    blob: _Blob,
+    fm: _FirstMoment,
+    sr: _StepRamp,
+    limb: _Limb,
+    theta: float,
+    lit_fraction: float,
+    cfg: DetectorConfig,
+    noise: float,
+    prior_blur: BlurHint | None,
+) -> tuple[_Limb | None, Smear | None]:
+    """A partial Moon's circle through step + ramp limb points corrected for the blur's
+    bias on each ray, measured by the same estimator on a noise-free model of the lit
+    part (module phase_bias: the strip between limb and terminator), with the PSF's
+    smear where the blur differs by direction (carried, or measured here; a crescent's
+    also where the search resolved none). Returns (the corrected circle, None where
+    the correction declined; the smear used)."""
+    signal, rays, snr, cand = blob.signal, fm.rays, blob.snr, blob.cand
+    cu, cv, r = limb.circle
+    edge_sigma, blur = sr.edge_sigma, fm.blur
+    smear: Smear | None = None
+    phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
+    sr_estimate = sr.estimate
+    if sr_estimate is None:  # no step + ramp limb: its edges from this circle
+        blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+        if (
+            cfg.disagreed_sr_blur
+            and not math.isfinite(edge_sigma)
+            and math.isfinite(sr.sr_blur)
             and phase > math.radians(cfg.crescent_smear_phase_deg)
+            and snr >= cfg.low_snr
         ):
-            if not prior_kept:  # the frame's own search ran (not a carried round blur)
-                sr_estimate, smear = _crescent_smear(
-                    signal,
-                    rays,
-                    (cu, cv, r),
-                    theta,
-                    phase,
-                    sr_estimate,
-                    math.radians(cfg.step_ramp_half_arc_deg),
-                    fall_mid=cfg.smear_fall_mid,
-                )
-            elif (
-                cfg.crescent_smear_carry and prior_blur is not None and prior_blur.smear is not None
-            ):
-                # the carried round blur kept: the smear measured with it, carried too
-                sr_estimate, smear = _with_smear(sr_estimate, prior_blur.smear)
-        pc = _phase_corrected_circle(
-            signal,
-            rays,
-            (cu, cv, r),
-            theta,
-            phase,
-            sr_estimate,
-            math.radians(cfg.step_ramp_half_arc_deg),
-            (
-                float(cand.area),
-                _quantile(signal[box][inside].astype(np.float64), 0.9),
-                cfg.detect_sigma * noise,
-            ),
-            radius_prior=_radius_prior(cfg),
-            clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
-            sector_law=cfg.phase_bias_law,
-            smear=smear,
+            # a crescent whose step + ramp circle disagreed: that estimator is the
+            # one run here, at the blur its own search fitted (the first moment's
+            # width is truncated by its window on the thin lit band: 1.55-1.92 px
+            # for 2.4-3.0; not on gibbous Moons, whose first moment is not, and
+            # where the search's blur moved 3 held-out frames out of bound; nor
+            # below low_snr, where the search fits the step alone, whose blur is
+            # low: 0.39-0.76 px for 0.86-1.35 on faint crescents, 0.5-1.6 px off)
+            blur_e = sr.sr_blur
+        sr_estimate = EdgeEstimate(
+            (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
         )
-        if pc is not None:
-            cu, cv, r, limb_pts = pc
-            n_limb = int(limb_pts.shape[0])
-            method = "limb_phase"  # the limb model (no terminator, no maria) not after it
-    if method == "limb" and cfg.limb_model and theta is not None:
-        prior = _radius_prior(cfg)
-        lit = labels == cand.label
-        sig0 = psf_sigma(blur)
-        band = max(4.0, 3.0 * sig0)
-        su, sv, sr = cu, cv, r
-        start_blur = (sig0, 0.3)
-        circle, guard = (cu, cv, r), circle_covariance(limb_pts, cu, cv, r)
-        inflation = correlation_inflation(limb_pts, cu, cv, r)
-        for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
-            fit = fit_limb_model(  # the first's circle
+    if cfg.smear_psf and sr_estimate.directional is not None:
+        # the phase-bias model's PSF as a straight smear where the blur differs by
+        # direction: carried with a carried directional blur, else measured
+        if prior_blur is not None and sr.prior_dir is not None:
+            smear = prior_blur.smear
+        else:
+            smear = _smear_psf(
                 signal,
-                (su, sv, sr),
+                rays,
+                (cu, cv, r),
                 theta,
-                math.radians(cfg.limb_model_half_arc_deg),
-                lit,
-                prior,
-                band_in=band,
-                band_out=band,
-                blur=start_blur,
-                max_pixels=cfg.limb_model_max_pixels,
-                tol_px=cfg.limb_model_tol_px,
+                phase,
+                sr_estimate.directional.mean_sigma,
+                sr_estimate.reach,
+                sr_estimate.full_model,
+                math.radians(cfg.step_ramp_half_arc_deg),
+                robust=cfg.smear_robust,
+                fall_mid=cfg.smear_fall_mid,
             )
-            # the model has no maria and a Gaussian edge: where it moves far from the
-            # limb circle (a dark mare across the band, a wide blur) it is not trusted
-            # (with a known-radius prior, the crescents' tool, the model is trusted)
-            if fit is None or not _model_agrees(
-                fit, circle, guard, len(limb_pts), cfg, prior, step_ramp_circle, inflation
-            ):
-                break
-            moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
-            su, sv, sr = fit.u, fit.v, fit.radius
-            start_blur = (fit.sigma, fit.limb_darkening)
-            cu, cv, r, method = fit.u, fit.v, fit.radius, "limb_model"
-            if moved < cfg.limb_model_repass_px:
-                break  # the band would hardly change
+    elif (
+        cfg.smear_psf
+        and cfg.crescent_smear
+        and sr_estimate.full_model
+        and phase > math.radians(cfg.crescent_smear_phase_deg)
+    ):
+        if not sr.prior_kept:  # the frame's own search ran (not a carried round blur)
+            sr_estimate, smear = _crescent_smear(
+                signal,
+                rays,
+                (cu, cv, r),
+                theta,
+                phase,
+                sr_estimate,
+                math.radians(cfg.step_ramp_half_arc_deg),
+                fall_mid=cfg.smear_fall_mid,
+            )
+        elif cfg.crescent_smear_carry and prior_blur is not None and prior_blur.smear is not None:
+            # the carried round blur kept: the smear measured with it, carried too
+            sr_estimate, smear = _with_smear(sr_estimate, prior_blur.smear)
+    pc = _phase_corrected_circle(
+        signal,
+        rays,
+        (cu, cv, r),
+        theta,
+        phase,
+        sr_estimate,
+        math.radians(cfg.step_ramp_half_arc_deg),
+        (
+            float(cand.area),
+            _quantile(signal[blob.box][blob.inside].astype(np.float64), 0.9),
+            cfg.detect_sigma * noise,
+        ),
+        radius_prior=_radius_prior(cfg),
+        clipped=((cand.x0, cand.y0, blob.on_sat) if cfg.phase_bias_clip and blob.n_sat else None),
+        sector_law=cfg.phase_bias_law,
+        smear=smear,
+    )
+    if pc is None:
+        return None, smear
+    pu, pv, pr, limb_pts = pc
+    return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear
+
+
+def _limb_model_circle(
+    blob: _Blob,
+    fm: _FirstMoment,
+    limb: _Limb,
+    theta: float,
+    independent: bool,
+    cfg: DetectorConfig,
+) -> tuple[_Limb, str]:
+    """The limb circle refined by the limb model's fit (:func:`fit_limb_model`, on the
+    band of pixels round the lit limb; a second pass on the first's circle) where it
+    agrees with the circle (:func:`_model_agrees`; ``independent``: that circle was
+    the step + ramp Tukey circle). Returns (the circle, ``"limb_model"`` where the
+    model's, else ``"limb"``); the limb points stay the circle's."""
+    signal, cand = blob.signal, blob.cand
+    cu, cv, r = limb.circle
+    limb_pts, method = limb.limb_pts, "limb"
+    prior = _radius_prior(cfg)
+    lit = blob.labels == cand.label
+    sig0 = psf_sigma(fm.blur)
+    band = max(4.0, 3.0 * sig0)
+    su, sv, sr = cu, cv, r
+    start_blur = (sig0, 0.3)
+    circle, guard = (cu, cv, r), circle_covariance(limb_pts, cu, cv, r)
+    inflation = correlation_inflation(limb_pts, cu, cv, r)
+    for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
+        fit = fit_limb_model(  # the first's circle
+            signal,
+            (su, sv, sr),
+            theta,
+            math.radians(cfg.limb_model_half_arc_deg),
+            lit,
+            prior,
+            band_in=band,
+            band_out=band,
+            blur=start_blur,
+            max_pixels=cfg.limb_model_max_pixels,
+            tol_px=cfg.limb_model_tol_px,
+        )
+        # the model has no maria and a Gaussian edge: where it moves far from the
+        # limb circle (a dark mare across the band, a wide blur) it is not trusted
+        # (with a known-radius prior, the crescents' tool, the model is trusted)
+        if fit is None or not _model_agrees(
+            fit, circle, guard, len(limb_pts), cfg, prior, independent, inflation
+        ):
+            break
+        moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
+        su, sv, sr = fit.u, fit.v, fit.radius
+        start_blur = (fit.sigma, fit.limb_darkening)
+        cu, cv, r, method = fit.u, fit.v, fit.radius, "limb_model"
+        if moved < cfg.limb_model_repass_px:
+            break  # the band would hardly change
+    return replace(limb, u=cu, v=cv, r=r), method
+
+
+def _refusal(
+    contour: FloatArray,
+    limb: _Limb,
+    method: str,
+    cfg: DetectorConfig,
+    expected_radius: float | None,
+    common: dict[str, object],
+) -> Detection | None:
+    """The not-found :class:`Detection` for a circle that failed, is too small, is at
+    odds with the lit part (``contour``) or jumps in size; None for a circle kept."""
+    cu, cv, r = limb.circle
     if not (math.isfinite(cu) and math.isfinite(cv) and math.isfinite(r)):
         return not_found(Reason.NO_CANDIDATE, "circle fit failed", **common)
     if r < cfg.min_radius_px:
@@ -677,24 +967,7 @@ def _detect_moon(
             return not_found(
                 Reason.SIZE_JUMP, f"radius {r:.1f} px, expected {expected_radius:.1f}", **common
             )
-    if disagreed and not recentre and cfg.step_ramp_recheck and method in ("limb", "limb_model"):
-        # a partial Moon whose phase-bias correction declined, from a first-moment circle
-        # the step + ramp one disagreed with: the frame again from the step + ramp circle
-        # re-measured on its own centre (``step_ramp_recheck``)
-        return _detect_moon(
-            gray, cfg, win, used_roi, width, height, expected_radius, prior_sky, prior_blur, True
-        )
-    return Detection(
-        found=True,
-        u=cu + win.x0,
-        v=cv + win.y0,
-        radius=r,
-        reason=Reason.OK,
-        method=method,
-        limb_points=n_limb,
-        blur=BlurHint(edge_sigma, edge_blur, blur_checked, smear),
-        **common,  # type: ignore[arg-type]
-    )
+    return None
 
 
 def _model_agrees(
