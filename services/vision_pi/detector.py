@@ -28,6 +28,18 @@ largest blob inside a configured HSV range (OpenCV ranges: H 0-179, S and V 0-25
 hue range with ``low > high`` wraps through red).
 
 Not-found reasons follow PHD2's rejection codes (:class:`Reason`).
+
+Here: :func:`detect` and the Moon's stages (:func:`_detect_moon`). The pieces live in
+their own modules of this package: ``frame`` (:class:`Window`, gray views, checks),
+``detector_config`` (:class:`DetectorConfig`), ``detection`` (:class:`Detection`,
+:class:`Reason`, :class:`BlurHint`), ``sky_model`` (the sky under a window),
+``candidates`` (the Moon among the components), ``edge_points`` (first-moment limb
+points), ``step_ramp`` (the step + ramp edge model and its compiled search switch),
+``carried_blur`` (a tracker's blur checked), ``circle_fit`` (the circles through limb
+points), ``lit_part`` (a circle's tests against the lit part), ``smear_estimate`` (the
+blur by direction with the lit part's shape taken out), ``phase_correction`` (the
+phase-bias corrected circle), ``colour_target`` (colour mode), ``order_stats`` and
+``biweight`` (small shared statistics).
 """
 
 from __future__ import annotations
@@ -274,7 +286,8 @@ def _detect_moon(
     its first-moment and step + ramp limb, full disc or partial Moon, the lit limb's
     circle, its phase-bias correction or limb-model fit, then the final checks.
     ``recentre``: the frame's second fit (``step_ramp_recheck``)."""
-    sky, surface = _window_sky(gray, cfg, win, used_roi, width, height, expected_radius, prior_sky)
+    expected = _expected_disc(win, width, height, expected_radius) if used_roi else None
+    sky, surface = _window_sky(gray, cfg, win, prior_sky, expected)
     noise = max(sky.noise, cfg.noise_floor_dn)
     bg = float(surface[win.height // 2, win.width // 2])
     common: dict[str, object] = {
@@ -329,15 +342,12 @@ def _window_sky(
     gray: Frame,
     cfg: DetectorConfig,
     win: Window,
-    used_roi: bool,
-    width: int,
-    height: int,
-    expected_radius: float | None,
     prior_sky: SkyModel | None,
+    expected: tuple[float, float, float] | None,
 ) -> tuple[SkyModel, NDArray[np.float32]]:
     """The window's sky and its surface (DN): ``prior_sky`` where it covers the window
-    and its outer ring still fits (``sky_reuse_drift_sigma``), else fitted afresh
-    (a tracking window's expected disc left out)."""
+    and its outer ring still fits (``sky_reuse_drift_sigma``), else fitted afresh with
+    a tracking window's ``expected`` disc (u, v, radius px in the window) left out."""
     surface: NDArray[np.float32] | None = None
     sky = prior_sky
     if sky is not None and sky.covers(win):
@@ -351,7 +361,7 @@ def _window_sky(
                 gray,
                 cfg.sky_tile_samples,
                 cfg.sky_quadratic_min_tiles,
-                _expected_disc(win, width, height, expected_radius) if used_roi else None,
+                expected,
             ),
             x0=win.x0,
             y0=win.y0,
