@@ -1,6 +1,6 @@
 """The limb's blur chosen by most rays, not by the worst-fitted ones (session 9, `blursel`).
 
-The step + ramp search (:func:`skyhold.vision_pi.detector.step_ramp_edges`) fits every
+The step + ramp search (:func:`skyhold.vision_pi.step_ramp.step_ramp_edges`) fits every
 ray's profile at each trial blur and used to keep the blur of least residual summed over
 the rays. The PSF is one for the whole limb (a directional one is resolved separately),
 but the rays are not equally well described by a blurred step over a linear ramp: where a

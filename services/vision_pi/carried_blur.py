@@ -18,11 +18,10 @@ FloatArray = NDArray[np.float64]
 
 
 #: ratio between a carried blur and its two neighbours tried on the next frame (the
-#: finer spacing of :func:`step_ramp_blurs`)
+#: finer spacing of :func:`~skyhold.vision_pi.step_ramp.step_ramp_blurs`)
 _BLUR_BRACKET = 1.25
-
-
-#: rays of a carried blur's check (as many as :func:`step_ramp_edges`' search)
+#: rays of a carried blur's check (as many as
+#: :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges`' search)
 _BLUR_CHECK_RAYS = 24
 
 
@@ -34,10 +33,11 @@ def _blur_trials(
     centre: tuple[float, float],
     sr_args: Mapping[str, object],
 ) -> tuple[tuple[float, ...], DirectionalBlur | None]:
-    """The blurs (px) for this frame's :func:`step_ramp_edges` (one: no search) and the
-    directional model it is to use, given the blur carried from the last frame (a
-    tracker's, None: none) and this frame's range ``blurs`` (:func:`step_ramp_blurs`);
-    ``rays``, ``centre`` and ``sr_args`` (reach, search_on, full_model) as that call's.
+    """The blurs (px) for this frame's :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges` (one: no
+    search) and the directional model it is to use, given the blur carried from the last frame (a
+    tracker's, None: none) and this frame's range ``blurs``
+    (:func:`~skyhold.vision_pi.step_ramp.step_ramp_blurs`); ``rays``, ``centre`` and ``sr_args``
+    (reach, search_on, full_model) as that call's.
 
     The PSF changes over seconds (seeing, focus), so the carried blur is close to
     this frame's, but one measurement can be off (a mare on the limb fitted 0.31 px on

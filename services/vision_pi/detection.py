@@ -70,17 +70,17 @@ class Detection:
 class BlurHint:
     """The blur found on one frame, for the next frame (a tracker's: the PSF and the
     seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
-    (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
-    when it lies within their range, and the blur by direction where it was resolved
-    (``directional``: a smear or an astigmatic PSF), then used with it. ``checked``:
-    the sigma was carried to this frame and its check (:func:`_blur_trials`) kept it,
-    so it is one measurement confirmed on a second frame's noise: the next frame uses
-    it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
-    that drifted); a sigma found by a search or changed by a check is checked on the
-    next frame. ``smear``: the straight smear the phase-bias model measured with that
-    directional blur (:func:`_smear_psf`), carried with it (its estimate costs five
-    model renders and searches, ~10-40 ms; the directional blur it goes with is
-    carried as measured until the refit too), or the crescent's smear
+    (px, NaN if not used), used instead of the search over
+    :func:`~skyhold.vision_pi.step_ramp.step_ramp_blurs` when it lies within their range, and the
+    blur by direction where it was resolved (``directional``: a smear or an astigmatic PSF), then
+    used with it. ``checked``: the sigma was carried to this frame and its check
+    (:func:`~skyhold.vision_pi.carried_blur._blur_trials`) kept it, so it is one measurement
+    confirmed on a second frame's noise: the next frame uses it unchecked (the tracker's refit,
+    every few frames, searches afresh for a PSF that drifted); a sigma found by a search or changed
+    by a check is checked on the next frame. ``smear``: the straight smear the phase-bias model
+    measured with that directional blur (:func:`~skyhold.vision_pi.smear_estimate._smear_psf`),
+    carried with it (its estimate costs five model renders and searches, ~10-40 ms; the directional
+    blur it goes with is carried as measured until the refit too), or the crescent's smear
     (``DetectorConfig.crescent_smear``) found with the round sigma, used with it where
     the next frame's check keeps that sigma (``crescent_smear_carry``)."""
 

@@ -30,12 +30,13 @@ class DetectorConfig:
             ``"moments"``.
         limb_half_arc_deg: for a partial Moon, the fit uses edge points within this angle
             of the lit limb's direction (90 deg = cusp to cusp).
-        limb_model: for a partial Moon, refine the limb circle by :func:`fit_limb_model`
-            (False: the limb circle fit only, ``--limb-fit fast``).
+        limb_model: for a partial Moon, refine the limb circle by
+            :func:`~skyhold.vision_pi.limb_model.fit_limb_model` (False: the limb circle fit only,
+            ``--limb-fit fast``).
         phase_bias: for a partial Moon (no radius prior), the circle through the step +
             ramp limb points corrected by their bias on a noise-free model of the lit
-            part (:func:`_phase_corrected_circle`), method ``"limb_phase"``, instead of
-            the limb model (False: as before).
+            part (:func:`~skyhold.vision_pi.phase_correction._phase_corrected_circle`), method
+            ``"limb_phase"``, instead of the limb model (False: as before).
         limb_model_half_arc_deg: the model fit's arc around the lit limb's direction.
         limb_model_max_pixels: > 0 fits an evenly spread subset of that many band pixels.
         limb_model_tol_px: the fit stops when a step moves centre, radius and sigma less.
@@ -44,30 +45,32 @@ class DetectorConfig:
         limb_model_max_move_px, limb_model_max_move_sigma: the model fit's centre is
             kept within max(this px, 1.5 % of r) of the limb circle's, or, from a fit
             not pinned at a bound, within this many of the circle's own (correlated)
-            centre sigmas (else the circle is the result; :func:`_model_agrees`).
+            centre sigmas (else the circle is the result;
+            :func:`~skyhold.vision_pi.detector._model_agrees`).
         full_disc_coverage: a disc whose limb points cover more than this fraction of
             the turn (36 bins) is full: its centre is the circle through all of them.
         full_disc_fill: ... or whose lit part fills more than this fraction of it
-            (:func:`disc_fill`; a Moon 25 deg from full fills 0.95), with its lit
-            centroid at the centre in either case.
+            (:func:`~skyhold.vision_pi.lit_part.disc_fill`; a Moon 25 deg from full fills 0.95),
+            with its lit centroid at the centre in either case.
         gibbous_deficit_sigma, gibbous_min_deficit_px: a disc with limb points all
             round is still gibbous when its edge points dip inside the circle as a
-            terminator does (:func:`terminator_deficit`) by more than max(this px,
-            this many sigmas), and its limb points' step heights fall towards the
+            terminator does (:func:`~skyhold.vision_pi.lit_part.terminator_deficit`) by more than
+            max(this px, this many sigmas), and its limb points' step heights fall towards the
             deficit by more than ``gibbous_shading_sigma`` of their own fit's sigma
             (:func:`~skyhold.vision_pi.disc_limb.shading_fall`).
-        sky_tile_samples, sky_quadratic_min_tiles: :func:`fit_sky`'s tiles.
-        sky_reuse_drift_sigma: a sky passed to :func:`detect` is refitted when the
-            window's outer ring is off it by more than this many noise sigmas.
+        sky_tile_samples, sky_quadratic_min_tiles: :func:`~skyhold.vision_pi.sky_model.fit_sky`'s
+            tiles.
+        sky_reuse_drift_sigma: a sky passed to :func:`~skyhold.vision_pi.detector.detect` is
+            refitted when the window's outer ring is off it by more than this many noise sigmas.
         edge_points: the contour is decimated to about this many rays for the edge fit.
         edge_points_low_snr, low_snr: ... and to this many for a Moon whose peak is
             below ``low_snr`` noise sigmas (under-exposed: noisier edges).
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
-        step_ramp_edges: the limb points by :func:`step_ramp_edges` after the
-            first-moment passes (the step alone below ``low_snr``), a full disc's
-            circle by :func:`robust_circle` through them, a partial Moon's (above
-            ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
+        step_ramp_edges: the limb points by :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges`
+            after the first-moment passes (the step alone below ``low_snr``), a full disc's
+            circle by :func:`~skyhold.vision_pi.circle_fit.robust_circle` through them, a partial
+            Moon's (above ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
             direction whose model window is lit (False: the first-moment edges only).
         blur_median: the step + ramp search's blur is the one most rays fit best
             (the median over rays of each ray's residual relative to its least:
@@ -86,7 +89,7 @@ class DetectorConfig:
             (False: that frame's uncorrected circle, as before session 10).
         phase_mismatch_max: a circle whose lit part's centroid lies more than this
             fraction of r nearer its centre than the lit area implies
-            (:func:`phase_mismatch`) is refused (``no_candidate``).
+            (:func:`~skyhold.vision_pi.lit_part.phase_mismatch`) is refused (``no_candidate``).
         radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
         phase_bias_clip: the phase-bias model clips where the frame's Moon clips
             (at its own level on the clipped region's boundary): a clipped limb's
@@ -97,16 +100,18 @@ class DetectorConfig:
             (:mod:`~skyhold.vision_pi.law_sectors`) instead of the fixed 0.6.
         smear_psf: the phase-bias model's PSF is a straight smear (a segment over a
             round Gaussian) measured on the frame's lit limb where its blur differs
-            by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
-            the elliptical Gaussian of the one-step shape correction, as before.
+            by direction, the lit part's shape taken out
+            (:func:`~skyhold.vision_pi.smear_estimate._smear_psf`); False: the elliptical Gaussian
+            of the one-step shape correction, as before.
         smear_robust: the smear measure's harmonic a + b cos 2 phi + c sin 2 phi is
             fitted to the per-direction blurs robustly (Tukey's biweight,
             :func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`; session 11,
             ``moth``), on the frame and on each model alike; False: least squares.
         smear_fall_mid: the smear measure's step + ramp search (frame and models) is
             centred on each ray's middle of the fall's half-maximum run, not its
-            steepest sample (:func:`_fall_mid`; session 11, ``moth2``: a smear's ramp
-            under sharp optics has its steepest sample at a corner); False: as before.
+            steepest sample (:func:`~skyhold.vision_pi.step_ramp._fall_mid`; session 11, ``moth2``:
+            a smear's ramp under sharp optics has its steepest sample at a corner); False: as
+            before.
         directional_low_snr: the step + ramp search also fits the blur by direction
             below ``low_snr`` (the step alone); False (session 10, ``cres``): a round
             blur there (the noise of the per-direction blurs reads a round PSF as
@@ -121,9 +126,9 @@ class DetectorConfig:
         crescent_smear: on a crescent (phase from the lit fill beyond
             ``crescent_smear_phase_deg``) at or above ``low_snr`` whose step + ramp
             search resolved no directional blur, the smear is still measured by
-            :func:`_smear_psf` (its own wide search on every lit-limb ray, with its
-            refusals) and, where found, the phase-bias model uses it and the limb
-            points are measured again with its blur by direction (session 11,
+            :func:`~skyhold.vision_pi.smear_estimate._smear_psf` (its own wide search on every
+            lit-limb ray, with its refusals) and, where found, the phase-bias model uses it and the
+            limb points are measured again with its blur by direction (session 11,
             ``motc``: the detector's ~24-ray search reads 0.23-0.31 anisotropy on
             crescents under 4.5-6 px smears that the wide search reads 0.56-0.82); a
             wide measure along the lit direction is refused (``_smear_psf``'s

@@ -7,10 +7,10 @@ no sky fit, threshold, connected components, contour, first-moment pass or blur 
 :func:`refine_disc` samples ``rays`` rays across the predicted limb (equal position
 angles, from the predicted centre; bilinear, one ``cv2.remap``), fits each ray's
 profile by the detector's own blurred step + inner ramp at the known blur (the same
-search kernel as :func:`~skyhold.vision_pi.detector.step_ramp_edges`, so limb darkening
+search kernel as :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges`, so limb darkening
 and maria just inside the limb do not move the edge; the step alone for a faint Moon,
 as the detector does below ``low_snr``), and fits a Tukey-weighted circle through the limb points
-(:func:`ray_circle`, as :func:`~skyhold.vision_pi.detector.robust_circle`).
+(:func:`ray_circle`, as :func:`~skyhold.vision_pi.circle_fit.robust_circle`).
 
 The result is checked cheaply, and refused (the tracker then runs the full
 ``detect()``) whenever anything is off (:class:`Refusal`): the disc near the frame
@@ -18,7 +18,7 @@ border, too few rays fitted or kept by the circle, a sector of the limb without
 points, the radius changed, the centre moved beyond what the rays can see, the
 residuals spread wider than at the lock, a terminator's inward deficit in the change
 of the rays' residuals since the lock (a phase change: the detector's gibbous test,
-:func:`~skyhold.vision_pi.detector.terminator_deficit`, with the maria's own
+:func:`~skyhold.vision_pi.lit_part.terminator_deficit`, with the maria's own
 residuals taken out), inside levels changed
 on a part of the limb (a cloud, an exposure change), the sky just outside the limb
 moved (a cloud's glow), saturation inside the disc.
@@ -330,7 +330,7 @@ def _ray_circle_numpy(
     prior: FloatArray | None = None,
 ) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
     """Tukey-weighted circle through limb points on rays from ``start``'s centre: as
-    :func:`~skyhold.vision_pi.detector.robust_circle` (biweight at ``c`` robust sigmas
+    :func:`~skyhold.vision_pi.circle_fit.robust_circle` (biweight at ``c`` robust sigmas
     of the radial residuals, 1.4826 x MAD about their median), but each step uses the
     rays' own directions (``jac``: rows cos, sin, 1 at each point's ray, (3, N)) as
     the Jacobian: the centre moves by < ``motion_px`` from ``start``, so that

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 @njit(cache=True)
 def _quantile(values: NDArray[np.float64], q: float) -> float:  # pragma: no cover - compiled
-    """As :func:`skyhold.vision_pi.detector._quantile`: the nearest rank below."""
+    """As :func:`skyhold.vision_pi.order_stats._quantile`: the nearest rank below."""
     n = values.size
     k = min(n - 1, max(0, int(q * (n - 1) + 0.5)))
     return float(np.sort(values)[k])
@@ -28,7 +28,7 @@ def _quantile(values: NDArray[np.float64], q: float) -> float:  # pragma: no cov
 def _solve3(
     m: NDArray[np.float64], v: NDArray[np.float64]
 ) -> tuple[bool, float, float, float]:  # pragma: no cover - compiled
-    """As :func:`skyhold.vision_pi.detector._solve3` (Cramer's rule): (ok, x, y, z)."""
+    """As :func:`skyhold.vision_pi.circle_fit._solve3` (Cramer's rule): (ok, x, y, z)."""
     a, b, c = m[0, 0], m[0, 1], m[0, 2]
     d, e, f = m[1, 0], m[1, 1], m[1, 2]
     g, h, i = m[2, 0], m[2, 1], m[2, 2]

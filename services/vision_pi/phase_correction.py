@@ -120,8 +120,8 @@ def _phase_corrected_circle(
     lunar-Lambert L per sector of position angle from the frame's own interior
     (:func:`~skyhold.vision_pi.law_sectors.fit_sector_law`; the fixed L where that
     fit is refused). ``smear``: with a directional ``est``, the model's PSF is this
-    straight smear (:func:`_smear_psf`) instead of the elliptical Gaussian. Returns
-    (u, v, r, the corrected points used) or None (too few points)."""
+    straight smear (:func:`~skyhold.vision_pi.smear_estimate._smear_psf`) instead of the elliptical
+    Gaussian. Returns (u, v, r, the corrected points used) or None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     if est.edges is not None and est.centre is not None:

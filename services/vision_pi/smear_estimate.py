@@ -124,7 +124,8 @@ def _smear_psf(
     directional pooling's half-width (``SMOOTH_HALF_WIDTH``) of the lit direction is
     refused too (:func:`_crescent_smear`: without the 24-ray search's gate).
     ``fall_mid``: each ray's search, on the frame and on the models alike, centred on
-    the middle of its fall's half-maximum run (:func:`_fall_mid`) instead of its
+    the middle of its fall's half-maximum run (:func:`~skyhold.vision_pi.step_ramp._fall_mid`)
+    instead of its
     steepest sample: on a model with sharp optics (s0 ~0.3 px) the steepest sample of
     the smear's ramp sits at a corner, the blurs near the smear's own lose their fit
     on most rays along the smear, and the model measured the widest blur still fitted

@@ -24,8 +24,6 @@ FloatArray = NDArray[np.float64]
 
 
 COMPILED_SEARCH: Any
-
-
 try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
     from skyhold.vision_pi.step_ramp_kernel import step_ramp_search as COMPILED_SEARCH
 except ImportError:  # pragma: no cover - exercised where numba is missing
@@ -65,8 +63,8 @@ def step_ramp_edges(
 
     Why: limb darkening (a Minnaert disc falls as mu^(2k - 1) towards its limb) and
     maria or cloud just inside the limb make the profile's fall asymmetric; the first
-    moment of the fall (:func:`subpixel_edges`) then moves inward by an amount that
-    changes round the limb (-0.8 to +0.3 px at r = 20 px) and the centre with it. The
+    moment of the fall (:func:`~skyhold.vision_pi.edge_points.subpixel_edges`) then moves inward by
+    an amount that changes round the limb (-0.8 to +0.3 px at r = 20 px) and the centre with it. The
     ramp takes up the inner slope, so only the step at the limb places ``e``.
     The blur is measured by the same model: of ``sigmas`` (px,
     :func:`step_ramp_blurs`), the one whose fits leave the least residual on the same
@@ -181,21 +179,11 @@ def _cramer_sym3(
 
 
 _Z_STEP = 1.0 / 64.0
-
-
 _Z_MAX = 12.0
-
-
 _Z_GRID = np.arange(-_Z_MAX, _Z_MAX + _Z_STEP / 2, _Z_STEP)
-
-
 #: the blurred unit step Phi(z) and the blurred unit ramp z Phi(z) + phi(z) on _Z_GRID
 _PHI = 0.5 * (1.0 + np.array([math.erf(z / math.sqrt(2.0)) for z in _Z_GRID]))
-
-
 _STEP_TABLE = _PHI.astype(np.float32)
-
-
 _RAMP_TABLE = (_Z_GRID * _PHI + np.exp(-0.5 * _Z_GRID**2) / _SQRT_2PI).astype(np.float32)
 
 

@@ -1,6 +1,6 @@
 """Compiled (numba) edge search of the step + ramp limb model, one ray at a time.
 
-The same search as :func:`skyhold.vision_pi.detector._step_ramp_search_numpy`: per ray
+The same search as :func:`skyhold.vision_pi.step_ramp._step_ramp_search_numpy`: per ray
 and blur, 7 candidate edges within max(``search_px``, sigma) of the steepest fall, 5
 around the best at half the spacing, a parabola through the residuals. Per candidate
 the linear parameters (step height, constant, inner ramp slope) are solved by their
