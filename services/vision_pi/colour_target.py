@@ -26,6 +26,8 @@ def _detect_colour(
     height: int,
     expected_radius: float | None,
 ) -> Detection:
+    """The colour target in the window ``crop`` (BGR): its blob's binary centroid (px,
+    frame) and the radius of a disc of its area, or why not found."""
     img: Any = crop[:, :, :3]
     if img.dtype != np.uint8:
         img = (img >> max(0, cfg.bit_depth - 8)).clip(0, 255).astype(np.uint8)
