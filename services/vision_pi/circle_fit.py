@@ -49,11 +49,15 @@ def _kasa_centred(pc: FloatArray) -> tuple[float, float, float]:
 
 def kasa_circle(points: FloatArray) -> tuple[float, float, float] | None:
     """Algebraic (Kasa) least-squares circle (u, v, r) px through (N, 2) ``points``
-    (:func:`fit_circle`'s start); None for fewer than 3 points or no real radius."""
+    (:func:`fit_circle`'s start); None for fewer than 3 points, all on a line (the
+    design's rank below 3, at lstsq's own tolerance) or no real radius."""
     if points.shape[0] < 3:
         return None
     mean = points.mean(axis=0)
-    cu, cv, r2 = _kasa_centred(points - mean)
+    pc = points - mean
+    if np.linalg.matrix_rank(np.column_stack([pc, np.ones(pc.shape[0])])) < 3:
+        return None
+    cu, cv, r2 = _kasa_centred(pc)
     if not r2 > 0.0:
         return None
     return cu + float(mean[0]), cv + float(mean[1]), math.sqrt(r2)

@@ -21,6 +21,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.circle_fit import kasa_circle
+
 FloatArray = NDArray[np.float64]
 
 #: below this share of the edge points, the first limb circle is taken for the cusps'
@@ -38,28 +40,10 @@ def hull_vertices(points: FloatArray) -> FloatArray:
     return points[np.asarray(hull, dtype=np.int64).reshape(-1)]
 
 
-def kasa_circle(points: FloatArray) -> tuple[float, float, float] | None:
-    """Algebraic (Kasa) least-squares circle (u, v, r) through ``points``; None if
-    singular (fewer than 3 points or all on a line)."""
-    if points.shape[0] < 3:
-        return None
-    mean = points.mean(axis=0)
-    x, y = points[:, 0] - mean[0], points[:, 1] - mean[1]
-    a = np.stack([x, y, np.ones_like(x)], axis=1)
-    b = x * x + y * y
-    sol, _, rank, _ = np.linalg.lstsq(a, b, rcond=None)
-    if rank < 3:
-        return None
-    cu, cv = 0.5 * float(sol[0]), 0.5 * float(sol[1])
-    r2 = float(sol[2]) + cu * cu + cv * cv
-    if not r2 > 0.0:
-        return None
-    return cu + float(mean[0]), cv + float(mean[1]), float(np.sqrt(r2))
-
-
 def hull_circle(points: FloatArray) -> tuple[float, float, float] | None:
-    """The start circle through the convex hull's vertices of ``points`` (None if
-    the hull has fewer than 5 vertices)."""
+    """The start circle through the convex hull's vertices of ``points``: their
+    algebraic circle (:func:`~skyhold.vision_pi.circle_fit.kasa_circle`; None if the
+    hull has fewer than 5 vertices)."""
     hull = hull_vertices(points)
     if hull.shape[0] < 5:
         return None

@@ -12,8 +12,9 @@ import cv2
 import numpy as np
 import pytest
 
+from skyhold.vision_pi.circle_fit import kasa_circle
 from skyhold.vision_pi.detector import Detection, DetectorConfig, detect
-from skyhold.vision_pi.hull_start import hull_circle, hull_vertices, kasa_circle
+from skyhold.vision_pi.hull_start import hull_circle, hull_vertices
 
 from .render import Scene, random_maria, render
 from .test_robustness import random_scene
