@@ -403,7 +403,7 @@ def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPa
     scene = SkyScene(u=320.3, v=240.6, phase_angle=math.pi / 2, bright_limb_angle=0.4)
     img = render(scene, rng)
     tried: list[tuple[float, ...]] = []
-    real = det_mod.step_ramp_edges
+    real = sr_mod.step_ramp_edges  # patched where the detector's stages look it up
 
     def spy(*a: object, **kw: object) -> object:
         tried.append(tuple(a[3]))  # type: ignore[arg-type]

@@ -183,7 +183,7 @@ def test_the_tracker_carries_the_directional_blur_to_the_next_frames(
     rng = np.random.default_rng(12)
     sc = replace(_smeared("1296x972", 0, rng), psf_size=4.0)
     given: list[object] = []
-    real = det_mod.step_ramp_edges
+    real = step_ramp.step_ramp_edges  # patched where the detector's stages look it up
 
     def spy(*a: object, **kw: object) -> object:
         given.append(kw.get("directional"))

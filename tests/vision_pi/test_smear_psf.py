@@ -130,7 +130,7 @@ def test_the_smear_is_carried_with_its_directional_blur(monkeypatch: pytest.Monk
     smear measured with the directional blur it carries, without measuring it again;
     on the same frame its centre is the first's within 0.05 px (the carried
     directional blur skips the blur search: 0.013 px apart here)."""
-    from skyhold.vision_pi import detector
+    from skyhold.vision_pi import detector, smear_estimate
 
     sc = _smeared_half_moon()
     img = np.clip(np.rint(optics_signal(sc)), 0, 255).astype(np.uint8)
@@ -138,7 +138,7 @@ def test_the_smear_is_carried_with_its_directional_blur(monkeypatch: pytest.Monk
     assert first.blur is not None and first.blur.directional is not None
     assert first.blur.smear is not None
     calls = []
-    real = detector._smear_psf
+    real = smear_estimate._smear_psf  # patched where the detector's stages look it up
 
     def counted(*args: object, **kw: object) -> Smear | None:
         calls.append(1)

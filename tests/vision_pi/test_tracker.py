@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from skyhold.vision_pi import detector
+from skyhold.vision_pi import detector, step_ramp
 from skyhold.vision_pi.detector import Reason
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
 from skyhold.vision_pi.tracker import Tracker
@@ -61,7 +61,7 @@ def test_blur_is_reused_between_searches_and_dropped_after_a_miss(
 ) -> None:
     rng = np.random.default_rng(7)
     blurs: list[int] = []
-    real = detector.step_ramp_edges
+    real = step_ramp.step_ramp_edges  # patched where the detector's stages look it up
 
     def spy(*a: object, **kw: object) -> object:
         if "search_on" in kw:  # the limb's edges (not the phase-bias circle's re-fits)
