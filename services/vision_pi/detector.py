@@ -28,1580 +28,97 @@ largest blob inside a configured HSV range (OpenCV ranges: H 0-179, S and V 0-25
 hue range with ``low > high`` wraps through red).
 
 Not-found reasons follow PHD2's rejection codes (:class:`Reason`).
+
+Here: :func:`detect` and the Moon's stages (:func:`_detect_moon`). The pieces live in
+their own modules of this package: ``frame`` (:class:`Window`, gray views, checks),
+``detector_config`` (:class:`DetectorConfig`), ``detection`` (:class:`Detection`,
+:class:`Reason`, :class:`BlurHint`), ``sky_model`` (the sky under a window),
+``candidates`` (the Moon among the components), ``edge_points`` (first-moment limb
+points), ``step_ramp`` (the step + ramp edge model and its compiled search switch),
+``carried_blur`` (a tracker's blur checked), ``circle_fit`` (the circles through limb
+points), ``lit_part`` (a circle's tests against the lit part), ``smear_estimate`` (the
+blur by direction with the lit part's shape taken out), ``phase_correction`` (the
+phase-bias corrected circle), ``colour_target`` (colour mode), ``order_stats`` and
+``biweight`` (small shared statistics).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from enum import StrEnum
-from typing import Any, Literal
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi.blur_median import median_blur
+from skyhold.vision_pi.candidates import _Candidate, _candidates, _pick_moon, _touches
+from skyhold.vision_pi.carried_blur import _blur_trials
+from skyhold.vision_pi.circle_fit import (
+    angular_coverage,
+    circle_covariance,
+    correlation_inflation,
+    limb_circle,
+    position_angles,
+    robust_circle,
+)
+from skyhold.vision_pi.colour_target import _detect_colour
+from skyhold.vision_pi.detection import BlurHint, Detection, Reason, not_found
+from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
-from skyhold.vision_pi.edge_blur import (
-    ANISOTROPY_MIN,
-    MIN_DIRECTIONS,
-    SMOOTH_HALF_WIDTH,
-    DirectionalBlur,
-    fit_directional_blur,
-)
+from skyhold.vision_pi.edge_blur import DirectionalBlur
+from skyhold.vision_pi.edge_points import Edges, subpixel_edges
+from skyhold.vision_pi.frame import Frame, Window, check_frame, saturation_level, to_gray
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
-from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
-from skyhold.vision_pi.phase_bias import (
-    corrected_points,
-    lit_disc_patch,
-    phase_from_fill,
-    radial_bias,
+from skyhold.vision_pi.lit_part import (
+    centroid_tolerance,
+    disc_fill,
+    phase_mismatch,
+    terminator_deficit,
 )
-from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE, Smear, shape_free_blur
+from skyhold.vision_pi.order_stats import _median, _quantile
+from skyhold.vision_pi.phase_bias import phase_from_fill
+from skyhold.vision_pi.phase_correction import _phase_corrected_circle
+from skyhold.vision_pi.sky_model import SkyModel, _ring_drift, fit_sky
+from skyhold.vision_pi.smear_estimate import EdgeEstimate, _crescent_smear, _smear_psf, _with_smear
+from skyhold.vision_pi.smear_psf import Smear
+from skyhold.vision_pi.step_ramp import (
+    COMPILED_SEARCH,
+    psf_sigma,
+    step_ramp_blurs,
+    step_ramp_edges,
+    use_search,
+    warm_up,
+)
 
-COMPILED_SEARCH: Any
-try:  # numba is a dependency, but has no wheels for 32-bit ARM (a Pi OS armv7l)
-    from skyhold.vision_pi.step_ramp_kernel import step_ramp_search as COMPILED_SEARCH
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    COMPILED_SEARCH = None
+#: the detector's public API (the names the vision service, the tracker, the tests and
+#: the benchmarks import from here; each is defined in its own module)
+__all__ = [
+    "COMPILED_SEARCH",
+    "BlurHint",
+    "Detection",
+    "DetectorConfig",
+    "Reason",
+    "SkyModel",
+    "Window",
+    "check_frame",
+    "detect",
+    "not_found",
+    "saturation_level",
+    "to_gray",
+    "use_search",
+    "warm_up",
+]
 
-Frame = NDArray[np.uint8] | NDArray[np.uint16]
+
 FloatArray = NDArray[np.float64]
 
-
-class Reason(StrEnum):
-    """Why an observation carries no position (``OK`` when it does); the bus's
-    ``ObservationReason`` values. A frame the detector cannot use is a camera error."""
-
-    OK = "ok"
-    SATURATED = "saturated"
-    TOO_FAINT = "too_faint"
-    TOO_SMALL = "too_small"
-    TOUCHING_EDGE = "touching_edge"
-    SIZE_JUMP = "size_jump"
-    NO_CANDIDATE = "no_candidate"
-    CAMERA_ERROR = "camera_error"
-    UNREADABLE = "unreadable"
-
-
-@dataclass(frozen=True)
-class Window:
-    """A rectangle of the frame: columns ``x0 <= u < x1``, rows ``y0 <= v < y1`` (px)."""
-
-    x0: int
-    y0: int
-    x1: int
-    y1: int
-
-    @property
-    def width(self) -> int:
-        return self.x1 - self.x0
-
-    @property
-    def height(self) -> int:
-        return self.y1 - self.y0
-
-    @staticmethod
-    def around(u: float, v: float, half: float, width: int, height: int) -> Window:
-        """The window of half-size ``half`` px centred on (u, v), clipped to the frame."""
-        return Window(
-            max(0, math.floor(u - half)),
-            max(0, math.floor(v - half)),
-            min(width, math.ceil(u + half) + 1),
-            min(height, math.ceil(v + half) + 1),
-        )
-
-
-@dataclass(frozen=True)
-class DetectorConfig:
-    """Detector settings (pixel quantities in px of the frame being processed).
-
-    Attributes:
-        mode: ``"moon"`` or ``"colour"``.
-        detect_sigma: threshold above the background, in background noise sigmas.
-        min_snr: a candidate whose peak is below ``background + min_snr x noise`` is too faint.
-        min_contrast: ... or whose peak is less than this many DN above the background.
-        noise_floor_dn: lower bound on the noise estimate (DN); quantisation makes MAD 0.
-        min_radius_px: smaller candidates are ``too_small``.
-        min_area_px: components smaller than this are noise, not candidates.
-        edge_margin_px: a candidate within this distance of the frame border is
-            ``touching_edge`` (its centre would be biased).
-        saturation_dn: the saturated level; None = the dtype maximum (255 or 1023/65535).
-        max_saturated_fraction: reject as ``saturated`` above this fraction of the
-            candidate's pixels at the saturated level.
-        size_jump_ratio: with an expected radius, a relative change beyond this is a
-            ``size_jump``.
-        roi_factor: the tracking window's side in disc diameters.
-        method: ``"auto"`` (moments for a full disc, limb fit otherwise), ``"limb"`` or
-            ``"moments"``.
-        limb_half_arc_deg: for a partial Moon, the fit uses edge points within this angle
-            of the lit limb's direction (90 deg = cusp to cusp).
-        limb_model: for a partial Moon, refine the limb circle by :func:`fit_limb_model`
-            (False: the limb circle fit only, ``--limb-fit fast``).
-        phase_bias: for a partial Moon (no radius prior), the circle through the step +
-            ramp limb points corrected by their bias on a noise-free model of the lit
-            part (:func:`_phase_corrected_circle`), method ``"limb_phase"``, instead of
-            the limb model (False: as before).
-        limb_model_half_arc_deg: the model fit's arc around the lit limb's direction.
-        limb_model_max_pixels: > 0 fits an evenly spread subset of that many band pixels.
-        limb_model_tol_px: the fit stops when a step moves centre, radius and sigma less.
-        limb_model_passes: at most this many fits, each on the band around the last circle.
-        limb_model_repass_px: ... a further pass only if the last moved by at least this.
-        limb_model_max_move_px, limb_model_max_move_sigma: the model fit's centre is
-            kept within max(this px, 1.5 % of r) of the limb circle's, or, from a fit
-            not pinned at a bound, within this many of the circle's own (correlated)
-            centre sigmas (else the circle is the result; :func:`_model_agrees`).
-        full_disc_coverage: a disc whose limb points cover more than this fraction of
-            the turn (36 bins) is full: its centre is the circle through all of them.
-        full_disc_fill: ... or whose lit part fills more than this fraction of it
-            (:func:`disc_fill`; a Moon 25 deg from full fills 0.95), with its lit
-            centroid at the centre in either case.
-        gibbous_deficit_sigma, gibbous_min_deficit_px: a disc with limb points all
-            round is still gibbous when its edge points dip inside the circle as a
-            terminator does (:func:`terminator_deficit`) by more than max(this px,
-            this many sigmas), and its limb points' step heights fall towards the
-            deficit by more than ``gibbous_shading_sigma`` of their own fit's sigma
-            (:func:`~skyhold.vision_pi.disc_limb.shading_fall`).
-        sky_tile_samples, sky_quadratic_min_tiles: :func:`fit_sky`'s tiles.
-        sky_reuse_drift_sigma: a sky passed to :func:`detect` is refitted when the
-            window's outer ring is off it by more than this many noise sigmas.
-        edge_points: the contour is decimated to about this many rays for the edge fit.
-        edge_points_low_snr, low_snr: ... and to this many for a Moon whose peak is
-            below ``low_snr`` noise sigmas (under-exposed: noisier edges).
-        edge_reach_px: the rays' half-length (px) on the first pass (the second follows
-            the measured blur).
-        step_ramp_edges: the limb points by :func:`step_ramp_edges` after the
-            first-moment passes (the step alone below ``low_snr``), a full disc's
-            circle by :func:`robust_circle` through them, a partial Moon's (above
-            ``low_snr``) through those within ``step_ramp_half_arc_deg`` of the lit
-            direction whose model window is lit (False: the first-moment edges only).
-        blur_median: the step + ramp search's blur is the one most rays fit best
-            (the median over rays of each ray's residual relative to its least:
-            :mod:`skyhold.vision_pi.blur_median`);
-            False: the least residual summed over the rays (a few rays with a mare
-            within a blur width of the limb then choose it).
-        step_ramp_recheck, step_ramp_recheck_px, step_ramp_recheck_passes: a
-            partial Moon whose phase-bias correction declined (method ``limb`` or
-            ``limb_model``) after its step + ramp circle was refused for lying more
-            than max(1 px, 0.05 r) from the first-moment circle is fitted again from
-            the step + ramp circle: its edges measured again on rays from its own
-            centre (up to ``step_ramp_recheck_passes`` times) and kept once it moves
-            by at most ``step_ramp_recheck_px`` (the first-moment circle was the one
-            off: a window truncating a wide blur, a faint crescent's noise); below
-            ``low_snr`` the first-moment edges are then measured from its centre
-            (False: that frame's uncorrected circle, as before session 10).
-        phase_mismatch_max: a circle whose lit part's centroid lies more than this
-            fraction of r nearer its centre than the lit area implies
-            (:func:`phase_mismatch`) is refused (``no_candidate``).
-        radius_prior_px, radius_prior_sigma_px: optional known radius and its sigma (px).
-        phase_bias_clip: the phase-bias model clips where the frame's Moon clips
-            (at its own level on the clipped region's boundary): a clipped limb's
-            profile.
-        phase_bias_law: for a faint partial Moon (below ``low_snr``: limb points by
-            the step alone), the phase-bias model's lunar-Lambert L fitted per sector
-            of position angle to the disc's interior
-            (:mod:`~skyhold.vision_pi.law_sectors`) instead of the fixed 0.6.
-        smear_psf: the phase-bias model's PSF is a straight smear (a segment over a
-            round Gaussian) measured on the frame's lit limb where its blur differs
-            by direction, the lit part's shape taken out (:func:`_smear_psf`); False:
-            the elliptical Gaussian of the one-step shape correction, as before.
-        smear_robust: the smear measure's harmonic a + b cos 2 phi + c sin 2 phi is
-            fitted to the per-direction blurs robustly (Tukey's biweight,
-            :func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`; session 11,
-            ``moth``), on the frame and on each model alike; False: least squares.
-        smear_fall_mid: the smear measure's step + ramp search (frame and models) is
-            centred on each ray's middle of the fall's half-maximum run, not its
-            steepest sample (:func:`_fall_mid`; session 11, ``moth2``: a smear's ramp
-            under sharp optics has its steepest sample at a corner); False: as before.
-        directional_low_snr: the step + ramp search also fits the blur by direction
-            below ``low_snr`` (the step alone); False (session 10, ``cres``): a round
-            blur there (the noise of the per-direction blurs reads a round PSF as
-            anisotropic on faint crescents, and the phase-bias model's smear from it
-            moved their circles 3-5 px).
-        directional_pixel_floor: the step + ramp search's blur by direction is used only
-            where its narrowest edge is at least the pixel's own box (variance 1/12
-            px^2): a narrower one is no PSF but the maria's pattern in the per-direction
-            best blurs (wider where a mare's rim lies in the window; session 11, a full
-            Moon under 0.26 px blur read as a 1.4 px smear, 0.64 px off), and the round
-            blur is used (False: any anisotropy above ``ANISOTROPY_MIN``, as before).
-        crescent_smear: on a crescent (phase from the lit fill beyond
-            ``crescent_smear_phase_deg``) at or above ``low_snr`` whose step + ramp
-            search resolved no directional blur, the smear is still measured by
-            :func:`_smear_psf` (its own wide search on every lit-limb ray, with its
-            refusals) and, where found, the phase-bias model uses it and the limb
-            points are measured again with its blur by direction (session 11,
-            ``motc``: the detector's ~24-ray search reads 0.23-0.31 anisotropy on
-            crescents under 4.5-6 px smears that the wide search reads 0.56-0.82); a
-            wide measure along the lit direction is refused (``_smear_psf``'s
-            ``off_lit_axis``). Not on a frame whose carried round blur was used as it
-            came (no search ran there either): there the smear carried with it
-            (:attr:`BlurHint.smear`) is used, if ``crescent_smear_carry``.
-        crescent_smear_carry: a tracked crescent's smear found by ``crescent_smear``
-            is carried to the next frames with its round blur, as a directional blur's
-            smear is, until the tracker's refit (session 12, ``trk``: before, the frames
-            whose carried blur was kept by its check dropped the smear).
-        hull_start: where the first limb circle holds fewer than
-            ``hull_start.CUSPS_ONLY_FRACTION`` of the edge points (the cusps alone:
-            a crescent whose lit limb spans under 180 deg has an enclosing circle
-            inside its limb), it is fitted again from the circle through the edge
-            points' convex hull, and that one kept if it holds more points (session
-            12, ``crem``: such frames were refused by the lit-part test or 10 px off).
-        disagreed_sr_blur: on a crescent (phase from the lit fill beyond
-            ``crescent_smear_phase_deg``) at or above ``low_snr`` (the full step + ramp
-            model; the step alone's blur is low) whose step + ramp circle disagreed with the
-            first moment's and was not kept, the phase-bias correction's step + ramp
-            estimator still uses the round blur that search fitted, not the first
-            moment's width (session 12, ``crem``: on crescents under 2.4-3.0 px
-            blur the first moment's width was 1.55-1.92 px, the search's 2.5-3.1, and
-            the correction left 1.2-1.3 px).
-        hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
-        bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
-    """
-
-    mode: Literal["moon", "colour"] = "moon"
-    detect_sigma: float = 6.0
-    min_snr: float = 10.0
-    min_contrast: float = 8.0
-    noise_floor_dn: float = 0.5
-    min_radius_px: float = 3.0
-    min_area_px: int = 12
-    edge_margin_px: int = 1
-    saturation_dn: float | None = None
-    max_saturated_fraction: float = 0.5
-    size_jump_ratio: float = 0.3
-    roi_factor: float = 2.0
-    method: Literal["auto", "limb", "moments"] = "auto"
-    full_disc_coverage: float = 0.85
-    gibbous_deficit_sigma: float = 10.0
-    gibbous_min_deficit_px: float = 0.3
-    gibbous_shading_sigma: float = 3.0
-    sky_tile_samples: int = 12
-    sky_reuse_drift_sigma: float = 0.5
-    sky_quadratic_min_tiles: int = 48
-    edge_points: int = 96
-    edge_points_low_snr: int = 300
-    low_snr: float = 50.0
-    edge_reach_px: float = 6.0
-    step_ramp_edges: bool = True
-    step_ramp_half_arc_deg: float = 85.0
-    blur_median: bool = True
-    step_ramp_recheck: bool = True
-    step_ramp_recheck_px: float = 0.25
-    step_ramp_recheck_passes: int = 3
-    limb_half_arc_deg: float = 50.0
-    limb_model: bool = True
-    phase_bias: bool = True
-    limb_model_half_arc_deg: float = 60.0
-    limb_model_max_pixels: int = 0
-    limb_model_tol_px: float = 0.005
-    limb_model_passes: int = 2
-    limb_model_repass_px: float = 0.3
-    limb_model_max_move_px: float = 1.0
-    limb_model_max_move_sigma: float = 3.0
-    phase_mismatch_max: float = 0.25
-    full_disc_fill: float = 0.95
-    radius_prior_px: float | None = None
-    radius_prior_sigma_px: float = 0.2
-    phase_bias_clip: bool = True
-    phase_bias_law: bool = True
-    smear_psf: bool = True
-    smear_robust: bool = True
-    smear_fall_mid: bool = True
-    directional_low_snr: bool = False
-    directional_pixel_floor: bool = True
-    crescent_smear: bool = True
-    crescent_smear_phase_deg: float = 105.0
-    crescent_smear_carry: bool = True
-    hull_start: bool = True
-    disagreed_sr_blur: bool = True
-    hsv_low: tuple[int, int, int] = (35, 80, 80)
-    hsv_high: tuple[int, int, int] = (85, 255, 255)
-    bit_depth: int = 10
-
-    def __post_init__(self) -> None:
-        if self.mode not in ("moon", "colour"):
-            raise ValueError(f"mode must be 'moon' or 'colour', not {self.mode!r}")
-        if self.method not in ("auto", "limb", "moments"):
-            raise ValueError(f"method must be auto, limb or moments, not {self.method!r}")
-        if self.detect_sigma <= 0 or self.roi_factor < 1.0:
-            raise ValueError("detect_sigma must be > 0 and roi_factor >= 1")
-
-
-@dataclass(frozen=True)
-class Detection:
-    """The result for one frame. ``u, v, radius`` are NaN unless ``found``.
-
-    Attributes:
-        found: a target position is given.
-        u, v: disc centre (px).
-        radius: disc radius (px).
-        reason: :class:`Reason` (``OK`` when found).
-        method: ``"moments"``, ``"limb"``, ``"colour"`` or ``""``.
-        snr: candidate peak above background in noise sigmas (0 if none).
-        background: background level (DN).
-        noise: background noise (DN).
-        window: the searched window (the whole frame when not tracking).
-        used_roi: the window was a tracking window, not the whole frame.
-        limb_points: edge points used by the circle fit.
-        detail: why not found, in words.
-        sky: the sky model used (Moon mode), for the next frame's ``detect(sky=)``.
-        blur: the blur found (Moon mode, found), for the next frame's ``detect(blur=)``.
-    """
-
-    found: bool
-    u: float = math.nan
-    v: float = math.nan
-    radius: float = math.nan
-    reason: Reason = Reason.NO_CANDIDATE
-    method: str = ""
-    snr: float = 0.0
-    background: float = math.nan
-    noise: float = math.nan
-    window: Window | None = None
-    used_roi: bool = False
-    limb_points: int = 0
-    detail: str = field(default="", compare=False)
-    sky: SkyModel | None = field(default=None, compare=False, repr=False)
-    blur: BlurHint | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True)
-class BlurHint:
-    """The blur found on one frame, for the next frame (a tracker's: the PSF and the
-    seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
-    (px, NaN if not used), used instead of the search over :func:`step_ramp_blurs`
-    when it lies within their range, and the blur by direction where it was resolved
-    (``directional``: a smear or an astigmatic PSF), then used with it. ``checked``:
-    the sigma was carried to this frame and its check (:func:`_blur_trials`) kept it,
-    so it is one measurement confirmed on a second frame's noise: the next frame uses
-    it unchecked (the tracker's refit, every few frames, searches afresh for a PSF
-    that drifted); a sigma found by a search or changed by a check is checked on the
-    next frame. ``smear``: the straight smear the phase-bias model measured with that
-    directional blur (:func:`_smear_psf`), carried with it (its estimate costs five
-    model renders and searches, ~10-40 ms; the directional blur it goes with is
-    carried as measured until the refit too), or the crescent's smear
-    (``DetectorConfig.crescent_smear``) found with the round sigma, used with it where
-    the next frame's check keeps that sigma (``crescent_smear_carry``)."""
-
-    edge_sigma: float = math.nan
-    directional: DirectionalBlur | None = None
-    checked: bool = False
-    smear: Smear | None = None
-
-
-def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:
-    """A not-found detection with its reason."""
-    return Detection(found=False, reason=reason, detail=detail, **kw)  # type: ignore[arg-type]
-
-
-def to_gray(frame: NDArray[np.generic]) -> Frame:
-    """Gray (H, W) view of a gray or BGR/BGRA frame (uint8 or uint16)."""
-    img: Any = frame
-    if img.ndim == 2:
-        return img  # type: ignore[no-any-return]
-    if img.ndim == 3 and img.shape[2] == 3:
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)  # type: ignore[no-any-return]
-    if img.ndim == 3 and img.shape[2] == 4:
-        return cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)  # type: ignore[no-any-return]
-    if img.ndim == 3 and img.shape[2] == 1:
-        return img[:, :, 0]  # type: ignore[no-any-return]
-    raise ValueError(f"frame must be (H, W) or (H, W, 1|3|4), got shape {frame.shape}")
-
-
-def check_frame(frame: object) -> str:
-    """An error message for a frame the detector cannot use, or ``""``."""
-    if not isinstance(frame, np.ndarray):
-        return f"frame is a {type(frame).__name__}, not a numpy array"
-    if frame.dtype not in (np.uint8, np.uint16):
-        return f"frame dtype must be uint8 or uint16, got {frame.dtype}"
-    if frame.ndim not in (2, 3) or (frame.ndim == 3 and frame.shape[2] not in (1, 3, 4)):
-        return f"frame must be (H, W) or (H, W, 1|3|4), got shape {frame.shape}"
-    if frame.shape[0] < 8 or frame.shape[1] < 8:
-        return f"frame too small: {frame.shape}"
-    return ""
-
-
-def saturation_level(dtype: np.dtype[np.generic], config: DetectorConfig) -> float:
-    """The saturated level (DN) of frames of this dtype."""
-    if config.saturation_dn is not None:
-        return config.saturation_dn
-    return 255.0 if dtype == np.uint8 else float(2**config.bit_depth - 1)
-
-
-# ---------------------------------------------------------------- sky
-
-
-@dataclass(frozen=True)
-class SkyModel:
-    """The sky under a window: a plane or a quadratic in the window's normalised
-    coordinates X = (u - w/2) / (w/2), Y = (v - h/2) / (h/2) (DN), and the pixel noise
-    (DN, 1.4826 x the median absolute deviation inside the sky tiles). ``x0, y0``: the
-    window's top-left pixel in the frame (so a tracker can reuse the sky on the next,
-    slightly moved window: :meth:`covers`, :meth:`surface_on`)."""
-
-    coef: FloatArray
-    width: int
-    height: int
-    noise: float
-    tiles: int
-    sky_tiles: int
-    x0: int = 0
-    y0: int = 0
-
-    def surface(self) -> NDArray[np.float32]:
-        """The sky level at every pixel of the window, (height, width) float32."""
-        return self.surface_on(self.x0, self.y0, self.width, self.height)
-
-    def surface_on(self, x0: int, y0: int, width: int, height: int) -> NDArray[np.float32]:
-        """The sky level on the frame's window at (x0, y0) of ``width`` x ``height``
-        px (the same surface, so extrapolated beyond the fitted window)."""
-        c = self.coef.astype(np.float32)
-        sx, sy = max(1.0, self.width / 2), max(1.0, self.height / 2)
-        x = (np.arange(width, dtype=np.float32) + np.float32(x0 - self.x0 - self.width / 2)) / (
-            np.float32(sx)
-        )
-        y = (np.arange(height, dtype=np.float32) + np.float32(y0 - self.y0 - self.height / 2)) / (
-            np.float32(sy)
-        )
-        col = c[0] + c[1] * x
-        row = c[2] * y
-        if c.size == 6:
-            col = col + c[3] * x * x
-            row = row + c[5] * y * y
-            out = col[None, :] + row[:, None] + c[4] * (y[:, None] * x[None, :])
-        else:
-            out = col[None, :] + row[:, None]
-        return np.asarray(out, dtype=np.float32)
-
-    def covers(self, win: Window, margin: float = 0.1) -> bool:
-        """Whether ``win`` lies within the fitted window grown by ``margin`` of its
-        size on every side (a small extrapolation of the surface)."""
-        mx, my = margin * self.width, margin * self.height
-        return (
-            win.x0 >= self.x0 - mx
-            and win.y0 >= self.y0 - my
-            and win.x1 <= self.x0 + self.width + mx
-            and win.y1 <= self.y0 + self.height + my
-        )
-
-    @property
-    def centre_level(self) -> float:
-        """The sky level at the window's centre (DN)."""
-        return float(self.coef[0])
-
-
-def _ring_drift(gray: Frame, surface: NDArray[np.float32], step: int = 3) -> float:
-    """Median of frame minus sky on the window's outer ring (its two outermost rows
-    and columns, every ``step``-th pixel), DN: a reused sky that no longer fits."""
-    ring = np.concatenate(
-        [
-            (gray[:2, ::step] - surface[:2, ::step]).ravel(),
-            (gray[-2:, ::step] - surface[-2:, ::step]).ravel(),
-            (gray[::step, :2] - surface[::step, :2]).ravel(),
-            (gray[::step, -2:] - surface[::step, -2:]).ravel(),
-        ]
-    )
-    return _median(ring)
-
-
-#: sky tiles that must remain outside an excluded disc for the exclusion to apply
-_SKY_TILES_MIN = 12
-
-
-def fit_sky(
-    image: NDArray[np.generic],
-    samples: int = 12,
-    quadratic_min_tiles: int = 48,
-    exclude: tuple[float, float, float] | None = None,
-) -> SkyModel:
-    """The sky as a smooth surface under ``image`` (gray): the window is cut into square
-    tiles of ``samples`` x ``samples`` samples (every k-th pixel, k chosen for about
-    8 tiles across the shorter side), each tile's median is a sky sample, and a plane
-    (a quadratic from ``quadratic_min_tiles`` tiles on) is fitted to them robustly:
-    tiles with a high spread (an edge, a light, the Moon's limb) or a residual beyond
-    3 robust sigmas (the Moon, a light) are dropped, three times. Median tiles follow
-    a light-pollution gradient; the Moon covering < 50 % of a tile leaves its median
-    at the sky. ``exclude`` (u, v, radius px in the image): a disc where the Moon is
-    expected (a tracking window's), whose tiles are not sky samples: in a window two
-    diameters wide the disc is a fifth of the tiles, and a faint Moon's flat inner
-    tiles pass the spread test and lift the quadratic under it (an under-exposed full
-    Moon at 2592x1944 then shrank to r = 73 of 81 px, 8.7 px off)."""
-    h, w = image.shape[:2]
-    k = max(1, round(min(h, w) / (8 * samples)))
-    ts = samples
-    while ts > 2 and (h // (k * ts) < 2 or w // (k * ts) < 2):
-        ts -= 1
-    t = k * ts
-    ny, nx = max(1, h // t), max(1, w // t)
-    oy, ox = (h - ny * t) // 2, (w - nx * t) // 2
-    sub = image[oy : oy + ny * t : k, ox : ox + nx * t : k]
-    tiles: NDArray[np.float32] = np.asarray(
-        sub.reshape(ny, ts, nx, ts).transpose(0, 2, 1, 3).reshape(ny * nx, ts * ts),
-        dtype=np.float32,
-    )
-    med: FloatArray = np.median(tiles, axis=1).astype(np.float64)
-    mad: FloatArray = np.median(np.abs(tiles - med[:, None]), axis=1).astype(np.float64)
-    cx = (ox + (np.arange(nx) + 0.5) * t - 0.5 - w / 2) / max(1.0, w / 2)
-    cy = (oy + (np.arange(ny) + 0.5) * t - 0.5 - h / 2) / max(1.0, h / 2)
-    gx, gy = np.meshgrid(cx, cy)
-    gx, gy = gx.ravel(), gy.ravel()
-    n = ny * nx
-    sky_tile = np.ones(n, dtype=bool)
-    if exclude is not None:
-        eu, ev, er = exclude
-        tu = gx * max(1.0, w / 2) + w / 2  # tile centres, px
-        tv = gy * max(1.0, h / 2) + h / 2
-        sky_tile = np.hypot(tu - eu, tv - ev) > er + 0.75 * t  # no part of the tile inside
-        if int(sky_tile.sum()) < _SKY_TILES_MIN:  # a small window: too few left
-            sky_tile[:] = True
-        n_sky = int(sky_tile.sum())
-    else:
-        n_sky = n
-    if n_sky >= quadratic_min_tiles:
-        a = np.column_stack([np.ones(n), gx, gy, gx * gx, gx * gy, gy * gy])
-    elif n_sky >= 3:
-        a = np.column_stack([np.ones(n), gx, gy])
-    else:
-        a = np.ones((n, 1))
-    ok = sky_tile & (mad <= 2.5 * max(_median(mad[sky_tile]), 0.5))
-    if int(ok.sum()) < a.shape[1]:
-        ok = sky_tile.copy()
-    coef = np.zeros(a.shape[1])
-    for _ in range(3):
-        coef, *_ = np.linalg.lstsq(a[ok], med[ok], rcond=None)
-        res = med - a @ coef
-        s = 1.4826 * _median(np.abs(res[ok]))
-        s = max(s, 0.5 * 1.4826 * _median(mad[ok]) / ts, 0.25)
-        keep = ok & (np.abs(res) < 3.0 * s)
-        if int(keep.sum()) < a.shape[1] or bool(np.array_equal(keep, ok)):
-            break
-        ok = keep
-    full = np.zeros(6)
-    full[: coef.size] = coef
-    out = full if coef.size == 6 else full[:3]
-    noise = 1.4826 * _median(mad[ok])
-    return SkyModel(out, w, h, noise, n, int(ok.sum()))
-
-
-# ---------------------------------------------------------------- circle geometry
-
-
-def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
-    """x with m x = v for a 3 x 3 ``m`` (Cramer's rule in floats: a numpy solve costs
-    more than the fit's arithmetic), or None when singular."""
-    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
-    p, q, w = v.tolist()
-    c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * c0 + b * c1 + c * c2
-    if not abs(det) > 1e-300:
-        return None
-    x = (p * c0 + b * (f * w - q * i) + c * (q * h - e * w)) / det
-    y = (a * (q * i - f * w) + p * c1 + c * (d * w - q * g)) / det
-    z = (a * (e * w - q * h) + b * (q * g - d * w) + p * c2) / det
-    return x, y, z
-
-
-def _quantile(values: FloatArray, q: float) -> float:
-    """The ``q`` quantile (0-1) of a 1-D array by the nearest rank below (a partition:
-    np.percentile and np.median cost ~10x more on the few dozen values used here)."""
-    n = int(values.size)
-    if n == 0:
-        return math.nan
-    k = min(n - 1, max(0, int(q * (n - 1) + 0.5)))
-    return float(np.partition(values, k)[k])
-
-
-def _median(values: FloatArray) -> float:
-    """np.median of a 1-D array (the mean of the two middle values for an even count),
-    by a partition: the same value at a fraction of np.median's per-call cost."""
-    n = int(values.size)
-    if n == 0:
-        return math.nan
-    k = n // 2
-    if n % 2:
-        return float(np.partition(values, k)[k])
-    part = np.partition(values, (k - 1, k))
-    return 0.5 * (float(part[k - 1]) + float(part[k]))
-
-
-def fit_circle(points: FloatArray) -> tuple[float, float, float]:
-    """Least-squares circle through (N, 2) points: algebraic (Kasa) start, then
-    Gauss-Newton on the geometric distances. Returns (u, v, r) px.
-
-    Both are solved by their 3 x 3 normal equations (not an N-row lstsq: the detector
-    fits a few dozen circles a frame)."""
-    mean = points.mean(axis=0)
-    pc = points - mean
-    u = np.empty((3, pc.shape[0]))
-    u[0], u[1], u[2] = pc[:, 0], pc[:, 1], 1.0
-    b = u[0] * u[0] + u[1] * u[1]
-    m = u @ u.T
-    sol = _solve3(m, u @ b)
-    if sol is None:
-        lsq = np.linalg.lstsq(m, u @ b, rcond=None)[0]
-        sol = (float(lsq[0]), float(lsq[1]), float(lsq[2]))
-    cu, cv = sol[0] / 2.0, sol[1] / 2.0
-    r = math.sqrt(max(sol[2] + cu * cu + cv * cv, 1e-12))
-    for _ in range(5):
-        dx, dy = pc[:, 0] - cu, pc[:, 1] - cv
-        d = np.maximum(np.hypot(dx, dy), 1e-9)
-        u[0], u[1] = dx / d, dy / d  # J = -u^T, so J^T J = u u^T
-        step = _solve3(u @ u.T, u @ (d - r))
-        if step is None:
-            break
-        cu, cv, r = cu + step[0], cv + step[1], r + step[2]
-        if abs(step[0]) + abs(step[1]) + abs(step[2]) < 1e-6:
-            break
-    return float(cu + mean[0]), float(cv + mean[1]), float(abs(r))
-
-
-def circle_covariance(points: FloatArray, cu: float, cv: float, r: float) -> FloatArray:
-    """Covariance (3 x 3, px^2) of a least-squares circle (u, v, r) through ``points``:
-    s^2 (J^T J)^-1, J the geometric distances' Jacobian and s their RMS residual (3 dof
-    taken). On a short arc it is long along the direction that moves the centre towards
-    the arc while shrinking the radius, which the arc hardly constrains."""
-    dx, dy = points[:, 0] - cu, points[:, 1] - cv
-    d = np.maximum(np.hypot(dx, dy), 1e-9)
-    jac = np.column_stack([-dx / d, -dy / d, -np.ones_like(d)])
-    n = points.shape[0]
-    s2 = float(np.sum((d - r) ** 2)) / max(1, n - 3)
-    try:
-        return np.asarray(s2 * np.linalg.inv(jac.T @ jac))
-    except np.linalg.LinAlgError:
-        return np.full((3, 3), np.inf)
-
-
-def terminator_deficit(
-    points: FloatArray, cu: float, cv: float, r: float, directions: int = 36
-) -> tuple[float, float, float, FloatArray]:
-    """A gibbous Moon's terminator hidden in a circle through all its edge points.
-
-    Near full phase the terminator lies only r (1 - cos phase) cos^2(phi - theta)
-    inside the limb (phi the position angle, theta the dark side's direction): less
-    than a pixel, so a circle fit takes it for limb and moves towards the lit side (0.6
-    px at 10 deg for r = 40 px). The residuals from the circle (u, v, r) are fitted,
-    linearised, by a circle correction (du, dv, dr) plus ``d`` x max(0, cos(phi -
-    theta))^2 for each of ``directions`` theta; the best theta is kept.
-
-    Returns (d px, its sigma px, theta rad, the correction (du, dv, dr) px)."""
-    dx, dy = points[:, 0] - cu, points[:, 1] - cv
-    dist = np.maximum(np.hypot(dx, dy), 1e-9)
-    res = dist - r
-    cx, cy = dx / dist, dy / dist
-    n = int(points.shape[0])
-    th = np.arange(directions) * (2.0 * math.pi / directions)
-    t = np.clip(np.cos(th)[:, None] * cx[None, :] + np.sin(th)[:, None] * cy[None, :], 0, None)
-    t2 = t * t  # (K, N): the deficit's shape for each direction
-    # res = du cx + dv cy + dr - d t^2 (du = true u - u, ...): the normal equations of
-    # every direction share the circle block
-    base = np.stack([cx, cy, np.ones(n)])  # (3, N)
-    ata = np.empty((directions, 4, 4))
-    ata[:, :3, :3] = base @ base.T
-    cross = -(t2 @ base.T)  # (K, 3)
-    ata[:, :3, 3] = cross
-    ata[:, 3, :3] = cross
-    ata[:, 3, 3] = np.einsum("kn,kn->k", t2, t2)
-    atb = np.empty((directions, 4))
-    atb[:, :3] = base @ res
-    atb[:, 3] = -(t2 @ res)
-    try:
-        sol = np.linalg.solve(ata, atb[:, :, None])[:, :, 0]
-    except np.linalg.LinAlgError:
-        return 0.0, math.inf, 0.0, np.zeros(3)
-    sse = float(res @ res) - np.einsum("kp,kp->k", sol, atb)
-    k = int(np.argmin(sse))
-    s2 = max(float(sse[k]), 0.0) / max(1, n - 4)
-    try:
-        var = float(np.linalg.inv(ata[k])[3, 3]) * s2
-    except np.linalg.LinAlgError:
-        return 0.0, math.inf, 0.0, np.zeros(3)
-    corr: FloatArray = np.asarray(sol[k, :3], dtype=np.float64).copy()
-    return float(sol[k, 3]), math.sqrt(max(var, 0.0)), float(th[k]), corr
-
-
-def phase_mismatch(contour: FloatArray, cu: float, cv: float, r: float) -> tuple[float, float]:
-    """How far the lit part's centroid lies from where a circle (cu, cv, r) puts it.
-
-    A disc of radius r lit at phase angle a (cos a = c) shows a lit area
-    (1 + c) pi r^2 / 2 whose centroid lies 4 r (1 - c) / (3 pi) from the disc's
-    centre towards the lit limb (the limb's half disc and the terminator's half
-    ellipse in closed form): with the lit fraction f = A / (pi r^2), at
-    d = 8 r (1 - f) / (3 pi) whatever the phase. ``contour`` is the lit part's outer
-    contour (px). The threshold's contour lies outside the limb (the blur's reach),
-    which makes f larger and d smaller, and the terminator's shading falls below the
-    threshold before the terminator, which moves the centroid outwards: both make
-    the returned difference larger, so a clearly negative one means a circle that is
-    not the Moon's (one through a crescent's own arc: the centroid 4 px from its
-    centre where the lit area puts it at 14 px).
-
-    Returns (|centroid - centre| - d px, d px)."""
-    m = cv2.moments(contour.astype(np.float32))
-    area = abs(float(m["m00"]))
-    if area <= 0.0 or not r > 0.0:
-        return math.inf, math.nan
-    gu, gv = m["m10"] / m["m00"], m["m01"] / m["m00"]
-    f = min(1.0, area / (math.pi * r * r))
-    d = 8.0 * r * (1.0 - f) / (3.0 * math.pi)
-    return math.hypot(gu - cu, gv - cv) - d, d
-
-
-def disc_fill(contour: FloatArray, cu: float, cv: float, r: float) -> float:
-    """The lit part's area over the disc's, pi (r + g)^2 (0-1 and a little above for
-    noise), ``contour`` the lit part's outer contour (px) and g how far it lies
-    outside the limb circle (cu, cv, r) (the blur's reach at the threshold: the
-    contour's upper quartile of radial distances, on the limb at any phase past a
-    crescent's), so the threshold's growth does not count as lit area. A full Moon
-    fills its circle (f ~ 1), a Moon at phase angle a fills (1 + cos a) / 2."""
-    m = cv2.moments(contour.astype(np.float32))
-    grow = max(0.0, _quantile(np.hypot(contour[:, 0] - cu, contour[:, 1] - cv) - r, 0.75))
-    big = max(r + grow, 1e-6)
-    return abs(float(m["m00"])) / (math.pi * big * big)
-
-
-def centroid_tolerance(r: float, blur: float) -> float:
-    """How far (px) a full disc's binary centroid may lie from its limb circle's
-    centre: max(0.5 px, 2 % r) for the pixels, plus 0.25 ``blur`` (px) for maria on
-    the limb: the threshold's contour (at ~10 % of the limb's level) moves in by
-    sigma [Phi^-1(0.9) - Phi^-1(1 - 0.1 / 0.45)] ~ 0.5 sigma along a mare of albedo 0.45,
-    and a mare over a quarter of the limb moves the centroid by 0.45 of that."""
-    return max(0.5, 0.02 * r) + 0.25 * blur
-
-
-def angular_coverage(points: FloatArray, cu: float, cv: float, bins: int = 36) -> float:
-    """Fraction of the full turn around (cu, cv) covered by the points (0-1)."""
-    ang = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
-    idx = ((ang + math.pi) / (2 * math.pi) * bins).astype(np.int64) % bins
-    return float(np.unique(idx).size) / bins
-
-
-@dataclass(frozen=True)
-class Edges:
-    """Sub-pixel edge points (N, 2) px, and per point the width (sigma, px) of the
-    profile's fall and the inside level (DN above the sky)."""
-
-    points: FloatArray
-    sigma: FloatArray
-    inner: FloatArray
-
-    def __len__(self) -> int:
-        return int(self.points.shape[0])
-
-    def subset(self, sel: NDArray[np.bool_]) -> Edges:
-        return Edges(self.points[sel], self.sigma[sel], self.inner[sel])
-
-
-def subpixel_edges(
-    image: NDArray[np.float32],
-    contour: FloatArray,
-    centre: tuple[float, float],
-    reach: float = 6.0,
-    step: float = 0.5,
-    min_inner_fraction: float = 0.1,
-    half_window: float = 3.0,
-) -> Edges:
-    """Sub-pixel edge points on the sky-subtracted ``image``: along the ray from
-    ``centre`` through each contour point (sampled every ``step`` px within ``reach``
-    px), where the profile falls: the first moment of its fall within ``half_window``
-    px of the steepest point (for a blurred step, the true edge, whatever its height,
-    so a dimmed or dark stretch of the limb does not move it). The fall's second
-    moment gives the blur.
-
-    Points whose fastest fall is at the end of the ray are dropped, and so are points
-    whose inside level (brightest inner sample) is below ``min_inner_fraction`` of the
-    brightest edges' (the thin cusps, the dim terminator)."""
-    cu, cv = centre
-    d = contour - np.array([cu, cv])
-    dist = np.hypot(d[:, 0], d[:, 1])
-    keep = dist > 1.0
-    contour, d, dist = contour[keep], d[keep], dist[keep]
-    empty = np.empty(0)
-    if contour.shape[0] == 0:
-        return Edges(np.empty((0, 2)), empty, empty)
-    unit = d / dist[:, None]
-    offsets = np.arange(-reach, reach + step / 2, step)  # along the outward ray
-    xs = (contour[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
-    ys = (contour[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
-    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.astype(np.float64)
-    inner = prof[:, : offsets.size // 2 + 1].max(axis=1)
-    fall = prof[:, :-1] - prof[:, 1:]
-    k = np.argmax(fall, axis=1)
-    n = fall.shape[1]
-    ok = (inner > 0) & (k > 0) & (k < n - 1)
-    if ok.any():
-        ok &= inner >= min_inner_fraction * _quantile(inner[ok], 0.9)
-    rows = np.nonzero(ok)[0]
-    # edge = first moment of the fall (the line spread function) within +-half_window
-    # of its peak: unbiased for a symmetric PSF, and insensitive to the bilinear
-    # interpolation's kinks, unlike a parabolic peak
-    half = max(1, round(half_window / step))
-    idx = k[rows, None] + np.arange(-half, half + 1)[None, :]
-    valid = (idx >= 0) & (idx < n)
-    f = np.where(valid, fall[rows[:, None], np.clip(idx, 0, n - 1)], 0.0)
-    f = np.clip(f, 0.0, None)
-    mid = offsets[np.clip(idx, 0, n - 1)] + 0.5 * step  # fall[j] is between samples j, j+1
-    wsum = np.maximum(f.sum(axis=1), 1e-12)
-    t = (f * mid).sum(axis=1) / wsum
-    var = (f * (mid - t[:, None]) ** 2).sum(axis=1) / wsum
-    pts = contour[rows] + unit[rows] * t[:, None]
-    return Edges(np.asarray(pts, dtype=np.float64), np.sqrt(var), inner[rows])
-
-
-_SQRT_2PI = math.sqrt(2.0 * math.pi)
-
-
-def step_ramp_edges(
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    sigmas: tuple[float, ...],
-    reach: float = 6.0,
-    step: float = 0.5,
-    inside_sigmas: float = 2.0,
-    outside_sigmas: float = 3.0,
-    search_px: float = 1.5,
-    search_rays: int = 24,
-    search_on: FloatArray | None = None,
-    full_model: bool = True,
-    directional: DirectionalBlur | None = None,
-    median_choice: bool = False,
-    directional_fit: bool = True,
-    pixel_floor: bool = False,
-) -> tuple[Edges, float, DirectionalBlur | None]:
-    """Sub-pixel limb points by a local model of each ray's profile: the surface
-    brightness just inside the limb as a level plus a linear ramp, cut at the limb
-    ``e`` and blurred by a Gaussian of ``sigma`` px, over a constant (the sky's
-    residual): p(x) = a Phi(z) + b sigma (z Phi(z) + phi(z)) + c, z = (e - x) / sigma
-    (x along the outward ray, px). Fitted on the samples from ``inside_sigmas`` sigma
-    (+1 px) inside to ``outside_sigmas`` sigma (+1 px) outside the steepest fall; (a, b, c) are
-    linear, ``e`` is searched within max(``search_px``,
-    ``sigma``) of the steepest fall: 7 positions, then 5 around the best at half
-    the spacing, refined by a parabola through the residuals.
-
-    Why: limb darkening (a Minnaert disc falls as mu^(2k - 1) towards its limb) and
-    maria or cloud just inside the limb make the profile's fall asymmetric; the first
-    moment of the fall (:func:`subpixel_edges`) then moves inward by an amount that
-    changes round the limb (-0.8 to +0.3 px at r = 20 px) and the centre with it. The
-    ramp takes up the inner slope, so only the step at the limb places ``e``.
-    The blur is measured by the same model: of ``sigmas`` (px,
-    :func:`step_ramp_blurs`), the one whose fits leave the least residual on the same
-    samples (the windows are those of the widest), on every k-th ray for about
-    ``search_rays`` of them when there are more than twice that, or of ``search_on``
-    (points near the limb, e.g. the first-moment limb points: a terminator's gradual
-    fall, which no blur fits, would otherwise vote). ``full_model`` False fits the
-    blurred step alone (a = the only parameter): less noise, for a faint limb.
-    The same search also fits the blur as a function of direction
-    (:mod:`skyhold.vision_pi.edge_blur`: a smear or an astigmatic PSF blurs the limb
-    more in one direction); where that is resolvable, each ray is fitted with its own
-    direction's blur, and ``directional`` (e.g. the last frame's) skips the search.
-    ``median_choice``: the round blur is the one most rays fit best
-    (:func:`skyhold.vision_pi.blur_median.median_blur`: with the least summed
-    residual, a few rays with a mare in the blur zone choose it).
-    ``directional_fit`` False: a round blur only (no directional fit on the search).
-    ``pixel_floor``: a directional model whose narrowest edge is sharper than the
-    pixel's own box (sigma^2 < ``PIXEL_VARIANCE`` in some direction) is not a PSF (the
-    maria's pattern in the best blurs: wider where a mare's rim lies in the window) and
-    is not used: the round blur instead.
-    Returns (edges, sigma px, the directional model or None): the points, the sigma
-    for each, and the step height ``a`` (DN) as ``inner``; rays whose step is not
-    positive or whose best ``e`` is at the search's end are dropped; sigma is the
-    model's rms blur where the model is used."""
-    args = (reach, step, inside_sigmas, outside_sigmas, search_px, full_model)
-    pool = rays if search_on is None else search_on
-    lo, hi = min(sigmas), max(sigmas)
-    if (
-        directional is None
-        and len(sigmas) > 1
-        and (search_on is not None or rays.shape[0] > 2 * search_rays)
-    ):
-        sub = pool[:: max(1, pool.shape[0] // search_rays)]
-        found = _step_ramp_search(image, sub, centre, sigmas, *args)
-        model = (
-            fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas)
-            if directional_fit
-            else None
-        )
-        if (
-            model is not None
-            and model.anisotropy >= ANISOTROPY_MIN
-            and not (pixel_floor and model.min_sigma**2 < PIXEL_VARIANCE)
-        ):
-            directional = model
-        else:
-            k = median_blur(found.sse, found.ok) if median_choice else None
-            sigmas = (float(found.sigmas[_best_blur(found)[0] if k is None else k]),)
-    if directional is not None:  # its own range (a hint comes with one trial blur)
-        lo = max(_BLUR_FLOOR_PX, min(lo, directional.min_sigma))
-        hi = max(hi, directional.max_sigma)
-        edges = _directional_edges(image, rays, centre, directional, lo, hi, args)
-        return edges, directional.mean_sigma, directional
-    edges, sigma, _ = _step_ramp_fit(image, rays, centre, sigmas, *args)
-    return edges, sigma, None
-
-
-#: ratio between the blurs a directional model's rays are snapped to
-_DIRECTIONAL_GRID_RATIO = 1.1
-
-
-def _directional_edges(
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    model: DirectionalBlur,
-    lo: float,
-    hi: float,
-    args: tuple[float, float, float, float, float, bool],
-) -> Edges:
-    """Each ray's step + ramp edge at its own direction's blur (snapped to a grid of
-    ratio 1.1 within [lo, hi] px; one search over the blurs in use, each ray's
-    column taken)."""
-    d = rays - np.array(centre)
-    phi = np.arctan2(d[:, 1], d[:, 0])
-    want = model.sigma(phi, lo, hi)
-    steps = np.rint(np.log(want / lo) / math.log(_DIRECTIONAL_GRID_RATIO))
-    grid, col = np.unique(lo * _DIRECTIONAL_GRID_RATIO**steps, return_inverse=True)
-    found = _step_ramp_search(image, rays, centre, tuple(float(g) for g in grid), *args)
-    # rays within 1 px of the centre were dropped by the search: map columns to its rays
-    col = col[np.hypot(d[:, 0], d[:, 1]) > 1.0]
-    rows = np.arange(found.rays.shape[0])
-    sel = found.ok[rows, col]
-    e = found.e[rows, col]
-    pts = found.rays[sel] + found.unit[sel] * e[sel, None]
-    return Edges(
-        np.asarray(pts, dtype=np.float64),
-        np.asarray(grid[col][sel], dtype=np.float64),
-        np.asarray(found.height[rows, col][sel], dtype=np.float64),
-    )
-
-
-def _cramer_sym3(
-    m: tuple[FloatArray, ...], b: tuple[FloatArray, FloatArray, FloatArray]
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """x with M x = b for many symmetric 3 x 3 M at once (elementwise arrays
-    m = (m00, m01, m02, m11, m12, m22)), by cofactors; singular -> 0."""
-    m00, m01, m02, m11, m12, m22 = m
-    c00 = m11 * m22 - m12 * m12
-    c01 = m02 * m12 - m01 * m22
-    c02 = m01 * m12 - m02 * m11
-    c11 = m00 * m22 - m02 * m02
-    c12 = m01 * m02 - m00 * m12
-    c22 = m00 * m11 - m01 * m01
-    det = m00 * c00 + m01 * c01 + m02 * c02
-    inv = np.where(np.abs(det) > 1e-12, 1.0 / np.where(det == 0, 1.0, det), 0.0)
-    b0, b1, b2 = b
-    x0 = (c00 * b0 + c01 * b1 + c02 * b2) * inv
-    x1 = (c01 * b0 + c11 * b1 + c12 * b2) * inv
-    x2 = (c02 * b0 + c12 * b1 + c22 * b2) * inv
-    return x0, x1, x2
-
-
-_Z_STEP = 1.0 / 64.0
-_Z_MAX = 12.0
-_Z_GRID = np.arange(-_Z_MAX, _Z_MAX + _Z_STEP / 2, _Z_STEP)
-#: the blurred unit step Phi(z) and the blurred unit ramp z Phi(z) + phi(z) on _Z_GRID
-_PHI = 0.5 * (1.0 + np.array([math.erf(z / math.sqrt(2.0)) for z in _Z_GRID]))
-_STEP_TABLE = _PHI.astype(np.float32)
-_RAMP_TABLE = (_Z_GRID * _PHI + np.exp(-0.5 * _Z_GRID**2) / _SQRT_2PI).astype(np.float32)
-
-
-def _step_ramp_sse(
-    xw: NDArray[np.float32],
-    yw: NDArray[np.float32],
-    ww: NDArray[np.float32],
-    cand: FloatArray,
-    sigma: FloatArray,
-    full_model: bool = True,
-) -> tuple[FloatArray, FloatArray]:
-    """Residual sum of squares and step height of the step + ramp model with its edge
-    at each of ``cand`` (N, K) px and blur ``sigma`` (K,) px, on each ray's window
-    samples (positions ``xw``, values ``yw``, weights 0/1 ``ww``: (N, W)). Phi and
-    the ramp by linear interpolation in 1/64-sigma tables (float32: the sums need
-    ~1e-4 relative)."""
-    sg = np.asarray(sigma, dtype=np.float32)[None, :, None]
-    f = (cand.astype(np.float32)[:, :, None] - xw[:, None, :]) / (sg * np.float32(_Z_STEP))
-    f += np.float32(_Z_MAX / _Z_STEP)
-    np.clip(f, 0.0, _Z_GRID.size - 1.001, out=f)
-    i = f.astype(np.int32)
-    f -= i
-    s0 = _STEP_TABLE[i]
-    st = s0 + f * (_STEP_TABLE[i + 1] - s0)
-    r0 = _RAMP_TABLE[i]
-    rp = (r0 + f * (_RAMP_TABLE[i + 1] - r0)) * sg
-    w = ww[:, None, :]
-    y = (yw * ww)[:, None, :]
-    sw = st * w
-    rw = rp * w
-    shape = cand.shape
-    m = (
-        (sw * st).sum(-1, dtype=np.float64),
-        sw.sum(-1, dtype=np.float64),
-        (sw * rp).sum(-1, dtype=np.float64),
-        np.broadcast_to(ww.sum(-1, dtype=np.float64)[:, None], shape),
-        rw.sum(-1, dtype=np.float64),
-        (rw * rp).sum(-1, dtype=np.float64),
-    )
-    b = (
-        (st * y).sum(-1, dtype=np.float64),
-        np.broadcast_to(y.sum(-1, dtype=np.float64), shape),
-        (rp * y).sum(-1, dtype=np.float64),
-    )
-    yy = (y * y).sum(-1, dtype=np.float64)
-    if not full_model:  # the blurred step alone
-        a0 = np.where(m[0] > 1e-12, b[0] / np.where(m[0] > 1e-12, m[0], 1.0), 0.0)
-        return np.asarray(yy - a0 * b[0]), np.asarray(a0)
-    x = _cramer_sym3(m, b)
-    sse = yy - (x[0] * b[0] + x[1] * b[1] + x[2] * b[2])
-    return np.asarray(sse), np.asarray(x[0])
-
-
-def _step_ramp_search_numpy(
-    xw: NDArray[np.float32],
-    yw: NDArray[np.float32],
-    ww: NDArray[np.float32],
-    e0: FloatArray,
-    sg: FloatArray,
-    search_px: float,
-    full_model: bool = True,
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """The step + ramp edge search (numpy; :mod:`skyhold.vision_pi.step_ramp_kernel` is
-    the compiled one): per ray (windows ``xw, yw, ww`` (N, W), steepest fall ``e0``)
-    and blur of ``sg`` (S,): 7 candidates within max(``search_px``, sigma) of ``e0``,
-    5 around the best at half the spacing, a parabola through the residuals.
-    Returns edge px, residual sum of squares, step height and validity, each (N, S)."""
-    nr, ns = xw.shape[0], sg.size
-    n2, s2 = np.arange(nr)[:, None], np.arange(ns)[None, :]
-    centre_e = np.repeat(e0[:, None], ns, axis=1)  # (N, S)
-    half = np.maximum(search_px, sg)  # (S,)
-    ok = np.ones((nr, ns), dtype=bool)
-    e = best_sse = best_h = centre_e
-    for stage, nk in enumerate((7, 5)):
-        base = np.linspace(-1.0, 1.0, nk)
-        cand = centre_e[:, :, None] + half[None, :, None] * base[None, None, :]  # (N,S,K)
-        sse, height = _step_ramp_sse(
-            xw, yw, ww, cand.reshape(nr, ns * nk), np.repeat(sg, nk), full_model
-        )
-        sse, height = sse.reshape(nr, ns, nk), height.reshape(nr, ns, nk)
-        j = np.argmin(sse, axis=2)
-        if stage == 0:
-            ok &= (j > 0) & (j < nk - 1)  # the edge is not within the search
-        jc = np.clip(j, 1, nk - 2)
-        spacing = 2.0 * half / (nk - 1)
-        if stage == 1:
-            lo, mid, hi = sse[n2, s2, jc - 1], sse[n2, s2, jc], sse[n2, s2, jc + 1]
-            den = lo - 2.0 * mid + hi
-            frac = np.where(den > 0, 0.5 * (lo - hi) / np.where(den > 0, den, 1.0), 0.0)
-            e = cand[n2, s2, jc] + np.clip(frac, -1.0, 1.0) * spacing[None, :]
-            best_sse, best_h = mid, height[n2, s2, jc]
-        centre_e = cand[n2, s2, jc]
-        half = spacing  # the next stage spans +-1 spacing around the best
-    ok &= best_h > 0
-    return e, best_sse, best_h, ok
-
-
-_SEARCH: Any = COMPILED_SEARCH if COMPILED_SEARCH is not None else _step_ramp_search_numpy
-
-
-def warm_up() -> None:
-    """Load (on a fresh install: compile, ~1.7 s) the compiled step + ramp kernel now
-    rather than on the first frame; a no-op without numba. Compiles the kernel itself,
-    whichever search :func:`use_search` chose."""
-    if COMPILED_SEARCH is not None:
-        one = np.zeros((1, 4))
-        COMPILED_SEARCH(one, one, one, np.zeros(1), np.ones(1), 1.5, True)
-
-
-_WINDOW_DTYPE: Any = np.float64 if COMPILED_SEARCH is not None else np.float32
-
-
-def use_search(compiled: bool) -> None:
-    """The step + ramp search by the compiled kernel (when numba has it) or by numpy
-    (same edges within 1e-3 px). A service runs numpy while the kernel compiles on
-    another thread (a call to a kernel being compiled waits for the whole compile:
-    seconds on a fresh install), and switches between frames on its own thread."""
-    global _SEARCH, _WINDOW_DTYPE
-    if compiled and COMPILED_SEARCH is not None:
-        _SEARCH, _WINDOW_DTYPE = COMPILED_SEARCH, np.float64
-    else:
-        _SEARCH, _WINDOW_DTYPE = _step_ramp_search_numpy, np.float32
-
-
-def _step_ramp_fit(
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    sigmas: tuple[float, ...],
-    reach: float = 6.0,
-    step: float = 0.5,
-    inside_sigmas: float = 2.0,
-    outside_sigmas: float = 3.0,
-    search_px: float = 1.5,
-    full_model: bool = True,
-) -> tuple[Edges, float, list[float]]:
-    """:func:`step_ramp_edges` for each blur of ``sigmas`` at once (windows set by
-    the widest): the edges at the blur whose fits leave the least mean squared
-    residual on those same samples, that blur (px) and each blur's cost (DN^2 per
-    sample, over the rays every blur fits)."""
-    found = _step_ramp_search(
-        image, rays, centre, sigmas, reach, step, inside_sigmas, outside_sigmas, search_px,
-        full_model,
-    )  # fmt: skip
-    empty = np.empty(0)
-    if found.rays.shape[0] == 0 or found.sigmas.size == 0:
-        return Edges(np.empty((0, 2)), empty, empty), float(found.sigmas.max(initial=1.0)), []
-    k, costs = _best_blur(found)
-    sel = found.ok[:, k]
-    pts = found.rays[sel] + found.unit[sel] * found.e[sel, k, None]
-    sigma = float(found.sigmas[k])
-    edges = Edges(
-        np.asarray(pts, dtype=np.float64), np.full(int(sel.sum()), sigma), found.height[sel, k]
-    )
-    return edges, sigma, costs
-
-
-@dataclass(frozen=True)
-class _RaySearch:
-    """The step + ramp search on rays for several blurs: the rays kept (N, 2) px (not
-    within 1 px of the centre), their outward unit vectors (N, 2) and directions phi
-    (N,) rad, and per ray and blur of ``sigmas`` (S,) px the edge along the ray
-    ``e``, residual sum of squares ``sse``, step height ``height`` (N, S) and
-    validity ``ok``; ``samples``: mean samples in a window."""
-
-    rays: FloatArray
-    unit: FloatArray
-    phi: FloatArray
-    sigmas: FloatArray
-    e: FloatArray
-    sse: FloatArray
-    height: FloatArray
-    ok: NDArray[np.bool_]
-    samples: float
-
-
-def _best_blur(found: _RaySearch) -> tuple[int, list[float]]:
-    """The blur (index) whose fits leave the least mean squared residual on the rays
-    every blur fits, and each blur's cost (DN^2 per sample)."""
-    ok, best_sse, samples, sg = found.ok, found.sse, found.samples, found.sigmas
-    common = ok.all(axis=1)
-    if common.any():
-        costs = [float(c) / samples for c in best_sse[common].mean(axis=0)]
-    else:
-        costs = [
-            float(np.mean(best_sse[ok[:, k], k])) / samples if ok[:, k].any() else math.inf
-            for k in range(sg.size)
-        ]
-    return int(np.argmin(costs)), costs
-
-
-def _step_ramp_search(
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    sigmas: tuple[float, ...],
-    reach: float = 6.0,
-    step: float = 0.5,
-    inside_sigmas: float = 2.0,
-    outside_sigmas: float = 3.0,
-    search_px: float = 1.5,
-    full_model: bool = True,
-    window_sigma: float | None = None,
-    fall_mid: bool = False,
-) -> _RaySearch:
-    """Sample each ray's profile (one cv2.remap), take one window per ray around its
-    steepest fall (set by the widest blur, so all blurs are compared on the same
-    samples; ``window_sigma`` px, if wider, sets them instead) and run the step + ramp
-    search for every blur. ``fall_mid``: around the middle of the fall's half-maximum
-    run instead (:func:`_fall_mid`: a smear's edge is a ramp whose fall is flat, the
-    steepest sample anywhere on it)."""
-    cu, cv = centre
-    d = rays - np.array([cu, cv])
-    dist = np.hypot(d[:, 0], d[:, 1])
-    keep = dist > 1.0
-    rays, d, dist = rays[keep], d[keep], dist[keep]
-    sg = np.asarray(sigmas, dtype=np.float64)
-    if rays.shape[0] == 0 or sg.size == 0:
-        none = np.empty((0, sg.size))
-        return _RaySearch(
-            np.empty((0, 2)), np.empty((0, 2)), np.empty(0), sg, none, none, none,
-            np.empty((0, sg.size), dtype=bool), 1.0,
-        )  # fmt: skip
-    unit = d / dist[:, None]
-    offsets = np.arange(-reach, reach + step / 2, step)
-    xs = (rays[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
-    ys = (rays[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
-    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    fall = prof[:, :-1] - prof[:, 1:]
-    if fall_mid:
-        mid = _fall_mid(np.asarray(fall, dtype=np.float64))
-        k0 = np.rint(mid).astype(np.intp)
-        e0 = offsets[0] + (mid + 0.5) * step
-    else:
-        k0 = np.argmax(fall, axis=1)
-        e0 = offsets[k0] + 0.5 * step
-    # one window per ray (around the steepest fall), so the candidates' residuals
-    # are sums over the same samples
-    ws = max(float(sg.max()), window_sigma or 0.0)
-    n_in = math.ceil((inside_sigmas * ws + 1.0) / step)
-    n_out = math.ceil((outside_sigmas * ws + 1.0) / step) + 1
-    idx = k0[:, None] + np.arange(-n_in + 1, n_out + 1)[None, :]
-    m = offsets.size
-    ww = ((idx >= 0) & (idx < m)).astype(_WINDOW_DTYPE)
-    idx = np.clip(idx, 0, m - 1)
-    rows = np.arange(rays.shape[0])[:, None]
-    xw = offsets[idx].astype(_WINDOW_DTYPE)
-    yw = np.asarray(prof[rows, idx], dtype=_WINDOW_DTYPE)
-    e, best_sse, best_h, ok = _SEARCH(xw, yw, ww, e0, sg, search_px, full_model)
-    samples = max(1.0, float(ww.sum(-1).mean()))
-    phi = np.arctan2(unit[:, 1], unit[:, 0])
-    return _RaySearch(rays, unit, phi, sg, e, best_sse, best_h, ok, samples)
-
-
-def _fall_mid(fall: FloatArray) -> FloatArray:
-    """Per row of ``fall`` (N, M) (a profile's fall between samples), the middle
-    (fractional index) of the run of samples around its maximum that fall by at least
-    half that maximum. A Gaussian edge's fall peaks at the edge, and this is its
-    peak. A straight smear's edge is a ramp of the smear's length whose fall is flat
-    (the box's, rounded by the optics' sigma): its largest sample lies anywhere on it,
-    at a corner when the optics are sharp (a 6.4 px ramp under s0 0.3 px), and the
-    step + ramp search, which looks for the edge within max(1.5 px, sigma) of it, then
-    does not reach the ramp's middle (half the box, sqrt(3) sigma away) at the blurs
-    near the smear's own. The middle of the half-maximum run is the ramp's middle for
-    any optics sigma. The run is that of the fall smoothed over one pixel (a 1-2-1 tent
-    on the half-pixel samples): under sharp optics the image's pixels carry the ramp in
-    pixel-sized lumps (a segment over a 0.3 px Gaussian on the pixel grid is a
-    rasterised line), which broke the run of the raw fall short on some rays and made
-    the models' measure jump below s0 ~0.33 px (1.15 -> 1.62 px^2 from s0 0.30 to
-    0.34 on a 5.5 px smear; smoothed 1.73 -> 1.70)."""
-    n, m = fall.shape
-    rows = np.arange(n)
-    if m >= 3:
-        sm = fall.copy()
-        sm[:, 1:-1] = 0.25 * fall[:, :-2] + 0.5 * fall[:, 1:-1] + 0.25 * fall[:, 2:]
-        fall = sm
-    k0 = np.argmax(fall, axis=1)
-    half = 0.5 * fall[rows, k0]
-    below = fall < half[:, None]
-    j = np.arange(m)[None, :]
-    left = np.where(below & (j < k0[:, None]), j, -1).max(axis=1) + 1
-    right = np.where(below & (j > k0[:, None]), j, m).min(axis=1) - 1
-    return np.asarray(0.5 * (left + right), dtype=np.float64)
-
-
-_BLUR_FLOOR_PX = 0.3
-
-
-def step_ramp_blurs(measured: float, floor: float = _BLUR_FLOOR_PX) -> tuple[float, ...]:
-    """The blurs (px) that :func:`step_ramp_edges` tries for a limb whose first-moment
-    edges measured ``measured`` px: max(floor, measured x 0.3 .. 1.6). That measure
-    is not the PSF: limb darkening inside the limb widens it (1.0 px for a 0.23 px
-    blur on a Minnaert disc at r = 20 px), the window truncates it (1.84 px for 2.84)."""
-    return tuple(sorted({max(floor, f * measured) for f in (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.6)}))
-
-
-#: ratio between a carried blur and its two neighbours tried on the next frame (the
-#: finer spacing of :func:`step_ramp_blurs`)
-_BLUR_BRACKET = 1.25
-#: rays of a carried blur's check (as many as :func:`step_ramp_edges`' search)
-_BLUR_CHECK_RAYS = 24
-
-
-def _blur_trials(
-    prior: BlurHint | None,
-    blurs: tuple[float, ...],
-    image: NDArray[np.float32],
-    rays: FloatArray,
-    centre: tuple[float, float],
-    sr_args: Mapping[str, object],
-) -> tuple[tuple[float, ...], DirectionalBlur | None]:
-    """The blurs (px) for this frame's :func:`step_ramp_edges` (one: no search) and the
-    directional model it is to use, given the blur carried from the last frame (a
-    tracker's, None: none) and this frame's range ``blurs`` (:func:`step_ramp_blurs`);
-    ``rays``, ``centre`` and ``sr_args`` (reach, search_on, full_model) as that call's.
-
-    The PSF changes over seconds (seeing, focus), so the carried blur is close to
-    this frame's, but one measurement can be off (a mare on the limb fitted 0.31 px on
-    a 1.04 px limb at a lock) and, echoed back unchecked, it held that error on every
-    tracked frame until the next full search (0.40 px on a half Moon at 2592x1944,
-    0.04-0.10 re-measured). So it is checked against this frame: the step + ramp
-    search at it and its neighbours x / 1.25 (the search's rays, on the windows of a
-    search over all of ``blurs``, so the blurs compare as they would there); the best
-    of the three is this frame's blur, unless it is an end of the bracket (not the
-    floor): the minimum may lie beyond, so the whole range is searched. No directional
-    fit on the bracket (three blurs cannot range the 1.44 ratio it resolves; a round
-    blur carried means the last search resolved none): a smear is found by the whole
-    search, as before. A directional model is used as carried, as is a blur already
-    checked (:attr:`BlurHint.checked`: this costs a 3-blur search, ~0.3 ms at
-    2592x1944, 4 % of a tracked half Moon, once per blur found); a blur without the
-    step + ramp fit (NaN) or outside this frame's range: the whole range."""
-    if prior is None or not blurs[0] <= prior.edge_sigma <= blurs[-1]:
-        return blurs, None
-    if prior.directional is not None:
-        return (prior.edge_sigma,), prior.directional
-    s = prior.edge_sigma
-    if prior.checked:
-        return (s,), None  # confirmed on the frame it was carried to
-    bracket = tuple(sorted({max(_BLUR_FLOOR_PX, s / _BLUR_BRACKET), s, s * _BLUR_BRACKET}))
-    search_on = sr_args.get("search_on")
-    pool = search_on if isinstance(search_on, np.ndarray) else rays
-    sub = pool[:: max(1, pool.shape[0] // _BLUR_CHECK_RAYS)]
-    found = _step_ramp_search(
-        image,
-        sub,
-        centre,
-        bracket,
-        reach=float(sr_args["reach"]),  # type: ignore[arg-type]
-        full_model=bool(sr_args["full_model"]),
-        window_sigma=blurs[-1],
-    )
-    # the same rule as the search's (median_choice: the blur most rays fit best), on
-    # the bracket's grid (a carried blur stays the one carried unless another fits)
-    choice = median_blur(found.sse, found.ok) if sr_args.get("median_choice") else None
-    k = _best_blur(found)[0] if choice is None else choice
-    if k == len(bracket) - 1 or (k == 0 and bracket[0] > _BLUR_FLOOR_PX):
-        return blurs, None  # the best blur may lie beyond the bracket: search them all
-    return (bracket[k],), None
-
-
-def position_angles(
-    points: FloatArray, centre: tuple[float, float], direction: float
-) -> FloatArray:
-    """Position angles (rad) of ``points`` (N, 2) px about ``centre`` (u, v) px, from
-    ``direction`` (rad, image angle), wrapped to [-pi, pi)."""
-    ang = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0]) - direction
-    return np.asarray((ang + math.pi) % (2.0 * math.pi) - math.pi, dtype=np.float64)
-
-
-def psf_sigma(edge_sigma: float) -> float:
-    """The PSF's Gaussian sigma (px) from a limb edge's fitted width ``edge_sigma`` px:
-    less the pixel's own box (variance 1/12 px^2), at least 0.3 px."""
-    return math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
-
-
-def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) -> float:
-    """How much a least-squares centre sigma understates the truth when the circle's
-    radial residuals are correlated along the limb: sqrt((1 + rho) / (1 - rho)) for
-    their lag-1 autocorrelation rho in position-angle order (an AR(1) sequence's
-    variance inflation of a mean), between 1 and sqrt(N)."""
-    n = int(points.shape[0])
-    if n < 4:
-        return 1.0
-    order = np.argsort(np.arctan2(points[:, 1] - cv, points[:, 0] - cu))
-    res = np.hypot(points[order, 0] - cu, points[order, 1] - cv) - r
-    res = res - res.mean()
-    den = float(res @ res)
-    if not den > 0:
-        return 1.0
-    rho = min(0.99, max(0.0, float(res[1:] @ res[:-1]) / den))
-    return min(math.sqrt(n), math.sqrt((1.0 + rho) / (1.0 - rho)))
-
-
-def arc_weights(points: FloatArray, centre: tuple[float, float], r: float) -> FloatArray:
-    """Per limb point, the length of limb (px, at most 1) it stands for: half the
-    angular gaps to its neighbours in position angle from ``centre``, times ``r``.
-
-    Why: the rays are the contour's points evenly along it, and a partial Moon's
-    contour runs along the terminator too, whose rays from the centre cross the limb
-    near the cusps: there the rays crowd (twice the density of the lit direction's on
-    the under-exposed half Moons at 640x480), their samples share pixels and their
-    errors are correlated, so a circle weighted per ray counts the cusps' pixels twice.
-    One vote per pixel of limb: a point's weight is the arc it covers, capped at the
-    ~1 px across which its ray's (bilinear) samples draw on the image."""
-    n = int(points.shape[0])
-    if n < 2:
-        return np.ones(n)
-    ang = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
-    order = np.argsort(ang)
-    gaps = np.diff(ang[order])
-    left = np.concatenate([gaps[:1], gaps])
-    right = np.concatenate([gaps, gaps[-1:]])
-    out = np.empty(n)
-    out[order] = np.minimum(0.5 * (left + right) * r, 1.0)
-    return out
-
-
-def robust_circle(
-    points: FloatArray,
-    start: tuple[float, float, float],
-    c: float = 4.0,
-    iterations: int = 8,
-    prior: FloatArray | None = None,
-    radius_prior: tuple[float, float] | None = None,
-) -> tuple[float, float, float, NDArray[np.bool_]]:
-    """Circle through ``points`` by iteratively reweighted least squares with Tukey's
-    biweight on the radial residuals (``c`` robust sigmas, 1.4826 x MAD about their
-    median), Gauss-Newton steps on the geometric distances from ``start`` (u, v, r).
-    Edge points pulled by a cloud edge or a mare rim get a small or zero weight
-    instead of a hard in/out decision. ``prior``: per point weights (>= 0) the
-    biweight's multiply (:func:`~skyhold.vision_pi.disc_limb.limb_weights`).
-    ``radius_prior`` = (r0, sigma) px: one more observation r = r0 of variance
-    sigma^2 (a point of unit weight has the residuals' robust variance s^2, so the
-    prior's weight is s^2 / sigma^2).
-    Returns (u, v, r, mask of weight > 0)."""
-    cu, cv, r = start
-    sel = np.ones(points.shape[0], dtype=bool)
-    jt = np.empty((3, points.shape[0]))
-    for _ in range(iterations):
-        dx, dy = points[:, 0] - cu, points[:, 1] - cv
-        dist = np.maximum(np.hypot(dx, dy), 1e-9)
-        res = dist - r
-        med = _quantile(res, 0.5)
-        s = max(0.02, 1.4826 * _quantile(np.abs(res - med), 0.5))
-        t = (res - med) / (c * s)
-        w = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
-        if prior is not None:
-            w = w * prior
-        if int(np.count_nonzero(w)) < 8:
-            break
-        sel = w > 0
-        jt[0], jt[1], jt[2] = dx / dist, dy / dist, 1.0
-        normal, rhs = (jt * w) @ jt.T, (jt * w) @ res
-        if radius_prior is not None:
-            wp = (s / max(radius_prior[1], 1e-6)) ** 2
-            normal[2, 2] += wp
-            rhs[2] += wp * (radius_prior[0] - r)
-        sol = _solve3(normal, rhs)
-        if sol is None:
-            break
-        cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
-        if abs(sol[0]) + abs(sol[1]) + abs(sol[2]) < 1e-4:
-            break
-    return cu, cv, r, sel
-
-
-def limb_circle(
-    edges: FloatArray,
-    start: tuple[float, float, float],
-    iterations: int = 12,
-    shrink_only: bool = False,
-) -> tuple[float, float, float, NDArray[np.bool_]]:
-    """Circle through the limb, rejecting the terminator (edge points inside the disc).
-
-    From ``start``, keep the points no more than a tolerance inside (and three
-    tolerances outside) the current circle and refit. The tolerance starts at
-    max(1 px, 2 % of r) and then shrinks to three times the robust sigma of the
-    residuals of the points used (the terminator is always inward); ``shrink_only``:
-    never above the last (on noisy edges a growing tolerance lets a gibbous Moon's
-    terminator in, and the circle settles between limb and terminator).
-    Returns (u, v, r, mask of the points used).
-    """
-    cu, cv, r = start
-    sel = np.ones(edges.shape[0], dtype=bool)
-    tol = max(1.0, 0.02 * r)
-    res_used = np.empty(0)
-    for it in range(iterations):
-        res = np.hypot(edges[:, 0] - cu, edges[:, 1] - cv) - r
-        new = (res > -tol) & (res < 3.0 * tol)
-        if int(new.sum()) < 8:
-            break
-        if it >= 1 and bool(np.array_equal(new, sel)):
-            # the same points: the fit would return this very circle (moved 0)
-            if it >= 2:
-                break
-            moved = 0.0
-        else:
-            sel = new
-            ncu, ncv, nr = fit_circle(edges[sel])
-            moved = abs(ncu - cu) + abs(ncv - cv) + abs(nr - r)
-            cu, cv, r = ncu, ncv, nr
-            used = edges[sel]
-            res_used = np.hypot(used[:, 0] - cu, used[:, 1] - cv) - r
-        if it >= 1:
-            new_tol = max(0.25, 3.0 * 1.4826 * _median(np.abs(res_used)))
-            tol = min(tol, new_tol) if shrink_only else new_tol
-        if moved < 1e-3 and it >= 2:
-            break
-    return cu, cv, r, sel
-
-
-# ---------------------------------------------------------------- detection
-
-
-@dataclass(frozen=True)
-class _Candidate:
-    label: int
-    x0: int
-    y0: int
-    w: int
-    h: int
-    area: int
-
-
-def _candidates(
-    mask: NDArray[np.uint8], min_area: int
-) -> tuple[NDArray[np.int32], list[_Candidate]]:
-    """Connected components of ``mask`` of at least ``min_area`` px, largest first."""
-    n, labels_any, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    labels: NDArray[np.int32] = np.asarray(labels_any, dtype=np.int32)
-    out = []
-    for k in range(1, n):
-        s = stats[k]
-        if int(s[cv2.CC_STAT_AREA]) >= min_area:
-            out.append(
-                _Candidate(
-                    k,
-                    int(s[cv2.CC_STAT_LEFT]),
-                    int(s[cv2.CC_STAT_TOP]),
-                    int(s[cv2.CC_STAT_WIDTH]),
-                    int(s[cv2.CC_STAT_HEIGHT]),
-                    int(s[cv2.CC_STAT_AREA]),
-                )
-            )
-    out.sort(key=lambda c: -c.area)
-    return labels, out
-
-
-def _largest_component(
-    mask: NDArray[np.uint8], min_area: int
-) -> tuple[NDArray[np.int32], _Candidate | None]:
-    labels, cands = _candidates(mask, min_area)
-    return labels, (cands[0] if cands else None)
-
-
-def _pick_moon(
-    labels: NDArray[np.int32],
-    cands: list[_Candidate],
-    signal: NDArray[np.float32],
-    expected_radius: float | None,
-) -> _Candidate:
-    """The Moon among the components, by size and shape, not brightness: a street
-    light or a planet is small or, with its halo, a bright core in a soft glow, while
-    the Moon's lit part is mostly a plateau with a sharp limb. Score: the area brighter
-    than half the component's 90th-percentile level (its plateau); with an expected
-    radius, components whose extent does not fit the disc are passed over first."""
-    big = [c for c in cands[:4] if c.area >= 0.05 * cands[0].area]
-    if len(big) == 1:
-        return big[0]
-    if expected_radius is not None and expected_radius > 0:
-        fits = [c for c in big if max(c.w, c.h) >= 0.6 * 2.0 * expected_radius]
-        if fits:
-            big = fits
-        if len(big) == 1:
-            return big[0]
-    best, best_score = big[0], -1.0
-    for c in big:
-        sl = (slice(c.y0, c.y0 + c.h), slice(c.x0, c.x0 + c.w))
-        vals = signal[sl][labels[sl] == c.label]
-        p90 = float(np.percentile(vals, 90))
-        score = float(np.count_nonzero(vals > 0.5 * p90))
-        if score > best_score:
-            best, best_score = c, score
-    return best
-
-
-def _touches(c: _Candidate, win: Window, width: int, height: int, margin: int) -> tuple[bool, bool]:
-    """(touches the frame border, touches the window border)."""
-    x0, y0 = win.x0 + c.x0, win.y0 + c.y0
-    x1, y1 = x0 + c.w, y0 + c.h
-    frame = x0 < margin or y0 < margin or x1 > width - margin or y1 > height - margin
-    window = c.x0 == 0 or c.y0 == 0 or c.x0 + c.w >= win.width or c.y0 + c.h >= win.height
-    return frame, window and not frame
+_DEFAULT_CONFIG = DetectorConfig()
 
 
 def detect(
     frame: NDArray[np.generic],
-    config: DetectorConfig = DetectorConfig(),
+    config: DetectorConfig = _DEFAULT_CONFIG,
     window: Window | None = None,
     expected_radius: float | None = None,
     sky: SkyModel | None = None,
@@ -1654,6 +171,105 @@ def _expected_disc(
     return ((win.width - 1) / 2.0, (win.height - 1) / 2.0, 1.25 * expected_radius + 4.0)
 
 
+@dataclass(frozen=True)
+class _Blob:
+    """The Moon's candidate in the window: the sky-subtracted window ``signal`` (DN),
+    the components' ``labels`` and the one picked (``cand``), its bounding ``box``
+    (slices of the window) and its pixels there (``inside``), its peak over the noise
+    (``snr``), and its clipped pixels in the box (``on_sat``, ``n_sat`` of them)."""
+
+    signal: NDArray[np.float32]
+    labels: NDArray[np.int32]
+    cand: _Candidate
+    box: tuple[slice, slice]
+    inside: NDArray[np.bool_]
+    snr: float
+    on_sat: NDArray[np.bool_]
+    n_sat: int
+
+
+@dataclass(frozen=True)
+class _FirstMoment:
+    """The first-moment limb: the candidate's outer ``contour`` and binary ``centroid``
+    (px, window), its minimum ``enclosing`` circle's centre with a radius ignoring the
+    outermost 10 % of edge points (the refit's start), the ``rays`` through the
+    decimated contour, the ``edges`` on them and those on the limb circle (``used``),
+    that ``circle`` (u, v, r px), the limb's fall width ``blur`` (px) and the rays'
+    ``reach`` (px) of the second pass."""
+
+    contour: FloatArray
+    centroid: tuple[float, float]
+    enclosing: tuple[float, float, float]
+    rays: FloatArray
+    edges: Edges
+    used: NDArray[np.bool_]
+    circle: tuple[float, float, float]
+    blur: float
+    reach: float
+
+
+@dataclass(frozen=True)
+class _StepRamp:
+    """The limb after the step + ramp edges: ``edges``, ``used`` and ``circle`` are the
+    step + ramp ones where ``kept`` (they agreed with the first moment's), else the
+    first moment's; ``first_moment`` = the first moment's (edges, used, circle) for a
+    faint partial Moon's return to them. ``edge_sigma``, ``edge_blur``: the kept
+    blur (NaN, None: not kept) and ``blur_checked`` (:attr:`BlurHint.checked`);
+    ``prior_kept``: the carried round blur used as it came; ``prior_dir``: the
+    carried directional blur used; ``sr_blur``: the search's round blur, kept or not;
+    ``estimate``: how the kept points were measured; ``recentred``: the circle was kept
+    by the recheck against the first moment's, which ``disagreed``."""
+
+    edges: Edges
+    used: NDArray[np.bool_]
+    circle: tuple[float, float, float]
+    first_moment: tuple[Edges, NDArray[np.bool_], tuple[float, float, float]]
+    kept: bool = False
+    edge_sigma: float = math.nan
+    edge_blur: DirectionalBlur | None = None
+    blur_checked: bool = False
+    prior_kept: bool = False
+    prior_dir: DirectionalBlur | None = None
+    sr_blur: float = math.nan
+    estimate: EdgeEstimate | None = None
+    recentred: bool = False
+    disagreed: bool = False
+
+
+@dataclass(frozen=True)
+class _Limb:
+    """A circle (u, v, r px, window) and the limb points it went through
+    (``limb_pts`` (N, 2) px, ``n_limb`` of them)."""
+
+    u: float
+    v: float
+    r: float
+    n_limb: int
+    limb_pts: FloatArray
+
+    @property
+    def circle(self) -> tuple[float, float, float]:
+        return self.u, self.v, self.r
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """Full disc or partial Moon: ``full``; ``theta`` the lit direction (rad) where a
+    terminator was found in a full-looking disc (else None); ``limb`` the circle;
+    ``pts`` every edge point (N, 2) px and ``edges``, ``used`` the edges in use (the
+    first moment's again for a faint partial Moon: ``step_ramp`` False then);
+    ``lit_fraction``: the lit part's fill of the circle (:func:`disc_fill`)."""
+
+    full: bool
+    theta: float | None
+    limb: _Limb
+    pts: FloatArray
+    edges: Edges
+    used: NDArray[np.bool_]
+    step_ramp: bool
+    lit_fraction: float
+
+
 def _detect_moon(
     gray: Frame,
     cfg: DetectorConfig,
@@ -1666,6 +282,72 @@ def _detect_moon(
     prior_blur: BlurHint | None = None,
     recentre: bool = False,
 ) -> Detection:
+    """Moon mode on the gray window (the module's docstring): the sky, the candidate,
+    its first-moment and step + ramp limb, full disc or partial Moon, the lit limb's
+    circle, its phase-bias correction or limb-model fit, then the final checks.
+    ``recentre``: the frame's second fit (``step_ramp_recheck``)."""
+    expected = _expected_disc(win, width, height, expected_radius) if used_roi else None
+    sky, surface = _window_sky(gray, cfg, win, prior_sky, expected)
+    noise = max(sky.noise, cfg.noise_floor_dn)
+    bg = float(surface[win.height // 2, win.width // 2])
+    common: dict[str, object] = {
+        "background": bg,
+        "noise": noise,
+        "window": win,
+        "used_roi": used_roi,
+        "sky": sky,
+    }
+    blob = _moon_blob(gray, surface, bg, noise, cfg, win, width, height, expected_radius, common)
+    if isinstance(blob, Detection):
+        return blob
+    common["snr"] = blob.snr
+    fm = _first_moment_limb(blob, cfg)
+    sr = _step_ramp_limb(blob, fm, cfg, prior_blur, recentre)
+    shape = _disc_or_partial(blob, fm, sr, cfg)
+    limb, theta, method, sr_circle = _lit_limb_circle(blob, fm, shape, cfg, noise)
+    smear: Smear | None = None
+    if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
+        corrected, smear = _phase_bias_circle(
+            blob, fm, sr, limb, theta, shape.lit_fraction, cfg, noise, prior_blur
+        )
+        if corrected is not None:
+            limb, method = corrected, "limb_phase"  # the limb model not after it
+    if method == "limb" and cfg.limb_model and theta is not None:
+        limb, method = _limb_model_circle(blob, fm, limb, theta, sr_circle, cfg)
+    cu, cv, r = limb.circle
+    refused = _refusal(fm.contour, limb, method, cfg, expected_radius, common)
+    if refused is not None:
+        return refused
+    if sr.disagreed and not recentre and cfg.step_ramp_recheck and method in ("limb", "limb_model"):
+        # a partial Moon whose phase-bias correction declined, from a first-moment circle
+        # the step + ramp one disagreed with: the frame again from the step + ramp circle
+        # re-measured on its own centre (``step_ramp_recheck``)
+        return _detect_moon(
+            gray, cfg, win, used_roi, width, height, expected_radius, prior_sky, prior_blur, True
+        )
+    return Detection(
+        found=True,
+        u=cu + win.x0,
+        v=cv + win.y0,
+        radius=r,
+        reason=Reason.OK,
+        method=method,
+        limb_points=limb.n_limb,
+        blur=BlurHint(sr.edge_sigma, sr.edge_blur, sr.blur_checked, smear),
+        **common,  # type: ignore[arg-type]
+    )
+
+
+def _window_sky(
+    gray: Frame,
+    cfg: DetectorConfig,
+    win: Window,
+    prior_sky: SkyModel | None,
+    expected: tuple[float, float, float] | None,
+) -> tuple[SkyModel, NDArray[np.float32]]:
+    """The window's sky and its surface (DN): ``prior_sky`` where it covers the window
+    and its outer ring still fits (``sky_reuse_drift_sigma``), else fitted afresh with
+    a tracking window's ``expected`` disc (u, v, radius px in the window) left out."""
     surface: NDArray[np.float32] | None = None
     sky = prior_sky
     if sky is not None and sky.covers(win):
@@ -1679,21 +361,31 @@ def _detect_moon(
                 gray,
                 cfg.sky_tile_samples,
                 cfg.sky_quadratic_min_tiles,
-                _expected_disc(win, width, height, expected_radius) if used_roi else None,
+                expected,
             ),
             x0=win.x0,
             y0=win.y0,
         )
         surface = sky.surface()
-    noise = max(sky.noise, cfg.noise_floor_dn)
-    bg = float(surface[win.height // 2, win.width // 2])
-    common: dict[str, object] = {
-        "background": bg,
-        "noise": noise,
-        "window": win,
-        "used_roi": used_roi,
-        "sky": sky,
-    }
+    return sky, surface
+
+
+def _moon_blob(
+    gray: Frame,
+    surface: NDArray[np.float32],
+    bg: float,
+    noise: float,
+    cfg: DetectorConfig,
+    win: Window,
+    width: int,
+    height: int,
+    expected_radius: float | None,
+    common: dict[str, object],
+) -> _Blob | Detection:
+    """The Moon's candidate above ``detect_sigma`` noise sigmas (``bg``, ``noise`` DN),
+    or the not-found :class:`Detection` (with ``common``'s fields) that refuses the
+    frame: a saturated sky, nothing above the threshold, too faint, touching the
+    frame's or the window's border, saturated, too small."""
     sat = saturation_level(gray.dtype, cfg)
     if bg + cfg.detect_sigma * noise >= sat:
         return not_found(Reason.SATURATED, "background at the saturated level", **common)
@@ -1710,23 +402,31 @@ def _detect_moon(
     inside = labels[box] == cand.label
     peak = float(signal[box][inside].max())
     snr = peak / noise
-    common["snr"] = snr
+    kw = {**common, "snr": snr}
     if snr < cfg.min_snr or peak < cfg.min_contrast:
-        return not_found(Reason.TOO_FAINT, f"peak {peak:.1f} DN, snr {snr:.1f}", **common)
+        return not_found(Reason.TOO_FAINT, f"peak {peak:.1f} DN, snr {snr:.1f}", **kw)
     on_frame_edge, on_window_edge = _touches(cand, win, width, height, cfg.edge_margin_px)
     if on_frame_edge:
-        return not_found(Reason.TOUCHING_EDGE, "candidate touches the frame border", **common)
+        return not_found(Reason.TOUCHING_EDGE, "candidate touches the frame border", **kw)
     if on_window_edge:
-        return not_found(Reason.TOUCHING_EDGE, "candidate touches the tracking window", **common)
+        return not_found(Reason.TOUCHING_EDGE, "candidate touches the tracking window", **kw)
     on_sat = inside & (gray[box] >= sat)  # the Moon's clipped pixels
     n_sat = int(np.count_nonzero(on_sat))
     if n_sat > cfg.max_saturated_fraction * cand.area:
-        return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **common)
+        return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **kw)
     if 0.5 * max(cand.w, cand.h) < cfg.min_radius_px:
-        return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **common)
+        return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **kw)
+    return _Blob(signal, labels, cand, box, inside, snr, on_sat, n_sat)
 
+
+def _first_moment_limb(blob: _Blob, cfg: DetectorConfig) -> _FirstMoment:
+    """The first-moment limb points on rays through the candidate's contour and the
+    limb circle through them (from the enclosing circle; from the hull's circle where
+    that one holds only the cusps: ``hull_start``), measured again on rays from that
+    circle's centre with a reach and window that follow the limb's blur."""
+    cand, signal, snr = blob.cand, blob.signal, blob.snr
     # sub-pixel centre, in window coordinates, then shifted to the frame
-    comp = inside.view(np.uint8)
+    comp = blob.inside.view(np.uint8)
     contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     contour = max(contours, key=len).reshape(-1, 2).astype(np.float64)
     contour += (cand.x0, cand.y0)
@@ -1772,118 +472,147 @@ def _detect_moon(
             edges = edges2
             cu, cv, r, used = limb_circle(edges.points, (cu, cv, r))
             blur = _median(edges.sigma[used])
-    # the edges by the step + ramp profile model (maria, limb darkening and cloud just
-    # inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
-    # r = 20 px), on the same rays from this circle's centre; below ``low_snr`` the
-    # step alone (the noise of three linear parameters outweighs that bias there)
-    step_ramp = False
-    blur_checked = False  # the carried blur kept by this frame's check (BlurHint.checked)
-    prior_kept = False  # the carried round blur used as it came (no search on this frame)
-    sr_estimate: EdgeEstimate | None = None
-    prior_dir: DirectionalBlur | None = None
-    smear: Smear | None = None
-    edge_sigma = math.nan
-    edge_blur: DirectionalBlur | None = None
+    return _FirstMoment(
+        contour, centroid, (float(eu), float(ev), er), rays, edges, used, (cu, cv, r), blur, reach
+    )
+
+
+def _step_ramp_limb(
+    blob: _Blob,
+    fm: _FirstMoment,
+    cfg: DetectorConfig,
+    prior_blur: BlurHint | None,
+    recentre: bool,
+) -> _StepRamp:
+    """The edges by the step + ramp profile model (maria, limb darkening and cloud just
+    inside the limb move the first-moment edges, by -0.8..+0.3 px round a disc at
+    r = 20 px), on the same rays from the first moment's circle's centre; below
+    ``low_snr`` the step alone (the noise of three linear parameters outweighs that
+    bias there). Kept where most limb rays fit and their circle agrees with the first
+    moment's (or, on the frame's second fit ``recentre``, comes back to itself when
+    measured again from its own centre)."""
+    signal, snr, rays = blob.signal, blob.snr, fm.rays
+    edges, used, blur = fm.edges, fm.used, fm.blur
+    cu, cv, r = fm.circle
+    out = _StepRamp(edges, used, fm.circle, (edges, used, fm.circle))
+    if not (cfg.step_ramp_edges and len(edges) >= 8):
+        return out
     sr_blur = math.nan  # the step + ramp search's round blur, kept or not
-    fm_points = edges.points
-    fm_state = (edges, used, cu, cv, r)
     recentred = False  # the step + ramp circle kept against the first moment's (recheck)
     disagreed = False  # ... which it disagreed with
-    if cfg.step_ramp_edges and len(edges) >= 8:
-        blurs = step_ramp_blurs(blur)
-        sr_args = {
-            "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
-            "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
-            "full_model": snr >= cfg.low_snr,
-            "median_choice": cfg.blur_median,
-            # below low_snr the step alone's per-direction best blurs scatter by a
-            # trial step or more with the noise: a round PSF reads as anisotropic
-            # (0.4-0.7 on faint crescents under a round 1.9-2.9 px blur), and the
-            # smear or ellipse it implies moves the phase-bias correction by 3-5 px
-            "directional_fit": snr >= cfg.low_snr or cfg.directional_low_snr,
-            "pixel_floor": cfg.directional_pixel_floor,
-        }
-        tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
-        prior_kept = (
-            prior_blur is not None and prior_dir is None and tried == (prior_blur.edge_sigma,)
-        )
+    blurs = step_ramp_blurs(blur)
+    sr_args = {
+        "reach": max(cfg.edge_reach_px, 2.0 + 4.0 * blurs[-1]),
+        "search_on": edges.points[used] if int(used.sum()) >= 8 else None,
+        "full_model": snr >= cfg.low_snr,
+        "median_choice": cfg.blur_median,
+        # below low_snr the step alone's per-direction best blurs scatter by a
+        # trial step or more with the noise: a round PSF reads as anisotropic
+        # (0.4-0.7 on faint crescents under a round 1.9-2.9 px blur), and the
+        # smear or ellipse it implies moves the phase-bias correction by 3-5 px
+        "directional_fit": snr >= cfg.low_snr or cfg.directional_low_snr,
+        "pixel_floor": cfg.directional_pixel_floor,
+    }
+    tried, prior_dir = _blur_trials(prior_blur, blurs, signal, rays, (cu, cv), sr_args)
+    prior_kept = prior_blur is not None and prior_dir is None and tried == (prior_blur.edge_sigma,)
+    out = replace(out, prior_kept=prior_kept, prior_dir=prior_dir)
+    sr_edges, sr_sigma, sr_dir = step_ramp_edges(
+        signal,
+        rays,
+        (cu, cv),
+        tried,
+        directional=prior_dir,
+        **sr_args,  # type: ignore[arg-type]
+    )
+    sr_call = (tried, (cu, cv))
+    wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
+    if 2 * len(sr_edges) < int(used.sum()) and wider:
+        # most rays failed at the blur that fitted the search's rays best: a blur
+        # narrower than the limb's (maria and the Lommel-Seeliger rim sharpen a few
+        # profiles; 1.1 px chosen for 2.4, 12 of 64 rays fitted); the first
+        # moment's width is a lower bound of the blur (the window truncates it),
+        # so search again at or above it
         sr_edges, sr_sigma, sr_dir = step_ramp_edges(
             signal,
             rays,
             (cu, cv),
-            tried,
-            directional=prior_dir,
+            wider,
             **sr_args,  # type: ignore[arg-type]
         )
-        sr_call = (tried, (cu, cv))
-        wider = tuple(b for b in blurs if b > sr_sigma and b >= blur)
-        if 2 * len(sr_edges) < int(used.sum()) and wider:
-            # most rays failed at the blur that fitted the search's rays best: a blur
-            # narrower than the limb's (maria and the Lommel-Seeliger rim sharpen a few
-            # profiles; 1.1 px chosen for 2.4, 12 of 64 rays fitted); the first
-            # moment's width is a lower bound of the blur (the window truncates it),
-            # so search again at or above it
-            sr_edges, sr_sigma, sr_dir = step_ramp_edges(
+        sr_call = (wider, (cu, cv))
+    # most limb rays must fit (a blur far wider than measured fits few)
+    if not (len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum())):
+        return out
+    if sr_dir is None:
+        sr_blur = sr_sigma
+    su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
+    agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
+    disagreed = not agrees
+    if not agrees and recentre:
+        # the two circles disagree, and the first moment's can be the one off
+        # (its window truncates a wide blur: 2.8 px off on a gibbous Moon under
+        # 2.9 px, the step + ramp's 0.8; a faint crescent's noisy first moments:
+        # 6.6 px off, 0.4): the rays' directions follow the first-moment centre,
+        # so the step + ramp edges again on rays from their own circle's centre,
+        # at the blur chosen, until the circle comes back to itself (two or
+        # three passes: it moved 0.73, then 0.02 px); one that keeps moving with
+        # its rays' centre, or loses most rays, is not the limb's. Only on the
+        # frame's second fit (``recentre``, below): at the gibbous phase both
+        # circles (through limb and terminator) are often 1-6 px off here and
+        # the phase-bias correction recovers from the first moment's; keeping
+        # the step + ramp circle on every disagreement moved 11 held-out frames
+        # both ways (2 into their bound, 3 out of it)
+        for _ in range(cfg.step_ramp_recheck_passes):
+            re_edges, _, _ = step_ramp_edges(
                 signal,
                 rays,
-                (cu, cv),
-                wider,
+                (su, sv),
+                (sr_sigma,) if sr_dir is None else sr_call[0],
+                directional=sr_dir,
                 **sr_args,  # type: ignore[arg-type]
             )
-            sr_call = (wider, (cu, cv))
-        # most limb rays must fit (a blur far wider than measured fits few)
-        if len(sr_edges) >= 8 and 2 * len(sr_edges) >= int(used.sum()):
-            if sr_dir is None:
-                sr_blur = sr_sigma
-            su, sv, sr, sr_used = limb_circle(sr_edges.points, (cu, cv, r))
-            agrees = math.hypot(su - cu, sv - cv) <= max(1.0, 0.05 * r)
-            disagreed = not agrees
-            if not agrees and recentre:
-                # the two circles disagree, and the first moment's can be the one off
-                # (its window truncates a wide blur: 2.8 px off on a gibbous Moon under
-                # 2.9 px, the step + ramp's 0.8; a faint crescent's noisy first moments:
-                # 6.6 px off, 0.4): the rays' directions follow the first-moment centre,
-                # so the step + ramp edges again on rays from their own circle's centre,
-                # at the blur chosen, until the circle comes back to itself (two or
-                # three passes: it moved 0.73, then 0.02 px); one that keeps moving with
-                # its rays' centre, or loses most rays, is not the limb's. Only on the
-                # frame's second fit (``recentre``, below): at the gibbous phase both
-                # circles (through limb and terminator) are often 1-6 px off here and
-                # the phase-bias correction recovers from the first moment's; keeping
-                # the step + ramp circle on every disagreement moved 11 held-out frames
-                # both ways (2 into their bound, 3 out of it)
-                for _ in range(cfg.step_ramp_recheck_passes):
-                    re_edges, _, _ = step_ramp_edges(
-                        signal,
-                        rays,
-                        (su, sv),
-                        (sr_sigma,) if sr_dir is None else sr_call[0],
-                        directional=sr_dir,
-                        **sr_args,  # type: ignore[arg-type]
-                    )
-                    if len(re_edges) < 8 or 2 * len(re_edges) < int(used.sum()):
-                        break
-                    qu, qv, qr, q_used = limb_circle(re_edges.points, (su, sv, sr))
-                    moved = math.hypot(qu - su, qv - sv)
-                    sr_call = (sr_call[0], (su, sv))
-                    sr_edges, sr_used = re_edges, q_used
-                    su, sv, sr = qu, qv, qr
-                    if moved <= cfg.step_ramp_recheck_px:
-                        agrees = recentred = True
-                        break
-            if agrees:
-                edges, used, step_ramp = sr_edges, sr_used, True
-                cu, cv, r = su, sv, sr
-                edge_sigma, edge_blur = sr_sigma, sr_dir
-                blur_checked = prior_kept and sr_sigma == tried[0]
-                sr_estimate = EdgeEstimate(  # the blur it chose, or the directional's range
-                    (sr_sigma,) if sr_dir is None else sr_call[0],
-                    float(sr_args["reach"]),  # type: ignore[arg-type]
-                    bool(sr_args["full_model"]),
-                    sr_dir,
-                    sr_edges,
-                    sr_call[1],
-                )
+            if len(re_edges) < 8 or 2 * len(re_edges) < int(used.sum()):
+                break
+            qu, qv, qr, q_used = limb_circle(re_edges.points, (su, sv, sr))
+            moved = math.hypot(qu - su, qv - sv)
+            sr_call = (sr_call[0], (su, sv))
+            sr_edges, sr_used = re_edges, q_used
+            su, sv, sr = qu, qv, qr
+            if moved <= cfg.step_ramp_recheck_px:
+                agrees = recentred = True
+                break
+    out = replace(out, sr_blur=sr_blur, recentred=recentred, disagreed=disagreed)
+    if not agrees:
+        return out
+    return replace(
+        out,
+        edges=sr_edges,
+        used=sr_used,
+        circle=(su, sv, sr),
+        kept=True,
+        edge_sigma=sr_sigma,
+        edge_blur=sr_dir,
+        blur_checked=prior_kept and sr_sigma == tried[0],
+        estimate=EdgeEstimate(  # the blur it chose, or the directional's range
+            (sr_sigma,) if sr_dir is None else sr_call[0],
+            float(sr_args["reach"]),  # type: ignore[arg-type]
+            bool(sr_args["full_model"]),
+            sr_dir,
+            sr_edges,
+            sr_call[1],
+        ),
+    )
+
+
+def _disc_or_partial(blob: _Blob, fm: _FirstMoment, sr: _StepRamp, cfg: DetectorConfig) -> _Shape:
+    """Full disc or partial Moon: limb points all round (either estimator's) or a lit
+    part that fills the circle, with the lit centroid at its centre; a faint partial
+    Moon goes back to its first-moment edges (the limb model does better there); a
+    full-looking disc with a terminator's deficit (and the step heights falling
+    towards it) is gibbous: its circle through the limb side alone."""
+    rays, centroid, blur, snr = fm.rays, fm.centroid, fm.blur, blob.snr
+    edges, used, step_ramp = sr.edges, sr.used, sr.kept
+    cu, cv, r = sr.circle
     pts = edges.points if len(edges) >= 8 else rays
     n_limb = int(used.sum())
     limb_pts = pts[used]
@@ -1893,6 +622,7 @@ def _detect_moon(
     covered = pts[on]
     if step_ramp:  # a direction where either estimator finds the limb (the model drops
         # rays it cannot fit: a dim mare at the limb)
+        fm_points = sr.first_moment[0].points
         fm_on = np.abs(np.hypot(fm_points[:, 0] - cu, fm_points[:, 1] - cv) - r) < max(
             1.0, 0.02 * r
         )
@@ -1900,8 +630,8 @@ def _detect_moon(
     # ... or the lit part fills the circle (a dim mare on the limb leaves a gap in
     # the limb points, not in the lit area; a gibbous Moon near full that passes is
     # then found by its terminator's deficit below)
-    lit_fraction = disc_fill(contour, cu, cv, r)
-    blur_px = edge_sigma if math.isfinite(edge_sigma) else blur
+    lit_fraction = disc_fill(fm.contour, cu, cv, r)
+    blur_px = sr.edge_sigma if math.isfinite(sr.edge_sigma) else blur
     full = (
         angular_coverage(covered, cu, cv) > cfg.full_disc_coverage
         or lit_fraction >= cfg.full_disc_fill
@@ -1910,16 +640,17 @@ def _detect_moon(
         # a faint partial Moon: the limb model (every band pixel) does better than a
         # circle through the step-only edges (under-exposed half Moons at 640x480:
         # 0.54 against 0.15 px); back to the first-moment edges and circle
-        if recentred:
+        fm_edges0, fm_used0, fm_circle0 = sr.first_moment
+        if sr.recentred:
             # ... not the first-moment circle found off above: its edges again, on rays
             # from the step + ramp circle's centre
             fm_edges = subpixel_edges(
-                signal, rays, (cu, cv), reach=reach, half_window=max(3.0, 2.5 * blur)
+                blob.signal, rays, (cu, cv), reach=fm.reach, half_window=max(3.0, 2.5 * blur)
             )
             if len(fm_edges) >= 8:
                 fu, fv, fr, f_used = limb_circle(fm_edges.points, (cu, cv, r))
-                fm_state = (fm_edges, f_used, fu, fv, fr)
-        edges, used, cu, cv, r = fm_state
+                fm_edges0, fm_used0, fm_circle0 = fm_edges, f_used, (fu, fv, fr)
+        edges, used, (cu, cv, r) = fm_edges0, fm_used0, fm_circle0
         step_ramp = False
         pts = edges.points if len(edges) >= 8 else rays
         n_limb, limb_pts = int(used.sum()), pts[used]
@@ -1945,6 +676,30 @@ def _detect_moon(
             if int(limb_side.sum()) >= 8:
                 cu, cv, r, used_half = limb_circle(pts[limb_side], (cu, cv, r))
                 n_limb, limb_pts = int(used_half.sum()), pts[limb_side][used_half]
+    limb = _Limb(cu, cv, r, n_limb, limb_pts)
+    return _Shape(full, theta, limb, pts, edges, used, step_ramp, lit_fraction)
+
+
+def _lit_limb_circle(
+    blob: _Blob, fm: _FirstMoment, shape: _Shape, cfg: DetectorConfig, noise: float
+) -> tuple[_Limb, float | None, str, bool]:
+    """The circle through the limb: a full disc's Tukey circle through all its step +
+    ramp points (or its intensity moments, ``method="moments"``); a partial Moon's
+    through the lit limb (the half circle towards the lit centroid, refitted from the
+    enclosing circle where the centroid sits at the centre), then its Tukey circle
+    through the step + ramp points of the whole lit limb. Returns (the circle, the lit
+    direction theta rad or None, the method, whether that Tukey circle was kept)."""
+    signal, cand, labels = blob.signal, blob.cand, blob.labels
+    centroid, blur, enclosing = fm.centroid, fm.blur, fm.enclosing
+    full, theta, pts, edges, step_ramp = (
+        shape.full,
+        shape.theta,
+        shape.pts,
+        shape.edges,
+        shape.step_ramp,
+    )
+    cu, cv, r = shape.limb.circle
+    n_limb, limb_pts = shape.limb.n_limb, shape.limb.limb_pts
     method = "disc" if full else "limb"
     # the lit part of any phase spans the disc's diameter along the cusps' line (less
     # only where thin cusps fall below the threshold): no circle may be wider
@@ -1972,7 +727,7 @@ def _detect_moon(
         # 45 deg gibbous Moon under 2 px blur: r 18.2 for 20.2, its lit direction then
         # noise, 8.4 px off); refit from the enclosing circle with a tolerance that only
         # shrinks
-        su, sv, sr, s_used = limb_circle(pts, (float(eu), float(ev), er), shrink_only=True)
+        su, sv, sr, s_used = limb_circle(pts, enclosing, shrink_only=True)
         if int(s_used.sum()) >= 8:
             cu, cv, r = su, sv, sr
             n_limb, limb_pts = int(s_used.sum()), pts[s_used]
@@ -2026,130 +781,180 @@ def _detect_moon(
                 cu, cv, r = su, sv, sr
                 n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
                 step_ramp_circle = True
-    if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
-        # a partial Moon: its circle through step + ramp limb points corrected for the
-        # blur's bias on each ray, measured by the same estimator on a noise-free model
-        # of the lit part (module phase_bias: the strip between limb and terminator)
-        phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
-        if sr_estimate is None:  # no step + ramp limb: its edges from this circle
-            blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
-            if (
-                cfg.disagreed_sr_blur
-                and not math.isfinite(edge_sigma)
-                and math.isfinite(sr_blur)
-                and phase > math.radians(cfg.crescent_smear_phase_deg)
-                and snr >= cfg.low_snr
-            ):
-                # a crescent whose step + ramp circle disagreed: that estimator is the
-                # one run here, at the blur its own search fitted (the first moment's
-                # width is truncated by its window on the thin lit band: 1.55-1.92 px
-                # for 2.4-3.0; not on gibbous Moons, whose first moment is not, and
-                # where the search's blur moved 3 held-out frames out of bound; nor
-                # below low_snr, where the search fits the step alone, whose blur is
-                # low: 0.39-0.76 px for 0.86-1.35 on faint crescents, 0.5-1.6 px off)
-                blur_e = sr_blur
-            sr_estimate = EdgeEstimate(
-                (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
-            )
-        if cfg.smear_psf and sr_estimate.directional is not None:
-            # the phase-bias model's PSF as a straight smear where the blur differs by
-            # direction: carried with a carried directional blur, else measured
-            if prior_blur is not None and prior_dir is not None:
-                smear = prior_blur.smear
-            else:
-                smear = _smear_psf(
-                    signal,
-                    rays,
-                    (cu, cv, r),
-                    theta,
-                    phase,
-                    sr_estimate.directional.mean_sigma,
-                    sr_estimate.reach,
-                    sr_estimate.full_model,
-                    math.radians(cfg.step_ramp_half_arc_deg),
-                    robust=cfg.smear_robust,
-                    fall_mid=cfg.smear_fall_mid,
-                )
-        elif (
-            cfg.smear_psf
-            and cfg.crescent_smear
-            and sr_estimate.full_model
+    return _Limb(cu, cv, r, n_limb, limb_pts), theta, method, step_ramp_circle
+
+
+def _phase_bias_circle(
+    blob: _Blob,
+    fm: _FirstMoment,
+    sr: _StepRamp,
+    limb: _Limb,
+    theta: float,
+    lit_fraction: float,
+    cfg: DetectorConfig,
+    noise: float,
+    prior_blur: BlurHint | None,
+) -> tuple[_Limb | None, Smear | None]:
+    """A partial Moon's circle through step + ramp limb points corrected for the blur's
+    bias on each ray, measured by the same estimator on a noise-free model of the lit
+    part (module phase_bias: the strip between limb and terminator), with the PSF's
+    smear where the blur differs by direction (carried, or measured here; a crescent's
+    also where the search resolved none). Returns (the corrected circle, None where
+    the correction declined; the smear used)."""
+    signal, rays, snr, cand = blob.signal, fm.rays, blob.snr, blob.cand
+    cu, cv, r = limb.circle
+    edge_sigma, blur = sr.edge_sigma, fm.blur
+    smear: Smear | None = None
+    phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
+    sr_estimate = sr.estimate
+    if sr_estimate is None:  # no step + ramp limb: its edges from this circle
+        blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
+        if (
+            cfg.disagreed_sr_blur
+            and not math.isfinite(edge_sigma)
+            and math.isfinite(sr.sr_blur)
             and phase > math.radians(cfg.crescent_smear_phase_deg)
+            and snr >= cfg.low_snr
         ):
-            if not prior_kept:  # the frame's own search ran (not a carried round blur)
-                sr_estimate, smear = _crescent_smear(
-                    signal,
-                    rays,
-                    (cu, cv, r),
-                    theta,
-                    phase,
-                    sr_estimate,
-                    math.radians(cfg.step_ramp_half_arc_deg),
-                    fall_mid=cfg.smear_fall_mid,
-                )
-            elif (
-                cfg.crescent_smear_carry and prior_blur is not None and prior_blur.smear is not None
-            ):
-                # the carried round blur kept: the smear measured with it, carried too
-                sr_estimate, smear = _with_smear(sr_estimate, prior_blur.smear)
-        pc = _phase_corrected_circle(
-            signal,
-            rays,
-            (cu, cv, r),
-            theta,
-            phase,
-            sr_estimate,
-            math.radians(cfg.step_ramp_half_arc_deg),
-            (
-                float(cand.area),
-                _quantile(signal[box][inside].astype(np.float64), 0.9),
-                cfg.detect_sigma * noise,
-            ),
-            radius_prior=_radius_prior(cfg),
-            clipped=((cand.x0, cand.y0, on_sat) if cfg.phase_bias_clip and n_sat else None),
-            sector_law=cfg.phase_bias_law,
-            smear=smear,
+            # a crescent whose step + ramp circle disagreed: that estimator is the
+            # one run here, at the blur its own search fitted (the first moment's
+            # width is truncated by its window on the thin lit band: 1.55-1.92 px
+            # for 2.4-3.0; not on gibbous Moons, whose first moment is not, and
+            # where the search's blur moved 3 held-out frames out of bound; nor
+            # below low_snr, where the search fits the step alone, whose blur is
+            # low: 0.39-0.76 px for 0.86-1.35 on faint crescents, 0.5-1.6 px off)
+            blur_e = sr.sr_blur
+        sr_estimate = EdgeEstimate(
+            (blur_e,), max(cfg.edge_reach_px, 2.0 + 4.0 * blur_e), snr >= cfg.low_snr
         )
-        if pc is not None:
-            cu, cv, r, limb_pts = pc
-            n_limb = int(limb_pts.shape[0])
-            method = "limb_phase"  # the limb model (no terminator, no maria) not after it
-    if method == "limb" and cfg.limb_model and theta is not None:
-        prior = _radius_prior(cfg)
-        lit = labels == cand.label
-        sig0 = psf_sigma(blur)
-        band = max(4.0, 3.0 * sig0)
-        su, sv, sr = cu, cv, r
-        start_blur = (sig0, 0.3)
-        circle, guard = (cu, cv, r), circle_covariance(limb_pts, cu, cv, r)
-        inflation = correlation_inflation(limb_pts, cu, cv, r)
-        for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
-            fit = fit_limb_model(  # the first's circle
+    if cfg.smear_psf and sr_estimate.directional is not None:
+        # the phase-bias model's PSF as a straight smear where the blur differs by
+        # direction: carried with a carried directional blur, else measured
+        if prior_blur is not None and sr.prior_dir is not None:
+            smear = prior_blur.smear
+        else:
+            smear = _smear_psf(
                 signal,
-                (su, sv, sr),
+                rays,
+                (cu, cv, r),
                 theta,
-                math.radians(cfg.limb_model_half_arc_deg),
-                lit,
-                prior,
-                band_in=band,
-                band_out=band,
-                blur=start_blur,
-                max_pixels=cfg.limb_model_max_pixels,
-                tol_px=cfg.limb_model_tol_px,
+                phase,
+                sr_estimate.directional.mean_sigma,
+                sr_estimate.reach,
+                sr_estimate.full_model,
+                math.radians(cfg.step_ramp_half_arc_deg),
+                robust=cfg.smear_robust,
+                fall_mid=cfg.smear_fall_mid,
             )
-            # the model has no maria and a Gaussian edge: where it moves far from the
-            # limb circle (a dark mare across the band, a wide blur) it is not trusted
-            # (with a known-radius prior, the crescents' tool, the model is trusted)
-            if fit is None or not _model_agrees(
-                fit, circle, guard, len(limb_pts), cfg, prior, step_ramp_circle, inflation
-            ):
-                break
-            moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
-            su, sv, sr = fit.u, fit.v, fit.radius
-            start_blur = (fit.sigma, fit.limb_darkening)
-            cu, cv, r, method = fit.u, fit.v, fit.radius, "limb_model"
-            if moved < cfg.limb_model_repass_px:
-                break  # the band would hardly change
+    elif (
+        cfg.smear_psf
+        and cfg.crescent_smear
+        and sr_estimate.full_model
+        and phase > math.radians(cfg.crescent_smear_phase_deg)
+    ):
+        if not sr.prior_kept:  # the frame's own search ran (not a carried round blur)
+            sr_estimate, smear = _crescent_smear(
+                signal,
+                rays,
+                (cu, cv, r),
+                theta,
+                phase,
+                sr_estimate,
+                math.radians(cfg.step_ramp_half_arc_deg),
+                fall_mid=cfg.smear_fall_mid,
+            )
+        elif cfg.crescent_smear_carry and prior_blur is not None and prior_blur.smear is not None:
+            # the carried round blur kept: the smear measured with it, carried too
+            sr_estimate, smear = _with_smear(sr_estimate, prior_blur.smear)
+    pc = _phase_corrected_circle(
+        signal,
+        rays,
+        (cu, cv, r),
+        theta,
+        phase,
+        sr_estimate,
+        math.radians(cfg.step_ramp_half_arc_deg),
+        (
+            float(cand.area),
+            _quantile(signal[blob.box][blob.inside].astype(np.float64), 0.9),
+            cfg.detect_sigma * noise,
+        ),
+        radius_prior=_radius_prior(cfg),
+        clipped=((cand.x0, cand.y0, blob.on_sat) if cfg.phase_bias_clip and blob.n_sat else None),
+        sector_law=cfg.phase_bias_law,
+        smear=smear,
+    )
+    if pc is None:
+        return None, smear
+    pu, pv, pr, limb_pts = pc
+    return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear
+
+
+def _limb_model_circle(
+    blob: _Blob,
+    fm: _FirstMoment,
+    limb: _Limb,
+    theta: float,
+    independent: bool,
+    cfg: DetectorConfig,
+) -> tuple[_Limb, str]:
+    """The limb circle refined by the limb model's fit (:func:`fit_limb_model`, on the
+    band of pixels round the lit limb; a second pass on the first's circle) where it
+    agrees with the circle (:func:`_model_agrees`; ``independent``: that circle was
+    the step + ramp Tukey circle). Returns (the circle, ``"limb_model"`` where the
+    model's, else ``"limb"``); the limb points stay the circle's."""
+    signal, cand = blob.signal, blob.cand
+    cu, cv, r = limb.circle
+    limb_pts, method = limb.limb_pts, "limb"
+    prior = _radius_prior(cfg)
+    lit = blob.labels == cand.label
+    sig0 = psf_sigma(fm.blur)
+    band = max(4.0, 3.0 * sig0)
+    su, sv, sr = cu, cv, r
+    start_blur = (sig0, 0.3)
+    circle, guard = (cu, cv, r), circle_covariance(limb_pts, cu, cv, r)
+    inflation = correlation_inflation(limb_pts, cu, cv, r)
+    for _ in range(cfg.limb_model_passes):  # a second pass selects the band around
+        fit = fit_limb_model(  # the first's circle
+            signal,
+            (su, sv, sr),
+            theta,
+            math.radians(cfg.limb_model_half_arc_deg),
+            lit,
+            prior,
+            band_in=band,
+            band_out=band,
+            blur=start_blur,
+            max_pixels=cfg.limb_model_max_pixels,
+            tol_px=cfg.limb_model_tol_px,
+        )
+        # the model has no maria and a Gaussian edge: where it moves far from the
+        # limb circle (a dark mare across the band, a wide blur) it is not trusted
+        # (with a known-radius prior, the crescents' tool, the model is trusted)
+        if fit is None or not _model_agrees(
+            fit, circle, guard, len(limb_pts), cfg, prior, independent, inflation
+        ):
+            break
+        moved = max(math.hypot(fit.u - su, fit.v - sv), abs(fit.radius - sr))
+        su, sv, sr = fit.u, fit.v, fit.radius
+        start_blur = (fit.sigma, fit.limb_darkening)
+        cu, cv, r, method = fit.u, fit.v, fit.radius, "limb_model"
+        if moved < cfg.limb_model_repass_px:
+            break  # the band would hardly change
+    return replace(limb, u=cu, v=cv, r=r), method
+
+
+def _refusal(
+    contour: FloatArray,
+    limb: _Limb,
+    method: str,
+    cfg: DetectorConfig,
+    expected_radius: float | None,
+    common: dict[str, object],
+) -> Detection | None:
+    """The not-found :class:`Detection` for a circle that failed, is too small, is at
+    odds with the lit part (``contour``) or jumps in size; None for a circle kept."""
+    cu, cv, r = limb.circle
     if not (math.isfinite(cu) and math.isfinite(cv) and math.isfinite(r)):
         return not_found(Reason.NO_CANDIDATE, "circle fit failed", **common)
     if r < cfg.min_radius_px:
@@ -2172,576 +977,7 @@ def _detect_moon(
             return not_found(
                 Reason.SIZE_JUMP, f"radius {r:.1f} px, expected {expected_radius:.1f}", **common
             )
-    if disagreed and not recentre and cfg.step_ramp_recheck and method in ("limb", "limb_model"):
-        # a partial Moon whose phase-bias correction declined, from a first-moment circle
-        # the step + ramp one disagreed with: the frame again from the step + ramp circle
-        # re-measured on its own centre (``step_ramp_recheck``)
-        return _detect_moon(
-            gray, cfg, win, used_roi, width, height, expected_radius, prior_sky, prior_blur, True
-        )
-    return Detection(
-        found=True,
-        u=cu + win.x0,
-        v=cv + win.y0,
-        radius=r,
-        reason=Reason.OK,
-        method=method,
-        limb_points=n_limb,
-        blur=BlurHint(edge_sigma, edge_blur, blur_checked, smear),
-        **common,  # type: ignore[arg-type]
-    )
-
-
-def _psf_anisotropy(
-    signal: NDArray[np.float32],
-    rays: FloatArray,
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    measured: DirectionalBlur,
-    reach: float,
-    full_model: bool,
-    search_rays: int = 24,
-) -> DirectionalBlur | None:
-    """The PSF's blur by direction, from the ``measured`` one less what the lit part's
-    shape adds: on a partial Moon the step + ramp blur widens towards the cusps (the
-    lit strip narrows), which the directional fit takes for an astigmatic PSF (0.45 on
-    a 130 deg crescent under a round 2.3 px blur). The same search and fit run on the
-    data and on the noise-free lit disc under the round PSF of the measured rms blur;
-    the model's apparent (a, b, c) less its true (sigma^2, 0, 0) is the shape's part.
-    Returns the corrected model, or None where it is round (anisotropy below
-    ``ANISOTROPY_MIN``) or not resolvable."""
-    cu, cv, _ = circle
-    sig = measured.mean_sigma
-    psf = psf_sigma(sig)
-    shape = (int(signal.shape[0]), int(signal.shape[1]))
-    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf)
-    blurs = step_ramp_blurs(sig)
-    sub = rays[:: max(1, rays.shape[0] // search_rays)]
-    fits = []
-    for img, dx, dy in ((signal, 0, 0), (model, mx, my)):
-        found = _step_ramp_search(
-            img,
-            sub - np.array([dx, dy]),
-            (cu - dx, cv - dy),
-            blurs,
-            reach=reach,
-            full_model=full_model,
-        )
-        fits.append(fit_directional_blur(found.phi, found.sse, found.ok, found.sigmas))
-    data, ref = fits
-    if data is None or ref is None:
-        return measured if data is None else None
-    a = data.a - (ref.a - sig * sig)
-    out = DirectionalBlur(a, data.b - ref.b, data.c - ref.c)
-    if not a > 0 or out.anisotropy < ANISOTROPY_MIN:
-        return None
-    return out
-
-
-#: the smear search's trial blurs beyond :func:`step_ramp_blurs`' (x the edge sigma):
-#: a smear's widest direction is sqrt(1 + e) ~ 1.4x the rms blur for an anisotropy e
-#: near 1, and that rms is measured low where the search's top blur cuts it off (the
-#: first-moment edge width truncated by its window), so 1.6x does not hold it
-_SMEAR_TRIAL_EXTRA = (2.0, 2.5)
-
-
-def _smear_psf(
-    signal: NDArray[np.float32],
-    rays: FloatArray,
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    sig: float,
-    reach: float,
-    full_model: bool,
-    half_arc: float,
-    robust: bool = False,
-    off_lit_axis: bool = False,
-    fall_mid: bool = False,
-) -> Smear | None:
-    """The straight smear (:mod:`skyhold.vision_pi.smear_psf`) of a partial Moon, or
-    None where its blur does not differ by direction (a round PSF: the phase-bias
-    model's Gaussian serves) or is not resolved.
-
-    The blur by direction is measured by the step + ramp search and the directional
-    fit on every ray of the lit limb (within ``half_arc`` rad of ``theta``; the
-    detector's own search takes 24 of the limb rays, which on a half Moon at 1296x972
-    put a 5.7 px smear's axis 22 and 68 deg off in two searches of one frame), at the
-    trial blurs of the limb's edge sigma ``sig`` px widened by ``_SMEAR_TRIAL_EXTRA``.
-    Where that is anisotropic (``ANISOTROPY_MIN``), the lit part's shape is taken out
-    by the same measure on the noise-free lit disc (``circle``, ``theta``, ``phase``)
-    under the PSF found so far (:func:`~skyhold.vision_pi.smear_psf.shape_free_blur`):
-    a crescent's narrowing cusps widen the step + ramp blur towards them under any
-    PSF. ``robust``: the frame's harmonic is fitted robustly to its per-direction blurs
-    (:func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`: a mare edge or a crater
-    at the limb, or a few noisy rays at an end of the arc, give an isolated bump of
-    the blurs, which least squares read as a smear along it: a held-out 1296x972 half
-    Moon's 5.25 px smear at 129 deg became 7.7 px at 104 deg, 2.87 px off), and each
-    model's over the frame's weights (the same directions left out on both).
-    ``off_lit_axis``: a frame measure whose widest blur lies within the
-    directional pooling's half-width (``SMOOTH_HALF_WIDTH``) of the lit direction is
-    refused too (:func:`_crescent_smear`: without the 24-ray search's gate).
-    ``fall_mid``: each ray's search, on the frame and on the models alike, centred on
-    the middle of its fall's half-maximum run (:func:`_fall_mid`) instead of its
-    steepest sample: on a model with sharp optics (s0 ~0.3 px) the steepest sample of
-    the smear's ramp sits at a corner, the blurs near the smear's own lose their fit
-    on most rays along the smear, and the model measured the widest blur still fitted
-    there (1.1-1.4 px on the optics suite's 1296x972 half Moon for ~1.9 px; 1.8 px
-    at s0 0.45), jumping with s0."""
-    cu, cv, r = circle
-    lit_rays = rays[np.abs(position_angles(rays, (cu, cv), theta)) < half_arc]
-    if lit_rays.shape[0] < MIN_DIRECTIONS:
-        return None
-    blurs = tuple(sorted(set(step_ramp_blurs(sig)) | {f * sig for f in _SMEAR_TRIAL_EXTRA}))
-    reach_w = max(reach, 2.0 + 4.0 * blurs[-1])
-    shape = (int(signal.shape[0]), int(signal.shape[1]))
-
-    def measure(
-        img: NDArray[np.float32], dx: int, dy: int, weights: FloatArray | None = None
-    ) -> DirectionalBlur | None:
-        found = _step_ramp_search(
-            img,
-            lit_rays - np.array([dx, dy], dtype=np.float64),
-            (cu - dx, cv - dy),
-            blurs,
-            reach=reach_w,
-            full_model=full_model,
-            fall_mid=fall_mid,
-        )
-        return fit_directional_blur(
-            found.phi,
-            found.sse,
-            found.ok,
-            found.sigmas,
-            subgrid=True,
-            robust=robust and weights is None,
-            weights=weights,
-        )
-
-    data = measure(signal, 0, 0)
-    if data is None or data.anisotropy < ANISOTROPY_MIN or data.min_sigma**2 < PIXEL_VARIANCE:
-        # round, or no blur at all: a narrowest edge sharper than the pixel's own box
-        # (an anisotropy near or above 1) is the maria's or a short arc's pattern in
-        # the search's best blurs, not a PSF (a 130 deg crescent at r = 20 px under a
-        # round 2.2 px blur: 1.06, read as an 11.6 px smear)
-        return None
-    if off_lit_axis and abs(math.sin(data.axis - theta)) < math.sin(SMOOTH_HALF_WIDTH):
-        # the lit limb's middle is where the model's law and phase (from the lit fill)
-        # and the texture misfit the limb, symmetrically about the lit direction: a
-        # pattern of axis theta, which a smear along it cannot be told from (round
-        # PSFs on held-out crescents read 9-14 deg off it, as 1.3-5.6 px smears that
-        # moved them 0.02-0.08 -> 0.17-0.80 px)
-        return None
-
-    def on_model(smear: Smear) -> DirectionalBlur | None:
-        kernel = smear.kernel()
-        margin = reach_w + 2.0 * (kernel.shape[0] // 2) + 4.0
-        mx, my, model = lit_disc_patch(
-            shape, circle, theta, phase, smear.sigma, band=(r - margin, r + margin), kernel=kernel
-        )
-        return measure(model, mx, my, data.weights) if model.size else None
-
-    free = shape_free_blur(data, on_model)
-    if free is None or free.anisotropy < ANISOTROPY_MIN:
-        return None
-    return Smear.from_blur(free)
-
-
-def _crescent_smear(
-    signal: NDArray[np.float32],
-    rays: FloatArray,
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    est: EdgeEstimate,
-    half_arc: float,
-    fall_mid: bool = False,
-) -> tuple[EdgeEstimate, Smear | None]:
-    """A crescent's smear where the detector's own step + ramp search resolved none
-    (``est`` round): :func:`_smear_psf` on every lit-limb ray at its wider trial blurs,
-    with all its refusals (a narrowest blur below the pixel's box, a model that cannot
-    reproduce the frame's measure). Where a smear is found, the estimate is the same
-    but with that smear's blur by direction (:meth:`Smear.blur`) and its points to be
-    measured again with it (the phase-bias model runs the same estimator on the model);
-    else ``est`` unchanged and None.
-
-    Why: on a crescent the ~24 rays of the search (every k-th first-moment limb point,
-    trial blurs up to 1.6x the first-moment width) read a 4.5-6 px smear as 0.23-0.31
-    anisotropic, below ``ANISOTROPY_MIN``, while every lit-limb ray at trials up to
-    2.5x reads 0.56-0.82 (held-out optics, offset 104729: 640x480 crescents #4 / #5,
-    1296x972 #4; the optics suite's 640x480 crescent #0), and the Gaussian model's
-    correction then leaves 1.4-2.0 px (0.06-0.46 with the true smear). Least squares
-    on its per-direction blurs (not ``smear_robust``): with the robust fit a round-PSF
-    crescent (held-out optics +104729, 2592x1944 defocus #0) left its off-axis
-    directions out, passed the lit-axis refusal and went 0.429 -> 0.908 px, and no
-    frame was better."""
-    if est.directional is not None or not est.sigmas:
-        return est, None
-    smear = _smear_psf(
-        signal,
-        rays,
-        circle,
-        theta,
-        phase,
-        est.sigmas[0],
-        est.reach,
-        est.full_model,
-        half_arc,
-        off_lit_axis=True,
-        fall_mid=fall_mid,
-    )
-    if smear is None:
-        return est, None
-    return _with_smear(est, smear)
-
-
-def _with_smear(est: EdgeEstimate, smear: Smear) -> tuple[EdgeEstimate, Smear]:
-    """``est`` with ``smear``'s blur by direction, its points to be measured again."""
-    return replace(est, directional=smear.blur(), edges=None, centre=None), smear
-
-
-@dataclass(frozen=True)
-class EdgeEstimate:
-    """How the step + ramp limb points were (or are to be) measured, for the same
-    estimator on a model: the trial blurs ``sigmas`` (px), ``reach`` (px),
-    ``full_model``, the ``directional`` blur used, and the points ``edges`` with the
-    rays' ``centre`` (u, v) px (None: to be measured from the circle's centre)."""
-
-    sigmas: tuple[float, ...]
-    reach: float
-    full_model: bool
-    directional: DirectionalBlur | None = None
-    edges: Edges | None = None
-    centre: tuple[float, float] | None = None
-
-    def on(
-        self, image: NDArray[np.float32], rays: FloatArray, centre: tuple[float, float]
-    ) -> Edges:
-        """The estimator's points on ``image`` along ``rays`` from ``centre``."""
-        edges, _, _ = step_ramp_edges(
-            image,
-            rays,
-            centre,
-            self.sigmas,
-            reach=self.reach,
-            full_model=self.full_model,
-            directional=self.directional,
-        )
-        return edges
-
-    @property
-    def per_ray(self) -> bool:
-        """Whether each ray's point depends on that ray alone (one trial blur and no
-        directional model: no search over blurs, no grid of blurs set by all rays), so
-        the estimator may run on a subset of the rays with the same points on them."""
-        return self.directional is None and len(self.sigmas) == 1
-
-
-def _radius_prior(cfg: DetectorConfig) -> tuple[float, float] | None:
-    """The known radius and its sigma (px), or None."""
-    if cfg.radius_prior_px is None:
-        return None
-    return cfg.radius_prior_px, max(1e-3, cfg.radius_prior_sigma_px)
-
-
-def _model_clip(
-    signal: NDArray[np.float32],
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    psf: float,
-    cov: tuple[float, float, float] | None,
-    clipped: tuple[int, int, NDArray[np.bool_]],
-    kernel: FloatArray | None = None,
-) -> float | None:
-    """The phase-bias model's level (its own units) at which the frame's Moon clips:
-    the median of the model over the clipped region's boundary pixels (clipped, with an
-    unclipped 4-neighbour), where the true brightness crosses the saturated level. Local:
-    neither the Moon's brightness nor the shading law (the model's is not the frame's)
-    enters; a mare inside the clipped band adds a minority of boundary pixels. None if
-    fewer than 8 boundary pixels lie on the model."""
-    mx, my, model = lit_disc_patch(
-        (int(signal.shape[0]), int(signal.shape[1])),
-        circle,
-        theta,
-        phase,
-        psf,
-        cov=cov,
-        kernel=kernel,
-    )
-    if model.size == 0:
-        return None
-    on = np.zeros(model.shape, dtype=np.uint8)
-    _mask_on(on, (mx, my), clipped, True)
-    # (erode's default border keeps a pixel on the patch's edge: only the mask's own
-    # unclipped 4-neighbours make a boundary)
-    edge = (on - cv2.erode(on, cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3)))) > 0
-    if int(np.count_nonzero(edge)) < 8:
-        return None
-    return _quantile(model[edge].astype(np.float64), 0.5)
-
-
-def _mask_on(
-    target: NDArray[np.generic],
-    at: tuple[int, int],
-    clipped: tuple[int, int, NDArray[np.bool_]],
-    value: NDArray[Any] | bool,
-) -> None:
-    """Set ``target`` (its top-left pixel at ``at`` in the frame's window) to ``value``
-    on the pixels of the ``clipped`` mask (x0, y0, mask) it covers, in place; ``value``
-    an array of ``target``'s shape takes its own values there."""
-    (mx, my), (bx, by, mask) = at, clipped
-    h, w = target.shape[:2]
-    x0, y0 = max(mx, bx), max(my, by)
-    x1, y1 = min(mx + w, bx + mask.shape[1]), min(my + h, by + mask.shape[0])
-    if x1 <= x0 or y1 <= y0:
-        return
-    sub = target[y0 - my : y1 - my, x0 - mx : x1 - mx]
-    on = mask[y0 - by : y1 - by, x0 - bx : x1 - bx]
-    if isinstance(value, np.ndarray):
-        sub[on] = value[y0 - my : y1 - my, x0 - mx : x1 - mx][on]
-    else:
-        sub[on] = value
-
-
-def _phase_corrected_circle(
-    signal: NDArray[np.float32],
-    rays: FloatArray,
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    est: EdgeEstimate,
-    half_arc: float,
-    lit: tuple[float, float, float] | None = None,
-    passes: int = 2,
-    radius_prior: tuple[float, float] | None = None,
-    clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
-    sector_law: bool = False,
-    smear: Smear | None = None,
-) -> tuple[float, float, float, FloatArray] | None:
-    """A partial Moon's circle through its step + ramp limb points corrected for the
-    blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
-    points, or measured here from the circle's centre) runs on the same rays from the
-    same centre on a noise-free rendering of the lit disc (this circle, lit direction
-    ``theta`` rad, ``phase`` rad, the PSF of the estimator's blur less the pixel's box,
-    a directional one less the lit part's shape: :func:`_psf_anisotropy`); each data
-    point is moved along its ray by the model's radial error there, and a Tukey circle
-    is fitted to those within ``half_arc`` rad of the lit direction; a second pass
-    renders the model at that circle. ``lit`` = (area px, level DN, threshold DN): the
-    lit part's area above the detection threshold and its 90th-percentile level, to
-    refine ``phase`` through the same threshold on the model. ``clipped`` = (x0, y0,
-    mask): the Moon's pixels at the saturated level (a mask on the box at x0, y0 of
-    ``signal``): the sensor clips after the optics' blur, so a clipped limb is a
-    flattened blurred step and the model must clip too: on those pixels (only: a mare
-    on the rim leaves its pixels unclipped in the frame, and the model has no maria)
-    to the model's level at the clipped region's boundary (:func:`_model_clip`);
-    ``radius_prior`` = (r0, sigma) px, as in :func:`robust_circle`. ``sector_law``: for
-    the step-alone estimator (``est.full_model`` False) with ``lit`` given, the model's
-    lunar-Lambert L per sector of position angle from the frame's own interior
-    (:func:`~skyhold.vision_pi.law_sectors.fit_sector_law`; the fixed L where that
-    fit is refused). ``smear``: with a directional ``est``, the model's PSF is this
-    straight smear (:func:`_smear_psf`) instead of the elliptical Gaussian. Returns
-    (u, v, r, the corrected points used) or None (too few points)."""
-    cu, cv, r = circle
-    shape = (int(signal.shape[0]), int(signal.shape[1]))
-    if est.edges is not None and est.centre is not None:
-        data, rc = est.edges, est.centre
-    else:
-        data, rc = est.on(signal, rays, (cu, cv)), (cu, cv)
-    if len(data) < 8:
-        return None
-    sig = est.directional.mean_sigma if est.directional is not None else est.sigmas[0]
-    psf = psf_sigma(sig)
-    cov = None
-    kernel = None
-    kernel_alt = None  # the smear one length error longer: each correction's uncertainty
-    if smear is not None and est.directional is not None:
-        kernel, psf = smear.kernel(), smear.sigma
-        kernel_alt = replace(smear, length=smear.length + SMEAR_LENGTH_SIGMA_PX).kernel()
-    if est.directional is not None and kernel is None:
-        shape_free = _psf_anisotropy(
-            signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
-        )
-        if shape_free is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
-            d = shape_free
-            cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
-    if lit is not None:
-        # the phase from the lit area, through the same threshold on the model: the
-        # threshold's cut of the blurred limb and of the terminator's shading moves
-        # the data's area as much as the model's (f = (1 + cos a) / 2)
-        # (two Newton steps: at a low snr the threshold's share is large, one leaves
-        # under-exposed half Moons at 640x480 0.94 px off against 0.73)
-        area, level, thr = lit
-        for _ in range(2):
-            _, _, model = lit_disc_patch(
-                shape, (cu, cv, r), theta, phase, psf, cov=cov, kernel=kernel
-            )
-            mod = model[model > 0.1 * float(model.max())] if model.size else model
-            if not mod.size:
-                break
-            scale = level / _quantile(mod.astype(np.float64), 0.9)
-            m_area = float(np.count_nonzero(model * np.float32(scale) > thr))
-            c = math.cos(phase) + 2.0 * (area - m_area) / (math.pi * r * r)
-            phase = math.acos(min(1.0, max(-1.0, c)))
-    # the estimator's samples lie within ``reach`` of the rays' contour points, which
-    # lie within a few blurs of the limb on the lit arc; the blur's own 4 sigma beyond
-    margin = est.reach + 8.0 * (math.sqrt(max(cov[0], cov[2])) if cov else psf) + 4.0
-    if kernel_alt is not None:
-        margin = est.reach + 2.0 * (kernel_alt.shape[0] // 2) + 4.0
-    on_arc = np.abs(position_angles(data.points, rc, theta)) < half_arc
-    model_rays = rays
-    if est.per_ray:
-        # only the on-arc data points are corrected: the model's points are needed on
-        # their rays alone (a point lies on its ray from ``rc``: the same angle, to
-        # float rounding; 1e-3 rad of slack keeps every such ray)
-        model_rays = rays[np.abs(position_angles(rays, rc, theta)) < half_arc + 1e-3]
-    model_clip = (
-        None
-        if clipped is None
-        else _model_clip(signal, (cu, cv, r), theta, phase, psf, cov, clipped, kernel)
-    )
-    # the step alone (below low_snr) has no inner ramp to take up the limb profile's
-    # shape, so its bias follows the shading law, whose rim changes with the position
-    # angle in a law-dependent way: the model takes the frame's own L per sector
-    # (module law_sectors; the clip level above stays the fixed law's: a faint Moon
-    # does not clip)
-    law = (
-        fit_sector_law(signal, (cu, cv, r), theta, phase, psf, cov, kernel)
-        if sector_law and lit is not None and not est.full_model
-        else None
-    )
-    out = None
-    for _ in range(passes):
-        band = (r - margin, r + margin)
-        if law is not None:
-            mx, my, model = sector_law_patch(
-                shape, (cu, cv, r), theta, phase, psf, law, cov=cov, band=band, kernel=kernel
-            )
-        else:
-            mx, my, model = lit_disc_patch(
-                shape, (cu, cv, r), theta, phase, psf, cov=cov, band=band, kernel=kernel
-            )
-        if model.size == 0:
-            return out
-        bias, ok = _model_bias(
-            est, data.points, model_rays, rc, (cu, cv, r), (mx, my, model), model_clip, clipped
-        )
-        weight = None
-        if kernel_alt is not None:
-            alt = _alt_bias(
-                signal, est, data.points, model_rays, rc, (cu, cv, r), theta, phase, psf,
-                (r - margin, r + margin), kernel_alt, model_clip, clipped,
-            )  # fmt: skip
-            ok &= np.isfinite(alt)
-            spread = np.where(ok, alt - bias, 0.0)
-        sel = ok & on_arc
-        if int(sel.sum()) < 16:
-            return out
-        pts = corrected_points(data.points[sel], bias[sel], rc)
-        # with the frame's own law (faint, no maria), one vote per pixel of limb
-        # (arc_weights: the terminator's rays crowd the cusps); on the frames whose
-        # law fit is refused (maria) it was worse (combined half 640x480 0.61 -> 0.76);
-        # with a smear, each point's weight also falls with its correction's spread
-        if law is not None:
-            weight = arc_weights(data.points[sel], rc, r)
-        if kernel_alt is not None:
-            smear_w = _correction_weights(pts, (cu, cv, r), spread[sel])
-            weight = smear_w if weight is None else weight * smear_w
-        su, sv, sr, used = robust_circle(pts, (cu, cv, r), prior=weight, radius_prior=radius_prior)
-        # the correction moves each point by the model's bias on its ray; through an
-        # arc of +-85 deg a pattern of such moves shifts the circle by at most ~2x
-        # their largest (centre along the lit direction against radius): a circle
-        # further than 1 px + 3x that from the Tukey circle through the same points
-        # uncorrected, or a quarter of the radius from the start (the lit part's
-        # extent: the same bound as the final centroid test), is a failed fit (a
-        # short, noisy arc fitted by a huge circle: r = 3e5 px once), not a correction
-        nu, nv, nr, _ = robust_circle(data.points[sel], (cu, cv, r), radius_prior=radius_prior)
-        limit = 1.0 + 3.0 * float(np.abs(bias[sel]).max())
-        far = 0.25 * circle[2]
-        if not (
-            math.hypot(su - nu, sv - nv) <= limit
-            and abs(sr - nr) <= limit
-            and math.hypot(su - circle[0], sv - circle[1]) <= far
-            and abs(sr - circle[2]) <= far
-        ):
-            return out
-        cu, cv, r = su, sv, sr
-        out = (cu, cv, r, pts[used])
-    return out
-
-
-#: the smear length's measurement error (px): the phase-bias model's correction of each
-#: limb point is also taken at a smear this much longer, and a point whose correction
-#: changes by more than the points' scatter counts for less (1.4826 x MAD of the
-#: estimated less the true length on 42 smeared partial Moons of the optics renderer,
-#: seed 555, not the suite's: 0.35 px; mean -0.09, RMS with outliers 0.65)
-SMEAR_LENGTH_SIGMA_PX = 0.35
-
-
-def _alt_bias(
-    signal: NDArray[np.float32],
-    est: EdgeEstimate,
-    points: FloatArray,
-    rays: FloatArray,
-    rc: tuple[float, float],
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    psf: float,
-    band: tuple[float, float],
-    kernel: FloatArray,
-    model_clip: float | None,
-    clipped: tuple[int, int, NDArray[np.bool_]] | None,
-) -> FloatArray:
-    """The model's radial bias on each of ``points`` (NaN where its ray is not
-    fitted) under the PSF ``kernel``: :func:`_phase_corrected_circle`'s pass, at
-    another PSF."""
-    shape = (int(signal.shape[0]), int(signal.shape[1]))
-    patch = lit_disc_patch(shape, circle, theta, phase, psf, band=band, kernel=kernel)
-    if patch[2].size == 0:
-        return np.full(points.shape[0], np.nan)
-    bias, ok = _model_bias(est, points, rays, rc, circle, patch, model_clip, clipped)
-    return np.where(ok, bias, np.nan)
-
-
-def _model_bias(
-    est: EdgeEstimate,
-    points: FloatArray,
-    rays: FloatArray,
-    rc: tuple[float, float],
-    circle: tuple[float, float, float],
-    patch: tuple[int, int, NDArray[np.float32]],
-    model_clip: float | None,
-    clipped: tuple[int, int, NDArray[np.bool_]] | None,
-) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """The estimator ``est``'s radial bias on each of the frame's ``points`` (and
-    where it is valid) on the noise-free model ``patch`` = (x0, y0, image) of
-    ``circle``: clipped at ``model_clip`` on the frame's clipped pixels (in place), the
-    estimator run on the patch with ``rays`` and centre ``rc`` shifted onto it."""
-    mx, my, model = patch
-    if model_clip is not None and clipped is not None:
-        _mask_on(model, (mx, my), clipped, np.minimum(model, np.float32(model_clip)))
-    shift = np.array([mx, my], dtype=np.float64)
-    ref = est.on(model, rays - shift, (rc[0] - mx, rc[1] - my))
-    return radial_bias(points, ref.points + shift, rc, circle)
-
-
-def _correction_weights(
-    points: FloatArray, circle: tuple[float, float, float], spread: FloatArray
-) -> FloatArray:
-    """Weights 1 / (1 + (spread / s)^2) of corrected limb points: ``spread`` px = how
-    far each one's correction moves when the PSF is off by its measurement error, s =
-    the points' own scatter about ``circle`` (1.4826 x the median absolute difference
-    of neighbours along the limb over sqrt 2: noise, not the smooth pattern of a
-    bias). A point whose correction is uncertain beyond its noise is a point of that
-    larger variance (inverse-variance weight)."""
-    cu, cv, r = circle
-    ang = np.arctan2(points[:, 1] - cv, points[:, 0] - cu)
-    res = np.hypot(points[:, 0] - cu, points[:, 1] - cv) - r
-    res = res[np.argsort(ang)]
-    s = max(0.02, 1.4826 * _median(np.abs(np.diff(res))) / math.sqrt(2.0))
-    return np.asarray(1.0 / (1.0 + (spread / s) ** 2), dtype=np.float64)
+    return None
 
 
 def _model_agrees(
@@ -2797,52 +1033,3 @@ def _intensity_moments(
     if m["m00"] <= 0:
         return math.nan, math.nan
     return m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0
-
-
-def _detect_colour(
-    crop: NDArray[np.generic],
-    cfg: DetectorConfig,
-    win: Window,
-    used_roi: bool,
-    width: int,
-    height: int,
-    expected_radius: float | None,
-) -> Detection:
-    img: Any = crop[:, :, :3]
-    if img.dtype != np.uint8:
-        img = (img >> max(0, cfg.bit_depth - 8)).clip(0, 255).astype(np.uint8)
-    hsv = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2HSV)
-    lo, hi = cfg.hsv_low, cfg.hsv_high
-    if lo[0] <= hi[0]:
-        mask = cv2.inRange(hsv, np.array(lo), np.array(hi))
-    else:  # hue wraps through red
-        a = cv2.inRange(hsv, np.array(lo), np.array((179, hi[1], hi[2])))
-        b = cv2.inRange(hsv, np.array((0, lo[1], lo[2])), np.array(hi))
-        mask = cv2.bitwise_or(a, b)
-    common: dict[str, object] = {"window": win, "used_roi": used_roi}
-    labels, cand = _largest_component((mask > 0).view(np.uint8), cfg.min_area_px)
-    if cand is None:
-        return not_found(Reason.NO_CANDIDATE, "no pixel in the colour range", **common)
-    on_frame_edge, on_window_edge = _touches(cand, win, width, height, cfg.edge_margin_px)
-    if on_frame_edge or on_window_edge:
-        return not_found(Reason.TOUCHING_EDGE, "blob touches the border", **common)
-    comp = labels[cand.y0 : cand.y0 + cand.h, cand.x0 : cand.x0 + cand.w] == cand.label
-    m = cv2.moments(comp.view(np.uint8), binaryImage=True)
-    r = math.sqrt(cand.area / math.pi)
-    if r < cfg.min_radius_px:
-        return not_found(Reason.TOO_SMALL, f"area {cand.area} px", **common)
-    if expected_radius and abs(r - expected_radius) / expected_radius > cfg.size_jump_ratio:
-        return not_found(
-            Reason.SIZE_JUMP, f"radius {r:.1f} px, expected {expected_radius:.1f}", **common
-        )
-    return Detection(
-        found=True,
-        u=m["m10"] / m["m00"] + cand.x0 + win.x0,
-        v=m["m01"] / m["m00"] + cand.y0 + win.y0,
-        radius=r,
-        reason=Reason.OK,
-        method="colour",
-        snr=math.inf,
-        window=win,
-        used_roi=used_roi,
-    )

@@ -7,10 +7,10 @@ no sky fit, threshold, connected components, contour, first-moment pass or blur 
 :func:`refine_disc` samples ``rays`` rays across the predicted limb (equal position
 angles, from the predicted centre; bilinear, one ``cv2.remap``), fits each ray's
 profile by the detector's own blurred step + inner ramp at the known blur (the same
-search kernel as :func:`~skyhold.vision_pi.detector.step_ramp_edges`, so limb darkening
+search kernel as :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges`, so limb darkening
 and maria just inside the limb do not move the edge; the step alone for a faint Moon,
 as the detector does below ``low_snr``), and fits a Tukey-weighted circle through the limb points
-(:func:`ray_circle`, as :func:`~skyhold.vision_pi.detector.robust_circle`).
+(:func:`ray_circle`, as :func:`~skyhold.vision_pi.circle_fit.robust_circle`).
 
 The result is checked cheaply, and refused (the tracker then runs the full
 ``detect()``) whenever anything is off (:class:`Refusal`): the disc near the frame
@@ -18,7 +18,7 @@ border, too few rays fitted or kept by the circle, a sector of the limb without
 points, the radius changed, the centre moved beyond what the rays can see, the
 residuals spread wider than at the lock, a terminator's inward deficit in the change
 of the rays' residuals since the lock (a phase change: the detector's gibbous test,
-:func:`~skyhold.vision_pi.detector.terminator_deficit`, with the maria's own
+:func:`~skyhold.vision_pi.lit_part.terminator_deficit`, with the maria's own
 residuals taken out), inside levels changed
 on a part of the limb (a cloud, an exposure change), the sky just outside the limb
 moved (a cloud's glow), saturation inside the disc.
@@ -41,7 +41,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi import detector as _det
+from skyhold.vision_pi import step_ramp as _step_ramp
+from skyhold.vision_pi.circle_fit import _solve3
 from skyhold.vision_pi.detector import (
     BlurHint,
     Detection,
@@ -54,6 +55,7 @@ from skyhold.vision_pi.detector import (
     to_gray,
 )
 from skyhold.vision_pi.disc_limb import limb_weights
+from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
 
@@ -328,7 +330,7 @@ def _ray_circle_numpy(
     prior: FloatArray | None = None,
 ) -> tuple[float, float, float, NDArray[np.bool_], FloatArray]:
     """Tukey-weighted circle through limb points on rays from ``start``'s centre: as
-    :func:`~skyhold.vision_pi.detector.robust_circle` (biweight at ``c`` robust sigmas
+    :func:`~skyhold.vision_pi.circle_fit.robust_circle` (biweight at ``c`` robust sigmas
     of the radial residuals, 1.4826 x MAD about their median), but each step uses the
     rays' own directions (``jac``: rows cos, sin, 1 at each point's ray, (3, N)) as
     the Jacobian: the centre moves by < ``motion_px`` from ``start``, so that
@@ -343,9 +345,9 @@ def _ray_circle_numpy(
     res = np.hypot(px - cu, py - cv) - r
     sel = np.ones(res.size, dtype=bool)
     for _ in range(iterations):
-        med = _det._quantile(res, 0.5)
+        med = _quantile(res, 0.5)
         dev = res - med
-        s = max(0.02, 1.4826 * _det._quantile(np.abs(dev), 0.5))
+        s = max(0.02, 1.4826 * _quantile(np.abs(dev), 0.5))
         t = dev * (1.0 / (c * s))
         w = np.maximum(1.0 - t * t, 0.0)
         w *= w
@@ -355,7 +357,7 @@ def _ray_circle_numpy(
         if int(np.count_nonzero(sel)) < 8:
             break
         jw = jac * w
-        sol = _det._solve3(jw @ jac.T, jw @ res)
+        sol = _solve3(jw @ jac.T, jw @ res)
         if sol is None:
             break
         cu, cv, r = cu + sol[0], cv + sol[1], r + sol[2]
@@ -458,7 +460,7 @@ def _ray_deficit_numpy(
     j = int(np.argmax(d * np.sqrt(norm2)))
     # what the circle correction and that deficit leave, on the kept rays
     left = (res - (inv @ (b @ res)) @ base + d[j] * tmpl[j])[kept]
-    spread = 1.4826 * _det._median(np.abs(left - _det._median(left)))
+    spread = 1.4826 * _median(np.abs(left - _median(left)))
     return float(d[j]), spread / math.sqrt(float(norm2[j]))
 
 
@@ -510,13 +512,13 @@ def measure_disc(
     e0 = g.mid[k0]
     idx = k0[:, None] + g.span
     n_off = offsets.size
-    dtype = _det._WINDOW_DTYPE  # looked up now: a benchmark may switch to numpy
+    dtype = _step_ramp._WINDOW_DTYPE  # looked up now: a benchmark may switch to numpy
     ww = ((idx >= 0) & (idx < n_off)).astype(dtype)
     idx = np.minimum(np.maximum(idx, 0), n_off - 1)
     xw = offsets[idx].astype(dtype)
     yw = np.asarray(prof[g.rows, idx], dtype=dtype)
     search_px = 1.5  # as step_ramp_edges
-    e_all, _, h_all, ok = _det._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
+    e_all, _, h_all, ok = _step_ramp._SEARCH(xw, yw, ww, e0, np.array([sg]), search_px, full_model)
     fitted = np.asarray(ok[:, 0], dtype=bool)
     if int(fitted.sum()) < 8:
         return Refusal.FEW_RAYS
@@ -530,7 +532,7 @@ def measure_disc(
     )
     kept = np.zeros(n_rays, dtype=bool)
     kept[np.nonzero(fitted)[0][sel]] = True
-    spread = 1.4826 * _det._median(np.abs(res[sel] - _det._median(res[sel])))
+    spread = 1.4826 * _median(np.abs(res[sel] - _median(res[sel])))
     n_kept = int(sel.sum())
     centre_sigma = spread * math.sqrt(2.0 / max(1, n_kept))
     full_res = np.zeros(n_rays)
@@ -676,7 +678,7 @@ def check(
     sky = np.isfinite(fit.outside) & np.isfinite(lock.ref_outside)
     if int(sky.sum()) < 8:
         return Refusal.FEW_RAYS
-    drift = _det._median(fit.outside[sky] - lock.ref_outside[sky])
+    drift = _median(fit.outside[sky] - lock.ref_outside[sky])
     if not abs(drift) <= max(1.0, rcfg.max_sky_drift_sigma * lock.noise):
         return Refusal.SKY
     if fit.saturated > rcfg.max_saturated_fraction:

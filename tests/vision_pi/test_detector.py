@@ -14,19 +14,15 @@ from numpy.typing import NDArray
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
-from skyhold.vision_pi.detector import (
-    DetectorConfig,
-    Reason,
-    Window,
-    detect,
-    disc_fill,
-    fit_circle,
-    limb_circle,
-    phase_mismatch,
-    robust_circle,
-    step_ramp_blurs,
-    step_ramp_edges,
-)
+from skyhold.vision_pi import step_ramp as sr_mod
+from skyhold.vision_pi.circle_fit import fit_circle, limb_circle, position_angles, robust_circle
+from skyhold.vision_pi.detector import DetectorConfig, Reason, Window, detect
+from skyhold.vision_pi.edge_points import subpixel_edges
+from skyhold.vision_pi.lit_part import disc_fill, phase_mismatch
+from skyhold.vision_pi.phase_correction import _phase_corrected_circle
+from skyhold.vision_pi.sky_model import fit_sky
+from skyhold.vision_pi.smear_estimate import EdgeEstimate
+from skyhold.vision_pi.step_ramp import psf_sigma, step_ramp_blurs, step_ramp_edges
 from skyhold.vision_pi.synthetic_sky import (
     Image,
     SkyScene,
@@ -351,7 +347,7 @@ def test_step_ramp_edges_find_a_limb_darkened_limb_and_its_blur(sigma: float) ->
     c = (img.shape[1] - 1) / 2.0
     t = np.linspace(0, 2 * math.pi, 64, endpoint=False)
     rays = np.column_stack([c + (r + 1.0) * np.cos(t), c + (r + 1.0) * np.sin(t)])
-    first = det_mod.subpixel_edges(img, rays, (c, c), reach=8.0)
+    first = subpixel_edges(img, rays, (c, c), reach=8.0)
     first_blur = float(np.median(first.sigma))
     edges, found, directional = step_ramp_edges(
         img, rays, (c, c), step_ramp_blurs(first_blur), reach=8.0
@@ -375,7 +371,7 @@ def test_robust_circle_ignores_outlying_edge_points() -> None:
 
 
 def test_compiled_and_numpy_step_ramp_searches_agree() -> None:
-    if det_mod.COMPILED_SEARCH is None:
+    if sr_mod.COMPILED_SEARCH is None:
         pytest.skip("numba not available")
     rng = np.random.default_rng(3)
     img = _limb_darkened_disc(30.0, 1.0) + rng.normal(0.0, 2.0, (128, 128)).astype(np.float32)
@@ -385,15 +381,15 @@ def test_compiled_and_numpy_step_ramp_searches_agree() -> None:
     blurs = step_ramp_blurs(1.3)
     out = []
     for search, dtype in (
-        (det_mod.COMPILED_SEARCH, np.float64),
-        (det_mod._step_ramp_search_numpy, np.float32),
+        (sr_mod.COMPILED_SEARCH, np.float64),
+        (sr_mod._step_ramp_search_numpy, np.float32),
     ):
-        saved = det_mod._SEARCH, det_mod._WINDOW_DTYPE
-        det_mod._SEARCH, det_mod._WINDOW_DTYPE = search, dtype
+        saved = sr_mod._SEARCH, sr_mod._WINDOW_DTYPE
+        sr_mod._SEARCH, sr_mod._WINDOW_DTYPE = search, dtype
         try:
-            out.append(det_mod._step_ramp_fit(img, rays, (c, c), blurs, reach=8.0))
+            out.append(sr_mod._step_ramp_fit(img, rays, (c, c), blurs, reach=8.0))
         finally:
-            det_mod._SEARCH, det_mod._WINDOW_DTYPE = saved
+            sr_mod._SEARCH, sr_mod._WINDOW_DTYPE = saved
     (a, sa, ca), (b, sb, cb) = out
     assert sa == sb and len(a) == len(b) == 48
     assert float(np.max(np.abs(a.points - b.points))) < 1e-3
@@ -407,7 +403,7 @@ def test_a_blur_hint_replaces_the_search_over_blurs(monkeypatch: pytest.MonkeyPa
     scene = SkyScene(u=320.3, v=240.6, phase_angle=math.pi / 2, bright_limb_angle=0.4)
     img = render(scene, rng)
     tried: list[tuple[float, ...]] = []
-    real = det_mod.step_ramp_edges
+    real = sr_mod.step_ramp_edges  # patched where the detector's stages look it up
 
     def spy(*a: object, **kw: object) -> object:
         tried.append(tuple(a[3]))  # type: ignore[arg-type]
@@ -438,8 +434,8 @@ def test_a_tracking_window_keeps_the_expected_disc_out_of_its_sky() -> None:
     disc = np.hypot(xx - c, yy - c) <= r
     img = 2.0 + 25.0 * disc + rng.normal(0.0, 1.5, (size, size))
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    plain = det_mod.fit_sky(img)
-    kept_out = det_mod.fit_sky(img, exclude=(c, c, 1.25 * r + 4.0))
+    plain = fit_sky(img)
+    kept_out = fit_sky(img, exclude=(c, c, 1.25 * r + 4.0))
     centre_plain = float(plain.surface()[int(c), int(c)])
     centre_kept = float(kept_out.surface()[int(c), int(c)])
     assert centre_plain > 6.0  # the disc's own tiles pulled the sky up
@@ -447,7 +443,7 @@ def test_a_tracking_window_keeps_the_expected_disc_out_of_its_sky() -> None:
     # a window too small to leave enough sky tiles outside the disc: no exclusion
     k = int(c)
     small = img[k - 60 : k + 60, k - 60 : k + 60]
-    a, b = det_mod.fit_sky(small, exclude=(59.5, 59.5, 100.0)), det_mod.fit_sky(small)
+    a, b = fit_sky(small, exclude=(59.5, 59.5, 100.0)), fit_sky(small)
     assert a.sky_tiles == b.sky_tiles and np.array_equal(a.coef, b.coef)
 
 
@@ -556,8 +552,8 @@ def test_phase_corrected_circle_removes_the_blurs_bias_on_a_thin_lit_strip(
     d = edges.points - np.array(start[:2])
     ang = (np.arctan2(d[:, 1], d[:, 0]) - 0.5 + math.pi) % (2.0 * math.pi) - math.pi
     plain = robust_circle(edges.points[np.abs(ang) < math.radians(85.0)], start)
-    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)  # measured from ``start``
-    out = det_mod._phase_corrected_circle(img, rays, start, 0.5, sc.phase, est, math.radians(85.0))
+    est = EdgeEstimate((es,), 2.0 + 4.0 * es, True)  # measured from ``start``
+    out = _phase_corrected_circle(img, rays, start, 0.5, sc.phase, est, math.radians(85.0))
     assert out is not None
     assert math.hypot(plain[0] - sc.u, plain[1] - sc.v) >= plain_min
     assert math.hypot(out[0] - sc.u, out[1] - sc.v) < 0.25
@@ -570,11 +566,11 @@ def test_phase_corrected_circle_refuses_a_move_beyond_its_trust_bound() -> None:
     detect())."""
     sc, img, rays = _noise_free_partial_moon(130.0, "lunar_lambert")
     es = math.sqrt(2.2**2 + 1.0 / 12.0)
-    est = det_mod.EdgeEstimate((es,), 2.0 + 4.0 * es, True)
+    est = EdgeEstimate((es,), 2.0 + 4.0 * es, True)
     near = (sc.u + 0.4, sc.v - 0.3, sc.radius + 0.5)
     far = (sc.u - 9.0 * math.cos(0.5), sc.v - 9.0 * math.sin(0.5), sc.radius + 9.0)
-    assert det_mod._phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
-    assert det_mod._phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None
+    assert _phase_corrected_circle(img, rays, near, 0.5, sc.phase, est, 1.48) is not None
+    assert _phase_corrected_circle(img, rays, far, 0.5, sc.phase, est, 1.48) is None
 
 
 def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> None:
@@ -584,9 +580,9 @@ def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> No
     on-arc rays alone); with several trial blurs the choice of blur couples the rays."""
     sc, img, rays = _noise_free_partial_moon(90.0, "lunar_lambert", blur=1.5)
     centre = (sc.u + 0.4, sc.v - 0.3)
-    est = det_mod.EdgeEstimate((1.6,), 8.4, True)
+    est = EdgeEstimate((1.6,), 8.4, True)
     assert est.per_ray
-    assert not det_mod.EdgeEstimate((1.2, 1.6), 8.4, True).per_ray
+    assert not EdgeEstimate((1.2, 1.6), 8.4, True).per_ray
     full, half = est.on(img, rays, centre), est.on(img, rays[::2], centre)
     assert len(half) >= 20
     # each subset point is the full set's point on the same ray (matched by angle)
@@ -600,10 +596,10 @@ def test_edge_estimate_per_ray_gives_the_same_points_on_a_subset_of_rays() -> No
 
 def test_position_angles_are_wrapped_about_the_direction() -> None:
     pts = np.array([[6.0, 7.0], [5.0, 8.0], [4.0, 7.0], [5.0, 6.0]])  # round (5, 7)
-    ang = det_mod.position_angles(pts, (5.0, 7.0), math.pi / 2)
+    ang = position_angles(pts, (5.0, 7.0), math.pi / 2)
     assert np.allclose(ang, [-math.pi / 2, 0.0, math.pi / 2, -math.pi])
 
 
 def test_psf_sigma_takes_the_pixel_box_out_of_the_edge_width() -> None:
-    assert det_mod.psf_sigma(math.sqrt(1.0 + 1.0 / 12.0)) == pytest.approx(1.0)
-    assert det_mod.psf_sigma(0.1) == pytest.approx(0.3)  # the floor
+    assert psf_sigma(math.sqrt(1.0 + 1.0 / 12.0)) == pytest.approx(1.0)
+    assert psf_sigma(0.1) == pytest.approx(0.3)  # the floor

@@ -11,6 +11,7 @@ import pytest
 
 from skyhold.camera_model import CameraModel
 from skyhold.vision_pi import detector as det_mod
+from skyhold.vision_pi import smear_estimate, step_ramp
 from skyhold.vision_pi.detector import BlurHint, detect
 from skyhold.vision_pi.edge_blur import (
     ANISOTROPY_MIN,
@@ -152,7 +153,8 @@ def test_a_smeared_full_moon_is_fitted_by_direction(
     errs: dict[str, list[float]] = {}
     resolved = 0
     for name, threshold in (("one", math.inf), ("directional", ANISOTROPY_MIN)):
-        monkeypatch.setattr(det_mod, "ANISOTROPY_MIN", threshold)
+        for mod in (step_ramp, smear_estimate):  # where the directional model is used
+            monkeypatch.setattr(mod, "ANISOTROPY_MIN", threshold)
         rng = np.random.default_rng(21)
         errs[name] = []
         for i in range(4):
@@ -181,7 +183,7 @@ def test_the_tracker_carries_the_directional_blur_to_the_next_frames(
     rng = np.random.default_rng(12)
     sc = replace(_smeared("1296x972", 0, rng), psf_size=4.0)
     given: list[object] = []
-    real = det_mod.step_ramp_edges
+    real = step_ramp.step_ramp_edges  # patched where the detector's stages look it up
 
     def spy(*a: object, **kw: object) -> object:
         given.append(kw.get("directional"))

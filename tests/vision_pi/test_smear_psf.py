@@ -130,7 +130,7 @@ def test_the_smear_is_carried_with_its_directional_blur(monkeypatch: pytest.Monk
     smear measured with the directional blur it carries, without measuring it again;
     on the same frame its centre is the first's within 0.05 px (the carried
     directional blur skips the blur search: 0.013 px apart here)."""
-    from skyhold.vision_pi import detector
+    from skyhold.vision_pi import detector, smear_estimate
 
     sc = _smeared_half_moon()
     img = np.clip(np.rint(optics_signal(sc)), 0, 255).astype(np.uint8)
@@ -138,7 +138,7 @@ def test_the_smear_is_carried_with_its_directional_blur(monkeypatch: pytest.Monk
     assert first.blur is not None and first.blur.directional is not None
     assert first.blur.smear is not None
     calls = []
-    real = detector._smear_psf
+    real = smear_estimate._smear_psf  # patched where the detector's stages look it up
 
     def counted(*args: object, **kw: object) -> Smear | None:
         calls.append(1)
@@ -166,7 +166,7 @@ def test_fall_mid_is_a_smear_ramps_middle_and_a_gaussian_edges_peak() -> None:
     """A smear's ramp under sharp optics falls evenly over its length, its steepest
     sample anywhere on it; the middle of the half-maximum run is the ramp's middle.
     On a Gaussian edge it is the peak."""
-    from skyhold.vision_pi.detector import _fall_mid
+    from skyhold.vision_pi.step_ramp import _fall_mid
 
     x = np.arange(0.0, 30.0, 0.5)
     ramp = np.clip((20.0 - x) / 6.4, 0.0, 1.0) * 100.0 + 0.3 * (20.0 - x) * (x < 20.0)
@@ -187,7 +187,7 @@ def test_the_search_from_the_fall_mid_fits_a_sharp_smears_own_blur() -> None:
     (a corner of the ramp) fails at blurs near the smear's own (1.9 px with the
     pixel's box) on most rays, so the widest blur still fitted wins; from the middle
     of the fall every ray fits them, and the least residual is near 1.9 px."""
-    from skyhold.vision_pi.detector import _step_ramp_search
+    from skyhold.vision_pi.step_ramp import _step_ramp_search
 
     img = _smeared_edge(6.4, 0.3)
     rays = np.stack([np.full(24, 40.0), np.linspace(20.0, 44.0, 24)], axis=1)
