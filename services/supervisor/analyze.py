@@ -127,18 +127,32 @@ def _columns(cols: dict[str, list[float]], t0_ns: int) -> dict[str, Array]:
     return out
 
 
-def sample_clock(t_host: Array, mcu_us: Array, slack_s: float = 0.5) -> Array:
+_U32 = 1 << 32
+#: an MCU interval longer than the host's by more than this is not trusted (s)
+MCU_SLACK_S = 0.5
+
+
+def mcu_steps_us(
+    t_host: Array, mcu_us: Array, slack_s: float = MCU_SLACK_S
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """The MCU counter's step between successive samples (us, its 32-bit wraps removed)
+    and whether each can be trusted: not longer than the host's interval (``t_host``, s)
+    by more than ``slack_s`` (s); a longer one is an MCU reset or a stray counter."""
+    d_us = np.mod(np.diff(mcu_us.astype(np.int64)), _U32)
+    return d_us, d_us / 1e6 <= np.diff(t_host) + slack_s
+
+
+def sample_clock(t_host: Array, mcu_us: Array, slack_s: float = MCU_SLACK_S) -> Array:
     """Sample times (s, on ``t_host``'s origin) that advance as the MCU clock does.
 
     ``mcu_us`` is the 32-bit microsecond counter (it wraps after 71.6 min). Each step
-    takes the MCU's own interval unless it is longer than the host's by more than
-    ``slack_s`` (s): an MCU reset or a stray counter, where the host interval is used.
+    takes the MCU's own interval unless :func:`mcu_steps_us` does not trust it, where
+    the host interval is used.
     """
     if t_host.shape[0] < 2:
         return t_host.copy()
-    d_host = np.diff(t_host)
-    d_mcu = np.mod(np.diff(mcu_us), 2.0**32) / 1e6
-    d = np.where(d_mcu <= d_host + slack_s, d_mcu, d_host)
+    d_us, trusted = mcu_steps_us(t_host, mcu_us, slack_s)
+    d = np.where(trusted, d_us / 1e6, np.diff(t_host))
     out: Array = t_host[0] + np.concatenate([[0.0], np.cumsum(d)])
     return out
 
@@ -166,7 +180,6 @@ def collect(messages: Iterable[McapMessage]) -> RunData:
 #: a truth sample is matched on the MCU clock when its sim time is within this of the
 #: unwrapped MCU time of the telemetry received with it (s)
 MCU_MATCH_S = 1.0
-_U32 = 1 << 32
 
 
 def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDArray[np.intp]:
@@ -175,8 +188,8 @@ def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDA
     The emulator's ``sim_time_s`` and the MCU clock count the same ticks, so the match is
     made on the MCU clock (the last telemetry sample at or before the truth's sim time,
     allowing whole wraps of the 32-bit counter). The host stamps are used instead when
-    that clock cannot be trusted: it jumps forward by more than the host interval plus
-    0.5 s (an MCU reset, as :func:`sample_clock`), or the sim times do not fit the MCU
+    that clock cannot be trusted: a step :func:`mcu_steps_us` does not trust (an MCU
+    reset, as in :func:`sample_clock`), or the sim times do not fit the MCU
     clock within :data:`MCU_MATCH_S` when compared at their receive times (a truth source
     on another clock).
     """
@@ -184,11 +197,10 @@ def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDA
     by_host: NDArray[np.intp] = np.clip(np.searchsorted(tel["t"], truth["t"]), 0, n - 1)
     if "sim_t" not in truth or n < 2:
         return by_host
-    raw = tel["mcu_us"].astype(np.int64)
-    d_us = np.mod(np.diff(raw), _U32)
-    if np.any(d_us / 1e6 > np.diff(tel["t"]) + 0.5):
+    d_us, trusted = mcu_steps_us(tel["t"], tel["mcu_us"])
+    if not trusted.all():
         return by_host
-    mcu_us = raw[0] + np.concatenate([[0], np.cumsum(d_us)])
+    mcu_us = int(tel["mcu_us"][0]) + np.concatenate([[0], np.cumsum(d_us)])
     sim_us = np.round(truth["sim_t"] * 1e6).astype(np.int64)
     # pair each truth sample with the telemetry received nearest it (receive times are on
     # the recorder's steady clock) to find the counter's wraps and check the clocks agree

@@ -243,8 +243,7 @@ def _write_acquisition(
 
 
 def _truth_figure(path: Path) -> dict[str, Any]:
-    r = analyse(collect(TolerantReader(path)), settle_s=0.5)
-    return r
+    return analyse(collect(TolerantReader(path)), settle_s=0.5)
 
 
 def test_the_truth_is_scored_over_the_camera_samples(tmp_path: Path, capsys: Any) -> None:
