@@ -115,8 +115,7 @@ class TimeSyncEstimator:
         host clock, ``"hold"`` for the first fast exchange off the fit, else ``"use"``."""
         if not self._samples:
             return "use"
-        best = min(x.rtt_ns for x in self._samples)
-        if s.rtt_ns > best + max(self._slack_ns, best):
+        if s.rtt_ns > self._fast_rtt_ns():
             return "use"  # slow: the fit gives it no weight, and it says nothing of a step
         predicted = self._a + self._d * (s.mcu_ns - self._ref_mcu_ns)
         if abs(s.offset_ns - predicted) <= self._step_ns:
@@ -127,9 +126,15 @@ class TimeSyncEstimator:
             return "step"
         return "hold"
 
-    def _fit(self) -> None:
+    def _fast_rtt_ns(self) -> int:
+        """The longest round trip (ns) of an exchange the fit uses: the best kept one plus
+        ``rtt_slack_s`` or plus itself, whichever is more (needs a kept exchange)."""
         best = min(s.rtt_ns for s in self._samples)
-        good = [s for s in self._samples if s.rtt_ns <= best + max(self._slack_ns, best)]
+        return best + max(self._slack_ns, best)
+
+    def _fit(self) -> None:
+        fast = self._fast_rtt_ns()
+        good = [s for s in self._samples if s.rtt_ns <= fast]
         ref = good[-1].mcu_ns
         self._ref_mcu_ns = ref
         span = good[-1].mcu_ns - good[0].mcu_ns
