@@ -180,6 +180,8 @@ def collect(messages: Iterable[McapMessage]) -> RunData:
 #: a truth sample is matched on the MCU clock when its sim time is within this of the
 #: unwrapped MCU time of the telemetry received with it (s)
 MCU_MATCH_S = 1.0
+#: sim times at or beyond this (s, ~290 years, near int64 microseconds) are not a clock
+SIM_MAX_S = 2.0**63 / 1e6 / 1000
 
 
 def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDArray[np.intp]:
@@ -198,8 +200,8 @@ def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDA
     if "sim_t" not in truth or n < 2:
         return by_host
     d_us, trusted = mcu_steps_us(tel["t"], tel["mcu_us"])
-    if not trusted.all():
-        return by_host
+    if not trusted.all() or not np.all(np.abs(truth["sim_t"]) < SIM_MAX_S):
+        return by_host  # (a NaN or a sim time past int64 microseconds fails the test too)
     mcu_us = int(tel["mcu_us"][0]) + np.concatenate([[0], np.cumsum(d_us)])
     sim_us = np.round(truth["sim_t"] * 1e6).astype(np.int64)
     # pair each truth sample with the telemetry received nearest it (receive times are on

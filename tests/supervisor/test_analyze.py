@@ -293,3 +293,22 @@ def test_the_mcu_clock_match_survives_a_counter_wrap(tmp_path: Path) -> None:
     wrapped once (71.6 min), the truth's sim time has not."""
     r = _truth_figure(_write_acquisition(tmp_path, sim_offset_s=2.0**32 / 1e6))
     assert r["tracking_error"]["truth"]["radial"]["samples"] == 280
+
+
+def test_a_sim_time_out_of_any_clock_falls_back_to_host_stamps() -> None:
+    """A recorded truth with an absurd sim time (1e300 s, NaN: a hostile or broken
+    source) does not break the match: host stamps are used, without a warning."""
+    import warnings
+
+    from skyhold.supervisor.analyze import truth_telemetry_index
+
+    n = 100
+    ms = np.arange(n, dtype=np.float64)
+    tel = {"t": ms * 1e-3, "mcu_us": ms * 1000.0, "log_t": ms * 1e-3}
+    for bad in (1e300, math.nan, -math.inf):
+        t = ms[:10] * 1e-2
+        truth = {"t": t, "sim_t": np.where(ms[:10] < 9, t, bad), "log_t": t}
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            idx = truth_telemetry_index(tel, truth)
+        np.testing.assert_array_equal(idx, np.arange(10) * 10)
