@@ -185,7 +185,17 @@ SIM_MAX_S = 2.0**63 / 1e6 / 1000
 
 
 def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDArray[np.intp]:
-    """For each truth sample, the index of the telemetry sample in effect at its time.
+    """For each truth sample, the index of the telemetry sample in effect at its time
+    (:func:`truth_on_telemetry`)."""
+    return truth_on_telemetry(tel, truth)[0]
+
+
+def truth_on_telemetry(
+    tel: dict[str, Array], truth: dict[str, Array]
+) -> tuple[NDArray[np.intp], Array]:
+    """For each truth sample, the index of the telemetry sample in effect at its time,
+    and its time on the telemetry's axis (s, ``tel["t"]``'s origin: that sample's time
+    plus the sim time elapsed since it; the truth's own stamps on the host fallback).
 
     The emulator's ``sim_time_s`` and the MCU clock count the same ticks, so the match is
     made on the MCU clock (the last telemetry sample at or before the truth's sim time,
@@ -197,11 +207,12 @@ def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDA
     """
     n = tel["t"].shape[0]
     by_host: NDArray[np.intp] = np.clip(np.searchsorted(tel["t"], truth["t"]), 0, n - 1)
+    host = (by_host, truth["t"])
     if "sim_t" not in truth or n < 2:
-        return by_host
+        return host
     d_us, trusted = mcu_steps_us(tel["t"], tel["mcu_us"])
     if not trusted.all() or not np.all(np.abs(truth["sim_t"]) < SIM_MAX_S):
-        return by_host  # (a NaN or a sim time past int64 microseconds fails the test too)
+        return host  # (a NaN or a sim time past int64 microseconds fails the test too)
     mcu_us = int(tel["mcu_us"][0]) + np.concatenate([[0], np.cumsum(d_us)])
     sim_us = np.round(truth["sim_t"] * 1e6).astype(np.int64)
     # pair each truth sample with the telemetry received nearest it (receive times are on
@@ -211,10 +222,10 @@ def truth_telemetry_index(tel: dict[str, Array], truth: dict[str, Array]) -> NDA
     lag = sim_us - mcu_us[near]
     wraps = int(np.round(np.median(lag) / _U32)) * _U32
     if np.percentile(np.abs(lag - wraps), 90) > MCU_MATCH_S * 1e6:
-        return by_host
-    idx = np.searchsorted(mcu_us, sim_us - wraps, side="right") - 1
-    out: NDArray[np.intp] = np.clip(idx, 0, n - 1)
-    return out
+        return host
+    on_mcu = sim_us - wraps
+    idx: NDArray[np.intp] = np.clip(np.searchsorted(mcu_us, on_mcu, side="right") - 1, 0, n - 1)
+    return idx, tel["t"][idx] + (on_mcu - mcu_us[idx]) / 1e6
 
 
 def unique_time(t: Array, *cols: Array) -> tuple[Array, ...]:

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from skyhold import plot_style as ps
 from skyhold.plot_style import DPI, FIGSIZE, GRID_ALPHA, LINE_WIDTH, save_figure, subplots
-from skyhold.supervisor.analyze import RunData
+from skyhold.supervisor.analyze import RunData, truth_on_telemetry
 
 __all__ = [
     "DPI",
@@ -148,8 +148,11 @@ def _tracking_figure(run: RunData, path: Path) -> str:
     ax.plot(t, ey, lw=LINE_WIDTH, color="tab:blue", label="camera yaw error")
     ax.plot(t, ep, lw=LINE_WIDTH, color="tab:orange", label="camera pitch error")
     if run.truth:
+        # on the telemetry's time axis (matched on the MCU clock): a host clock step
+        # between the emulator and the bridge does not shift one curve against the other
+        _, t_truth = truth_on_telemetry(tel, run.truth)
         tt, ty, tp = ps.with_gaps(
-            run.truth["t"], run.truth["err_yaw"] * ps.RAD_TO_MRAD,
+            t_truth, run.truth["err_yaw"] * ps.RAD_TO_MRAD,
             run.truth["err_pitch"] * ps.RAD_TO_MRAD,
         )  # fmt: skip
         ax.plot(tt, ty, lw=LINE_WIDTH, ls="--", color="tab:blue", label="true yaw error")

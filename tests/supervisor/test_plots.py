@@ -43,7 +43,10 @@ def _slew_error(t: float) -> float:
     return 0.04 * math.exp(-(t - TRACK_AT) / 0.15) if t >= TRACK_AT else 0.0
 
 
-def _write_run(folder: Path) -> Path:
+def _write_run(folder: Path, truth_step: tuple[float, float] = (END, 0.0)) -> Path:
+    """The run; ``truth_step`` (at s, by s): the emulator host's wall clock steps by that
+    much at that time (its truth stamps; not the bridge's, nor the recorder's receive
+    times, which are on its steady clock)."""
     rec = McapRecorder(folder, "run", MessageCatalog())
     w = 2 * math.pi * BASE_HZ
     for i in range(int(END * RATE_HZ)):
@@ -68,8 +71,9 @@ def _write_run(folder: Path) -> Path:
         )  # fmt: skip
         rec.write(sample(TEL, tm, stamp + 50_000))
         if i % 5 == 0:
+            t_stamp = stamp + (int(truth_step[1] * 1e9) if t >= truth_step[0] else 0)
             gt = m.GroundTruth(
-                seq=i // 5, stamp_ns=stamp, sim_time_s=t, psi=0.0, theta=0.0,
+                seq=i // 5, stamp_ns=t_stamp, sim_time_s=t, psi=0.0, theta=0.0,
                 los_i=(1.0, 0.0, 0.0), target_i=(1.0, 0.0, 0.0), target_p=(1.0, 0.0, 0.0),
                 los_error_yaw=3e-4, los_error_pitch=-4e-4, base_attitude_wxyz=(1.0, 0, 0, 0),
                 base_rate_b=(0.0, wb, 0.0), platform_rate_p=(0.0, 0.0, 0.0),
@@ -135,6 +139,28 @@ def test_missing_camera_data_is_a_gap_not_a_zero(figures: dict[str, Any]) -> Non
     before = np.flatnonzero(t < NO_DATA[0])[-1]
     assert np.isnan(y[before + 1]) and t[before + 2] >= NO_DATA[1]
     assert ps.finite_runs(y) == 3  # before the lost target, between, after the dropout
+
+
+@pytest.mark.parametrize("step_s", [0.0, 24.0, -24.0])
+def test_truth_is_plotted_on_the_telemetry_time_axis(tmp_path: Path, step_s: float) -> None:
+    """The emulator host's clock stepping by +-24 s mid-run moves neither truth curve
+    against the camera's: truth is placed on the telemetry's axis by the MCU clock."""
+    run = collect(TolerantReader(_write_run(tmp_path, truth_step=(8.0, step_s))))
+    kept: list[Figure] = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plt, "close", kept.append)
+        files = plots.write_plots(run, analyse(run), tmp_path / "out")
+    fig = dict(zip((Path(f).stem for f in files), kept, strict=True))["tracking_error"]
+    line = _lines(fig)["true yaw error"]
+    t = np.asarray(line.get_xdata(), dtype=np.float64)
+    t = t[np.isfinite(np.asarray(line.get_ydata(), dtype=np.float64))]  # without the breaks
+    sim = run.truth["sim_t"]
+    assert t.shape == sim.shape
+    # the telemetry's t is its MCU time (= sim time) from the run's origin (which a
+    # backward-stepped truth stamp moves earlier)
+    np.testing.assert_allclose(t, sim + run.telemetry["t"][0], atol=1e-6)
+    for f in kept:
+        plt.close(f)
 
 
 def test_modes_are_shaded(figures: dict[str, Any]) -> None:
