@@ -157,6 +157,7 @@ def stage_context(dest: Path) -> Path:
             shutil.copy2(src, dest / name)
     (dest / "deploy").mkdir()
     shutil.copy2(DEPLOY / "Dockerfile", dest / "deploy" / "Dockerfile")
+    shutil.copy2(REPO / ".dockerignore", dest / ".dockerignore")  # as a user's build has it
     return dest
 
 
