@@ -18,7 +18,7 @@ import pytest
 from skyhold import __version__
 
 from .dockerenv import BASE_IMAGE, Docker, free_subnet, prune_dangling
-from .helpers import ZCLIENT
+from .helpers import REPO, ZCLIENT
 
 pytestmark = [pytest.mark.docker, pytest.mark.timeout(2400)]
 
@@ -60,6 +60,43 @@ def test_prune_dangling_removes_untagged_images_only(docker: Docker, tmp_path: P
         assert docker("image", "inspect", BASE_IMAGE, check=False).returncode == 0
     finally:
         docker("rmi", "-f", tag, *ids, check=False)
+
+
+def test_build_context_is_only_what_the_image_installs(docker: Docker, tmp_path: Path) -> None:
+    """The repository's .dockerignore on a checkout as a user has it (a venv, caches, a
+    host-built core, firmware build output, recordings): only the sources the
+    Dockerfile installs reach the build."""
+    ctx = tmp_path / "ctx"
+    kept = [
+        "pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "skyhold/__init__.py",
+        "schemas/serial.md", "services/plant_emulator/plant.py", "firmware/core/modes.c",
+        "firmware/Makefile",
+    ]  # fmt: skip
+    dropped = [
+        ".venv/bin/python", "skyhold/__pycache__/bus.cpython-311.pyc",
+        "services/plant_emulator/_skyhold_core.cpython-311-x86_64-linux-gnu.so",
+        "firmware/build/skyhold.elf", "skyhold.egg-info/PKG-INFO", "data/run.mcap",
+        "demo-out/summary.json", "tests/test_bus.py", ".git/HEAD", "services/.pytest_cache/x",
+        "tests/supervisor/foxglove_client/node_modules/ws/index.js",
+    ]  # fmt: skip
+    for rel in kept + dropped:
+        (ctx / rel).parent.mkdir(parents=True, exist_ok=True)
+        (ctx / rel).write_text("x\n")
+    (ctx / ".dockerignore").write_text((REPO / ".dockerignore").read_text())
+    (ctx / "deploy").mkdir()
+    (ctx / "deploy" / "Dockerfile").write_text(
+        f"FROM {BASE_IMAGE}\nCOPY . /ctx/\nRUN find /ctx -type f | sed 's|^|IN |'\n"
+    )
+    tag = f"skyhold:ctx-{uuid.uuid4().hex[:8]}"
+    try:
+        out = docker(
+            "build", "--no-cache", "-f", str(ctx / "deploy" / "Dockerfile"), "-t", tag,
+            str(ctx), timeout=300,
+        )  # fmt: skip
+        got = {ln[len("IN /ctx/") :] for ln in out.stdout.splitlines() if ln.startswith("IN ")}
+        assert got == set(kept), sorted(got ^ set(kept))
+    finally:
+        docker("rmi", "-f", tag, check=False)
 
 
 def test_image_runs_skyhold_version(docker: Docker, skyhold_image: str) -> None:
