@@ -1,7 +1,8 @@
 """The Docker set-up steps of the compose test, each checked on its own.
 
-Private dockerd (vfs, no iptables), base image by debootstrap (cached), the image built
-from deploy/Dockerfile, one container running `skyhold --version`, and two containers
+Private dockerd (vfs, no iptables), base image by debootstrap (cached), the build
+context that .dockerignore lets in, the image built from deploy/Dockerfile, one
+container running `skyhold --version`, and two containers
 that reach each other by name through a Zenoh router container on a network the test
 made (explicit subnet).
 """
