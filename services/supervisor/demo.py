@@ -37,7 +37,7 @@ from skyhold.schemas import messages as m
 from skyhold.steady_clock import steady_wall_ns
 from skyhold.supervisor import commands
 from skyhold.supervisor.catalog import MessageCatalog
-from skyhold.supervisor.demo_procs import Child, DemoError, say, stop_children
+from skyhold.supervisor.demo_procs import Child, DemoError, KernelWarmUp, say, stop_children
 from skyhold.supervisor.demo_procs import install_signals as _install_signals
 from skyhold.supervisor.demo_procs import wait_event as _wait
 from skyhold.supervisor.demo_procs import wait_for_line as _wait_for_line
@@ -296,6 +296,8 @@ def run(args: argparse.Namespace) -> int:
     session: bus.Bus | None = None
     try:
         say(f"demo: bus on {endpoint}, output in {out}")
+        kernels = KernelWarmUp()
+        kernels.start()
         session = bus.Bus.open(options, ROLE)
         # before our own subscription, which would match the probe too
         probe = session.session.declare_publisher(keys.SUPERVISOR_HEARTBEAT.key(args.unit))
@@ -319,6 +321,14 @@ def run(args: argparse.Namespace) -> int:
         )
         services += [bridge, vision]
         bridge.start()
+        if kernels.busy():
+            say("demo: compiling vision's kernels (the first run after an install; cached after)")
+        deadline = time.monotonic() + args.startup_timeout
+        while kernels.busy() and not stop.is_set() and time.monotonic() < deadline:
+            kernels.join(0.1)
+        if not kernels.join(0.0) and not stop.is_set():
+            say(f"demo: vision's compiled kernels not ready ({kernels.error or 'timed out'});"
+                " vision starts on its numpy versions", err=True)  # fmt: skip
         vision.start()
         everyone = [recorder, *services]
         say(f"demo: emulator serial on 127.0.0.1:{serial_port}; waiting for the MCU")

@@ -7,7 +7,14 @@ from pathlib import Path
 import pytest
 
 from skyhold.ports import free_port
-from skyhold.supervisor.demo_procs import Child, DemoError, log_tail, stop_children, wait_for_line
+from skyhold.supervisor.demo_procs import (
+    Child,
+    DemoError,
+    KernelWarmUp,
+    log_tail,
+    stop_children,
+    wait_for_line,
+)
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -46,3 +53,31 @@ def test_log_tail_of_a_missing_or_empty_log(tmp_path: Path) -> None:
     (tmp_path / "long.log").write_text("".join(f"line {i}\n" for i in range(40)))
     tail = log_tail(tmp_path / "long.log", lines=3).splitlines()
     assert tail == ["  | line 37", "  | line 38", "  | line 39"]
+
+
+def test_kernel_warm_up_loads_vision_kernels_in_this_process() -> None:
+    """The demo's warm-up leaves vision's compiled kernels loaded (so numba has them
+    cached for the vision child); without numba it is a no-op that succeeds."""
+    from skyhold.vision_pi import disc_refine, step_ramp
+
+    warm = KernelWarmUp()
+    warm.start()
+    assert warm.join(120.0), warm.error
+    assert not warm.busy()
+    if step_ramp.COMPILED_SEARCH is not None:
+        assert step_ramp.COMPILED_SEARCH.signatures  # compiled (or loaded from the cache)
+    if disc_refine._COMPILED is not None:
+        assert all(k.signatures for k in disc_refine._COMPILED)
+
+
+def test_kernel_warm_up_failure_is_reported_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:
+    from skyhold.vision_pi import detector
+
+    def broken() -> None:
+        raise RuntimeError("no LLVM here")
+
+    monkeypatch.setattr(detector, "warm_up", broken)
+    warm = KernelWarmUp()
+    warm.start()
+    assert not warm.join(30.0)
+    assert warm.error == "RuntimeError: no LLVM here"
