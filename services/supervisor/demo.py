@@ -321,12 +321,10 @@ def run(args: argparse.Namespace) -> int:
         )
         services += [bridge, vision]
         bridge.start()
-        if kernels.busy():
+        if not kernels.done.is_set():
             say("demo: compiling vision's kernels (the first run after an install; cached after)")
-        deadline = time.monotonic() + args.startup_timeout
-        while kernels.busy() and not stop.is_set() and time.monotonic() < deadline:
-            kernels.join(0.1)
-        if not kernels.join(0.0) and not stop.is_set():
+        ended = _wait(kernels.done, args.startup_timeout, [recorder, emulator, bridge], stop)
+        if (not ended or kernels.error) and not stop.is_set():
             say(f"demo: vision's compiled kernels not ready ({kernels.error or 'timed out'});"
                 " vision starts on its numpy versions", err=True)  # fmt: skip
         vision.start()

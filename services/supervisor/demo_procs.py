@@ -207,38 +207,32 @@ def install_signals(stop: threading.Event) -> Callable[[], None]:
 
 
 class KernelWarmUp:
-    """Vision's compiled kernels (the detector's edge search, the disc refine's circle
-    and terminator test) loaded in this process on a thread, started before the children.
+    """Vision's compiled kernels (:func:`skyhold.vision_pi.kernels.warm_up`) loaded in
+    this process on a thread, started before the children.
 
     numba caches what it compiles, so the vision child then loads them in ~1.7 s. On a
     fresh install the compile takes ~15 s of one core; in the vision child it ran during
     the demo's run and the emulator overran 17 % of its control ticks (the README's first
     demo on a fresh clone). Here it runs alongside the emulator's own start-up compile.
-    A failure is reported and the child falls back to numpy as it would anyway.
+    ``done`` is set when it ends; ``error`` then says why it failed, if it did (the child
+    falls back to numpy as it would anyway).
     """
 
     def __init__(self) -> None:
         self.error: str | None = None
+        self.done = threading.Event()
         self._thread = threading.Thread(target=self._run, name="demo-kernels", daemon=True)
 
     def _run(self) -> None:
         try:
-            from skyhold.vision_pi import detector, disc_refine
+            from skyhold.vision_pi import kernels
 
-            detector.warm_up()
-            disc_refine.warm_up()
+            kernels.warm_up()
         except Exception as exc:  # any failure: the child uses numpy, as it would anyway
             self.error = f"{type(exc).__name__}: {exc}"
+        finally:
+            self.done.set()
 
     def start(self) -> None:
         """Begin compiling (or loading) the kernels."""
         self._thread.start()
-
-    def join(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` s for the kernels; True once they are ready."""
-        self._thread.join(timeout_s)
-        return not self._thread.is_alive() and self.error is None
-
-    def busy(self) -> bool:
-        """True while still compiling."""
-        return self._thread.is_alive()

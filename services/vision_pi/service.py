@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from skyhold import sdnotify
 from skyhold.schemas import keys, messages
-from skyhold.vision_pi import detector, disc_refine
+from skyhold.vision_pi import kernels
 from skyhold.vision_pi.cameras import Camera, CameraError, CapturedFrame, UnreadableFrame
 from skyhold.vision_pi.detector import Detection, Reason
 from skyhold.vision_pi.tracker import Tracker
@@ -115,21 +115,13 @@ def _wait_for(done: threading.Event, timeout_s: float, wait: Callable[[], None])
 
 
 def _warm_up(done: threading.Event) -> None:
-    """Load the compiled kernels (the detector's edge search, the disc refine's circle
-    and terminator test), then set ``done``."""
+    """Load the compiled kernels (:func:`kernels.warm_up`), then set ``done``."""
     try:
-        detector.warm_up()
-        disc_refine.warm_up()
+        kernels.warm_up()
     except Exception:  # a kernel that does not compile: numpy stays (same results)
         log.exception("compiled kernels unavailable; the numpy versions stay")
     else:
         done.set()
-
-
-def use_kernels(compiled: bool) -> None:
-    """The detector's and the refine's compiled kernels, or their numpy versions."""
-    detector.use_search(compiled)
-    disc_refine.use_kernels(compiled)
 
 
 class CaptureThread:
@@ -473,7 +465,7 @@ class VisionService:
         call to a kernel being compiled would wait for the whole compile, and the loop's
         heartbeat and watchdog with it), and the loop switches between two frames."""
         compiled = threading.Event()
-        use_kernels(False)
+        kernels.use(False)
         threading.Thread(
             target=_warm_up, args=(compiled,), name="vision-warm-up", daemon=True
         ).start()
@@ -481,12 +473,12 @@ class VisionService:
         try:
             while not stop.is_set() and (max_frames is None or self.seq < max_frames):
                 if not switched and compiled.is_set():
-                    use_kernels(True)
+                    kernels.use(True)
                     switched = True
                     log.debug("compiled kernels in use")
                 self.step()
         finally:
-            use_kernels(True)  # the import-time default, for whoever runs next here
+            kernels.use(True)  # the import-time default, for whoever runs next here
             if self._open:
                 self._close_camera()
                 self._open = False

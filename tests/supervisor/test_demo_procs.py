@@ -62,8 +62,8 @@ def test_kernel_warm_up_loads_vision_kernels_in_this_process() -> None:
 
     warm = KernelWarmUp()
     warm.start()
-    assert warm.join(120.0), warm.error
-    assert not warm.busy()
+    assert warm.done.wait(120.0)
+    assert warm.error is None
     if step_ramp.COMPILED_SEARCH is not None:
         assert step_ramp.COMPILED_SEARCH.signatures  # compiled (or loaded from the cache)
     if disc_refine._COMPILED is not None:
@@ -79,5 +79,5 @@ def test_kernel_warm_up_failure_is_reported_not_raised(monkeypatch: pytest.Monke
     monkeypatch.setattr(detector, "warm_up", broken)
     warm = KernelWarmUp()
     warm.start()
-    assert not warm.join(30.0)
+    assert warm.done.wait(30.0)  # ended, not hanging
     assert warm.error == "RuntimeError: no LLVM here"
