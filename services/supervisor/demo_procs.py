@@ -212,8 +212,9 @@ class KernelWarmUp:
 
     numba caches what it compiles, so the vision child then loads them in ~1.7 s. On a
     fresh install the compile takes ~15 s of one core; in the vision child it ran during
-    the demo's run and the emulator overran 17 % of its control ticks (the README's first
-    demo on a fresh clone). Here it runs alongside the emulator's own start-up compile.
+    the demo's run, beside the real-time emulator (with numba's cache emptied: 5.2-5.5 %
+    of the control ticks overran, 3.1-3.2 % with this). Here it runs alongside the
+    emulator's own start-up compile.
     ``done`` is set when it ends; ``error`` then says why it failed, if it did (the child
     falls back to numpy as it would anyway).
     """
