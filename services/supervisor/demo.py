@@ -3,8 +3,8 @@
 The demo process hosts the bus (a Zenoh peer listening on a free loopback port; no
 router) and starts, as child processes connected to it: the recorder (first, so it
 records everything, and stopped last), the real-time emulator with a moving car's base
-motion (its serial port is a free TCP port), the bridge, and the vision service on the
-synthetic sky. It waits for the MCU's gyro calibration, commands STABILISE, then TRACK
+motion (its serial port is a free TCP port; its loop thread SCHED_FIFO where this user
+may set it, ``--rt-priority``), the bridge, and the vision service on the synthetic sky. It waits for the MCU's gyro calibration, commands STABILISE, then TRACK
 once vision reports the Moon found (``--acquire-timeout`` counts from when vision reports
 its camera running, so a slow camera open does not eat it), runs ``--duration`` seconds
 from the STABILISE command, printing progress, and stops everything (SIGTERM, SIGKILL
@@ -159,6 +159,21 @@ def _command(session: bus.Bus, mode: str, timeout_s: float = 3.0) -> m.CommandAc
     raise DemoError(f"no answer to {mode} from the bridge within {timeout_s:g} s")
 
 
+#: the emulator's SCHED_FIFO priority in the demo (``--rt-priority``)
+DEFAULT_RT_PRIORITY = 10
+
+
+def _rt_priority(text: str) -> int:
+    """A SCHED_FIFO priority, 1-99, or 0 for normal scheduling."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"{value} is outside 0-99")
+    return value
+
+
 def build_parser() -> cli_args.ArgumentParser:
     p = cli_args.ArgumentParser(
         prog="skyhold demo",
@@ -205,6 +220,17 @@ def build_parser() -> cli_args.ArgumentParser:
         default="",
         metavar="'ARGS'",
         help="extra arguments for `skyhold vision`, one string",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=_rt_priority,
+        default=DEFAULT_RT_PRIORITY,
+        metavar="N",
+        help="the emulator's loop thread runs SCHED_FIFO at priority N (1-99), as `skyhold "
+        "emulator serve --rt-priority`: it stands in for the MCU's own core, and with "
+        "normal scheduling on a 2-core machine 2-5 %% of its ticks were late. Needs root, "
+        "CAP_SYS_NICE or an rtprio limit; without, the emulator warns in its log and runs "
+        "normally, and the summary says so. 0 = normal scheduling (default: %(default)s)",
     )
     p.add_argument(
         "--progress",
@@ -281,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
     emulator = Child(
         "emulator",
         ["emulator", "serve", "--port", "0", "--base", args.base, "--seed", str(args.seed),
-         "--profile", args.profile,
+         "--profile", args.profile, "--rt-priority", str(args.rt_priority),
          # the base profile is tabulated up front: just longer than the demo, not 300 s
          "--base-period", f"{args.duration + args.startup_timeout + 30.0:g}", *bus_args],
         logs / "emulator.log",
@@ -292,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
     mode_reached = "none"
     overruns_at_start: int | None = None
     codes: dict[str, int | None] = {}
+    policies: dict[str, str | None] = {}  # each child's scheduling policy at the run's end
     interrupted = False
     session: bus.Bus | None = None
     try:
@@ -378,6 +405,7 @@ def run(args: argparse.Namespace) -> int:
                     next_progress = now + args.progress
                 stop.wait(min(0.1, max(0.0, end - now)))
             phases["run_s"] = time.monotonic() - t_run
+            policies.update({c.name: c.policy() for c in everyone})
         interrupted = stop.is_set()
     except DemoError as exc:
         errors.append(str(exc))
@@ -403,6 +431,8 @@ def run(args: argparse.Namespace) -> int:
         "duration_s": args.duration,
         "base_motion": args.base,
         "profile": args.profile,
+        "rt_priority": args.rt_priority,
+        "policies": policies,
         "bus_endpoint": endpoint,
         "pids": {c.name: c.proc.pid for c in (recorder, *services) if c.proc is not None},
         "mode_reached": mode_reached,

@@ -95,6 +95,17 @@ class Child:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
+    def policy(self) -> str | None:
+        """The running child's scheduling policy (its main thread's): ``normal``, ``fifo``
+        or another policy's number; None once it has exited, or off Linux."""
+        if not self.alive() or self.proc is None or not hasattr(os, "SCHED_FIFO"):
+            return None
+        try:
+            code = os.sched_getscheduler(self.proc.pid)
+        except OSError:
+            return None
+        return {os.SCHED_OTHER: "normal", os.SCHED_FIFO: "fifo"}.get(code, str(code))
+
     def exit_code(self) -> int | None:
         return None if self.proc is None else self.proc.poll()
 

@@ -84,8 +84,8 @@ def degradation(
         why.append(
             f"the emulator overran {overruns} of {ticks:.0f} control ticks "
             f"({100 * overruns / ticks:.1f} %, limit {100 * MAX_OVERRUN_SHARE:g} %): the "
-            "machine is too loaded for real time (close other programs, or try "
-            "`skyhold emulator serve --rt-priority`)"
+            "machine is too loaded for real time (close other programs, or allow the "
+            "emulator's SCHED_FIFO: see --rt-priority)"
         )
     if vision_hz is not None and vision_hz < MIN_VISION_SHARE * vision_configured_hz:
         why.append(
@@ -106,6 +106,21 @@ def configured_fps(vision_args: str) -> float:
         if word.startswith("--fps="):
             return float(word.split("=", 1)[1])
     return 30.0
+
+
+def scheduling_note(summary: dict[str, Any]) -> str:
+    """How the emulator's loop was scheduled, for its line in the summary: SCHED_FIFO as
+    asked, or refused (this user may not), or normal as asked ('' when unknown)."""
+    asked = summary.get("rt_priority")
+    policy = (summary.get("policies") or {}).get("emulator")
+    if not asked or policy is None:
+        return " (normal scheduling)" if asked == 0 and policy == "normal" else ""
+    if policy == "fifo":
+        return f" (loop SCHED_FIFO, priority {asked})"
+    return (
+        f" (normal scheduling: SCHED_FIFO {asked} refused, see its log; root, CAP_SYS_NICE "
+        "or an rtprio limit allows it)"
+    )
 
 
 def summary_text(summary: dict[str, Any]) -> str:
@@ -183,7 +198,7 @@ def summary_text(summary: dict[str, Any]) -> str:
     if emu and emu.get("loop_overruns") is not None:
         lines.append(
             f"emulator: {emu['loop_overruns']} of {emu['ticks']:.0f} control ticks overran "
-            "during the run"
+            f"during the run{scheduling_note(summary)}"
         )
     if summary.get("degraded"):
         lines.append("DEGRADED (exit 1): the run completed, but")

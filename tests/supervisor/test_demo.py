@@ -83,6 +83,13 @@ def _pid_alive(pid: int) -> bool:
     return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
 
 
+def _may_use_sched_fifo() -> bool:
+    """Whether this process may make a thread SCHED_FIFO (root, CAP_SYS_NICE or an
+    rtprio limit): tried on a throw-away child, which then exits."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
 def _assert_nothing_left(summary: dict[str, Any]) -> None:
     assert summary["pids"], "the demo reported no child pids"
     alive = {n: p for n, p in summary["pids"].items() if _pid_alive(p)}
@@ -119,6 +126,15 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     # the phases: start-up, a full run of --duration, track reached, everything stopped
     assert summary["mode_reached"] == "track"
     assert summary["profile"] == "skyhold"  # the default control profile ran
+    # the emulator's loop ran SCHED_FIFO where this user may set it, else normally; the
+    # other children normally (each child's policy at the end of the run)
+    assert summary["rt_priority"] == demo.DEFAULT_RT_PRIORITY
+    emulator_policy = "fifo" if _may_use_sched_fifo() else "normal"
+    assert summary["policies"] == {
+        "recorder": "normal", "emulator": emulator_policy, "bridge": "normal",
+        "vision": "normal",
+    }, summary["policies"]  # fmt: skip
+    assert ("loop SCHED_FIFO, priority 10" in console) == (emulator_policy == "fifo"), console
     assert "track" in summary["modes_seen"]
     assert summary["errors"] == []
     assert all(c == 0 for c in summary["exit_codes"].values()), summary["exit_codes"]
@@ -334,3 +350,22 @@ def test_the_profile_goes_to_the_emulator_and_is_named_in_the_summary() -> None:
         "errors": [],
     }
     assert "control profile: paper" in demo.summary_text(summary).splitlines()
+
+
+def test_rt_priority_goes_to_the_emulator_and_the_summary_says_how_it_ran() -> None:
+    """--rt-priority N (default 10, 0 = off, 1-99) is the emulator's SCHED_FIFO priority;
+    the emulator's summary line says whether it ran so, was refused, or was not asked."""
+    parse = demo.build_parser().parse_args
+    assert parse([]).rt_priority == demo.DEFAULT_RT_PRIORITY == 10
+    assert parse(["--rt-priority", "0"]).rt_priority == 0
+    for bad in ("-1", "100", "high"):
+        with pytest.raises(SystemExit) as exc:
+            parse(["--rt-priority", bad])
+        assert exc.value.code == 2
+    note = demo_summary.scheduling_note
+    assert note({"rt_priority": 10, "policies": {"emulator": "fifo"}}) == (
+        " (loop SCHED_FIFO, priority 10)"
+    )
+    assert "SCHED_FIFO 10 refused" in note({"rt_priority": 10, "policies": {"emulator": "normal"}})
+    assert note({"rt_priority": 0, "policies": {"emulator": "normal"}}) == " (normal scheduling)"
+    assert note({"rt_priority": 10, "policies": {}}) == ""  # the run ended early: unknown

@@ -32,6 +32,19 @@ def test_a_child_starts_says_its_line_and_stops_on_sigterm(tmp_path: Path) -> No
     assert "skyhold router: stopped" in log_tail(child.log_path)
 
 
+def test_a_childs_policy_is_read_while_it_runs(tmp_path: Path) -> None:
+    """``policy()`` names the child's scheduling policy while it runs, None once gone."""
+    child = Child("router", ["router", "--listen", f"tcp/127.0.0.1:{free_port()}"],
+                  tmp_path / "r.log")  # fmt: skip
+    child.start()
+    try:
+        wait_for_line(child, "listening on ", 20.0)
+        assert child.policy() == "normal"
+    finally:
+        stop_children([child], grace_s=10.0)
+    assert child.policy() is None
+
+
 def test_a_child_that_fails_to_start_is_reported_with_its_log(tmp_path: Path) -> None:
     child = Child("router", ["router", "--listen", "bogus"], tmp_path / "bad.log")
     child.start()
