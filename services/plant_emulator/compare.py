@@ -6,7 +6,7 @@ and for each element of skyhold (:func:`skyhold.schemas.profiles.elements`: the
 parameters that differ from paper, a yaw/pitch pair taken as one, and the camera)
 skyhold with that one element at its paper value ("leave-one-out": how much worse
 skyhold gets without it). Figures per run: the true LOS error (radial, RMS and max, mrad,
-from :data:`~.experiments.TRACK_SETTLE_S` after the motion starts) and the BMI of the
+from :data:`~.sim_settings.TRACK_SETTLE_S` after the motion starts) and the BMI of the
 pitch (y_p against y_b) and yaw (z_p against z_b) LOS rates in dB over the same window
 (None on the static base, or with less than one disturbance cycle). The target starts
 :data:`TARGET_OFFSET_RAD` off the line of sight.
@@ -26,18 +26,19 @@ from numpy.typing import NDArray
 from skyhold import metrics
 from skyhold.plant_emulator.base_motion import BaseMotion, Ship, Still, car
 from skyhold.plant_emulator.batch import RunConfig, RunResult, run
-from skyhold.plant_emulator.experiments import TRACK_SETTLE_S, true_tracking_error
+from skyhold.plant_emulator.experiments import true_tracking_error
 from skyhold.plant_emulator.plant_params import PlantParams
+from skyhold.plant_emulator.sim_settings import (
+    COMPARE_DURATION_S,
+    COMPARE_PSI_DEG,
+    COMPARE_THETA_DEG,
+    TRACK_SETTLE_S,
+)
 from skyhold.schemas.profiles import ControlProfile, Element, elements, load_profile
 from skyhold.schemas.serial_protocol import Mode
 
 Array = NDArray[np.float64]
 CASES = ("car", "ship", "static")
-PSI_DEG = -45.0
-THETA_DEG = 45.0
-#: seconds of base motion per case (after 2 s of calibration and lock-on)
-DURATION_S = 15.0
-QUICK_DURATION_S = 3.0
 #: the target's offset from the initial LOS (yaw, pitch; rad): the loop acquires it first,
 #: so a static base is a test of how still the loop holds a target it moved to, not a
 #: platform that never had to move (an error of exactly 0 from the start)
@@ -116,7 +117,7 @@ def analyse(r: RunResult) -> dict[str, float | None]:
 
 
 def compare(
-    duration_s: float = DURATION_S,
+    duration_s: float = COMPARE_DURATION_S,
     seed: int = 0,
     plant: PlantParams | None = None,
     cases: Sequence[str] = CASES,
@@ -137,8 +138,8 @@ def compare(
             cfg = RunConfig(
                 duration_s=2.0 + duration_s,
                 mode=Mode.TRACK,
-                psi0=math.radians(PSI_DEG),
-                theta0=math.radians(THETA_DEG),
+                psi0=math.radians(COMPARE_PSI_DEG),
+                theta0=math.radians(COMPARE_THETA_DEG),
                 base=motion,
                 target_yaw=TARGET_OFFSET_RAD[0],
                 target_pitch=TARGET_OFFSET_RAD[1],

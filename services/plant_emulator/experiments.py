@@ -22,19 +22,12 @@ from skyhold.plant_emulator import design
 from skyhold.plant_emulator.base_motion import BaseMotion, sine
 from skyhold.plant_emulator.batch import RunConfig, RunResult, run
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
+from skyhold.plant_emulator.sim_settings import ABLATIONS, HAND_PIVOT_M, TRACK_SETTLE_S
 from skyhold.schemas.profiles import ControlProfile, load_profile
 from skyhold.schemas.serial_protocol import Mode
 
 PLATFORM_AXES = {"pitch": "wpy", "yaw": "wpz", "roll": "wpx"}
-#: The paper applied its BMI base motions by hand (Sec. V): the base turns about the
-#: wrist, not about the yaw axis. Position of the yaw axis from that rotation centre, base
-#: axes (m), IDENTIFIED from the aligned yaw BMI (0.25 m -> -33.1 dB, 0.30 -> -31.7 dB;
-#: the sign does not matter): with the yaw assembly's 0.036 kg m imbalance (preset) the
-#: base's tangential acceleration R alpha = 5.7 m/s^2 at 2.5 Hz gives a 0.20 N m yaw torque.
-HAND_PIVOT_M = (0.0, 0.30, 0.0)
 SETTLE_S = 1.5  # analysis starts this long after the base motion starts (ramp + lock-on)
-#: the true tracking error of a BMI run is scored from this long after the motion starts (s)
-TRACK_SETTLE_S = 2.0
 #: Plot data an experiment fills in when given a ``traces`` dict: plain arrays (s, rad,
 #: rad/s) and numbers, keyed by name; never part of the returned results or their JSON.
 Traces = dict[str, Any]
@@ -566,25 +559,6 @@ def paper_table(
     missing = [r.key for r in REFERENCES if r.key not in values]
     assert not missing, missing
     return [r.row(values[r.key], 3 if r.unit == "mrad" and r.paper < 2 else 2) for r in REFERENCES]
-
-
-#: Ablations: each switches one physical cause off (plant-parameter changes).
-ABLATIONS: dict[str, dict[str, Any]] = {
-    "full model": {},
-    "no joint friction": {"fric_c": (0.0, 0.0), "fric_s": (0.0, 0.0)},
-    "no stiction (static = Coulomb)": {"fric_s": "fric_c"},  # copies the Coulomb levels
-    "no H-bridge dead time": {"dead_time_s": 0.0},
-    "no PWM quantisation": {"pwm_counts": 0},
-    "no gyro noise / bias walk": {"gyro_noise": 0.0, "gyro_walk": 0.0},
-    "no gyro quantisation": {"gyro_quantise": False},
-    "no gyro cross-axis": {"gyro_cross": 0.0},
-    "no cable torque": {"cable_k": (0.0, 0.0), "cable_c": (0.0, 0.0)},
-    "no yaw mass imbalance (balanced)": {"imbalance_yaw": (0.0, 0.0)},
-    "base turned about the yaw axis (no pivot offset)": {"base_pivot_m": (0.0, 0.0, 0.0)},
-    "no MCU latency": {"latency_s": 0.0},
-    "no pixel quantisation": {"cam_quantise": False},
-    "no camera latency": {"cam_latency_s": 0.0},
-}
 
 
 def ablation_table(

@@ -20,6 +20,7 @@ from typing import Any
 
 from skyhold.plant_emulator import experiments
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
+from skyhold.plant_emulator.sim_settings import HAND_PIVOT_M
 from skyhold.schemas.profiles import load_profile
 
 #: metrics re-run per variant (keys of :data:`experiments.REF`)
@@ -53,7 +54,7 @@ class Parameter:
 
 
 def _pivot(p: PlantParams, f: float) -> PlantParams:
-    r = experiments.HAND_PIVOT_M
+    r = HAND_PIVOT_M
     return p.with_(base_pivot_m=(r[0] * f, r[1] * f, r[2] * f))
 
 

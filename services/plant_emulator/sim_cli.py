@@ -28,8 +28,7 @@ from typing import Any
 
 from skyhold import cli_args
 from skyhold.cli_args import finite_float, positive_float
-from skyhold.plant_emulator import experiments
-from skyhold.plant_emulator import sweep as sweep_mod
+from skyhold.plant_emulator import sim_settings as settings
 from skyhold.plant_emulator.base_motion import CsvReplay, MultiSine, Ship, car, rough_road, sine
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PresetError, load_preset
 from skyhold.schemas.profiles import DEFAULT_PROFILE, ProfileError, load_profile, load_profiles
@@ -187,7 +186,7 @@ def _parser() -> cli_args.ArgumentParser:
         "--hand-held",
         action="store_true",
         help="the paper's hand-applied base motion: --pivot "
-        + " ".join(f"{x:g}" for x in experiments.HAND_PIVOT_M)
+        + " ".join(f"{x:g}" for x in settings.HAND_PIVOT_M)
         + " (identified from the aligned yaw BMI, docs/paper-results.md)",
     )
     s = sub.add_parser(
@@ -235,9 +234,9 @@ def _parser() -> cli_args.ArgumentParser:
     sw.add_argument(
         "--cycles",
         type=positive_float,
-        default=sweep_mod.CYCLES,
+        default=settings.SWEEP_CYCLES,
         help="analysed cycles per frequency (at least %(default)s s is analysed too; "
-        "default %(default)s)".replace("%(default)s s", f"{sweep_mod.MIN_ANALYSIS_S:g} s"),
+        "default %(default)s)".replace("%(default)s s", f"{settings.SWEEP_MIN_ANALYSIS_S:g} s"),
     )
     se = sub.add_parser(
         "sensitivity",
@@ -261,13 +260,11 @@ def _parser() -> cli_args.ArgumentParser:
     a.add_argument(
         "--cause",
         action="append",
-        choices=list(experiments.ABLATIONS),
+        choices=list(settings.ABLATIONS),
         metavar="NAME",
         help="only this row (repeatable; default: every row): "
-        + "; ".join(f"'{k}'" for k in experiments.ABLATIONS),
+        + "; ".join(f"'{k}'" for k in settings.ABLATIONS),
     )
-    from skyhold.plant_emulator import compare as cmp
-
     c = sub.add_parser(
         "compare",
         parents=[common],
@@ -275,9 +272,9 @@ def _parser() -> cli_args.ArgumentParser:
         description="The paper profile against skyhold, and skyhold with each of its "
         "elements (the parameters that differ from paper, a yaw/pitch pair as one, and the "
         "camera) switched back to paper, one at a time (leave-one-out), on the car, the "
-        f"ship and a static base in TRACK at theta = {cmp.THETA_DEG:g} deg, psi = "
-        f"{cmp.PSI_DEG:g} deg. Columns: true LOS error RMS / max (mrad, from "
-        f"{experiments.TRACK_SETTLE_S:g} s after the motion starts), BMI of the pitch "
+        f"ship and a static base in TRACK at theta = {settings.COMPARE_THETA_DEG:g} deg, "
+        f"psi = {settings.COMPARE_PSI_DEG:g} deg. Columns: true LOS error RMS / max (mrad, "
+        f"from {settings.TRACK_SETTLE_S:g} s after the motion starts), BMI of the pitch "
         "(y_p/y_b) and yaw (z_p/z_b) rates (dB; - on the static base). --json OUT writes "
         "{rows: [...], duration_s, seed, preset}. Progress on stderr.",
     )
@@ -287,13 +284,14 @@ def _parser() -> cli_args.ArgumentParser:
         type=positive_float,
         default=None,
         metavar="S",
-        help=f"seconds of base motion per case (default {cmp.DURATION_S:g}; "
-        f"{cmp.QUICK_DURATION_S:g} with --quick)",
+        help=f"seconds of base motion per case (default {settings.COMPARE_DURATION_S:g}; "
+        f"{settings.COMPARE_QUICK_DURATION_S:g} with --quick)",
     )
     c.add_argument(
         "--quick",
         action="store_true",
-        help=f"{cmp.QUICK_DURATION_S:g} s per case (a smoke run: too short for the ship's BMI)",
+        help=f"{settings.COMPARE_QUICK_DURATION_S:g} s per case (a smoke run: too short for the "
+        "ship's BMI)",
     )
     return ap
 
@@ -351,6 +349,8 @@ def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
 
 
 def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
+    from skyhold.plant_emulator import sweep as sweep_mod
+
     mode = Mode.TRACK if ns.fw_mode == "track" else Mode.STABILISE
     rows = sweep_mod.sweep(
         ns.freqs or sweep_mod.DEFAULT_FREQS,
@@ -392,23 +392,24 @@ def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
 
 
 def _compare(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
-    from skyhold.plant_emulator import compare as cmp
-
-    duration = ns.duration or (cmp.QUICK_DURATION_S if ns.quick else cmp.DURATION_S)
-    if duration <= experiments.TRACK_SETTLE_S:
+    quick, full = settings.COMPARE_QUICK_DURATION_S, settings.COMPARE_DURATION_S
+    duration = ns.duration or (quick if ns.quick else full)
+    if duration <= settings.TRACK_SETTLE_S:
         print(
             f"skyhold sim compare: error: --duration {duration:g} s: the error is scored from "
-            f"{experiments.TRACK_SETTLE_S:g} s after the motion starts; give more",
+            f"{settings.TRACK_SETTLE_S:g} s after the motion starts; give more",
             file=sys.stderr,
         )
         return 2
+    from skyhold.plant_emulator import compare as cmp
 
     def progress(line: str) -> None:
         print(f"skyhold sim compare: {line}", file=sys.stderr, flush=True)
 
     rows = cmp.compare(duration, ns.seed, plant, progress=progress)
+    theta, psi = settings.COMPARE_THETA_DEG, settings.COMPARE_PSI_DEG
     print(
-        f"paper against skyhold, TRACK at theta {cmp.THETA_DEG:g} deg, psi {cmp.PSI_DEG:g} "
+        f"paper against skyhold, TRACK at theta {theta:g} deg, psi {psi:g} "
         f"deg, {duration:g} s of motion per case (seed {ns.seed}); 'skyhold - X' = skyhold "
         "with element X at its paper value. Error: true LOS, mrad; BMI: dB"
     )
@@ -419,9 +420,7 @@ def _compare(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
     print(_table(shown, list(cmp.COLUMNS)))
     _write(ns.json, {"duration_s": duration, "seed": ns.seed, "preset": ns.preset, "rows": rows})
     if plots is not None:
-        title = (
-            f"true LOS error, θ = {cmp.THETA_DEG:g}°, ψ = {cmp.PSI_DEG:g}°, {duration:g} s per case"
-        )
+        title = f"true LOS error, θ = {theta:g}°, ψ = {psi:g}°, {duration:g} s per case"
         _print_plots([cmp.compare_figure(rows, plots / "compare.png", title)])
     return 0
 
@@ -449,6 +448,14 @@ def _run(ns: argparse.Namespace) -> int:
     if plots is not None and (why := _plot_dir_error(plots)):
         print(f"skyhold sim {ns.command}: error: --plots: {why}", file=sys.stderr)
         return 2
+    if ns.command == "sweep":
+        return _sweep(ns, plant, plots)
+    if ns.command == "compare":
+        return _compare(ns, plant, plots)
+    # the compiled plant and the design tool load only now: the parser and the checks
+    # above (and compare's) answer at once
+    from skyhold.plant_emulator import experiments
+
     traces: experiments.Traces | None = {} if plots is not None else None
     if ns.command == "paper":
         table = experiments.paper_table(ns.seed, ns.short, plant, traces=traces)
@@ -539,7 +546,7 @@ def _run(ns: argparse.Namespace) -> int:
                 "`skyhold supervisor analyze` see it)"
             )
         te = res["tracking_error"]
-        when = f"from {experiments.TRACK_SETTLE_S:g} s after the motion starts"
+        when = f"from {settings.TRACK_SETTLE_S:g} s after the motion starts"
         if te is None:
             print(f"true LOS error: - (not tracking: {ns.fw_mode})")
         else:
@@ -572,8 +579,6 @@ def _run(ns: argparse.Namespace) -> int:
 
             _print_plots(sim_plots.write_step_plots(traces, plots))
         return 0
-    if ns.command == "sweep":
-        return _sweep(ns, plant, plots)
     if ns.command == "sensitivity":
         from skyhold.plant_emulator import identification
 
@@ -591,8 +596,6 @@ def _run(ns: argparse.Namespace) -> int:
                 print(f"  {k:<18} {lo:8.2f} {mid:8.2f} {hi:8.2f}   {x:5.2f} tolerance widths")
         _write(ns.json, sens_rows)
         return 0
-    if ns.command == "compare":
-        return _compare(ns, plant, plots)
     rows = experiments.ablation_table(ns.seed, ns.duration, ns.cause)
     print(_table(rows, list(rows[0].keys())))
     _write(ns.json, rows)

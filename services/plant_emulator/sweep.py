@@ -43,14 +43,12 @@ from skyhold.plant_emulator.batch import RunConfig, run
 from skyhold.plant_emulator.experiments import analyse_bmi
 from skyhold.plant_emulator.plant_params import PlantParams, load_preset
 from skyhold.plant_emulator.rig import SUBSTEPS
+from skyhold.plant_emulator.sim_settings import SWEEP_CYCLES, SWEEP_MIN_ANALYSIS_S
 from skyhold.schemas.profiles import ControlProfile, load_profile
 from skyhold.schemas.serial_protocol import Mode
 
 #: default frequencies (Hz): 0.2-60 Hz, log-spaced
 DEFAULT_FREQS = tuple(round(float(f), 3) for f in np.geomspace(0.2, 60.0, 12))
-#: analysis window per frequency: at least this many cycles and this many seconds
-CYCLES = 8
-MIN_ANALYSIS_S = 2.0
 SETTLE_S = 1.5  # as experiments.SETTLE_S: ramp + lock-on before the analysis window
 
 
@@ -85,8 +83,8 @@ def bmi_point(
     seed: int = 0,
     plant: PlantParams | None = None,
     mode: Mode = Mode.TRACK,
-    cycles: float = CYCLES,
-    min_s: float = MIN_ANALYSIS_S,
+    cycles: float = SWEEP_CYCLES,
+    min_s: float = SWEEP_MIN_ANALYSIS_S,
     profile: ControlProfile | None = None,
 ) -> tuple[float, float]:
     """(pitch, yaw) BMI in dB of one sine run with ``substeps`` plant steps per tick, on
@@ -202,8 +200,8 @@ def sweep(
     plant: PlantParams | None = None,
     mode: Mode = Mode.TRACK,
     substeps: int = SUBSTEPS,
-    cycles: float = CYCLES,
-    min_s: float = MIN_ANALYSIS_S,
+    cycles: float = SWEEP_CYCLES,
+    min_s: float = SWEEP_MIN_ANALYSIS_S,
 ) -> list[SweepRow]:
     """BMI per frequency at ``substeps`` and at twice as many (half the plant step), and
     the linear model's."""
