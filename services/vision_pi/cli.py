@@ -12,8 +12,8 @@ from typing import Any
 from skyhold import cli_args
 from skyhold.camera_model import SENSOR_MODES, CameraModel
 from skyhold.cli_args import positive_float
-from skyhold.vision_pi.cameras import CameraError, UnreadableFrame, read_image
-from skyhold.vision_pi.detector import DetectorConfig, Reason, detect
+from skyhold.vision_pi.detection import Reason
+from skyhold.vision_pi.detector_config import DetectorConfig
 
 log = logging.getLogger("skyhold.vision")
 
@@ -197,6 +197,9 @@ def detect_main(argv: list[str]) -> int:
 
 def _detect_row(path: str, config: DetectorConfig) -> dict[str, Any]:
     """The ``--json`` object of one image (px); an unreadable one is reported on stderr."""
+    from skyhold.vision_pi.cameras import UnreadableFrame, read_image
+    from skyhold.vision_pi.detector import detect
+
     try:
         image = read_image(path)
     except UnreadableFrame as exc:
@@ -306,14 +309,17 @@ def run_main(argv: list[str]) -> int:
     from skyhold import bus, sdnotify
     from skyhold.schemas import keys
     from skyhold.stop_signals import stop_on_signals
-    from skyhold.vision_pi.cameras import open_camera_spec, yaw_pitch_direction
-    from skyhold.vision_pi.service import ROLE, VisionService
-    from skyhold.vision_pi.synthetic_sky import SkyScene
-    from skyhold.vision_pi.tracker import Tracker
 
     p = run_parser()
     args = p.parse_args(argv)
     _check_detector_arguments(p, args)
+    # the camera back-ends, the detector and its compiled kernels load only now: --help
+    # and a bad flag answer at once
+    from skyhold.vision_pi.cameras import CameraError, open_camera_spec, yaw_pitch_direction
+    from skyhold.vision_pi.service import ROLE, VisionService
+    from skyhold.vision_pi.synthetic_sky import SkyScene
+    from skyhold.vision_pi.tracker import Tracker
+
     cli_args.setup_logging(args)
     model = CameraModel.for_mode(
         args.sensor_mode, focal_length_m=args.focal_length_mm * 1e-3, frame_rate_hz=args.fps
