@@ -34,51 +34,55 @@ def parser() -> cli_args.ArgumentParser:
         "emulator), loop:// (default: %(default)s)",
     )
     ap.add_argument(
-        "--baud", "-b", type=int, default=DEFAULT_BAUD, help="baud rate, 8N1 (default: %(default)s)"
+        "--baud",
+        "-b",
+        type=cli_args.positive_int,
+        default=DEFAULT_BAUD,
+        help="baud rate, 8N1 (default: %(default)s)",
     )
     ap.add_argument(
         "--ack-timeout",
-        type=float,
+        type=cli_args.positive_float,
         default=0.5,
         metavar="S",
         help="wait this long for the MCU's answer to a command (default: %(default)s s)",
     )
     ap.add_argument(
         "--target-max-age",
-        type=float,
+        type=cli_args.positive_float,
         default=0.2,
         metavar="S",
         help="drop targets older than this since capture (default: %(default)s s)",
     )
     ap.add_argument(
         "--heartbeat-hz",
-        type=float,
+        type=cli_args.positive_float,
         default=4.0,
         help="heartbeats to the MCU (default: %(default)s Hz, >= 2)",
     )
     ap.add_argument(
         "--link-hz",
-        type=float,
+        type=cli_args.positive_float,
         default=2.0,
         help="LinkStatus publication rate (default: %(default)s Hz, >= 1)",
     )
     ap.add_argument(
         "--retry-max",
-        type=float,
+        type=cli_args.positive_float,
         default=2.0,
         metavar="S",
         help="longest reconnect back-off (default: %(default)s s)",
     )
     ap.add_argument(
         "--silence-timeout",
-        type=float,
+        type=cli_args.positive_float,
         default=3.0,
         metavar="S",
         help="reopen the port after this long without a valid frame (default: %(default)s s)",
     )
     ap.add_argument(
         "--alive-check",
-        type=float,
+        type=cli_args.non_negative_float,
         default=1.0,
         metavar="S",
         help="hold a provisional liveliness token and look for other bridges on the unit "

@@ -381,9 +381,21 @@ def design_all(
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """CLI options of ``skyhold emulator design``."""
     ap.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
-    ap.add_argument("--rate-hz", type=float, default=1000.0, help="firmware loop rate (Hz)")
-    ap.add_argument("--rate-bw", type=float, default=38.0, help="rate-loop bandwidth target (Hz)")
-    ap.add_argument("--track-bw", type=float, default=1.0, help="tracking bandwidth target (Hz)")
+    ap.add_argument(
+        "--rate-hz", type=cli_args.positive_float, default=1000.0, help="firmware loop rate (Hz)"
+    )
+    ap.add_argument(
+        "--rate-bw",
+        type=cli_args.positive_float,
+        default=38.0,
+        help="rate-loop bandwidth target (Hz)",
+    )
+    ap.add_argument(
+        "--track-bw",
+        type=cli_args.positive_float,
+        default=1.0,
+        help="tracking bandwidth target (Hz)",
+    )
     cli_args.add_profile_argument(
         ap,
         "tracking loops of --toml: skyhold (gyro-aided, the params.toml defaults) or "

@@ -67,13 +67,13 @@ def parser() -> cli_args.ArgumentParser:
     cli_args.deprecated_alias(ap, "--rate", "--rate-hz", "rate", type=cli_args.positive_float)
     ap.add_argument(
         "--telemetry-hz",
-        type=float,
+        type=cli_args.positive_float,
         default=500.0,
         help="telemetry rate (Hz; 500 default, up to the loop rate)",
     )
     ap.add_argument(
         "--status-hz",
-        type=float,
+        type=cli_args.positive_float,
         default=10.0,
         help="status rate (Hz): the firmware core sends STATUS at 10 Hz, the only value",
     )
@@ -114,10 +114,14 @@ def parser() -> cli_args.ArgumentParser:
         help="start the base motion this long after --base-start (s; the batch runner "
         "`skyhold sim` starts it 1 s after the calibration; default: %(default)s)",
     )
-    ap.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
-    ap.add_argument("--theta", type=float, default=0.0, help="initial pitch gimbal angle (deg)")
+    ap.add_argument(
+        "--psi", type=cli_args.finite_float, default=0.0, help="initial yaw gimbal angle (deg)"
+    )
+    ap.add_argument(
+        "--theta", type=cli_args.finite_float, default=0.0, help="initial pitch gimbal angle (deg)"
+    )
     ap.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
-    ap.add_argument("--seed", type=int, default=0, help="noise and base-motion seed")
+    ap.add_argument("--seed", type=cli_args.integer, default=0, help="noise and base-motion seed")
     cli_args.add_profile_argument(
         ap,
         "control profile (schemas/profiles.toml): its firmware parameters are set in "
@@ -126,21 +130,21 @@ def parser() -> cli_args.ArgumentParser:
     )
     ap.add_argument(
         "--client-idle",
-        type=float,
+        type=cli_args.positive_float,
         default=2.0,
         metavar="S",
         help="replace a silent bridge after this long when another waits",
     )
     ap.add_argument(
         "--duration",
-        type=float,
+        type=cli_args.positive_float,
         default=None,
         metavar="S",
         help="stop after this long (default: run until SIGINT/SIGTERM)",
     )
     ap.add_argument(
         "--rt-priority",
-        type=int,
+        type=cli_args.rt_priority,
         default=0,
         metavar="N",
         help="run the loop thread SCHED_FIFO at priority N (1-99, needs CAP_SYS_NICE) so "

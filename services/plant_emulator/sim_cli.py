@@ -126,7 +126,7 @@ def _parser() -> cli_args.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command", required=True)
     common = cli_args.ArgumentParser(add_help=False)
-    common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    common.add_argument("--seed", type=cli_args.integer, default=0, help="random seed (default 0)")
     common.add_argument("--preset", default="modeller", metavar="NAME|FILE", help=PRESET_HELP)
     cli_args.add_json_argument(common, "the results")
     pp = sub.add_parser(
@@ -148,8 +148,8 @@ def _parser() -> cli_args.ArgumentParser:
     )
     _add_plots(b, BMI_PLOTS)
     b.add_argument("--axis", choices="xyz", default="y", help="disturbed base axis")
-    b.add_argument("--amp", type=float, default=1.1, help="sine amplitude (rad/s)")
-    b.add_argument("--freq", type=float, default=2.0, help="sine frequency (Hz)")
+    b.add_argument("--amp", type=positive_float, default=1.1, help="sine amplitude (rad/s)")
+    b.add_argument("--freq", type=positive_float, default=2.0, help="sine frequency (Hz)")
     b.add_argument(
         "--motion",
         choices=MOTIONS,
@@ -168,15 +168,15 @@ def _parser() -> cli_args.ArgumentParser:
         "optionally _rad_s or _deg_s; other columns ignored), or headerless t,wx,wy,wz "
         "(s, rad/s)",
     )
-    b.add_argument("--psi", type=float, default=0.0, help="initial yaw gimbal angle (deg)")
-    b.add_argument("--theta", type=float, default=0.0, help="initial pitch angle (deg)")
+    b.add_argument("--psi", type=finite_float, default=0.0, help="initial yaw gimbal angle (deg)")
+    b.add_argument("--theta", type=finite_float, default=0.0, help="initial pitch angle (deg)")
     _add_duration(b, 12.0)
     _add_fw_mode(b)
     centre = b.add_mutually_exclusive_group()
     centre.add_argument(
         "--pivot",
         nargs=3,
-        type=float,
+        type=finite_float,
         metavar=("X", "Y", "Z"),
         help="the base turns about a centre away from the yaw axis: position of the yaw "
         "axis from that centre, base axes (m); default 0 0 0 (turning about the yaw axis). "
@@ -198,7 +198,7 @@ def _parser() -> cli_args.ArgumentParser:
     )
     _add_plots(s, STEP_PLOTS)
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
-    s.add_argument("--size-mrad", type=float, default=150.0, help="step size (mrad)")
+    s.add_argument("--size-mrad", type=positive_float, default=150.0, help="step size (mrad)")
     _add_duration(s, 4.0, "time after the step")
     _add_profile(s)
     sw = sub.add_parser(

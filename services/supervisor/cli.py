@@ -77,8 +77,8 @@ def build_parser() -> cli_args.ArgumentParser:
         ("rate", "LOS rate setpoint in stabilise mode", "rad/s (deg/s with --deg)"),
     ):
         p = _action(sub, name, f"{what}, {unit}", [busp, cmdp], _ACK)
-        p.add_argument("yaw", type=float, help=f"yaw, {unit}")
-        p.add_argument("pitch", type=float, help=f"pitch, {unit}")
+        p.add_argument("yaw", type=cli_args.finite_float, help=f"yaw, {unit}")
+        p.add_argument("pitch", type=cli_args.finite_float, help=f"pitch, {unit}")
         p.add_argument("--deg", action="store_true", help="values are in degrees")
 
     _action(
@@ -94,7 +94,7 @@ def build_parser() -> cli_args.ArgumentParser:
     g.add_argument("name")
     s = _action(psub, "set", "write one parameter (bounds checked)", [busp, cmdp], _ACK)
     s.add_argument("name")
-    s.add_argument("value", type=float, help="new value, in the parameter's unit")
+    s.add_argument("value", type=cli_args.finite_float, help="new value, in the parameter's unit")
     _action(psub, "list", "read every parameter", [busp, cmdp], _ACK)
     ap_ = _action(
         psub,
@@ -128,8 +128,20 @@ def build_parser() -> cli_args.ArgumentParser:
     r.add_argument("--out", type=Path, default=Path("."), metavar="DIR", help="output folder")
     r.add_argument("--name", help="file name without .mcap (default: skyhold-UNIT-TIME)")
     r.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
-    r.add_argument("--split-mb", type=float, default=0.0, metavar="MB", help="new file every MB")
-    r.add_argument("--split-s", type=float, default=0.0, metavar="S", help="new file every S s")
+    r.add_argument(
+        "--split-mb",
+        type=cli_args.non_negative_float,
+        default=0.0,
+        metavar="MB",
+        help="new file every MB",
+    )
+    r.add_argument(
+        "--split-s",
+        type=cli_args.non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="new file every S s",
+    )
     cli_args.add_json_argument(r, "the summary")
     cli_args.deprecated_alias(r, "--summary-json", "--json", "json", type=cli_args.json_target)
 

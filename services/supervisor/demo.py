@@ -163,17 +163,6 @@ def _command(session: bus.Bus, mode: str, timeout_s: float = 3.0) -> m.CommandAc
 DEFAULT_RT_PRIORITY = 10
 
 
-def _rt_priority(text: str) -> int:
-    """A SCHED_FIFO priority, 1-99, or 0 for normal scheduling."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"{value} is outside 0-99")
-    return value
-
-
 def build_parser() -> cli_args.ArgumentParser:
     p = cli_args.ArgumentParser(
         prog="skyhold demo",
@@ -206,7 +195,9 @@ def build_parser() -> cli_args.ArgumentParser:
         "peak: enough for a BMI figure), ship, none, sine:AXIS:FREQ_HZ:AMP_RAD_S (default: "
         "%(default)s)",
     )
-    p.add_argument("--seed", type=int, default=1, help="emulator noise/base-motion seed")
+    p.add_argument(
+        "--seed", type=cli_args.integer, default=1, help="emulator noise/base-motion seed"
+    )
     cli_args.add_profile_argument(
         p, "control profile the emulator's firmware runs (schemas/profiles.toml)"
     )
@@ -223,7 +214,7 @@ def build_parser() -> cli_args.ArgumentParser:
     )
     p.add_argument(
         "--rt-priority",
-        type=_rt_priority,
+        type=cli_args.rt_priority,
         default=DEFAULT_RT_PRIORITY,
         metavar="N",
         help="the emulator's loop thread runs SCHED_FIFO at priority N (1-99), as `skyhold "
@@ -234,21 +225,21 @@ def build_parser() -> cli_args.ArgumentParser:
     )
     p.add_argument(
         "--progress",
-        type=float,
+        type=positive_float,
         default=3.0,
         metavar="S",
         help="progress line every S seconds (default: %(default)s)",
     )
     p.add_argument(
         "--startup-timeout",
-        type=float,
+        type=positive_float,
         default=30.0,
         metavar="S",
         help="longest wait for each part to come up (default: %(default)s)",
     )
     p.add_argument(
         "--acquire-timeout",
-        type=float,
+        type=positive_float,
         default=10.0,
         metavar="S",
         help="longest wait for vision to find the Moon, from when its camera runs "
@@ -256,14 +247,14 @@ def build_parser() -> cli_args.ArgumentParser:
     )
     p.add_argument(
         "--grace",
-        type=float,
+        type=positive_float,
         default=5.0,
         metavar="S",
         help="SIGTERM -> SIGKILL grace period per stop (default: %(default)s)",
     )
     p.add_argument(
         "--settle",
-        type=float,
+        type=cli_args.non_negative_float,
         default=2.0,
         metavar="S",
         help="also score the true error from S s after entering track (default: %(default)s)",

@@ -89,7 +89,7 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--min-radius",
-        type=float,
+        type=cli_args.non_negative_float,
         default=3.0,
         help="smallest accepted radius, px (default: %(default)s)",
     )
@@ -247,12 +247,15 @@ def run_parser() -> cli_args.ArgumentParser:
     )
     p.add_argument(
         "--focal-length-mm",
-        type=float,
+        type=positive_float,
         default=25.0,
         help="lens focal length, mm (default: %(default)s)",
     )
     p.add_argument(
-        "--fps", type=float, default=30.0, help="camera frame rate, Hz (default: %(default)s)"
+        "--fps",
+        type=positive_float,
+        default=30.0,
+        help="camera frame rate, Hz (default: %(default)s)",
     )
     p.add_argument("--loop", action="store_true", help="loop video files and folders")
     p.add_argument("--no-roi", action="store_true", help="always search the whole frame")
@@ -275,29 +278,31 @@ def run_parser() -> cli_args.ArgumentParser:
     )
     p.add_argument(
         "--preview-hz",
-        type=float,
+        type=cli_args.non_negative_float,
         default=1.0,
         help="JPEG preview rate, Hz (default: %(default)s; 0 = off)",
     )
     p.add_argument(
         "--phase-deg",
-        type=float,
+        type=cli_args.finite_float,
         default=0.0,
         help="synthetic Moon phase angle, deg (0 full, 90 half)",
     )
     p.add_argument(
         "--static-yaw-mrad",
-        type=float,
+        type=cli_args.finite_float,
         default=0.0,
         help="synthetic Moon's yaw offset while no ground truth arrives, mrad",
     )
     p.add_argument(
         "--static-pitch-mrad",
-        type=float,
+        type=cli_args.finite_float,
         default=0.0,
         help="synthetic Moon's pitch offset while no ground truth arrives, mrad",
     )
-    p.add_argument("--max-frames", type=int, default=None, help="stop after N observations")
+    p.add_argument(
+        "--max-frames", type=cli_args.positive_int, default=None, help="stop after N observations"
+    )
     cli_args.add_verbosity(p, log_level_alias=True)
     _add_detector_arguments(p)
     bus.add_bus_arguments(p)
