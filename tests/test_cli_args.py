@@ -57,6 +57,10 @@ def not_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (("emulator", "serve", "--rate-hz", "0"), "greater than 0"),
         (("supervisor", "status", "--rate-hz", "0"), "greater than 0"),
         (("supervisor", "record", "--duration", "-1"), "greater than 0"),
+        (("vision", "--fps", "-1"), "--fps"),
+        (("vision", "--fps", "nan"), "finite"),
+        (("bridge", "--ack-timeout", "inf"), "--ack-timeout"),
+        (("sim", "bmi", "--freq", "0"), "--freq"),
     ],
 )
 def test_bad_values_exit_2_before_any_work(args: tuple[str, ...], needle: str) -> None:
@@ -67,6 +71,134 @@ def test_bad_values_exit_2_before_any_work(args: tuple[str, ...], needle: str) -
     assert out.stderr.strip() == line, "an error is one line (no usage dump)"
     assert line.startswith(f"skyhold {args[0]}") and line.endswith("--help)"), line
     assert ".rs:" not in out.stderr and "/root/" not in out.stderr
+
+
+# --- every numeric argument of every command (session 15: `vision --fps -1` ran) ----------
+
+#: values no numeric argument may take (``-inf`` reads as an option flag on its own)
+NOT_FINITE = ("nan", "inf")
+
+
+def _is_number(value: object) -> bool:
+    if isinstance(value, tuple | list):
+        return bool(value) and all(_is_number(v) for v in value)
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _number_text(action: argparse.Action) -> str | None:
+    """A text ``action``'s type turns into numbers ("1", or "1,1,1" for a list), if any."""
+    if action.type is None or isinstance(action, argparse._SubParsersAction):
+        return None
+    for probe in ("1", "1,1,1"):
+        try:
+            if _is_number(action.type(probe)):  # type: ignore[operator]
+                return probe
+        except (argparse.ArgumentTypeError, ValueError, TypeError):
+            pass
+    return None
+
+
+def _numeric(action: argparse.Action) -> bool:
+    """Whether ``action`` takes numbers."""
+    return _number_text(action) is not None
+
+
+def _values(action: argparse.Action, text: str) -> list[str]:
+    """``text`` as many times as ``action`` takes values (at least once)."""
+    nargs = action.nargs
+    return [text] * (nargs if isinstance(nargs, int) else 1)
+
+
+def _valid(action: argparse.Action) -> str:
+    """A value ``action`` accepts: its first choice, 1 for a number, else a name."""
+    if action.choices:
+        return str(next(iter(action.choices)))
+    number = _number_text(action)
+    if number is not None:
+        return number
+    if action.type is cli_args.control_profile:
+        return "paper"
+    return "x"
+
+
+def _argv(
+    parser: argparse.ArgumentParser, bad: argparse.Action | None = None, text: str = ""
+) -> list[str]:
+    """The fewest arguments ``parser`` parses, with ``text`` as the value of ``bad``.
+
+    Positionals (and required options) get valid values; a parser with subcommands gets
+    its first one, filled the same way.
+    """
+    argv: list[str] = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            name, sub = next(iter(action.choices.items()))
+            argv += [name, *_argv(sub)]
+        elif action is bad:
+            argv += [*action.option_strings[:1], *_values(action, text)]
+        elif not action.option_strings and action.nargs not in ("?", "*"):
+            argv += _values(action, _valid(action))
+        elif action.required:
+            argv += [action.option_strings[0], *_values(action, _valid(action))]
+    return argv
+
+
+def _every_parser() -> list[tuple[tuple[str, ...], argparse.ArgumentParser]]:
+    from tests.test_cli import EVERY_PARSER
+
+    return EVERY_PARSER
+
+
+NUMERIC = [
+    pytest.param(parser, action, id=f"{' '.join(path)} {action.option_strings[:1] or action.dest}")
+    for path, parser in _every_parser()
+    for action in parser._actions
+    if _numeric(action)
+]
+
+
+def test_the_walk_finds_the_numeric_arguments() -> None:
+    ids = {p.id for p in NUMERIC}
+    for expected in ("vision ['--fps']", "supervisor param set value", "sim bmi ['--pivot']",
+                     "emulator serve ['--rt-priority']", "demo ['--seed']"):  # fmt: skip
+        assert expected in ids, sorted(ids)
+    assert len(NUMERIC) >= 60, len(NUMERIC)
+
+
+@pytest.mark.parametrize("path_parser", [p for p in _every_parser()], ids=lambda p: " ".join(p[0]))
+def test_no_argument_has_a_bare_float_or_int_type(
+    path_parser: tuple[tuple[str, ...], argparse.ArgumentParser],
+) -> None:
+    """float/int take nan, inf, -1 Hz...: every number goes through a cli_args type."""
+    _, parser = path_parser
+    bare = [a.option_strings or a.dest for a in parser._actions if a.type in (float, int)]
+    assert not bare, f"bare type=float/int: {bare} (use a cli_args type)"
+
+
+@pytest.mark.parametrize(("parser", "action"), NUMERIC)
+def test_every_numeric_argument_refuses_nan_and_inf(
+    parser: argparse.ArgumentParser,
+    action: argparse.Action,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    parser.parse_args(_argv(parser, action, _valid(action)))  # the rest of the line is fine
+    for text in NOT_FINITE:
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(_argv(parser, action, text))
+        err = capsys.readouterr().err
+        assert exc.value.code == 2, (text, err)
+        lines = [line for line in err.splitlines() if ": deprecated: " not in line]
+        assert len(lines) == 1 and text in lines[0], err  # one line, naming the value
+
+
+def test_the_int_types() -> None:
+    assert cli_args.integer("-7") == -7
+    assert cli_args.rt_priority("0") == 0 and cli_args.rt_priority("99") == 99
+    for text in ("-1", "100", "1.5", "nan"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            cli_args.rt_priority(text)
+    with pytest.raises(argparse.ArgumentTypeError, match="not an integer"):
+        cli_args.integer("inf")
 
 
 def test_output_paths_are_checked_before_the_run(tmp_path: Path, not_mcap: Path) -> None:
