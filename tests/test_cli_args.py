@@ -149,8 +149,12 @@ def _every_parser() -> list[tuple[tuple[str, ...], argparse.ArgumentParser]]:
     return EVERY_PARSER
 
 
+def _name(action: argparse.Action) -> str:
+    return action.option_strings[0] if action.option_strings else action.dest
+
+
 NUMERIC = [
-    pytest.param(parser, action, id=f"{' '.join(path)} {action.option_strings[:1] or action.dest}")
+    pytest.param(parser, action, id=f"{' '.join(path)} {_name(action)}")
     for path, parser in _every_parser()
     for action in parser._actions
     if _numeric(action)
@@ -158,9 +162,9 @@ NUMERIC = [
 
 
 def test_the_walk_finds_the_numeric_arguments() -> None:
-    ids = {p.id for p in NUMERIC}
-    for expected in ("vision ['--fps']", "supervisor param set value", "sim bmi ['--pivot']",
-                     "emulator serve ['--rt-priority']", "demo ['--seed']"):  # fmt: skip
+    ids = {str(p.id) for p in NUMERIC}
+    for expected in ("vision --fps", "supervisor param set value", "sim bmi --pivot",
+                     "emulator serve --rt-priority", "demo --seed"):  # fmt: skip
         assert expected in ids, sorted(ids)
     assert len(NUMERIC) >= 60, len(NUMERIC)
 
@@ -171,7 +175,7 @@ def test_no_argument_has_a_bare_float_or_int_type(
 ) -> None:
     """float/int take nan, inf, -1 Hz...: every number goes through a cli_args type."""
     _, parser = path_parser
-    bare = [a.option_strings or a.dest for a in parser._actions if a.type in (float, int)]
+    bare = [_name(a) for a in parser._actions if a.type in (float, int)]
     assert not bare, f"bare type=float/int: {bare} (use a cli_args type)"
 
 
