@@ -4,8 +4,9 @@ The demo process hosts the bus (a Zenoh peer listening on a free loopback port; 
 router) and starts, as child processes connected to it: the recorder (first, so it
 records everything, and stopped last), the real-time emulator with a moving car's base
 motion (its serial port is a free TCP port; its loop thread SCHED_FIFO where this user
-may set it, ``--rt-priority``), the bridge, and the vision service on the synthetic sky. It waits for the MCU's gyro calibration, commands STABILISE, then TRACK
-once vision reports the Moon found (``--acquire-timeout`` counts from when vision reports
+may set it, ``--rt-priority``), the bridge, and the vision service on the synthetic sky.
+It waits for the MCU's gyro calibration, commands STABILISE, then TRACK once vision
+reports the Moon found (``--acquire-timeout`` counts from when vision reports
 its camera running, so a slow camera open does not eat it), runs ``--duration`` seconds
 from the STABILISE command, printing progress, and stops everything (SIGTERM, SIGKILL
 after a grace period).
