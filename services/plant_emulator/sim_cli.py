@@ -198,7 +198,14 @@ def _parser() -> cli_args.ArgumentParser:
     )
     _add_plots(s, STEP_PLOTS)
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
-    s.add_argument("--size-mrad", type=positive_float, default=150.0, help="step size (mrad)")
+    s.add_argument(
+        "--size-mrad",
+        type=positive_float,
+        default=None,
+        help="step size (mrad; default: the paper's 150, or 80 %% of the camera's half "
+        "field on that axis where 150 would take the target out of the profile's camera "
+        "view, as with skyhold's 25 mm lens; the output line gives the size run)",
+    )
     _add_duration(s, 4.0, "time after the step")
     _add_profile(s)
     sw = sub.add_parser(
@@ -346,6 +353,38 @@ def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
         for row in cells
     ]
     return "\n".join(lines)
+
+
+#: the paper's tracking step (Figs. 9-10), mrad
+PAPER_STEP_MRAD = 150.0
+
+
+def half_field_mrad(plant: Any, profile: Any, axis: str) -> float:
+    """The largest step (mrad) on ``axis`` (yaw or pitch) after which the profile's
+    camera (the preset's, if the profile has none) still sees a target that started
+    on its boresight: the angle from the boresight to the frame's edge."""
+    from skyhold.plant_emulator.camera_sim import camera_for
+
+    cam = camera_for(plant, profile.camera)
+    edge_px = cam.cx if axis == "yaw" else cam.cy
+    return 1e3 * math.atan(edge_px / cam.focal_px)
+
+
+def _step_size_mrad(ns: argparse.Namespace, plant: Any, profile: Any) -> float:
+    """``--size-mrad``, or its default: the paper's step where the camera still sees the
+    target after it, else 80 % of the half field. A given step beyond the field is run
+    with a warning: the camera loses the target and the loop holds (rise: never)."""
+    half = half_field_mrad(plant, profile, ns.axis)
+    if ns.size_mrad is None:
+        return PAPER_STEP_MRAD if half > PAPER_STEP_MRAD else float(math.floor(0.8 * half))
+    if ns.size_mrad >= half:
+        print(
+            f"skyhold sim step: warning: a {ns.size_mrad:g} mrad {ns.axis} step takes the "
+            f"target out of the {ns.profile} profile's camera view ({half:.1f} mrad from its "
+            "boresight to the frame's edge): the camera stops seeing it and the loop holds",
+            file=sys.stderr,
+        )
+    return float(ns.size_mrad)
 
 
 def _sweep(ns: argparse.Namespace, plant: Any, plots: Path | None) -> int:
@@ -564,12 +603,13 @@ def _run(ns: argparse.Namespace) -> int:
             _print_plots(sim_plots.write_bmi_plots(traces, plots, title))
         return 0
     if ns.command == "step":
+        size_mrad = _step_size_mrad(ns, plant, profile)
         res = experiments.step_run(
-            ns.axis, ns.size_mrad * 1e-3, ns.duration, ns.seed, plant, traces, profile
+            ns.axis, size_mrad * 1e-3, ns.duration, ns.seed, plant, traces, profile
         )
         res = {"profile": ns.profile, **res}
         print(
-            f"{ns.axis} step {ns.size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} %"
+            f"{ns.axis} step {size_mrad:g} mrad: overshoot {res['overshoot_pct']:.2f} %"
             f" ({res['overshoot_mrad']:.2f} mrad), rise {_s(res['rise_time_s'])},"
             f" settling (2 %) {_s(res['settling_time_s'])}  (profile {ns.profile})"
         )

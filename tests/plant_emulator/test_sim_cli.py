@@ -147,3 +147,32 @@ def test_compare_quick_writes_json_and_a_plot(tmp_path: Path) -> None:
     assert f"[{len(rows)}/{len(rows)}]" in res.stderr
     assert (tmp_path / "plots" / "compare.png").stat().st_size > 1000
     assert "| paper " in res.stdout and "| skyhold " in res.stdout
+
+
+def test_step_default_stays_in_the_cameras_view_and_a_larger_one_warns(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The paper's 150 mrad step leaves the skyhold camera's view (2592 px of 1.4 um at
+    25 mm: 72.4 mrad from the boresight to the frame's side, 54.4 to its top), where the
+    loop can only hold: the default is then 80 % of that half field, and it settles; a
+    step given beyond it runs with a warning that says so. The paper's camera sees 150."""
+    from skyhold.plant_emulator.plant_params import load_preset
+    from skyhold.schemas.profiles import load_profile
+
+    plant, skyhold, paper = load_preset(), load_profile("skyhold"), load_profile("paper")
+    yaw_edge = 1e3 * math.atan((2592 - 1) / 2 * 1.4e-6 / 0.025)
+    assert sim_cli.half_field_mrad(plant, skyhold, "yaw") == pytest.approx(yaw_edge, abs=0.01)
+    assert sim_cli.half_field_mrad(plant, skyhold, "pitch") == pytest.approx(
+        1e3 * math.atan((1944 - 1) / 2 * 1.4e-6 / 0.025), abs=0.01
+    )
+    assert sim_cli.half_field_mrad(plant, paper, "pitch") > 150.0
+    out = tmp_path / "step.json"
+    assert sim_cli.main(["step", "--duration", "2", "--json", str(out)]) == 0
+    text = capsys.readouterr()
+    assert f"yaw step {math.floor(0.8 * yaw_edge)} mrad:" in text.out
+    assert "warning" not in text.err
+    assert json.loads(out.read_text())["settling_time_s"] is not None  # it settles
+    assert sim_cli.main(["step", "--duration", "2", "--size-mrad", "80"]) == 0
+    text = capsys.readouterr()
+    assert "takes the target out of the skyhold profile's camera view" in text.err
+    assert "yaw step 80 mrad:" in text.out and "rise never" in text.out
