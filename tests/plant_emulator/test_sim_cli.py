@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from skyhold.plant_emulator import sim_cli
+from tests.cli_imports import modules_loaded_by
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -102,21 +103,10 @@ def test_bad_arguments_exit_2_with_one_line(args: list[str], message: str) -> No
 def test_help_and_usage_errors_load_neither_numba_nor_python_control() -> None:
     """`skyhold sim ... --help` and a bad argument answer before the compiled plant, the
     design tool (python-control) or matplotlib load: at once, not after ~3 s of imports."""
-    code = (
-        "import sys\n"
-        "from skyhold.plant_emulator import sim_cli\n"
-        "for argv in (['bmi', '--profile', 'fast'], ['compare', '--duration', '1.5'],\n"
-        "             ['sweep', '--help'], ['ablation', '--help'], ['--help']):\n"
-        "    try:\n"
-        "        rc = sim_cli.main(argv)\n"
-        "    except SystemExit as exc:\n"
-        "        rc = exc.code\n"
-        "    assert rc in (0, 2), (argv, rc)\n"
-        "print(sorted(m for m in ('numba', 'control', 'matplotlib') if m in sys.modules))\n"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
+    argvs = [["bmi", "--profile", "fast"], ["compare", "--duration", "1.5"],
+             ["sweep", "--help"], ["ablation", "--help"], ["--help"]]  # fmt: skip
+    heavy = ["numba", "control", "matplotlib"]
+    assert modules_loaded_by("skyhold.plant_emulator.sim_cli", argvs, heavy) == []
 
 
 def test_compare_quick_writes_json_and_a_plot(tmp_path: Path) -> None:

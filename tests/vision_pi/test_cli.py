@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
+from tests.cli_imports import modules_loaded_by
 
 
 def test_detect_on_a_missing_file_is_one_line_on_stderr_and_exit_1(tmp_path: Path) -> None:
@@ -205,17 +206,6 @@ def test_detect_applies_the_radius_prior_given_on_the_command_line(tmp_path: Pat
 def test_help_and_usage_errors_load_no_detector_kernels() -> None:
     """`skyhold vision --help`, `vision detect --help` and a bad flag answer before the
     detector and its numba kernels load (on a Pi 3 that import alone takes seconds)."""
-    code = (
-        "import sys\n"
-        "from skyhold.vision_pi import cli\n"
-        "for argv in (['--help'], ['detect', '--help'], ['--limb-fit', 'nope']):\n"
-        "    try:\n"
-        "        rc = cli.main(argv)\n"
-        "    except SystemExit as exc:\n"
-        "        rc = exc.code\n"
-        "    assert rc in (0, 2), (argv, rc)\n"
-        "print(sorted(m for m in ('numba', 'skyhold.vision_pi.detector') if m in sys.modules))\n"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
+    argvs = [["--help"], ["detect", "--help"], ["--limb-fit", "nope"]]
+    heavy = ["numba", "skyhold.vision_pi.detector"]
+    assert modules_loaded_by("skyhold.vision_pi.cli", argvs, heavy) == []
