@@ -200,11 +200,12 @@ def _parser() -> cli_args.ArgumentParser:
     s.add_argument("--axis", choices=("yaw", "pitch"), default="yaw")
     s.add_argument(
         "--size-mrad",
-        type=positive_float,
+        type=_step_size,
         default=None,
-        help="step size (mrad; default: the paper's 150, or 80 %% of the camera's half "
-        "field on that axis where 150 would take the target out of the profile's camera "
-        "view, as with skyhold's 25 mm lens; the output line gives the size run)",
+        help="step size (mrad, either sign; default: the paper's 150, or 80 %% of the "
+        "camera's half field on that axis where 150 would take the target out of the "
+        "profile's camera view, as with skyhold's 25 mm lens; the output line gives the "
+        "size run)",
     )
     _add_duration(s, 4.0, "time after the step")
     _add_profile(s)
@@ -355,6 +356,14 @@ def _table(rows: list[dict[str, Any]], keys: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _step_size(text: str) -> float:
+    """``--size-mrad``: a finite step (mrad) of either sign, not 0."""
+    value = finite_float(text)
+    if value == 0.0:
+        raise argparse.ArgumentTypeError("a step of 0 mrad has no response to measure")
+    return value
+
+
 #: the paper's tracking step (Figs. 9-10), mrad
 PAPER_STEP_MRAD = 150.0
 
@@ -377,7 +386,7 @@ def _step_size_mrad(ns: argparse.Namespace, plant: Any, profile: Any) -> float:
     half = half_field_mrad(plant, profile, ns.axis)
     if ns.size_mrad is None:
         return PAPER_STEP_MRAD if half > PAPER_STEP_MRAD else float(math.floor(0.8 * half))
-    if ns.size_mrad >= half:
+    if abs(ns.size_mrad) >= half:
         print(
             f"skyhold sim step: warning: a {ns.size_mrad:g} mrad {ns.axis} step takes the "
             f"target out of the {ns.profile} profile's camera view ({half:.1f} mrad from its "

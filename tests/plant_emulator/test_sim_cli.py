@@ -166,3 +166,8 @@ def test_step_default_stays_in_the_cameras_view_and_a_larger_one_warns(
     text = capsys.readouterr()
     assert "takes the target out of the skyhold profile's camera view" in text.err
     assert "yaw step 80 mrad:" in text.out and "rise never" in text.out
+    # a step the other way is a step too (its overshoot in mrad has the step's sign)
+    neg = tmp_path / "neg.json"
+    assert sim_cli.main(["step", "--duration", "2", "--size-mrad", "-20", "--json", str(neg)]) == 0
+    assert "yaw step -20 mrad:" in capsys.readouterr().out
+    assert json.loads(neg.read_text())["settling_time_s"] is not None
