@@ -59,7 +59,9 @@ def test_sim_bmi_hand_held_pivot_moves_only_the_yaw_test(
         out[name] = json.loads(f.read_text())["bmi"]["yaw"]["bmi_db"]
     assert out["hand"] == out["pivot"]  # --hand-held is the documented pivot
     assert out["hand"] > out["axis"] + 2.0  # the imbalance torque costs isolation
-    assert sim_cli.main([*args, "--pivot", "0", "nan", "0"]) == 2
+    with pytest.raises(SystemExit) as exc:  # refused by the parser, before any run
+        sim_cli.main([*args, "--pivot", "0", "nan", "0"])
+    assert exc.value.code == 2
     assert "--pivot" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # one or the other
         sim_cli.main([*args, "--hand-held", "--pivot", "0", "0.3", "0"])
