@@ -105,29 +105,25 @@ def add_profile_argument(
 
 def positive_int(text: str) -> int:
     """An integer >= 1."""
-    value = _integer(text)
+    value = integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
     return value
 
 
-def _integer(text: str) -> int:
+def integer(text: str) -> int:
+    """Any integer (a seed, say): ``type=int`` with the project's error text."""
     try:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
 
 
-def integer(text: str) -> int:
-    """Any integer (a seed, say): a bare ``type=int`` without the project's error text."""
-    return _integer(text)
-
-
 def int_range(low: int, high: int) -> Callable[[str], int]:
     """An integer in ``low..high`` (both included), e.g. a SCHED_FIFO priority 0-99."""
 
     def parse(text: str) -> int:
-        value = _integer(text)
+        value = integer(text)
         if not low <= value <= high:
             raise argparse.ArgumentTypeError(f"{value} is outside {low}-{high}")
         return value

@@ -106,9 +106,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (3: another bridge serves the unit)."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     cli_args.setup_logging(args)
-    if args.baud <= 0:
-        print("skyhold bridge: error: --baud must be positive", file=sys.stderr)
-        return 2
     if args.heartbeat_hz < 2.0 or args.link_hz < 1.0:
         print(
             "skyhold bridge: error: --heartbeat-hz must be >= 2 and --link-hz >= 1", file=sys.stderr
