@@ -21,22 +21,25 @@ log = logging.getLogger("skyhold.vision")
 LIMB_FITS = ("phase", "model", "fast")
 
 
+#: the largest value of each of OpenCV's 8-bit HSV channels: H is degrees / 2
+HSV_MAX = (179, 255, 255)
+
+
 def _hsv(text: str) -> tuple[int, int, int]:
-    parts = [int(x) for x in text.split(",")]
+    """``H,S,V`` in OpenCV's 8-bit HSV (H 0-179, S and V 0-255; argparse type)."""
+    parts = text.split(",")
     if len(parts) != 3:
-        raise argparse.ArgumentTypeError("expected H,S,V, e.g. 35,80,80")
-    return parts[0], parts[1], parts[2]
-
-
-def _positive(text: str) -> float:
-    """A finite number > 0 (argparse type)."""
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(x) and x > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, not {text}")
-    return x
+        raise argparse.ArgumentTypeError(f"{text!r}: expected H,S,V, e.g. 35,80,80")
+    values = []
+    for name, part, top in zip("HSV", parts, HSV_MAX, strict=True):
+        try:
+            value = int(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: {name} is not an integer") from None
+        if not 0 <= value <= top:
+            raise argparse.ArgumentTypeError(f"{text!r}: {name} must be 0-{top}")
+        values.append(value)
+    return values[0], values[1], values[2]
 
 
 def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
@@ -72,7 +75,8 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
         type=_hsv,
         default=(35, 80, 80),
         metavar="H,S,V",
-        help="colour mode lower bound, OpenCV HSV (default: 35,80,80 green)",
+        help="colour mode lower bound, OpenCV HSV: H 0-179 (degrees / 2), S and V "
+        "0-255; an H above --hsv-high's wraps through red (default: 35,80,80 green)",
     )
     g.add_argument(
         "--hsv-high",
@@ -95,7 +99,7 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--radius-prior-px",
-        type=_positive,
+        type=positive_float,
         default=None,
         metavar="PX",
         help="known Moon radius, px: one more observation in a partial Moon's limb "
@@ -112,7 +116,7 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--radius-prior-sigma-px",
-        type=_positive,
+        type=positive_float,
         default=None,
         metavar="PX",
         help="sigma of --radius-prior-px, px: smaller holds the radius harder "
@@ -122,6 +126,12 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
 
 def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Errors between detector flags (argparse exits with status 2)."""
+    for i, name in ((1, "S"), (2, "V")):
+        if args.hsv_low[i] > args.hsv_high[i]:
+            p.error(
+                f"--hsv-low's {name} ({args.hsv_low[i]}) is above --hsv-high's "
+                f"({args.hsv_high[i]}): no pixel would match (only H may wrap, through red)"
+            )
     if args.radius_prior_px is None:
         if args.radius_prior_sigma_px is not None:
             p.error("--radius-prior-sigma-px needs --radius-prior-px")
@@ -261,7 +271,7 @@ def run_parser() -> cli_args.ArgumentParser:
     p.add_argument("--no-roi", action="store_true", help="always search the whole frame")
     p.add_argument(
         "--open-timeout-s",
-        type=_positive,
+        type=positive_float,
         default=5.0,
         metavar="S",
         help="a camera open() still pending after this long is a camera error "
@@ -270,7 +280,7 @@ def run_parser() -> cli_args.ArgumentParser:
     )
     p.add_argument(
         "--read-timeout-s",
-        type=_positive,
+        type=positive_float,
         default=2.0,
         metavar="S",
         help="a frame read blocked for this long is a camera error (the camera "

@@ -141,11 +141,11 @@ def test_radius_prior_flags_reach_the_detector_config() -> None:
 @pytest.mark.parametrize(
     "argv,message",
     [
-        (["--radius-prior-px", "0"], "must be a positive number, not 0"),
-        (["--radius-prior-px", "-20"], "must be a positive number, not -20"),
-        (["--radius-prior-px", "nan"], "must be a positive number"),
-        (["--radius-prior-px", "big"], "not a number: 'big'"),
-        (["--radius-prior-px", "20", "--radius-prior-sigma-px", "0"], "must be a positive"),
+        (["--radius-prior-px", "0"], "'0' must be greater than 0"),
+        (["--radius-prior-px", "-20"], "'-20' must be greater than 0"),
+        (["--radius-prior-px", "nan"], "'nan' is not a finite number"),
+        (["--radius-prior-px", "big"], "'big' is not a number"),
+        (["--radius-prior-px", "20", "--radius-prior-sigma-px", "0"], "must be greater than 0"),
         (["--radius-prior-sigma-px", "0.1"], "--radius-prior-sigma-px needs --radius-prior-px"),
         (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on a partial Moon's"),
         (["--radius-prior-px", "20", "--target", "colour"], "acts only on a partial Moon's"),
@@ -163,6 +163,44 @@ def test_bad_radius_prior_flags_are_argparse_errors(
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--hsv-low", "35,80"], "'35,80': expected H,S,V"),
+        (["--hsv-low", "35,x,80"], "'35,x,80': S is not an integer"),
+        (["--hsv-low", "180,80,80"], "'180,80,80': H must be 0-179"),
+        (["--hsv-high", "85,256,255"], "'85,256,255': S must be 0-255"),
+        (["--hsv-high", "85,255,-1"], "'85,255,-1': V must be 0-255"),
+        (["--hsv-low", "35,200,80", "--hsv-high", "85,100,255"], "--hsv-low's S (200) is above"),
+        (["--hsv-low", "35,80,90", "--hsv-high", "85,255,89"], "--hsv-low's V (90) is above"),
+    ],
+)
+def test_bad_hsv_ranges_are_argparse_errors(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from skyhold.vision_pi.cli import _check_detector_arguments
+
+    p = _detector_parser()
+    with pytest.raises(SystemExit) as exc:
+        _check_detector_arguments(p, p.parse_args(argv))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+
+
+def test_an_hsv_range_may_wrap_through_red() -> None:
+    from skyhold.vision_pi.cli import _check_detector_arguments, _config
+
+    p = _detector_parser()
+    args = p.parse_args(
+        ["--target", "colour", "--hsv-low", "170,100,100", "--hsv-high", "10,255,255"]
+    )
+    _check_detector_arguments(p, args)
+    cfg = _config(args)
+    assert (cfg.hsv_low, cfg.hsv_high) == ((170, 100, 100), (10, 255, 255))
+    assert _config(p.parse_args(["--hsv-high", "179,255,255"])).hsv_high == (179, 255, 255)
+
+
 def test_camera_timeout_flags(capsys: pytest.CaptureFixture[str]) -> None:
     from skyhold.vision_pi.cli import run_parser
 
@@ -174,7 +212,7 @@ def test_camera_timeout_flags(capsys: pytest.CaptureFixture[str]) -> None:
     for flag in ("--open-timeout-s", "--read-timeout-s"):
         with pytest.raises(SystemExit):
             p.parse_args([flag, "0"])
-        assert f"argument {flag}: must be a positive number" in capsys.readouterr().err
+        assert f"argument {flag}: '0' must be greater than 0" in capsys.readouterr().err
     assert "--open-timeout-s S" in p.format_help()
 
 
