@@ -19,10 +19,14 @@ import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from .helpers import DEPLOY, REPO, run
+
+if TYPE_CHECKING:
+    from .docker_warmup import WarmUp
 
 SOCK_DIR = Path(os.environ.get("SKYHOLD_DOCKER_DIR", "/tmp/skyhold-docker"))
 DOCKER_HOST = f"unix://{SOCK_DIR / 'docker.sock'}"
@@ -67,12 +71,28 @@ def require_root() -> None:
         pytest.skip("no dockerd and no apt-get to install docker.io")
 
 
-def docker_session() -> Iterator[Docker]:
+def engine_answers() -> bool:
+    """Whether the private engine answers now."""
+    return (
+        subprocess.run(
+            [docker_binary(), "info"],
+            capture_output=True,
+            env=dict(os.environ, DOCKER_HOST=DOCKER_HOST),
+            timeout=30,
+            check=False,
+        ).returncode
+        == 0
+    )
+
+
+def docker_session(warmup: WarmUp | None = None) -> Iterator[Docker]:
     """Start (or reuse) the engine; the last test session out stops it if tests started it.
 
     Several test runs may share the machine (developers, CI): each holds a shared lock
     on USERS_LOCK while it uses the engine, and only one that can take it exclusively
     at the end stops the daemon. A daemon started by hand (no STARTED_MARK) is left up.
+    ``warmup``, this session's background set-up, is waited for first (it may have
+    started the engine already) and closed before the engine is stopped.
     """
     require_root()
     env = {"DOCKER_HOST": DOCKER_HOST}
@@ -80,16 +100,9 @@ def docker_session() -> Iterator[Docker]:
     SOCK_DIR.mkdir(parents=True, exist_ok=True)
     with USERS_LOCK.open("a") as lock:
         fcntl.flock(lock, fcntl.LOCK_SH)
-        was_up = (
-            subprocess.run(
-                [docker_binary(), "info"],
-                capture_output=True,
-                env=dict(os.environ, **env),
-                timeout=30,
-                check=False,
-            ).returncode
-            == 0
-        )
+        if warmup is not None:
+            warmup.wait()
+        was_up = engine_answers()
         try:
             out = run([script, "up"], timeout=1200, check=False)
             assert out.returncode == 0, f"docker-up.sh failed:\n{out.stdout}\n{out.stderr}"
@@ -97,6 +110,8 @@ def docker_session() -> Iterator[Docker]:
                 STARTED_MARK.touch()
             yield Docker(env, docker_binary())
         finally:
+            if warmup is not None:
+                warmup.close(Docker(env, docker_binary()))
             try:
                 fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -169,31 +184,40 @@ def stage_source(dest: Path) -> Path:
     return dest
 
 
-def built_image(docker: Docker, workdir: Path) -> Iterator[str]:
-    """`docker build --network host` of deploy/Dockerfile on the debootstrap base.
+def new_image_tag() -> str:
+    """A tag of this session's own (concurrent runs build other trees)."""
+    return f"skyhold:test-{uuid.uuid4().hex[:8]}"
 
-    The tag is this session's own (concurrent runs build other trees); removed after.
-    """
-    ctx = stage_context(workdir / "context")
-    image = f"skyhold:test-{uuid.uuid4().hex[:8]}"
+
+def build_args(ctx: Path, tag: str) -> list[str]:
+    """``docker build`` of deploy/Dockerfile in the staged ``ctx`` on the debootstrap base."""
+    return [
+        "build",
+        "--network",
+        "host",
+        "-f",
+        str(ctx / "deploy" / "Dockerfile"),
+        "--build-arg",
+        f"BASE_IMAGE={BASE_IMAGE}",
+        "-t",
+        tag,
+        str(ctx),
+    ]
+
+
+def built_image(docker: Docker, workdir: Path, warmup: WarmUp | None = None) -> Iterator[str]:
+    """`docker build --network host` of deploy/Dockerfile on the debootstrap base: the
+    image ``warmup`` built in the background if it did, else built now. Removed after."""
+    image = warmup.take_image() if warmup is not None else None
     try:
-        out = docker(
-            "build",
-            "--network",
-            "host",
-            "-f",
-            str(ctx / "deploy" / "Dockerfile"),
-            "--build-arg",
-            f"BASE_IMAGE={BASE_IMAGE}",
-            "-t",
-            image,
-            str(ctx),
-            timeout=1500,
-            check=False,
-        )
-        assert out.returncode == 0, (
-            f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}"
-        )
+        if image is None:
+            image = new_image_tag()
+            ctx = stage_context(workdir / "context")
+            out = docker(*build_args(ctx, image), timeout=1500, check=False)
+            assert out.returncode == 0, (
+                f"docker build failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}"
+            )
         yield image
     finally:
-        docker("rmi", "-f", image, check=False, timeout=300)
+        if image is not None:
+            docker("rmi", "-f", image, check=False, timeout=300)
