@@ -34,7 +34,7 @@ def pytest_configure(config: pytest.Config) -> None:
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """The tests that need Docker go last (in their order), so that the engine and images,
     made in the background from the start, are ready when they come."""
-    items.sort(key=lambda item: item.get_closest_marker("docker") is not None)
+    docker_warmup.docker_last(items)
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:

@@ -22,12 +22,18 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from . import dockerenv
 from .helpers import DEPLOY
 
 #: a warm-up still running this long after it started is given up (s)
 WARMUP_TIMEOUT_S = 1800.0
+
+
+def docker_last(items: list[Any]) -> None:
+    """Move the items marked ``docker`` to the end, each group in its order (in place)."""
+    items.sort(key=lambda item: item.get_closest_marker("docker") is not None)
 
 
 def enabled() -> bool:
@@ -58,6 +64,8 @@ class WarmUp:
 
     def wait(self, timeout: float = WARMUP_TIMEOUT_S) -> None:
         """Block until the warm-up is done, or cancel it after ``timeout`` (s)."""
+        if self._thread.ident is None:  # never started
+            return
         self._thread.join(timeout)
         if self._thread.is_alive():
             self.cancel()
@@ -76,7 +84,8 @@ class WarmUp:
             proc = self._proc
         if proc is not None and proc.poll() is None:
             proc.kill()
-        self._thread.join(60)
+        if self._thread.ident is not None:
+            self._thread.join(60)
 
     def close(self, docker: dockerenv.Docker) -> None:
         """Cancel if still running; remove an image no fixture took, and the workdir."""
