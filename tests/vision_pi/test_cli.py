@@ -149,23 +149,6 @@ def test_radius_prior_flags_reach_the_detector_config() -> None:
         (["--radius-prior-sigma-px", "0.1"], "--radius-prior-sigma-px needs --radius-prior-px"),
         (["--radius-prior-px", "20", "--limb-fit", "fast"], "acts only on a partial Moon's"),
         (["--radius-prior-px", "20", "--target", "colour"], "acts only on a partial Moon's"),
-    ],
-)
-def test_bad_radius_prior_flags_are_argparse_errors(
-    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
-) -> None:
-    from skyhold.vision_pi.cli import _check_detector_arguments
-
-    p = _detector_parser()
-    with pytest.raises(SystemExit) as exc:
-        _check_detector_arguments(p, p.parse_args(argv))
-    assert exc.value.code == 2
-    assert message in capsys.readouterr().err
-
-
-@pytest.mark.parametrize(
-    "argv,message",
-    [
         (["--hsv-low", "35,80"], "'35,80': expected H,S,V"),
         (["--hsv-low", "35,x,80"], "'35,x,80': S is not an integer"),
         (["--hsv-low", "180,80,80"], "'180,80,80': H must be 0-179"),
@@ -175,7 +158,7 @@ def test_bad_radius_prior_flags_are_argparse_errors(
         (["--hsv-low", "35,80,90", "--hsv-high", "85,255,89"], "--hsv-low's V (90) is above"),
     ],
 )
-def test_bad_hsv_ranges_are_argparse_errors(
+def test_bad_detector_flags_are_argparse_errors(
     argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from skyhold.vision_pi.cli import _check_detector_arguments
