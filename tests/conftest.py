@@ -25,7 +25,7 @@ def bus_port() -> int:
 
 
 #: the skyhold firmware elements switched off (friction and dead-time compensation,
-#: base-rate feed-forward, gyro-aided tracking and its integral), the skyhold gains
+#: base-rate feed-forward, gyro-aided tracking, its integral and braking curve), the skyhold gains
 #: kept: the linear control laws alone, for tests that check them or one element
 ELEMENTS_OFF: dict[str, float] = {
     "fric_comp_yaw_duty": 0.0,
@@ -35,4 +35,6 @@ ELEMENTS_OFF: dict[str, float] = {
     "gyro_aid": 0,
     "track_yaw_ki": 0.0,
     "track_pitch_ki": 0.0,
+    "track_yaw_decel_rad_s2": 0.0,
+    "track_pitch_decel_rad_s2": 0.0,
 }

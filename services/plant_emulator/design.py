@@ -15,6 +15,9 @@ now with the platform gyro, so the camera delay leaves the loop; ``K wl/(s + wl)
 on the closed rate loop / s, ``K`` as large as a 10 dB / 50 deg nominal margin allows
 (>= 6 dB / 40 deg over the +-20 % inertia, motor constant and friction corners).
 All loops are then discretised by Tustin at the firmware rate.
+Braking curve of the tracking loops: the deceleration each axis holds at full duty on the
+weakest +-20 % corner (:func:`braking_decel`); the core keeps the tracking rate command
+within ``sqrt(2 a |e|)`` beyond ``|e| = a / K^2`` (firmware/core/README.md).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from numpy.typing import NDArray
 
 from skyhold import cli_args
 from skyhold.plant_emulator.plant_params import PRESET_HELP, PlantParams, load_preset
+from skyhold.schemas.params import load_params
 from skyhold.schemas.profiles import PROFILES
 
 Array = NDArray[np.float64]
@@ -250,7 +254,8 @@ def perturbed(p: PlantParams, inertia: float, motor: float, friction: float) -> 
 
 
 #: the +-20 % corners of the robustness goal (inertia, motor constant, friction)
-CORNERS = tuple((a, b, c) for a in (0.8, 1.2) for b in (0.8, 1.2) for c in (0.8, 1.2))
+CORNERS_INERTIA = CORNERS_MOTOR = (0.8, 1.2)
+CORNERS = tuple((a, b, c) for a in CORNERS_INERTIA for b in CORNERS_MOTOR for c in (0.8, 1.2))
 
 
 def design_tracking_aided(
@@ -317,6 +322,17 @@ def robustness(
     return out
 
 
+def braking_decel(p: PlantParams, axis: str, duty_max: float) -> float:
+    """The LOS deceleration (rad/s^2) ``axis`` holds on every +-20 % corner: the stall
+    torque at ``duty_max`` of the supply less the H-bridge's dead-time loss
+    (``2 t_d f_pwm Vs``), ``kt (duty_max Vs - loss) / R``, on the axis inertia (yaw at
+    theta = 0, as the rate-loop design), at the corner of the weakest motor and the largest
+    inertia (x 0.8 / 1.2). Back-EMF and friction help a braking motor: left out."""
+    loss = 2.0 * p.dead_time_s * p.pwm_hz * p.supply_v
+    torque = p.motor_kt * (duty_max * p.supply_v - loss) / p.motor_r
+    return torque * min(CORNERS_MOTOR) / (_axis_inertia(p, axis) * max(CORNERS_INERTIA))
+
+
 @dataclass(frozen=True)
 class Design:
     """The loops: rate loops, the paper's tracking loops (camera delay in the loop) and the
@@ -328,6 +344,9 @@ class Design:
     track_pitch: LoopDesign
     track_yaw_aided: LoopDesign
     track_pitch_aided: LoopDesign
+    #: braking decelerations (rad/s^2) of the aided tracking loops (:func:`braking_decel`)
+    decel_yaw: float
+    decel_pitch: float
 
     def firmware_params(self, profile: str = "skyhold") -> dict[str, float]:
         """The firmware parameters this design sets for ``profile``: ``skyhold`` (the
@@ -351,6 +370,9 @@ class Design:
             out[f"track_{name}_wlag"] = _round(d.wlag)
             if aided:
                 out[f"track_{name}_ki"] = _round(d.wi)
+        if aided:
+            out["track_yaw_decel_rad_s2"] = _round(self.decel_yaw)
+            out["track_pitch_decel_rad_s2"] = _round(self.decel_pitch)
         return out
 
 
@@ -366,6 +388,7 @@ def design_all(
 ) -> Design:
     """Design all loops for a preset (default: the modeller)."""
     p = p or load_preset()
+    duty_max = load_params()["duty_max"].default
     ry = design_rate(p, "yaw", rate_bw_hz, rate_hz=rate_hz)
     rp = design_rate(p, "pitch", rate_bw_hz, rate_hz=rate_hz)
     return Design(
@@ -375,6 +398,8 @@ def design_all(
         design_tracking(p, rp, track_bw_hz, rate_hz=rate_hz),
         design_tracking_aided(p, ry, rate_hz=rate_hz),
         design_tracking_aided(p, rp, rate_hz=rate_hz),
+        braking_decel(p, "yaw", duty_max),
+        braking_decel(p, "pitch", duty_max),
     )
 
 
@@ -443,6 +468,10 @@ def run(ns: argparse.Namespace) -> int:
     print("\nworst margins over +-20 % inertia, motor constant, friction (goal >= 6 dB, 40 deg):")
     for k, (gm, pm) in rob.items():
         print(f"  {k:<18} GM {gm:5.1f} dB  PM {pm:5.1f} deg")
+    print(
+        f"braking decelerations of the tracking loops (worst corner): yaw {d.decel_yaw:.4g}, "
+        f"pitch {d.decel_pitch:.4g} rad/s^2"
+    )
     print("\nTustin difference equations (u_k = sum b_i e_{k-i} - sum a_i u_{k-i}):")
     for k, v in loops.items():
         b, a = v.discrete

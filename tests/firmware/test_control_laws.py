@@ -3,8 +3,9 @@
 Each test drives the core with plain sensor counts (no plant) and compares against the law
 written in firmware/core/README.md: gyro-aided tracking (the camera error carried from its
 capture to now with the integrated platform rate, and the jump check on the aided error),
-Coulomb friction feed-forward by the joint-rate reference with its ramp, and the H-bridge
-dead-time compensation by the duty's sign with its ramp.
+Coulomb friction feed-forward by the joint-rate reference with its ramp, the H-bridge
+dead-time compensation by the duty's sign with its ramp, and the tracking loop's braking
+curve.
 """
 
 from __future__ import annotations
@@ -136,3 +137,35 @@ def test_dead_time_compensation_by_the_duty_sign_with_its_ramp(rate: float) -> N
     d = on.step_counts(0, 0, 0, 0, 0, 0, 2048, 2048)[0]
     assert abs(u) > 1e-4
     assert d == pytest.approx(u + dt * max(-1.0, min(1.0, u / band)), abs=2e-6)
+
+
+def _track_rate(params: dict[str, float], e: float) -> tuple[float, float]:
+    """TRACK on still gyros with one TARGET at yaw error ``e`` (rad, no aid), 300 ticks (the
+    lag settled): the yaw rate command (rad/s) and the core's tracking error (rad)."""
+    fw = _core(params, Mode.TRACK)
+    cam = CameraModel.for_mode("2592x1944", focal_length_m=25e-3)
+    u = (W - 1) / 2 - math.tan(e) * cam.focal_length_m / cam.pixel_pitch_m
+    fw.feed(encode_frame(Target(1, u, (H - 1) / 2, W, H, True, 0), 2))
+    for _ in range(300):
+        fw.step_counts(0, 0, 0, 0, 0, 0, 2048, 2048)
+    return fw.rate_cmd[0], fw.track_err[0]
+
+
+@pytest.mark.parametrize("e", [0.002, 0.0075, 0.02, 0.043, -0.057])
+def test_tracking_rate_command_stays_within_the_braking_curve(e: float) -> None:
+    """track_yaw_decel_rad_s2 = a: the rate command is kp e up to |e| = a / kp^2, beyond it
+    sqrt(2 a (|e| - a / 2 kp^2)) by the error's sign (the rate the motor can still stop
+    from in the error left); with a = 0 it is kp e at every error (the paper's loop)."""
+    a = 8.3622
+    on, e_core = _track_rate({"track_yaw_decel_rad_s2": a}, e)
+    off, _ = _track_rate({}, e)
+    kp = 32.214
+    assert e_core == pytest.approx(e, rel=1e-4)
+    assert off == pytest.approx(kp * e_core, rel=1e-4)
+    el = a / kp**2
+    if abs(e_core) <= el:
+        want = kp * e_core
+    else:
+        want = math.copysign(math.sqrt(2 * a * (abs(e_core) - el / 2)), e_core)
+    assert on == pytest.approx(want, rel=1e-3, abs=2e-4)
+    assert abs(on) <= abs(off) + 1e-6

@@ -88,6 +88,8 @@ def test_paper_profile_names_every_skyhold_element_off() -> None:
         "gyro_aid",
         "track_yaw_ki",
         "track_pitch_ki",
+        "track_yaw_decel_rad_s2",
+        "track_pitch_decel_rad_s2",
     ):
         assert p[name] == 0.0, name
 

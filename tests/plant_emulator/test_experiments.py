@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from skyhold.plant_emulator import sim_cli
+from skyhold.plant_emulator import experiments, sim_cli
 from skyhold.plant_emulator.base_motion import CsvReplay, RandomVehicle, Ship, sine
+from skyhold.schemas.profiles import load_profile
 
 
 def test_csv_replay_errors_name_the_line(tmp_path: Path) -> None:
@@ -253,3 +255,17 @@ def test_csv_missing_or_binary_file_exits_2(
         assert sim_cli.main(["bmi", "--csv", str(path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and str(path) in err[0], err
+
+
+def test_tracking_step_overshoot_does_not_grow_with_the_step_size() -> None:
+    """The skyhold profile's yaw tracking step on the twin: a linear loop's overshoot does
+    not depend on the step size, and the braking curve keeps it so where the motor's torque
+    would limit the deceleration (43 mrad: the P loop alone asks for 25 rad/s^2 of braking,
+    the yaw axis holds ~15, and it overshot by 16 %). Without the braking curve
+    (track_yaw_decel_rad_s2 = 0) the growth is back."""
+    sky = load_profile("skyhold")
+    small = experiments.step_run("yaw", 0.010, 1.0, profile=sky)["overshoot_pct"]
+    big = experiments.step_run("yaw", 0.043, 1.0, profile=sky)["overshoot_pct"]
+    assert big <= small + 1.0, (small, big)
+    off = replace(sky, params={**sky.params, "track_yaw_decel_rad_s2": 0.0})
+    assert experiments.step_run("yaw", 0.043, 1.0, profile=off)["overshoot_pct"] > 2 * small

@@ -135,6 +135,17 @@ static void apply_skyhold(sh_core_t *c, float gdw, float gwe)
     c->ti_k[0] = sh_f2q(P(track_yaw_ki) * t * 16.0f, gwe);
     c->ti_k[1] = sh_f2q(P(track_pitch_ki) * t * 16.0f, gwe);
     c->ti_lim = sh_f2q(P(track_i_limit_rad_s) * 16.0f, SH_W_PER_RAD_S);
+    /* braking curves: a / kp^2 (E) and 2 a in (W / 2^13)^2 per E, Q16 (off without a or kp) */
+    {
+        const float a[2] = {P(track_yaw_decel_rad_s2), P(track_pitch_decel_rad_s2)};
+        const float kp[2] = {P(track_yaw_kp), P(track_pitch_kp)};
+        const float w13 = SH_W_PER_RAD_S / 8192.0f;
+        for (int i = 0; i < 2; i++) {
+            int on = sh_pos(a[i]) && sh_pos(kp[i]);
+            c->brake_e[i] = on ? sh_f2q(a[i] / (kp[i] * kp[i]), SH_E_PER_RAD) : 0;
+            c->brake_g[i] = on ? sh_f2q(2.0f * a[i] * (w13 * w13 / SH_E_PER_RAD), 65536.0f) : 0;
+        }
+    }
     /* gyro aid: one phi count is 2^7 W ticks = 2^7 x T E per W (Q24) */
     c->aid_k = sh_f2q(128.0f * SH_E_PER_RAD / SH_W_PER_RAD_S * t, 16777216.0f);
     /* ring slots of 2^s ticks, s the smallest with 127 slots >= target_max_age_ms */
@@ -930,8 +941,39 @@ static void compensate(const sh_core_t *c, int32_t u[2], int32_t ry, int32_t rp,
             u[i] += sh_clamp32(sh_rshr((int64_t)c->dt_gain * u[i], SH_QG), c->dt_max);
 }
 
+/* floor(sqrt(x)), bit by bit (16 rounds of shifts and compares: no multiply) */
+static uint32_t isqrt32(uint32_t x)
+{
+    uint32_t r = 0, b = 1u << 30;
+    while (b > x) b >>= 2;
+    while (b) {
+        if (x >= r + b) { x -= r + b; r = (r >> 1) + b; }
+        else r >>= 1;
+        b >>= 2;
+    }
+    return r;
+}
+
+/* The tracking loop's rate limit on axis i (W): rmax, or within the braking curve. A rate
+ * r toward the target stops in r^2 / 2a at the deceleration a the motor can hold; kp e asks
+ * for more than that beyond |e| = e_l = a / kp^2, so the LOS overshoots (the motor brakes
+ * at full duty and cannot follow). Beyond e_l the rate is held within
+ * sqrt(2 a (|e| - e_l / 2)): equal to kp |e| with the same slope at e_l (C1), the
+ * time-optimal braking curve shifted by e_l / 2 beyond it. Inside e_l (tracking) two
+ * compares; the square root only on a large error. */
+static int32_t brake_lim(const sh_core_t *c, int i, int32_t rmax)
+{
+    int32_t e = sh_abs32(c->track_err[i]);
+    if (!c->brake_g[i] || e <= c->brake_e[i]) return rmax;
+    uint64_t v = ((uint64_t)(uint32_t)(e - (c->brake_e[i] >> 1)) * (uint32_t)c->brake_g[i]) >> 16;
+    uint32_t m = (uint32_t)rmax >> 13;  /* rmax <= 4.3 rad/s: m^2 < 2^32 */
+    if (v >= (uint64_t)m * m) return rmax;
+    return (int32_t)(isqrt32((uint32_t)v) << 13);
+}
+
 /* tracking integral (W x 16) added to the rate reference r (W); conditional integration:
- * held while the motors saturate or the sum is beyond the rate clamp in the error's sign */
+ * held while the motors saturate or the sum is beyond the rate limit rmax (the clamp or
+ * the braking curve) in the error's sign */
 static int32_t track_i(sh_core_t *c, int i, int32_t r, int32_t rmax)
 {
     int32_t e = c->track_err[i], old = c->ti[i];
@@ -1027,10 +1069,13 @@ void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
         faults &= ~(uint32_t)SH_F_TARGET_LOST;
     } else if (mode == SH_TRACK) {
         if (c->target_valid) {
-            ry = plag_step(&c->track_ctl[0], c->track_err[0], rmax);
-            rp = plag_step(&c->track_ctl[1], c->track_err[1], rmax);
-            if (c->ti_k[0]) ry = track_i(c, 0, ry, rmax);
-            if (c->ti_k[1]) rp = track_i(c, 1, rp, rmax);
+            int32_t ly = brake_lim(c, 0, rmax), lp = brake_lim(c, 1, rmax);
+            ry = plag_step(&c->track_ctl[0], c->track_err[0], ly);
+            rp = plag_step(&c->track_ctl[1], c->track_err[1], lp);
+            if (c->ti_k[0]) ry = track_i(c, 0, ry, ly);
+            if (c->ti_k[1]) rp = track_i(c, 1, rp, lp);
+            if (ly < rmax) ry = sh_clamp32(ry, ly);  /* on the braking curve: the sum too */
+            if (lp < rmax) rp = sh_clamp32(rp, lp);
             faults &= ~(uint32_t)SH_F_TARGET_LOST;
         } else {  /* no target: hold the inertial LOS */
             plag_reset(&c->track_ctl[0], 0); plag_reset(&c->track_ctl[1], 0);
