@@ -138,9 +138,10 @@ def test_core_anti_windup_keeps_the_duty_at_its_limit_and_recovers() -> None:
 
 def test_core_tracking_integral_ramps_clamps_and_holds_at_saturation() -> None:
     """track_yaw_ki on a constant error (no aid; the gyros read still, so the rate loop's
-    duty winds up): a small error gives the P + lag output plus ki x error x time, up to
-    track_i_limit_rad_s; a large one saturates the motors and the integral is held."""
-    ki, lim = 5.0, 1e-3
+    duty winds up): an error within track_i_limit_rad_s / kp gives the P + lag output plus
+    ki x error x time, up to track_i_limit_rad_s; a large one saturates the motors and the
+    integral is held."""
+    ki, lim = 50.0, 1e-2
     fw = _core_in(Mode.TRACK, {"track_yaw_ki": ki, "track_i_limit_rad_s": lim})
     k = fw.param("track_yaw_kp")
     cy = (480 - 1) / 2
@@ -151,7 +152,7 @@ def test_core_tracking_integral_ramps_clamps_and_holds_at_saturation() -> None:
         out.append(fw.rate_cmd[0])
         assert not fw.faults & Fault.MOTOR_SATURATED
     e = fw.track_err[0]
-    assert e > 1e-5
+    assert 1e-5 < k * e < lim  # within the integrating zone
     t = 500 * T  # the lag has settled, the ramp is below the clamp
     assert out[499] == pytest.approx(k * e + ki * e * t, rel=0.01)
     assert ki * e * 3.0 > lim  # the ramp alone would pass the clamp by 3 s ...
@@ -162,3 +163,24 @@ def test_core_tracking_integral_ramps_clamps_and_holds_at_saturation() -> None:
         big.step(STILL)
     assert big.faults & Fault.MOTOR_SATURATED
     assert big.rate_cmd[0] == pytest.approx(k * big.track_err[0], rel=1e-3)
+
+
+def test_core_tracking_integral_is_held_beyond_its_clamp_over_kp() -> None:
+    """Integrator separation: where kp |e| alone exceeds track_i_limit_rad_s (the whole
+    range of the integral) the integral is held, so a step's transient error does not
+    wind it up; the same error with a larger clamp is integrated."""
+    ki, cy = 50.0, (480 - 1) / 2
+    k = 32.214
+    for lim, integrates in ((1e-3, False), (1e-2, True)):
+        fw = _core_in(Mode.TRACK, {"track_yaw_ki": ki, "track_i_limit_rad_s": lim})
+        for i in range(1000):
+            fw.receive(Target(i, 318.5, cy, 640, 480, True, 20_000))
+            fw.step(STILL)
+            assert not fw.faults & Fault.MOTOR_SATURATED
+        e = fw.track_err[0]
+        assert (k * e <= lim) == integrates
+        p_only = fw.param("track_yaw_kp") * e
+        if integrates:
+            assert fw.rate_cmd[0] == pytest.approx(p_only + lim, rel=1e-3)
+        else:
+            assert fw.rate_cmd[0] == pytest.approx(p_only, rel=1e-3)

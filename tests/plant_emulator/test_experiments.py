@@ -269,3 +269,15 @@ def test_tracking_step_overshoot_does_not_grow_with_the_step_size() -> None:
     assert big <= small + 1.0, (small, big)
     off = replace(sky, params={**sky.params, "track_yaw_decel_rad_s2": 0.0})
     assert experiments.step_run("yaw", 0.043, 1.0, profile=off)["overshoot_pct"] > 2 * small
+
+
+def test_tracking_integral_adds_no_overshoot_to_a_step() -> None:
+    """A 43 mrad pitch step (skyhold profile): the tracking integral is for slow errors
+    (its clamp, 0.05 rad/s, is kp x 1.6 mrad), so integrating the step's own transient only
+    winds it up to its clamp and overshoots by it (2.7 % on main against 0.03 % without
+    the integral). Held beyond track_i_limit_rad_s / kp, it adds at most 0.5 % here."""
+    sky = load_profile("skyhold")
+    on = experiments.step_run("pitch", 0.043, 1.0, profile=sky)["overshoot_pct"]
+    no_i = replace(sky, params={**sky.params, "track_pitch_ki": 0.0})
+    off = experiments.step_run("pitch", 0.043, 1.0, profile=no_i)["overshoot_pct"]
+    assert on <= off + 0.5, (on, off)

@@ -202,6 +202,7 @@ typedef struct sh_core {
     int32_t ti_k[2];            /* Q23 (W x 16) per E and tick: track_*_ki x period */
     int32_t ti_lim;             /* W x 16: track_i_limit_rad_s */
     int32_t ti[2];              /* W x 16: tracking integrators */
+    int32_t ti_e[2];            /* E: track_i_limit_rad_s / track_*_kp: integrate only within it */
     int32_t brake_e[2];         /* E: a / kp^2, where sqrt(2 a (|e| - a / 2 kp^2)) meets kp |e| */
     int32_t brake_g[2];         /* Q16 (W / 2^13)^2 per E: 2 a (0: braking curve off) */
     int32_t aid_k;              /* Q24: E per phi count */

@@ -141,6 +141,9 @@ static void apply_skyhold(sh_core_t *c, float gdw, float gwe)
         const float kp[2] = {P(track_yaw_kp), P(track_pitch_kp)};
         const float w13 = SH_W_PER_RAD_S / 8192.0f;
         for (int i = 0; i < 2; i++) {
+            /* the error at which kp e alone is the integrator's whole clamp */
+            c->ti_e[i] = sh_pos(kp[i]) ? sh_f2q(P(track_i_limit_rad_s) / kp[i], SH_E_PER_RAD)
+                                       : 0x7FFFFFFF;
             int on = sh_pos(a[i]) && sh_pos(kp[i]);
             c->brake_e[i] = on ? sh_f2q(a[i] / (kp[i] * kp[i]), SH_E_PER_RAD) : 0;
             c->brake_g[i] = on ? sh_f2q(2.0f * a[i] * (w13 * w13 / SH_E_PER_RAD), 65536.0f) : 0;
@@ -972,13 +975,15 @@ static int32_t brake_lim(const sh_core_t *c, int i, int32_t rmax)
 }
 
 /* tracking integral (W x 16) added to the rate reference r (W); conditional integration:
- * held while the motors saturate or the sum is beyond the rate limit rmax (the clamp or
- * the braking curve) in the error's sign */
+ * integrated only while |e| <= ti_lim / kp (beyond it kp e alone exceeds the integral's
+ * whole range: a transient, which would only wind it up), held while the motors saturate
+ * or the sum is beyond the rate limit rmax (the clamp or the braking curve) in the
+ * error's sign */
 static int32_t track_i(sh_core_t *c, int i, int32_t r, int32_t rmax)
 {
     int32_t e = c->track_err[i], old = c->ti[i];
     int32_t ti = old;
-    if (!(c->faults & SH_F_MOTOR_SATURATED)) {
+    if (!(c->faults & SH_F_MOTOR_SATURATED) && sh_abs32(e) <= c->ti_e[i]) {
         int64_t v = (int64_t)old + sh_rshr((int64_t)c->ti_k[i] * e, SH_QG);
         ti = v > c->ti_lim ? c->ti_lim : (v < -c->ti_lim ? -c->ti_lim : (int32_t)v);
     }
