@@ -327,7 +327,8 @@ def braking_decel(p: PlantParams, axis: str, duty_max: float) -> float:
     torque at ``duty_max`` of the supply less the H-bridge's dead-time loss
     (``2 t_d f_pwm Vs``), ``kt (duty_max Vs - loss) / R``, on the axis inertia (yaw at
     theta = 0, as the rate-loop design), at the corner of the weakest motor and the largest
-    inertia (x 0.8 / 1.2). Back-EMF and friction help a braking motor: left out."""
+    inertia (x 0.8 / 1.2). Back-EMF and friction help a braking motor: left out. The core
+    scales the yaw figure by cos(theta) (the LOS turns at psi_dot cos(theta))."""
     loss = 2.0 * p.dead_time_s * p.pwm_hz * p.supply_v
     torque = p.motor_kt * (duty_max * p.supply_v - loss) / p.motor_r
     return torque * min(CORNERS_MOTOR) / (_axis_inertia(p, axis) * max(CORNERS_INERTIA))

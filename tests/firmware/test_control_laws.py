@@ -139,27 +139,44 @@ def test_dead_time_compensation_by_the_duty_sign_with_its_ramp(rate: float) -> N
     assert d == pytest.approx(u + dt * max(-1.0, min(1.0, u / band)), abs=2e-6)
 
 
-def _track_rate(params: dict[str, float], e: float) -> tuple[float, float]:
+def _track_rate(
+    params: dict[str, float], e: float, pot_theta: int = 2048
+) -> tuple[float, float, float]:
     """TRACK on still gyros with one TARGET at yaw error ``e`` (rad, no aid), 300 ticks (the
-    lag settled): the yaw rate command (rad/s) and the core's tracking error (rad)."""
+    lag settled), the pitch pot at ``pot_theta``: the yaw rate command (rad/s), the core's
+    tracking error and its theta (rad)."""
     fw = _core(params, Mode.TRACK)
     cam = CameraModel.for_mode("2592x1944", focal_length_m=25e-3)
     u = (W - 1) / 2 - math.tan(e) * cam.focal_length_m / cam.pixel_pitch_m
     fw.feed(encode_frame(Target(1, u, (H - 1) / 2, W, H, True, 0), 2))
     for _ in range(300):
-        fw.step_counts(0, 0, 0, 0, 0, 0, 2048, 2048)
-    return fw.rate_cmd[0], fw.track_err[0]
+        fw.step_counts(0, 0, 0, 0, 0, 0, 2048, pot_theta)
+    return fw.rate_cmd[0], fw.track_err[0], fw.theta
 
 
-@pytest.mark.parametrize("e", [0.002, 0.0075, 0.02, 0.043, -0.057])
-def test_tracking_rate_command_stays_within_the_braking_curve(e: float) -> None:
+@pytest.mark.parametrize(
+    ("e", "pot_theta"),
+    [
+        (0.002, 2048),
+        (0.0075, 2048),
+        (0.02, 2048),
+        (0.043, 2048),
+        (-0.057, 2048),
+        (0.0075, 2048 + 300),
+        (0.043, 2048 - 300),
+    ],
+)
+def test_tracking_rate_command_stays_within_the_braking_curve(e: float, pot_theta: int) -> None:
     """track_yaw_decel_rad_s2 = a: the rate command is kp e up to |e| = a / kp^2, beyond it
     sqrt(2 a (|e| - a / 2 kp^2)) by the error's sign (the rate the motor can still stop
-    from in the error left); with a = 0 it is kp e at every error (the paper's loop)."""
-    a = 8.3622
-    on, e_core = _track_rate({"track_yaw_decel_rad_s2": a}, e)
-    off, _ = _track_rate({}, e)
+    from in the error left); with a = 0 it is kp e at every error (the paper's loop). At
+    a pitch angle theta the yaw LOS turns at psi_dot cos(theta): a becomes a cos(theta)."""
+    a0 = 8.3622
+    on, e_core, theta = _track_rate({"track_yaw_decel_rad_s2": a0}, e, pot_theta)
+    off, _, _ = _track_rate({}, e, pot_theta)
     kp = 32.214
+    a = a0 * math.cos(theta)
+    assert (abs(theta) > 0.3) == (pot_theta != 2048)
     assert e_core == pytest.approx(e, rel=1e-4)
     assert off == pytest.approx(kp * e_core, rel=1e-4)
     el = a / kp**2

@@ -205,6 +205,7 @@ typedef struct sh_core {
     int32_t ti_e[2];            /* E: track_i_limit_rad_s / track_*_kp: integrate only within it */
     int32_t brake_e[2];         /* E: a / kp^2, where sqrt(2 a (|e| - a / 2 kp^2)) meets kp |e| */
     int32_t brake_g[2];         /* Q16 (W / 2^13)^2 per E: 2 a (0: braking curve off) */
+    int32_t brake_emin;         /* E: yaw's a / kp^2 at the cos(theta) of the hard limit (>= 0) */
     int32_t aid_k;              /* Q24: E per phi count */
     uint32_t tpus_q32;          /* control ticks per microsecond x 2^32 */
     uint32_t phi[2];            /* integrated platform rate, yaw about z_p and pitch about

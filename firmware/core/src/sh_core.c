@@ -148,6 +148,10 @@ static void apply_skyhold(sh_core_t *c, float gdw, float gwe)
             c->brake_e[i] = on ? sh_f2q(a[i] / (kp[i] * kp[i]), SH_E_PER_RAD) : 0;
             c->brake_g[i] = on ? sh_f2q(2.0f * a[i] * (w13 * w13 / SH_E_PER_RAD), 65536.0f) : 0;
         }
+        /* yaw's e_l shrinks with cos(theta): its smallest inside the hard travel limit */
+        float th = P(theta_limit_rad) + P(limit_zone_rad);
+        float cmin = th < 1.5707963f ? sh_cosf(th) : 0.0f;
+        c->brake_emin = c->brake_g[0] ? sh_f2q(a[0] / (kp[0] * kp[0]) * cmin, SH_E_PER_RAD) : 0;
     }
     /* gyro aid: one phi count is 2^7 W ticks = 2^7 x T E per W (Q24) */
     c->aid_k = sh_f2q(128.0f * SH_E_PER_RAD / SH_W_PER_RAD_S * t, 16777216.0f);
@@ -962,13 +966,25 @@ static uint32_t isqrt32(uint32_t x)
  * for more than that beyond |e| = e_l = a / kp^2, so the LOS overshoots (the motor brakes
  * at full duty and cannot follow). Beyond e_l the rate is held within
  * sqrt(2 a (|e| - e_l / 2)): equal to kp |e| with the same slope at e_l (C1), the
- * time-optimal braking curve shifted by e_l / 2 beyond it. Inside e_l (tracking) two
- * compares; the square root only on a large error. */
-static int32_t brake_lim(const sh_core_t *c, int i, int32_t rmax)
+ * time-optimal braking curve shifted by e_l / 2 beyond it. Yaw: the LOS turns about z_p at
+ * psi_dot cos(theta), so it brakes at a cos(theta) (a is the joint's, at theta = 0; the
+ * yaw inertia changes with theta by < 0.5 %). Inside e_l (tracking) a few compares; cos
+ * and the square root only on a large error. */
+static int32_t brake_lim(const sh_core_t *c, int i, int32_t rmax, int32_t theta)
 {
     int32_t e = sh_abs32(c->track_err[i]);
-    if (!c->brake_g[i] || e <= c->brake_e[i]) return rmax;
-    uint64_t v = ((uint64_t)(uint32_t)(e - (c->brake_e[i] >> 1)) * (uint32_t)c->brake_g[i]) >> 16;
+    int32_t el = c->brake_e[i], g = c->brake_g[i];
+    if (!g) return rmax;
+    if (i == 0) {
+        if (e <= c->brake_emin) return rmax;
+        int32_t sn, cs;
+        sincos_a(theta, &sn, &cs);
+        if (cs <= 0) return rmax;  /* beyond a quarter turn: outside every travel limit */
+        el = sh_rshr((int64_t)el * cs, 30);
+        g = sh_rshr((int64_t)g * cs, 30);
+    }
+    if (e <= el || g <= 0) return rmax;
+    uint64_t v = ((uint64_t)(uint32_t)(e - (el >> 1)) * (uint32_t)g) >> 16;
     uint32_t m = (uint32_t)rmax >> 13;  /* rmax <= 4.3 rad/s: m^2 < 2^32 */
     if (v >= (uint64_t)m * m) return rmax;
     return (int32_t)(isqrt32((uint32_t)v) << 13);
@@ -1074,7 +1090,7 @@ void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
         faults &= ~(uint32_t)SH_F_TARGET_LOST;
     } else if (mode == SH_TRACK) {
         if (c->target_valid) {
-            int32_t ly = brake_lim(c, 0, rmax), lp = brake_lim(c, 1, rmax);
+            int32_t ly = brake_lim(c, 0, rmax, theta), lp = brake_lim(c, 1, rmax, theta);
             ry = plag_step(&c->track_ctl[0], c->track_err[0], ly);
             rp = plag_step(&c->track_ctl[1], c->track_err[1], lp);
             if (c->ti_k[0]) ry = track_i(c, 0, ry, ly);
