@@ -135,6 +135,24 @@ static void apply_skyhold(sh_core_t *c, float gdw, float gwe)
     c->ti_k[0] = sh_f2q(P(track_yaw_ki) * t * 16.0f, gwe);
     c->ti_k[1] = sh_f2q(P(track_pitch_ki) * t * 16.0f, gwe);
     c->ti_lim = sh_f2q(P(track_i_limit_rad_s) * 16.0f, SH_W_PER_RAD_S);
+    /* braking curves: a / kp^2 (E) and 2 a in (W / 2^13)^2 per E, Q16 (off without a or kp) */
+    {
+        const float a[2] = {P(track_yaw_decel_rad_s2), P(track_pitch_decel_rad_s2)};
+        const float kp[2] = {P(track_yaw_kp), P(track_pitch_kp)};
+        const float w13 = SH_W_PER_RAD_S / 8192.0f;
+        for (int i = 0; i < 2; i++) {
+            /* the error at which kp e alone is the integrator's whole clamp */
+            c->ti_e[i] = sh_pos(kp[i]) ? sh_f2q(P(track_i_limit_rad_s) / kp[i], SH_E_PER_RAD)
+                                       : 0x7FFFFFFF;
+            int on = sh_pos(a[i]) && sh_pos(kp[i]);
+            c->brake_e[i] = on ? sh_f2q(a[i] / (kp[i] * kp[i]), SH_E_PER_RAD) : 0;
+            c->brake_g[i] = on ? sh_f2q(2.0f * a[i] * (w13 * w13 / SH_E_PER_RAD), 65536.0f) : 0;
+        }
+        /* yaw's e_l shrinks with cos(theta): its smallest inside the hard travel limit */
+        float th = P(theta_limit_rad) + P(limit_zone_rad);
+        float cmin = th < 1.5707963f ? sh_cosf(th) : 0.0f;
+        c->brake_emin = c->brake_g[0] ? sh_f2q(a[0] / (kp[0] * kp[0]) * cmin, SH_E_PER_RAD) : 0;
+    }
     /* gyro aid: one phi count is 2^7 W ticks = 2^7 x T E per W (Q24) */
     c->aid_k = sh_f2q(128.0f * SH_E_PER_RAD / SH_W_PER_RAD_S * t, 16777216.0f);
     /* ring slots of 2^s ticks, s the smallest with 127 slots >= target_max_age_ms */
@@ -930,13 +948,58 @@ static void compensate(const sh_core_t *c, int32_t u[2], int32_t ry, int32_t rp,
             u[i] += sh_clamp32(sh_rshr((int64_t)c->dt_gain * u[i], SH_QG), c->dt_max);
 }
 
+/* floor(sqrt(x)), bit by bit (16 rounds of shifts and compares: no multiply) */
+static uint32_t isqrt32(uint32_t x)
+{
+    uint32_t r = 0, b = 1u << 30;
+    while (b > x) b >>= 2;
+    while (b) {
+        if (x >= r + b) { x -= r + b; r = (r >> 1) + b; }
+        else r >>= 1;
+        b >>= 2;
+    }
+    return r;
+}
+
+/* The tracking loop's rate limit on axis i (W): rmax, or within the braking curve. A rate
+ * r toward the target stops in r^2 / 2a at the deceleration a the motor can hold; kp e asks
+ * for more than that beyond |e| = e_l = a / kp^2, so the LOS overshoots (the motor brakes
+ * at full duty and cannot follow). Beyond e_l the rate is held within
+ * sqrt(2 a (|e| - e_l / 2)): equal to kp |e| with the same slope at e_l (C1), the
+ * time-optimal braking curve shifted by e_l / 2 beyond it. Yaw: the LOS turns about z_p at
+ * psi_dot cos(theta), so it brakes at a cos(theta) (a is the joint's, at theta = 0; the
+ * yaw inertia changes with theta by < 0.5 %). Inside e_l (tracking) a few compares; cos
+ * and the square root only on a large error. */
+static int32_t brake_lim(const sh_core_t *c, int i, int32_t rmax, int32_t theta)
+{
+    int32_t e = sh_abs32(c->track_err[i]);
+    int32_t el = c->brake_e[i], g = c->brake_g[i];
+    if (!g) return rmax;
+    if (i == 0) {
+        if (e <= c->brake_emin) return rmax;
+        int32_t sn, cs;
+        sincos_a(theta, &sn, &cs);
+        if (cs <= 0) return rmax;  /* beyond a quarter turn: outside every travel limit */
+        el = sh_rshr((int64_t)el * cs, 30);
+        g = sh_rshr((int64_t)g * cs, 30);
+    }
+    if (e <= el || g <= 0) return rmax;
+    uint64_t v = ((uint64_t)(uint32_t)(e - (el >> 1)) * (uint32_t)g) >> 16;
+    uint32_t m = (uint32_t)rmax >> 13;  /* rmax <= 4.3 rad/s: m^2 < 2^32 */
+    if (v >= (uint64_t)m * m) return rmax;
+    return (int32_t)(isqrt32((uint32_t)v) << 13);
+}
+
 /* tracking integral (W x 16) added to the rate reference r (W); conditional integration:
- * held while the motors saturate or the sum is beyond the rate clamp in the error's sign */
+ * integrated only while |e| <= ti_lim / kp (beyond it kp e alone exceeds the integral's
+ * whole range: a transient, which would only wind it up), held while the motors saturate
+ * or the sum is beyond the rate limit rmax (the clamp or the braking curve) in the
+ * error's sign */
 static int32_t track_i(sh_core_t *c, int i, int32_t r, int32_t rmax)
 {
     int32_t e = c->track_err[i], old = c->ti[i];
     int32_t ti = old;
-    if (!(c->faults & SH_F_MOTOR_SATURATED)) {
+    if (!(c->faults & SH_F_MOTOR_SATURATED) && sh_abs32(e) <= c->ti_e[i]) {
         int64_t v = (int64_t)old + sh_rshr((int64_t)c->ti_k[i] * e, SH_QG);
         ti = v > c->ti_lim ? c->ti_lim : (v < -c->ti_lim ? -c->ti_lim : (int32_t)v);
     }
@@ -1027,10 +1090,13 @@ void sh_core_step(sh_core_t *c, const sh_sensors_t *s, sh_drive_t *out)
         faults &= ~(uint32_t)SH_F_TARGET_LOST;
     } else if (mode == SH_TRACK) {
         if (c->target_valid) {
-            ry = plag_step(&c->track_ctl[0], c->track_err[0], rmax);
-            rp = plag_step(&c->track_ctl[1], c->track_err[1], rmax);
-            if (c->ti_k[0]) ry = track_i(c, 0, ry, rmax);
-            if (c->ti_k[1]) rp = track_i(c, 1, rp, rmax);
+            int32_t ly = brake_lim(c, 0, rmax, theta), lp = brake_lim(c, 1, rmax, theta);
+            ry = plag_step(&c->track_ctl[0], c->track_err[0], ly);
+            rp = plag_step(&c->track_ctl[1], c->track_err[1], lp);
+            if (c->ti_k[0]) ry = track_i(c, 0, ry, ly);
+            if (c->ti_k[1]) rp = track_i(c, 1, rp, lp);
+            if (ly < rmax) ry = sh_clamp32(ry, ly);  /* on the braking curve: the sum too */
+            if (lp < rmax) rp = sh_clamp32(rp, lp);
             faults &= ~(uint32_t)SH_F_TARGET_LOST;
         } else {  /* no target: hold the inertial LOS */
             plag_reset(&c->track_ctl[0], 0); plag_reset(&c->track_ctl[1], 0);
