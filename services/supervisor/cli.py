@@ -363,10 +363,32 @@ def _run_live(args: argparse.Namespace, options: bus.BusOptions) -> int:
     return foxglove_view.serve(options, stop, host=args.host, port=args.port, on_ready=ready)
 
 
+def _check_param_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``param get|set NAME [VALUE]``: the name and value against schemas/params.toml, the
+    table the firmware is built from, before anything is sent (argparse exits with 2)."""
+    if args.action != "param" or args.param_action not in ("get", "set"):
+        return
+    import difflib
+
+    from skyhold.schemas.params import load_params
+
+    table = load_params()
+    name: str = args.name
+    if name not in table:
+        close = difflib.get_close_matches(name, list(table), n=3, cutoff=0.6)
+        hint = f"; did you mean {' or '.join(close)}?" if close else ""
+        parser.error(f"unknown parameter {name!r}{hint} (`param list` reads them all)")
+    if args.param_action == "set":
+        reason = table[name].check(args.value)
+        if reason is not None:
+            parser.error(f"param set {name} {args.value:g}: {reason}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``skyhold supervisor``; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    _check_param_arguments(parser, args)
     cli_args.setup_logging(args)
     if args.action == "analyze":
         from skyhold.supervisor import analyze_cli

@@ -87,6 +87,39 @@ def test_param_list_prints_values(bus_factory: Any, endpoint: str, capsys: Any) 
     assert "rate_kp_yaw" in out and "0.8" in out
 
 
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["get", "nope"], "unknown parameter 'nope' (`param list`"),
+        (["set", "track_yaw_decl_rad_s2", "1"], "did you mean track_yaw_decel_rad_s2"),
+        (["set", "track_yaw_decel_rad_s2", "-5"], "-5: outside [0, 1000] rad/s^2"),
+        (["set", "gyro_aid", "0.5"], "gyro_aid 0.5: not an integer"),
+        (["set", "firmware_version", "2"], "firmware_version 2: read-only"),
+    ],
+)
+def test_a_bad_param_name_or_value_is_refused_before_anything_is_sent(
+    argv: list[str], message: str, bus_factory: Any, endpoint: str, capsys: Any
+) -> None:
+    """Checked against schemas/params.toml (the firmware's table): exit 2, one line, and
+    the bridge that is listening sees no request."""
+    seen = _bridge(bus_factory, endpoint, _ack)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["param", *argv, "--unit", "t1", "--connect", endpoint, "--timeout", "1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err, err
+    assert seen == []
+
+
+def test_a_good_param_set_reaches_the_bridge(bus_factory: Any, endpoint: str) -> None:
+    seen = _bridge(bus_factory, endpoint, _ack)
+    rc = cli.main(["param", "set", "track_yaw_decel_rad_s2", "9.5", "--unit", "t1",
+                   "--connect", endpoint])  # fmt: skip
+    assert rc == 0
+    assert isinstance(seen[0], m.ParamSetCommand)
+    assert (seen[0].name, seen[0].value) == ("track_yaw_decel_rad_s2", 9.5)
+
+
 def test_unknown_unit_times_out_naming_it(bus_factory: Any, endpoint: str, capsys: Any) -> None:
     _bridge(bus_factory, endpoint, _ack)  # a bridge exists, but for unit t1
     t0 = time.monotonic()
