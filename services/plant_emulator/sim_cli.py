@@ -323,7 +323,7 @@ def _write(path: Path | None, data: Any) -> None:
 def _plot_dir_error(path: Path) -> str | None:
     """Create ``path`` if missing and try writing a file there; the reason if it fails."""
     if path.exists() and not path.is_dir():
-        return f"{path} exists and is not a directory"
+        return f"{path} exists and is not a folder"
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):

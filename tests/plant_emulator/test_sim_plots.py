@@ -110,7 +110,7 @@ def test_a_bad_dir_exits_2_before_running(
     assert len(lines) == 1, cap.err
     assert lines[0].startswith(f"skyhold sim {command}: error: --plots: ")
     assert str(bad) in lines[0]
-    assert ("not a directory" in lines[0]) or ("Not a directory" in lines[0])
+    assert ("exists and is not a folder" in lines[0]) or ("Not a directory" in lines[0])
     assert f.read_text() == "x"
 
 
