@@ -181,11 +181,12 @@ class RandomVehicle:
         return self._comps
 
     @cached_property
-    def _sines(self) -> MultiSine:
+    def sines(self) -> MultiSine:
+        """The lines as a :class:`MultiSine` (0.5 s start ramp), built once."""
         return MultiSine(self._comps, 0.5)
 
     def rates(self, t: Array) -> tuple[Array, Array]:
-        return self._sines.rates(t)
+        return self.sines.rates(t)
 
 
 #: The car of issue #16 (road recordings not in this repository): per axis a median
@@ -227,7 +228,10 @@ class Ship:
     yaw_period_s: float = 12.0
     seed: int = 0
 
-    def rates(self, t: Array) -> tuple[Array, Array]:
+    @cached_property
+    def sines(self) -> MultiSine:
+        """The seeded lines as a :class:`MultiSine` (1 s start ramp), built once (building
+        them on every ``rates`` call cost ~0.1 ms, most of a real-time prefetch)."""
         rng = np.random.default_rng(self.seed)
         comps: list[tuple[str, float, float, float]] = []
         for axis, ang, period in (
@@ -239,7 +243,10 @@ class Ship:
                 f = (1.0 + dfrac) / period
                 amp = ang * 2 * math.pi * f / 3.0 * 2.0
                 comps.append((axis, amp, f, float(rng.uniform(0, 2 * math.pi))))
-        return MultiSine(comps, 1.0).rates(t)
+        return MultiSine(comps, 1.0)
+
+    def rates(self, t: Array) -> tuple[Array, Array]:
+        return self.sines.rates(t)
 
 
 #: what ``CsvReplay.load`` reads, for its one-line errors

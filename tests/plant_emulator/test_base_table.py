@@ -47,4 +47,4 @@ def test_many_line_profiles_build_their_arrays_once() -> None:
     w2, dw2 = profile.rates(t)
     np.testing.assert_array_equal(w1, w2)
     np.testing.assert_array_equal(dw1, dw2)
-    assert profile._sines is profile._sines  # cached, not rebuilt per call
+    assert profile.sines is profile.sines  # cached, not rebuilt per call
