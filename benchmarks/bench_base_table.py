@@ -1,5 +1,7 @@
 """Cost of the real-time shell's base-motion table (``base_table.BaseTable``): per row of
-the profile's evaluation and per ``prefetch`` call (10 rows), car and ship profiles.
+the profile's evaluation and per ``prefetch`` call (10 rows), car and ship profiles, by
+the direct evaluation (``phasor=False``: ``profile.rates``) and by the phasor recurrence
+(``SineRows``, the default) in the same run, with their ratio.
 
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_base_table.py [--seconds 20]``.
 Each figure is the median (and p99) over the prefetch calls that fill ``--seconds`` of the
@@ -60,7 +62,9 @@ def main() -> int:
     ns = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}, {RATE_HZ:g} Hz rows")
     for name in ("car", "ship"):
-        measure(name, ns.seconds)
+        direct = measure(name, ns.seconds, phasor=False)
+        phasor = measure(name, ns.seconds, phasor=True)
+        print(f"{name:4s}: phasor / direct = 1 / {direct / phasor:.1f}")
     return 0
 
 
