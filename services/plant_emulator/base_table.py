@@ -111,7 +111,7 @@ class BaseTable:
     300 s table of a 600-line vehicle profile would take seconds to build up front), or
     ahead of it by :meth:`prefetch`; a sum of sines by phasor recurrence
     (:class:`SineRows`: ``profile.rates`` to float64 rounding, over an hour of the car's
-    rows within 7e-14 rad/s and 1.1e-12 rad/s^2), and
+    rows within 7e-14 rad/s and 1.0e-12 rad/s^2), and
     the table repeats after ``period_s`` (s). Within a tick the plant substeps get the
     rate and derivative interpolated linearly between the tick samples
     (:func:`~skyhold.plant_emulator.rig.interpolate_rows`): the batch runner evaluates
@@ -122,8 +122,8 @@ class BaseTable:
     CHUNK = 50
     #: :meth:`prefetch` keeps this many rows evaluated ahead of the clock, ...
     LOOKAHEAD = 200
-    #: ... this many at a time (one :class:`SineRows` block: ~20 us for the car's 600
-    #: lines here, against ~0.5 ms by direct evaluation)
+    #: ... this many at a time (one :class:`SineRows` block: 15-55 us for the car's 600
+    #: lines on this shared 2-core machine, 1/7-1/12 of the direct evaluation's 0.3-0.5 ms)
     PREFETCH_ROWS = SineRows.BLOCK
 
     def __init__(
