@@ -125,8 +125,13 @@ class WarmUp:
         return ok
 
     def _run(self) -> None:
+        try:
+            self._set_up()
+        except Exception as exc:  # any: left to the fixtures, which redo the step and report it
+            self.log.append(f"stopped: {type(exc).__name__}: {exc}")
+
+    def _set_up(self) -> None:
         env = {"DOCKER_HOST": dockerenv.DOCKER_HOST}
-        docker = dockerenv.Docker(env, dockerenv.docker_binary())
         script = str(DEPLOY / "ci" / "docker-up.sh")
         dockerenv.SOCK_DIR.mkdir(parents=True, exist_ok=True)
         # a shared hold on the users' lock, as a test session using the engine keeps, so
@@ -139,6 +144,7 @@ class WarmUp:
             if not was_up:
                 dockerenv.STARTED_MARK.touch()
             if self.want_image:
+                docker = dockerenv.Docker(env, dockerenv.docker_binary())  # installed by now
                 ctx = dockerenv.stage_context(self._workdir / "context")
                 tag = dockerenv.new_image_tag()
                 if self._step([docker.docker, *dockerenv.build_args(ctx, tag)], env, 1500):

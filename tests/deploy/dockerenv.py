@@ -72,17 +72,19 @@ def require_root() -> None:
 
 
 def engine_answers() -> bool:
-    """Whether the private engine answers now."""
-    return (
-        subprocess.run(
+    """Whether the private engine answers now (False without a docker CLI yet: docker-up.sh
+    installs it)."""
+    try:
+        out = subprocess.run(
             [docker_binary(), "info"],
             capture_output=True,
             env=dict(os.environ, DOCKER_HOST=DOCKER_HOST),
             timeout=30,
             check=False,
-        ).returncode
-        == 0
-    )
+        )
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return out.returncode == 0
 
 
 def docker_session(warmup: WarmUp | None = None) -> Iterator[Docker]:

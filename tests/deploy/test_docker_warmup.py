@@ -6,10 +6,11 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
-from . import docker_warmup
+from . import docker_warmup, dockerenv
 
 
 @dataclass
@@ -60,3 +61,18 @@ def test_cancel_stops_a_running_step_and_skips_the_rest() -> None:
     assert results == [False] and time.monotonic() - t0 < 10
     assert not w._step(["true"], {}, 30)  # cancelled: nothing more runs
     assert len(w.log) == 1 and ": rc -9 in " in w.log[0]
+
+
+def test_a_failing_set_up_ends_the_thread_with_a_log_line(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """An error in the thread (here the engine's folder cannot be made) is logged, not
+    raised: the fixtures do the work in the foreground and report it there."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    monkeypatch.setattr(dockerenv, "SOCK_DIR", blocker / "docker")
+    w = docker_warmup.WarmUp(pi=False, image=True)
+    w.start()
+    w.wait(30)
+    assert len(w.log) == 1 and w.log[0].startswith("stopped: "), w.log
+    assert w.take_image() is None
