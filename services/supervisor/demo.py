@@ -326,7 +326,15 @@ def run(args: argparse.Namespace) -> int:
         session.subscribe_raw(keys.unit_wildcard(args.unit), watcher.on_raw)
         say("demo: recorder on the bus; starting the emulator")
         emulator.start()
-        line = _wait_for_line(emulator, "serving tcp ", args.startup_timeout)
+        line = _wait_for_line(
+            emulator,
+            "serving tcp ",
+            args.startup_timeout,
+            lambda: say(
+                "demo: the emulator is still starting (its first run after an install "
+                "compiles the twin's kernels, ~15 s; cached after)"
+            ),
+        )
         serial_port = int(line.rsplit(":", 1)[1])
         bridge = Child(
             "bridge",

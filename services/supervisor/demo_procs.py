@@ -177,9 +177,18 @@ def wait_event(
     return True
 
 
-def wait_for_line(child: Child, prefix: str, timeout_s: float) -> str:
-    """The first line of the child's log starting with ``prefix`` (raises on timeout/exit)."""
-    deadline = time.monotonic() + timeout_s
+def wait_for_line(
+    child: Child,
+    prefix: str,
+    timeout_s: float,
+    on_slow: Callable[[], None] | None = None,
+    slow_after_s: float = 3.0,
+) -> str:
+    """The first line of the child's log starting with ``prefix`` (raises on timeout/exit);
+    ``on_slow`` is called once if the line has not come after ``slow_after_s`` (s), for a
+    progress note."""
+    start = time.monotonic()
+    deadline = start + timeout_s
     while time.monotonic() < deadline:
         with contextlib.suppress(OSError):
             for line in child.log_path.read_text(errors="replace").splitlines():
@@ -187,6 +196,9 @@ def wait_for_line(child: Child, prefix: str, timeout_s: float) -> str:
                     return line
         if not child.alive():
             raise child.failure("failed to start")
+        if on_slow is not None and time.monotonic() - start >= slow_after_s:
+            on_slow()
+            on_slow = None
         time.sleep(0.05)
     raise child.failure(f"did not print {prefix!r} within {timeout_s:g} s")
 

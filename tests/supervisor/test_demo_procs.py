@@ -32,6 +32,22 @@ def test_a_child_starts_says_its_line_and_stops_on_sigterm(tmp_path: Path) -> No
     assert "skyhold router: stopped" in log_tail(child.log_path)
 
 
+def test_a_slow_line_gets_one_progress_note(tmp_path: Path) -> None:
+    """``on_slow`` is called once while the line has not come (here at once: the child
+    has not even started Python), and never when the line comes first."""
+    notes: list[str] = []
+    for after_s, want in ((0.0, ["slow"]), (30.0, [])):
+        notes.clear()
+        child = Child("router", ["router", "--listen", f"tcp/127.0.0.1:{free_port()}"],
+                      tmp_path / f"r{after_s:g}.log")  # fmt: skip
+        child.start()
+        try:
+            wait_for_line(child, "listening on ", 20.0, lambda: notes.append("slow"), after_s)
+        finally:
+            stop_children([child], grace_s=10.0)
+        assert notes == want
+
+
 def test_a_childs_policy_is_read_while_it_runs(tmp_path: Path) -> None:
     """``policy()`` names the child's scheduling policy while it runs, None once gone."""
     child = Child("router", ["router", "--listen", f"tcp/127.0.0.1:{free_port()}"],
