@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from skyhold.plant_emulator.base_motion import MultiSine
+from skyhold.plant_emulator.base_motion import AXES, MultiSine, _line_arrays, _ramp
 
 Array = NDArray[np.float64]
 
@@ -37,17 +36,13 @@ class SineRows:
     def __init__(
         self, sines: MultiSine, rate_hz: float, anchor_blocks: int | None = ANCHOR_BLOCKS
     ) -> None:
-        from skyhold.plant_emulator.base_motion import AXES, _ramp
-
         comps = list(sines.components)
         if any(c[0] not in AXES for c in comps):
             raise ValueError("unknown base axis; use x, y or z")
         m = len(comps)
         self.sines = sines
         axis = np.array([AXES[c[0]] for c in comps], dtype=np.intp)
-        amp = np.array([c[1] for c in comps], dtype=np.float64)
-        self.omega = 2 * math.pi * np.array([c[2] for c in comps], dtype=np.float64)
-        self.phase = np.array([c[3] for c in comps], dtype=np.float64)
+        amp, self.omega, self.phase = _line_arrays(comps)
         self.ramp_s = float(sines.ramp_s)
         self.rate_hz = rate_hz
         self.anchor_blocks = anchor_blocks
@@ -56,7 +51,6 @@ class SineRows:
         gain[axis, np.arange(m)] = amp
         gain[3 + axis, np.arange(m)] = amp * self.omega
         self._gain = gain.astype(np.complex128)  # complex once, not cast on every block
-        self._ramp = _ramp
         j = np.arange(self.BLOCK, dtype=np.float64) / rate_hz
         self._within = np.exp(1j * np.outer(self.omega, j))  # (M, BLOCK)
         self._step = np.exp(1j * self.omega * (self.BLOCK / rate_hz))
@@ -90,14 +84,12 @@ class SineRows:
         if t0 / self.rate_hz >= self.ramp_s:  # past the start ramp: envelope 1, slope 0
             return s, c
         t = np.arange(t0, t0 + self.BLOCK, dtype=np.float64) / self.rate_hz
-        env, denv = self._ramp(t, self.ramp_s)
+        env, denv = _ramp(t, self.ramp_s)
         return s * env[:, None], c * env[:, None] + s * denv[:, None]
 
 
 def sine_lines(profile: Any) -> MultiSine | None:
     """The profile's ``MultiSine`` (itself, or its ``sines``), or None if it has none."""
-    from skyhold.plant_emulator.base_motion import MultiSine
-
     if isinstance(profile, MultiSine):
         return profile
     sines = getattr(profile, "sines", None)
