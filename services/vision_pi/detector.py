@@ -434,8 +434,7 @@ def _first_moment_limb(blob: _Blob, cfg: DetectorConfig) -> _FirstMoment:
     centroid = (mom["m10"] / mom["m00"] + cand.x0, mom["m01"] / mom["m00"] + cand.y0)
     (eu, ev), _ = cv2.minEnclosingCircle(contour.astype(np.float32))
     # a faint Moon's edges are noisy: more of its contour's points average them down
-    n_rays = cfg.edge_points if snr >= cfg.low_snr else cfg.edge_points_low_snr
-    rays = _decimate(contour, n_rays)
+    rays = _decimate(contour, cfg.ray_count(snr, contour.shape[0]))
     edges = subpixel_edges(signal, rays, centroid, reach=cfg.edge_reach_px)
     pts = edges.points if len(edges) >= 8 else rays
     # start: the enclosing circle's centre, and a radius that ignores the outermost

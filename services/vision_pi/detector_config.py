@@ -65,6 +65,11 @@ class DetectorConfig:
         edge_points: the contour is decimated to about this many rays for the edge fit.
         edge_points_low_snr, low_snr: ... and to this many for a Moon whose peak is
             below ``low_snr`` noise sigmas (under-exposed: noisier edges).
+        edge_ray_spacing_px: ... and at least one ray per this many of the contour's
+            pixels (a large Moon's limb averaged over its pixels, not over 96 of them:
+            rays 2 px apart sample disjoint 2x2 bilinear footprints, so each adds
+            independent noise; closer ones share pixels). 0: the counts alone. At 2
+            a contour under 192 px (r < ~34 px: 640x480) keeps its 96 rays.
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
         step_ramp_edges: the limb points by :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges`
@@ -180,6 +185,7 @@ class DetectorConfig:
     edge_points: int = 96
     edge_points_low_snr: int = 300
     low_snr: float = 50.0
+    edge_ray_spacing_px: float = 2.0
     edge_reach_px: float = 6.0
     step_ramp_edges: bool = True
     step_ramp_half_arc_deg: float = 85.0
@@ -224,6 +230,17 @@ class DetectorConfig:
             raise ValueError(f"method must be auto, limb or moments, not {self.method!r}")
         if self.detect_sigma <= 0 or self.roi_factor < 1.0:
             raise ValueError("detect_sigma must be > 0 and roi_factor >= 1")
+        if not self.edge_ray_spacing_px >= 0:
+            raise ValueError("edge_ray_spacing_px must be >= 0")
+
+    def ray_count(self, snr: float, contour_px: float) -> int:
+        """The limb rays for a Moon of peak ``snr`` (noise sigmas) whose outer contour
+        has ``contour_px`` pixels: ``edge_points`` (``edge_points_low_snr`` below
+        ``low_snr``), or one per ``edge_ray_spacing_px`` contour pixels if more."""
+        n = self.edge_points if snr >= self.low_snr else self.edge_points_low_snr
+        if self.edge_ray_spacing_px > 0:
+            n = max(n, round(contour_px / self.edge_ray_spacing_px))
+        return n
 
 
 def _radius_prior(cfg: DetectorConfig) -> tuple[float, float] | None:

@@ -121,13 +121,19 @@ class Refusal(StrEnum):
     CENTROID = "centroid"
 
 
+#: pixels on the 8-connected outer contour of a digital disc, per px of radius: each
+#: octant steps r / sqrt(2) times along its major axis (4 sqrt(2) r in all)
+CONTOUR_PX_PER_RADIUS = 4.0 * math.sqrt(2.0)
+
+
 @dataclass(frozen=True)
 class RefineConfig:
     """Settings of the disc refine (px of the frame).
 
     Attributes:
         rays: rays across the limb, at equal position angles; 0: as many as the
-            detector's edge rays (96, 300 below its ``low_snr``: noisier edges).
+            detector's edge rays (96, 300 below its ``low_snr``: noisier edges; one
+            per ``edge_ray_spacing_px`` of the contour's pixels if more).
         step: sample spacing along a ray (px), as the detector's.
         motion_px: how far (px) the limb may lie from the predicted circle: the
             steepest fall is looked for within this of it (the rays reach further by
@@ -198,12 +204,13 @@ class RefineConfig:
         if not (self.rays == 0 or self.rays >= 16) or self.step <= 0 or self.motion_px <= 0:
             raise ValueError("rays must be 0 or >= 16, step and motion_px > 0")
 
-    def ray_count(self, snr: float, config: DetectorConfig) -> int:
-        """The rays for a Moon of this snr: ``rays``, or (0) as many as the detector's
-        edge rays (``edge_points``, ``edge_points_low_snr`` below ``low_snr``)."""
+    def ray_count(self, snr: float, config: DetectorConfig, radius: float = 0.0) -> int:
+        """The rays for a Moon of this snr and ``radius`` px: ``rays``, or (0) as many
+        as the detector's edge rays (:meth:`DetectorConfig.ray_count`, with the
+        contour of a disc of that radius: :data:`CONTOUR_PX_PER_RADIUS` r pixels)."""
         if self.rays:
             return self.rays
-        return config.edge_points if snr >= config.low_snr else config.edge_points_low_snr
+        return config.ray_count(snr, CONTOUR_PX_PER_RADIUS * radius)
 
 
 @dataclass(frozen=True)
@@ -473,6 +480,7 @@ def measure_disc(
     config: DetectorConfig,
     rcfg: RefineConfig,
     global_threshold: float | None = None,
+    n_rays: int | None = None,
 ) -> DiscFit | Refusal:
     """The refine's measurement on ``frame`` around the predicted circle (``centre``,
     ``radius`` px) at blur ``sigma`` px, for a Moon of ``snr`` (the step + ramp
@@ -483,7 +491,8 @@ def measure_disc(
 
     ``global_threshold`` (DN): also the global check's measurement (:func:`binary_disc`
     on the disc's box, the rays' own crop) at this threshold; NaN: at the threshold
-    this fit's levels give (the lock's); None: not measured."""
+    this fit's levels give (the lock's); None: not measured. ``n_rays``: that many rays
+    (a lock's, whose references are per ray), None: :meth:`RefineConfig.ray_count`."""
     pu, pv = centre
     full_model = snr >= config.low_snr
     height, width = frame.shape[:2]
@@ -498,7 +507,8 @@ def measure_disc(
         return Refusal.NEAR_BORDER
     gray = to_gray(frame[y0:y1, x0:x1])
     image = gray.astype(np.float32)
-    n_rays = rcfg.ray_count(snr, config)
+    if n_rays is None:
+        n_rays = rcfg.ray_count(snr, config, radius)
     cx, cy, jac = _directions(n_rays)
     g = _geometry(n_rays, reach, step, sg, rcfg.motion_px)
     lu, lv = pu - x0, pv - y0  # the centre in the crop
@@ -751,7 +761,8 @@ def refine_disc(
         return Refusal.BAD_FRAME
     pred = (lock.u + lock.du, lock.v + lock.dv)
     thr = lock.global_threshold if global_check and math.isfinite(lock.global_threshold) else None
-    fit = measure_disc(frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg, thr)
+    n_rays = lock.ref_kept.size  # the lock's rays (its references are per ray)
+    fit = measure_disc(frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg, thr, n_rays)
     if isinstance(fit, Refusal):
         return fit
     why = check(fit, lock, pred, config, rcfg)
