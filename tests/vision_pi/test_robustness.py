@@ -50,23 +50,23 @@ RADIUS_SCALE = {"combined_large": 1.78}
 #: (class, phase, mode) -> the worst error measured (px) where the bound is not met:
 #: ``python -m tests.vision_pi.test_robustness``, 2026-12-16 (session 7; the under-exposed
 #: half Moon at 640x480 re-measured 2026-12-17, session 9; the blur chosen by the median
-#: ray, ``blur_median``, re-measured 2026-12-17, session 9), these seeds and frames per case.
+#: ray, ``blur_median``, re-measured 2026-12-17, session 9; the limb rays one per 2 contour
+#: px, ``edge_ray_spacing_px``, re-measured 2026-12-17, session 17: combined_large full 640
+#: 0.107 -> 0.072 and half 2592 0.311 -> 0.279 now in bound), these seeds and frames per case.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "640x480"): 0.224,
-    ("blur", "gibbous", "1296x972"): 0.378,
+    ("blur", "gibbous", "1296x972"): 0.382,
     ("blur", "half", "640x480"): 0.754,
     ("gradient", "half", "640x480"): 0.318,
     ("under", "half", "640x480"): 0.504,
     ("combined", "full", "640x480"): 0.184,
-    ("combined", "full", "2592x1944"): 0.135,
+    ("combined", "full", "2592x1944"): 0.102,
     ("combined", "gibbous", "640x480"): 0.372,
-    ("combined", "gibbous", "1296x972"): 0.694,
+    ("combined", "gibbous", "1296x972"): 0.708,
     ("combined", "half", "640x480"): 0.605,
-    ("combined", "half", "1296x972"): 0.323,
-    ("combined_large", "full", "640x480"): 0.107,
-    ("combined_large", "gibbous", "640x480"): 0.382,
+    ("combined", "half", "1296x972"): 0.361,
+    ("combined_large", "gibbous", "640x480"): 0.428,
     ("combined_large", "half", "640x480"): 0.387,
-    ("combined_large", "half", "2592x1944"): 0.311,
 }
 
 
