@@ -85,7 +85,6 @@ from skyhold.vision_pi.smear_psf import Smear
 from skyhold.vision_pi.step_ramp import (
     COMPILED_SEARCH,
     psf_sigma,
-    refine_round_blur,
     step_ramp_blurs,
     step_ramp_edges,
     use_search,
@@ -305,8 +304,6 @@ def _detect_moon(
     fm = _first_moment_limb(blob, cfg)
     sr = _step_ramp_limb(blob, fm, cfg, prior_blur, recentre)
     shape = _disc_or_partial(blob, fm, sr, cfg)
-    if shape.full and cfg.disc_blur_refine:
-        sr, shape = _disc_blur(blob, fm, sr, shape, cfg)
     limb, theta, method, sr_circle = _lit_limb_circle(blob, fm, shape, cfg, noise)
     smear: Smear | None = None
     if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
@@ -680,56 +677,6 @@ def _disc_or_partial(blob: _Blob, fm: _FirstMoment, sr: _StepRamp, cfg: Detector
                 n_limb, limb_pts = int(used_half.sum()), pts[limb_side][used_half]
     limb = _Limb(cu, cv, r, n_limb, limb_pts)
     return _Shape(full, theta, limb, pts, edges, used, step_ramp, lit_fraction)
-
-
-def _disc_blur(
-    blob: _Blob, fm: _FirstMoment, sr: _StepRamp, shape: _Shape, cfg: DetectorConfig
-) -> tuple[_StepRamp, _Shape]:
-    """A full disc's step + ramp edges again at its round blur refined between the
-    trial grid's blurs (:func:`refine_round_blur`, ``disc_blur_refine``): the same
-    rays from the same centre, and the limb circle through them from the disc's.
-    Unchanged where the blur is directional or was carried as it came (refined on the
-    frame that measured it), or where the refit loses half the limb's rays or moves
-    the circle by more than 1 px. Full discs only: a partial Moon's blur error partly
-    offsets its phase-bias model's (a dense grid made half Moons worse)."""
-    est = sr.estimate
-    if not (
-        shape.step_ramp
-        and sr.kept
-        and sr.edge_blur is None
-        and not sr.prior_kept
-        and est is not None
-        and est.centre is not None
-        and math.isfinite(sr.edge_sigma)
-        and int(shape.used.sum()) >= 8
-    ):
-        return sr, shape
-    trials = step_ramp_blurs(fm.blur)
-    sigma = refine_round_blur(
-        blob.signal,
-        shape.pts[shape.used],
-        est.centre,
-        sr.edge_sigma,
-        trials,
-        est.reach,
-        est.full_model,
-        median_choice=cfg.blur_median,
-    )
-    if sigma == sr.edge_sigma:
-        return sr, shape
-    edges, _, _ = step_ramp_edges(
-        blob.signal, fm.rays, est.centre, (sigma,), reach=est.reach, full_model=est.full_model
-    )
-    if len(edges) < 8 or 2 * len(edges) < int(shape.used.sum()):
-        return sr, shape
-    cu, cv, r = shape.limb.circle
-    qu, qv, qr, used = limb_circle(edges.points, (cu, cv, r))
-    if math.hypot(qu - cu, qv - cv) > 1.0 or int(used.sum()) < 8:
-        return sr, shape
-    limb = _Limb(qu, qv, qr, int(used.sum()), edges.points[used])
-    est2 = replace(est, sigmas=(sigma,), edges=edges)
-    sr2 = replace(sr, edges=edges, used=used, circle=(qu, qv, qr), edge_sigma=sigma, estimate=est2)
-    return sr2, replace(shape, limb=limb, pts=edges.points, edges=edges, used=used)
 
 
 def _lit_limb_circle(

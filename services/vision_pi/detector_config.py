@@ -70,13 +70,6 @@ class DetectorConfig:
             rays 2 px apart sample disjoint 2x2 bilinear footprints, so each adds
             independent noise; closer ones share pixels). 0: the counts alone. At 2
             a contour under 192 px (r < ~34 px: 640x480) keeps its 96 rays.
-        disc_blur_refine: a full disc's round blur (the step + ramp search's trial
-            grid, ratio 1.25-1.5) refined on a dense grid (ratio
-            :data:`~skyhold.vision_pi.step_ramp.DENSE_BLUR_RATIO`) between the chosen
-            blur's neighbours on up to 96 of its limb rays, the edges refitted at it.
-            Off: it moves the radius, not the centre (a round blur's error shifts every
-            limb point alike), and its blur scatters more from draw to draw than the
-            trial grid's where that one is stable (docs/vision.md, session 17).
         edge_reach_px: the rays' half-length (px) on the first pass (the second follows
             the measured blur).
         step_ramp_edges: the limb points by :func:`~skyhold.vision_pi.step_ramp.step_ramp_edges`
@@ -193,7 +186,6 @@ class DetectorConfig:
     edge_points_low_snr: int = 300
     low_snr: float = 50.0
     edge_ray_spacing_px: float = 2.0
-    disc_blur_refine: bool = False
     edge_reach_px: float = 6.0
     step_ramp_edges: bool = True
     step_ramp_half_arc_deg: float = 85.0

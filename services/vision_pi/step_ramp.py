@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi.blur_median import median_blur, median_relative_costs
+from skyhold.vision_pi.blur_median import median_blur
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
 from skyhold.vision_pi.edge_points import Edges
 from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE
@@ -484,59 +484,3 @@ def psf_sigma(edge_sigma: float) -> float:
     """The PSF's Gaussian sigma (px) from a limb edge's fitted width ``edge_sigma`` px:
     less the pixel's own box (variance 1/12 px^2), at least 0.3 px."""
     return math.sqrt(max(0.09, edge_sigma * edge_sigma - 1.0 / 12.0))
-
-
-#: the dense grid's ratio between neighbouring blurs (:func:`refine_round_blur`)
-DENSE_BLUR_RATIO = 1.05
-#: the most rays :func:`refine_round_blur` searches
-DENSE_BLUR_RAYS = 96
-
-
-def refine_round_blur(
-    image: NDArray[np.float32],
-    points: FloatArray,
-    centre: tuple[float, float],
-    sigma: float,
-    trials: tuple[float, ...],
-    reach: float,
-    full_model: bool,
-    median_choice: bool,
-) -> float:
-    """A round blur ``sigma`` (px) chosen on the trial grid ``trials`` (ratio 1.25-1.5,
-    :func:`step_ramp_blurs`), refined: the same search (the rays through up to
-    :data:`DENSE_BLUR_RAYS` of the limb ``points`` from ``centre``, the windows of the
-    grid's widest blur, so the blurs compare as they did there) on a geometric grid of
-    ratio :data:`DENSE_BLUR_RATIO` between sigma's neighbours on the trial grid, its
-    best by the same rule (``median_choice``: the blur most rays fit best), then the
-    vertex of a parabola in log sigma through that rule's costs at the best and its
-    two neighbours. Why: the trial grid's step is the blur's error (2.64 or 3.36 px
-    from draw to draw on a full disc of true edge sigma 2.86), and a full disc's edges
-    shift with it by ~0.2 px of radius per 10 % of blur. Returns ``sigma`` unchanged
-    when it is not inside the grid, or fewer than 8 rays fit."""
-    below = [b for b in trials if b < sigma]
-    above = [b for b in trials if b > sigma]
-    if not below or not above or points.shape[0] < 8:
-        return sigma
-    lo, hi = below[-1], above[0]
-    n = max(3, math.ceil(math.log(hi / lo) / math.log(DENSE_BLUR_RATIO)) + 1)
-    grid = tuple(lo * (hi / lo) ** (j / (n - 1)) for j in range(n))
-    sub = points[:: max(1, math.ceil(points.shape[0] / DENSE_BLUR_RAYS))]
-    found = _step_ramp_search(
-        image, sub, centre, grid, reach=reach, full_model=full_model, window_sigma=max(trials)
-    )
-    if found.rays.shape[0] < 8:
-        return sigma
-    costs: FloatArray | None = median_relative_costs(found.sse, found.ok) if median_choice else None
-    if costs is None:
-        costs = np.asarray(_best_blur(found)[1], dtype=np.float64)
-    if not np.isfinite(costs).any():
-        return sigma
-    k = int(np.argmin(costs))
-    best = grid[k]
-    if 0 < k < n - 1 and np.isfinite(costs[k - 1 : k + 2]).all():
-        c0, c1, c2 = (float(c) for c in costs[k - 1 : k + 2])
-        curv = c0 - 2.0 * c1 + c2
-        if curv > 0:  # the vertex, in steps of log sigma, within half a step of k
-            t = 0.5 * (c0 - c2) / curv
-            best = grid[k] * (hi / lo) ** (max(-0.5, min(0.5, t)) / (n - 1))
-    return float(best)
