@@ -1,5 +1,6 @@
 """What the detector returns: a :class:`Detection` per frame, its :class:`Reason` when
-nothing is found, and the :class:`BlurHint` a tracker carries to the next frame."""
+nothing is found, and the :class:`BlurHint` and :class:`PhaseHint` a tracker carries to
+the next frame."""
 
 from __future__ import annotations
 
@@ -47,6 +48,9 @@ class Detection:
         detail: why not found, in words.
         sky: the sky model used (Moon mode), for the next frame's ``detect(sky=)``.
         blur: the blur found (Moon mode, found), for the next frame's ``detect(blur=)``.
+        phase: a partial Moon's phase angle used by its phase-bias correction (Moon
+            mode, ``limb_phase``), for the next frame's ``detect(phase=)``; the carried
+            hint itself where it was used.
     """
 
     found: bool
@@ -64,6 +68,21 @@ class Detection:
     detail: str = field(default="", compare=False)
     sky: SkyModel | None = field(default=None, compare=False, repr=False)
     blur: BlurHint | None = field(default=None, compare=False, repr=False)
+    phase: PhaseHint | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class PhaseHint:
+    """A partial Moon's phase angle measured on one frame, for the next ones (a
+    tracker's: it changes by ~0.5 deg an hour): ``phase`` (rad), the value after the
+    phase-bias model's refinement through the lit area
+    (:func:`~skyhold.vision_pi.phase_correction._phase_corrected_circle`), and the lit
+    part's ``fill`` of its circle on that frame (:func:`~skyhold.vision_pi.lit_part.disc_fill`,
+    0-1). A frame whose fill departs from it by more than ``DetectorConfig.phase_carry_fill``
+    (a cloud, an exposure step, another target) measures its phase afresh."""
+
+    phase: float
+    fill: float
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,7 @@ from skyhold.vision_pi.circle_fit import (
     robust_circle,
 )
 from skyhold.vision_pi.colour_target import _detect_colour
-from skyhold.vision_pi.detection import BlurHint, Detection, Reason, not_found
+from skyhold.vision_pi.detection import BlurHint, Detection, PhaseHint, Reason, not_found
 from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import DirectionalBlur
@@ -98,6 +98,7 @@ __all__ = [
     "BlurHint",
     "Detection",
     "DetectorConfig",
+    "PhaseHint",
     "Reason",
     "SkyModel",
     "Window",
@@ -123,6 +124,7 @@ def detect(
     expected_radius: float | None = None,
     sky: SkyModel | None = None,
     blur: BlurHint | None = None,
+    phase: PhaseHint | None = None,
 ) -> Detection:
     """Find the target in ``frame`` (gray or BGR, uint8/uint16), searching ``window``
     (whole frame if None). ``expected_radius`` (px) enables the size-jump check.
@@ -130,7 +132,9 @@ def detect(
     new fit when it covers the window and its outer ring still fits within
     ``sky_reuse_drift_sigma`` noise sigmas (else refitted). ``blur``: the blur of an
     earlier frame (``Detection.blur``), for the step + ramp edges without a search
-    over blurs."""
+    over blurs. ``phase``: a partial Moon's phase of an earlier frame
+    (``Detection.phase``), used by the phase-bias correction without its refinement
+    while the lit fill agrees with it (``phase_carry_fill``)."""
     problem = check_frame(frame)
     if problem:
         return not_found(Reason.CAMERA_ERROR, problem)
@@ -145,7 +149,7 @@ def detect(
     if config.mode == "colour":
         return _detect_colour(crop, config, win, used_roi, width, height, expected_radius)
     return _detect_moon(
-        to_gray(crop), config, win, used_roi, width, height, expected_radius, sky, blur
+        to_gray(crop), config, win, used_roi, width, height, expected_radius, sky, blur, phase
     )
 
 
@@ -280,6 +284,7 @@ def _detect_moon(
     expected_radius: float | None,
     prior_sky: SkyModel | None = None,
     prior_blur: BlurHint | None = None,
+    prior_phase: PhaseHint | None = None,
     recentre: bool = False,
 ) -> Detection:
     """Moon mode on the gray window (the module's docstring): the sky, the candidate,
@@ -306,9 +311,10 @@ def _detect_moon(
     shape = _disc_or_partial(blob, fm, sr, cfg)
     limb, theta, method, sr_circle = _lit_limb_circle(blob, fm, shape, cfg, noise)
     smear: Smear | None = None
+    phase_hint: PhaseHint | None = None
     if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
-        corrected, smear = _phase_bias_circle(
-            blob, fm, sr, limb, theta, shape.lit_fraction, cfg, noise, prior_blur
+        corrected, smear, phase_hint = _phase_bias_circle(
+            blob, fm, sr, limb, theta, shape.lit_fraction, cfg, noise, prior_blur, prior_phase
         )
         if corrected is not None:
             limb, method = corrected, "limb_phase"  # the limb model not after it
@@ -323,7 +329,17 @@ def _detect_moon(
         # the step + ramp one disagreed with: the frame again from the step + ramp circle
         # re-measured on its own centre (``step_ramp_recheck``)
         return _detect_moon(
-            gray, cfg, win, used_roi, width, height, expected_radius, prior_sky, prior_blur, True
+            gray,
+            cfg,
+            win,
+            used_roi,
+            width,
+            height,
+            expected_radius,
+            prior_sky,
+            prior_blur,
+            prior_phase,
+            True,
         )
     return Detection(
         found=True,
@@ -334,6 +350,7 @@ def _detect_moon(
         method=method,
         limb_points=limb.n_limb,
         blur=BlurHint(sr.edge_sigma, sr.edge_blur, sr.blur_checked, smear),
+        phase=phase_hint if method == "limb_phase" else None,
         **common,  # type: ignore[arg-type]
     )
 
@@ -793,18 +810,25 @@ def _phase_bias_circle(
     cfg: DetectorConfig,
     noise: float,
     prior_blur: BlurHint | None,
-) -> tuple[_Limb | None, Smear | None]:
+    prior_phase: PhaseHint | None = None,
+) -> tuple[_Limb | None, Smear | None, PhaseHint | None]:
     """A partial Moon's circle through step + ramp limb points corrected for the blur's
     bias on each ray, measured by the same estimator on a noise-free model of the lit
     part (module phase_bias: the strip between limb and terminator), with the PSF's
     smear where the blur differs by direction (carried, or measured here; a crescent's
-    also where the search resolved none). Returns (the corrected circle, None where
-    the correction declined; the smear used)."""
+    also where the search resolved none). ``prior_phase``: a carried phase, used
+    without the model's refinement through the lit area where this frame's fill
+    agrees with it (``phase_carry_fill``). Returns (the corrected circle, None where
+    the correction declined; the smear used; the phase used, for the next frame: the
+    carried hint itself where it was used)."""
     signal, rays, snr, cand = blob.signal, fm.rays, blob.snr, blob.cand
     cu, cv, r = limb.circle
     edge_sigma, blur = sr.edge_sigma, fm.blur
     smear: Smear | None = None
     phase = phase_from_fill(lit_fraction)  # rad, from the lit part's share of the disc
+    carried = (
+        prior_phase is not None and abs(lit_fraction - prior_phase.fill) <= cfg.phase_carry_fill
+    )
     sr_estimate = sr.estimate
     if sr_estimate is None:  # no step + ramp limb: its edges from this circle
         blur_e = edge_sigma if math.isfinite(edge_sigma) else blur
@@ -865,6 +889,10 @@ def _phase_bias_circle(
         elif cfg.crescent_smear_carry and prior_blur is not None and prior_blur.smear is not None:
             # the carried round blur kept: the smear measured with it, carried too
             sr_estimate, smear = _with_smear(sr_estimate, prior_blur.smear)
+    if carried and prior_phase is not None:
+        # the model's phase refined on an earlier frame (the smear's estimate above
+        # stays on the fill's, as without a carried phase)
+        phase = prior_phase.phase  # rad
     pc = _phase_corrected_circle(
         signal,
         rays,
@@ -882,11 +910,13 @@ def _phase_bias_circle(
         clipped=((cand.x0, cand.y0, blob.on_sat) if cfg.phase_bias_clip and blob.n_sat else None),
         sector_law=cfg.phase_bias_law,
         smear=smear,
+        phase_known=carried,
     )
     if pc is None:
-        return None, smear
-    pu, pv, pr, limb_pts = pc
-    return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear
+        return None, smear, None
+    pu, pv, pr, limb_pts, used_phase = pc
+    hint = prior_phase if carried else PhaseHint(used_phase, lit_fraction)
+    return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear, hint
 
 
 def _limb_model_circle(

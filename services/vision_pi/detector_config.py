@@ -144,6 +144,12 @@ class DetectorConfig:
             is carried to the next frames with its round blur, as a directional blur's
             smear is, until the tracker's refit (session 12, ``trk``: before, the frames
             whose carried blur was kept by its check dropped the smear).
+        phase_carry_fill: a carried phase (``detect(phase=)``, a
+            :class:`~skyhold.vision_pi.detection.PhaseHint`) is used without its
+            refinement's renders while this frame's lit fill lies within this of the
+            hint's (0-1 of the disc; 0.02 ~ 2.3 deg of phase at a half Moon, where
+            df/da = sin(a) / 2: the Moon moves 0.5 deg an hour), else measured afresh
+            (session 17, ``phc``).
         hull_start: where the first limb circle holds fewer than
             ``hull_start.CUSPS_ONLY_FRACTION`` of the edge points (the cusps alone:
             a crescent whose lit limb spans under 180 deg has an enclosing circle
@@ -217,6 +223,7 @@ class DetectorConfig:
     crescent_smear: bool = True
     crescent_smear_phase_deg: float = 105.0
     crescent_smear_carry: bool = True
+    phase_carry_fill: float = 0.02
     hull_start: bool = True
     disagreed_sr_blur: bool = True
     hsv_low: tuple[int, int, int] = (35, 80, 80)

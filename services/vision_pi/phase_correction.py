@@ -98,7 +98,8 @@ def _phase_corrected_circle(
     clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
     sector_law: bool = False,
     smear: Smear | None = None,
-) -> tuple[float, float, float, FloatArray] | None:
+    phase_known: bool = False,
+) -> tuple[float, float, float, FloatArray, float] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
     points, or measured here from the circle's centre) runs on the same rays from the
@@ -121,7 +122,10 @@ def _phase_corrected_circle(
     (:func:`~skyhold.vision_pi.law_sectors.fit_sector_law`; the fixed L where that
     fit is refused). ``smear``: with a directional ``est``, the model's PSF is this
     straight smear (:func:`~skyhold.vision_pi.smear_estimate._smear_psf`) instead of the elliptical
-    Gaussian. Returns (u, v, r, the corrected points used) or None (too few points)."""
+    Gaussian. ``phase_known``: ``phase`` was refined on an earlier frame (a tracker's
+    :class:`~skyhold.vision_pi.detection.PhaseHint`), used as it is, without the
+    refinement's two renders of the lit disc. Returns (u, v, r, the corrected points
+    used, the phase used (rad)) or None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     if est.edges is not None and est.centre is not None:
@@ -145,7 +149,7 @@ def _phase_corrected_circle(
         if shape_free is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
             d = shape_free
             cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
-    if lit is not None:
+    if lit is not None and not phase_known:
         # the phase from the lit area, through the same threshold on the model: the
         # threshold's cut of the blurred limb and of the terminator's shading moves
         # the data's area as much as the model's (f = (1 + cos a) / 2)
@@ -246,7 +250,7 @@ def _phase_corrected_circle(
         ):
             return out
         cu, cv, r = su, sv, sr
-        out = (cu, cv, r, pts[used])
+        out = (cu, cv, r, pts[used], phase)
     return out
 
 

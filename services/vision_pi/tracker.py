@@ -15,9 +15,14 @@ after a miss. A blur found by a search is one measurement (a mare on the limb on
 gave 0.31 px on a 1.04 px limb at a lock, and tracked frames held it: 0.40 px off a
 half Moon, 0.10 re-measured): the detector checks it on the next frame against its
 neighbours x / 1.25 and searches afresh where it does not fit (``BlurHint.checked``).
-No radius is carried as a prior: the lock's radius of a partial Moon is biased (+0.27
-px mean, up to +2.3 px, on the tracking suite's scenes), and even the true radius as
-a prior (sigma 0.2 px) put 22 of 81 tracked partial-Moon cases out of bound against
+A partial Moon's phase angle (:class:`PhaseHint`: the phase-bias model's, refined
+through the lit area by two renders of the lit disc, ~3 ms of a tracked half Moon's
+~12 ms at 2592x1944) is carried the same way and measured afresh every
+``phase_refit_every`` detect() calls, after a miss, and by the detector itself where the
+lit fill departs from the hint's (``DetectorConfig.phase_carry_fill``: a cloud, an
+exposure step). No radius is carried as a prior: the lock's radius of a partial Moon
+is biased (+0.27 px mean, up to +2.3 px, on the tracking suite's scenes), and even the
+true radius as a prior (sigma 0.2 px) put 22 of 81 tracked partial-Moon cases out of bound against
 14 without (the limb-model fit trusted with a prior: 6 px on a blurred crescent).
 
 While locked on a full disc (the detector's method ``"disc"``), the next frames are
@@ -48,6 +53,7 @@ from skyhold.vision_pi.detector import (
     BlurHint,
     Detection,
     DetectorConfig,
+    PhaseHint,
     Reason,
     SkyModel,
     Window,
@@ -85,11 +91,15 @@ class Tracker:
         refine_every: int = 32,
         refine: RefineConfig | None = None,
         global_every: int = 1,
+        phase_refit_every: int = 32,
     ) -> None:
         """``refine_every``: ``detect()`` at least every this many frames while the
         disc refine is armed (0 or 1: no refine; 32: ~1 s at 30 Hz, the module's
         docstring); ``refine``: its settings; ``global_every``: the refine's global
-        check on every this many refined frames (0: never)."""
+        check on every this many refined frames (0: never); ``phase_refit_every``: a
+        partial Moon's carried phase is measured afresh every this many ``detect()``
+        calls (32: ~1 s at 30 Hz, as ``refine_every``: the phase moves 0.5 deg an hour,
+        so the refit is there for what the fill check misses, not for the Moon)."""
         self.config = config
         self.lost_after = lost_after
         self.use_roi = use_roi
@@ -100,6 +110,9 @@ class Tracker:
         self.blur_refit_every = blur_refit_every
         self._blur: BlurHint | None = None
         self._blur_age = 0
+        self.phase_refit_every = phase_refit_every
+        self._phase: PhaseHint | None = None
+        self._phase_age = 0
         self.refine_every = refine_every
         self.global_every = global_every
         self.refine = refine if refine is not None else RefineConfig()
@@ -113,6 +126,7 @@ class Tracker:
         self.state = TrackState()
         self._sky = None
         self._blur = None
+        self._phase = None
         self._lock = None
 
     def window(self, width: int, height: int) -> Window | None:
@@ -146,8 +160,13 @@ class Tracker:
         if win is not None:
             sky = self._sky if self._sky_age < self.sky_refit_every else None
             blur = self._blur if self._blur_age < self.blur_refit_every else None
-            det = detect(frame, self.config, win, expected, sky, blur)
+            phase = self._phase if self._phase_age < self.phase_refit_every else None
+            det = detect(frame, self.config, win, expected, sky, blur, phase)
             self._blur_age = self._blur_age + 1 if blur is not None else 0
+            if det.phase is not None and det.phase is phase:
+                self._phase_age += 1
+            else:
+                self._phase, self._phase_age = det.phase, 0
             if det.sky is not None and det.sky is sky:
                 self._sky_age += 1
             else:
@@ -157,6 +176,7 @@ class Tracker:
         if det is None or not det.found:
             self._sky = None  # a whole-frame sky is not the window's local one
             det = detect(frame, self.config, None, expected)
+            self._phase, self._phase_age = det.phase, 0  # measured on the whole frame
         if not det.found:
             return self._miss(det)
         self.state = TrackState(det.u, det.v, det.radius, 0)
@@ -171,6 +191,7 @@ class Tracker:
     def _miss(self, det: Detection) -> Detection:
         self._sky = None
         self._blur = None
+        self._phase = None
         self._lock = None
         self.state.misses += 1
         if self.state.misses >= self.lost_after:
