@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from skyhold.vision_pi import detector, step_ramp
+from skyhold.vision_pi import detector, phase_bias, phase_correction, step_ramp
 from skyhold.vision_pi.detector import Reason
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
 from skyhold.vision_pi.tracker import Tracker
@@ -107,3 +107,70 @@ def test_a_carried_blur_is_checked_against_the_frame_and_a_wrong_one_replaced() 
         d = tr.process(render(half, rng))
         assert d.found and d.blur is not None and d.blur.checked
         assert d.blur.edge_sigma == kept and math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
+
+
+def _newton_spy(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Count the phase refinement's renders of the whole lit disc (phase_correction's
+    ``lit_disc_patch`` calls without a band; the correction's own renders take one)."""
+    calls: list[int] = []
+    real = phase_bias.lit_disc_patch  # phase_correction's, looked up there
+
+    def spy(*a: object, **kw: object) -> object:
+        if "band" not in kw:
+            calls.append(1)
+        return real(*a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(phase_correction, "lit_disc_patch", spy)
+    return calls
+
+
+def test_a_partial_moons_phase_is_carried_and_refitted_on_schedule(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The lock measures the phase (two Newton renders), the next frames use it as it
+    is (none) and stay within the half Moon's 0.3 px, until ``phase_refit_every``
+    detect() calls; a miss forgets it."""
+    calls = _newton_spy(monkeypatch)
+    rng = np.random.default_rng(9)
+    tr = Tracker(phase_refit_every=3)
+    half = SkyScene(u=200.0, v=200.0, radius=40.0, phase_angle=math.pi / 2, bright_limb_angle=0.3)
+    lock = tr.process(render(half, rng))
+    assert lock.found and lock.method == "limb_phase" and lock.phase is not None
+    assert len(calls) == 2 and abs(lock.phase.phase - math.pi / 2) < math.radians(3.0)
+    renders = []
+    for k in range(5):
+        del calls[:]
+        d = tr.process(render(replace(half, u=200.0 + 0.5 * k), rng))
+        assert d.found and d.used_roi and d.method == "limb_phase"
+        assert math.hypot(d.u - (200.0 + 0.5 * k), d.v - 200.0) < 0.3
+        renders.append(len(calls))
+        if k < 3:
+            assert d.phase is lock.phase  # the lock's, carried
+    assert renders == [0, 0, 0, 2, 0]  # carried 3 times, measured afresh, carried
+    assert tr.process(render(SkyScene(radius=0.0), rng)).reason is Reason.NO_CANDIDATE
+    assert tr._phase is None
+
+
+def test_a_carried_phase_is_measured_afresh_where_the_lit_area_departs_from_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A frame whose lit fill is not the carried phase's (here the hint says 0.1 more:
+    a cloud's or an exposure step's change of area) refines its phase again; without
+    a hint detect() is the same as before (the lock's)."""
+    calls = _newton_spy(monkeypatch)
+    rng = np.random.default_rng(10)
+    tr = Tracker(phase_refit_every=100)
+    half = SkyScene(u=200.0, v=200.0, radius=40.0, phase_angle=math.pi / 2, bright_limb_angle=0.3)
+    lock = tr.process(render(half, rng))
+    assert lock.phase is not None
+    stale = detector.PhaseHint(lock.phase.phase, lock.phase.fill + 0.1)
+    tr._phase = stale
+    del calls[:]
+    d = tr.process(render(half, rng))
+    assert d.found and d.method == "limb_phase" and len(calls) == 2 and d.phase is not stale
+    assert d.phase is not None and abs(d.phase.fill - lock.phase.fill) < 0.02
+    assert math.hypot(d.u - 200.0, d.v - 200.0) < 0.3
+    # a wrong phase with the right fill is used as it is: the check is on the area
+    tr._phase = detector.PhaseHint(lock.phase.phase + 0.3, d.phase.fill)
+    del calls[:]
+    assert tr.process(render(half, rng)).found and calls == []
