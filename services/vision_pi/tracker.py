@@ -18,7 +18,8 @@ neighbours x / 1.25 and searches afresh where it does not fit (``BlurHint.checke
 A partial Moon's phase angle (:class:`PhaseHint`: the phase-bias model's, refined
 through the lit area by two renders of the lit disc, ~3 ms of a tracked half Moon's
 ~12 ms at 2592x1944) is carried the same way and measured afresh every
-``phase_refit_every`` detect() calls, after a miss, and by the detector itself where the
+``phase_refit_every`` detect() calls, after a miss or a whole-frame search (its phase is
+not carried, as its sky is not), and by the detector itself where the
 lit fill departs from the hint's (``DetectorConfig.phase_carry_fill``: a cloud, an
 exposure step). No radius is carried as a prior: the lock's radius of a partial Moon
 is biased (+0.27 px mean, up to +2.3 px, on the tracking suite's scenes), and even the
@@ -176,7 +177,11 @@ class Tracker:
         if det is None or not det.found:
             self._sky = None  # a whole-frame sky is not the window's local one
             det = detect(frame, self.config, None, expected)
-            self._phase, self._phase_age = det.phase, 0  # measured on the whole frame
+            # a whole-frame phase is not carried, as its sky is not: the lit area's threshold
+            # is the whole frame's sky and noise (tracking suite, refined phase error of
+            # the lock against the windowed frames: 1296x972 1.16 against 0.96 deg mean,
+            # 640x480 2.25 / 2.08, 2592x1944 0.83 / 0.84)
+            self._phase = None
         if not det.found:
             return self._miss(det)
         self.state = TrackState(det.u, det.v, det.radius, 0)

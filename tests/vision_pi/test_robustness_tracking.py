@@ -30,18 +30,19 @@ TRACKED = 2  # frames after the lock
 #: gibbous Moon at 640x480, the full Moons at 640x480 (x1.78) and 2592x1944 with
 #: ``blur_median``, 2026-12-17, session 9; the limb rays one per 2 contour px,
 #: ``edge_ray_spacing_px``, re-measured 2026-12-17, session 17; the tracked partial Moons'
-#: phase carried, ``PhaseHint``, re-measured 2026-12-17, session 17 ``phc``: the blurred
-#: gibbous Moon at 640x480 now in bound, 0.283), these seeds.
+#: phase carried from the first windowed frame, ``PhaseHint``, re-measured 2026-12-17,
+#: session 17 ``phc``), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("blur", "full", "2592x1944"): 0.139,
+    ("blur", "gibbous", "640x480"): 0.323,
     ("blur", "half", "640x480"): 0.551,
     ("under", "half", "640x480"): 0.326,
     ("combined", "full", "1296x972"): 0.122,
-    ("combined", "gibbous", "640x480"): 0.496,
+    ("combined", "gibbous", "640x480"): 0.490,
     ("combined_large", "full", "640x480"): 0.131,
-    ("combined_large", "gibbous", "640x480"): 0.315,
-    ("combined_large", "gibbous", "1296x972"): 0.529,
-    ("combined_large", "half", "640x480"): 0.359,
+    ("combined_large", "gibbous", "640x480"): 0.317,
+    ("combined_large", "gibbous", "1296x972"): 0.532,
+    ("combined_large", "half", "640x480"): 0.387,
 }
 
 

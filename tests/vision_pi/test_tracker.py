@@ -127,26 +127,27 @@ def _newton_spy(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 def test_a_partial_moons_phase_is_carried_and_refitted_on_schedule(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The lock measures the phase (two Newton renders), the next frames use it as it
-    is (none) and stay within the half Moon's 0.3 px, until ``phase_refit_every``
-    detect() calls; a miss forgets it."""
+    """The first tracked frame measures the phase (two Newton renders; the whole-frame
+    lock's is not carried), the next frames use it as it is (none) and stay within the
+    half Moon's 0.3 px, until ``phase_refit_every`` detect() calls; a miss forgets it."""
     calls = _newton_spy(monkeypatch)
     rng = np.random.default_rng(9)
     tr = Tracker(phase_refit_every=3)
     half = SkyScene(u=200.0, v=200.0, radius=40.0, phase_angle=math.pi / 2, bright_limb_angle=0.3)
     lock = tr.process(render(half, rng))
     assert lock.found and lock.method == "limb_phase" and lock.phase is not None
-    assert len(calls) == 2 and abs(lock.phase.phase - math.pi / 2) < math.radians(3.0)
-    renders = []
-    for k in range(5):
+    assert len(calls) == 2 and tr._phase is None
+    renders, hints = [], []
+    for k in range(6):
         del calls[:]
         d = tr.process(render(replace(half, u=200.0 + 0.5 * k), rng))
-        assert d.found and d.used_roi and d.method == "limb_phase"
+        assert d.found and d.used_roi and d.method == "limb_phase" and d.phase is not None
         assert math.hypot(d.u - (200.0 + 0.5 * k), d.v - 200.0) < 0.3
         renders.append(len(calls))
-        if k < 3:
-            assert d.phase is lock.phase  # the lock's, carried
-    assert renders == [0, 0, 0, 2, 0]  # carried 3 times, measured afresh, carried
+        hints.append(d.phase)
+    assert abs(hints[0].phase - math.pi / 2) < math.radians(3.0)
+    assert renders == [2, 0, 0, 0, 2, 0]  # measured, carried 3 times, afresh, carried
+    assert all(h is hints[0] for h in hints[1:4]) and hints[4] is not hints[0]
     assert tr.process(render(SkyScene(radius=0.0), rng)).reason is Reason.NO_CANDIDATE
     assert tr._phase is None
 
@@ -161,8 +162,9 @@ def test_a_carried_phase_is_measured_afresh_where_the_lit_area_departs_from_it(
     rng = np.random.default_rng(10)
     tr = Tracker(phase_refit_every=100)
     half = SkyScene(u=200.0, v=200.0, radius=40.0, phase_angle=math.pi / 2, bright_limb_angle=0.3)
-    lock = tr.process(render(half, rng))
-    assert lock.phase is not None
+    tr.process(render(half, rng))
+    lock = tr.process(render(half, rng))  # the first windowed frame's phase
+    assert lock.phase is not None and tr._phase is lock.phase
     stale = detector.PhaseHint(lock.phase.phase, lock.phase.fill + 0.1)
     tr._phase = stale
     del calls[:]
