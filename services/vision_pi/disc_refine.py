@@ -132,8 +132,16 @@ class RefineConfig:
 
     Attributes:
         rays: rays across the limb, at equal position angles; 0: as many as the
-            detector's edge rays (96, 300 below its ``low_snr``: noisier edges; one
-            per ``edge_ray_spacing_px`` of the contour's pixels if more).
+            detector's edge rays at their fixed counts (96, 300 below its ``low_snr``:
+            noisier edges), or with ``follow_spacing`` one per the detector's
+            ``edge_ray_spacing_px`` of the disc's contour pixels if more.
+        follow_spacing: the refine's rays at the detector's spacing too. Off: the
+            refine runs on every tracked frame and costs per ray; at 2592x1944 (r
+            80.7 px, 228 rays against 96) its median went 0.73-0.78 -> 1.13-1.14 ms,
+            2.6-2.8x -> 4.0-4.2x the threshold + contours + moments anchor (issue
+            14's goal <= 3x; `benchmarks/bench_vision.py --roi-speed`, each tree's own
+            run), while the tracked full Moons' accuracy moved within the suites'
+            scatter.
         step: sample spacing along a ray (px), as the detector's.
         motion_px: how far (px) the limb may lie from the predicted circle: the
             steepest fall is looked for within this of it (the rays reach further by
@@ -179,6 +187,7 @@ class RefineConfig:
     """
 
     rays: int = 0
+    follow_spacing: bool = False
     step: float = 0.5
     motion_px: float = 3.0
     min_ray_fraction: float = 0.7
@@ -206,11 +215,12 @@ class RefineConfig:
 
     def ray_count(self, snr: float, config: DetectorConfig, radius: float = 0.0) -> int:
         """The rays for a Moon of this snr and ``radius`` px: ``rays``, or (0) as many
-        as the detector's edge rays (:meth:`DetectorConfig.ray_count`, with the
-        contour of a disc of that radius: :data:`CONTOUR_PX_PER_RADIUS` r pixels)."""
+        as the detector's edge rays (:meth:`DetectorConfig.ray_count`; with
+        ``follow_spacing``, for the contour of a disc of that radius:
+        :data:`CONTOUR_PX_PER_RADIUS` r pixels)."""
         if self.rays:
             return self.rays
-        return config.ray_count(snr, CONTOUR_PX_PER_RADIUS * radius)
+        return config.ray_count(snr, CONTOUR_PX_PER_RADIUS * radius if self.follow_spacing else 0.0)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,8 @@
 """The limb rays at a fixed spacing along the contour (``DetectorConfig.edge_ray_spacing_px``):
 a large Moon's limb measured on rays about 2 contour pixels apart, a small one's on the
-96 rays as before (bit-identical), and the disc refine on as many rays as the detector."""
+96 rays as before (bit-identical); the disc refine on the fixed 96 by default (its cost
+is per ray on every tracked frame) and, with ``follow_spacing``, on as many as the
+detector."""
 
 from __future__ import annotations
 
@@ -25,9 +27,11 @@ def test_ray_count_follows_the_contour() -> None:
     assert cfg.ray_count(20.0, 493) == 300  # under-exposed: at least edge_points_low_snr
     assert cfg.ray_count(20.0, 826) == 413
     assert replace(cfg, edge_ray_spacing_px=0.0).ray_count(100.0, 826) == 96
-    rcfg = RefineConfig()
+    rcfg = RefineConfig(follow_spacing=True)
     assert rcfg.ray_count(100.0, cfg, 80.0) == round(CONTOUR_PX_PER_RADIUS * 80.0 / 2.0)
     assert rcfg.ray_count(100.0, cfg, 20.0) == 96
+    assert RefineConfig().ray_count(100.0, cfg, 80.0) == 96  # the default: fixed counts
+    assert RefineConfig().ray_count(20.0, cfg, 80.0) == 300
     assert RefineConfig(rays=64).ray_count(100.0, cfg, 80.0) == 64
 
 
@@ -62,7 +66,8 @@ def test_refine_keeps_the_locks_ray_count() -> None:
     whatever the radius it moves to."""
     rng = np.random.default_rng(5)
     sc = class_scene("2592x1944", "gradient", "full", 0, rng)
-    tr = Tracker()
+    rcfg = RefineConfig(follow_spacing=True)
+    tr = Tracker(refine=rcfg)
     methods = []
     for k in range(6):
         s = replace(sc, u=sc.u + 2.0 * k)
@@ -72,5 +77,5 @@ def test_refine_keeps_the_locks_ray_count() -> None:
     assert "disc_refine" in methods
     lock = tr._lock
     assert lock is not None
-    n = RefineConfig().ray_count(lock.snr, DetectorConfig(), lock.ref_radius)
+    n = rcfg.ray_count(lock.snr, DetectorConfig(), lock.ref_radius)
     assert lock.ref_kept.size == n > 96
