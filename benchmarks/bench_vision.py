@@ -190,21 +190,27 @@ def _module_at(rev: str, path: str, name: str, replace_imports: dict[str, str]) 
     return mod
 
 
+#: the detector's sibling modules taken from the revision too where it had them (their
+#: calls between them change with the detector; the others are today's)
+_REVISION_SIBLINGS = ("limb_model", "phase_correction")
+
+
 def _detector_at(rev: str) -> Any:
     """The detector module as it was at git revision ``rev`` (for before/after), with
-    the limb-model module of that revision too where it had one."""
+    that revision's :data:`_REVISION_SIBLINGS` too where it had them."""
     tag = rev.replace("~", "_").replace("^", "_")
     imports = {}
-    listed = subprocess.run(
-        ["git", "ls-tree", "--name-only", rev, "services/vision_pi/limb_model.py"],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=Path(__file__).resolve().parent.parent,
-    ).stdout.strip()
-    if listed:
-        _module_at(rev, listed, f"limb_model_{tag}", {})
-        imports["from skyhold.vision_pi.limb_model import"] = f"from limb_model_{tag} import"
+    for name in _REVISION_SIBLINGS:
+        listed = subprocess.run(
+            ["git", "ls-tree", "--name-only", rev, f"services/vision_pi/{name}.py"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent.parent,
+        ).stdout.strip()
+        if listed:
+            _module_at(rev, listed, f"{name}_{tag}", {})
+            imports[f"from skyhold.vision_pi.{name} import"] = f"from {name}_{tag} import"
     mod = _module_at(rev, "services/vision_pi/detector.py", f"detector_{tag}", imports)
     if NO_NUMBA[0]:
         force_numpy_search(mod)

@@ -76,7 +76,7 @@ class PhaseHint:
     """A partial Moon's phase angle measured on one frame, for the next ones (a
     tracker's: it changes by ~0.5 deg an hour): ``phase`` (rad), the value after the
     phase-bias model's refinement through the lit area
-    (:func:`~skyhold.vision_pi.phase_correction._phase_corrected`), and the lit
+    (:func:`~skyhold.vision_pi.phase_correction._phase_corrected_circle`), and the lit
     part's ``fill`` of its circle on that frame (:func:`~skyhold.vision_pi.lit_part.disc_fill`,
     0-1). A frame whose fill departs from it by more than ``DetectorConfig.phase_carry_fill``
     (a cloud, an exposure step, another target) measures its phase afresh."""

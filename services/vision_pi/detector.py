@@ -78,7 +78,7 @@ from skyhold.vision_pi.lit_part import (
 )
 from skyhold.vision_pi.order_stats import _median, _quantile
 from skyhold.vision_pi.phase_bias import phase_from_fill
-from skyhold.vision_pi.phase_correction import _phase_corrected
+from skyhold.vision_pi.phase_correction import _phase_corrected_circle
 from skyhold.vision_pi.sky_model import SkyModel, _ring_drift, fit_sky
 from skyhold.vision_pi.smear_estimate import EdgeEstimate, _crescent_smear, _smear_psf, _with_smear
 from skyhold.vision_pi.smear_psf import Smear
@@ -893,7 +893,7 @@ def _phase_bias_circle(
         # the model's phase refined on an earlier frame (the smear's estimate above
         # stays on the fill's, as without a carried phase)
         phase = prior_phase.phase  # rad
-    pc = _phase_corrected(
+    pc = _phase_corrected_circle(
         signal,
         rays,
         (cu, cv, r),

@@ -98,31 +98,6 @@ def _phase_corrected_circle(
     clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
     sector_law: bool = False,
     smear: Smear | None = None,
-) -> tuple[float, float, float, FloatArray] | None:
-    """A partial Moon's circle corrected for the blur's bias: :func:`_phase_corrected`
-    (its docstring) with the phase refined here. Returns (u, v, r, the corrected points
-    used) or None (too few points)."""
-    out = _phase_corrected(
-        signal, rays, circle, theta, phase, est, half_arc, lit, passes, radius_prior,
-        clipped, sector_law, smear,
-    )  # fmt: skip
-    return None if out is None else out[:4]
-
-
-def _phase_corrected(
-    signal: NDArray[np.float32],
-    rays: FloatArray,
-    circle: tuple[float, float, float],
-    theta: float,
-    phase: float,
-    est: EdgeEstimate,
-    half_arc: float,
-    lit: tuple[float, float, float] | None = None,
-    passes: int = 2,
-    radius_prior: tuple[float, float] | None = None,
-    clipped: tuple[int, int, NDArray[np.bool_]] | None = None,
-    sector_law: bool = False,
-    smear: Smear | None = None,
     phase_known: bool = False,
 ) -> tuple[float, float, float, FloatArray, float] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
