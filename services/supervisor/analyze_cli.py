@@ -9,7 +9,7 @@ from pathlib import Path
 
 from skyhold import cli_args
 from skyhold.cli_args import mcap_problem
-from skyhold.supervisor.analyze import analyse, collect
+from skyhold.supervisor.analyze import RunData, analyse, collect
 from skyhold.supervisor.mcap_read import TolerantReader
 
 
@@ -90,8 +90,23 @@ def _summary_lines(result: dict[str, object]) -> list[str]:
     return lines
 
 
+def nothing_to_analyse(run_data: RunData) -> str | None:
+    """Why ``run_data`` holds no message the analysis reads (no telemetry, ground truth
+    or target decoded), or None if it holds some."""
+    if run_data.telemetry or run_data.truth or run_data.target:
+        return None
+    total = sum(run_data.counts.values())
+    if run_data.skipped:
+        return f"none of its {total} messages could be decoded ({run_data.skipped} failed)"
+    if total:
+        return f"its {total} messages carry no telemetry, ground truth or target"
+    return "it holds no message"
+
+
 def run(args: argparse.Namespace) -> int:
-    """Analyse ``args.mcap``; 0 on success (also for a truncated file), 1 if unreadable."""
+    """Analyse ``args.mcap``; 0 on success (also for a truncated file), 1 if unreadable,
+    3 if it holds nothing to analyse (the JSON is still written, every figure
+    unavailable)."""
     path: Path = args.mcap
     problem = mcap_problem(path)
     if problem is not None:
@@ -124,4 +139,9 @@ def run(args: argparse.Namespace) -> int:
     print("\n".join(_summary_lines(result)), file=text)
     if result.get("plots"):
         print("plots:", *(f"  {p}" for p in result["plots"]), sep="\n", file=text)
+    empty = nothing_to_analyse(run_data)
+    if empty is not None:
+        print(f"skyhold supervisor analyze: nothing to analyse in {path}: {empty}",
+              file=sys.stderr)  # fmt: skip
+        return 3
     return 0

@@ -193,7 +193,8 @@ def build_parser() -> cli_args.ArgumentParser:
         "BMI, jitter, tracking error, step response of a run",
         [],
         "Reads a recording (a damaged one up to the damage), prints the figures; "
-        "docs/supervisor.md defines them.",
+        "docs/supervisor.md defines them. Exits 3 if the file holds no telemetry, "
+        "ground truth or target message to analyse.",
     )
     a.add_argument("mcap", type=Path, metavar="RUN.mcap")
     cli_args.add_json_argument(a, "the figures")

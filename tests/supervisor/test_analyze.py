@@ -121,14 +121,36 @@ def test_truncated_file_is_analysed_up_to_the_damage(run_file: Path, tmp_path: P
         assert r["bmi"]["axes"]["pitch"]["bmi_db"] == pytest.approx(-30.0, abs=0.1)
 
 
-def test_no_telemetry_reports_unavailable(tmp_path: Path) -> None:
+def test_nothing_to_analyse_is_no_answer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a valid file without a message the analysis reads: exit 3 (no answer), one line on
+    # stderr saying so, and the JSON still written with every figure unavailable
     rec = McapRecorder(tmp_path, "empty", MessageCatalog())
     rec.close()
     out = tmp_path / "e.json"
-    assert cli.main(["analyze", str(tmp_path / "empty.mcap"), "--json", str(out)]) == 0
+    capsys.readouterr()
+    assert cli.main(["analyze", str(tmp_path / "empty.mcap"), "--json", str(out)]) == 3
     r = json.loads(out.read_text())
     assert r["bmi"]["available"] is False and r["steps"] == []
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"skyhold supervisor analyze: nothing to analyse in {tmp_path / 'empty.mcap'}: "
+                   "it holds no message"]  # fmt: skip
     assert cli.main(["analyze", str(tmp_path / "missing.mcap")]) == 1
+
+
+def test_a_file_of_heartbeats_only_is_no_answer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rec = McapRecorder(tmp_path, "hb", MessageCatalog())
+    for i in range(3):
+        hb = m.Heartbeat(seq=i, stamp_ns=T0 + i, service="vision", unit="t1", host="h", pid=1,
+                         uptime_s=float(i), state="ok", detail="", version="0")  # fmt: skip
+        rec.write(sample("skyhold/t1/vision/heartbeat", hb, T0 + i))
+    rec.close()
+    capsys.readouterr()
+    assert cli.main(["analyze", str(tmp_path / "hb.mcap")]) == 3
+    assert "its 3 messages carry no telemetry, ground truth or target" in capsys.readouterr().err
 
 
 def test_replay_pacing_follows_log_time() -> None:
