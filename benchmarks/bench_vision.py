@@ -24,12 +24,18 @@ the centre error (RMS). For the half Moon, ``roi`` is the default phase-correcte
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
+import importlib
+import io
 import math
+import shutil
 import statistics
 import subprocess
 import sys
+import tarfile
+import tempfile
 import time
-import types
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -174,54 +180,46 @@ BEFORE_REV = "28a35f8"  # main before the issue-14 rework of the detector
 PI3_FACTOR = 6.0  # a Raspberry Pi 3 B core vs one core here (measured-envelope guide)
 
 
-def _module_at(rev: str, path: str, name: str, replace_imports: dict[str, str]) -> Any:
-    src = subprocess.run(
-        ["git", "show", f"{rev}:{path}"],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=Path(__file__).resolve().parent.parent,
+def _vision_at(rev: str) -> str:
+    """The name under which the whole vision package as it was at git revision ``rev``
+    is importable (``vision_<rev>``): ``git archive`` of its folder into a temporary
+    directory, every ``skyhold.vision_pi`` in it renamed, so that its modules call each
+    other as they did then; the rest of ``skyhold`` (camera model, schemas) is today's."""
+    name = "vision_" + "".join(c if c.isalnum() else "_" for c in rev)
+    if name in sys.modules:
+        return name
+    repo = Path(__file__).resolve().parent.parent
+    archive = subprocess.run(
+        ["git", "archive", rev, "services/vision_pi"], capture_output=True, check=True, cwd=repo
     ).stdout
-    for a, b in replace_imports.items():
-        src = src.replace(a, b)
-    mod = types.ModuleType(name)
-    sys.modules[mod.__name__] = mod
-    exec(compile(src, f"{path}@{rev}", "exec"), mod.__dict__)
-    return mod
-
-
-#: the detector's sibling modules taken from the revision too where it had them (their
-#: calls between them change with the detector; the others are today's)
-_REVISION_SIBLINGS = ("limb_model", "phase_correction")
+    root = Path(tempfile.mkdtemp(prefix="bench_vision_"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(root, filter="data")
+    pkg = root / name
+    (root / "services" / "vision_pi").rename(pkg)
+    for f in pkg.rglob("*.py"):
+        f.write_text(f.read_text().replace("skyhold.vision_pi", name))
+    sys.path.insert(0, str(root))
+    importlib.import_module(name)
+    return name
 
 
 def _detector_at(rev: str) -> Any:
-    """The detector module as it was at git revision ``rev`` (for before/after), with
-    that revision's :data:`_REVISION_SIBLINGS` too where it had them."""
-    tag = rev.replace("~", "_").replace("^", "_")
-    imports = {}
-    for name in _REVISION_SIBLINGS:
-        listed = subprocess.run(
-            ["git", "ls-tree", "--name-only", rev, f"services/vision_pi/{name}.py"],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).resolve().parent.parent,
-        ).stdout.strip()
-        if listed:
-            _module_at(rev, listed, f"{name}_{tag}", {})
-            imports[f"from skyhold.vision_pi.{name} import"] = f"from {name}_{tag} import"
-    mod = _module_at(rev, "services/vision_pi/detector.py", f"detector_{tag}", imports)
+    """The detector module as it was at git revision ``rev`` (for before/after), on
+    that revision's other vision modules (:func:`_vision_at`)."""
+    pkg = _vision_at(rev)
+    mod = importlib.import_module(f"{pkg}.detector")
     if NO_NUMBA[0]:
         force_numpy_search(mod)
+        with contextlib.suppress(ModuleNotFoundError):
+            force_numpy_search(importlib.import_module(f"{pkg}.step_ramp"))
     return mod
 
 
-def _tracker_at(rev: str, detector_mod: Any) -> Any:
-    """The tracker module at ``rev`` on that revision's detector (``_detector_at``)."""
-    tag = rev.replace("~", "_").replace("^", "_")
-    imports = {"from skyhold.vision_pi.detector import": f"from {detector_mod.__name__} import"}
-    return _module_at(rev, "services/vision_pi/tracker.py", f"tracker_{tag}", imports)
+def _tracker_at(rev: str) -> Any:
+    """The tracker module at ``rev``, on that revision's detector (:func:`_vision_at`)."""
+    return importlib.import_module(f"{_vision_at(rev)}.tracker")
 
 
 def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) -> None:
@@ -335,7 +333,7 @@ def roi_speed(frames: int, rev: str = BEFORE_REV, also: tuple[str, ...] = ()) ->
         rows = [("anchor", run(anchor)), ("before", run(before))]
         rows += [(r[:7], run(at(mod))) for r, mod in others]
         for r, mod in others:  # the revision's own tracker, same frames
-            old_tracker = _tracker_at(r, mod).Tracker(mod.DetectorConfig())
+            old_tracker = _tracker_at(r).Tracker(mod.DetectorConfig())
             old_tracker.process(images[0])
 
             def old_tracked(img: Image, win: Window, t: Any = old_tracker) -> tuple[float, float]:
@@ -393,7 +391,7 @@ def cpu_table(frames: int, also: tuple[str, ...] = ()) -> None:
     :class:`Tracker` (after an untimed lock): on a machine shared with other jobs wall-clock medians
     move with the load (x2 between runs here), CPU time much less."""
     others = [(r, _detector_at(r)) for r in also]
-    trackers = [_tracker_at(r, mod).Tracker for r, mod in others] + [Tracker]
+    trackers = [_tracker_at(r).Tracker for r, mod in others] + [Tracker]
     print(f"CPU ms per detect() on the true ROI, least of 3 passes of {frames} frames")
     print(
         f"{'phase':>5} {'mode':>10} "
