@@ -341,6 +341,41 @@ def test_sensor_errors_go_safe_with_motors_off() -> None:
         assert not fw.faults & Fault.SENSOR_ERROR and _mode(fw) == Mode.IDLE
 
 
+def test_a_latched_fault_refuses_the_active_modes_until_idle() -> None:
+    # A sensor/limit fault is latched until SET_MODE IDLE; meanwhile a command that would
+    # leave SAFE (or IDLE) for an active mode cannot take effect (the next tick is SAFE with
+    # the motors off again), so it answers BAD_STATE instead of an OK the host would trust.
+    fw = ready()
+    cmd(fw, C.SET_MODE, Mode.STABILISE)
+    fw.step(SensorFrame((40, -25, 13), (5, 6, 7), 0, 2048))  # pot at 0 counts
+    assert _mode(fw) == Mode.SAFE and fw.faults & Fault.SENSOR_ERROR
+    fw.step(STILL)  # the sensor is back: the fault stays latched
+    for code, mode in (
+        (C.SET_MODE, Mode.MANUAL),
+        (C.SET_MODE, Mode.STABILISE),
+        (C.SET_MODE, Mode.TRACK),
+        (C.SET_POSITION, 0),
+    ):
+        assert cmd(fw, code, mode) == AckResult.BAD_STATE, (code, mode)
+        assert fw.step(STILL) == type(fw.step(STILL))(0.0, 0.0)
+        assert _mode(fw) == Mode.SAFE
+    # in IDLE with the fault still present (latched again at each tick): the same
+    assert cmd(fw, C.SET_MODE, Mode.IDLE) == AckResult.OK
+    fw.step(SensorFrame((40, -25, 13), (5, 6, 7), 0, 2048))
+    assert _mode(fw) == Mode.IDLE and fw.faults & Fault.SENSOR_ERROR
+    assert cmd(fw, C.SET_MODE, Mode.STABILISE) == AckResult.BAD_STATE
+    assert cmd(fw, C.SET_POSITION, a=0.1) == AckResult.BAD_STATE
+    assert cmd(fw, C.SET_RATE, a=0.1) == AckResult.OK  # stored only: no mode change
+    # cleared by IDLE once the sensor is good: the modes work again
+    fw.step(STILL)
+    assert cmd(fw, C.SET_MODE, Mode.IDLE) == AckResult.OK
+    fw.step(STILL)
+    assert not fw.faults & Fault.SENSOR_ERROR
+    assert cmd(fw, C.SET_MODE, Mode.STABILISE) == AckResult.OK
+    fw.step(STILL)
+    assert _mode(fw) == Mode.STABILISE
+
+
 def test_past_the_limit_by_more_than_the_zone_goes_safe() -> None:
     fw = ready()
     cmd(fw, C.SET_MODE, Mode.STABILISE)

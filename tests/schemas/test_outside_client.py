@@ -717,6 +717,39 @@ def test_jump_check_with_and_without_the_gyro_aid(link: oc.HostLink) -> None:
         link.param(P_GYRO_AID, 1.0)
 
 
+P_PSI_LIMIT = 71
+
+
+def test_a_latched_limit_fault_refuses_active_modes_until_idle(link: oc.HostLink) -> None:
+    """Past psi_limit_rad + limit_zone_rad: latched SENSOR_ERROR | ANGLE_LIMIT; until a
+    SET_MODE IDLE clears it, a command that would enter an active mode answers BAD_STATE
+    (it could not take effect: the next tick is SAFE with the motors off)."""
+    assert link.command(oc.SET_POSITION, a=0.3, b=0.0).fields["result"] == oc.OK
+    link.telemetry(3.0, lambda f: abs(f.fields["psi"] - 3000) < 100)
+    assert link.command(oc.SET_MODE, oc.IDLE).fields["result"] == oc.OK
+    try:
+        pv = link.param(P_PSI_LIMIT, 0.1)  # 0.3 rad > 0.1 + 0.15
+        assert (pv.fields["result"], pv.fields["maximum"]) == (oc.OK, oc.f32(2.96))
+        s = link.status(1.0, lambda f: faults(f, "SENSOR_ERROR"))
+        assert faults(s, "ANGLE_LIMIT") and s.fields["mode"] == oc.IDLE
+        for code, mode in ((oc.SET_MODE, oc.STABILISE), (oc.SET_MODE, oc.TRACK)):
+            assert link.command(code, mode).fields["result"] == oc.BAD_STATE
+        assert link.command(oc.SET_POSITION, a=0.0, b=0.0).fields["result"] == oc.BAD_STATE
+        assert link.param(P_PSI_LIMIT, 2.9).fields["result"] == oc.OK
+        link.pump(0.05)
+        # the angle is fine again, the fault stays latched until IDLE
+        assert faults(link.status(), "SENSOR_ERROR")
+        assert link.command(oc.SET_MODE, oc.MANUAL).fields["result"] == oc.BAD_STATE
+        assert link.status().fields["mode"] == oc.IDLE
+        assert link.command(oc.SET_MODE, oc.IDLE).fields["result"] == oc.OK
+        link.status(1.0, lambda f: not faults(f, "SENSOR_ERROR"))
+        assert link.command(oc.SET_POSITION, a=0.0, b=0.0).fields["result"] == oc.OK
+        link.telemetry(3.0, lambda f: abs(f.fields["psi"]) < 100)
+    finally:
+        link.param(P_PSI_LIMIT, 2.9)
+        link.command(oc.SET_MODE, oc.IDLE)
+
+
 # ---------------------------------------------------------------------------------------
 # The outside decoder against the host's reference decoder (after the clean room)
 

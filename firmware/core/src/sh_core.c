@@ -432,6 +432,9 @@ static uint8_t command(sh_core_t *c, uint8_t code, uint8_t mode, float a, float 
     case SH_CMD_SET_MODE:
         if (mode > SH_SAFE) return SH_OUT_OF_RANGE;
         if (mode == SH_SAFE) return SH_BAD_STATE;
+        /* a latched sensor/limit fault would put an active mode back in SAFE at the next
+         * tick: refused, so that OK means the mode is in force (SET_MODE IDLE clears it) */
+        if (mode != SH_IDLE && c->latched) return SH_BAD_STATE;
         if (mode != SH_IDLE && cal) return SH_BUSY;
         if (mode == SH_IDLE) c->latched = 0u;  /* clears a sensor/limit fault */
         if (mode != c->mode) enter(c, mode);
@@ -440,7 +443,7 @@ static uint8_t command(sh_core_t *c, uint8_t code, uint8_t mode, float a, float 
         if (!sh_isfinite(a) || !sh_isfinite(b)) return SH_NOT_FINITE;
         if (sh_mag(a) > sh_mag(P(psi_limit_rad)) || sh_mag(b) > sh_mag(P(theta_limit_rad)))
             return SH_OUT_OF_RANGE;
-        if (c->mode == SH_SAFE) return SH_BAD_STATE;
+        if (c->mode == SH_SAFE || c->latched) return SH_BAD_STATE;
         if (cal) return SH_BUSY;
         if (c->mode != SH_MANUAL) enter(c, SH_MANUAL);
         c->pos_cmd[0] = sh_f2q(a, SH_A_PER_RAD); c->pos_cmd[1] = sh_f2q(b, SH_A_PER_RAD);
