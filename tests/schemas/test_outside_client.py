@@ -438,6 +438,9 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
         link.every(1 / 30, send_target)  # camera rate
         link.telemetry(1.0, lambda f: not faults(f, "TARGET_LOST"))
         link.pump(0.3)
+        # right of and below centre: a negative yaw and a positive pitch rate command
+        t = link.telemetry()
+        assert int(t.fields["rate_cmd_yaw"]) < 0 < int(t.fields["rate_cmd_pitch"])
         rejected0 = link.status().fields["targets_rejected"]
         assert not faults(link.status(), "TARGET_REJECTED")
         # refused targets: outside the frame, too old, a jump beyond 0.02 rad
