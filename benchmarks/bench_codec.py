@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from skyhold import bus
 from skyhold.schemas import keys
 from skyhold.schemas import serial_protocol as sp
+from skyhold.schemas.params import load_params
 from tests.schemas import serial_fuzz
 from tests.schemas.test_serial_protocol import SAMPLES
 from tests.test_bus import EXAMPLES
@@ -134,9 +135,11 @@ def link_budget(baud: int = 921600) -> None:
     """Both directions' shares of the link at 1 kHz and 500 Hz telemetry (8N1)."""
     size = sp.frame_size
     # what bridge.py sends on (re)connect: 5 TIMESYNC 20 ms apart, a HEARTBEAT, the newest
-    # TARGET; the MCU answers the 5 syncs. A `param list` is 30 PARAM_GET / PARAM_VALUE.
+    # TARGET; the MCU answers the 5 syncs. A `param list` is one PARAM_GET / PARAM_VALUE
+    # per parameter of schemas/params.toml.
     connect = 5 * size(sp.TimeSync) + size(sp.Heartbeat) + size(sp.Target)
-    plist_down, plist_up = 30 * size(sp.ParamGet), 30 * size(sp.ParamValue)
+    n_params = len(load_params())
+    plist_down, plist_up = n_params * size(sp.ParamGet), n_params * size(sp.ParamValue)
     for tel_hz in (1000.0, 500.0):
         up = {
             "TELEMETRY": (sp.Telemetry, tel_hz),
@@ -156,7 +159,8 @@ def link_budget(baud: int = 921600) -> None:
             print(f"link budget, telemetry {tel_hz:g} Hz, {name}: {share * 100:.2f} % of {baud}")
     print(f"connect burst host->MCU: {connect} bytes over 80 ms (answers: 5 x 25 bytes)")
     print(
-        f"param list: {plist_down} bytes host->MCU, {plist_up} bytes MCU->host "
+        f"param list ({n_params} parameters): {plist_down} bytes host->MCU, "
+        f"{plist_up} bytes MCU->host "
         f"({plist_up * 10 / baud * 1e3:.1f} ms of link)"
     )
 
