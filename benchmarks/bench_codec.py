@@ -19,6 +19,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from skyhold import bus
+from skyhold.mcu_bridge.commands import LIMIT_PARAMS
 from skyhold.schemas import keys
 from skyhold.schemas import serial_protocol as sp
 from skyhold.schemas.params import load_params
@@ -134,10 +135,15 @@ def telemetry_to_bus(n: int) -> None:
 def link_budget(baud: int = 921600) -> None:
     """Both directions' shares of the link at 1 kHz and 500 Hz telemetry (8N1)."""
     size = sp.frame_size
-    # what bridge.py sends on (re)connect: 5 TIMESYNC 20 ms apart, a HEARTBEAT, the newest
-    # TARGET; the MCU answers the 5 syncs. A `param list` is one PARAM_GET / PARAM_VALUE
-    # per parameter of schemas/params.toml.
-    connect = 5 * size(sp.TimeSync) + size(sp.Heartbeat) + size(sp.Target)
+    # what bridge.py sends on (re)connect: 3 PARAM_GET (the limits it checks commands
+    # against), 5 TIMESYNC 20 ms apart, a HEARTBEAT, the newest TARGET; the MCU answers the
+    # 3 gets and the 5 syncs. A `param list` is one PARAM_GET / PARAM_VALUE per parameter
+    # of schemas/params.toml.
+    n_limits = len(LIMIT_PARAMS)
+    connect = (
+        n_limits * size(sp.ParamGet) + 5 * size(sp.TimeSync) + size(sp.Heartbeat) + size(sp.Target)
+    )
+    answers = n_limits * size(sp.ParamValue) + 5 * size(sp.TimeSync)
     n_params = len(load_params())
     plist_down, plist_up = n_params * size(sp.ParamGet), n_params * size(sp.ParamValue)
     for tel_hz in (1000.0, 500.0):
@@ -157,7 +163,7 @@ def link_budget(baud: int = 921600) -> None:
         for name, table in (("MCU->host", up), ("host->MCU", down)):
             share = sum(sp.link_utilisation(t, hz, baud) for t, hz in table.values())
             print(f"link budget, telemetry {tel_hz:g} Hz, {name}: {share * 100:.2f} % of {baud}")
-    print(f"connect burst host->MCU: {connect} bytes over 80 ms (answers: 5 x 25 bytes)")
+    print(f"connect burst host->MCU: {connect} bytes over 80 ms (answers: {answers} bytes)")
     print(
         f"param list ({n_params} parameters): {plist_down} bytes host->MCU, "
         f"{plist_up} bytes MCU->host "

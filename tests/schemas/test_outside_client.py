@@ -8,10 +8,13 @@ bounded and generous (a loaded 2-core machine); the whole file takes ~20 s.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
 import random
+import select
+import socket
 import struct
 import subprocess
 import sys
@@ -28,6 +31,8 @@ from tests.schemas import outside_client as oc
 
 ROOT = Path(__file__).resolve().parents[2]
 EMULATOR = [sys.executable, "-m", "skyhold", "emulator", "serve", "--no-bus", "-q"]
+BRIDGE = [sys.executable, "-m", "skyhold", "bridge", "-q", "--unit", "outside"]
+BRIDGE += ["--alive-check", "0.2", "--cfg", "scouting/multicast/enabled:false"]
 
 WORKED_TELEMETRY = dict(
     psi=0.5,
@@ -827,3 +832,106 @@ def test_host_reference_decoder_agrees_with_the_outside_one() -> None:
     assert {c: ref.errors[sp.DecodeError[c.upper()]] for c in names} == mine.bad
     assert all(mine.bad.values())
     assert tracker.dropped == mine.dropped > 0
+
+
+# ---------------------------------------------------------------------------------------
+# The outside MCU end against the real bridge
+
+
+def test_bridge_speaks_the_host_side_of_the_spec() -> None:
+    """A fake MCU from the doc (TCP server, STATUS 10 Hz, TELEMETRY 100 Hz, TIMESYNC answers)
+    and the real ``skyhold bridge``: what the bridge sends on a connect and after it."""
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", free_port()))
+        srv.listen(1)
+        srv.settimeout(30)
+        zenoh = f"tcp/127.0.0.1:{free_port()}"
+        bridge = subprocess.Popen(
+            [*BRIDGE, "--port", f"socket://127.0.0.1:{srv.getsockname()[1]}", "--listen", zenoh],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            conn, _ = srv.accept()
+            log = _fake_mcu(conn, bridge, run_s=2.2)
+        finally:
+            if bridge.poll() is None:
+                bridge.kill()
+            bridge.wait(5)
+    rx, frames = log
+    assert sum(rx.bad.values()) == 0 and rx.dropped == 0, rx.bad
+    assert [f.seq for f in frames] == list(range(len(frames)))  # from 0 at the connect
+    t0 = frames[0].t_rx
+    burst = [f for f in frames if f.t_rx - t0 < 0.2]
+    gets = [f.fields["param_id"] for f in burst if f.msg_id == oc.PARAM_GET]
+    assert sorted(gets) == [32, 70, 71]  # the limits: rate_cmd_max, theta/psi_limit_rad
+    syncs = [f for f in frames if f.msg_id == oc.TIMESYNC]
+    assert all(f.fields["tc1"] == 0 for f in syncs)
+    first5 = [f.t_rx for f in syncs[:5]]
+    assert first5[-1] - first5[0] < 0.2 and first5[0] - t0 < 0.1  # 5 at 20 ms
+    later = [b - a for a, b in itertools.pairwise(f.t_rx for f in syncs[4:])]
+    assert later and all(0.3 < d < 0.7 for d in later), later  # then 2 Hz
+    beats = [f for f in frames if f.msg_id == oc.HEARTBEAT]
+    assert [f.fields["state"] for f in beats[:-1]] == [oc.RUNNING] * (len(beats) - 1)
+    assert beats[-1].fields["state"] == oc.STOPPING  # once, at a clean exit
+    gaps = [b.t_rx - a.t_rx for a, b in itertools.pairwise(beats[:-1])]
+    assert len(gaps) >= 6 and 0.2 < sum(gaps) / len(gaps) < 0.3, gaps  # 4 Hz
+    ups = [int(f.fields["uptime_ms"]) for f in beats]
+    assert ups == sorted(ups) and 200 < (ups[-2] - ups[0]) / len(gaps) < 300
+
+
+def _fake_mcu(
+    conn: socket.socket, bridge: subprocess.Popen[bytes], run_s: float
+) -> tuple[oc.Receiver, list[oc.Frame]]:
+    """Serve ``conn`` as an MCU for ``run_s``, then SIGTERM the bridge and read its last
+    frames; returns the MCU-side receiver and the good frames it got."""
+    conn.settimeout(2.0)  # blocking sends; reads only when select says so
+    rx = oc.Receiver(oc.MCU)
+    frames: list[oc.Frame] = []
+    seq = 0
+    t0 = time.monotonic()
+    next_tel = next_status = t0
+    stop_at = t0 + run_s
+    status = dict.fromkeys(oc.LAYOUTS[oc.STATUS].fields, 0)
+    status |= {"protocol_version": 2, "firmware_version": 0x0200, "loop_rate_hz": 1000}
+    status["watchdog_ms"] = 500
+    tel = dict.fromkeys(oc.LAYOUTS[oc.TELEMETRY].fields, 0)
+
+    def send(msg_id: int, values: dict[str, int]) -> None:
+        nonlocal seq
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            conn.sendall(oc.encode(msg_id, seq, values))
+        seq = (seq + 1) & 0xFF
+
+    while time.monotonic() < stop_at + 3.0:
+        now = time.monotonic()
+        us = int((now - t0) * 1e6)
+        if now >= next_tel:
+            send(oc.TELEMETRY, tel | {"mcu_time_us": us & 0xFFFFFFFF})
+            next_tel += 0.01
+        if now >= next_status:
+            send(oc.STATUS, status | {"mcu_time_us": us & 0xFFFFFFFF, "rx_good": rx.good})
+            next_status += 0.1
+        if now >= stop_at and bridge.poll() is None and bridge.args:
+            bridge.terminate()
+            stop_at = now
+        ready, _, _ = select.select([conn], [], [], 0.002)
+        if not ready:
+            continue
+        try:
+            data = conn.recv(4096)
+        except ConnectionResetError:
+            break
+        if not data:
+            break  # the bridge closed the link
+        for f in rx.feed(data, now):
+            frames.append(f)
+            if f.msg_id == oc.TIMESYNC and f.fields["tc1"] == 0:
+                send(oc.TIMESYNC, {"tc1": us * 1000, "ts1": int(f.fields["ts1"])})
+            if f.msg_id == oc.PARAM_GET:
+                value = {70: 1.4, 71: 2.9, 32: 2.0}.get(int(f.fields["param_id"]), 0.0)
+                reply = {"request_id": f.fields["request_id"], "param_id": f.fields["param_id"]}
+                reply |= {"result": oc.OK, "value": value, "minimum": 0.0, "maximum": 4.3}
+                send(oc.PARAM_VALUE, reply)  # type: ignore[arg-type]
+    return rx, frames
