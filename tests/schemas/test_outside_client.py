@@ -466,6 +466,8 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
         t0 = time.monotonic()
         s = link.status(2.0, lambda f: f.fields["mode"] == oc.SAFE)
         assert faults(s, "WATCHDOG") and time.monotonic() - t0 < 1.5
+        t = link.telemetry(0.5, lambda f: f.fields["mode"] == oc.SAFE)
+        assert (t.fields["rate_cmd_yaw"], t.fields["rate_cmd_pitch"]) == (0, 0)  # hold the LOS
         link.heartbeats(0.25)
         link.pump(0.3)
         s = link.status()
@@ -480,6 +482,24 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
         link.heartbeats(0.25)
         link.command(oc.SET_MODE, oc.IDLE)
         link.param(P_GYRO_AID, 1.0)
+
+
+def test_rate_references_are_clamped_to_rate_cmd_max(link: oc.HostLink) -> None:
+    assert link.command(oc.SET_MODE, oc.STABILISE).fields["result"] == oc.OK
+    assert link.command(oc.SET_RATE, a=1.0, b=0.0).fields["result"] == oc.OK
+    try:
+        assert link.param(P_RATE_CMD_MAX, 0.5).fields["result"] == oc.OK  # below the setpoint
+        link.pump(0.05)
+        t = link.telemetry()
+        assert t.fields["rate_cmd_yaw"] == oc.to_count(0.5, oc.RATE_LSB)
+        assert faults(link.status(), "RATE_LIMIT")
+        assert link.command(oc.SET_RATE, a=0.6).fields["result"] == oc.OUT_OF_RANGE
+    finally:
+        link.param(P_RATE_CMD_MAX, 2.0)
+        link.command(oc.SET_RATE, a=-1.0)  # back about where it started
+        link.pump(0.1)
+        link.command(oc.SET_RATE, a=0.0)
+        link.command(oc.SET_MODE, oc.IDLE)
 
 
 def test_rejected_frames_do_not_feed_the_watchdog(link: oc.HostLink) -> None:
