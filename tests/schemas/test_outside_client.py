@@ -955,3 +955,46 @@ def _fake_mcu(
                 reply |= {"result": oc.OK, "value": value, "minimum": 0.0, "maximum": 4.3}
                 send(oc.PARAM_VALUE, reply)  # type: ignore[arg-type]
     return rx, frames
+
+
+def test_firmware_core_receiver_agrees_with_the_outside_one() -> None:
+    """Random host->MCU frames, valid and damaged, into the C core (in process) and into the
+    outside MCU-side receiver: the same rx_good, and the same rejects by cause."""
+    from skyhold.plant_emulator.fwcore import FirmwareCore
+
+    fw = FirmwareCore()
+    rng = random.Random(1819)
+    mine = oc.Receiver(oc.MCU)
+    stream = bytearray()
+    ids = [oc.TARGET, oc.COMMAND, oc.PARAM_GET, oc.PARAM_SET, oc.HEARTBEAT, oc.TIMESYNC]
+    for seq in range(3000):
+        msg_id = rng.choice([*ids, oc.TELEMETRY, oc.ACK, 0x7F])
+        size = oc.LAYOUTS[msg_id].size if msg_id in oc.LAYOUTS else 6
+        payload = bytearray(rng.randbytes(size))
+        if msg_id == oc.TARGET:
+            payload[14] = rng.choice((0, 1, 1, 2, 255))  # found
+        if msg_id == oc.HEARTBEAT:
+            payload[4] = rng.choice((0, 1, 2, 5))  # state: the host's is <= 1
+        if msg_id == oc.COMMAND:
+            payload[2] = rng.choice((0, 9, 200))  # codes the MCU answers UNKNOWN_COMMAND
+        if msg_id in (oc.PARAM_GET, oc.PARAM_SET):
+            payload[2:4] = struct.pack("<H", 999)  # unknown: nothing changes
+        raw = bytearray(oc.raw_frame(msg_id, seq, bytes(payload)))
+        damage = rng.random()
+        if damage < 0.05:
+            raw[rng.randrange(len(raw))] ^= 1 << rng.randrange(8)
+        elif damage < 0.08:
+            raw = bytearray(oc.raw_frame(msg_id, seq, bytes(payload[:-1])))
+        elif damage < 0.10:
+            raw = bytearray(oc.raw_frame(msg_id, seq, bytes(payload), version=1))
+        frame = oc.wire_frame(bytes(raw))
+        if rng.random() < 0.02:
+            frame = frame[:-1]  # lost delimiter
+        stream += frame
+    stream += b"\x01" * 80 + b"\x00" + b"\x09\x02\x00" + oc.wire_frame(b"\x02\x12\x05")
+    mine.feed(bytes(stream))
+    for i in range(0, len(stream), 61):
+        fw.feed(bytes(stream[i : i + 61]))
+        fw.drain()
+    assert fw.rx_good == mine.good and fw.rx_bad == sum(mine.bad.values())
+    assert fw.rx_errors == mine.bad and all(mine.bad.values())
