@@ -689,6 +689,18 @@ def test_target_checks_apply_to_found_targets_only(link: oc.HostLink) -> None:
         assert rejected(link, lambda: send(age_us=400_001)) == 1
         assert rejected(link, lambda: send(width=15, u=1.0, v=1.0)) == 1
         assert rejected(link, send) == 0
+        # the pinhole model at other frame sizes (binning floor(2592 / width), at least 1)
+        for w, h, u, v in (
+            (16, 16, 15.0, 0.0),
+            (8192, 8192, 4000.0, 4100.0),
+            (2592, 1944, 9.0, 1900.0),
+        ):
+            send(found=0)
+            send(u=u, v=v, width=w, height=h)
+            t = link.telemetry(1.0, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
+            ey, ep = oc.pixel_errors(u, v, w, h)
+            assert abs(t.fields["track_err_yaw"] - oc.to_count(ey, oc.TRACK_LSB)) <= 1, (w, h)
+            assert abs(t.fields["track_err_pitch"] - oc.to_count(ep, oc.TRACK_LSB)) <= 1, (w, h)
         # targets are checked and held in every mode; entering TRACK forgets the target
         assert link.command(oc.SET_MODE, oc.STABILISE).fields["result"] == oc.OK
         assert link.telemetry().fields["track_err_yaw"] != oc.NO_VALUE
