@@ -64,6 +64,7 @@ COMMAND_WIRE = "05 02 11 07 08 0f 02 01 cd cc cc 3d cd cc 4c be 28 19 1b 55 00"
 # Parameter ids (schemas/params.toml)
 P_FIRMWARE_VERSION, P_WATCHDOG_MS, P_TELEMETRY_DIVIDER = 1, 40, 44
 P_GYRO_AID, P_POT_COUNTS_PER_RAD, P_SECANT_COMP, P_RATE_CMD_MAX = 88, 60, 72, 32
+P_TARGET_TIMEOUT_MS = 42
 
 
 def h(text: str) -> bytes:
@@ -416,6 +417,8 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
         t = link.telemetry(1.0, lambda f: f.fields["mode"] == oc.TRACK)
         assert t.fields["track_err_yaw"] == oc.NO_VALUE
         link.telemetry(1.5, lambda f: faults(f, "TARGET_LOST"))
+        # held targets must not time out on a slow machine while the checks below run
+        assert link.param(P_TARGET_TIMEOUT_MS, 3000.0).fields["result"] == oc.OK
         # a target 10 px right and 6 px below centre at 640x480
         width, height = 640, 480
         u, v = (width - 1) / 2 + 10, (height - 1) / 2 + 6
@@ -482,6 +485,7 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
         link.heartbeats(0.25)
         link.command(oc.SET_MODE, oc.IDLE)
         link.param(P_GYRO_AID, 1.0)
+        link.param(P_TARGET_TIMEOUT_MS, 500.0)
 
 
 def test_rate_references_are_clamped_to_rate_cmd_max(link: oc.HostLink) -> None:
@@ -723,23 +727,27 @@ def test_jump_check_with_and_without_the_gyro_aid(link: oc.HostLink) -> None:
     wide = (u_of_yaw(-0.06), u_of_yaw(0.06))  # 0.12 rad apart
     assert link.command(oc.SET_MODE, oc.STABILISE).fields["result"] == oc.OK
     assert link.param(P_GYRO_AID, 0.0).fields["result"] == oc.OK
+    # a long target_timeout_ms: a slow machine cannot turn a jump into a loss; the losses
+    # below are explicit (found = 0), after which the next target is not jump-checked
+    assert link.param(P_TARGET_TIMEOUT_MS, 3000.0).fields["result"] == oc.OK
     try:
         # unaided, platform still: 0.12 rad > 0.02 + ~0 x (dt + age)
         assert rejected(link, lambda: send(u=wide[0])) == 0
         assert rejected(link, lambda: send(u=wide[1])) == 1
-        link.pump(0.6)  # target_timeout_ms: lost, the next one is not jump-checked
-        # unaided, platform at 0.5 rad/s for 0.25 s: 0.12 < 0.02 + 0.5 x 0.25
+        # unaided, platform at 0.5 rad/s for >= 0.25 s: 0.12 < 0.02 + 0.5 x 0.25
         assert link.command(oc.SET_RATE, a=0.5).fields["result"] == oc.OK
         link.pump(0.3)
+        send(found=0)
         assert rejected(link, lambda: send(u=wide[0])) == 0
         link.pump(0.13)
         assert rejected(link, lambda: send(u=wide[1])) == 0
-        link.pump(0.6)
-        # aided, platform at -0.5 rad/s: the same pixel 0.25 s later is a target that moved
-        # 0.125 rad against the gyro estimate: refused (the unaided rule would accept it)
+        # aided, platform at -0.5 rad/s: the same pixel >= 0.2 s later is a target that
+        # moved >= 0.1 rad against the gyro estimate: refused (the unaided rule would
+        # accept it: 0.5 dt < 0.02 + 0.5 (dt + age))
         assert link.param(P_GYRO_AID, 1.0).fields["result"] == oc.OK
         assert link.command(oc.SET_RATE, a=-0.5).fields["result"] == oc.OK
         link.pump(0.3)
+        send(found=0)
         assert rejected(link, send) == 0
         # the estimate is carried with the platform gyro: d(err)/dt = -rate_pz
         t1 = link.telemetry()
@@ -752,6 +760,7 @@ def test_jump_check_with_and_without_the_gyro_aid(link: oc.HostLink) -> None:
         assert rate < -0.4 and slope == pytest.approx(-rate, rel=0.1), (slope, rate)
         assert rejected(link, send) == 1
     finally:
+        link.param(P_TARGET_TIMEOUT_MS, 500.0)
         link.command(oc.SET_RATE, a=0.0)
         link.command(oc.SET_MODE, oc.IDLE)
         link.param(P_GYRO_AID, 1.0)
