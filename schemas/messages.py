@@ -252,7 +252,8 @@ class LinkStatus(BusMessage, frozen=True, kw_only=True):
         dict[str, int],
         Meta(
             description="Inputs refused or not published by the bridge, by 'source.reason' "
-            "(e.g. target.out_of_frame, command.rate_limited, telemetry.no_value) (count)"
+            "(e.g. target.out_of_frame, command.rate_limited, telemetry.no_value; received "
+            "frames rejected by the decoder, by cause: frame.crc, frame.overrun...) (count)"
         ),
     ] = {}
 

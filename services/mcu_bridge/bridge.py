@@ -54,6 +54,7 @@ from skyhold.schemas.serial_protocol import (
     AckResult,
     Command,
     CommandCode,
+    DecodeError,
     Fault,
     Frame,
     FrameDecoder,
@@ -289,13 +290,17 @@ class Bridge:
         return count
 
     def rejected_counts(self) -> dict[str, int]:
-        """A copy of :attr:`rejected`, with the target forwarder's refusals."""
+        """A copy of :attr:`rejected`, with the target forwarder's refusals and the received
+        frames the decoder rejected, by cause (``frame.crc``, ``frame.overrun``, ...)."""
         with self._rejected_lock:
             counts = dict(self.rejected)
         for reason, n in list(self.targets.rejected.items()):
             counts[f"target.{reason}"] = counts.get(f"target.{reason}", 0) + n
         if self.targets.stale:
             counts["target.stale_at_send"] = self.targets.stale
+        for cause, n in zip(DecodeError, list(self.stats.errors), strict=True):
+            if n:
+                counts[f"frame.{cause.name.lower()}"] = n
         return dict(sorted(counts.items()))
 
     # ------------------------------------------------------------------ port handling

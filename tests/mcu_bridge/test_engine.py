@@ -263,3 +263,20 @@ def test_loop_url_round_trips_frames() -> None:
     assert len(frames) == 3 and frames[0].message.mcu_time_us == 7  # type: ignore[union-attr]
     assert port.read_some(0.05) == b""
     port.close()
+
+
+def test_link_status_publishes_the_rejected_frames_by_cause() -> None:
+    # On loop:// the bridge reads its own frames back: its connect-time PARAM_GETs are a
+    # host->MCU id arriving at the host, so each is an unknown_id reject. LinkStatus must
+    # say so by cause (docs/serial-protocol.md, Counting), not only in the frames_bad total.
+    out = Collect()
+    bridge = Bridge(BridgeConfig(port="loop://", retry_min_s=0.05), out.sinks())
+    bridge.start()
+    try:
+        wait(lambda: bridge.link_status().frames_bad >= 3, 5, "the 3 limit reads looped back")
+        status = bridge.link_status()
+        by_cause = {k: n for k, n in status.rejected.items() if k.startswith("frame.")}
+        assert by_cause.get("frame.unknown_id", 0) >= 3, status.rejected
+        assert sum(by_cause.values()) == status.frames_bad
+    finally:
+        bridge.stop()
