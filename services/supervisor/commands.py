@@ -105,6 +105,8 @@ def calibrate_gyro(stamp_ns: int) -> m.CalibrateGyro:
 
 #: what to do about a BAD_STATE answer, for the commands the MCU accepts in IDLE only
 _IDLE_ONLY = {"save_params", "calibrate_gyro"}
+#: ... and for those it refuses in SAFE or while a fault is latched (docs/serial-protocol.md)
+_NOT_WHILE_FAULTED = {"set_mode", "set_position"}
 
 
 @dataclass(frozen=True)
@@ -147,6 +149,11 @@ def from_ack(unit: str, command: m.BusMessage, ack: m.CommandAck) -> Outcome:
     detail = f": {ack.message}" if ack.message else ""
     if tag in _IDLE_ONLY and ack.reason == "bad_state":
         detail = ": the MCU does this in idle only (run 'skyhold supervisor idle' first)"
+    elif tag in _NOT_WHILE_FAULTED and ack.reason == "bad_state":
+        detail += (
+            " (the MCU refuses this in SAFE or while a sensor/limit fault is latched: see "
+            "'skyhold supervisor status'; 'skyhold supervisor idle' clears the latch)"
+        )
     text = f"{unit}: {tag} rejected, {ack.reason} (code {ack.reason_code}){detail}"
     return Outcome(EXIT_REJECTED, text, record)
 

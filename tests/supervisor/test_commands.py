@@ -73,6 +73,7 @@ def test_position_in_degrees_and_reject_reason(
     assert rc == commands.EXIT_REJECTED
     err = capsys.readouterr().err
     assert "rejected" in err and "bad_state" in err and "motors off" in err
+    assert "fault is latched" in err and "supervisor idle' clears" in err  # what to do
     assert seen[0].yaw == pytest.approx(-math.pi / 4) and seen[0].pitch == pytest.approx(
         math.pi / 4
     )
