@@ -15,6 +15,7 @@ is one bad image of a folder: reported by path, skipped.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -31,6 +32,7 @@ from skyhold.vision_pi.synthetic_sky import SkyScene, background, render_on
 
 Vec3 = tuple[float, float, float]
 DEFAULT_SCENE = SkyScene()
+log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm")
 
 
@@ -245,10 +247,39 @@ def read_image(path: str | Path) -> NDArray[Any]:
     return np.asarray(image)
 
 
+#: the Pi ISP's tone curve for a linear response: (input, output) pairs, 16-bit
+LINEAR_GAMMA_CURVE = [0, 0, 65535, 65535]
+
+
+def linear_tuning(tuning: dict[str, Any]) -> list[str]:
+    """Make a libcamera Raspberry Pi tuning (a parsed tuning JSON, version 2: a list
+    of ``{"rpi.<algorithm>": {...}}`` under ``"algorithms"``) give a linear response,
+    in place: the contrast algorithm's gamma curve an identity and its adaptive
+    contrast enhancement off. The detector's limb models assume pixel values
+    proportional to the light (sRGB-like encoding moves a half Moon's centre 0.05-0.09
+    px and a crescent's 0.2-0.36 px, docs/vision.md). Returns what was changed (empty
+    if the tuning has no contrast algorithm: the ISP then applies no curve)."""
+    changed: list[str] = []
+    for algo in tuning.get("algorithms", []):
+        contrast = algo.get("rpi.contrast") if isinstance(algo, dict) else None
+        if isinstance(contrast, dict):
+            contrast["ce_enable"] = 0
+            contrast["gamma_curve"] = list(LINEAR_GAMMA_CURVE)
+            changed.append("rpi.contrast: identity gamma curve, no contrast enhancement")
+    return changed
+
+
 class Picamera2Camera:
     """The Raspberry Pi camera through picamera2 (only on a Pi). Frames are BGR
     (picamera2's "RGB888" is B, G, R in memory); capture time from the sensor time
-    stamp (CLOCK_BOOTTIME ns) mapped to the Unix epoch."""
+    stamp (CLOCK_BOOTTIME ns) mapped to the Unix epoch.
+
+    The ISP is asked for a linear response (:func:`linear_tuning` on the sensor's own
+    tuning file) and no sharpening (the ``Sharpness`` control 0): its default tone curve
+    and sharpening change the limb's profile that the detector measures (with both, an
+    independent renderer's half Moon at 640x480 was 0.19 px off against 0.07 px
+    linear). Where the tuning file cannot be loaded the default one is used, with a
+    warning in the log."""
 
     def __init__(
         self, mode: str = "2592x1944", frame_rate_hz: float = 30.0, exposure_s: float | None = None
@@ -268,8 +299,8 @@ class Picamera2Camera:
                 f"picamera2 is not installed (only on a Raspberry Pi): {exc}"
             ) from None
         try:
-            cam = Picamera2()
-            controls: dict[str, Any] = {"FrameRate": self.frame_rate_hz}
+            cam = Picamera2(tuning=self._linear_tuning(Picamera2))
+            controls: dict[str, Any] = {"FrameRate": self.frame_rate_hz, "Sharpness": 0.0}
             if self.exposure_s is not None:
                 controls.update(AeEnable=False, ExposureTime=int(self.exposure_s * 1e6))
             config = cam.create_video_configuration(
@@ -280,6 +311,19 @@ class Picamera2Camera:
         except Exception as exc:  # the library raises many types
             raise CameraError(f"cannot start the Pi camera: {exc}") from None
         self._cam = cam
+
+    def _linear_tuning(self, picamera2: Any) -> dict[str, Any] | None:
+        """The sensor's tuning made linear, or None (the default tuning) if it cannot
+        be read."""
+        try:
+            model = str(picamera2.global_camera_info()[0]["Model"])
+            tuning: dict[str, Any] = picamera2.load_tuning_file(f"{model}.json")
+        except Exception as exc:  # no camera listed, no file, bad JSON: many types
+            log.warning("Pi camera: default ISP tuning (gamma-encoded frames): %s", exc)
+            return None
+        changed = linear_tuning(tuning)
+        log.info("Pi camera: %s tuning, %s", model, "; ".join(changed) or "no tone curve")
+        return tuning
 
     def read(self) -> CapturedFrame:
         if self._cam is None:

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 import math
+import sys
+import types
 from pathlib import Path
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -18,6 +22,7 @@ from skyhold.vision_pi.cameras import (
     Picamera2Camera,
     SyntheticCamera,
     UnreadableFrame,
+    linear_tuning,
     open_camera_spec,
     yaw_pitch_direction,
 )
@@ -118,3 +123,91 @@ def test_video_file_camera(tmp_path: Path) -> None:
 def test_bad_camera_spec() -> None:
     with pytest.raises(ValueError, match="unknown camera"):
         open_camera_spec("webcam", model=CameraModel())
+
+
+def _ov5647_like_tuning() -> dict[str, Any]:
+    """The shape of a libcamera Raspberry Pi tuning file (version 2), abridged."""
+    return {
+        "version": 2.0,
+        "target": "bcm2835",
+        "algorithms": [
+            {"rpi.black_level": {"black_level": 1024}},
+            {"rpi.contrast": {"ce_enable": 1, "gamma_curve": [0, 0, 1024, 5040, 65535, 65535]}},
+            {"rpi.sharpen": {}},
+        ],
+    }
+
+
+def test_linear_tuning_makes_the_tone_curve_an_identity() -> None:
+    tuning = _ov5647_like_tuning()
+    changed = linear_tuning(tuning)
+    contrast = tuning["algorithms"][1]["rpi.contrast"]
+    assert contrast == {"ce_enable": 0, "gamma_curve": [0, 0, 65535, 65535]}
+    assert len(changed) == 1 and tuning["algorithms"][0] == {
+        "rpi.black_level": {"black_level": 1024}
+    }
+    assert linear_tuning({"version": 2.0, "algorithms": [{"rpi.agc": {}}]}) == []
+
+
+class _FakePicamera2:
+    """Stands in for picamera2.Picamera2 (the Pi camera cannot run here): records the
+    tuning and controls it is given."""
+
+    made: ClassVar[list[_FakePicamera2]] = []
+    tuning_files: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    def __init__(self, tuning: dict[str, Any] | None = None) -> None:
+        self.tuning = tuning
+        self.controls: dict[str, Any] = {}
+        _FakePicamera2.made.append(self)
+
+    @staticmethod
+    def global_camera_info() -> list[dict[str, Any]]:
+        return [{"Model": "ov5647", "Num": 0}]
+
+    @staticmethod
+    def load_tuning_file(name: str) -> dict[str, Any]:
+        if name not in _FakePicamera2.tuning_files:
+            raise RuntimeError(f"Tuning file {name} not found")
+        return _FakePicamera2.tuning_files[name]
+
+    def create_video_configuration(self, **kw: Any) -> dict[str, Any]:
+        self.controls = dict(kw["controls"])
+        return kw
+
+    def configure(self, config: dict[str, Any]) -> None:
+        pass
+
+    def start(self) -> None:
+        pass
+
+
+@pytest.fixture
+def fake_picamera2(monkeypatch: pytest.MonkeyPatch) -> type[_FakePicamera2]:
+    module = types.ModuleType("picamera2")
+    module.Picamera2 = _FakePicamera2  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "picamera2", module)
+    _FakePicamera2.made = []
+    _FakePicamera2.tuning_files = {"ov5647.json": _ov5647_like_tuning()}
+    return _FakePicamera2
+
+
+def test_the_pi_camera_asks_for_a_linear_response_and_no_sharpening(
+    fake_picamera2: type[_FakePicamera2],
+) -> None:
+    Picamera2Camera("640x480", 30.0).open()
+    (cam,) = fake_picamera2.made
+    assert cam.tuning is not None
+    assert cam.tuning["algorithms"][1]["rpi.contrast"]["gamma_curve"] == [0, 0, 65535, 65535]
+    assert cam.controls["Sharpness"] == 0.0 and cam.controls["FrameRate"] == 30.0
+
+
+def test_the_pi_camera_opens_on_the_default_tuning_if_its_file_is_missing(
+    fake_picamera2: type[_FakePicamera2], caplog: pytest.LogCaptureFixture
+) -> None:
+    fake_picamera2.tuning_files = {}
+    with caplog.at_level(logging.WARNING):
+        Picamera2Camera("640x480").open()
+    (cam,) = fake_picamera2.made
+    assert cam.tuning is None and cam.controls["Sharpness"] == 0.0
+    assert "default ISP tuning (gamma-encoded frames)" in caplog.text
