@@ -1,0 +1,160 @@
+"""The detector on frames of the independent renderer (tests/vision_pi/render_indep.py):
+worst centre error, refusals and the bias along the Sun's direction per phase x mode x
+switch.
+
+``PYTHONPATH=. .venv/bin/python -m tests.vision_pi.indep [--frames N] [--modes M,..]
+[--cases C,..] [--tracker]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from skyhold.vision_pi.detector import DetectorConfig, detect
+from skyhold.vision_pi.tracker import Tracker
+
+from .render_indep import Switches, Truth, render
+
+MODES = ("640x480", "1296x972", "2592x1944")
+PHASES = {"full": 0.0, "gibbous": 45.0, "half": 90.0, "crescent": 130.0}
+BOUND = {"full": 0.1, "gibbous": 0.3, "half": 0.3, "crescent": 1.0}
+BASE = Switches()
+#: the cases: one switch each on the linear Lommel-Seeliger baseline, then stacks
+CASES: dict[str, Switches] = {
+    "baseline": BASE,
+    "gamma": replace(BASE, gamma=True),
+    "sharpen": replace(BASE, sharpen=True),
+    "gamma+sharpen": replace(BASE, gamma=True, sharpen=True),
+    "maria": replace(BASE, maria=True),
+    "rays": replace(BASE, rays=True),
+    "seeing": replace(BASE, psf="seeing"),
+    "defocus": replace(BASE, psf="defocus"),
+    "hapke": replace(BASE, photometry="hapke"),
+    "jpeg": replace(BASE, jpeg=True),
+    "colour": replace(BASE, colour=True),
+    "raw10": replace(BASE, depth="10"),
+    "raw16": replace(BASE, depth="16"),
+    "gradient": replace(BASE, gradient=True),
+    "planet": replace(BASE, planet=True),
+    "cloud": replace(BASE, cloud=True),
+    "pi_isp": replace(
+        BASE, gamma=True, sharpen=True, jpeg=False, colour=True, maria=True, rays=True, psf="seeing"
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Result:
+    """One frame: centre error (px; inf when refused), the error along the Sun's
+    image direction (px; + towards the bright limb), radius error (px), reason, method."""
+
+    err: float
+    along: float
+    dr: float
+    reason: str
+    method: str
+
+
+def seed_of(*parts: str | int) -> int:
+    """A deterministic seed from the case's names."""
+    return sum((k + 1) * ord(c) for k, c in enumerate("/".join(map(str, parts)))) * 7919
+
+
+def measure(frame: np.ndarray, truth: Truth, config: DetectorConfig | None = None) -> Result:
+    """``detect()`` on the whole frame against the truth."""
+    det = detect(frame, config) if config is not None else detect(frame)
+    if not det.found:
+        return Result(math.inf, math.nan, math.nan, str(det.reason), det.method)
+    du, dv = det.u - truth.u, det.v - truth.v
+    along = du * math.cos(truth.bright_pa) - dv * math.sin(truth.bright_pa)
+    return Result(math.hypot(du, dv), along, det.radius - truth.radius, "ok", det.method)
+
+
+def run_case(
+    mode: str, phase: str, case: str, n: int, config: DetectorConfig | None = None
+) -> list[Result]:
+    """``n`` frames of one case."""
+    out = []
+    for i in range(n):
+        frame, truth = render(mode, PHASES[phase], CASES[case], seed_of(mode, phase, case, i))
+        out.append(measure(frame, truth, config))
+    return out
+
+
+def summary(res: list[Result], bound: float) -> str:
+    """worst / mean along-Sun bias / refusals as one table cell."""
+    found = [r for r in res if r.reason == "ok"]
+    worst = max((r.err for r in found), default=math.nan)
+    mark = "!!" if worst > 3 * bound else ("! " if worst > bound else "  ")
+    along = float(np.mean([r.along for r in found])) if found else math.nan
+    dr = float(np.mean([r.dr for r in found])) if found else math.nan
+    refused = Counter(r.reason for r in res if r.reason != "ok")
+    methods = Counter(r.method for r in found)
+    ref = " ".join(f"{k}:{v}" for k, v in refused.items())
+    meth = ",".join(sorted(methods))
+    return f"{worst:7.3f}{mark} b{along:+6.3f} dr{dr:+6.2f} {len(found)}/{len(res)} {meth} {ref}"
+
+
+def tracker_run(mode: str, phase: str, case: str, n: int = 10) -> list[float]:
+    """A :class:`Tracker` on ``n`` frames of one scene drifting 0.3 px a frame."""
+    tr = Tracker()
+    errs = []
+    base_seed = seed_of("track", mode, phase, case)
+    _, t0 = render(mode, PHASES[phase], CASES[case], base_seed)
+    for i in range(n):
+        c = (t0.u + 0.3 * i, t0.v - 0.2 * i)
+        frame, truth = render(
+            mode,
+            PHASES[phase],
+            CASES[case],
+            base_seed + 1 + i,
+            radius_scale=t0.radius / _nominal(mode),
+            centre=c,
+            bright_pa=t0.bright_pa,
+        )
+        det = tr.process(frame)
+        errs.append(math.hypot(det.u - truth.u, det.v - truth.v) if det.found else math.inf)
+    return errs
+
+
+def _nominal(mode: str) -> float:
+    from skyhold.camera_model import CameraModel
+
+    return CameraModel.for_mode(mode).moon_radius_px
+
+
+def main() -> int:
+    """Print the table."""
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=4)
+    ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--phases", default=",".join(PHASES))
+    ap.add_argument("--tracker", action="store_true", help="Tracker runs instead of detect()")
+    a = ap.parse_args()
+    for mode in a.modes.split(","):
+        n = a.frames if mode != "2592x1944" else max(2, a.frames // 2)
+        for case in a.cases.split(","):
+            for phase in a.phases.split(","):
+                t = time.perf_counter()
+                if a.tracker:
+                    errs = tracker_run(mode, phase, case)
+                    found = [e for e in errs if math.isfinite(e)]
+                    cell = (
+                        f"worst {max(found, default=math.nan):.3f} found {len(found)}/{len(errs)}"
+                    )
+                else:
+                    cell = summary(run_case(mode, phase, case, n), BOUND[phase])
+                dt = time.perf_counter() - t
+                print(f"{mode:9} {case:14} {phase:8} {cell}  ({dt:.1f}s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
