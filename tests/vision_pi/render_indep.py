@@ -130,9 +130,10 @@ def albedo(n: FloatArray, sw: Switches, rng: np.random.Generator) -> FloatArray:
     a = np.ones(n.shape[:-1])
     if sw.maria:
         ratio = rng.uniform(0.45, 0.6)
-        f = _field(n, rng, 40, 1.5, 5.0)
+        # large basins with ragged shores: a low band plus a weaker higher band
+        f = _field(n, rng, 40, 1.5, 5.0) + 0.4 * _field(n, rng, 40, 6.0, 14.0)
         t = rng.uniform(0.3, 0.6)  # ~27-38 % of the sphere in maria
-        m = 1.0 / (1.0 + np.exp(-(f - t) / 0.08))
+        m = 1.0 / (1.0 + np.exp(-(f - t) / 0.1))
         a = a * (1.0 - (1.0 - ratio) * m)
     if sw.rays:
         a = a * (1.0 + 0.05 * _field(n, rng, 60, 20.0, 60.0)) + _craters(n, rng)
