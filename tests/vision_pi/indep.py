@@ -42,7 +42,9 @@ CASES: dict[str, Switches] = {
     "raw16": replace(BASE, depth="16"),
     "gradient": replace(BASE, gradient=True),
     "planet": replace(BASE, planet=True),
-    "cloud": replace(BASE, cloud=True),
+    "cloud": replace(BASE, cloud="thin"),
+    "aureole_near": replace(BASE, cloud="near"),
+    "aureole_dense": replace(BASE, cloud="dense"),
     "pi_isp": replace(
         BASE, gamma=True, sharpen=True, jpeg=False, colour=True, maria=True, rays=True, psf="seeing"
     ),

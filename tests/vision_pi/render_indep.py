@@ -60,7 +60,9 @@ class Switches:
         depth: ``"8"``, ``"10"`` (raw 0-1023 in uint16) or ``"16"`` (raw 10-bit x 64).
         gradient: a sky gradient (0.5-1.5 x the sky level across the frame).
         planet: a planet of 0.5-1 x the full-scale level 1.3-2.2 radii from the centre.
-        cloud: thin cloud: 0.6-0.9 transmission with 10 % variation, an aureole.
+        cloud: ``""`` none, ``"thin"`` (an aureole 0.5-1.5 deg wide with 5-30 % of
+            the flux), ``"near"`` (0.08-0.2 deg wide, 5-15 %) or ``"dense"`` (0.08-0.2
+            deg, 30-60 %); 0.6-0.9 transmission.
         noise: photon and read noise.
     """
 
@@ -75,7 +77,7 @@ class Switches:
     depth: str = "8"
     gradient: bool = False
     planet: bool = False
-    cloud: bool = False
+    cloud: str = ""
     noise: bool = True
 
 
@@ -252,9 +254,9 @@ def render(
     pa = bright_pa if bright_pa is not None else rng.uniform(0.0, 2.0 * math.pi)
     kernel, draws = psf_kernel(sw.psf, 1.0 / binning, ss, rng)
     khalf = kernel.shape[0] // 2
-    margin = math.ceil(khalf / ss + 3 + (2.5 * radius if sw.cloud else 0))
+    margin = math.ceil(khalf / ss + 3)
     if centre is None:
-        edge = radius + margin + 4 if not sw.cloud else radius + 8
+        edge = radius + margin + 4
         cu = rng.uniform(edge, width - 1 - edge)
         cv_ = rng.uniform(edge, height - 1 - edge)
     else:
@@ -301,6 +303,12 @@ def render(
         ph, pw = rad.shape[0] + 2 * khalf, rad.shape[1] + 2 * khalf
         fr = np.fft.rfft2(rad, s=(ph, pw))
         fk = np.fft.rfft2(kernel, s=(ph, pw))
+        # move the PSF's centroid onto its middle (sub-pixel, by the Fourier shift
+        # theorem): seeing's image motion is not a centre error the detector can see
+        yk, xk = np.mgrid[-khalf : khalf + 1, -khalf : khalf + 1]
+        cy, cx = float((kernel * yk).sum()), float((kernel * xk).sum())
+        fy, fx = np.fft.fftfreq(ph)[:, None], np.fft.rfftfreq(pw)[None, :]
+        fk = fk * np.exp(2j * math.pi * (fy * cy + fx * cx))
         img = np.fft.irfft2(fr * fk, s=(ph, pw))[
             khalf : khalf + rad.shape[0], khalf : khalf + rad.shape[1]
         ]
@@ -316,16 +324,26 @@ def render(
     draws |= {"exposure": exposure, "sky": sky_frac, "radius_scale": rs}
     signal = moon * exposure
     if sw.cloud:
-        t = rng.uniform(0.6, 0.9)
+        # thin cloud: a fraction of the Moon's flux scattered forward into an aureole
+        # (Gaussian, flux kept; ``"thin"``: ice crystals, 0.5-1.5 deg wide; ``"near"``:
+        # a narrow wing, 0.08-0.2 deg, as dew or dust on the lens; ``"dense"``: that wing
+        # with 30-60 % of the flux), the rest attenuated
+        # by a transmission varying 10 % over 300-900 px
+        span = {"thin": (0.05, 0.3), "near": (0.05, 0.15), "dense": (0.3, 0.6)}[sw.cloud]
+        frac = rng.uniform(*span)
+        width_r = rng.uniform(2.0, 6.0) if sw.cloud == "thin" else rng.uniform(0.3, 0.8)
+        t = rng.uniform(0.6, 0.9) * (1.0 - frac)
         yy, xx = np.mgrid[0:height, 0:width]
         trans = t * (
             1.0
             + 0.1 * np.sin(2 * math.pi * (xx / rng.uniform(300, 900) + yy / rng.uniform(300, 900)))
         )
-        aureole = cv2.GaussianBlur(signal, (0, 0), rng.uniform(0.3, 0.8) * radius)
-        signal = (
-            trans * signal + rng.uniform(0.05, 0.15) * aureole / max(aureole.max(), 1e-9) * exposure
-        )
+        # the aureole on a 4x coarser grid (it is smooth), flux-conserving
+        small = cv2.resize(signal, (width // 4, height // 4), interpolation=cv2.INTER_AREA)
+        small = cv2.GaussianBlur(small, (0, 0), width_r * radius / 4.0)
+        aureole = cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
+        signal = trans * signal + frac * t * aureole
+        draws |= {"aureole_frac": frac, "aureole_width_r": width_r}
         draws |= {"transmission": t}
     sky = np.full((height, width), sky_frac)
     if sw.gradient:

@@ -1,0 +1,95 @@
+"""The independent renderer's truth, and the detector on its frames (session 18, issue 14).
+
+The renderer (tests/vision_pi/render_indep.py) was written from physics without reading
+our own two: its truth is checked against OpenCV's moments on a uniform disc, and its PSFs
+keep the centroid. The detector's cases (one switch each on a linear Lommel-Seeliger
+baseline) are held to the issue's bounds on every frame; a case out of bound is a strict
+xfail naming the worst error measured (``python -m tests.vision_pi.indep`` prints the
+table with more frames).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skyhold.vision_pi.detector import Reason, detect
+
+from .indep import BOUND, PHASES, run_case
+from .render_indep import Switches, moments_centre, reflectance, render, truth_check
+from .robustness_cases import case_params
+
+MODES = ("640x480", "1296x972", "2592x1944")
+FRAMES = {"640x480": 4, "1296x972": 3, "2592x1944": 2}
+KINDS = ("baseline", "gamma", "sharpen", "maria", "rays", "seeing", "hapke", "jpeg", "cloud")
+#: cases out of bound: the worst error (px) measured on the test's own frames
+NOT_MET: dict[tuple[str, str, str], float] = {}
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_truth_is_the_moments_centre_of_a_uniform_disc(mode: str) -> None:
+    """Anti-aliased limb (8x8 samples a px): OpenCV's moments within 0.01 px."""
+    for seed in range(3):
+        assert truth_check(mode, seed) < 0.01
+
+
+@pytest.mark.parametrize("psf", ["gauss", "defocus", "seeing"])
+def test_psfs_keep_the_centroid(psf: str) -> None:
+    """A blurred uniform disc keeps its moments centre (seeing's image motion is removed)."""
+    sw = Switches(photometry="uniform", psf=psf, noise=False, depth="10")
+    for seed in range(3):
+        frame, t = render("1296x972", 0.0, sw, seed)
+        f = frame.astype(np.float64) - np.median(frame)
+        u, v = moments_centre(np.where(f > 0, f, 0.0))
+        assert math.hypot(u - t.u, v - t.v) < 0.01
+
+
+def test_lommel_seeliger_full_moon_is_flat_and_hapke_darkens_the_limb_a_little() -> None:
+    mu = np.array([1.0, 0.5, 0.05])
+    ls = reflectance(mu, mu, 0.0, "lommel")
+    assert np.allclose(ls, ls[0])
+    hk = reflectance(mu, mu, 0.0, "hapke")
+    assert 0.85 < hk[-1] / hk[0] < 0.98
+
+
+def test_srgb_frame_is_brighter_and_same_geometry() -> None:
+    """The gamma switch changes only the levels: same truth, brighter sky and limb."""
+    lin, t1 = render("640x480", 90.0, Switches(noise=False), 5)
+    gam, t2 = render("640x480", 90.0, Switches(noise=False, gamma=True), 5)
+    assert (t1.u, t1.v, t1.radius) == (t2.u, t2.v, t2.radius)
+    assert np.median(gam) > 2 * np.median(lin)
+
+
+def test_left_aligned_10_bit_frame_is_refused_as_saturated() -> None:
+    """10-bit data scaled to 16 bits (x64) with the default ``bit_depth=10``: every Moon
+    px lies above 1023, the frame is refused as saturated, not measured wrong."""
+    frame, _ = render("1296x972", 0.0, Switches(depth="16"), 3)
+    det = detect(frame)
+    assert not det.found and det.reason is Reason.SATURATED
+
+
+CASES = case_params(KINDS, list(PHASES), MODES, BOUND, NOT_MET)
+
+
+@pytest.mark.parametrize("mode,kind,phase", CASES)
+def test_case_within_bound_on_every_frame(mode: str, kind: str, phase: str) -> None:
+    res = run_case(mode, phase, kind, FRAMES[mode])
+    errs = [r.err for r in res]
+    assert max(errs) <= BOUND[phase], errs
+
+
+def main() -> int:
+    """The worst error of every test case on the test's own frames (for NOT_MET)."""
+    for kind in KINDS:
+        for phase in PHASES:
+            for mode in MODES:
+                worst = max(r.err for r in run_case(mode, phase, kind, FRAMES[mode]))
+                flag = "" if worst <= BOUND[phase] else "  NOT MET"
+                print(f'    ("{kind}", "{phase}", "{mode}"): {worst:.3f},{flag}', flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
