@@ -756,6 +756,8 @@ def _lit_limb_circle(
             if not off > max(0.05, 0.003 * r):
                 break
             theta = math.atan2(centroid[1] - cv, centroid[0] - cu)
+            if cfg.lit_direction_check:
+                theta = _lit_side(theta, pts, edges, (cu, cv))
             ang = position_angles(pts, (cu, cv), theta)
             arc = pts[np.abs(ang) < math.radians(cfg.limb_half_arc_deg)]
             if arc.shape[0] < 8:
@@ -798,6 +800,27 @@ def _lit_limb_circle(
                 n_limb, limb_pts = int(sel.sum()), arc_pts[sel]
                 step_ramp_circle = True
     return _Limb(cu, cv, r, n_limb, limb_pts), theta, method, step_ramp_circle
+
+
+def _lit_side(theta: float, pts: FloatArray, edges: Edges, centre: tuple[float, float]) -> float:
+    """The lit direction ``theta`` (rad), or the edges' bright side where it points
+    more than 90 deg away from it: the direction from ``centre`` of the edge points
+    weighted by their inside level above the median (the lit limb's inside is bright,
+    the terminator's falls to the sky). A circle between limb and terminator can have
+    its centre beyond the lit centroid and flip the centroid's direction (JPEG blocks on
+    a 45 deg gibbous Moon at 640x480: 7.5 px off, session 18)."""
+    if len(edges) != pts.shape[0] or len(edges) < 8:
+        return theta
+    dx, dy = pts[:, 0] - centre[0], pts[:, 1] - centre[1]
+    d = np.maximum(np.hypot(dx, dy), 1e-9)
+    w = np.maximum(edges.inner - float(np.median(edges.inner)), 0.0)
+    su, sv = float((w * dx / d).sum()), float((w * dy / d).sum())
+    if su == 0.0 and sv == 0.0:
+        return theta
+    bright = math.atan2(sv, su)
+    if abs((theta - bright + math.pi) % (2.0 * math.pi) - math.pi) > 0.5 * math.pi:
+        return bright
+    return theta
 
 
 def _phase_bias_circle(

@@ -30,6 +30,9 @@ class DetectorConfig:
             ``"moments"``.
         limb_half_arc_deg: for a partial Moon, the fit uses edge points within this angle
             of the lit limb's direction (90 deg = cusp to cusp).
+        lit_direction_check: a partial Moon's lit direction (from its centroid) more
+            than 90 deg from the edges' bright side (the edge points weighted by their
+            inside level) is replaced by that side (False: as before session 18).
         limb_model: for a partial Moon, refine the limb circle by
             :func:`~skyhold.vision_pi.limb_model.fit_limb_model` (False: the limb circle fit only,
             ``--limb-fit fast``).
@@ -200,6 +203,7 @@ class DetectorConfig:
     step_ramp_recheck_px: float = 0.25
     step_ramp_recheck_passes: int = 3
     limb_half_arc_deg: float = 50.0
+    lit_direction_check: bool = True
     limb_model: bool = True
     phase_bias: bool = True
     limb_model_half_arc_deg: float = 60.0

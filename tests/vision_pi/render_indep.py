@@ -145,7 +145,7 @@ def albedo(n: FloatArray, sw: Switches, rng: np.random.Generator) -> FloatArray:
 def _h(x: FloatArray, w: float) -> FloatArray:
     """Chandrasekhar's H function, Hapke's approximation."""
     g = math.sqrt(1.0 - w)
-    return (1.0 + 2.0 * x) / (1.0 + 2.0 * g * x)  # type: ignore[no-any-return]
+    return (1.0 + 2.0 * x) / (1.0 + 2.0 * g * x)
 
 
 def reflectance(mu0: FloatArray, mu: FloatArray, phase: float, law: str) -> FloatArray:
@@ -157,15 +157,15 @@ def reflectance(mu0: FloatArray, mu: FloatArray, phase: float, law: str) -> Floa
     if law == "lommel":
         # a backscattering phase function with an opposition surge: a per-frame scale
         f = math.exp(-phase / 0.6) * 0.4 + 0.6 * (1.0 - phase / math.pi) ** 2
-        return np.where(lit, ls * f, 0.0)  # type: ignore[no-any-return]
+        return np.where(lit, ls * f, 0.0)
     if law == "hapke":
         w, b0, h = 0.25, 1.0, 0.06  # single-scattering albedo, surge amplitude, width
         surge = b0 / (1.0 + math.tan(phase / 2.0) / h)
         p = 1.0 + 0.5 * math.cos(phase)  # a backscattering single-particle function
         r = ls * ((1.0 + surge) * p + _h(m0, w) * _h(mu, w) - 1.0)
-        return np.where(lit, r, 0.0)  # type: ignore[no-any-return]
+        return np.where(lit, r, 0.0)
     if law == "uniform":
-        return np.where(lit, 1.0, 0.0)  # type: ignore[no-any-return]
+        return np.where(lit, 1.0, 0.0)
     raise ValueError(law)
 
 
@@ -230,7 +230,7 @@ def psf_kernel(
 def _encode_srgb(x: FloatArray) -> FloatArray:
     """sRGB transfer function on [0, 1]."""
     x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1.0 / 2.4) - 0.055)  # type: ignore[no-any-return]
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1.0 / 2.4) - 0.055)
 
 
 def render(

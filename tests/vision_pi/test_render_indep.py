@@ -15,9 +15,9 @@ import math
 import numpy as np
 import pytest
 
-from skyhold.vision_pi.detector import Reason, detect
+from skyhold.vision_pi.detector import DetectorConfig, Reason, detect
 
-from .indep import BOUND, PHASES, run_case
+from .indep import BOUND, PHASES, run_case, seed_of
 from .render_indep import Switches, moments_centre, reflectance, render, truth_check
 from .robustness_cases import case_params
 
@@ -68,6 +68,20 @@ def test_left_aligned_10_bit_frame_is_refused_as_saturated() -> None:
     frame, _ = render("1296x972", 0.0, Switches(depth="16"), 3)
     det = detect(frame)
     assert not det.found and det.reason is Reason.SATURATED
+
+
+def test_jpeg_gibbous_lit_direction_is_the_bright_side() -> None:
+    """The minimal frames of the JPEG failure (640x480, 45 deg): a circle between limb
+    and terminator put the lit direction 179 deg off, 7.3-7.8 px; the edges' bright side
+    (``lit_direction_check``) keeps them in bound."""
+    for i in (1, 3):
+        frame, t = render(
+            "640x480", 45.0, Switches(jpeg=True), seed_of("640x480", "gibbous", "jpeg", i)
+        )
+        fixed = detect(frame)
+        assert math.hypot(fixed.u - t.u, fixed.v - t.v) <= BOUND["gibbous"]
+        old = detect(frame, DetectorConfig(lit_direction_check=False))
+        assert math.hypot(old.u - t.u, old.v - t.v) > 3.0
 
 
 CASES = case_params(KINDS, list(PHASES), MODES, BOUND, NOT_MET)
