@@ -720,6 +720,9 @@ def _lit_limb_circle(
     # the lit part of any phase spans the disc's diameter along the cusps' line (less
     # only where thin cusps fall below the threshold): no circle may be wider
     r_max = 0.5 * max(cand.w, cand.h) + 2.0 + 2.0 * blur
+    # nor may it be narrower than the lit part's enclosing circle: such a first circle
+    # runs between limb and terminator (``lit_direction_check``)
+    narrow = cfg.lit_direction_check and r < cfg.lit_check_enclosing * enclosing[2]
     if full and cfg.method != "moments" and step_ramp:
         # the disc: a Tukey-weighted circle through all the step + ramp limb points,
         # each also weighted by its squared step height (inverse variance; a mare at
@@ -756,7 +759,7 @@ def _lit_limb_circle(
             if not off > max(0.05, 0.003 * r):
                 break
             theta = math.atan2(centroid[1] - cv, centroid[0] - cu)
-            if cfg.lit_direction_check:
+            if narrow:
                 theta = _lit_side(theta, pts, edges, (cu, cv))
             ang = position_angles(pts, (cu, cv), theta)
             arc = pts[np.abs(ang) < math.radians(cfg.limb_half_arc_deg)]

@@ -32,7 +32,13 @@ class DetectorConfig:
             of the lit limb's direction (90 deg = cusp to cusp).
         lit_direction_check: a partial Moon's lit direction (from its centroid) more
             than 90 deg from the edges' bright side (the edge points weighted by their
-            inside level) is replaced by that side (False: as before session 18).
+            inside level) is replaced by that side (False: as before session 18), where
+            the circle is narrower than ``lit_check_enclosing`` of the lit part's
+            enclosing circle (the lit part of any phase spans the disc's diameter
+            through the cusps: a narrower circle runs between limb and terminator).
+            Off: it mends JPEG's flipped gibbous Moons at 640x480 (7.3-7.8 px -> 0.04-
+            0.06) but flips a good frame under a dense aureole (0.22 -> 14.9 px), whose
+            edges lie on the glow (docs/vision.md, session 18, branch ``indep``).
         limb_model: for a partial Moon, refine the limb circle by
             :func:`~skyhold.vision_pi.limb_model.fit_limb_model` (False: the limb circle fit only,
             ``--limb-fit fast``).
@@ -203,7 +209,8 @@ class DetectorConfig:
     step_ramp_recheck_px: float = 0.25
     step_ramp_recheck_passes: int = 3
     limb_half_arc_deg: float = 50.0
-    lit_direction_check: bool = True
+    lit_direction_check: bool = False
+    lit_check_enclosing: float = 0.95
     limb_model: bool = True
     phase_bias: bool = True
     limb_model_half_arc_deg: float = 60.0

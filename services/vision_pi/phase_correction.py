@@ -149,6 +149,9 @@ def _phase_corrected_circle(
         if shape_free is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
             d = shape_free
             cov = (d.a + d.b - 1.0 / 12.0, d.c, d.a - d.b - 1.0 / 12.0)
+            if max(cov[0], cov[2]) <= 0.0:
+                cov = None  # sharper than the pixel both ways: no shape to model (was
+                # a ValueError in the margin's sqrt, session 18's dense aureole)
     if lit is not None and not phase_known:
         # the phase from the lit area, through the same threshold on the model: the
         # threshold's cut of the blurred limb and of the terminator's shading moves

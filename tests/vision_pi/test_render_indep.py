@@ -70,18 +70,40 @@ def test_left_aligned_10_bit_frame_is_refused_as_saturated() -> None:
     assert not det.found and det.reason is Reason.SATURATED
 
 
-def test_jpeg_gibbous_lit_direction_is_the_bright_side() -> None:
-    """The minimal frames of the JPEG failure (640x480, 45 deg): a circle between limb
-    and terminator put the lit direction 179 deg off, 7.3-7.8 px; the edges' bright side
-    (``lit_direction_check``) keeps them in bound."""
+def _jpeg_gibbous(i: int) -> tuple[np.ndarray, float, float]:
+    frame, t = render(
+        "640x480", 45.0, Switches(jpeg=True), seed_of("640x480", "gibbous", "jpeg", i)
+    )
+    return frame, t.u, t.v
+
+
+@pytest.mark.xfail(strict=True, reason="measured 7.751 / 7.348 px: the lit direction 179 deg off")
+def test_jpeg_gibbous_in_bound_with_the_default_config() -> None:
+    """The minimal frames of the JPEG failure (640x480, 45 deg, q85): a first circle 10 %
+    narrower than the lit part's enclosing one, between limb and terminator, puts the
+    lit direction on the dark side and the phase-bias correction doubles the error."""
     for i in (1, 3):
-        frame, t = render(
-            "640x480", 45.0, Switches(jpeg=True), seed_of("640x480", "gibbous", "jpeg", i)
-        )
-        fixed = detect(frame)
-        assert math.hypot(fixed.u - t.u, fixed.v - t.v) <= BOUND["gibbous"]
-        old = detect(frame, DetectorConfig(lit_direction_check=False))
-        assert math.hypot(old.u - t.u, old.v - t.v) > 3.0
+        frame, u, v = _jpeg_gibbous(i)
+        det = detect(frame)
+        assert math.hypot(det.u - u, det.v - v) <= BOUND["gibbous"]
+
+
+def test_jpeg_gibbous_in_bound_with_the_lit_direction_check() -> None:
+    """``lit_direction_check`` (off by default: a dense aureole's frames get worse)."""
+    cfg = DetectorConfig(lit_direction_check=True)
+    for i in (1, 3):
+        frame, u, v = _jpeg_gibbous(i)
+        det = detect(frame, cfg)
+        assert math.hypot(det.u - u, det.v - v) <= BOUND["gibbous"]
+
+
+def test_a_psf_sharper_than_the_pixel_both_ways_does_not_raise() -> None:
+    """The dense-aureole frame whose directional blur fell below the pixel's 1/12 px^2
+    on both axes (a ValueError in the phase correction before session 18)."""
+    sw = Switches(cloud="dense")
+    frame, _ = render("1296x972", 45.0, sw, seed_of("1296x972", "gibbous", "aureole_dense", 5))
+    det = detect(frame, DetectorConfig(lit_direction_check=True))
+    assert det.found  # 21.7 px off (the glow's edge), but no exception
 
 
 CASES = case_params(KINDS, list(PHASES), MODES, BOUND, NOT_MET)
