@@ -3,7 +3,7 @@ worst centre error, refusals and the bias along the Sun's direction per phase x 
 switch.
 
 ``PYTHONPATH=. .venv/bin/python -m tests.vision_pi.indep [--frames N] [--modes M,..]
-[--cases C,..] [--tracker]``
+[--cases C,..] [--phases P,..] [--tracker] [--lit-check]`` (2592x1944: half the frames)
 """
 
 from __future__ import annotations
@@ -139,7 +139,11 @@ def main() -> int:
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--phases", default=",".join(PHASES))
     ap.add_argument("--tracker", action="store_true", help="Tracker runs instead of detect()")
+    ap.add_argument(
+        "--lit-check", action="store_true", help="DetectorConfig(lit_direction_check=True)"
+    )
     a = ap.parse_args()
+    config = DetectorConfig(lit_direction_check=True) if a.lit_check else None
     for mode in a.modes.split(","):
         n = a.frames if mode != "2592x1944" else max(2, a.frames // 2)
         for case in a.cases.split(","):
@@ -152,7 +156,7 @@ def main() -> int:
                         f"worst {max(found, default=math.nan):.3f} found {len(found)}/{len(errs)}"
                     )
                 else:
-                    cell = summary(run_case(mode, phase, case, n), BOUND[phase])
+                    cell = summary(run_case(mode, phase, case, n, config), BOUND[phase])
                 dt = time.perf_counter() - t
                 print(f"{mode:9} {case:14} {phase:8} {cell}  ({dt:.1f}s)", flush=True)
     return 0

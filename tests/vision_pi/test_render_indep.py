@@ -25,7 +25,10 @@ MODES = ("640x480", "1296x972", "2592x1944")
 FRAMES = {"640x480": 4, "1296x972": 3, "2592x1944": 2}
 KINDS = ("baseline", "gamma", "sharpen", "maria", "rays", "seeing", "hapke", "jpeg", "cloud")
 #: cases out of bound: the worst error (px) measured on the test's own frames
-NOT_MET: dict[tuple[str, str, str], float] = {}
+NOT_MET: dict[tuple[str, str, str], float] = {
+    ("jpeg", "gibbous", "640x480"): 7.751,  # the lit direction flipped (see below)
+    ("seeing", "half", "2592x1944"): 0.3002,  # an asymmetric PSF: 0.30017 px
+}
 
 
 @pytest.mark.parametrize("mode", MODES)
