@@ -125,6 +125,45 @@ def tracker_run(mode: str, phase: str, case: str, n: int = 10) -> list[float]:
     return errs
 
 
+def _srgb_decode(x: np.ndarray) -> np.ndarray:
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+#: 8-bit encoded -> linear 10-bit (uint16) look-up tables: the exact sRGB curve, a 2.2 power
+LUTS = {
+    "lut": np.rint(_srgb_decode(np.arange(256) / 255.0) * 1023).astype(np.uint16),
+    "pow2.2": np.rint((np.arange(256) / 255.0) ** 2.2 * 1023).astype(np.uint16),
+}
+GAMMA_VARIANTS: dict[str, tuple[Switches, str]] = {
+    "linear": (BASE, ""),
+    "srgb": (replace(BASE, gamma=True), ""),
+    "srgb->lut": (replace(BASE, gamma=True), "lut"),
+    "srgb->pow2.2": (replace(BASE, gamma=True), "pow2.2"),
+    "srgb+sharp": (replace(BASE, gamma=True, sharpen=True), ""),
+    "srgb+sharp->lut": (replace(BASE, gamma=True, sharpen=True), "lut"),
+}
+
+
+def gamma_rows(mode: str, phase: str, n: int) -> list[str]:
+    """Worst, mean along-Sun bias +- its standard error and mean radius error (px) of the
+    same ``n`` scenes linear, sRGB-encoded, and encoded then linearised by a LUT."""
+    out = []
+    for name, (sw, lut) in GAMMA_VARIANTS.items():
+        res = []
+        for i in range(n):
+            frame, truth = render(mode, PHASES[phase], sw, seed_of("gamma", mode, phase, i))
+            res.append(measure(LUTS[lut][frame] if lut else frame, truth))
+        ok = [r for r in res if r.reason == "ok"]
+        al = np.array([r.along for r in ok])
+        se = float(al.std(ddof=1) / math.sqrt(len(al))) if len(al) > 1 else math.nan
+        out.append(
+            f"{mode:9} {phase:8} {name:16} worst {max(r.err for r in ok):.3f} "
+            f"along {al.mean():+.3f}+-{se:.3f} dr {np.mean([r.dr for r in ok]):+.3f} "
+            f"found {len(ok)}/{n}"
+        )
+    return out
+
+
 def _nominal(mode: str) -> float:
     from skyhold.camera_model import CameraModel
 
@@ -142,7 +181,15 @@ def main() -> int:
     ap.add_argument(
         "--lit-check", action="store_true", help="DetectorConfig(lit_direction_check=True)"
     )
+    ap.add_argument(
+        "--gamma", action="store_true", help="linear vs sRGB vs linearised (--frames each)"
+    )
     a = ap.parse_args()
+    if a.gamma:
+        for mode in a.modes.split(","):
+            for phase in a.phases.split(","):
+                print("\n".join(gamma_rows(mode, phase, a.frames)), flush=True)
+        return 0
     config = DetectorConfig(lit_direction_check=True) if a.lit_check else None
     for mode in a.modes.split(","):
         n = a.frames if mode != "2592x1944" else max(2, a.frames // 2)
