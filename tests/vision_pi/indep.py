@@ -103,8 +103,10 @@ def summary(res: list[Result], bound: float) -> str:
     return f"{worst:7.3f}{mark} b{along:+6.3f} dr{dr:+6.2f} {len(found)}/{len(res)} {meth} {ref}"
 
 
-def tracker_run(mode: str, phase: str, case: str, n: int = 10) -> list[float]:
-    """A :class:`Tracker` on ``n`` frames of one scene drifting 0.3 px a frame."""
+def tracker_run(mode: str, phase: str, case: str, n: int = 10, fixed: bool = True) -> list[float]:
+    """A :class:`Tracker` on ``n`` frames of one scene drifting 0.3 px a frame: the same
+    surface, sky, exposure and PSF with new noise (``fixed``), or every draw new (the
+    exposure, sky, PSF and albedo map change each frame: a harsher, unphysical test)."""
     tr = Tracker()
     errs = []
     base_seed = seed_of("track", mode, phase, case)
@@ -115,10 +117,11 @@ def tracker_run(mode: str, phase: str, case: str, n: int = 10) -> list[float]:
             mode,
             PHASES[phase],
             CASES[case],
-            base_seed + 1 + i,
+            base_seed if fixed else base_seed + 1 + i,
             radius_scale=t0.radius / _nominal(mode),
             centre=c,
             bright_pa=t0.bright_pa,
+            noise_seed=base_seed + 1 + i,
         )
         det = tr.process(frame)
         errs.append(math.hypot(det.u - truth.u, det.v - truth.v) if det.found else math.inf)
@@ -179,6 +182,9 @@ def main() -> int:
     ap.add_argument("--phases", default=",".join(PHASES))
     ap.add_argument("--tracker", action="store_true", help="Tracker runs instead of detect()")
     ap.add_argument(
+        "--tracker-redraw", action="store_true", help="every draw new on each tracker frame"
+    )
+    ap.add_argument(
         "--lit-check", action="store_true", help="DetectorConfig(lit_direction_check=True)"
     )
     ap.add_argument(
@@ -197,7 +203,7 @@ def main() -> int:
             for phase in a.phases.split(","):
                 t = time.perf_counter()
                 if a.tracker:
-                    errs = tracker_run(mode, phase, case)
+                    errs = tracker_run(mode, phase, case, fixed=not a.tracker_redraw)
                     found = [e for e in errs if math.isfinite(e)]
                     cell = (
                         f"worst {max(found, default=math.nan):.3f} found {len(found)}/{len(errs)}"

@@ -242,10 +242,14 @@ def render(
     radius_scale: float | None = None,
     centre: tuple[float, float] | None = None,
     bright_pa: float | None = None,
+    noise_seed: int | None = None,
 ) -> tuple[NDArray[np.uint8] | NDArray[np.uint16], Truth]:
     """One frame of ``mode`` (a :data:`~skyhold.camera_model.SENSOR_MODES` key) at phase
-    angle ``phase_deg`` (deg) and its :class:`Truth`; every random draw from ``seed``."""
+    angle ``phase_deg`` (deg) and its :class:`Truth`; every random draw from ``seed``,
+    the photon and read noise from ``noise_seed`` if given (a tracker's frames of one
+    scene)."""
     rng = np.random.default_rng(seed)
+    noise_rng = np.random.default_rng(noise_seed) if noise_seed is not None else rng
     width, height, binning = SENSOR_MODES[mode]
     cam = CameraModel.for_mode(mode)
     rs = radius_scale if radius_scale is not None else rng.uniform(0.94, 1.07)  # perigee..apogee
@@ -376,8 +380,8 @@ def render(
     for ch in chans:
         x = ch
         if sw.noise:
-            e = rng.poisson(np.clip(x, 0.0, 2.0) * full_well).astype(np.float64)
-            x = (e + rng.normal(0.0, read_e, size=e.shape)) / full_well
+            e = noise_rng.poisson(np.clip(x, 0.0, 2.0) * full_well).astype(np.float64)
+            x = (e + noise_rng.normal(0.0, read_e, size=e.shape)) / full_well
         if sw.depth == "8" and sw.gamma:
             x = _encode_srgb(x)
         out.append(x * full)
