@@ -15,9 +15,11 @@ import math
 import numpy as np
 import pytest
 
+from skyhold.camera_model import CameraModel
 from skyhold.vision_pi.detector import DetectorConfig, Reason, detect
 
-from .indep import BOUND, PHASES, run_case, seed_of
+from .indep import BOUND, LUTS, PHASES, run_case, seed_of
+from .indep import CASES as CASES_INDEP
 from .render_indep import Switches, moments_centre, reflectance, render, truth_check
 from .robustness_cases import case_params
 
@@ -107,6 +109,39 @@ def test_a_psf_sharper_than_the_pixel_both_ways_does_not_raise() -> None:
     frame, _ = render("1296x972", 45.0, sw, seed_of("1296x972", "gibbous", "aureole_dense", 5))
     det = detect(frame, DetectorConfig(lit_direction_check=True))
     assert det.found  # 21.7 px off (the glow's edge), but no exception
+
+
+def _isp_half_moon() -> tuple[np.ndarray, float, float]:
+    """The Pi ISP stack's half Moon at 2592x1944 under seeing (FWHM 3.3 px) of the
+    Tracker run: frame 0 of ``indep.tracker_run("2592x1944", "half", "pi_isp")``."""
+    mode, sw = "2592x1944", CASES_INDEP["pi_isp"]
+    seed = seed_of("track", mode, "half", "pi_isp")
+    _, t0 = render(mode, 90.0, sw, seed)
+    frame, t = render(
+        mode,
+        90.0,
+        sw,
+        seed,
+        radius_scale=t0.radius / CameraModel.for_mode(mode).moon_radius_px,
+        centre=(t0.u, t0.v),
+        bright_pa=t0.bright_pa,
+        noise_seed=seed + 1,
+    )
+    return frame, t.u, t.v
+
+
+@pytest.mark.xfail(strict=True, reason="measured 0.866 px: sRGB + sharpening under seeing")
+def test_isp_half_moon_under_seeing_in_bound() -> None:
+    frame, u, v = _isp_half_moon()
+    det = detect(frame)
+    assert math.hypot(det.u - u, det.v - v) <= BOUND["half"]
+
+
+def test_isp_half_moon_under_seeing_in_bound_once_linearised() -> None:
+    """The same frame through the sRGB curve's inverse (0.201 px): the encoding's error."""
+    frame, u, v = _isp_half_moon()
+    det = detect(LUTS["lut"][frame])
+    assert math.hypot(det.u - u, det.v - v) <= BOUND["half"]
 
 
 CASES = case_params(KINDS, list(PHASES), MODES, BOUND, NOT_MET)
