@@ -67,7 +67,14 @@ from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import DirectionalBlur
 from skyhold.vision_pi.edge_points import Edges, subpixel_edges
-from skyhold.vision_pi.frame import Frame, Window, check_frame, saturation_level, to_gray
+from skyhold.vision_pi.frame import (
+    Frame,
+    Window,
+    check_frame,
+    right_justified,
+    saturation_level,
+    to_gray,
+)
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.lit_part import (
@@ -105,6 +112,7 @@ __all__ = [
     "check_frame",
     "detect",
     "not_found",
+    "right_justified",
     "saturation_level",
     "to_gray",
     "use_search",
@@ -149,7 +157,16 @@ def detect(
     if config.mode == "colour":
         return _detect_colour(crop, config, win, used_roi, width, height, expected_radius)
     return _detect_moon(
-        to_gray(crop), config, win, used_roi, width, height, expected_radius, sky, blur, phase
+        right_justified(to_gray(crop)),
+        config,
+        win,
+        used_roi,
+        width,
+        height,
+        expected_radius,
+        sky,
+        blur,
+        phase,
     )
 
 

@@ -60,6 +60,20 @@ def to_gray(frame: NDArray[np.generic]) -> Frame:
     raise ValueError(f"frame must be (H, W) or (H, W, 1|3|4), got shape {frame.shape}")
 
 
+def right_justified(gray: Frame) -> Frame:
+    """A uint16 frame whose every value has its k lowest bits zero (k >= 1: counts
+    left-justified in 16 bits, as 10-bit raw data scaled by 64) shifted right by k, so
+    that one DN is one count again and :attr:`DetectorConfig.bit_depth` applies;
+    other frames (uint8, or any odd value) unchanged. Shifting only drops zero bits."""
+    if gray.dtype != np.uint16 or gray.size == 0:
+        return gray
+    bits = int(np.bitwise_or.reduce(gray, axis=None))
+    if bits == 0 or bits & 1:
+        return gray
+    k = (bits & -bits).bit_length() - 1  # trailing zero bits common to every value
+    return gray >> np.uint16(k)
+
+
 def check_frame(frame: object) -> str:
     """An error message for a frame the detector cannot use, or ``""``."""
     if not isinstance(frame, np.ndarray):

@@ -603,3 +603,16 @@ def test_position_angles_are_wrapped_about_the_direction() -> None:
 def test_psf_sigma_takes_the_pixel_box_out_of_the_edge_width() -> None:
     assert psf_sigma(math.sqrt(1.0 + 1.0 / 12.0)) == pytest.approx(1.0)
     assert psf_sigma(0.1) == pytest.approx(0.3)  # the floor
+
+
+def test_right_justified_shifts_only_left_justified_uint16_counts() -> None:
+    from skyhold.vision_pi.frame import right_justified
+
+    counts = np.array([[0, 1, 1023], [512, 3, 700]], dtype=np.uint16)
+    assert np.array_equal(right_justified(counts * np.uint16(64)), counts)  # 10 bits x 64
+    assert np.array_equal(right_justified(counts * np.uint16(16)), counts)  # 12-bit style
+    assert right_justified(counts) is counts  # an odd value: already counts
+    zeros = np.zeros((4, 4), np.uint16)
+    assert right_justified(zeros) is zeros
+    even8 = np.full((4, 4), 64, np.uint8)
+    assert right_justified(even8) is even8  # 8-bit frames are never shifted

@@ -67,12 +67,18 @@ def test_srgb_frame_is_brighter_and_same_geometry() -> None:
     assert np.median(gam) > 2 * np.median(lin)
 
 
-def test_left_aligned_10_bit_frame_is_refused_as_saturated() -> None:
-    """10-bit data scaled to 16 bits (x64) with the default ``bit_depth=10``: every Moon
-    px lies above 1023, the frame is refused as saturated, not measured wrong."""
-    frame, _ = render("1296x972", 0.0, Switches(depth="16"), 3)
-    det = detect(frame)
-    assert not det.found and det.reason is Reason.SATURATED
+@pytest.mark.parametrize("phase", [0.0, 90.0])
+def test_left_aligned_10_bit_frame_is_measured_as_its_counts(phase: float) -> None:
+    """10-bit data scaled to 16 bits (x64), as a raw frame saved left-justified: the
+    detector shifts it back (``frame.right_justified``) and measures exactly what it
+    measures on the 10-bit counts (it refused every such frame as saturated before)."""
+    frame, t = render("1296x972", phase, Switches(depth="16"), 3)
+    counts, _ = render("1296x972", phase, Switches(depth="10"), 3)
+    assert np.array_equal(frame, counts.astype(np.uint16) * 64)
+    det, ref = detect(frame), detect(counts)
+    assert det.found and det.reason is Reason.OK
+    assert (det.u, det.v, det.radius) == (ref.u, ref.v, ref.radius)
+    assert math.hypot(det.u - t.u, det.v - t.v) < BOUND["full" if phase == 0.0 else "half"]
 
 
 def _jpeg_gibbous(i: int) -> tuple[np.ndarray, float, float]:
