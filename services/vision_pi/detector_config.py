@@ -36,9 +36,10 @@ class DetectorConfig:
             the circle is narrower than ``lit_check_enclosing`` of the lit part's
             enclosing circle (the lit part of any phase spans the disc's diameter
             through the cusps: a narrower circle runs between limb and terminator).
-            Off: it mends JPEG's flipped gibbous Moons at 640x480 (7.3-7.8 px -> 0.04-
-            0.06) but flips a good frame under a dense aureole (0.22 -> 14.9 px), whose
-            edges lie on the glow (docs/vision.md, session 18, branch ``indep``).
+            It mends JPEG's flipped gibbous Moons at 640x480 (7.3-7.8 px -> 0.04-0.06);
+            on a dense aureole, a case already grossly off (20.5 px), it flips one more
+            frame (0.22 -> 14.9 px), whose edges lie on the glow; no suite case changes
+            verdict (docs/vision.md, session 18, branch ``indep``).
         limb_model: for a partial Moon, refine the limb circle by
             :func:`~skyhold.vision_pi.limb_model.fit_limb_model` (False: the limb circle fit only,
             ``--limb-fit fast``).
@@ -209,7 +210,7 @@ class DetectorConfig:
     step_ramp_recheck_px: float = 0.25
     step_ramp_recheck_passes: int = 3
     limb_half_arc_deg: float = 50.0
-    lit_direction_check: bool = False
+    lit_direction_check: bool = True
     lit_check_enclosing: float = 0.95
     limb_model: bool = True
     phase_bias: bool = True

@@ -3,7 +3,7 @@ worst centre error, refusals and the bias along the Sun's direction per phase x 
 switch.
 
 ``PYTHONPATH=. .venv/bin/python -m tests.vision_pi.indep [--frames N] [--modes M,..]
-[--cases C,..] [--phases P,..] [--tracker] [--lit-check]`` (2592x1944: half the frames)
+[--cases C,..] [--phases P,..] [--tracker] [--no-lit-check]`` (2592x1944: half the frames)
 """
 
 from __future__ import annotations
@@ -185,7 +185,9 @@ def main() -> int:
         "--tracker-redraw", action="store_true", help="every draw new on each tracker frame"
     )
     ap.add_argument(
-        "--lit-check", action="store_true", help="DetectorConfig(lit_direction_check=True)"
+        "--no-lit-check",
+        action="store_true",
+        help="DetectorConfig(lit_direction_check=False): as before session 18",
     )
     ap.add_argument(
         "--gamma", action="store_true", help="linear vs sRGB vs linearised (--frames each)"
@@ -196,7 +198,7 @@ def main() -> int:
             for phase in a.phases.split(","):
                 print("\n".join(gamma_rows(mode, phase, a.frames)), flush=True)
         return 0
-    config = DetectorConfig(lit_direction_check=True) if a.lit_check else None
+    config = DetectorConfig(lit_direction_check=False) if a.no_lit_check else None
     for mode in a.modes.split(","):
         n = a.frames if mode != "2592x1944" else max(2, a.frames // 2)
         for case in a.cases.split(","):

@@ -28,7 +28,6 @@ FRAMES = {"640x480": 4, "1296x972": 3, "2592x1944": 2}
 KINDS = ("baseline", "gamma", "sharpen", "maria", "rays", "seeing", "hapke", "jpeg", "cloud")
 #: cases out of bound: the worst error (px) measured on the test's own frames
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("jpeg", "gibbous", "640x480"): 7.751,  # the lit direction flipped (see below)
     ("seeing", "half", "2592x1944"): 0.3002,  # an asymmetric PSF: 0.30017 px
 }
 
@@ -88,24 +87,25 @@ def _jpeg_gibbous(i: int) -> tuple[np.ndarray, float, float]:
     return frame, t.u, t.v
 
 
-@pytest.mark.xfail(strict=True, reason="measured 7.751 / 7.348 px: the lit direction 179 deg off")
 def test_jpeg_gibbous_in_bound_with_the_default_config() -> None:
     """The minimal frames of the JPEG failure (640x480, 45 deg, q85): a first circle 10 %
     narrower than the lit part's enclosing one, between limb and terminator, puts the
-    lit direction on the dark side and the phase-bias correction doubles the error."""
+    centroid's lit direction on the dark side; ``lit_direction_check`` (on) takes the
+    edges' bright side instead."""
     for i in (1, 3):
         frame, u, v = _jpeg_gibbous(i)
         det = detect(frame)
         assert math.hypot(det.u - u, det.v - v) <= BOUND["gibbous"]
 
 
-def test_jpeg_gibbous_in_bound_with_the_lit_direction_check() -> None:
-    """``lit_direction_check`` (off by default: a dense aureole's frames get worse)."""
-    cfg = DetectorConfig(lit_direction_check=True)
+def test_jpeg_gibbous_lit_direction_flips_without_the_check() -> None:
+    """Without ``lit_direction_check`` the same frames are 7.3-7.8 px off (the phase-bias
+    correction applied towards the dark side doubles the error)."""
+    cfg = DetectorConfig(lit_direction_check=False)
     for i in (1, 3):
         frame, u, v = _jpeg_gibbous(i)
         det = detect(frame, cfg)
-        assert math.hypot(det.u - u, det.v - v) <= BOUND["gibbous"]
+        assert math.hypot(det.u - u, det.v - v) > 3 * BOUND["gibbous"]
 
 
 def test_a_psf_sharper_than_the_pixel_both_ways_does_not_raise() -> None:
