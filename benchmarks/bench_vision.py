@@ -202,6 +202,16 @@ def _vision_at(rev: str) -> str:
         f.write_text(f.read_text().replace("skyhold.vision_pi", name))
     sys.path.insert(0, str(root))
     importlib.import_module(name)
+    # its own compiled kernels (numba's cache is per source path: a fresh compile, ~15 s
+    # a revision), before any timing
+    print(f"compiling the kernels of {rev} ...", file=sys.stderr, flush=True)
+    for module in ("kernels", "detector", "disc_refine"):
+        with contextlib.suppress(ModuleNotFoundError):
+            warm = getattr(importlib.import_module(f"{name}.{module}"), "warm_up", None)
+            if warm is not None:
+                warm()
+                if module == "kernels":
+                    break  # it warms the others
     return name
 
 
