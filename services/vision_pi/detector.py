@@ -420,7 +420,7 @@ def _moon_blob(
     or the not-found :class:`Detection` (with ``common``'s fields) that refuses the
     frame: a saturated sky, nothing above the threshold, too faint, touching the
     frame's or the window's border, saturated, too small."""
-    sat = saturation_level(gray.dtype, cfg)
+    sat = saturation_level(gray, cfg)
     if bg + cfg.detect_sigma * noise >= sat:
         return not_found(Reason.SATURATED, "background at the saturated level", **common)
     signal = gray.astype(np.float32)

@@ -175,7 +175,8 @@ class DetectorConfig:
             blur the first moment's width was 1.55-1.92 px, the search's 2.5-3.1, and
             the correction left 1.2-1.3 px).
         hsv_low, hsv_high: colour mode range (H 0-179, S, V 0-255).
-        bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw).
+        bit_depth: significant bits of 16-bit frames (10 for the OV5647 raw); a frame with
+            larger values is taken at the bits they need (:func:`frame.saturation_level`).
     """
 
     mode: Literal["moon", "colour"] = "moon"

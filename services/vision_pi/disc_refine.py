@@ -573,7 +573,7 @@ def measure_disc(
     grid = _GRID * radius
     gu = np.rint(lu + grid).astype(np.intp)
     gv = np.rint(lv + grid).astype(np.intp)
-    sat_level = saturation_level(gray.dtype, config)
+    sat_level = saturation_level(gray, config)
     sat = float(np.count_nonzero(gray[gv[:, None], gu[None, :]] >= sat_level)) / float(grid.size**2)
     thr = area = cu = cv = math.nan
     if global_threshold is not None:

@@ -87,8 +87,14 @@ def check_frame(frame: object) -> str:
     return ""
 
 
-def saturation_level(dtype: np.dtype[np.generic], config: DetectorConfig) -> float:
-    """The saturated level (DN) of frames of this dtype."""
+def saturation_level(gray: Frame, config: DetectorConfig) -> float:
+    """The saturated level (DN) of this gray frame (or window): 255 for uint8; for uint16
+    2^b - 1 with b :attr:`DetectorConfig.bit_depth`, or the bits its largest value needs
+    where that is more (a 12- or 16-bit camera's frames; they were all refused as
+    saturated at the 10-bit level). ``config.saturation_dn`` overrides."""
     if config.saturation_dn is not None:
         return config.saturation_dn
-    return 255.0 if dtype == np.uint8 else float(2**config.bit_depth - 1)
+    if gray.dtype == np.uint8:
+        return 255.0
+    top = int(gray.max()) if gray.size else 0
+    return float(2 ** max(config.bit_depth, top.bit_length()) - 1)

@@ -616,3 +616,17 @@ def test_right_justified_shifts_only_left_justified_uint16_counts() -> None:
     assert right_justified(zeros) is zeros
     even8 = np.full((4, 4), 64, np.uint8)
     assert right_justified(even8) is even8  # 8-bit frames are never shifted
+
+
+def test_saturation_level_follows_a_uint16_frame_beyond_bit_depth() -> None:
+    from skyhold.vision_pi.frame import saturation_level
+
+    cfg = DetectorConfig()  # bit_depth 10
+    assert saturation_level(np.full((4, 4), 200, np.uint8), cfg) == 255.0
+    assert saturation_level(np.full((4, 4), 700, np.uint16), cfg) == 1023.0
+    assert saturation_level(np.full((4, 4), 4095, np.uint16), cfg) == 4095.0  # 12 bits
+    assert saturation_level(np.full((4, 4), 40000, np.uint16), cfg) == 65535.0
+    assert (
+        saturation_level(np.full((4, 4), 40000, np.uint16), DetectorConfig(saturation_dn=900.0))
+        == 900.0
+    )

@@ -80,6 +80,19 @@ def test_left_aligned_10_bit_frame_is_measured_as_its_counts(phase: float) -> No
     assert math.hypot(det.u - t.u, det.v - t.v) < BOUND["full" if phase == 0.0 else "half"]
 
 
+@pytest.mark.parametrize("phase", [0.0, 90.0])
+def test_a_full_range_16_bit_frame_is_measured(phase: float) -> None:
+    """A 16-bit camera's frame (the 10-bit counts x 64 plus 0-63: odd values above the
+    10-bit range) was refused as saturated at ``bit_depth`` 10's 1023 DN; its saturated
+    level now follows its values (``frame.saturation_level``)."""
+    counts, t = render("1296x972", phase, Switches(depth="10"), 3)
+    rng = np.random.default_rng(1)
+    frame = (counts.astype(np.uint32) * 64 + rng.integers(0, 64, counts.shape)).astype(np.uint16)
+    det = detect(frame)
+    assert det.found and det.reason is Reason.OK
+    assert math.hypot(det.u - t.u, det.v - t.v) < BOUND["full" if phase == 0.0 else "half"]
+
+
 def _jpeg_gibbous(i: int) -> tuple[np.ndarray, float, float]:
     frame, t = render(
         "640x480", 45.0, Switches(jpeg=True), seed_of("640x480", "gibbous", "jpeg", i)
