@@ -11,14 +11,12 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import os
 import random
 import select
 import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from functools import partial
@@ -27,6 +25,7 @@ from pathlib import Path
 import pytest
 
 from skyhold.ports import free_port
+from tests.mcu_bridge.procs import Proc
 from tests.schemas import outside_client as oc
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -183,46 +182,16 @@ def test_receiver_counts_each_cause_once_and_drops_by_seq() -> None:
 # Live: the real emulator
 
 
-class Emulator:
-    """``skyhold emulator serve --no-bus`` on a free TCP port, its output collected."""
+class Emulator(Proc):
+    """``skyhold emulator serve --no-bus`` on a free TCP port, its output collected (the
+    harness is the project's test process helper; only the client is written apart)."""
 
     def __init__(self) -> None:
         self.port = free_port()
-        self.lines: list[str] = []
-        self.p = subprocess.Popen(
-            [*EMULATOR, "--port", str(self.port), "--duration", "120"],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        self._t = threading.Thread(target=self._pump, daemon=True)
-        self._t.start()
-
-    def _pump(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip("\n"))
+        super().__init__([*EMULATOR, "--port", str(self.port), "--duration", "120"])
 
     def wait_serving(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if any("serving tcp" in line for line in self.lines):
-                return
-            if self.p.poll() is not None:
-                break
-            time.sleep(0.02)
-        raise AssertionError("emulator did not start:\n" + "\n".join(self.lines))
-
-    def stop(self) -> None:
-        if self.p.poll() is None:
-            self.p.terminate()
-            try:
-                self.p.wait(5)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(5)
+        self.wait_line("serving tcp", timeout_s)
 
 
 @pytest.fixture(scope="module")
