@@ -71,7 +71,6 @@ from skyhold.vision_pi.frame import (
     Frame,
     Window,
     check_frame,
-    right_justified,
     saturation_level,
     to_gray,
 )
@@ -112,7 +111,6 @@ __all__ = [
     "check_frame",
     "detect",
     "not_found",
-    "right_justified",
     "saturation_level",
     "to_gray",
     "use_search",
@@ -157,16 +155,7 @@ def detect(
     if config.mode == "colour":
         return _detect_colour(crop, config, win, used_roi, width, height, expected_radius)
     return _detect_moon(
-        right_justified(to_gray(crop)),
-        config,
-        win,
-        used_roi,
-        width,
-        height,
-        expected_radius,
-        sky,
-        blur,
-        phase,
+        to_gray(crop), config, win, used_roi, width, height, expected_radius, sky, blur, phase
     )
 
 

@@ -51,7 +51,6 @@ from skyhold.vision_pi.detector import (
     SkyModel,
     Window,
     check_frame,
-    right_justified,
     saturation_level,
     to_gray,
 )
@@ -516,7 +515,7 @@ def measure_disc(
     m = config.edge_margin_px
     if x0 < m or y0 < m or x1 > width - m or y1 > height - m or radius <= reach:
         return Refusal.NEAR_BORDER
-    gray = right_justified(to_gray(frame[y0:y1, x0:x1]))
+    gray = to_gray(frame[y0:y1, x0:x1])
     image = gray.astype(np.float32)
     if n_rays is None:
         n_rays = rcfg.ray_count(snr, config, radius)

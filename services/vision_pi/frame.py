@@ -47,7 +47,12 @@ class Window:
 
 
 def to_gray(frame: NDArray[np.generic]) -> Frame:
-    """Gray (H, W) view of a gray or BGR/BGRA frame (uint8 or uint16)."""
+    """Gray (H, W) counts of a gray or BGR/BGRA frame (uint8 or uint16): a view where it
+    can be, and uint16 counts saved left-justified shifted back (:func:`right_justified`)."""
+    return right_justified(_gray(frame))
+
+
+def _gray(frame: NDArray[np.generic]) -> Frame:
     img: Any = frame
     if img.ndim == 2:
         return img  # type: ignore[no-any-return]

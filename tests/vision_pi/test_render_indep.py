@@ -69,7 +69,7 @@ def test_srgb_frame_is_brighter_and_same_geometry() -> None:
 @pytest.mark.parametrize("phase", [0.0, 90.0])
 def test_left_aligned_10_bit_frame_is_measured_as_its_counts(phase: float) -> None:
     """10-bit data scaled to 16 bits (x64), as a raw frame saved left-justified: the
-    detector shifts it back (``frame.right_justified``) and measures exactly what it
+    detector shifts it back (``frame.to_gray``, ``right_justified``) and measures exactly what it
     measures on the 10-bit counts (it refused every such frame as saturated before)."""
     frame, t = render("1296x972", phase, Switches(depth="16"), 3)
     counts, _ = render("1296x972", phase, Switches(depth="10"), 3)
