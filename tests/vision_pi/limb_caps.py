@@ -20,6 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from .limb_pixels import pixel_image
+
 FloatArray = NDArray[np.float64]
 Law = Literal["minnaert", "lunar_lambert"]
 
@@ -180,15 +182,7 @@ def fit_limb_caps(
         on = cover > 0.0
         sx, sy, sz = math.sin(a) * math.cos(th), math.sin(a) * math.sin(th), math.cos(a)
         mu0 = nx * sx + ny * sy + z * sz
-        lit = on & (mu0 > 0.0)
-        mu0c = np.where(lit, mu0, 0.0)
-        if law == "minnaert":
-            with np.errstate(divide="ignore", invalid="ignore"):
-                val = mu0c**k * np.where(lit, np.maximum(z, 1e-6), 1.0) ** (k - 1.0)
-            val = np.minimum(np.nan_to_num(val, nan=0.0, posinf=MINNAERT_MAX), MINNAERT_MAX)
-        else:
-            val = k * 2.0 * mu0c / np.maximum(mu0c + z, 1e-9) + (1.0 - k) * mu0c
-        base = np.where(lit, val, 0.0) * cover
+        base = _law_value(mu0, z, on & (mu0 > 0.0), law, k) * cover
         terms = [base]
         for j in range(ncap):
             e1, e2 = bases[j]
@@ -206,10 +200,7 @@ def fit_limb_caps(
         for t in terms:
             fine = np.zeros(bh * s * bw * s)
             fine[fidx] = t
-            img_t = fine.reshape(bh, s, bw, s).mean(axis=(1, 3))
-            if sig > 0.05:
-                img_t = cv2.GaussianBlur(img_t, (0, 0), sig, borderType=cv2.BORDER_CONSTANT)
-            cols.append(img_t[py, px])
+            cols.append(pixel_image(fine, bh, bw, s, sig)[py, px])
         return np.column_stack([*cols, sky_cols])
 
     def residual(p: FloatArray) -> FloatArray:
@@ -297,15 +288,23 @@ def _law_shading(
     z = np.sqrt(np.clip(1.0 - rho2, 0.0, 1.0))
     sx, sy, sz = math.sin(phase) * math.cos(lit), math.sin(phase) * math.sin(lit), math.cos(phase)
     mu0 = nx * sx + ny * sy + z * sz
-    ok = (rho2 < 1.0) & (mu0 > 0.0)
-    mu0c = np.where(ok, mu0, 0.0)
+    return _law_value(mu0, z, (rho2 < 1.0) & (mu0 > 0.0), law, law_k)
+
+
+def _law_value(
+    mu0: FloatArray, mu: FloatArray, lit: NDArray[np.bool_], law: Law, k: float
+) -> FloatArray:
+    """The law's reflectance at incidence and emission cosines ``mu0``, ``mu`` where
+    ``lit`` (0 elsewhere): Minnaert ``mu0^k mu^(k-1)`` clipped at ``MINNAERT_MAX`` as the
+    renderer clips, or lunar-Lambert ``k 2 mu0 / (mu0 + mu) + (1 - k) mu0``."""
+    mu0c = np.where(lit, mu0, 0.0)
     if law == "minnaert":
         with np.errstate(divide="ignore", invalid="ignore"):
-            val = mu0c**law_k * np.where(ok, np.maximum(z, 1e-6), 1.0) ** (law_k - 1.0)
+            val = mu0c**k * np.where(lit, np.maximum(mu, 1e-6), 1.0) ** (k - 1.0)
         val = np.minimum(np.nan_to_num(val, nan=0.0, posinf=MINNAERT_MAX), MINNAERT_MAX)
     else:
-        val = law_k * 2.0 * mu0c / np.maximum(mu0c + z, 1e-9) + (1.0 - law_k) * mu0c
-    return np.asarray(np.where(ok, val, 0.0))
+        val = k * 2.0 * mu0c / np.maximum(mu0c + mu, 1e-9) + (1.0 - k) * mu0c
+    return np.asarray(np.where(lit, val, 0.0))
 
 
 def _plane_cap(pts: FloatArray, towards: FloatArray) -> tuple[FloatArray, float, float] | None:

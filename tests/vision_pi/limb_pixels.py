@@ -57,6 +57,16 @@ def _hats(t: FloatArray, knots: FloatArray) -> FloatArray:
     return out
 
 
+def pixel_image(fine: FloatArray, bh: int, bw: int, s: int, sigma: float) -> FloatArray:
+    """The (bh, bw) pixel image of ``fine``, a flat (bh s) x (bw s) sub-sample image:
+    each pixel's s x s box averaged, then blurred by a Gaussian of ``sigma`` px (none
+    below 0.05 px; zero beyond the box's border)."""
+    img = fine.reshape(bh, s, bw, s).mean(axis=(1, 3))
+    if sigma > 0.05:
+        img = cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+    return np.asarray(img, dtype=np.float64)
+
+
 def fit_limb_pixels(
     image: NDArray[np.generic],
     start: tuple[float, float, float],
@@ -166,10 +176,7 @@ def fit_limb_pixels(
                     wj = hat[:, j]
                     if not np.any(wj):
                         continue
-                    fine = (tg * wj).reshape(bh, s, bw, s).mean(axis=(1, 3))
-                    if sig > 0.05:
-                        fine = cv2.GaussianBlur(fine, (0, 0), sig, borderType=cv2.BORDER_CONSTANT)
-                    cols.append(fine[py, px])
+                    cols.append(pixel_image(tg * wj, bh, bw, s, sig)[py, px])
         return np.column_stack([*cols, sky_cols])
 
     def residual(p: FloatArray) -> FloatArray:
