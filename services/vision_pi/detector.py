@@ -74,6 +74,7 @@ from skyhold.vision_pi.frame import (
     saturation_level,
     to_gray,
 )
+from skyhold.vision_pi.glow import lit_limb_glow, measure_glow
 from skyhold.vision_pi.hull_start import CUSPS_ONLY_FRACTION, hull_circle
 from skyhold.vision_pi.limb_model import LD_MAX, SIGMA_MAX, LimbModelFit, fit_limb_model
 from skyhold.vision_pi.lit_part import (
@@ -121,6 +122,14 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 _DEFAULT_CONFIG = DetectorConfig()
+#: the glow check on the side opposite the lit direction only on a lit part filling at
+#: least this much of its circle (gibbous)
+GLOW_FLIPPED_MIN_FILL = 0.6
+#: a glow the candidate grew into: its foot near or above the candidate's threshold (the
+#: contour lies in the glow, which rises inwards from it), at least this part of it
+GLOW_FOOT_MIN = 0.75
+#: the lit-limb glow check's depth (px) before twice the limb's blur sigma is added
+GLOW_LIT_DEPTH_PX = 3.0
 
 
 def detect(
@@ -292,11 +301,14 @@ def _detect_moon(
     prior_blur: BlurHint | None = None,
     prior_phase: PhaseHint | None = None,
     recentre: bool = False,
+    core_level: float | None = None,
 ) -> Detection:
     """Moon mode on the gray window (the module's docstring): the sky, the candidate,
     its first-moment and step + ramp limb, full disc or partial Moon, the lit limb's
     circle, its phase-bias correction or limb-model fit, then the final checks.
-    ``recentre``: the frame's second fit (``step_ramp_recheck``)."""
+    ``recentre``: the frame's second fit (``step_ramp_recheck``); ``core_level``: the
+    candidate's threshold (DN above the sky) on a fit again above a glow beyond the lit
+    limb (``glow_core``)."""
     expected = _expected_disc(win, width, height, expected_radius) if used_roi else None
     sky, surface = _window_sky(gray, cfg, win, prior_sky, expected)
     noise = max(sky.noise, cfg.noise_floor_dn)
@@ -308,7 +320,9 @@ def _detect_moon(
         "used_roi": used_roi,
         "sky": sky,
     }
-    blob = _moon_blob(gray, surface, bg, noise, cfg, win, width, height, expected_radius, common)
+    blob = _moon_blob(
+        gray, surface, bg, noise, cfg, win, width, height, expected_radius, common, core_level
+    )
     if isinstance(blob, Detection):
         return blob
     common["snr"] = blob.snr
@@ -327,6 +341,52 @@ def _detect_moon(
     if method == "limb" and cfg.limb_model and theta is not None:
         limb, method = _limb_model_circle(blob, fm, limb, theta, sr_circle, cfg)
     cu, cv, r = limb.circle
+    if cfg.glow_core and theta is not None and method != "moments":
+        # a circle out in a glow beyond the bright limb (its candidate's contour lay
+        # there): the limb's step well inside it on the lit side; fitted again on the
+        # candidate above that glow, once, and refused if it is still there
+        # on the lit side; or, on a gibbous Moon, on the other, where the glow flipped
+        # the lit direction and the circle runs through the terminator there: where
+        # that side's step rises higher than the side taken for the lit one's (a
+        # gibbous terminator's ramp, seen from the dark limb, has a glow ray's shape
+        # too, but rises to less than the bright limb's level; a crescent's is as sharp
+        # and as high as a limb: not there)
+        blur_px = sr.edge_sigma if math.isfinite(sr.edge_sigma) else fm.blur
+        # a limb on the circle rises within a px or two of it; one rising more than
+        # its blur's width (and the start's 2 px) inside it is off the circle
+        depth = max(GLOW_LIT_DEPTH_PX + 2.0 * blur_px, cfg.glow_min_depth_fraction * r)
+        glow = lit_limb_glow(blob.signal, (cu, cv, r), theta, depth)
+        if (
+            glow.rays < cfg.glow_lit_fraction * glow.of
+            and shape.lit_fraction >= GLOW_FLIPPED_MIN_FILL
+        ):
+            flipped = lit_limb_glow(blob.signal, (cu, cv, r), theta + math.pi, depth)
+            if flipped.top > glow.top:  # the side found dark is the brighter one
+                glow = flipped
+        if glow.rays >= cfg.glow_lit_fraction * glow.of:
+            if core_level is None and glow.foot >= GLOW_FOOT_MIN * cfg.detect_sigma * noise:
+                return _detect_moon(
+                    gray,
+                    cfg,
+                    win,
+                    used_roi,
+                    width,
+                    height,
+                    expected_radius,
+                    prior_sky,
+                    prior_blur,
+                    prior_phase,
+                    recentre,
+                    glow.core_level(cfg.glow_core_fraction),
+                )
+            # still there, or no glow above the candidate's threshold for it to have
+            # grown into (the circle is off the limb for another reason)
+            return not_found(
+                Reason.NO_CANDIDATE,
+                f"limb off its circle: the limb's step inside it on {glow.rays} of "
+                f"{glow.of} lit rays",
+                **common,
+            )
     refused = _refusal(fm.contour, limb, method, cfg, expected_radius, common)
     if refused is not None:
         return refused
@@ -346,6 +406,7 @@ def _detect_moon(
             prior_blur,
             prior_phase,
             True,
+            core_level,
         )
     return Detection(
         found=True,
@@ -404,6 +465,7 @@ def _moon_blob(
     height: int,
     expected_radius: float | None,
     common: dict[str, object],
+    core_level: float | None = None,
 ) -> _Blob | Detection:
     """The Moon's candidate above ``detect_sigma`` noise sigmas (``bg``, ``noise`` DN),
     or the not-found :class:`Detection` (with ``common``'s fields) that refuses the
@@ -414,13 +476,18 @@ def _moon_blob(
         return not_found(Reason.SATURATED, "background at the saturated level", **common)
     signal = gray.astype(np.float32)
     signal -= surface  # sky-subtracted DN
-    mask = (signal > np.float32(cfg.detect_sigma * noise)).view(np.uint8)
+    level = cfg.detect_sigma * noise
+    if core_level is not None:
+        level = max(level, core_level)
+    mask = (signal > np.float32(level)).view(np.uint8)
     labels, cands = _candidates(mask, cfg.min_area_px)
     if not cands:
         return not_found(
             Reason.NO_CANDIDATE, f"nothing {cfg.detect_sigma:g} sigma above the sky", **common
         )
     cand = _pick_moon(labels, cands, signal, expected_radius)
+    if cfg.glow_core:
+        labels, cand = _glow_core(signal, labels, cand, cfg)
     box = (slice(cand.y0, cand.y0 + cand.h), slice(cand.x0, cand.x0 + cand.w))
     inside = labels[box] == cand.label
     peak = float(signal[box][inside].max())
@@ -440,6 +507,25 @@ def _moon_blob(
     if 0.5 * max(cand.w, cand.h) < cfg.min_radius_px:
         return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **kw)
     return _Blob(signal, labels, cand, box, inside, snr, on_sat, n_sat)
+
+
+def _glow_core(
+    signal: NDArray[np.float32], labels: NDArray[np.int32], cand: _Candidate, cfg: DetectorConfig
+) -> tuple[NDArray[np.int32], _Candidate]:
+    """The candidate cut above the glow its contour lies in (``glow_core``), or as it
+    is: the largest component of its pixels above the core level."""
+    box = (slice(cand.y0, cand.y0 + cand.h), slice(cand.x0, cand.x0 + cand.w))
+    inside = labels[box] == cand.label
+    depth = max(cfg.glow_min_depth_px, cfg.glow_min_depth_fraction * 0.5 * max(cand.w, cand.h))
+    glow = measure_glow(signal, inside, (cand.x0, cand.y0), depth)
+    if glow is None or glow.rays < cfg.glow_ray_fraction * glow.of:
+        return labels, cand
+    level = np.float32(glow.core_level(cfg.glow_core_fraction))
+    mask = ((labels == cand.label) & (signal > level)).view(np.uint8)
+    core_labels, cores = _candidates(mask, cfg.min_area_px)
+    if not cores:
+        return labels, cand
+    return core_labels, cores[0]
 
 
 def _first_moment_limb(blob: _Blob, cfg: DetectorConfig) -> _FirstMoment:

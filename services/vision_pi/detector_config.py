@@ -40,6 +40,19 @@ class DetectorConfig:
             on a dense aureole, a case already grossly off (20.5 px), it flips one more
             frame (0.22 -> 14.9 px), whose edges lie on the glow; no suite case changes
             verdict (docs/vision.md, session 18, branch ``indep``).
+        glow_core: the checks for a glow round the Moon (an aureole: dew or dust on
+            the lens; :mod:`skyhold.vision_pi.glow`). A candidate whose contour lies in
+            a glow on at least ``glow_ray_fraction`` of its rays (the limb's step more
+            than max(``glow_min_depth_px``, ``glow_min_depth_fraction`` x the
+            candidate's half size) inside it, over a smooth rise) is cut above the
+            glow's foot plus ``glow_core_fraction`` of the step: a full Moon's aureole
+            (session 19: radius 16-58 px too large, centre up to 1.7 px off; 64 of 64
+            such rays, where the suites' and the independent renderer's other frames
+            have at most 0.77, on sharpened crescents). A partial Moon's circle with the
+            limb's step well inside it on at least ``glow_lit_fraction`` of its lit
+            side's rays is fitted again on the candidate cut above that glow, once, and
+            refused if still so or if there is no glow (session 19: 6-27 px off at
+            gibbous and half phase under a dense aureole, then 0.02-0.24 px).
         limb_model: for a partial Moon, refine the limb circle by
             :func:`~skyhold.vision_pi.limb_model.fit_limb_model` (False: the limb circle fit only,
             ``--limb-fit fast``).
@@ -213,6 +226,12 @@ class DetectorConfig:
     limb_half_arc_deg: float = 50.0
     lit_direction_check: bool = True
     lit_check_enclosing: float = 0.95
+    glow_core: bool = True
+    glow_ray_fraction: float = 0.9
+    glow_min_depth_px: float = 8.0
+    glow_min_depth_fraction: float = 0.08
+    glow_core_fraction: float = 0.2
+    glow_lit_fraction: float = 0.5
     limb_model: bool = True
     phase_bias: bool = True
     limb_model_half_arc_deg: float = 60.0

@@ -58,7 +58,7 @@ def test_dim_cusped_crescent_no_longer_refused() -> None:
     through the two cusps, 19 px off; the frame was refused ("circle at odds with the
     lit part")."""
     sc, img = _gen_frame(3)
-    old = detect(img, DetectorConfig(hull_start=False))
+    old = detect(img, DetectorConfig(hull_start=False, glow_core=False))
     assert not old.found and "at odds with the lit part" in old.detail
     det = detect(img)
     assert det.found and _err(sc, det) < 0.5
@@ -71,7 +71,7 @@ def test_dim_cusped_crescent_no_longer_refused() -> None:
 def test_class_check_frames(mode: str, seed: int, k: int, old_found: bool) -> None:
     """The class check's 10 px miss (#94) and a refused frame (#174), within 1 px now."""
     sc, img = _class_frame(mode, seed, k)
-    old = detect(img, DetectorConfig(hull_start=False))
+    old = detect(img, DetectorConfig(hull_start=False, glow_core=False))
     assert old.found == old_found
     if old.found:
         assert _err(sc, old) > 3.0

@@ -114,7 +114,7 @@ def test_jpeg_gibbous_in_bound_with_the_default_config() -> None:
 def test_jpeg_gibbous_lit_direction_flips_without_the_check() -> None:
     """Without ``lit_direction_check`` the same frames are 7.3-7.8 px off (the phase-bias
     correction applied towards the dark side doubles the error)."""
-    cfg = DetectorConfig(lit_direction_check=False)
+    cfg = DetectorConfig(lit_direction_check=False, glow_core=False)
     for i in (1, 3):
         frame, u, v = _jpeg_gibbous(i)
         det = detect(frame, cfg)
