@@ -189,4 +189,3 @@ def lit_limb_glow(
     return _ray_glow(
         signal, starts, -out, lengths, min_depth_px, rise_px, foot_px, max_outer_rise, min_sharpness
     )
-
