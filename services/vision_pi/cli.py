@@ -14,6 +14,7 @@ from skyhold.camera_model import SENSOR_MODES, CameraModel
 from skyhold.cli_args import positive_float
 from skyhold.vision_pi.detection import Reason
 from skyhold.vision_pi.detector_config import DetectorConfig
+from skyhold.vision_pi.input_curve import InputCurve, parse_curve
 
 log = logging.getLogger("skyhold.vision")
 
@@ -42,8 +43,28 @@ def _hsv(text: str) -> tuple[int, int, int]:
     return values[0], values[1], values[2]
 
 
+def _input_curve(text: str) -> InputCurve:
+    """``--gamma``: linear, srgb or a power G > 0 (argparse type)."""
+    try:
+        return parse_curve(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("detector")
+    g.add_argument(
+        "--gamma",
+        type=_input_curve,
+        default=InputCurve(),
+        metavar="{linear,srgb,G}",
+        help="how the frames' values encode light; they are decoded to linear counts "
+        "before detection (8-bit frames to 0-1023, per colour channel). linear: the Pi "
+        "camera (tuned linear) and raw frames; srgb: most webcams (opencv:), JPEG and "
+        "PNG photos (folder:) and video files (video:); G: a plain power, linear = "
+        "value^G, e.g. 2.2. A partial Moon measured on an sRGB frame as if linear is "
+        "off along the Sun's direction (see docs/vision.md) (default: linear)",
+    )
     g.add_argument(
         "--target",
         choices=("moon", "colour"),
@@ -126,6 +147,8 @@ def _add_detector_arguments(p: argparse.ArgumentParser) -> None:
 
 def _check_detector_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Errors between detector flags (argparse exits with status 2)."""
+    if args.target == "colour" and not args.gamma.is_linear:
+        p.error("--gamma acts only on --target moon (--hsv-low/--hsv-high are encoded values)")
     for i, name in ((1, "S"), (2, "V")):
         if args.hsv_low[i] > args.hsv_high[i]:
             p.error(
@@ -184,12 +207,13 @@ def detect_main(argv: list[str]) -> int:
     args = p.parse_args(cli_args.bare_json_before_inputs(argv, p.prog))
     _check_detector_arguments(p, args)
     config = _config(args)
+    curve: InputCurve = args.gamma
     bad = 0
     text = not cli_args.is_stdout(args.json)  # the table, unless stdout carries the JSON
     try:
         with cli_args.json_lines(args.json) as write:
             for path in args.images:
-                row = _detect_row(path, config)
+                row = _detect_row(path, config, curve)
                 bad += row["reason"] == str(Reason.UNREADABLE)
                 write(row)
                 if text:
@@ -205,10 +229,12 @@ def detect_main(argv: list[str]) -> int:
     return 1 if bad else 0
 
 
-def _detect_row(path: str, config: DetectorConfig) -> dict[str, Any]:
-    """The ``--json`` object of one image (px); an unreadable one is reported on stderr."""
+def _detect_row(path: str, config: DetectorConfig, curve: InputCurve) -> dict[str, Any]:
+    """The ``--json`` object of one image (px), decoded by ``curve`` (``--gamma``) before
+    detection; an unreadable one is reported on stderr."""
     from skyhold.vision_pi.cameras import UnreadableFrame, read_image
     from skyhold.vision_pi.detector import detect
+    from skyhold.vision_pi.input_curve import decode
 
     try:
         image = read_image(path)
@@ -222,7 +248,7 @@ def _detect_row(path: str, config: DetectorConfig) -> dict[str, Any]:
             "radius": None,
             "reason": str(Reason.UNREADABLE),
         }
-    det = detect(image, config)
+    det = detect(decode(image, curve), config)
     return {
         "path": path,
         "found": det.found,
@@ -374,16 +400,18 @@ def run_main(argv: list[str]) -> int:
             preview_hz=args.preview_hz,
             open_timeout_s=args.open_timeout_s,
             read_timeout_s=args.read_timeout_s,
+            input_curve=args.gamma,
         )
         b.declare_alive()
         stop = threading.Event()
         stop_on_signals(stop)
         log.info(
-            "vision: camera %s, %dx%d, %.1f urad/px",
+            "vision: camera %s, %dx%d, %.1f urad/px, input curve %s",
             camera.name,
             model.width,
             model.height,
             model.rad_per_px * 1e6,
+            args.gamma,
         )
         sdnotify.notify_ready(f"vision: camera {camera.name}")
         try:

@@ -6,7 +6,9 @@ injected clocks, so it runs in tests without a bus; :func:`run` wires it to
 frame's capture time (not the publication time) and its processing latency; a JPEG
 preview goes out at ``preview_hz``; ``VisionStatus`` and a heartbeat once a second. A
 camera error gives a ``camera_error`` observation and a re-open with back-off
-(``backoff_s`` doubling up to ``backoff_max_s``); the loop never dies of it.
+(``backoff_s`` doubling up to ``backoff_max_s``); the loop never dies of it. Frames
+are decoded to linear counts by ``input_curve`` (:func:`~skyhold.vision_pi.input_curve.decode`,
+``--gamma``) before the tracker; the preview shows them as captured.
 
 ``camera.read()`` runs on a capture thread (:class:`CaptureThread`), so a read that
 blocks (a hung V4L2 device or picamera2 request) is a camera error after
@@ -39,6 +41,7 @@ from skyhold.schemas import keys, messages
 from skyhold.vision_pi import kernels
 from skyhold.vision_pi.cameras import Camera, CameraError, CapturedFrame, UnreadableFrame
 from skyhold.vision_pi.detector import Detection, Reason
+from skyhold.vision_pi.input_curve import LINEAR, InputCurve, decode
 from skyhold.vision_pi.tracker import Tracker
 
 log = logging.getLogger("skyhold.vision")
@@ -245,6 +248,7 @@ class VisionService:
         heartbeat: Callable[[int, str, str], messages.Heartbeat] | None = None,
         read_timeout_s: float = 2.0,
         open_timeout_s: float = 5.0,
+        input_curve: InputCurve = LINEAR,
     ) -> None:
         self.camera = camera
         self.tracker = tracker
@@ -260,6 +264,7 @@ class VisionService:
         self.backoff_max_s = backoff_max_s
         self.read_timeout_s = read_timeout_s
         self.open_timeout_s = open_timeout_s
+        self.input_curve = input_curve
         self._reader: CaptureThread | None = None
         self._opener: OpenThread | None = None
         self.started = monotonic()
@@ -382,7 +387,8 @@ class VisionService:
         self._last_cam_seq = frame.seq
         h, w = frame.image.shape[:2]
         self._size = (w, h)
-        det = self.tracker.process(frame.image)
+        # decoded to linear counts (--gamma) for the tracker; the preview keeps the camera's
+        det = self.tracker.process(decode(frame.image, self.input_curve))
         if not det.found and det.reason == Reason.CAMERA_ERROR:
             self.last_error = f"bad frame: {det.detail}"
         latency = (self.clock_ns() - frame.capture_ns) / 1e9

@@ -3,8 +3,14 @@ of the independent renderer, and the flag on ``skyhold vision detect``."""
 
 from __future__ import annotations
 
+import json
+import math
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -110,3 +116,67 @@ def test_a_decoded_srgb_crescent_is_measured_as_a_linear_one() -> None:
             decoded = measure(decode(frame, SRGB), truth)
             assert encoded.along > 0.2, (colour, i, encoded)
             assert decoded.err < 0.1 and abs(decoded.along) < 0.1, (colour, i, decoded)
+
+
+def _detect(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "skyhold", "vision", "detect", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_detect_gamma_srgb_on_a_png(tmp_path: Path) -> None:
+    mode = "1296x972"
+    frame, truth = render(
+        mode, PHASES["half"], replace(BASE, gamma=True), seed_of("gamma", mode, "half", 0)
+    )
+    path = tmp_path / "half.png"
+    assert cv2.imwrite(str(path), frame)
+    rows = {}
+    for gamma in ("linear", "srgb"):
+        proc = _detect("--json", "--gamma", gamma, str(path))
+        assert proc.returncode == 0, proc.stderr
+        row = json.loads(proc.stdout)
+        assert row["found"] and row["reason"] == "ok", row
+        rows[gamma] = math.hypot(row["u"] - truth.u, row["v"] - truth.v)
+    decoded = measure(decode(frame, SRGB), truth)
+    assert rows["srgb"] == pytest.approx(decoded.err, abs=1e-9)  # the same function
+    # measured: 0.097 px taken as linear (along the Sun +0.097), 0.006 px decoded
+    assert rows["linear"] > 0.05 and rows["srgb"] < 0.03
+
+
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        ("0", "'0': a power must be a finite number greater than 0"),
+        ("nan", "'nan': a power must be a finite number greater than 0"),
+        ("sRGB2", "'sRGB2': expected linear, srgb or a power such as 2.2"),
+    ],
+)
+def test_a_bad_gamma_is_one_line_and_exit_2(tmp_path: Path, value: str, message: str) -> None:
+    proc = _detect("--gamma", value, str(tmp_path / "any.png"))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+def test_gamma_with_the_colour_target_is_refused() -> None:
+    proc = _detect("--gamma", "srgb", "--target", "colour", "any.png")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "skyhold vision detect: error: --gamma acts only on --target moon "
+        "(--hsv-low/--hsv-high are encoded values) (see skyhold vision detect --help)"
+    ]
+
+
+def test_the_service_takes_the_same_flag() -> None:
+    from skyhold.vision_pi.cli import _check_detector_arguments, run_parser
+
+    p = run_parser()
+    assert p.parse_args([]).gamma == LINEAR  # today's behaviour for every source
+    args = p.parse_args(["--camera", "opencv:0", "--gamma", "2.2"])
+    _check_detector_arguments(p, args)
+    assert args.gamma == InputCurve("power", 2.2)
+    assert "--gamma {linear,srgb,G}" in p.format_help()

@@ -11,6 +11,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from skyhold import bus
 from skyhold.camera_model import CameraModel
@@ -603,3 +604,59 @@ def test_frames_go_through_numpy_while_the_kernels_compile(
     assert compiling[-1] is False, compiling  # the compiled kernel once it was done
     assert step_ramp._SEARCH is step_ramp.COMPILED_SEARCH  # restored for what runs next
     assert disc_refine._CIRCLE is not None
+
+
+def test_frames_are_decoded_by_the_input_curve_before_the_tracker() -> None:
+    """``--gamma srgb``: the tracker gets the frame decoded by input_curve.decode (the
+    function ``skyhold vision detect`` uses), the preview the frame as captured."""
+    from skyhold.vision_pi.input_curve import SRGB, decode
+
+    captured: list[NDArray[Any]] = []
+    tracked: list[NDArray[Any]] = []
+
+    class Recording:
+        name = "recording"
+
+        def __init__(self) -> None:
+            self.inner = _centred_moon(seed=6)
+
+        def open(self) -> None:
+            self.inner.open()
+
+        def read(self) -> CapturedFrame:
+            f = self.inner.read()
+            captured.append(f.image)
+            return f
+
+        def close(self) -> None:
+            self.inner.close()
+
+    class Spy(Tracker):
+        def process(self, frame: NDArray[np.generic]) -> Any:
+            tracked.append(frame)
+            return super().process(frame)
+
+    sent: list[tuple[str, Any]] = []
+    clock = FakeClock()
+    svc = VisionService(
+        Recording(),
+        Spy(),
+        lambda t, m: sent.append((t.path, m)),
+        clock_ns=clock.ns,
+        monotonic=clock.mono,
+        sleep=clock.sleep,
+        input_curve=SRGB,
+    )
+    for _ in range(3):
+        svc.step()
+    assert len(tracked) == len(captured) == 3
+    for raw, seen in zip(captured, tracked, strict=True):
+        assert raw.dtype == np.uint8 and seen.dtype == np.uint16
+        np.testing.assert_array_equal(seen, decode(raw, SRGB))
+    targets = [m for p, m in sent if p == "vision/target"]
+    assert len(targets) == 3 and all(m.found for m in targets)
+    preview = next(m for p, m in sent if p == "vision/preview")
+    img: Any = cv2.imdecode(np.frombuffer(preview.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    # the sky's level as captured (a decoded frame's preview is scaled to its maximum)
+    small: Any = cv2.resize(captured[0], (320, 240), interpolation=cv2.INTER_AREA)
+    assert abs(float(np.median(img)) - float(np.median(small))) <= 3.0
