@@ -17,6 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.order_stats import _median, _quantile
+
 FloatArray = NDArray[np.float64]
 
 #: rays sampled round the contour
@@ -48,20 +50,6 @@ class Glow:
         return self.foot + fraction * self.step
 
 
-def _bilinear(img: NDArray[np.float32], x: FloatArray, y: FloatArray) -> FloatArray:
-    h, w = img.shape
-    x = np.clip(x, 0.0, w - 1.001)
-    y = np.clip(y, 0.0, h - 1.001)
-    x0 = x.astype(np.int64)
-    y0 = y.astype(np.int64)
-    fx = x - x0
-    fy = y - y0
-    a = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    b = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
-    out: FloatArray = a * (1 - fy) + b * fy
-    return out
-
-
 def _ray_glow(
     signal: NDArray[np.float32],
     starts: FloatArray,
@@ -77,9 +65,11 @@ def _ray_glow(
     ``inward`` (N, 2) for ``lengths`` (N,) px, sampled each px (see :func:`measure_glow`)."""
     n = math.ceil(float(lengths.max())) + 1
     s = np.arange(n, dtype=np.float64)
-    xs = starts[:, 0:1] + inward[:, 0:1] * s[None, :]
-    ys = starts[:, 1:2] + inward[:, 1:2] * s[None, :]
-    prof = _bilinear(signal, xs, ys)
+    xs = (starts[:, 0:1] + inward[:, 0:1] * s[None, :]).astype(np.float32)
+    ys = (starts[:, 1:2] + inward[:, 1:2] * s[None, :]).astype(np.float32)
+    prof = cv2.remap(signal, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(
+        np.float64
+    )
     valid = s[None, :] <= lengths[:, None]
     k = rise_px
     rise = np.where(valid[:, k:], prof[:, k:] - prof[:, :-k], -np.inf)
@@ -104,14 +94,14 @@ def _ray_glow(
         & (step > foot - prof[:, 0])
     )
     n_glow = int(glow.sum())
-    top_all = float(np.median(top))
+    top_all = _median(top)
     if n_glow == 0:
         return Glow(0, starts.shape[0], math.nan, math.nan, top_all)
     return Glow(
         n_glow,
         starts.shape[0],
-        float(np.quantile(foot[glow], 0.9)),
-        float(np.median(step[glow])),
+        _quantile(foot[glow], 0.9),
+        _median(step[glow]),
         top_all,
     )
 
