@@ -87,6 +87,19 @@ def _pick_moon(
     return best
 
 
+def outline(
+    inside: NDArray[np.bool_], offset: tuple[int, int]
+) -> tuple[NDArray[np.float64], tuple[float, float]]:
+    """A candidate's outer contour (N, 2 px) and binary centroid (u, v px): ``inside`` its
+    pixels in its box, which starts at ``offset`` (x, y px) in the window."""
+    comp = inside.view(np.uint8)
+    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contour = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+    contour += offset
+    mom = cv2.moments(comp, binaryImage=True)
+    return contour, (mom["m10"] / mom["m00"] + offset[0], mom["m01"] / mom["m00"] + offset[1])
+
+
 def _touches(c: _Candidate, win: Window, width: int, height: int, margin: int) -> tuple[bool, bool]:
     """(touches the frame border, touches the window border)."""
     x0, y0 = win.x0 + c.x0, win.y0 + c.y0

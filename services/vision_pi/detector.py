@@ -51,7 +51,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from skyhold.vision_pi.candidates import _Candidate, _candidates, _pick_moon, _touches
+from skyhold.vision_pi.candidates import _Candidate, _candidates, _pick_moon, _touches, outline
 from skyhold.vision_pi.carried_blur import _blur_trials
 from skyhold.vision_pi.circle_fit import (
     angular_coverage,
@@ -195,7 +195,8 @@ class _Blob:
     """The Moon's candidate in the window: the sky-subtracted window ``signal`` (DN),
     the components' ``labels`` and the one picked (``cand``), its bounding ``box``
     (slices of the window) and its pixels there (``inside``), its peak over the noise
-    (``snr``), and its clipped pixels in the box (``on_sat``, ``n_sat`` of them)."""
+    (``snr``), its clipped pixels in the box (``on_sat``, ``n_sat`` of them), and its
+    :func:`~skyhold.vision_pi.candidates.outline` (contour and centroid, px)."""
 
     signal: NDArray[np.float32]
     labels: NDArray[np.int32]
@@ -205,6 +206,7 @@ class _Blob:
     snr: float
     on_sat: NDArray[np.bool_]
     n_sat: int
+    outline: tuple[FloatArray, tuple[float, float]]
 
 
 @dataclass(frozen=True)
@@ -486,8 +488,9 @@ def _moon_blob(
             Reason.NO_CANDIDATE, f"nothing {cfg.detect_sigma:g} sigma above the sky", **common
         )
     cand = _pick_moon(labels, cands, signal, expected_radius)
+    shape: tuple[FloatArray, tuple[float, float]] | None = None
     if cfg.glow_core:
-        labels, cand = _glow_core(signal, labels, cand, cfg)
+        labels, cand, shape = _glow_core(signal, labels, cand, cfg)
     box = (slice(cand.y0, cand.y0 + cand.h), slice(cand.x0, cand.x0 + cand.w))
     inside = labels[box] == cand.label
     peak = float(signal[box][inside].max())
@@ -506,26 +509,30 @@ def _moon_blob(
         return not_found(Reason.SATURATED, f"{n_sat} of {cand.area} px saturated", **kw)
     if 0.5 * max(cand.w, cand.h) < cfg.min_radius_px:
         return not_found(Reason.TOO_SMALL, f"{cand.w}x{cand.h} px", **kw)
-    return _Blob(signal, labels, cand, box, inside, snr, on_sat, n_sat)
+    if shape is None:
+        shape = outline(inside, (cand.x0, cand.y0))
+    return _Blob(signal, labels, cand, box, inside, snr, on_sat, n_sat, shape)
 
 
 def _glow_core(
     signal: NDArray[np.float32], labels: NDArray[np.int32], cand: _Candidate, cfg: DetectorConfig
-) -> tuple[NDArray[np.int32], _Candidate]:
-    """The candidate cut above the glow its contour lies in (``glow_core``), or as it
-    is: the largest component of its pixels above the core level."""
+) -> tuple[NDArray[np.int32], _Candidate, tuple[FloatArray, tuple[float, float]] | None]:
+    """The candidate cut above the glow its contour lies in (``glow_core``): the largest
+    component of its pixels above the core level (its outline None: not measured), or
+    as it is, with its outline."""
     box = (slice(cand.y0, cand.y0 + cand.h), slice(cand.x0, cand.x0 + cand.w))
-    inside = labels[box] == cand.label
+    shape = outline(labels[box] == cand.label, (cand.x0, cand.y0))
     depth = max(cfg.glow_min_depth_px, cfg.glow_min_depth_fraction * 0.5 * max(cand.w, cand.h))
-    glow = measure_glow(signal, inside, (cand.x0, cand.y0), depth)
+    # every fourth ray first: a glow on 90 % of the rays has it on more than 0.65 of those
+    glow = measure_glow(signal, *shape, depth, prescreen=cfg.glow_ray_fraction - 0.25)
     if glow is None or glow.rays < cfg.glow_ray_fraction * glow.of:
-        return labels, cand
+        return labels, cand, shape
     level = np.float32(glow.core_level(cfg.glow_core_fraction))
     mask = ((labels == cand.label) & (signal > level)).view(np.uint8)
     core_labels, cores = _candidates(mask, cfg.min_area_px)
     if not cores:
-        return labels, cand
-    return core_labels, cores[0]
+        return labels, cand, shape
+    return core_labels, cores[0], None
 
 
 def _first_moment_limb(blob: _Blob, cfg: DetectorConfig) -> _FirstMoment:
@@ -533,14 +540,9 @@ def _first_moment_limb(blob: _Blob, cfg: DetectorConfig) -> _FirstMoment:
     limb circle through them (from the enclosing circle; from the hull's circle where
     that one holds only the cusps: ``hull_start``), measured again on rays from that
     circle's centre with a reach and window that follow the limb's blur."""
-    cand, signal, snr = blob.cand, blob.signal, blob.snr
-    # sub-pixel centre, in window coordinates, then shifted to the frame
-    comp = blob.inside.view(np.uint8)
-    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    contour = max(contours, key=len).reshape(-1, 2).astype(np.float64)
-    contour += (cand.x0, cand.y0)
-    mom = cv2.moments(comp, binaryImage=True)
-    centroid = (mom["m10"] / mom["m00"] + cand.x0, mom["m01"] / mom["m00"] + cand.y0)
+    signal, snr = blob.signal, blob.snr
+    # the candidate's contour and sub-pixel centroid, in window coordinates
+    contour, centroid = blob.outline
     (eu, ev), _ = cv2.minEnclosingCircle(contour.astype(np.float32))
     # a faint Moon's edges are noisy: more of its contour's points average them down
     rays = _decimate(contour, cfg.ray_count(snr, contour.shape[0]))

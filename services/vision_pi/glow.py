@@ -108,32 +108,27 @@ def _ray_glow(
 
 def measure_glow(
     signal: NDArray[np.float32],
-    inside: NDArray[np.bool_],
-    offset: tuple[int, int],
+    contour: FloatArray,
+    centroid: tuple[float, float],
     min_depth_px: float,
     rise_px: int = 3,
     foot_px: int = 4,
     max_outer_rise: float = 0.2,
+    prescreen: float = 0.0,
 ) -> Glow | None:
-    """The candidate's glow rays: ``inside`` its pixels in its box, which starts at
-    ``offset`` (x, y px) in ``signal``. On each ray inward from a contour point towards
-    the candidate's centroid, the steepest rise over ``rise_px``; the ray is in a glow
-    where that rise lies more than ``min_depth_px`` inside the contour, no rise between
-    the contour and the step's foot (``foot_px`` outside it) exceeds ``max_outer_rise``
-    of the step (the level ``foot_px`` inside it minus the foot's), and the step is
-    larger than the whole rise from the contour to its foot (a limb's step, not a
-    terminator's or a smear's ramp). None when it has too few contour points."""
-    comp = inside.view(np.uint8)
-    mom = cv2.moments(comp, binaryImage=True)
-    if mom["m00"] <= 0:
-        return None
-    cx = mom["m10"] / mom["m00"] + offset[0]
-    cy = mom["m01"] / mom["m00"] + offset[1]
-    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    contour = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+    """The candidate's glow rays: its outer ``contour`` (N, 2 px in ``signal``) and its
+    ``centroid`` (u, v px). On each ray inward from a contour point towards the
+    centroid, the steepest rise over ``rise_px``; the ray is in a glow where that rise
+    lies more than ``min_depth_px`` inside the contour, no rise between the contour and
+    the step's foot (``foot_px`` outside it) exceeds ``max_outer_rise`` of the step
+    (the level ``foot_px`` inside it minus the foot's), and the step is larger than the
+    whole rise from the contour to its foot (a limb's step, not a terminator's or a
+    smear's ramp). None when it has too few contour points. With ``prescreen``, every
+    fourth ray first: where fewer than that part of them are glow rays, their count is
+    the answer (a frame with no glow costs a quarter of the rays)."""
     if contour.shape[0] < 16:
         return None
-    contour += offset
+    cx, cy = centroid
     idx = np.linspace(0, contour.shape[0], GLOW_RAYS, endpoint=False).astype(np.int64)
     pts = contour[idx]
     d = np.column_stack([cx - pts[:, 0], cy - pts[:, 1]])
@@ -142,16 +137,21 @@ def measure_glow(
     if int(keep.sum()) < 16:
         return None
     pts, d, dist = pts[keep], d[keep], dist[keep]
-    return _ray_glow(
-        signal,
-        pts,
-        d / dist[:, None],
-        dist,
-        min_depth_px,
-        rise_px,
-        foot_px,
-        max_outer_rise,
-    )
+    inward = d / dist[:, None]
+    if prescreen > 0.0:
+        few = _ray_glow(
+            signal,
+            pts[::4],
+            inward[::4],
+            dist[::4],
+            min_depth_px,
+            rise_px,
+            foot_px,
+            max_outer_rise,
+        )
+        if few.rays < prescreen * few.of:
+            return few
+    return _ray_glow(signal, pts, inward, dist, min_depth_px, rise_px, foot_px, max_outer_rise)
 
 
 def lit_limb_glow(

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
+from skyhold.vision_pi.candidates import outline
 from skyhold.vision_pi.detector import DetectorConfig, detect
 from skyhold.vision_pi.frame import to_gray
 from skyhold.vision_pi.glow import measure_glow
@@ -35,7 +36,7 @@ def _glow_rays(frame: np.ndarray, cfg: DetectorConfig = OFF) -> tuple[int, int]:
     k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     x0, y0, w, h = (int(stats[k, i]) for i in range(4))
     inside = labels[y0 : y0 + h, x0 : x0 + w] == k
-    glow = measure_glow(signal, inside, (x0, y0), max(8.0, 0.04 * max(w, h)))
+    glow = measure_glow(signal, *outline(inside, (x0, y0)), max(8.0, 0.04 * max(w, h)))
     assert glow is not None
     return glow.rays, glow.of
 
