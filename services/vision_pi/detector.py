@@ -311,6 +311,24 @@ def _detect_moon(
     ``recentre``: the frame's second fit (``step_ramp_recheck``); ``core_level``: the
     candidate's threshold (DN above the sky) on a fit again above a glow beyond the lit
     limb (``glow_core``)."""
+
+    def _again(recentre_: bool, core_level_: float | None) -> Detection:
+        """The frame fitted again (``step_ramp_recheck``, ``glow_core``)."""
+        return _detect_moon(
+            gray,
+            cfg,
+            win,
+            used_roi,
+            width,
+            height,
+            expected_radius,
+            prior_sky,
+            prior_blur,
+            prior_phase,
+            recentre_,
+            core_level_,
+        )
+
     expected = _expected_disc(win, width, height, expected_radius) if used_roi else None
     sky, surface = _window_sky(gray, cfg, win, prior_sky, expected)
     noise = max(sky.noise, cfg.noise_floor_dn)
@@ -367,20 +385,7 @@ def _detect_moon(
                 glow = flipped
         if glow.rays >= cfg.glow_lit_fraction * glow.of:
             if core_level is None and glow.foot >= GLOW_FOOT_MIN * cfg.detect_sigma * noise:
-                return _detect_moon(
-                    gray,
-                    cfg,
-                    win,
-                    used_roi,
-                    width,
-                    height,
-                    expected_radius,
-                    prior_sky,
-                    prior_blur,
-                    prior_phase,
-                    recentre,
-                    glow.core_level(cfg.glow_core_fraction),
-                )
+                return _again(recentre, glow.core_level(cfg.glow_core_fraction))
             # still there, or no glow above the candidate's threshold for it to have
             # grown into (the circle is off the limb for another reason)
             return not_found(
@@ -396,20 +401,7 @@ def _detect_moon(
         # a partial Moon whose phase-bias correction declined, from a first-moment circle
         # the step + ramp one disagreed with: the frame again from the step + ramp circle
         # re-measured on its own centre (``step_ramp_recheck``)
-        return _detect_moon(
-            gray,
-            cfg,
-            win,
-            used_roi,
-            width,
-            height,
-            expected_radius,
-            prior_sky,
-            prior_blur,
-            prior_phase,
-            True,
-            core_level,
-        )
+        return _again(True, core_level)
     return Detection(
         found=True,
         u=cu + win.x0,
