@@ -26,6 +26,10 @@ HEADER = 3
 CRC_SIZE = 4
 
 TELEMETRY, STATUS, ACK, PARAM_VALUE = 0x01, 0x02, 0x03, 0x04
+#: how long a test waits for a frame that is due within 0.1 s (STATUS at 10 Hz, an
+#: answer, TELEMETRY): a bound for a stalled link, not a timing claim of the spec; 1 s
+#: was missed once while the suite's Docker image was building on both cores
+WAIT_S = 3.0
 TARGET, COMMAND, PARAM_GET, PARAM_SET = 0x10, 0x11, 0x12, 0x13
 HEARTBEAT, TIMESYNC = 0x20, 0x21
 
@@ -479,14 +483,16 @@ class HostLink:
             raise AssertionError(f"no frame within {timeout_s} s: {why}")
         return frame
 
-    def status(self, timeout_s: float = 1.0, pred: Callable[[Frame], bool] | None = None) -> Frame:
+    def status(
+        self, timeout_s: float = WAIT_S, pred: Callable[[Frame], bool] | None = None
+    ) -> Frame:
         """The next STATUS (matching ``pred``)."""
         return self.wait(
             lambda f: f.msg_id == STATUS and (pred is None or pred(f)), timeout_s, "STATUS"
         )
 
     def telemetry(
-        self, timeout_s: float = 1.0, pred: Callable[[Frame], bool] | None = None
+        self, timeout_s: float = WAIT_S, pred: Callable[[Frame], bool] | None = None
     ) -> Frame:
         """The next TELEMETRY (matching ``pred``)."""
         return self.wait(

@@ -288,7 +288,7 @@ def test_heartbeats_feed_the_watchdog_and_count_as_good(link: oc.HostLink) -> No
     s = link.status(2.0, lambda f: faults(f, "WATCHDOG"))
     assert s.fields["mode"] == oc.IDLE
     link.heartbeats(0.25)
-    link.status(1.0, lambda f: not faults(f, "WATCHDOG"))
+    link.status(oc.WAIT_S, lambda f: not faults(f, "WATCHDOG"))
 
 
 def test_command_checks_in_order(link: oc.HostLink) -> None:
@@ -311,7 +311,7 @@ def test_command_checks_in_order(link: oc.HostLink) -> None:
     for _ in range(2):
         link.send(oc.COMMAND, request_id=rid, code=oc.SET_MODE, mode=oc.IDLE, a=0.0, b=0.0)
     acks = [
-        link.wait(lambda f: f.msg_id == oc.ACK and f.fields["request_id"] == rid, 1.0, "dup")
+        link.wait(lambda f: f.msg_id == oc.ACK and f.fields["request_id"] == rid, oc.WAIT_S, "dup")
         for _ in range(2)
     ]
     assert [a.fields["result"] for a in acks] == [oc.OK, oc.OK]
@@ -370,12 +370,12 @@ def test_manual_position_in_radians(link: oc.HostLink) -> None:
 def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
     assert link.command(oc.SET_RATE, a=0.3, b=0.0).fields["result"] == oc.OK  # stored
     assert link.command(oc.SET_MODE, oc.STABILISE).fields["result"] == oc.OK
-    t = link.telemetry(1.0, lambda f: f.fields["mode"] == oc.STABILISE)
+    t = link.telemetry(oc.WAIT_S, lambda f: f.fields["mode"] == oc.STABILISE)
     link.pump(0.05)
     t = link.telemetry()
     assert abs(t.fields["rate_cmd_yaw"]) <= 2, "SET_RATE is zeroed on entering STABILISE"
     assert link.command(oc.SET_RATE, a=0.05, b=-0.02).fields["result"] == oc.OK
-    t = link.telemetry(1.0, lambda f: abs(f.fields["rate_cmd_yaw"] - 375) <= 2)
+    t = link.telemetry(oc.WAIT_S, lambda f: abs(f.fields["rate_cmd_yaw"] - 375) <= 2)
     assert abs(t.fields["rate_cmd_pitch"] - oc.to_count(-0.02, oc.RATE_LSB)) <= 2
     assert link.command(oc.SET_RATE, a=0.0, b=0.0).fields["result"] == oc.OK
 
@@ -383,7 +383,7 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
     assert link.param(P_GYRO_AID, 0.0).fields["result"] == oc.OK  # the last camera error
     try:
         assert link.command(oc.SET_MODE, oc.TRACK).fields["result"] == oc.OK
-        t = link.telemetry(1.0, lambda f: f.fields["mode"] == oc.TRACK)
+        t = link.telemetry(oc.WAIT_S, lambda f: f.fields["mode"] == oc.TRACK)
         assert t.fields["track_err_yaw"] == oc.NO_VALUE
         link.telemetry(1.5, lambda f: faults(f, "TARGET_LOST"))
         # held targets must not time out on a slow machine while the checks below run
@@ -408,12 +408,12 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
             )
 
         send_target()
-        t = link.telemetry(1.0, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
+        t = link.telemetry(oc.WAIT_S, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
         assert ey < 0 and ep > 0
         assert t.fields["track_err_yaw"] == oc.to_count(ey, oc.TRACK_LSB)
         assert t.fields["track_err_pitch"] == oc.to_count(ep, oc.TRACK_LSB)
         link.every(1 / 30, send_target)  # camera rate
-        link.telemetry(1.0, lambda f: not faults(f, "TARGET_LOST"))
+        link.telemetry(oc.WAIT_S, lambda f: not faults(f, "TARGET_LOST"))
         link.pump(0.3)
         # right of and below centre: a negative yaw and a positive pitch rate command
         t = link.telemetry()
@@ -424,7 +424,7 @@ def test_stabilise_track_targets_then_watchdog_safe(link: oc.HostLink) -> None:
         link.stop_periodic()
         for bad in ({"u": 700.0}, {"v": -1.0}, {"age_us": 500_000}, {"u": u + 300}):
             send_target(**bad)
-        s = link.status(1.0, lambda f: f.fields["targets_rejected"] >= rejected0 + 4)
+        s = link.status(oc.WAIT_S, lambda f: f.fields["targets_rejected"] >= rejected0 + 4)
         assert s.fields["targets_rejected"] == rejected0 + 4
         assert faults(s, "TARGET_REJECTED")
         t = link.telemetry()
@@ -506,7 +506,7 @@ def test_params_get_set_and_refusals(link: oc.HostLink) -> None:
         assert (pv.fields["result"], pv.fields["value"]) == (result, 500.0), value
     pv = link.param(P_WATCHDOG_MS, 700.0)
     assert (pv.fields["result"], pv.fields["value"]) == (oc.OK, 700.0)
-    link.status(1.0, lambda s: s.fields["watchdog_ms"] == 700)
+    link.status(oc.WAIT_S, lambda s: s.fields["watchdog_ms"] == 700)
     assert link.param(P_WATCHDOG_MS, 500.0).fields["result"] == oc.OK
     pv = link.param(P_SECANT_COMP, 0.5)
     assert pv.fields["result"] == oc.OUT_OF_RANGE and pv.fields["value"] == 0.0
@@ -536,7 +536,7 @@ def test_params_get_set_and_refusals(link: oc.HostLink) -> None:
 def test_timesync(link: oc.HostLink) -> None:
     ts1 = time.time_ns()
     link.send(oc.TIMESYNC, tc1=0, ts1=ts1)
-    answer = link.wait(lambda f: f.msg_id == oc.TIMESYNC, 1.0, "TIMESYNC answer")
+    answer = link.wait(lambda f: f.msg_id == oc.TIMESYNC, oc.WAIT_S, "TIMESYNC answer")
     assert answer.fields["ts1"] == ts1
     tc1 = int(answer.fields["tc1"])
     assert tc1 > 0 and tc1 % 1000 == 0  # the us counter x 1000
@@ -670,7 +670,7 @@ def test_target_checks_apply_to_found_targets_only(link: oc.HostLink) -> None:
         ):
             send(found=0)
             send(u=u, v=v, width=w, height=h)
-            t = link.telemetry(1.0, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
+            t = link.telemetry(oc.WAIT_S, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
             ey, ep = oc.pixel_errors(u, v, w, h)
             assert abs(t.fields["track_err_yaw"] - oc.to_count(ey, oc.TRACK_LSB)) <= 1, (w, h)
             assert abs(t.fields["track_err_pitch"] - oc.to_count(ep, oc.TRACK_LSB)) <= 1, (w, h)
@@ -680,7 +680,7 @@ def test_target_checks_apply_to_found_targets_only(link: oc.HostLink) -> None:
         assert link.command(oc.SET_MODE, oc.TRACK).fields["result"] == oc.OK
         assert link.telemetry().fields["track_err_yaw"] == oc.NO_VALUE
         send()
-        link.telemetry(1.0, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
+        link.telemetry(oc.WAIT_S, lambda f: f.fields["track_err_yaw"] != oc.NO_VALUE)
         # SET_MODE to the mode in force changes nothing: the target is kept
         assert link.command(oc.SET_MODE, oc.TRACK).fields["result"] == oc.OK
         assert link.telemetry().fields["track_err_yaw"] != oc.NO_VALUE
@@ -748,7 +748,7 @@ def test_a_latched_limit_fault_refuses_active_modes_until_idle(link: oc.HostLink
     try:
         pv = link.param(P_PSI_LIMIT, 0.1)  # 0.3 rad > 0.1 + 0.15
         assert (pv.fields["result"], pv.fields["maximum"]) == (oc.OK, oc.f32(2.96))
-        s = link.status(1.0, lambda f: faults(f, "SENSOR_ERROR"))
+        s = link.status(oc.WAIT_S, lambda f: faults(f, "SENSOR_ERROR"))
         assert faults(s, "ANGLE_LIMIT") and s.fields["mode"] == oc.IDLE
         for code, mode in ((oc.SET_MODE, oc.STABILISE), (oc.SET_MODE, oc.TRACK)):
             assert link.command(code, mode).fields["result"] == oc.BAD_STATE
@@ -760,7 +760,7 @@ def test_a_latched_limit_fault_refuses_active_modes_until_idle(link: oc.HostLink
         assert link.command(oc.SET_MODE, oc.MANUAL).fields["result"] == oc.BAD_STATE
         assert link.status().fields["mode"] == oc.IDLE
         assert link.command(oc.SET_MODE, oc.IDLE).fields["result"] == oc.OK
-        link.status(1.0, lambda f: not faults(f, "SENSOR_ERROR"))
+        link.status(oc.WAIT_S, lambda f: not faults(f, "SENSOR_ERROR"))
         assert link.command(oc.SET_POSITION, a=0.0, b=0.0).fields["result"] == oc.OK
         link.telemetry(3.0, lambda f: abs(f.fields["psi"]) < 100)
     finally:
