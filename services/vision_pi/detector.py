@@ -363,14 +363,13 @@ def _detect_moon(
     cu, cv, r = limb.circle
     if cfg.glow_core and theta is not None and method != "moments":
         # a circle out in a glow beyond the bright limb (its candidate's contour lay
-        # there): the limb's step well inside it on the lit side; fitted again on the
-        # candidate above that glow, once, and refused if it is still there
-        # on the lit side; or, on a gibbous Moon, on the other, where the glow flipped
-        # the lit direction and the circle runs through the terminator there: where
-        # that side's step rises higher than the side taken for the lit one's (a
-        # gibbous terminator's ramp, seen from the dark limb, has a glow ray's shape
-        # too, but rises to less than the bright limb's level; a crescent's is as sharp
-        # and as high as a limb: not there)
+        # there) has the limb's step well inside it on the lit side; or, on a gibbous
+        # Moon, on the other side, where the glow flipped the lit direction and the
+        # circle runs through the terminator there: taken where that side's step rises
+        # higher than the lit side's (a gibbous terminator's ramp, seen from the dark
+        # limb, has a glow ray's shape too but rises to less than the bright limb's
+        # level; a crescent's is as sharp and as high as a limb: not there). Fitted
+        # again on the candidate above that glow, once; refused if still so
         blur_px = sr.edge_sigma if math.isfinite(sr.edge_sigma) else fm.blur
         # a limb on the circle rises within a px or two of it; one rising more than
         # its blur's width (and the start's 2 px) inside it is off the circle

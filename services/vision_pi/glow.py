@@ -59,7 +59,6 @@ def _ray_glow(
     rise_px: int,
     foot_px: int,
     max_outer_rise: float,
-    min_sharpness: float = MIN_SHARPNESS,
 ) -> Glow:
     """The glow rays among rays from ``starts`` (N, 2 px) along the unit vectors
     ``inward`` (N, 2) for ``lengths`` (N,) px, sampled each px (see :func:`measure_glow`)."""
@@ -85,7 +84,7 @@ def _ray_glow(
     # inside has its own step there
     cols = np.arange(rise.shape[1])[None, :]
     outer_rise = np.where(cols < foot_at[:, None] - k, rise, -np.inf).max(axis=1)
-    sharp = rise[rows, at] >= min_sharpness * step
+    sharp = rise[rows, at] >= MIN_SHARPNESS * step
     glow = (
         (at > min_depth_px)
         & sharp
@@ -164,7 +163,6 @@ def lit_limb_glow(
     rise_px: int = 3,
     foot_px: int = 4,
     max_outer_rise: float = 0.2,
-    min_sharpness: float = MIN_SHARPNESS,
 ) -> Glow:
     """The glow rays (as :func:`measure_glow`'s) on ``GLOW_RAYS`` / 2 rays within
     ``half_arc`` rad of the lit direction ``theta`` (image angle, rad) of a fitted
@@ -176,6 +174,4 @@ def lit_limb_glow(
     out = np.column_stack([np.cos(ang), np.sin(ang)])
     starts = np.column_stack([cu, cv]) + (r + outside_px) * out
     lengths = np.full(ang.shape[0], r + outside_px)
-    return _ray_glow(
-        signal, starts, -out, lengths, min_depth_px, rise_px, foot_px, max_outer_rise, min_sharpness
-    )
+    return _ray_glow(signal, starts, -out, lengths, min_depth_px, rise_px, foot_px, max_outer_rise)
