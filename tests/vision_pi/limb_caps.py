@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from .limb_pixels import pixel_image
+from .limb_pixels import pixel_image, polar_box
 
 FloatArray = NDArray[np.float64]
 Law = Literal["minnaert", "lunar_lambert"]
@@ -118,21 +118,15 @@ def fit_limb_caps(
     sig0 = float(np.clip(sigma, 0.3, SIGMA_MAX - 0.1))
     band = 3.0 * sig0 + 3.0
     reach = band + 4.0 * SIGMA_MAX + 3.0
-    x0, y0 = max(0, math.floor(cu - r - reach)), max(0, math.floor(cv - r - reach))
-    x1, y1 = min(w, math.ceil(cu + r + reach) + 1), min(h, math.ceil(cv + r + reach) + 1)
-    gx = np.arange(x0, x1, dtype=np.float64)
-    gy = np.arange(y0, y1, dtype=np.float64)
-    dist = np.hypot(gx[None, :] - cu, gy[:, None] - cv)
-    ang = np.arctan2(gy[:, None] - cv, gx[None, :] - cu) - lit_direction
-    ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+    x0, y0, gx, gy, dist, ang = polar_box((h, w), start, reach, lit_direction)
+    bw, bh = gx.size, gy.size
     sel = (np.abs(dist - r) < band) & (full | (np.abs(ang) < half_arc))
-    sel &= img[y0:y1, x0:x1] < saturation
+    sel &= img[y0 : y0 + bh, x0 : x0 + bw] < saturation
     iy, ix = np.nonzero(sel)
     n = int(ix.size)
     if n < 40:
         return None
     y = img[iy + y0, ix + x0]
-    bw, bh = x1 - x0, y1 - y0
     s = SUPERSAMPLE
     sub = (np.arange(s) + 0.5) / s - 0.5
     xs = (gx[:, None] + sub[None, :]).ravel()

@@ -57,6 +57,27 @@ def _hats(t: FloatArray, knots: FloatArray) -> FloatArray:
     return out
 
 
+def polar_box(
+    shape: tuple[int, int],
+    circle: tuple[float, float, float],
+    reach: float,
+    lit_direction: float,
+) -> tuple[int, int, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The box round ``circle`` (u, v, r px) ``reach`` px beyond it, clipped to an image
+    of ``shape`` (h, w): its corner (x0, y0), its pixels' columns and rows (px), and each
+    pixel's distance from the centre (px) and position angle from ``lit_direction``
+    (rad, wrapped to [-pi, pi))."""
+    h, w = shape
+    cu, cv, r = circle
+    x0, y0 = max(0, math.floor(cu - r - reach)), max(0, math.floor(cv - r - reach))
+    x1, y1 = min(w, math.ceil(cu + r + reach) + 1), min(h, math.ceil(cv + r + reach) + 1)
+    gx = np.arange(x0, x1, dtype=np.float64)
+    gy = np.arange(y0, y1, dtype=np.float64)
+    dist = np.hypot(gx[None, :] - cu, gy[:, None] - cv)
+    ang = np.arctan2(gy[:, None] - cv, gx[None, :] - cu) - lit_direction
+    return x0, y0, gx, gy, dist, (ang + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def pixel_image(fine: FloatArray, bh: int, bw: int, s: int, sigma: float) -> FloatArray:
     """The (bh, bw) pixel image of ``fine``, a flat (bh s) x (bw s) sub-sample image:
     each pixel's s x s box averaged, then blurred by a Gaussian of ``sigma`` px (none
@@ -103,15 +124,9 @@ def fit_limb_pixels(
     h, w = img.shape
     cu, cv, r = start
     reach = band_out + 4.0 * 3.5 + 2.0
-    x0, y0 = max(0, math.floor(cu - r - reach)), max(0, math.floor(cv - r - reach))
-    x1, y1 = min(w, math.ceil(cu + r + reach) + 1), min(h, math.ceil(cv + r + reach) + 1)
-    gx = np.arange(x0, x1, dtype=np.float64)
-    gy = np.arange(y0, y1, dtype=np.float64)
-    dist = np.hypot(gx[None, :] - cu, gy[:, None] - cv)
-    ang = np.arctan2(gy[:, None] - cv, gx[None, :] - cu) - lit_direction
-    ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
+    x0, y0, gx, gy, dist, ang = polar_box((h, w), start, reach, lit_direction)
     sel = (dist > r - band_in) & (dist < r + band_out) & (np.abs(ang) < half_arc)
-    sel &= img[y0:y1, x0:x1] < saturation
+    sel &= img[y0 : y0 + gy.size, x0 : x0 + gx.size] < saturation
     iy, ix = np.nonzero(sel)
     n = int(ix.size)
     if n < 40:
