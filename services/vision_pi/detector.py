@@ -64,7 +64,7 @@ from skyhold.vision_pi.circle_fit import (
 from skyhold.vision_pi.colour_target import _detect_colour
 from skyhold.vision_pi.detection import BlurHint, Detection, PhaseHint, Reason, not_found
 from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
-from skyhold.vision_pi.disc_limb import limb_weights, shading_fall
+from skyhold.vision_pi.disc_limb import conditional_weights, limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import DirectionalBlur
 from skyhold.vision_pi.edge_points import Edges, subpixel_edges
 from skyhold.vision_pi.frame import (
@@ -813,6 +813,13 @@ def _lit_limb_circle(
         # each also weighted by its squared step height (inverse variance; a mare at
         # or just inside the limb lowers the step and biases the edge outward)
         su, sv, sr, sel = robust_circle(pts, (cu, cv, r), prior=limb_weights(edges.inner))
+        if cfg.disc_conditional_weights:
+            # ... then by the inverse of each point's expected squared residual given
+            # its height: its edge and height move together (disc_limb)
+            res = np.hypot(pts[:, 0] - su, pts[:, 1] - sv) - sr
+            prior = conditional_weights(edges.inner, res, sel)
+            if prior is not None:
+                su, sv, sr, sel = robust_circle(pts, (su, sv, sr), prior=prior)
         if math.hypot(su - cu, sv - cv) <= 1.0:
             cu, cv, r = su, sv, sr
             n_limb, limb_pts = int(sel.sum()), pts[sel]

@@ -53,6 +53,15 @@ class DetectorConfig:
             side's rays is fitted again on the candidate cut above that glow, once, and
             refused if still so or if there is no glow (session 19: 6-27 px off at
             gibbous and half phase under a dense aureole, then 0.02-0.24 px).
+        disc_conditional_weights: a full disc's limb points (the detector's Tukey
+            circle and the tracking refine's) weighted a second time, by the inverse of
+            each one's expected squared residual given its step height
+            (:func:`~skyhold.vision_pi.disc_limb.conditional_weights`: the edge and
+            the height a ray's fit finds move together with the noise, and a mare's
+            rim under the blur lowers both), the slope and spread measured on the
+            frame's own points about the first circle (session 20: RMS centre error of
+            full Moons with maria and blur 0.057 -> 0.053 px on the suite's frames,
+            0.034 -> 0.031 and 0.043 -> 0.038 on two held-out draws of every class).
         limb_model: for a partial Moon, refine the limb circle by
             :func:`~skyhold.vision_pi.limb_model.fit_limb_model` (False: the limb circle fit only,
             ``--limb-fit fast``).
@@ -232,6 +241,7 @@ class DetectorConfig:
     glow_min_depth_fraction: float = 0.08
     glow_core_fraction: float = 0.2
     glow_lit_fraction: float = 0.5
+    disc_conditional_weights: bool = True
     limb_model: bool = True
     phase_bias: bool = True
     limb_model_half_arc_deg: float = 60.0

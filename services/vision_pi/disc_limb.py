@@ -21,12 +21,26 @@ measured on a maria full Moon at 640x480, r = 20 px, 0.85 px blur, 0.8-1.0 px in
 at 1.1-1.3 of the highlands' height over 60 deg of the limb). Such a point is weighted as a
 deficit of the same ratio: (a_ref / a)^2 for a > a_ref (the weight is symmetric in
 log a / a_ref), so a clean limb's heights (within the noise of a_ref) keep ~1.
+
+A ray's fitted edge and height also move together with the noise (the model's step
+trades with its ramp, or the step alone with the limb darkening inside its window): a
+height fitted high comes with an edge fitted inward. Over clean limbs the radial
+residual about the true circle falls along a line in q - 1 (q = a / a_ref; slope k, px)
+with a spread s0 about it nearly the same for every q (measured on 12 frames without
+maria at 2592x1944, 0.7-1.5 px blur, ~2800 points: mean +0.24, +0.09, +0.01, -0.08,
+-0.13 px for q in 0.7-0.8, 0.85-0.9, 0.95-1, 1.05-1.1, 1.1-1.2; sd 0.07-0.10 px), so a
+point's expected squared residual given its q is s0^2 + k^2 (q - 1)^2, not s0^2.
+:func:`conditional_weights` weights each point by the inverse of that (with the
+inverse-variance weight above as its noise term), k and s0 measured on the frame's own
+points about a first circle.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+
+from skyhold.vision_pi.order_stats import _quantile
 
 FloatArray = NDArray[np.float64]
 
@@ -53,7 +67,12 @@ def limb_weights(heights: FloatArray) -> FloatArray | None:
     ref = highland_height(heights)
     if ref is None:
         return None
-    q = np.maximum(np.asarray(heights, dtype=np.float64) * (1.0 / ref), 0.0)
+    return _ratio_weights(np.asarray(heights, dtype=np.float64) * (1.0 / ref))
+
+
+def _ratio_weights(q: FloatArray) -> FloatArray:
+    """min(q, 1 / q)^2 for the heights' ratios ``q`` to the highlands', 0 for q <= 0."""
+    q = np.maximum(q, 0.0)
     q = np.minimum(q, 1.0 / np.maximum(q, 1e-9))
     q *= q
     return q
@@ -93,3 +112,35 @@ def shading_fall(
     res = q - a @ sol
     s2 = float(res @ res) / max(1, n - 2)
     return float(sol[1]), float(np.sqrt(max(float(inv[1, 1]) * s2, 0.0)))
+
+
+def conditional_weights(
+    heights: FloatArray, residuals: FloatArray, used: NDArray[np.bool_]
+) -> FloatArray | None:
+    """Per limb point, the inverse of its expected squared residual given its step
+    height ``a`` (DN), relative to a clean point's: 1 / (1 / w + (k (q - 1) / s0)^2),
+    w the :func:`limb_weights`, q = a / a_ref, k (px) the slope of the ``residuals``
+    (px, about a first circle) on q and s0 (px) their robust spread about that line,
+    both from the points in ``used`` (that circle's, weighted by w: the slope of the
+    points near a_ref, where the noise and not a mare moves them). With no slope it is
+    w. None where :func:`limb_weights` is, or fewer than 8 points are used."""
+    h = np.asarray(heights, dtype=np.float64)
+    ref = highland_height(h)
+    if ref is None or int(np.count_nonzero(used)) < 8:
+        return None
+    x = h * (1.0 / ref)
+    w = _ratio_weights(x.copy())
+    x -= 1.0
+    res = np.asarray(residuals, dtype=np.float64)
+    wu = w * used
+    sw = float(wu.sum())
+    if not sw > 0.0:
+        return None
+    dx = x - float(wu @ x) / sw
+    dr = res - float(wu @ res) / sw
+    sxx = float(wu @ (dx * dx))
+    k = float(wu @ (dx * dr)) / sxx if sxx > 0.0 else 0.0
+    # the spread about that line (its weighted mean is 0): the median absolute value
+    s0 = max(0.01, 1.4826 * _quantile(np.abs(dr - k * dx)[used], 0.5))
+    t = (k / s0) * x
+    return w / (1.0 + w * t * t)

@@ -54,7 +54,7 @@ from skyhold.vision_pi.detector import (
     saturation_level,
     to_gray,
 )
-from skyhold.vision_pi.disc_limb import limb_weights
+from skyhold.vision_pi.disc_limb import conditional_weights, limb_weights
 from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
@@ -545,11 +545,18 @@ def measure_disc(
     e = np.asarray(e_all[:, 0], dtype=np.float64)
     dist = radius + e
     pts = np.column_stack([pu + cx * dist, pv + cy * dist])[fitted]
-    # each limb point weighted by its squared step height, as the detector's disc
-    prior = limb_weights(np.asarray(h_all[:, 0], dtype=np.float64)[fitted])
+    # each limb point weighted by its squared step height, as the detector's disc,
+    # then (as it, too) by its expected squared residual given its height
+    heights = np.asarray(h_all[:, 0], dtype=np.float64)[fitted]
+    jac_fitted = jac[:, fitted]
     su, sv, sr, sel, res = ray_circle(
-        pts, (pu, pv, radius), jac[:, fitted], rcfg.circle_iterations, prior=prior
+        pts, (pu, pv, radius), jac_fitted, rcfg.circle_iterations, prior=limb_weights(heights)
     )
+    prior = conditional_weights(heights, res, sel) if config.disc_conditional_weights else None
+    if prior is not None:
+        su, sv, sr, sel, res = ray_circle(
+            pts, (su, sv, sr), jac_fitted, rcfg.circle_iterations, prior=prior
+        )
     kept = np.zeros(n_rays, dtype=bool)
     kept[np.nonzero(fitted)[0][sel]] = True
     spread = 1.4826 * _median(np.abs(res[sel] - _median(res[sel])))
