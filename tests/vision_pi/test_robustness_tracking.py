@@ -32,15 +32,17 @@ TRACKED = 2  # frames after the lock
 #: ``edge_ray_spacing_px``, re-measured 2026-12-17, session 17; the tracked partial Moons'
 #: phase carried from the first windowed frame, ``PhaseHint``, re-measured 2026-12-17,
 #: session 17 ``phc``; the full discs with the disc refine back on 96 rays,
-#: ``RefineConfig.follow_spacing`` off, re-measured 2026-12-17, session 17), these seeds.
+#: ``RefineConfig.follow_spacing`` off, re-measured 2026-12-17, session 17; the full
+#: discs' conditional weights, ``disc_conditional_weights``, re-measured 2026-12-18,
+#: session 20), these seeds.
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("blur", "full", "2592x1944"): 0.148,
+    ("blur", "full", "2592x1944"): 0.128,
     ("blur", "gibbous", "640x480"): 0.323,
     ("blur", "half", "640x480"): 0.551,
     ("under", "half", "640x480"): 0.326,
-    ("combined", "full", "1296x972"): 0.177,
+    ("combined", "full", "1296x972"): 0.114,
     ("combined", "gibbous", "640x480"): 0.490,
-    ("combined_large", "full", "640x480"): 0.156,
+    ("combined_large", "full", "640x480"): 0.131,
     ("combined_large", "gibbous", "640x480"): 0.317,
     ("combined_large", "gibbous", "1296x972"): 0.532,
     ("combined_large", "half", "640x480"): 0.387,
