@@ -114,33 +114,57 @@ def shading_fall(
     return float(sol[1]), float(np.sqrt(max(float(inv[1, 1]) * s2, 0.0)))
 
 
-def conditional_weights(
+def height_slope(
     heights: FloatArray, residuals: FloatArray, used: NDArray[np.bool_]
-) -> FloatArray | None:
-    """Per limb point, the inverse of its expected squared residual given its step
-    height ``a`` (DN), relative to a clean point's: 1 / (1 / w + (k (q - 1) / s0)^2),
-    w the :func:`limb_weights`, q = a / a_ref, k (px) the slope of the ``residuals``
-    (px, about a first circle) on q and s0 (px) their robust spread about that line,
-    both from the points in ``used`` (that circle's, weighted by w: the slope of the
-    points near a_ref, where the noise and not a mare moves them). With no slope it is
-    w. None where :func:`limb_weights` is, or fewer than 8 points are used."""
+) -> float | None:
+    """k / s0 (1 / unit q) of :func:`conditional_weights`: k (px) the slope of the
+    ``residuals`` (px, about a first circle) on q - 1 (q = a / a_ref, the step heights
+    ``a`` over the highlands'), s0 (px) their robust spread about that line, both from
+    the points in ``used`` (that circle's) weighted by the :func:`limb_weights` (the
+    slope of the points near a_ref, where the noise and not a mare moves them). None
+    for fewer than 8 points used or no positive reference."""
     h = np.asarray(heights, dtype=np.float64)
     ref = highland_height(h)
     if ref is None or int(np.count_nonzero(used)) < 8:
         return None
     x = h * (1.0 / ref)
-    w = _ratio_weights(x.copy())
+    w = _ratio_weights(x.copy()) * used
     x -= 1.0
     res = np.asarray(residuals, dtype=np.float64)
-    wu = w * used
-    sw = float(wu.sum())
+    sw = float(w.sum())
     if not sw > 0.0:
         return None
-    dx = x - float(wu @ x) / sw
-    dr = res - float(wu @ res) / sw
-    sxx = float(wu @ (dx * dx))
-    k = float(wu @ (dx * dr)) / sxx if sxx > 0.0 else 0.0
+    dx = x - float(w @ x) / sw
+    dr = res - float(w @ res) / sw
+    sxx = float(w @ (dx * dx))
+    k = float(w @ (dx * dr)) / sxx if sxx > 0.0 else 0.0
     # the spread about that line (its weighted mean is 0): the median absolute value
     s0 = max(0.01, 1.4826 * _quantile(np.abs(dr - k * dx)[used], 0.5))
-    t = (k / s0) * x
+    return k / s0
+
+
+def slope_weights(heights: FloatArray, slope: float) -> FloatArray | None:
+    """Per limb point, 1 / (1 / w + (slope (q - 1))^2) = w / (1 + w (slope (q - 1))^2):
+    w the :func:`limb_weights`, q its height over the highlands', ``slope`` the
+    :func:`height_slope` k / s0 (measured on this frame, or a tracked scene's on an
+    earlier one). None where :func:`limb_weights` is."""
+    h = np.asarray(heights, dtype=np.float64)
+    ref = highland_height(h)
+    if ref is None:
+        return None
+    x = h * (1.0 / ref)
+    w = _ratio_weights(x.copy())
+    t = slope * (x - 1.0)
     return w / (1.0 + w * t * t)
+
+
+def conditional_weights(
+    heights: FloatArray, residuals: FloatArray, used: NDArray[np.bool_]
+) -> FloatArray | None:
+    """Per limb point, the inverse of its expected squared residual given its step
+    height ``a`` (DN), relative to a clean point's: 1 / (1 / w + (k (q - 1) / s0)^2),
+    w the :func:`limb_weights`, q = a / a_ref, k / s0 the :func:`height_slope` of the
+    ``residuals`` (px, about a first circle) of the points in ``used``. With no slope
+    it is w. None where the slope or :func:`limb_weights` is."""
+    slope = height_slope(heights, residuals, used)
+    return None if slope is None else slope_weights(heights, slope)

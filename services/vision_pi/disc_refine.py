@@ -54,7 +54,7 @@ from skyhold.vision_pi.detector import (
     saturation_level,
     to_gray,
 )
-from skyhold.vision_pi.disc_limb import conditional_weights, limb_weights
+from skyhold.vision_pi.disc_limb import height_slope, limb_weights, slope_weights
 from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
@@ -242,6 +242,9 @@ class DiscFit:
     area: float = math.nan  # the thresholded area of the disc's box (px^2)
     gu: float = math.nan  # its binary centroid (px of the frame)
     gv: float = math.nan
+    #: the limb points' height slope (disc_limb.height_slope, 1 / unit height ratio)
+    #: measured on this frame; NaN: carried from the lock, or no conditional weights
+    slope: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -273,6 +276,11 @@ class DiscLock:
     global_threshold: float = math.nan
     ref_area: float = math.nan
     ref_offset: tuple[float, float] = (math.nan, math.nan)
+    #: the limb points' height slope at the lock (disc_limb.height_slope): the next
+    #: frames' conditional weights use it instead of measuring it again (the scene,
+    #: blur and noise stay; a ``detect()`` re-arms the lock every ``refine_every``
+    #: frames); NaN: the height weights alone
+    slope: float = math.nan
 
 
 _GRID = np.linspace(-0.63, 0.63, 10)  # x r: a 10 x 10 grid inside 0.9 r
@@ -491,6 +499,7 @@ def measure_disc(
     rcfg: RefineConfig,
     global_threshold: float | None = None,
     n_rays: int | None = None,
+    slope: float | None = None,
 ) -> DiscFit | Refusal:
     """The refine's measurement on ``frame`` around the predicted circle (``centre``,
     ``radius`` px) at blur ``sigma`` px, for a Moon of ``snr`` (the step + ramp
@@ -502,7 +511,10 @@ def measure_disc(
     ``global_threshold`` (DN): also the global check's measurement (:func:`binary_disc`
     on the disc's box, the rays' own crop) at this threshold; NaN: at the threshold
     this fit's levels give (the lock's); None: not measured. ``n_rays``: that many rays
-    (a lock's, whose references are per ray), None: :meth:`RefineConfig.ray_count`."""
+    (a lock's, whose references are per ray), None: :meth:`RefineConfig.ray_count`.
+    ``slope``: the conditional weights' height slope (a lock's: one Tukey circle with
+    them); None: measured here about a first circle of the height weights (two
+    circles); NaN: the height weights alone."""
     pu, pv = centre
     full_model = snr >= config.low_snr
     height, width = frame.shape[:2]
@@ -546,16 +558,27 @@ def measure_disc(
     dist = radius + e
     pts = np.column_stack([pu + cx * dist, pv + cy * dist])[fitted]
     # each limb point weighted by its squared step height, as the detector's disc,
-    # then (as it, too) by its expected squared residual given its height
+    # and (as it, too) by its expected squared residual given its height
     heights = np.asarray(h_all[:, 0], dtype=np.float64)[fitted]
     jac_fitted = jac[:, fitted]
-    su, sv, sr, sel, res = ray_circle(
-        pts, (pu, pv, radius), jac_fitted, rcfg.circle_iterations, prior=limb_weights(heights)
-    )
-    prior = conditional_weights(heights, res, sel) if config.disc_conditional_weights else None
+    measured = math.nan
+    if not config.disc_conditional_weights:
+        slope = math.nan
+    prior = slope_weights(heights, slope) if slope is not None and math.isfinite(slope) else None
+    start = (pu, pv, radius)
+    if prior is None:
+        su, sv, sr, sel, res = ray_circle(
+            pts, start, jac_fitted, rcfg.circle_iterations, prior=limb_weights(heights)
+        )
+        if slope is None:  # measured about that circle, then the circle again with it
+            found = height_slope(heights, res, sel)
+            if found is not None:
+                measured = found
+                prior = slope_weights(heights, found)
+                start = (su, sv, sr)
     if prior is not None:
         su, sv, sr, sel, res = ray_circle(
-            pts, (su, sv, sr), jac_fitted, rcfg.circle_iterations, prior=prior
+            pts, start, jac_fitted, rcfg.circle_iterations, prior=prior
         )
     kept = np.zeros(n_rays, dtype=bool)
     kept[np.nonzero(fitted)[0][sel]] = True
@@ -607,6 +630,7 @@ def measure_disc(
         area,
         cu,
         cv,
+        measured,
     )
 
 
@@ -753,6 +777,7 @@ def arm(
         fit.threshold,
         fit.area,
         (fit.gu - fit.u, fit.gv - fit.v),
+        fit.slope,
     )
     why = check(fit, lock, (det.u, det.v), config, rcfg)
     if why is not None:
@@ -779,7 +804,9 @@ def refine_disc(
     pred = (lock.u + lock.du, lock.v + lock.dv)
     thr = lock.global_threshold if global_check and math.isfinite(lock.global_threshold) else None
     n_rays = lock.ref_kept.size  # the lock's rays (its references are per ray)
-    fit = measure_disc(frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg, thr, n_rays)
+    fit = measure_disc(
+        frame, pred, lock.radius, lock.sigma, lock.snr, config, rcfg, thr, n_rays, lock.slope
+    )
     if isinstance(fit, Refusal):
         return fit
     why = check(fit, lock, pred, config, rcfg)

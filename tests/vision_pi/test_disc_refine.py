@@ -109,30 +109,13 @@ def test_refine_holds_the_bound_on_moving_full_moons(mode: str, cls: str) -> Non
     assert max(errs) <= BOUND, errs
 
 
-#: modes where the refine's RMS misses detect()'s by more than the test allows: (the
-#: refine's RMS, detect()'s) px over the classes' refined frames, measured
-AS_ACCURATE_NOT_MET: dict[str, tuple[float, float]] = {
-    # session 20: the refine's 96 rays against detect()'s ~250 (one per 2 contour px)
-    # at r = 80 px; it passed at 0.0330 against a limit of 0.0334 before the
-    # conditional weights (disc_limb), which moved the refine to 0.0336 (weights in
-    # the refine off: 0.0332) and left detect()'s 0.0187; over 6 other scenes x 3
-    # tracked frames a class the weights lower the refine's RMS (docs/vision.md)
-    "2592x1944": (0.0336, 0.0187),
-}
-
-
-def _as_accurate_marks(mode: str) -> list[pytest.MarkDecorator]:
-    if mode not in AS_ACCURATE_NOT_MET:
-        return []
-    ref, det = AS_ACCURATE_NOT_MET[mode]
-    why = f"refine RMS {ref:.4f} px > 1.25 x detect()'s {det:.4f} + 0.01"
-    return [pytest.mark.xfail(strict=True, reason=why)]
-
-
-@pytest.mark.parametrize("mode", [pytest.param(m, marks=_as_accurate_marks(m)) for m in MODES])
+@pytest.mark.parametrize("mode", MODES)
 def test_refine_is_as_accurate_as_detect_on_the_same_frames(mode: str) -> None:
     """Over the classes, the refine's RMS error on its frames is within 25 % (+ 0.01 px)
-    of detect()'s on those frames: it measures the same limb with the same model."""
+    of detect()'s on those frames: it measures the same limb with the same model. At
+    2592x1944 this holds by a hair (session 20: 0.03331 against 0.03335 px; 0.03308
+    against 0.03330 before the conditional weights): the refine's 96 rays against
+    detect()'s ~250 at r = 80 px give it ~1.8x detect()'s RMS there."""
     ref, det = [], []
     for cls in CLASSES:
         if (cls, mode) in DETECT_LOSES:
@@ -432,3 +415,31 @@ def main() -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+@pytest.mark.parametrize("mode", ["640x480", "2592x1944"])
+def test_the_lock_carries_the_height_slope_the_next_frames_weight_with(mode: str) -> None:
+    """The lock's conditional-weight slope (disc_limb.height_slope) is measured on the
+    detect() frame it is armed on; a refined frame weights its points with that slope
+    (one Tukey circle) instead of measuring it again: its circle is the measurement's
+    at the lock's slope, and without the weights it is another one."""
+    tr, sc, rng = _locked(mode)
+    lock = tr._lock
+    assert lock is not None and math.isfinite(lock.slope) and lock.slope != 0.0, lock
+    img = render(replace(sc, u=sc.u + 0.3), rng)
+    pred = (lock.u + lock.du, lock.v + lock.dv)
+    n = lock.ref_kept.size
+    args = (img, pred, lock.radius, lock.sigma, lock.snr)
+    carried = disc_refine.measure_disc(*args, tr.config, tr.refine, None, n, lock.slope)
+    measured = disc_refine.measure_disc(*args, tr.config, tr.refine, None, n, None)
+    plain = disc_refine.measure_disc(*args, tr.config, tr.refine, None, n, math.nan)
+    assert not isinstance(carried, Refusal) and not isinstance(measured, Refusal)
+    assert not isinstance(plain, Refusal)
+    assert math.isnan(carried.slope) and math.isfinite(measured.slope)
+    assert (carried.u, carried.v) != (plain.u, plain.v)
+    win = tr.window(sc.width, sc.height)
+    assert win is not None
+    out = disc_refine.refine_disc(img, lock, win, tr.config, tr.refine, global_check=False)
+    assert not isinstance(out, Refusal), out
+    det, moved = out
+    assert (det.u, det.v) == (carried.u, carried.v) and moved.slope == lock.slope
