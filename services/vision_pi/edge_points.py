@@ -1,10 +1,12 @@
 """First-moment limb points (px): along rays from a centre through contour points, the
 first moment of each profile's fall (:func:`subpixel_edges`), and the :class:`Edges` they
-make (points, fall width sigma px, inside level DN above the sky)."""
+make (points, fall width sigma px, inside level DN above the sky); the rays' profiles by
+:func:`ray_profiles` (also the step + ramp search's and the glow check's)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -13,6 +15,18 @@ from numpy.typing import NDArray
 from skyhold.vision_pi.order_stats import _quantile
 
 FloatArray = NDArray[np.float64]
+
+
+def ray_profiles(
+    image: NDArray[np.float32], starts: FloatArray, unit: FloatArray, offsets: FloatArray
+) -> NDArray[Any]:
+    """Bilinear samples (N, M; the image's dtype) of ``image`` at ``starts`` (N, 2 px)
+    plus each of ``offsets`` (M,) px along the unit vectors ``unit`` (N, 2): one
+    ``cv2.remap``, the image's border replicated beyond it."""
+    xs = (starts[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
+    ys = (starts[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
+    prof: NDArray[Any] = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return prof
 
 
 @dataclass(frozen=True)
@@ -60,10 +74,7 @@ def subpixel_edges(
         return Edges(np.empty((0, 2)), empty, empty)
     unit = d / dist[:, None]
     offsets = np.arange(-reach, reach + step / 2, step)  # along the outward ray
-    xs = (contour[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
-    ys = (contour[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
-    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.astype(np.float64)
+    prof = ray_profiles(image, contour, unit, offsets).astype(np.float64)
     inner = prof[:, : offsets.size // 2 + 1].max(axis=1)
     fall = prof[:, :-1] - prof[:, 1:]
     k = np.argmax(fall, axis=1)

@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.edge_points import ray_profiles
 from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
@@ -64,11 +64,7 @@ def _ray_glow(
     ``inward`` (N, 2) for ``lengths`` (N,) px, sampled each px (see :func:`measure_glow`)."""
     n = math.ceil(float(lengths.max())) + 1
     s = np.arange(n, dtype=np.float64)
-    xs = (starts[:, 0:1] + inward[:, 0:1] * s[None, :]).astype(np.float32)
-    ys = (starts[:, 1:2] + inward[:, 1:2] * s[None, :]).astype(np.float32)
-    prof = cv2.remap(signal, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(
-        np.float64
-    )
+    prof = ray_profiles(signal, starts, inward, s).astype(np.float64)
     valid = s[None, :] <= lengths[:, None]
     k = rise_px
     rise = np.where(valid[:, k:], prof[:, k:] - prof[:, :-k], -np.inf)

@@ -11,13 +11,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.blur_median import median_blur
 from skyhold.vision_pi.edge_blur import ANISOTROPY_MIN, DirectionalBlur, fit_directional_blur
-from skyhold.vision_pi.edge_points import Edges
+from skyhold.vision_pi.edge_points import Edges, ray_profiles
 from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE
 
 FloatArray = NDArray[np.float64]
@@ -409,9 +408,7 @@ def _step_ramp_search(
         )  # fmt: skip
     unit = d / dist[:, None]
     offsets = np.arange(-reach, reach + step / 2, step)
-    xs = (rays[:, 0:1] + unit[:, 0:1] * offsets[None, :]).astype(np.float32)
-    ys = (rays[:, 1:2] + unit[:, 1:2] * offsets[None, :]).astype(np.float32)
-    prof = cv2.remap(image, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = ray_profiles(image, rays, unit, offsets)
     fall = prof[:, :-1] - prof[:, 1:]
     if fall_mid:
         mid = _fall_mid(np.asarray(fall, dtype=np.float64))
