@@ -74,9 +74,10 @@ def parse_curve(text: str) -> InputCurve:
         gamma = float(name)
     except ValueError:
         raise ValueError(f"{text!r}: expected linear, srgb or a power such as 2.2") from None
-    if not (math.isfinite(gamma) and gamma > 0.0):
-        raise ValueError(f"{text!r}: a power must be a finite number greater than 0")
-    return InputCurve("power", gamma)
+    try:
+        return InputCurve("power", gamma)  # its own check: finite and > 0
+    except ValueError:
+        raise ValueError(f"{text!r}: a power must be a finite number greater than 0") from None
 
 
 def srgb_to_linear(x: NDArray[np.float64]) -> NDArray[np.float64]:
