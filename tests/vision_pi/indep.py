@@ -35,6 +35,7 @@ CASES: dict[str, Switches] = {
     "rays": replace(BASE, rays=True),
     "seeing": replace(BASE, psf="seeing"),
     "defocus": replace(BASE, psf="defocus"),
+    "astig": replace(BASE, psf="astig"),
     "hapke": replace(BASE, photometry="hapke"),
     "jpeg": replace(BASE, jpeg=True),
     "colour": replace(BASE, colour=True),

@@ -10,9 +10,10 @@ failure can be traced to one of them:
 * albedo: uniform, or maria as irregular regions (a band-limited random field on the
   sphere thresholded with a soft edge, albedo 0.45-0.6 of the highlands), bright ray
   craters and small-scale texture;
-* optics: a Gaussian, a defocus pillbox times an Airy core, or a random seeing PSF per
-  frame (an elliptical Moffat core plus speckle blobs, re-centred so its centroid is 0:
-  image motion is not a centre error);
+* optics: a Gaussian, an elliptical Gaussian (astigmatism: axis ratio 0.7-0.95, below
+  the anisotropy the detector resolves as a smear), a defocus pillbox times an Airy
+  core, or a random seeing PSF per frame (an elliptical Moffat core plus speckle blobs,
+  re-centred so its centroid is 0: image motion is not a centre error);
 * sensor: photon (Poisson) and read noise; 8-bit frames, or raw 10-bit in uint16
   (0-1023) or 10-bit scaled to 16 bits (x64); the ISP's sRGB encoding, unsharp-mask
   sharpening and JPEG; BGR colour as picamera2 delivers it;
@@ -52,7 +53,8 @@ class Switches:
             disc, for the truth check).
         maria: irregular maria (albedo 0.45-0.6 of the highlands).
         rays: bright ray craters and small-scale albedo texture.
-        psf: ``"gauss"``, ``"defocus"`` (pillbox x Airy), ``"seeing"`` or ``"none"``.
+        psf: ``"gauss"``, ``"astig"`` (elliptical Gaussian), ``"defocus"`` (pillbox x
+            Airy), ``"seeing"`` or ``"none"``.
         gamma: the ISP's sRGB encoding (8-bit frames only).
         sharpen: the ISP's unsharp mask after the encoding (8-bit frames only).
         jpeg: JPEG quality 85 (8-bit frames only).
@@ -190,6 +192,12 @@ def psf_kernel(
         s = rng.uniform(0.5, 1.5) * max(scale, 0.4)
         draws["sigma"] = s
         half = math.ceil(4.0 * s * ss)
+    elif kind == "astig":
+        s = rng.uniform(0.5, 1.5) * max(scale, 0.4)  # the narrow axis' sigma
+        q = rng.uniform(0.7, 0.95)  # narrow / wide: anisotropy (1 - q^2) / (1 + q^2) <= 0.34
+        th = rng.uniform(0.0, math.pi)
+        draws |= {"sigma": s, "axis_ratio": q, "axis_angle": th}
+        half = math.ceil(4.0 * s / q * ss)
     elif kind == "defocus":
         rd = rng.uniform(1.0, 2.5) * max(scale, 0.4)
         r0 = 1.2 * max(scale, 0.4)
@@ -204,6 +212,10 @@ def psf_kernel(
     y, x = (np.mgrid[-half : half + 1, -half : half + 1] / ss).astype(np.float64)
     if kind == "gauss":
         k = np.exp(-(x * x + y * y) / (2.0 * s * s))
+    elif kind == "astig":
+        c, s_ = math.cos(th), math.sin(th)
+        xr, yr = (c * x + s_ * y) * q, -s_ * x + c * y  # xr along the wide axis
+        k = np.exp(-(xr * xr + yr * yr) / (2.0 * s * s))
     elif kind == "defocus":
         r = np.hypot(x, y)
         disc = (r <= rd).astype(np.float64)
@@ -222,7 +234,7 @@ def psf_kernel(
             ox, oy = rng.normal(0.0, 0.35 * fwhm, size=2)
             w = rng.uniform(0.15, 0.5) * fwhm
             k += rng.uniform(0.1, 0.4) * np.exp(-((x - ox) ** 2 + (y - oy) ** 2) / (2 * w * w))
-        draws |= {"axis_ratio": q}
+        draws |= {"axis_ratio": q, "axis_angle": th}
     k = k / k.sum()
     return k, draws
 

@@ -25,10 +25,16 @@ from .robustness_cases import case_params
 
 MODES = ("640x480", "1296x972", "2592x1944")
 FRAMES = {"640x480": 4, "1296x972": 3, "2592x1944": 2}
-KINDS = ("baseline", "gamma", "sharpen", "maria", "rays", "seeing", "hapke", "jpeg", "cloud")
+KINDS = (
+    "baseline", "gamma", "sharpen", "maria", "rays", "seeing", "astig", "hapke", "jpeg", "cloud",
+)  # fmt: skip
 #: cases out of bound: the worst error (px) measured on the test's own frames
 NOT_MET: dict[tuple[str, str, str], float] = {
     ("seeing", "half", "2592x1944"): 0.3002,  # an asymmetric PSF: 0.30017 px
+    # an elliptical PSF (axis ratio 0.7-0.95): the partial Moons' limb points move with
+    # the blur's width by direction (docs/vision.md, session 21)
+    ("astig", "gibbous", "2592x1944"): 0.400,
+    ("astig", "half", "2592x1944"): 0.400,
 }
 
 
@@ -39,7 +45,7 @@ def test_truth_is_the_moments_centre_of_a_uniform_disc(mode: str) -> None:
         assert truth_check(mode, seed) < 0.01
 
 
-@pytest.mark.parametrize("psf", ["gauss", "defocus", "seeing"])
+@pytest.mark.parametrize("psf", ["gauss", "astig", "defocus", "seeing"])
 def test_psfs_keep_the_centroid(psf: str) -> None:
     """A blurred uniform disc keeps its moments centre (seeing's image motion is removed)."""
     sw = Switches(photometry="uniform", psf=psf, noise=False, depth="10")
