@@ -3,8 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_vision.py [--frames N] [--camera-only]``
 (``--roi-speed [--also REV]``: 2592x1944 with the ROI against the threshold + contours
 + moments anchor, the tracker with and without the disc refine; ``--cpu [--also REV]``:
-CPU time per detect, less load-sensitive; ``--no-numba``: the step + ramp search by
-its numpy fallback, as on a Pi without numba).
+CPU time per detect, less load-sensitive; ``--no-numba``: the step + ramp search and the
+Tukey circles by their numpy fallbacks, as on a Pi without numba).
 
 Camera: ``SyntheticCamera.open()`` and ``read()`` (unpaced, a full and a half Moon moving
 by up to ~2 px a frame) at 640x480 and 2592x1944, median ms, next to the previous
@@ -45,8 +45,7 @@ import cv2
 import numpy as np
 
 from skyhold.camera_model import SENSOR_MODES, CameraModel
-from skyhold.vision_pi import detector as detector_module
-from skyhold.vision_pi import disc_refine
+from skyhold.vision_pi import circle_fit, disc_refine, kernels
 from skyhold.vision_pi import step_ramp as step_ramp_module
 from skyhold.vision_pi.cameras import SyntheticCamera, yaw_pitch_direction
 from skyhold.vision_pi.detector import DetectorConfig, Window, detect
@@ -224,6 +223,10 @@ def _detector_at(rev: str) -> Any:
         force_numpy_search(mod)
         with contextlib.suppress(ModuleNotFoundError):
             force_numpy_search(importlib.import_module(f"{pkg}.step_ramp"))
+        with contextlib.suppress(ModuleNotFoundError):  # a revision with its Tukey kernel
+            off = getattr(importlib.import_module(f"{pkg}.circle_fit"), "use_kernels", None)
+            if off is not None:
+                off(False)
     return mod
 
 
@@ -469,18 +472,18 @@ def main() -> int:
     p.add_argument(
         "--no-numba",
         action="store_true",
-        help="the numpy step + ramp search (numba absent: the Pi's case)",
+        help="the numpy step + ramp search and Tukey circles (numba absent: the Pi's case)",
     )
     args = p.parse_args()
     cv2.setNumThreads(1)
     if args.no_numba:
         NO_NUMBA[0] = True
         force_numpy_search()
+        circle_fit.use_kernels(False)
         disc_refine.use_numpy()
     # the compiled kernels loaded before timing, as the vision service does at start
     # (else the first refined frame carries numba's cache load, ~30 ms)
-    detector_module.warm_up()
-    disc_refine.warm_up()
+    kernels.warm_up()
     print(
         "step + ramp search: "
         + ("numpy (numba absent)" if step_ramp_module.COMPILED_SEARCH is None else "numba")

@@ -5,6 +5,7 @@ circle (:func:`robust_circle`), and the points' weights and coverage round it.""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,6 +14,30 @@ from skyhold.vision_pi.biweight import tukey_weights
 from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
+
+_COMPILED_ROBUST: Any
+try:  # numba has no wheels for 32-bit ARM (a Pi OS armv7l): numpy there
+    from skyhold.vision_pi.circle_fit_kernel import robust_circle_kernel as _COMPILED_ROBUST
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    _COMPILED_ROBUST = None
+_ROBUST: Any = _COMPILED_ROBUST
+
+
+def warm_up() -> None:
+    """Load (on a fresh install: compile) the compiled Tukey circle now rather than on
+    the first frame; a no-op without numba. Compiles the kernel itself, whichever
+    :func:`use_kernels` chose."""
+    if _COMPILED_ROBUST is not None:
+        ring = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+        pts = np.column_stack([np.cos(ring), np.sin(ring)]) * 10.0
+        _COMPILED_ROBUST(pts, 0.0, 0.0, 10.0, 4.0, 2, np.ones(16), math.nan, 1.0)
+
+
+def use_kernels(compiled: bool) -> None:
+    """The Tukey circle by its compiled kernel (when numba has it) or by numpy (as where
+    numba is missing; while a service's kernels compile on another thread)."""
+    global _ROBUST
+    _ROBUST = _COMPILED_ROBUST if compiled else None
 
 
 def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
@@ -179,7 +204,35 @@ def robust_circle(
     ``radius_prior`` = (r0, sigma) px: one more observation r = r0 of variance
     sigma^2 (a point of unit weight has the residuals' robust variance s^2, so the
     prior's weight is s^2 / sigma^2).
-    Returns (u, v, r, mask of weight > 0)."""
+    Returns (u, v, r, mask of weight > 0). By the compiled kernel
+    (:mod:`skyhold.vision_pi.circle_fit_kernel`) where :func:`use_kernels` chose it,
+    else :func:`_robust_circle_numpy`."""
+    if _ROBUST is None:
+        return _robust_circle_numpy(points, start, c, iterations, prior, radius_prior)
+    n = int(points.shape[0])
+    cu, cv, r, sel = _ROBUST(
+        np.ascontiguousarray(points, dtype=np.float64),
+        float(start[0]),
+        float(start[1]),
+        float(start[2]),
+        float(c),
+        int(iterations),
+        np.ones(n) if prior is None else np.ascontiguousarray(prior, dtype=np.float64),
+        math.nan if radius_prior is None else float(radius_prior[0]),
+        1.0 if radius_prior is None else float(radius_prior[1]),
+    )
+    return float(cu), float(cv), float(r), sel
+
+
+def _robust_circle_numpy(
+    points: FloatArray,
+    start: tuple[float, float, float],
+    c: float = 4.0,
+    iterations: int = 8,
+    prior: FloatArray | None = None,
+    radius_prior: tuple[float, float] | None = None,
+) -> tuple[float, float, float, NDArray[np.bool_]]:
+    """:func:`robust_circle` in numpy (where numba is missing)."""
     cu, cv, r = start
     sel = np.ones(points.shape[0], dtype=bool)
     jt = np.empty((3, points.shape[0]))
