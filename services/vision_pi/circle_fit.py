@@ -15,29 +15,40 @@ from skyhold.vision_pi.order_stats import _median, _quantile
 
 FloatArray = NDArray[np.float64]
 
-_COMPILED_ROBUST: Any
+_COMPILED: tuple[Any, Any, Any] | None
 try:  # numba has no wheels for 32-bit ARM (a Pi OS armv7l): numpy there
-    from skyhold.vision_pi.circle_fit_kernel import robust_circle_kernel as _COMPILED_ROBUST
+    from skyhold.vision_pi.circle_fit_kernel import (
+        fit_circle_kernel,
+        limb_circle_kernel,
+        robust_circle_kernel,
+    )
+
+    _COMPILED = (robust_circle_kernel, fit_circle_kernel, limb_circle_kernel)
 except ImportError:  # pragma: no cover - exercised where numba is missing
-    _COMPILED_ROBUST = None
-_ROBUST: Any = _COMPILED_ROBUST
+    _COMPILED = None
+#: the kernels in use (robust, fit, limb circle), or None: numpy
+_KERNELS: tuple[Any, Any, Any] | None = _COMPILED
 
 
 def warm_up() -> None:
-    """Load (on a fresh install: compile) the compiled Tukey circle now rather than on
-    the first frame; a no-op without numba. Compiles the kernel itself, whichever
+    """Load (on a fresh install: compile) the compiled circles now rather than on the
+    first frame; a no-op without numba. Compiles the kernels themselves, whichever
     :func:`use_kernels` chose."""
-    if _COMPILED_ROBUST is not None:
+    if _COMPILED is not None:
+        robust, fit, limb = _COMPILED
         ring = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
         pts = np.column_stack([np.cos(ring), np.sin(ring)]) * 10.0
-        _COMPILED_ROBUST(pts, 0.0, 0.0, 10.0, 4.0, 2, np.ones(16), math.nan, 1.0)
+        robust(pts, 0.0, 0.0, 10.0, 4.0, 2, np.ones(16), math.nan, 1.0)
+        fit(pts)
+        limb(pts, 0.0, 0.0, 10.0, 3, False)
 
 
 def use_kernels(compiled: bool) -> None:
-    """The Tukey circle by its compiled kernel (when numba has it) or by numpy (as where
-    numba is missing; while a service's kernels compile on another thread)."""
-    global _ROBUST
-    _ROBUST = _COMPILED_ROBUST if compiled else None
+    """The circles (:func:`robust_circle`, :func:`fit_circle`, :func:`limb_circle`) by
+    their compiled kernels (when numba has them) or by numpy (as where numba is
+    missing; while a service's kernels compile on another thread)."""
+    global _KERNELS
+    _KERNELS = _COMPILED if compiled else None
 
 
 def _solve3(m: FloatArray, v: FloatArray) -> tuple[float, float, float] | None:
@@ -93,7 +104,18 @@ def fit_circle(points: FloatArray) -> tuple[float, float, float]:
     Gauss-Newton on the geometric distances. Returns (u, v, r) px.
 
     Both are solved by their 3 x 3 normal equations (not an N-row lstsq: the detector
-    fits a few dozen circles a frame)."""
+    fits a few dozen circles a frame). By the compiled kernel
+    (:mod:`skyhold.vision_pi.circle_fit_kernel`) where :func:`use_kernels` chose it,
+    except where the Kasa start's equations are singular."""
+    if _KERNELS is not None and points.shape[0] >= 3:
+        ok, cu, cv, r = _KERNELS[1](np.ascontiguousarray(points, dtype=np.float64))
+        if ok:
+            return float(cu), float(cv), float(r)
+    return _fit_circle_numpy(points)
+
+
+def _fit_circle_numpy(points: FloatArray) -> tuple[float, float, float]:
+    """:func:`fit_circle` in numpy."""
     mean = points.mean(axis=0)
     pc = points - mean
     cu, cv, r2 = _kasa_centred(pc)
@@ -207,10 +229,10 @@ def robust_circle(
     Returns (u, v, r, mask of weight > 0). By the compiled kernel
     (:mod:`skyhold.vision_pi.circle_fit_kernel`) where :func:`use_kernels` chose it,
     else :func:`_robust_circle_numpy`."""
-    if _ROBUST is None:
+    if _KERNELS is None:
         return _robust_circle_numpy(points, start, c, iterations, prior, radius_prior)
     n = int(points.shape[0])
-    cu, cv, r, sel = _ROBUST(
+    cu, cv, r, sel = _KERNELS[0](
         np.ascontiguousarray(points, dtype=np.float64),
         float(start[0]),
         float(start[1]),
@@ -277,8 +299,30 @@ def limb_circle(
     residuals of the points used (the terminator is always inward); ``shrink_only``:
     never above the last (on noisy edges a growing tolerance lets a gibbous Moon's
     terminator in, and the circle settles between limb and terminator).
-    Returns (u, v, r, mask of the points used).
+    Returns (u, v, r, mask of the points used). By the compiled kernel where
+    :func:`use_kernels` chose it (numpy where one of its fits was singular).
     """
+    if _KERNELS is not None:
+        ok, cu, cv, r, sel = _KERNELS[2](
+            np.ascontiguousarray(edges, dtype=np.float64),
+            float(start[0]),
+            float(start[1]),
+            float(start[2]),
+            int(iterations),
+            bool(shrink_only),
+        )
+        if ok:
+            return float(cu), float(cv), float(r), sel
+    return _limb_circle_numpy(edges, start, iterations, shrink_only)
+
+
+def _limb_circle_numpy(
+    edges: FloatArray,
+    start: tuple[float, float, float],
+    iterations: int = 12,
+    shrink_only: bool = False,
+) -> tuple[float, float, float, NDArray[np.bool_]]:
+    """:func:`limb_circle` in numpy."""
     cu, cv, r = start
     sel = np.ones(edges.shape[0], dtype=bool)
     tol = max(1.0, 0.02 * r)
@@ -295,7 +339,7 @@ def limb_circle(
             moved = 0.0
         else:
             sel = new
-            ncu, ncv, nr = fit_circle(edges[sel])
+            ncu, ncv, nr = _fit_circle_numpy(edges[sel])
             moved = abs(ncu - cu) + abs(ncv - cv) + abs(nr - r)
             cu, cv, r = ncu, ncv, nr
             used = edges[sel]

@@ -88,3 +88,130 @@ def robust_circle_kernel(
         if abs(du) + abs(dv) + abs(dr) < 1e-4:
             break
     return cu, cv, r, sel
+
+
+@njit(cache=True)
+def _median(values: NDArray[np.float64]) -> float:  # pragma: no cover - compiled
+    """As :func:`skyhold.vision_pi.order_stats._median` (n > 0)."""
+    s = np.sort(values)
+    n = s.size
+    k = n // 2
+    if n % 2:
+        return float(s[k])
+    return 0.5 * (float(s[k - 1]) + float(s[k]))
+
+
+@njit(cache=True)
+def fit_circle_kernel(
+    points: NDArray[np.float64],
+) -> tuple[bool, float, float, float]:  # pragma: no cover - compiled
+    """:func:`skyhold.vision_pi.circle_fit.fit_circle`, compiled: (ok, u, v, r); ok
+    False where the Kasa start's normal equations are singular (the numpy version then
+    takes their least-squares solution)."""
+    n = points.shape[0]
+    mu = 0.0
+    mv = 0.0
+    for k in range(n):
+        mu += points[k, 0]
+        mv += points[k, 1]
+    mu /= n
+    mv /= n
+    m = np.zeros((3, 3))
+    v = np.zeros(3)
+    for k in range(n):
+        x, y = points[k, 0] - mu, points[k, 1] - mv
+        b = x * x + y * y
+        m[0, 0] += x * x
+        m[0, 1] += x * y
+        m[0, 2] += x
+        m[1, 1] += y * y
+        m[1, 2] += y
+        m[2, 2] += 1.0
+        v[0] += x * b
+        v[1] += y * b
+        v[2] += b
+    m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
+    ok, s0, s1, s2 = _solve3(m, v)
+    if not ok:
+        return False, 0.0, 0.0, 0.0
+    cu, cv = s0 / 2.0, s1 / 2.0
+    r = math.sqrt(max(s2 + cu * cu + cv * cv, 1e-12))
+    for _ in range(5):
+        m[:, :] = 0.0
+        v[:] = 0.0
+        for k in range(n):
+            dx, dy = points[k, 0] - mu - cu, points[k, 1] - mv - cv
+            d = max(math.hypot(dx, dy), 1e-9)
+            ux, uy = dx / d, dy / d
+            e = d - r
+            m[0, 0] += ux * ux
+            m[0, 1] += ux * uy
+            m[0, 2] += ux
+            m[1, 1] += uy * uy
+            m[1, 2] += uy
+            m[2, 2] += 1.0
+            v[0] += ux * e
+            v[1] += uy * e
+            v[2] += e
+        m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
+        ok, du, dv, dr = _solve3(m, v)
+        if not ok:
+            break
+        cu, cv, r = cu + du, cv + dv, r + dr
+        if abs(du) + abs(dv) + abs(dr) < 1e-6:
+            break
+    return True, cu + mu, cv + mv, abs(r)
+
+
+@njit(cache=True)
+def limb_circle_kernel(
+    edges: NDArray[np.float64],
+    cu: float,
+    cv: float,
+    r: float,
+    iterations: int,
+    shrink_only: bool,
+) -> tuple[bool, float, float, float, NDArray[np.bool_]]:  # pragma: no cover - compiled
+    """:func:`skyhold.vision_pi.circle_fit.limb_circle`, compiled: (ok, u, v, r, mask of
+    the points used); ok False where a least-squares fit met singular normal equations
+    (the numpy version runs instead)."""
+    n = edges.shape[0]
+    sel = np.ones(n, dtype=np.bool_)
+    new = np.empty(n, dtype=np.bool_)
+    res = np.empty(n)
+    tol = max(1.0, 0.02 * r)
+    res_used = np.empty(0)
+    for it in range(iterations):
+        count = 0
+        for k in range(n):
+            res[k] = math.hypot(edges[k, 0] - cu, edges[k, 1] - cv) - r
+            new[k] = res[k] > -tol and res[k] < 3.0 * tol
+            count += new[k]
+        if count < 8:
+            break
+        same = True
+        for k in range(n):
+            if new[k] != sel[k]:
+                same = False
+                break
+        if it >= 1 and same:
+            if it >= 2:
+                break
+            moved = 0.0
+        else:
+            sel[:] = new
+            used = edges[sel]
+            ok, ncu, ncv, nr = fit_circle_kernel(used)
+            if not ok:
+                return False, cu, cv, r, sel
+            moved = abs(ncu - cu) + abs(ncv - cv) + abs(nr - r)
+            cu, cv, r = ncu, ncv, nr
+            res_used = np.empty(used.shape[0])
+            for k in range(used.shape[0]):
+                res_used[k] = abs(math.hypot(used[k, 0] - cu, used[k, 1] - cv) - r)
+        if it >= 1:
+            new_tol = max(0.25, 3.0 * 1.4826 * _median(res_used))
+            tol = min(tol, new_tol) if shrink_only else new_tol
+        if moved < 1e-3 and it >= 2:
+            break
+    return True, cu, cv, r, sel

@@ -1,4 +1,4 @@
-"""The Tukey circle's compiled kernel (circle_fit_kernel) against its numpy version."""
+"""The circles' compiled kernels (circle_fit_kernel) against their numpy versions."""
 
 from __future__ import annotations
 
@@ -34,9 +34,13 @@ def _case(
     return pts, start, int(rng.integers(1, 10)), prior, radius_prior
 
 
-def test_compiled_tukey_circle_is_the_numpy_one() -> None:
-    if circle_fit._COMPILED_ROBUST is None:
+def _need_numba() -> None:
+    if circle_fit._COMPILED is None:
         pytest.skip("numba missing: only the numpy path exists here")
+
+
+def test_compiled_tukey_circle_is_the_numpy_one() -> None:
+    _need_numba()
     rng = np.random.default_rng(11)
     for _ in range(400):
         pts, start, iterations, prior, radius_prior = _case(rng)
@@ -51,13 +55,13 @@ def test_numpy_path_is_used_when_the_kernels_are_off() -> None:
     pts, start, _, prior, _ = _case(rng)
     try:
         circle_fit.use_kernels(False)
-        assert circle_fit._ROBUST is None
+        assert circle_fit._KERNELS is None
         got = circle_fit.robust_circle(pts, start, prior=prior)
     finally:
         circle_fit.use_kernels(True)
     want = circle_fit._robust_circle_numpy(pts, start, prior=prior)
     assert got[:3] == want[:3] and np.array_equal(got[3], want[3])
-    assert circle_fit._ROBUST is circle_fit._COMPILED_ROBUST
+    assert circle_fit._KERNELS is circle_fit._COMPILED
 
 
 def test_few_or_degenerate_points_return_the_start() -> None:
@@ -77,3 +81,45 @@ def test_few_or_degenerate_points_return_the_start() -> None:
 
 def test_warm_up_runs() -> None:
     circle_fit.warm_up()
+
+
+def _limb_case(rng: np.random.Generator) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """A lit limb's points (an arc of 1-6 rad) and a terminator's inside the disc."""
+    r = float(rng.uniform(8.0, 150.0))
+    n = int(rng.integers(3, 300))
+    ang = rng.uniform(0.0, rng.uniform(1.0, 6.0), n)
+    pts = np.column_stack([30 + r * np.cos(ang), 40 + r * np.sin(ang)])
+    pts += rng.normal(0.0, rng.uniform(0.01, 1.0), (n, 2))
+    m = int(rng.integers(0, n + 1))
+    t = rng.uniform(-1.0, 1.0, m)  # the terminator: an ellipse's half inside the disc
+    pts[:m] = np.column_stack([30 + r * 0.4 * np.sqrt(1 - t * t), 40 + r * t])
+    start = (30 + rng.normal(0.0, 3.0), 40 + rng.normal(0.0, 3.0), r * rng.uniform(0.9, 1.1))
+    return pts, start
+
+
+def test_compiled_least_squares_and_limb_circles_are_the_numpy_ones() -> None:
+    _need_numba()
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        pts, start = _limb_case(rng)
+        want = circle_fit._fit_circle_numpy(pts)
+        got = circle_fit.fit_circle(pts)
+        assert max(abs(a - b) for a, b in zip(want, got, strict=True)) < 1e-9
+        shrink = bool(rng.uniform() < 0.5)
+        lw = circle_fit._limb_circle_numpy(pts, start, shrink_only=shrink)
+        lg = circle_fit.limb_circle(pts, start, shrink_only=shrink)
+        assert max(abs(a - b) for a, b in zip(lw[:3], lg[:3], strict=True)) < 1e-9
+        assert np.array_equal(lw[3], lg[3])
+
+
+def test_singular_fits_fall_back_to_numpy() -> None:
+    """Points on a line: the Kasa start's equations are singular; the compiled path
+    returns numpy's least-squares answer, not an error."""
+    line = np.column_stack([np.linspace(0.0, 10.0, 12), np.zeros(12)])
+    for compiled in (True, False):
+        circle_fit.use_kernels(compiled)
+        try:
+            got = circle_fit.fit_circle(line)
+        finally:
+            circle_fit.use_kernels(True)
+        assert got == circle_fit._fit_circle_numpy(line)
