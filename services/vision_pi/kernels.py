@@ -11,9 +11,9 @@ from skyhold.vision_pi import circle_fit, detector, disc_refine
 
 def warm_up() -> None:
     """Load the kernels now rather than on the first frames (on a fresh install: compile
-    them, ~15 s of one core here, then ~1.7 s from numba's cache); a no-op without
-    numba. Raises if a kernel does not compile (the numpy versions give the same
-    results)."""
+    them, ~11 s of one core here with an empty NUMBA_CACHE_DIR, the circles 6.9 s of
+    it; then 0.7-1.7 s from numba's cache); a no-op without numba. Raises if a kernel
+    does not compile (the numpy versions give the same results)."""
     detector.warm_up()
     circle_fit.warm_up()
     disc_refine.warm_up()
