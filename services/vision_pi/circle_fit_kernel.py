@@ -19,6 +19,37 @@ from skyhold.vision_pi.disc_refine_kernel import _quantile, _solve3
 
 
 @njit(cache=True)
+def _add_normal(
+    m: NDArray[np.float64], v: NDArray[np.float64], a: float, b: float, w: float, y: float
+) -> None:  # pragma: no cover - compiled
+    """Add one row (a, b, 1) of weight ``w`` and value ``y`` to the normal equations
+    ``m`` (upper triangle) x = ``v``."""
+    wa, wb = a * w, b * w
+    m[0, 0] += wa * a
+    m[0, 1] += wa * b
+    m[0, 2] += wa
+    m[1, 1] += wb * b
+    m[1, 2] += wb
+    m[2, 2] += w
+    v[0] += wa * y
+    v[1] += wb * y
+    v[2] += w * y
+
+
+@njit(cache=True)
+def _solve_normal(
+    m: NDArray[np.float64], v: NDArray[np.float64]
+) -> tuple[bool, float, float, float]:  # pragma: no cover - compiled
+    """:func:`_solve3` of the normal equations whose upper triangle ``m`` holds, then
+    cleared with ``v`` for the next."""
+    m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
+    out = _solve3(m, v)
+    m[:, :] = 0.0
+    v[:] = 0.0
+    return out
+
+
+@njit(cache=True)
 def robust_circle_kernel(
     points: NDArray[np.float64],
     cu: float,
@@ -42,8 +73,8 @@ def robust_circle_kernel(
     w = np.empty(n)
     ux = np.empty(n)
     uy = np.empty(n)
-    m = np.empty((3, 3))
-    v = np.empty(3)
+    m = np.zeros((3, 3))
+    v = np.zeros(3)
     for _ in range(iterations):
         for k in range(n):
             dx, dy = points[k, 0] - cu, points[k, 1] - cv
@@ -62,26 +93,14 @@ def robust_circle_kernel(
             count += w[k] != 0.0
         if count < 8:
             break
-        m[:, :] = 0.0
-        v[:] = 0.0
         for k in range(n):
             sel[k] = w[k] > 0.0
-            j0, j1 = ux[k] * w[k], uy[k] * w[k]
-            m[0, 0] += j0 * ux[k]
-            m[0, 1] += j0 * uy[k]
-            m[0, 2] += j0
-            m[1, 1] += j1 * uy[k]
-            m[1, 2] += j1
-            m[2, 2] += w[k]
-            v[0] += j0 * res[k]
-            v[1] += j1 * res[k]
-            v[2] += w[k] * res[k]
-        m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
+            _add_normal(m, v, ux[k], uy[k], w[k], res[k])
         if not math.isnan(r0):
             wp = (s / max(r_sigma, 1e-6)) ** 2
             m[2, 2] += wp
             v[2] += wp * (r0 - r)
-        ok, du, dv, dr = _solve3(m, v)
+        ok, du, dv, dr = _solve_normal(m, v)
         if not ok:
             break
         cu, cv, r = cu + du, cv + dv, r + dr
@@ -120,41 +139,18 @@ def fit_circle_kernel(
     v = np.zeros(3)
     for k in range(n):
         x, y = points[k, 0] - mu, points[k, 1] - mv
-        b = x * x + y * y
-        m[0, 0] += x * x
-        m[0, 1] += x * y
-        m[0, 2] += x
-        m[1, 1] += y * y
-        m[1, 2] += y
-        m[2, 2] += 1.0
-        v[0] += x * b
-        v[1] += y * b
-        v[2] += b
-    m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
-    ok, s0, s1, s2 = _solve3(m, v)
+        _add_normal(m, v, x, y, 1.0, x * x + y * y)
+    ok, s0, s1, s2 = _solve_normal(m, v)
     if not ok:
         return False, 0.0, 0.0, 0.0
     cu, cv = s0 / 2.0, s1 / 2.0
     r = math.sqrt(max(s2 + cu * cu + cv * cv, 1e-12))
     for _ in range(5):
-        m[:, :] = 0.0
-        v[:] = 0.0
         for k in range(n):
             dx, dy = points[k, 0] - mu - cu, points[k, 1] - mv - cv
             d = max(math.hypot(dx, dy), 1e-9)
-            ux, uy = dx / d, dy / d
-            e = d - r
-            m[0, 0] += ux * ux
-            m[0, 1] += ux * uy
-            m[0, 2] += ux
-            m[1, 1] += uy * uy
-            m[1, 2] += uy
-            m[2, 2] += 1.0
-            v[0] += ux * e
-            v[1] += uy * e
-            v[2] += e
-        m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
-        ok, du, dv, dr = _solve3(m, v)
+            _add_normal(m, v, dx / d, dy / d, 1.0, d - r)
+        ok, du, dv, dr = _solve_normal(m, v)
         if not ok:
             break
         cu, cv, r = cu + du, cv + dv, r + dr
