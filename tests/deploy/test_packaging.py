@@ -28,10 +28,12 @@ LAPTOP_AND_EMULATOR = ("matplotlib", "numba", "llvmlite", "foxglove", "mcap", "z
 #: the laptop's own modules under skyhold/ (imported lazily by the commands that plot)
 #: modules only the laptop/emulator extras use, or an optional accelerator whose user
 #: falls back without it (the detector's numba edge search: detector.COMPILED_SEARCH;
-#: the disc refine's circle and terminator test: disc_refine._CIRCLE, _DEFICIT)
+#: its limb circles: circle_fit._COMPILED; the disc refine's circle and terminator
+#: test: disc_refine._CIRCLE, _DEFICIT)
 LAPTOP_MODULES = (
     "skyhold.plot_style",
     "skyhold.vision_pi.step_ramp_kernel",
+    "skyhold.vision_pi.circle_fit_kernel",
     "skyhold.vision_pi.disc_refine_kernel",
 )
 
@@ -94,13 +96,14 @@ print(len(done)); [print(b) for b in bad]
 @pytest.mark.timeout(150)
 def test_the_detector_falls_back_to_numpy_without_numba() -> None:
     """On a Pi with no numba (no 32-bit ARM wheels) the detector finds a Moon all the same,
-    on its numpy edge search."""
+    on its numpy edge search and limb circles."""
     out = _blocked(
         """
 import numpy as np
-from skyhold.vision_pi import detector
+from skyhold.vision_pi import circle_fit, detector
 from skyhold.vision_pi.synthetic_sky import SkyScene, render
 assert detector.COMPILED_SEARCH is None
+assert circle_fit._COMPILED is None and circle_fit._KERNELS is None
 scene = SkyScene(u=300.3, v=250.7, radius=40.0, phase_angle=1.2)  # gibbous: the limb fit
 d = detector.detect(render(scene, np.random.default_rng(1)))
 assert d.found and abs(d.u - 300.3) < 0.3 and abs(d.v - 250.7) < 0.3, d
