@@ -45,6 +45,8 @@ OUTER_SIGMAS = 2.5
 GAIN_FACTOR = 1.2
 MIN_Z = 4.0
 MAX_PHASE_DEG = 100.0
+#: the edge sigma (px) below which the trial does not measure (0: no such gate)
+MIN_SIGMA_PX = 0.0
 _TUKEY_C = 4.685
 
 
@@ -67,7 +69,10 @@ def outer_variance(
 
 def harmonic(phi: FloatArray, y: FloatArray) -> tuple[FloatArray, float]:
     """(a, b, c) of y = a + b cos 2 phi + c sin 2 phi by Tukey-reweighted least squares,
-    and the standard error of b and c (their rms) from the weighted residuals."""
+    and the standard error of b and c (their rms) from the weighted residuals, inflated
+    by the kept residuals' lag-1 correlation along the limb (neighbouring rays share
+    pixels, and a smooth misfit the harmonic does not take is no independent noise):
+    sqrt((1 + rho) / (1 - rho)), as :func:`~skyhold.vision_pi.circle_fit.correlation_inflation`."""
     design = np.stack([np.ones_like(phi), np.cos(2 * phi), np.sin(2 * phi)], 1)
     w = np.ones_like(y)
     coef = np.linalg.lstsq(design, y, rcond=None)[0]
@@ -81,7 +86,13 @@ def harmonic(phi: FloatArray, y: FloatArray) -> tuple[FloatArray, float]:
     res = y - design @ coef
     s2 = float(np.sum(w * res**2) / max(1.0, float(np.sum(w)) - 3.0))
     cov = s2 * np.linalg.inv((design * w[:, None]).T @ design)
-    return np.asarray(coef), math.sqrt(0.5 * (cov[1, 1] + cov[2, 2]))
+    kept = (w > 0)[np.argsort(phi)]
+    seq = res[np.argsort(phi)][kept]
+    seq = seq - seq.mean()
+    den = float(seq @ seq)
+    rho = min(0.99, max(0.0, float(seq[1:] @ seq[:-1]) / den)) if den > 0 else 0.0
+    inflation = min(math.sqrt(seq.size), math.sqrt((1.0 + rho) / (1.0 - rho)))
+    return np.asarray(coef), inflation * math.sqrt(0.5 * (cov[1, 1] + cov[2, 2]))
 
 
 def outer_blur(
@@ -160,6 +171,7 @@ def trial() -> Iterator[None]:
             and kw.get("clipped") is None
             and est.full_model
             and phase <= math.radians(MAX_PHASE_DEG)
+            and est.sigmas[0] >= MIN_SIGMA_PX
         ):
             blur, z = outer_blur(signal, rays, circle, theta, phase, est, half_arc)
             LOG.append((z, blur))
