@@ -6,9 +6,10 @@ Why the outer half: beyond the step + ramp edge the profile is the PSF's spread 
 rim, and hardly the shading law's, which the search-based measure
 (:func:`~skyhold.vision_pi.edge_blur.fit_directional_blur`) confuses with a PSF on
 partial Moons. Per lit-limb point: the second moment of the fall from the edge to
-``OUTER_SIGMAS`` x the edge sigma beyond it (px^2, 0.25 px samples, unclipped); the
-frame's less the round model's on the same rays, divided by the model's own response
-to a blur ``GAIN_FACTOR`` x wider (the window truncates: ~0.5); then
+``OUTER_SIGMAS`` x the edge sigma beyond it (px^2, 0.25 px samples, unclipped, above a
+local sky line fitted beyond that window); the frame's less the round model's on the
+same rays, divided by the model's own response to a blur ``GAIN_FACTOR`` x wider (the
+window truncates: ~0.5); then
 sigma^2(phi) = a + b cos 2 phi + c sin 2 phi by Tukey-reweighted least squares, kept
 where hypot(b, c) is at least ``MIN_Z`` standard errors. Gates: not on clipped limbs
 (the model here is not clipped), not below ``low_snr`` (the step alone), not past
@@ -42,6 +43,7 @@ from skyhold.vision_pi.step_ramp import psf_sigma
 
 FloatArray = NDArray[np.float64]
 OUTER_SIGMAS = 2.5
+SKY_SIGMAS = 3.0
 GAIN_FACTOR = 1.2
 MIN_Z = 4.0
 MAX_PHASE_DEG = 100.0
@@ -55,15 +57,23 @@ def outer_variance(
 ) -> FloatArray:
     """Per edge point (N, 2 px), the second moment (px^2) about it of the profile's fall
     from the point to ``OUTER_SIGMAS`` x ``sigma`` px outward along its ray from
-    ``centre``."""
+    ``centre``, above the local sky: a line through the ray's samples from 1 px beyond
+    that window to ``SKY_SIGMAS`` x ``sigma`` + 2 px further (a street light's halo or a
+    cloud's glow beside the limb slopes the sky under the fall in one direction, which
+    the frame's sky model does not take out and the moment would read as blur)."""
     d = points - np.asarray(centre)
     unit = d / np.hypot(d[:, 0], d[:, 1])[:, None]
     step = 0.25
-    offsets = np.arange(-1.0, OUTER_SIGMAS * sigma + 1.0 + step / 2, step)
+    window = OUTER_SIGMAS * sigma
+    offsets = np.arange(-1.0, window + SKY_SIGMAS * sigma + 2.0 + step / 2, step)
     prof = ray_profiles(image, points, unit, offsets).astype(np.float64)
+    beyond = offsets > window + 1.0
+    line = np.stack([np.ones(int(beyond.sum())), offsets[beyond]], 1)
+    sky = np.linalg.lstsq(line, prof[:, beyond].T, rcond=None)[0]  # (2, N)
+    prof -= sky[0][:, None] + sky[1][:, None] * offsets[None, :]
     fall = prof[:, :-1] - prof[:, 1:]
     x = offsets[:-1] + step / 2
-    w = fall * ((x >= 0) & (x <= OUTER_SIGMAS * sigma))[None, :]
+    w = fall * ((x >= 0) & (x <= window))[None, :]
     return np.asarray((w * x * x).sum(1) / np.maximum(w.sum(1), 1e-9))
 
 
