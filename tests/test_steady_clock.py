@@ -21,6 +21,11 @@ def test_a_wall_clock_step_does_not_move_the_steady_clock() -> None:
 
 
 def test_the_process_clock_reads_unix_time() -> None:
-    assert abs(steady_wall_ns() - time.time_ns()) < 5_000_000_000
+    """Unix time, not the monotonic clock's count since boot (days at most, against
+    1.8e18 ns): a fresh clock within 5 s of the wall clock; the process's own within a
+    day of it, since by design it departs from the wall clock by every step of that
+    clock since the process started (32 s once, in a 16-minute CI run here)."""
+    assert abs(SteadyWallClock()() - time.time_ns()) < 5_000_000_000
+    assert abs(steady_wall_ns() - time.time_ns()) < 86_400 * 1_000_000_000
     a = steady_wall_ns()
     assert steady_wall_ns() >= a
