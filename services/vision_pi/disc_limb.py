@@ -64,10 +64,16 @@ def limb_weights(heights: FloatArray) -> FloatArray | None:
     """Per limb point, min(a / a_ref, a_ref / a)^2 for its step height ``a`` (DN) and
     the highlands' ``a_ref`` (the heights' upper quartile), 0 for a <= 0; None when
     fewer than 8 points or no positive reference (then the points are equals)."""
-    ref = highland_height(heights)
-    if ref is None:
-        return None
-    return _ratio_weights(np.asarray(heights, dtype=np.float64) * (1.0 / ref))
+    q = _height_ratios(heights)
+    return None if q is None else _ratio_weights(q)
+
+
+def _height_ratios(heights: FloatArray) -> FloatArray | None:
+    """The step heights over the highlands' (:func:`highland_height`), or None where
+    that has no value."""
+    h = np.asarray(heights, dtype=np.float64)
+    ref = highland_height(h)
+    return None if ref is None else h * (1.0 / ref)
 
 
 def _ratio_weights(q: FloatArray) -> FloatArray:
@@ -123,13 +129,16 @@ def height_slope(
     the points in ``used`` (that circle's) weighted by the :func:`limb_weights` (the
     slope of the points near a_ref, where the noise and not a mare moves them). None
     for fewer than 8 points used or no positive reference."""
-    h = np.asarray(heights, dtype=np.float64)
-    ref = highland_height(h)
-    if ref is None or int(np.count_nonzero(used)) < 8:
+    q = _height_ratios(heights)
+    return None if q is None else _slope_at(q, residuals, used)
+
+
+def _slope_at(q: FloatArray, residuals: FloatArray, used: NDArray[np.bool_]) -> float | None:
+    """:func:`height_slope` of the points whose height ratios are ``q``."""
+    if int(np.count_nonzero(used)) < 8:
         return None
-    x = h * (1.0 / ref)
-    w = _ratio_weights(x.copy()) * used
-    x -= 1.0
+    w = _ratio_weights(q) * used
+    x = q - 1.0
     res = np.asarray(residuals, dtype=np.float64)
     sw = float(w.sum())
     if not sw > 0.0:
@@ -148,13 +157,14 @@ def slope_weights(heights: FloatArray, slope: float) -> FloatArray | None:
     w the :func:`limb_weights`, q its height over the highlands', ``slope`` the
     :func:`height_slope` k / s0 (measured on this frame, or a tracked scene's on an
     earlier one). None where :func:`limb_weights` is."""
-    h = np.asarray(heights, dtype=np.float64)
-    ref = highland_height(h)
-    if ref is None:
-        return None
-    x = h * (1.0 / ref)
-    w = _ratio_weights(x.copy())
-    t = slope * (x - 1.0)
+    q = _height_ratios(heights)
+    return None if q is None else _weights_at(q, slope)
+
+
+def _weights_at(q: FloatArray, slope: float) -> FloatArray:
+    """:func:`slope_weights` of the points whose height ratios are ``q``."""
+    w = _ratio_weights(q)
+    t = slope * (q - 1.0)
     return w / (1.0 + w * t * t)
 
 
@@ -166,5 +176,6 @@ def conditional_weights(
     w the :func:`limb_weights`, q = a / a_ref, k / s0 the :func:`height_slope` of the
     ``residuals`` (px, about a first circle) of the points in ``used``. With no slope
     it is w. None where the slope or :func:`limb_weights` is."""
-    slope = height_slope(heights, residuals, used)
-    return None if slope is None else slope_weights(heights, slope)
+    q = _height_ratios(heights)  # the highlands' height found once for both
+    slope = None if q is None else _slope_at(q, residuals, used)
+    return None if q is None or slope is None else _weights_at(q, slope)
