@@ -135,24 +135,35 @@ def _directional_edges(
     args: tuple[float, float, float, float, float, bool],
 ) -> Edges:
     """Each ray's step + ramp edge at its own direction's blur (snapped to a grid of
-    ratio 1.1 within [lo, hi] px; one search over the blurs in use, each ray's
-    column taken)."""
+    ratio 1.1 within [lo, hi] px). The rays of each grid blur are searched at that
+    blur alone, on the windows of a search over the whole grid (``window_sigma``: its
+    widest), so each ray's edge is the one a search over all the grid's blurs finds in
+    its column, without the other columns' cost (a ray's fit at one blur does not
+    depend on the others')."""
     d = rays - np.array(centre)
     phi = np.arctan2(d[:, 1], d[:, 0])
     want = model.sigma(phi, lo, hi)
     steps = np.rint(np.log(want / lo) / math.log(_DIRECTIONAL_GRID_RATIO))
     grid, col = np.unique(lo * _DIRECTIONAL_GRID_RATIO**steps, return_inverse=True)
-    found = _step_ramp_search(image, rays, centre, tuple(float(g) for g in grid), *args)
-    # rays within 1 px of the centre were dropped by the search: map columns to its rays
-    col = col[np.hypot(d[:, 0], d[:, 1]) > 1.0]
-    rows = np.arange(found.rays.shape[0])
-    sel = found.ok[rows, col]
-    e = found.e[rows, col]
-    pts = found.rays[sel] + found.unit[sel] * e[sel, None]
+    # rays within 1 px of the centre are dropped, as the search drops them
+    keep = np.hypot(d[:, 0], d[:, 1]) > 1.0
+    rays, col = rays[keep], col[keep]
+    n = rays.shape[0]
+    pts = np.zeros((n, 2))
+    height = np.zeros(n)
+    ok = np.zeros(n, dtype=bool)
+    for g in np.unique(col):
+        idx = np.flatnonzero(col == g)
+        found = _step_ramp_search(
+            image, rays[idx], centre, (float(grid[g]),), *args, float(grid[-1])
+        )
+        pts[idx] = found.rays + found.unit * found.e[:, 0, None]
+        height[idx] = found.height[:, 0]
+        ok[idx] = found.ok[:, 0]
     return Edges(
-        np.asarray(pts, dtype=np.float64),
-        np.asarray(grid[col][sel], dtype=np.float64),
-        np.asarray(found.height[rows, col][sel], dtype=np.float64),
+        np.asarray(pts[ok], dtype=np.float64),
+        np.asarray(grid[col][ok], dtype=np.float64),
+        np.asarray(height[ok], dtype=np.float64),
     )
 
 
