@@ -172,12 +172,21 @@ def correlation_inflation(points: FloatArray, cu: float, cv: float, r: float) ->
     radial residuals are correlated along the limb: sqrt((1 + rho) / (1 - rho)) for
     their lag-1 autocorrelation rho in position-angle order (an AR(1) sequence's
     variance inflation of a mean), between 1 and sqrt(N)."""
-    n = int(points.shape[0])
-    if n < 4:
+    if int(points.shape[0]) < 4:
         return 1.0
     order = np.argsort(np.arctan2(points[:, 1] - cv, points[:, 0] - cu))
-    res = np.hypot(points[order, 0] - cu, points[order, 1] - cv) - r
-    res = res - res.mean()
+    return lag1_inflation(np.hypot(points[order, 0] - cu, points[order, 1] - cv) - r)
+
+
+def lag1_inflation(seq: FloatArray) -> float:
+    """sqrt((1 + rho) / (1 - rho)) for the lag-1 autocorrelation rho (clipped to
+    0..0.99) of ``seq`` (residuals in their order along the limb, less their mean):
+    the variance inflation of a mean of an AR(1) sequence, between 1 and sqrt(N); 1
+    for fewer than 4 values or none that vary."""
+    n = int(seq.shape[0])
+    if n < 4:
+        return 1.0
+    res = seq - seq.mean()
     den = float(res @ res)
     if not den > 0:
         return 1.0

@@ -123,3 +123,19 @@ def test_singular_fits_fall_back_to_numpy() -> None:
         finally:
             circle_fit.use_kernels(True)
         assert got == circle_fit._fit_circle_numpy(line)
+
+
+def test_lag1_inflation_of_white_and_smooth_residuals() -> None:
+    """1 for uncorrelated residuals (rho clipped at 0), sqrt((1 + rho) / (1 - rho)) for
+    an AR(1) sequence, at most sqrt(N); 1 for too few or constant values."""
+    rng = np.random.default_rng(11)
+    white = rng.normal(0, 1, 4000)
+    assert circle_fit.lag1_inflation(white) == pytest.approx(1.0, abs=0.05)
+    ar = np.zeros(4000)
+    for k in range(1, ar.size):
+        ar[k] = 0.8 * ar[k - 1] + white[k]
+    assert circle_fit.lag1_inflation(ar) == pytest.approx(3.0, rel=0.1)
+    smooth = np.sin(np.linspace(0, 1, 16))
+    assert circle_fit.lag1_inflation(smooth) <= 4.0
+    assert circle_fit.lag1_inflation(np.ones(10)) == 1.0
+    assert circle_fit.lag1_inflation(np.arange(3.0)) == 1.0
