@@ -86,6 +86,19 @@ class PhaseHint:
 
 
 @dataclass(frozen=True)
+class OuterBlur:
+    """A partial Moon's PSF blur by direction from the outer half of its lit limb's
+    fall (:func:`~skyhold.vision_pi.outer_blur.measure_outer_blur`): ``blur``
+    (sigma^2(phi), px^2, its rms the step + ramp estimator's; None where not
+    significant or not measurable), the anisotropy's significance ``z`` (standard
+    errors; NaN where not measurable) and the lit-limb ``points`` it was measured on."""
+
+    blur: DirectionalBlur | None
+    z: float
+    points: int = 0
+
+
+@dataclass(frozen=True)
 class BlurHint:
     """The blur found on one frame, for the next frame (a tracker's: the PSF and the
     seeing change over seconds, not from frame to frame): the step + ramp edges' sigma
@@ -101,12 +114,16 @@ class BlurHint:
     carried with it (its estimate costs five model renders and searches, ~10-40 ms; the directional
     blur it goes with is carried as measured until the refit too), or the crescent's smear
     (``DetectorConfig.crescent_smear``) found with the round sigma, used with it where
-    the next frame's check keeps that sigma (``crescent_smear_carry``)."""
+    the next frame's check keeps that sigma (``crescent_smear_carry``). ``outer``: the
+    PSF's blur by direction from the lit limb's outer fall (``DetectorConfig.outer_blur``,
+    ~10 ms at 2592x1944), its outcome (round too) carried with the sigma it was measured
+    at, used where the next frame keeps that sigma (None: not measured)."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None
     checked: bool = False
     smear: Smear | None = None
+    outer: OuterBlur | None = None
 
 
 def not_found(reason: Reason, detail: str = "", **kw: object) -> Detection:

@@ -62,7 +62,14 @@ from skyhold.vision_pi.circle_fit import (
     robust_circle,
 )
 from skyhold.vision_pi.colour_target import _detect_colour
-from skyhold.vision_pi.detection import BlurHint, Detection, PhaseHint, Reason, not_found
+from skyhold.vision_pi.detection import (
+    BlurHint,
+    Detection,
+    OuterBlur,
+    PhaseHint,
+    Reason,
+    not_found,
+)
 from skyhold.vision_pi.detector_config import DetectorConfig, _radius_prior
 from skyhold.vision_pi.disc_limb import conditional_weights, limb_weights, shading_fall
 from skyhold.vision_pi.edge_blur import DirectionalBlur
@@ -84,6 +91,7 @@ from skyhold.vision_pi.lit_part import (
     terminator_deficit,
 )
 from skyhold.vision_pi.order_stats import _median, _quantile
+from skyhold.vision_pi.outer_blur import measure_outer_blur
 from skyhold.vision_pi.phase_bias import phase_from_fill
 from skyhold.vision_pi.phase_correction import _phase_corrected_circle
 from skyhold.vision_pi.sky_model import SkyModel, _ring_drift, fit_sky
@@ -352,8 +360,9 @@ def _detect_moon(
     limb, theta, method, sr_circle = _lit_limb_circle(blob, fm, shape, cfg, noise)
     smear: Smear | None = None
     phase_hint: PhaseHint | None = None
+    outer: OuterBlur | None = None
     if method == "limb" and theta is not None and cfg.phase_bias and cfg.method != "moments":
-        corrected, smear, phase_hint = _phase_bias_circle(
+        corrected, smear, phase_hint, outer = _phase_bias_circle(
             blob, fm, sr, limb, theta, shape.lit_fraction, cfg, noise, prior_blur, prior_phase
         )
         if corrected is not None:
@@ -409,7 +418,7 @@ def _detect_moon(
         reason=Reason.OK,
         method=method,
         limb_points=limb.n_limb,
-        blur=BlurHint(sr.edge_sigma, sr.edge_blur, sr.blur_checked, smear),
+        blur=BlurHint(sr.edge_sigma, sr.edge_blur, sr.blur_checked, smear, outer),
         phase=phase_hint if method == "limb_phase" else None,
         **common,  # type: ignore[arg-type]
     )
@@ -929,7 +938,7 @@ def _phase_bias_circle(
     noise: float,
     prior_blur: BlurHint | None,
     prior_phase: PhaseHint | None = None,
-) -> tuple[_Limb | None, Smear | None, PhaseHint | None]:
+) -> tuple[_Limb | None, Smear | None, PhaseHint | None, OuterBlur | None]:
     """A partial Moon's circle through step + ramp limb points corrected for the blur's
     bias on each ray, measured by the same estimator on a noise-free model of the lit
     part (module phase_bias: the strip between limb and terminator), with the PSF's
@@ -938,7 +947,8 @@ def _phase_bias_circle(
     without the model's refinement through the lit area where this frame's fill
     agrees with it (``phase_carry_fill``). Returns (the corrected circle, None where
     the correction declined; the smear used; the phase used, for the next frame: the
-    carried hint itself where it was used)."""
+    carried hint itself where it was used; the outer-fall blur by direction used,
+    measured or carried with the kept blur, None where not measured)."""
     signal, rays, snr, cand = blob.signal, fm.rays, blob.snr, blob.cand
     cu, cv, r = limb.circle
     edge_sigma, blur = sr.edge_sigma, fm.blur
@@ -1011,6 +1021,36 @@ def _phase_bias_circle(
         # the model's phase refined on an earlier frame (the smear's estimate above
         # stays on the fill's, as without a carried phase)
         phase = prior_phase.phase  # rad
+    clipped = (cand.x0, cand.y0, blob.on_sat) if cfg.phase_bias_clip and blob.n_sat else None
+    psf_shape = None
+    outer: OuterBlur | None = None
+    if (
+        cfg.outer_blur
+        and sr_estimate.directional is None
+        and smear is None
+        and clipped is None
+        and sr_estimate.full_model
+        and phase <= math.radians(cfg.outer_blur_max_phase_deg)
+        and sr_estimate.sigmas[0] >= cfg.outer_blur_min_sigma_px
+    ):
+        # a PSF's anisotropy under the search's resolution, from the outer fall:
+        # carried with the round blur it was measured at where this frame kept it
+        if sr.prior_kept and prior_blur is not None and prior_blur.outer is not None:
+            outer = prior_blur.outer
+        else:
+            outer = measure_outer_blur(
+                signal,
+                rays,
+                (cu, cv, r),
+                theta,
+                phase,
+                sr_estimate,
+                math.radians(cfg.step_ramp_half_arc_deg),
+                cfg.outer_blur_min_z,
+            )
+        psf_shape = outer.blur
+        if psf_shape is not None:
+            sr_estimate = replace(sr_estimate, edges=None, centre=None, directional=psf_shape)
     pc = _phase_corrected_circle(
         signal,
         rays,
@@ -1025,16 +1065,17 @@ def _phase_bias_circle(
             cfg.detect_sigma * noise,
         ),
         radius_prior=_radius_prior(cfg),
-        clipped=((cand.x0, cand.y0, blob.on_sat) if cfg.phase_bias_clip and blob.n_sat else None),
+        clipped=clipped,
         sector_law=cfg.phase_bias_law,
         smear=smear,
         phase_known=carried,
+        psf_shape=psf_shape,
     )
     if pc is None:
-        return None, smear, None
+        return None, smear, None, outer
     pu, pv, pr, limb_pts, used_phase = pc
     hint = prior_phase if carried else PhaseHint(used_phase, lit_fraction)
-    return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear, hint
+    return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear, hint, outer
 
 
 def _limb_model_circle(

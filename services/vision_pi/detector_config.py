@@ -140,6 +140,20 @@ class DetectorConfig:
             by direction, the lit part's shape taken out
             (:func:`~skyhold.vision_pi.smear_estimate._smear_psf`); False: the elliptical Gaussian
             of the one-step shape correction, as before.
+        outer_blur: a partial Moon's PSF blur by direction measured on the outer half
+            of each lit-limb ray's fall (:mod:`~skyhold.vision_pi.outer_blur`) and,
+            where its anisotropy is at least ``outer_blur_min_z`` standard errors,
+            used as the phase-bias model's elliptical PSF (and the limb points' blur
+            by direction) where the step + ramp search resolved none: an astigmatic
+            or pinched PSF, below the search's ``ANISOTROPY_MIN``, moves half and
+            gibbous Moons at 2592x1944 by up to 0.4 px (0.05-0.27 with it, docs/vision.md
+            session 22). Not on a clipped limb (the model it compares with is not
+            clipped), below ``low_snr`` (the step alone) or past
+            ``outer_blur_max_phase_deg`` (crescents, measured worse), nor where the
+            edge sigma is under ``outer_blur_min_sigma_px`` (the outer window, 2.5
+            sigma, then spans under 2 px: the PSF's variance is no more than the
+            pixel's and the samples' interpolation add, and at 640x480 the measure
+            only moved round-PSF frames).
         smear_robust: the smear measure's harmonic a + b cos 2 phi + c sin 2 phi is
             fitted to the per-direction blurs robustly (Tukey's biweight,
             :func:`~skyhold.vision_pi.edge_blur.robust_harmonic_fit`; session 11,
@@ -258,6 +272,10 @@ class DetectorConfig:
     phase_bias_clip: bool = True
     phase_bias_law: bool = True
     smear_psf: bool = True
+    outer_blur: bool = True
+    outer_blur_min_z: float = 4.0
+    outer_blur_max_phase_deg: float = 100.0
+    outer_blur_min_sigma_px: float = 0.8
     smear_robust: bool = True
     smear_fall_mid: bool = True
     directional_low_snr: bool = False

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skyhold.vision_pi.circle_fit import arc_weights, position_angles, robust_circle
+from skyhold.vision_pi.edge_blur import DirectionalBlur
 from skyhold.vision_pi.law_sectors import fit_sector_law, sector_law_patch
 from skyhold.vision_pi.order_stats import _median, _quantile
 from skyhold.vision_pi.phase_bias import corrected_points, lit_disc_patch, radial_bias
@@ -99,6 +100,7 @@ def _phase_corrected_circle(
     sector_law: bool = False,
     smear: Smear | None = None,
     phase_known: bool = False,
+    psf_shape: DirectionalBlur | None = None,
 ) -> tuple[float, float, float, FloatArray, float] | None:
     """A partial Moon's circle through its step + ramp limb points corrected for the
     blur's bias (:mod:`skyhold.vision_pi.phase_bias`): the estimator ``est`` (its
@@ -124,7 +126,10 @@ def _phase_corrected_circle(
     straight smear (:func:`~skyhold.vision_pi.smear_estimate._smear_psf`) instead of the elliptical
     Gaussian. ``phase_known``: ``phase`` was refined on an earlier frame (a tracker's
     :class:`~skyhold.vision_pi.detection.PhaseHint`), used as it is, without the
-    refinement's two renders of the lit disc. Returns (u, v, r, the corrected points
+    refinement's two renders of the lit disc. ``psf_shape``: the PSF's blur by
+    direction, already free of the lit part's shape (``est.directional`` measured by
+    :func:`~skyhold.vision_pi.outer_blur.measure_outer_blur`), used as the model's
+    elliptical PSF without :func:`_psf_anisotropy`'s search. Returns (u, v, r, the corrected points
     used, the phase used (rad)) or None (too few points)."""
     cu, cv, r = circle
     shape = (int(signal.shape[0]), int(signal.shape[1]))
@@ -143,8 +148,12 @@ def _phase_corrected_circle(
         kernel, psf = smear.kernel(), smear.sigma
         kernel_alt = replace(smear, length=smear.length + SMEAR_LENGTH_SIGMA_PX).kernel()
     if est.directional is not None and kernel is None:
-        shape_free = _psf_anisotropy(
-            signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
+        shape_free = (
+            psf_shape
+            if psf_shape is not None
+            else _psf_anisotropy(
+                signal, rays, (cu, cv, r), theta, phase, est.directional, est.reach, est.full_model
+            )
         )
         if shape_free is not None:  # sigma^2(phi) = a + b cos 2phi + c sin 2phi, less the pixel
             d = shape_free

@@ -30,11 +30,9 @@ KINDS = (
 )  # fmt: skip
 #: cases out of bound: the worst error (px) measured on the test's own frames
 NOT_MET: dict[tuple[str, str, str], float] = {
-    ("seeing", "half", "2592x1944"): 0.3002,  # an asymmetric PSF: 0.30017 px
-    # an elliptical PSF (axis ratio 0.7-0.95): the partial Moons' limb points move with
-    # the blur's width by direction (docs/vision.md, session 21)
-    ("astig", "gibbous", "2592x1944"): 0.400,
-    ("astig", "half", "2592x1944"): 0.400,
+    # an asymmetric PSF: 0.30017 px (its second frame's anisotropy 3.5 standard errors,
+    # under the outer-fall measure's gate: docs/vision.md, session 22)
+    ("seeing", "half", "2592x1944"): 0.3002,
 }
 
 
