@@ -116,8 +116,8 @@ class BlurHint:
     (``DetectorConfig.crescent_smear``) found with the round sigma, used with it where
     the next frame's check keeps that sigma (``crescent_smear_carry``). ``outer``: the
     PSF's blur by direction from the lit limb's outer fall (``DetectorConfig.outer_blur``,
-    ~10 ms at 2592x1944), its outcome (round too) carried with the sigma it was measured
-    at, used where the next frame keeps that sigma (None: not measured)."""
+    ~10 ms at 2592x1944), its outcome carried (round too; a shape b / a, c / a at the
+    next frame's sigma) until the tracker's blur refit (None: not measured)."""
 
     edge_sigma: float = math.nan
     directional: DirectionalBlur | None = None

@@ -1034,9 +1034,18 @@ def _phase_bias_circle(
         and sr_estimate.sigmas[0] >= cfg.outer_blur_min_sigma_px
     ):
         # a PSF's anisotropy under the search's resolution, from the outer fall:
-        # carried with the round blur it was measured at where this frame kept it
-        if sr.prior_kept and prior_blur is not None and prior_blur.outer is not None:
-            outer = prior_blur.outer
+        # a tracker's carried one with its carried blur, its shape at this frame's
+        # blur (the PSF's shape holds over seconds); at the tracker's blur refit
+        # (a hint without a blur) measured again, the carried shape kept where the
+        # new measure does not resolve one (its z is noisy: a gibbous astig Moon's
+        # refits read 3.2 and 1.6 after 9.5 on the first frame)
+        prior_outer = prior_blur.outer if prior_blur is not None else None
+        if (
+            prior_outer is not None
+            and prior_blur is not None
+            and math.isfinite(prior_blur.edge_sigma)
+        ):
+            outer = _outer_at(prior_outer, sr_estimate.sigmas[0])
         else:
             outer = measure_outer_blur(
                 signal,
@@ -1048,6 +1057,8 @@ def _phase_bias_circle(
                 math.radians(cfg.step_ramp_half_arc_deg),
                 cfg.outer_blur_min_z,
             )
+            if outer.blur is None and prior_outer is not None and prior_outer.blur is not None:
+                outer = _outer_at(prior_outer, sr_estimate.sigmas[0])
         psf_shape = outer.blur
         if psf_shape is not None:
             sr_estimate = replace(sr_estimate, edges=None, centre=None, directional=psf_shape)
@@ -1076,6 +1087,16 @@ def _phase_bias_circle(
     pu, pv, pr, limb_pts, used_phase = pc
     hint = prior_phase if carried else PhaseHint(used_phase, lit_fraction)
     return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear, hint, outer
+
+
+def _outer_at(outer: OuterBlur, sigma: float) -> OuterBlur:
+    """A carried outer-fall blur by direction with its shape (b / a, c / a) at the
+    rms edge blur ``sigma`` px (as measured, sigma^2 = a); a round one as it is."""
+    if outer.blur is None or not outer.blur.a > 0:
+        return outer
+    k = sigma * sigma / outer.blur.a
+    blur = DirectionalBlur(sigma * sigma, outer.blur.b * k, outer.blur.c * k)
+    return replace(outer, blur=blur if blur.min_sigma**2 > 1.0 / 12.0 + 0.01 else None)
 
 
 def _limb_model_circle(

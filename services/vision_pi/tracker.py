@@ -160,10 +160,10 @@ class Tracker:
         det: Detection | None = None
         if win is not None:
             sky = self._sky if self._sky_age < self.sky_refit_every else None
-            blur = self._blur if self._blur_age < self.blur_refit_every else None
+            blur = self._blur if self._blur_age < self.blur_refit_every else self._refit_hint()
             phase = self._phase if self._phase_age < self.phase_refit_every else None
             det = detect(frame, self.config, win, expected, sky, blur, phase)
-            self._blur_age = self._blur_age + 1 if blur is not None else 0
+            self._blur_age = self._blur_age + 1 if blur is not None and blur is self._blur else 0
             if det.phase is not None and det.phase is phase:
                 self._phase_age += 1
             else:
@@ -192,6 +192,14 @@ class Tracker:
             if isinstance(lock, Refusal):
                 self.last_refusal = lock
         return det
+
+    def _refit_hint(self) -> BlurHint | None:
+        """At the blur refit: no blur (searched afresh), only the PSF's carried shape
+        from the outer fall (:attr:`BlurHint.outer`), kept where the refit's own
+        measure resolves none; None without one."""
+        if self._blur is None or self._blur.outer is None:
+            return None
+        return BlurHint(outer=self._blur.outer)
 
     def _miss(self, det: Detection) -> Detection:
         self._sky = None

@@ -15,7 +15,7 @@ from skyhold.vision_pi.detection import OuterBlur
 from skyhold.vision_pi.detector import detect
 from skyhold.vision_pi.detector_config import DetectorConfig
 
-from .indep import CASES, PHASES, seed_of
+from .indep import BOUND, CASES, PHASES, seed_of, tracker_run
 from .render_indep import Truth, render
 
 MODE = "2592x1944"
@@ -129,13 +129,11 @@ def test_crescents_are_not_measured(monkeypatch: pytest.MonkeyPatch) -> None:
     assert det.found and not calls
 
 
-def test_tracker_carries_the_measure_with_its_blur(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A tracked astig half Moon: the measure runs on the frame whose blur was searched
-    and is carried (its blur by direction too) while the next frames keep that blur;
-    the tracked centres stay within 0.1 px, as the first frame's."""
-    from skyhold.vision_pi.tracker import Tracker
-
-    frame, t = _frame("astig", "half", 0)
+def test_tracker_carries_the_shape_and_keeps_it_at_refits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tracked astig gibbous Moon at 2592x1944 drifting 0.3 px a frame (12 frames, a
+    blur refit at the tenth): the measure runs on the searched frames only, its shape
+    carried between and kept at the refit, whose own measure reads under the gate; every
+    frame within the 0.3 px bound, where the round model leaves two out."""
     calls: list[OuterBlur] = []
     real = ob.measure_outer_blur
 
@@ -143,9 +141,11 @@ def test_tracker_carries_the_measure_with_its_blur(monkeypatch: pytest.MonkeyPat
         calls.append(real(*a, **k))  # type: ignore[arg-type]
         return calls[-1]
 
+    monkeypatch.setattr(detector, "measure_outer_blur", lambda *a, **k: OuterBlur(None, math.nan))
+    off = tracker_run(MODE, "gibbous", "astig", 12)
+    assert max(off) > BOUND["gibbous"]
     monkeypatch.setattr(detector, "measure_outer_blur", spy)
-    tracker = Tracker()
-    dets = [tracker.process(frame) for _ in range(5)]
-    assert all(d.found and _err(d, t) < 0.1 for d in dets)
-    assert 1 <= len(calls) < 5 and calls[0].blur is not None
-    assert dets[-1].blur is not None and dets[-1].blur.outer is calls[-1]
+    on = tracker_run(MODE, "gibbous", "astig", 12)
+    assert max(on) <= BOUND["gibbous"], on
+    assert 2 <= len(calls) < 6 and calls[0].blur is not None
+    assert any(c.blur is None for c in calls[1:])  # a refit's measure the shape outlived
