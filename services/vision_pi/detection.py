@@ -91,7 +91,9 @@ class OuterBlur:
     fall (:func:`~skyhold.vision_pi.outer_blur.measure_outer_blur`): ``blur``
     (sigma^2(phi), px^2, its rms the step + ramp estimator's; None where not
     significant or not measurable), the anisotropy's significance ``z`` (standard
-    errors; NaN where not measurable) and the lit-limb ``points`` it was measured on."""
+    errors: the larger of the residuals' and a block jackknife's, the residuals' alone
+    where they already put it under the gate; NaN where not measurable) and the
+    lit-limb ``points`` it was measured on."""
 
     blur: DirectionalBlur | None
     z: float

@@ -195,37 +195,42 @@ def measure_outer_blur(
     shape = (int(signal.shape[0]), int(signal.shape[1]))
     measured = outer_variance(signal, pts, (cu, cv), s0)
     ang = np.arctan2(pts[:, 1] - cv, pts[:, 0] - cu)
-    # the round model at the estimator's blur and GAIN_FACTOR x it, measured on the
-    # model's own edge point on the ray nearest each data point's
-    ref: list[FloatArray] = []
-    model_pts = pts
-    for k, factor in enumerate((1.0, GAIN_FACTOR)):
-        mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf_sigma(s0 * factor))
-        shift = np.array([mx, my], dtype=np.float64)
-        if k == 0:
-            edges = est.on(model, rays - shift, (cu - mx, cv - my))
-            if len(edges) == 0:
-                return OuterBlur(None, math.nan)
-            at = edges.points + shift
-            ang_m = np.arctan2(at[:, 1] - cv, at[:, 0] - cu)
-            gap = np.abs(np.angle(np.exp(1j * (ang[:, None] - ang_m[None, :]))))
-            near = np.argmin(gap, 1)
-            model_pts = at[near]
-        ref.append(outer_variance(model, model_pts - shift, (cu - mx, cv - my), s0))
-    gain = (ref[1] - ref[0]) / ((GAIN_FACTOR**2 - 1.0) * s0 * s0)
+    # the round model at the estimator's blur, measured on the model's own edge point
+    # on the ray nearest each data point's
+    mx, my, model = lit_disc_patch(shape, circle, theta, phase, psf_sigma(s0))
+    shift = np.array([mx, my], dtype=np.float64)
+    edges = est.on(model, rays - shift, (cu - mx, cv - my))
+    if len(edges) == 0:
+        return OuterBlur(None, math.nan)
+    at = edges.points + shift
+    ang_m = np.arctan2(at[:, 1] - cv, at[:, 0] - cu)
+    near = np.argmin(np.abs(np.angle(np.exp(1j * (ang[:, None] - ang_m[None, :])))), 1)
+    model_pts = at[near] - shift
+    ref = outer_variance(model, model_pts, (cu - mx, cv - my), s0)
+    excess = measured - ref  # px^2 of the moment, before its gain
+    ok = np.isfinite(excess)
+    n = int(ok.sum())
+    if n < MIN_POINTS:
+        return OuterBlur(None, math.nan)
+    # z does not depend on the gain (the Tukey fit is scale-equivariant): the gain's
+    # render only where the anisotropy passes the gate
+    coef, se = harmonic(ang[ok], excess[ok])
+    z = math.hypot(coef[1], coef[2]) / max(se, 1e-12)
+    if z >= min_z:  # the jackknife's can only lower it (the larger error is used)
+        se = max(se, jackknife_se(ang[ok], excess[ok], JACKKNIFE_BLOCKS, coef))
+        z = math.hypot(coef[1], coef[2]) / max(se, 1e-12)
+    if not z >= min_z:
+        return OuterBlur(None, z, n)
+    # the moment's gain: the model's response to a blur GAIN_FACTOR x wider
+    mx, my, wider = lit_disc_patch(shape, circle, theta, phase, psf_sigma(s0 * GAIN_FACTOR))
+    ref_w = outer_variance(wider, model_pts + shift - [mx, my], (cu - mx, cv - my), s0)
+    gain = (ref_w - ref) / ((GAIN_FACTOR**2 - 1.0) * s0 * s0)
     gain_m = float(np.nanmedian(gain)) if np.isfinite(gain).any() else math.nan
     if not gain_m > MIN_GAIN:
-        return OuterBlur(None, math.nan)
-    excess = (measured - ref[0]) / gain_m
-    ok = np.isfinite(excess)
-    if int(ok.sum()) < MIN_POINTS:
-        return OuterBlur(None, math.nan)
-    n = int(ok.sum())
-    coef, se = harmonic(ang[ok], excess[ok])
-    se = max(se, jackknife_se(ang[ok], excess[ok], JACKKNIFE_BLOCKS, coef))
-    z = math.hypot(coef[1], coef[2]) / max(se, 1e-12)
+        return OuterBlur(None, math.nan, n)
+    coef = coef / gain_m
     a = s0 * s0 + coef[0]
-    if not z >= min_z or not a > 0:
+    if not a > 0:
         return OuterBlur(None, z, n)
     k = s0 * s0 / a  # the shape only: the rms blur stays the estimator's
     blur = DirectionalBlur(s0 * s0, float(coef[1]) * k, float(coef[2]) * k)
