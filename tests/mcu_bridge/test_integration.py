@@ -50,7 +50,15 @@ def stack() -> Iterator[Stack]:
 def test_telemetry_arrives_at_the_configured_rate(stack: Stack) -> None:
     tel, status, links = stack.client.telemetry, stack.client.status, stack.client.links
     n0, s0, l0 = len(tel), len(status), len(links)
-    time.sleep(2.0)
+    # A window of 2 s of the frames' own MCU clock, waited for up to 10 s of wall time:
+    # on a loaded host (CI builds a docker image alongside) the emulator's real-time
+    # loop falls behind the wall clock (1.39 s of MCU time in 2 s of wall time once), and
+    # a stream that stops still fails the span check below.
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        time.sleep(0.25)
+        if len(tel) - n0 >= 2 and (tel[-1].mcu_time_us - tel[n0].mcu_time_us) * 1e-6 >= 2.0:
+            break
     # Rates by the frames' own MCU clock, not by when they reached this process: on a
     # loaded host a descheduled bridge or client bunches arrivals at the window's edges.
     window, status_window = tel[n0:], status[s0:]
