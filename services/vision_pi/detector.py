@@ -948,7 +948,7 @@ def _phase_bias_circle(
     agrees with it (``phase_carry_fill``). Returns (the corrected circle, None where
     the correction declined; the smear used; the phase used, for the next frame: the
     carried hint itself where it was used; the outer-fall blur by direction used,
-    measured or carried with the kept blur, None where not measured)."""
+    measured or a tracker's carried one, None where not measured)."""
     signal, rays, snr, cand = blob.signal, fm.rays, blob.snr, blob.cand
     cu, cv, r = limb.circle
     edge_sigma, blur = sr.edge_sigma, fm.blur
