@@ -91,7 +91,7 @@ from skyhold.vision_pi.lit_part import (
     terminator_deficit,
 )
 from skyhold.vision_pi.order_stats import _median, _quantile
-from skyhold.vision_pi.outer_blur import measure_outer_blur
+from skyhold.vision_pi.outer_blur import carried_at, measure_outer_blur
 from skyhold.vision_pi.phase_bias import phase_from_fill
 from skyhold.vision_pi.phase_correction import _phase_corrected_circle
 from skyhold.vision_pi.sky_model import SkyModel, _ring_drift, fit_sky
@@ -1045,7 +1045,7 @@ def _phase_bias_circle(
             and prior_blur is not None
             and math.isfinite(prior_blur.edge_sigma)
         ):
-            outer = _outer_at(prior_outer, sr_estimate.sigmas[0])
+            outer = carried_at(prior_outer, sr_estimate.sigmas[0])
         else:
             outer = measure_outer_blur(
                 signal,
@@ -1058,7 +1058,7 @@ def _phase_bias_circle(
                 cfg.outer_blur_min_z,
             )
             if outer.blur is None and prior_outer is not None and prior_outer.blur is not None:
-                outer = _outer_at(prior_outer, sr_estimate.sigmas[0])
+                outer = carried_at(prior_outer, sr_estimate.sigmas[0])
         psf_shape = outer.blur
         if psf_shape is not None:
             sr_estimate = replace(sr_estimate, edges=None, centre=None, directional=psf_shape)
@@ -1087,16 +1087,6 @@ def _phase_bias_circle(
     pu, pv, pr, limb_pts, used_phase = pc
     hint = prior_phase if carried else PhaseHint(used_phase, lit_fraction)
     return _Limb(pu, pv, pr, int(limb_pts.shape[0]), limb_pts), smear, hint, outer
-
-
-def _outer_at(outer: OuterBlur, sigma: float) -> OuterBlur:
-    """A carried outer-fall blur by direction with its shape (b / a, c / a) at the
-    rms edge blur ``sigma`` px (as measured, sigma^2 = a); a round one as it is."""
-    if outer.blur is None or not outer.blur.a > 0:
-        return outer
-    k = sigma * sigma / outer.blur.a
-    blur = DirectionalBlur(sigma * sigma, outer.blur.b * k, outer.blur.c * k)
-    return replace(outer, blur=blur if blur.min_sigma**2 > 1.0 / 12.0 + 0.01 else None)
 
 
 def _limb_model_circle(

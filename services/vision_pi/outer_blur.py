@@ -30,12 +30,14 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from skyhold.vision_pi.biweight import tukey_weights
 from skyhold.vision_pi.circle_fit import lag1_inflation, position_angles
 from skyhold.vision_pi.detection import OuterBlur
-from skyhold.vision_pi.edge_blur import DirectionalBlur
+from skyhold.vision_pi.edge_blur import TUKEY_C, DirectionalBlur
 from skyhold.vision_pi.edge_points import ray_profiles
 from skyhold.vision_pi.phase_bias import lit_disc_patch
 from skyhold.vision_pi.smear_estimate import EdgeEstimate
+from skyhold.vision_pi.smear_psf import PIXEL_VARIANCE
 from skyhold.vision_pi.step_ramp import psf_sigma
 
 FloatArray = NDArray[np.float64]
@@ -52,7 +54,8 @@ SAMPLE_PX = 0.25
 MIN_POINTS = 16
 #: the lowest gain of the moment to a wider blur that is a measure
 MIN_GAIN = 0.05
-_TUKEY_C = 4.685
+#: how far above the pixel's variance (px^2) the narrowest direction's must lie
+MIN_EXCESS_OVER_PIXEL = 0.01
 #: contiguous stretches of the lit limb of the anisotropy's block jackknife
 JACKKNIFE_BLOCKS = 8
 
@@ -117,8 +120,7 @@ def _tukey_harmonics(
         srt = np.sort(np.where(masks, np.abs(res), np.inf), axis=1)  # the subset's first
         med = 0.5 * (srt[rows, (count - 1) // 2] + srt[rows, count // 2])
         scale = np.maximum(1.4826 * med, 1e-6)
-        u = res / (_TUKEY_C * scale[:, None])
-        w_new = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0) * m
+        w_new = tukey_weights(res, TUKEY_C * scale[:, None]) * m
         coef = fit(w_new)
         settled = float(np.max(np.abs(w_new - w))) < 1e-4
         w = w_new
@@ -232,8 +234,23 @@ def measure_outer_blur(
     a = s0 * s0 + coef[0]
     if not a > 0:
         return OuterBlur(None, z, n)
-    k = s0 * s0 / a  # the shape only: the rms blur stays the estimator's
-    blur = DirectionalBlur(s0 * s0, float(coef[1]) * k, float(coef[2]) * k)
-    if blur.min_sigma**2 <= 1.0 / 12.0 + 0.01:
-        return OuterBlur(None, z, n)
-    return OuterBlur(blur, z, n)
+    # the shape only: the rms blur stays the estimator's
+    return OuterBlur(_shape_at(float(coef[1]) / a, float(coef[2]) / a, s0), z, n)
+
+
+def _shape_at(b: float, c: float, sigma: float) -> DirectionalBlur | None:
+    """The blur by direction of shape (b / a, c / a) = (``b``, ``c``) at the rms edge
+    blur ``sigma`` px (sigma^2 = a), or None where its narrowest direction is not above
+    the pixel's variance (no shape to model)."""
+    a = sigma * sigma
+    blur = DirectionalBlur(a, b * a, c * a)
+    return blur if blur.min_sigma**2 > PIXEL_VARIANCE + MIN_EXCESS_OVER_PIXEL else None
+
+
+def carried_at(outer: OuterBlur, sigma: float) -> OuterBlur:
+    """A carried outer-fall blur by direction with its shape at this frame's rms edge
+    blur ``sigma`` px; a round one as it is."""
+    if outer.blur is None or not outer.blur.a > 0:
+        return outer
+    shape = outer.blur
+    return OuterBlur(_shape_at(shape.b / shape.a, shape.c / shape.a, sigma), outer.z, outer.points)
