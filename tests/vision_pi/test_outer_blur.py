@@ -149,3 +149,19 @@ def test_tracker_carries_the_shape_and_keeps_it_at_refits(monkeypatch: pytest.Mo
     assert max(on) <= BOUND["gibbous"], on
     assert 2 <= len(calls) < 6 and calls[0].blur is not None
     assert any(c.blur is None for c in calls[1:])  # a refit's measure the shape outlived
+
+
+def test_a_limb_without_points_is_not_measured_and_a_jackknife_needs_two_blocks() -> None:
+    """A blank frame (no lit limb on the rays): no measure (None, NaN z), no error;
+    a jackknife of one block is a usage error, said as such."""
+    from skyhold.vision_pi.smear_estimate import EdgeEstimate
+
+    img = np.zeros((200, 200), dtype=np.float32)
+    ang = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)
+    rays = np.stack([100 + 40 * np.cos(ang), 100 + 40 * np.sin(ang)], 1)
+    out = ob.measure_outer_blur(
+        img, rays, (100.0, 100.0, 40.0), 0.0, 1.0, EdgeEstimate((1.0,), 6.0, True), 1.5, 4.0
+    )
+    assert out.blur is None and math.isnan(out.z)
+    with pytest.raises(ValueError, match="at least 2 blocks"):
+        ob.jackknife_se(ang, np.ones_like(ang), 1)
