@@ -103,6 +103,7 @@ class TimeSyncEstimator:
         if verdict == "step":
             first = self._stepped
             self.reset()
+            self.last_rtt_ns = rtt  # this exchange is still the newest one, its RTT known
             self.host_steps += 1
             if first is not None:
                 self._samples.append(first)

@@ -315,6 +315,22 @@ def test_a_host_clock_step_moves_the_telemetry_stamps_once(step_s: float) -> Non
     assert sum(g > 10_000_000 for g in gaps) == 1  # one jump, the step
 
 
+def test_the_round_trip_is_reported_through_a_host_clock_step() -> None:
+    """The exchange that confirms a step of the host clock restarts the fit, and its own
+    round trip stays the one reported (the link status's RTT was None after a step of
+    this machine's clock: the integration test's RTT check failed on it)."""
+    est = TimeSyncEstimator()
+    for k in range(6):
+        _exchange(est, 10**9 + k * 5 * 10**8, 10**8, 0.0, 50_000, 50_000)
+    step = 10**9  # the host clock jumps 1 s forward
+    for k in range(6, 8):  # two fast exchanges on the new clock: held, then the step
+        mcu = 10**9 + k * 5 * 10**8
+        est.update(TimeSync(tc1=mcu, ts1=mcu + 10**8 + step - 60_000), mcu + 10**8 + step + 60_000)
+    assert est.host_steps == 1
+    assert est.rtt_s == pytest.approx(120e-6, abs=1e-9)
+    assert est.offset_s == pytest.approx((10**8 + step) * 1e-9, abs=1e-6)
+
+
 def test_one_stray_exchange_off_the_fit_is_held_and_dropped() -> None:
     """A single fast exchange that misses the fit by 80 ms (a clock glitch) is not used;
     the next one on the fit clears it, and the estimate never moved."""
