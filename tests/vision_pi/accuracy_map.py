@@ -18,7 +18,6 @@ measuring.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -26,6 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from skyhold import cli_args
 from skyhold.camera_model import CameraModel
 
 #: the platform's tracking budget (rad RMS, the paper's and issue 16's goal)
@@ -237,8 +237,8 @@ def draw(results: Sequence[CaseResult], path: Path) -> None:
     plt.close(fig)
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+def _parser() -> cli_args.ArgumentParser:
+    p = cli_args.ArgumentParser(
         prog="python -m tests.vision_pi.accuracy_map",
         description="Measure the robustness suites' cases and draw worst error / bound "
         "per case (issue 14, item 1).",

@@ -71,3 +71,6 @@ def test_main_draws_from_a_file_and_reports_bad_input(
     assert main(["--from", str(tmp_path / "missing.json")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all(line.startswith("error: ") for line in err)
+    with pytest.raises(SystemExit) as exc:
+        main(["--out"])  # an option without its value: argparse's error, one line
+    assert exc.value.code == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1
