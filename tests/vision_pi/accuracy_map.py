@@ -132,8 +132,8 @@ def from_json(text: str) -> list[CaseResult]:
         rows = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"not JSON: {exc}") from None
-    if not isinstance(rows, list):
-        raise ValueError("expected a JSON list of cases")
+    if not isinstance(rows, list) or not rows:
+        raise ValueError("expected a JSON list of cases, with at least one")
     out = []
     for i, row in enumerate(rows):
         try:
@@ -279,9 +279,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             draw(results, args.out)
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
-    if not results:
-        print("error: no cases", file=sys.stderr)
         return 1
     print("\n".join(summary(results)))
     return 0

@@ -44,7 +44,7 @@ def test_json_round_trips_with_lost_frames() -> None:
 
 @pytest.mark.parametrize(
     "text",
-    ["{not json", '{"a": 1}', '[{"suite": "robust"}]', '[{"suite": "r", "kind": "k", '
+    ["{not json", "[]", '{"a": 1}', '[{"suite": "robust"}]', '[{"suite": "r", "kind": "k", '
      '"phase": "p", "mode": "3x3", "bound_px": 0.1, "errors_px": [0.1]}]'],
 )  # fmt: skip
 def test_a_bad_file_is_a_value_error(text: str) -> None:
